@@ -1,0 +1,203 @@
+"""The ``snakeopt`` command line: ik, figure2, check, show, solve, fit, bench.
+
+Every command reports bad input as one line on stderr with a non-zero exit code (2 for bad input,
+3 for a numerical failure, 4 for an internal error), never a traceback; set SNAKEOPT_DEBUG=1 to see
+the traceback of an internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import textwrap
+
+from .errors import PlanningError, ProblemError, SnakeoptError
+
+EXIT_INPUT, EXIT_NUMERIC, EXIT_INTERNAL = 2, 3, 4
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        self.exit(EXIT_INPUT, f"snakeopt: error: {message} (see '{self.prog} --help')\n")
+
+
+def _fmt():
+    return lambda prog: argparse.RawDescriptionHelpFormatter(prog, max_help_position=32)
+
+
+def build_parser():
+    p = _Parser(prog="snakeopt", formatter_class=_fmt(), description=textwrap.dedent("""\
+        Tunneling motion planning for planar hyper-redundant manipulators
+        (Chirikjian & Burdick). The backbone curve is confined to tunnels
+        through an obstacle field and slithers through them."""),
+        epilog=textwrap.dedent("""\
+        examples:
+          snakeopt solve                         # the paper's example, built in
+          snakeopt solve problems/multi_tunnel.toml --links 20
+          snakeopt check problems/s_bend.toml
+          snakeopt show problems/paper_fig5.toml -o field.png
+          snakeopt ik 0.3433 0.2733
+          snakeopt bench"""))
+    p.add_argument("--version", action="version", version=f"snakeopt {_version()}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    s = sub.add_parser("ik", help="two-mode inverse kinematics (eq 8)", formatter_class=_fmt(),
+                       description="Participation factors a1, a2 of the two-mode manipulator (eqs 6-8) reaching (X, Y).",
+                       epilog="examples:\n  snakeopt ik 0.3433 0.2733\n  snakeopt ik -0.2933 0.6133 --branch -1\n  snakeopt ik 0.3 0.3 --json")
+    s.add_argument("x", type=float, metavar="X")
+    s.add_argument("y", type=float, metavar="Y")
+    s.add_argument("--branch", type=int, choices=(1, -1), default=1, help="sign of a1 in eq 8.b (default +1)")
+    s.add_argument("--json", action="store_true", help="print a JSON object")
+
+    s = sub.add_parser("figure2", help="draw the Figure 2 reproduction (two IK examples)", formatter_class=_fmt(),
+                       description="Draw both inverse-kinematics examples of section 1.3 (paper Figure 2) as a PNG.",
+                       epilog="examples:\n  snakeopt figure2 -o figure2.png")
+    s.add_argument("-o", "--output", default="figure2.png", help="PNG file (default figure2.png)")
+
+    s = sub.add_parser("check", help="validate a problem file and summarize it", formatter_class=_fmt(),
+                       description="Validate a problem file and print its tunnels, lengths and clearances.",
+                       epilog="examples:\n  snakeopt check problems/paper_fig5.toml\n  snakeopt check my.toml --json")
+    s.add_argument("file", nargs="?", help="problem file (default: the built-in paper example)")
+    s.add_argument("--json", action="store_true", help="print a JSON summary")
+
+    s = sub.add_parser("show", help="draw the obstacle field, tunnels and walls", formatter_class=_fmt(),
+                       description="Draw a problem's obstacles, tunnel centrelines and walls and the base (Figure 4 style).",
+                       epilog="examples:\n  snakeopt show problems/paper_fig5.toml -o figure4.png")
+    s.add_argument("file", nargs="?", help="problem file (default: the built-in paper example)")
+    s.add_argument("-o", "--output", default="field.png", help="PNG file (default field.png)")
+
+    s = sub.add_parser("solve", help="plan, certify, fit and export a maneuver", formatter_class=_fmt(),
+                       description=textwrap.dedent("""\
+                       Plan the whole maneuver, certify every frame, fit the discrete arm and write
+                       solution.json, joints.csv, obstacles.png, maneuver.png, discrete.png,
+                       fitting.png and maneuver.gif into DIR (default ./snakeopt-out/<name>/)."""),
+                       epilog=textwrap.dedent("""\
+                       examples:
+                         snakeopt solve
+                         snakeopt solve problems/multi_tunnel.toml --links 20 --out results/
+                         snakeopt solve problems/paper_fig5.toml --solver sqpmethod --no-gif --json"""))
+    s.add_argument("file", nargs="?", help="problem file (default: the built-in paper example)")
+    s.add_argument("--out", metavar="DIR", help="output folder (default ./snakeopt-out/<problem name>/)")
+    s.add_argument("--links", type=int, help="links of the discrete arm (default: the file's manipulator.links)")
+    s.add_argument("--fit", default="nonlinear", choices=("linear", "iterated", "nonlinear", "constrained"),
+                   help="fit written to joints.csv and drawn (default nonlinear)")
+    s.add_argument("--solver", choices=("ipopt", "sqpmethod"), help="NLP solver (default: the file's, else ipopt)")
+    s.add_argument("--steps", type=int, help="override schedule.steps")
+    s.add_argument("--no-gif", action="store_true", help="skip the animation")
+    s.add_argument("--quiet", action="store_true", help="no progress bar or table")
+    s.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
+
+    s = sub.add_parser("fit", help="fit the discrete arm and compare the fitting methods", formatter_class=_fmt(),
+                       description="Fit an n-link arm to every frame (eqs 31-33 and the nonlinear eq 32) and compare.",
+                       epilog="examples:\n  snakeopt fit problems/paper_fig5.toml --links 10 --compare\n"
+                              "  snakeopt fit problems/paper_fig5.toml --links 5 --compare --plot out/")
+    s.add_argument("file", nargs="?", help="problem file (default: the built-in paper example)")
+    s.add_argument("--links", type=int, help="links (default: the file's manipulator.links)")
+    s.add_argument("--compare", action="store_true", help="print the comparison table")
+    s.add_argument("--plot", metavar="DIR", help="draw discrete.png and fitting.png into DIR")
+    s.add_argument("--json", action="store_true", help="print the table as JSON")
+
+    s = sub.add_parser("bench", help="measure solver and fitting speed, print a table", formatter_class=_fmt(),
+                       description="Benchmarks measured in one run: exterior solves, whole maneuvers, the closed-form lower limit, fitting.",
+                       epilog="examples:\n  snakeopt bench\n  snakeopt bench --quick --json")
+    s.add_argument("--quick", action="store_true", help="fewer repetitions")
+    s.add_argument("--json", action="store_true", help="print the table as JSON")
+    return p
+
+
+def _version():
+    try:
+        from importlib.metadata import version
+
+        return version("snakeopt")
+    except Exception:  # pragma: no cover - running from a source tree
+        return "0+unknown"
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        return _COMMANDS[args.command](args)
+    except ProblemError as exc:
+        print(f"snakeopt: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except PlanningError as exc:
+        print(f"snakeopt: failed: {exc.args[0]}", file=sys.stderr)
+        return EXIT_NUMERIC
+    except SnakeoptError as exc:
+        print(f"snakeopt: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("snakeopt: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # never a traceback for a user
+        if os.environ.get("SNAKEOPT_DEBUG"):
+            raise
+        print(f"snakeopt: internal error: {type(exc).__name__}: {exc} (SNAKEOPT_DEBUG=1 shows the traceback)",
+              file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+# -- commands ---------------------------------------------------------------------------------
+
+def _cmd_ik(args):
+    from .modes import ik_two_mode
+
+    a1, a2 = ik_two_mode(args.x, args.y, args.branch)
+    if args.json:
+        print(json.dumps({"x": args.x, "y": args.y, "branch": args.branch, "a1": a1, "a2": a2}))
+    else:
+        print(f"a1 = {a1:.10f}\na2 = {a2:.10f}")
+    return 0
+
+
+def _cmd_figure2(args):
+    from .commands import figure2
+
+    path = figure2(args.output)
+    print(f"wrote {path}")
+    return 0
+
+
+def _cmd_check(args):
+    from .commands import check_summary
+
+    summary, text = check_summary(args.file)
+    print(json.dumps(summary, indent=1) if args.json else text)
+    return 0
+
+
+def _cmd_show(args):
+    from .commands import show
+
+    print(f"wrote {show(args.file, args.output)}")
+    return 0
+
+
+def _cmd_solve(args):
+    from .commands import solve_command
+
+    return solve_command(args)
+
+
+def _cmd_fit(args):
+    from .commands import fit_command
+
+    return fit_command(args)
+
+
+def _cmd_bench(args):
+    from .bench import bench_command
+
+    return bench_command(args)
+
+
+_COMMANDS = {"ik": _cmd_ik, "figure2": _cmd_figure2, "check": _cmd_check, "show": _cmd_show,
+             "solve": _cmd_solve, "fit": _cmd_fit, "bench": _cmd_bench}

@@ -1,0 +1,290 @@
+"""What the CLI commands do, apart from argument parsing (files and pictures live here)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from .errors import PlanningError, ProblemError
+from .problem import load_problem
+
+__all__ = ["figure2", "check_summary", "show", "solve_command", "fit_command", "write_outputs"]
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _check_writable(path):
+    d = os.path.dirname(os.path.abspath(path)) or "."
+    if not os.path.isdir(d):
+        raise ProblemError("the output folder does not exist", path=d)
+    if not os.access(d, os.W_OK):
+        raise ProblemError("the output folder is not writable", path=d)
+
+
+def figure2(output):
+    """Draw the paper's Figure 2 (both two-mode IK examples of section 1.3) to ``output``."""
+    from .curve import Curve, ModalPiece
+    from .modes import ik_two_mode, mode_family
+    from .plotting import plot_two_mode_examples, save_figure
+
+    _check_writable(output)
+    fam = mode_family("paper-pair")
+    examples = []
+    for target, branch in (((0.3433, 0.2733), +1), ((-0.2933, 0.6133), -1)):
+        a1, a2 = ik_two_mode(*target, branch=branch)
+        xy = Curve((ModalPiece(fam, (a1, a2), 1.0),)).position(np.linspace(0, 1, 300))
+        examples.append((target, a1, a2, xy))
+    plt = _mpl()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    plot_two_mode_examples(examples, ax=ax)
+    save_figure(fig, output)
+    return output
+
+
+def check_summary(path):
+    """Validate a problem file; returns (summary dict, text)."""
+    from .clearance import Field
+
+    pb = load_problem(path)
+    field = Field(pb)
+    rows = []
+    for i, t in enumerate(pb.tunnels):
+        cl = t.sample()
+        clear = min((ob.distance_to_line(cl) for ob in pb.obstacles), default=math.inf)
+        ex, eh = t.exit()
+        rows.append({"index": i, "length": t.length, "width": t.width, "pieces": len(t.pieces),
+                     "max_curvature": t.max_curvature, "entrance": t.entrance.tolist(), "heading": t.heading,
+                     "exit": ex.tolist(), "exit_heading": eh,
+                     "centreline_clearance": clear if math.isfinite(clear) else None})
+    chord = float(np.hypot(*(pb.tunnels[0].entrance - pb.base_position)))
+    summary = {"file": pb.source, "name": pb.name, "valid": True, "length": pb.length, "links": pb.links,
+               "max_curvature": pb.max_curvature if math.isfinite(pb.max_curvature) else None,
+               "tunnels": rows, "obstacles": len(pb.obstacles), "walls": len(field.walls),
+               "base_to_entrance": chord, "max_depth": pb.length - chord,
+               "depth": list(pb.schedule.depth), "steps": pb.schedule.steps,
+               "exterior": {"modes": pb.exterior.modes, "count": pb.exterior.count,
+                            "objective": pb.exterior.objective, "solver": pb.exterior.solver,
+                            "clearance": pb.clearance_margin},
+               "goal": None if pb.goal is None else pb.goal.position.tolist()}
+    lines = [f"{pb.source}: valid problem {pb.name!r}",
+             f"  manipulator length {pb.length:g}, {pb.links} links, max |kappa| {pb.max_curvature:g}",
+             f"  base at {pb.base_position.tolist()}, heading {pb.base_heading:g}; first entrance {chord:.4f} away",
+             f"  {'tunnel':>6} {'length':>8} {'width':>7} {'pieces':>6} {'max|k|':>8} {'clearance':>10}  exit"]
+    for r in rows:
+        c = "-" if r["centreline_clearance"] is None else f"{r['centreline_clearance']:.4f}"
+        lines.append(f"  {r['index']:>6} {r['length']:>8.4f} {r['width']:>7.4f} {r['pieces']:>6} "
+                     f"{r['max_curvature']:>8.3f} {c:>10}  ({r['exit'][0]:.4f}, {r['exit'][1]:.4f}) "
+                     f"heading {r['exit_heading']:.4f}")
+    lines.append(f"  {len(pb.obstacles)} obstacles; depth {pb.schedule.depth[0]:g} -> {pb.schedule.depth[1]:g} "
+                 f"(max {pb.length - chord:.4f}) in {pb.schedule.steps} steps; exterior {pb.exterior.modes} "
+                 f"x{pb.exterior.count}, {pb.exterior.objective}, {pb.exterior.solver}")
+    return summary, "\n".join(lines)
+
+
+def show(path, output):
+    """Draw the obstacle field, tunnels, walls and base of a problem (Figure 4 style)."""
+    from .plotting import plot_field, save_figure
+
+    pb = load_problem(path)
+    _check_writable(output)
+    plt = _mpl()
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    plot_field(pb, ax=ax)
+    ax.set_title(f"{pb.name}: obstacles and tunnels")
+    save_figure(fig, output)
+    return output
+
+
+def _progress(quiet, total, desc):
+    if quiet:
+        return None, (lambda: None)
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, leave=False, dynamic_ncols=True)
+
+    def step(k, n):
+        bar.update(1)
+
+    return step, bar.close
+
+
+def solve_command(args):
+    """``snakeopt solve``: plan, certify, add velocities and fits, write every output file."""
+    from .planner import Planner
+
+    pb = load_problem(args.file)
+    changes = {}
+    if args.links is not None:
+        if args.links < 1:
+            raise ProblemError(f"--links: expected an integer >= 1, found {args.links}")
+        changes["links"] = args.links
+    if args.steps is not None:
+        if args.steps < 2:
+            raise ProblemError(f"--steps: expected an integer >= 2, found {args.steps}")
+        changes["steps"] = args.steps
+    if changes:
+        pb = pb.with_options(**changes)
+    out = args.out or os.path.join("snakeopt-out", pb.name)
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        raise ProblemError(f"cannot create the output folder ({exc.strerror})", path=out) from None
+    if not os.access(out, os.W_OK):
+        raise ProblemError("the output folder is not writable", path=out)
+    t0 = time.perf_counter()
+    step, close = _progress(args.quiet or args.json, pb.schedule.steps, f"planning {pb.name}")
+    sol = Planner(pb, solver=args.solver).plan(progress=step)
+    close()
+    if not sol.success:
+        raise PlanningError(sol.message)
+    sol, extras = _enrich(pb, sol, args)
+    files = write_outputs(pb, sol, out, fit=args.fit, gif=not args.no_gif, extras=extras)
+    summary = _summary(pb, sol, files, out, time.perf_counter() - t0, args.fit)
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    elif not args.quiet:
+        print(_summary_text(summary))
+    return 0
+
+
+def _enrich(pb, sol, args):
+    """Velocities and fits for every frame (when those modules are present)."""
+    extras = {}
+    try:
+        from .velocity import add_velocities
+    except ImportError:  # pragma: no cover
+        add_velocities = None
+    if add_velocities is not None:
+        sol = add_velocities(pb, sol, solver=args.solver)
+    try:
+        from .fitting import fit_solution
+    except ImportError:  # pragma: no cover
+        fit_solution = None
+    if fit_solution is not None:
+        sol, table = fit_solution(pb, sol, links=pb.links)
+        extras["fit_table"] = table
+    return sol, extras
+
+
+def write_outputs(pb, sol, out, fit="nonlinear", gif=True, extras=None):
+    """Write every output into ``out`` through a staging folder; solution.json is moved last."""
+    from .plotting import plot_arm, plot_field, plot_fit_errors, plot_maneuver, save_figure
+
+    plt = _mpl()
+    stage = tempfile.mkdtemp(prefix=".snakeopt-", dir=out)
+    files = []
+    try:
+        fig, ax = plt.subplots(figsize=(6.5, 6.5))
+        plot_field(pb, ax=ax)
+        ax.set_title(f"{pb.name}: obstacles and tunnels")
+        save_figure(fig, os.path.join(stage, "obstacles.png"))
+        fig, ax = plt.subplots(figsize=(6.5, 6.5))
+        plot_maneuver(pb, sol, ax=ax)
+        save_figure(fig, os.path.join(stage, "maneuver.png"))
+        files += ["obstacles.png", "maneuver.png"]
+        if sol.frames and sol.frames[0].fits:
+            fig, ax = plt.subplots(figsize=(6.5, 6.5))
+            plot_arm(pb, sol, fit=fit, ax=ax)
+            save_figure(fig, os.path.join(stage, "discrete.png"))
+            table = {name: [f.fits[name].G for f in sol.frames] for name in sol.frames[0].fits}
+            fig, ax = plt.subplots(figsize=(7, 4))
+            plot_fit_errors(table, ax=ax)
+            ax.set_title(f"{pb.name}: fitting error per frame, {pb.links} links")
+            save_figure(fig, os.path.join(stage, "fitting.png"))
+            from .export import write_joints_csv
+
+            write_joints_csv(os.path.join(stage, "joints.csv"), sol, fit)
+            files += ["discrete.png", "fitting.png", "joints.csv"]
+        if gif:
+            from .animation import animate
+
+            made = animate(pb, sol, os.path.join(stage, "maneuver.gif"), fit=fit)
+            files += [os.path.basename(m) for m in made]
+        sol.to_json(os.path.join(stage, "solution.json"))
+        files.append("solution.json")
+        for name in files:  # solution.json last: its presence means the folder is complete
+            os.replace(os.path.join(stage, name), os.path.join(out, name))
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return [os.path.join(out, f) for f in files]
+
+
+def _summary(pb, sol, files, out, seconds, fit):
+    frames = sol.frames
+    d = {"problem": pb.name, "success": sol.success, "steps": len(frames),
+         "max_residual": sol.max_residual, "min_clearance": sol.min_clearance,
+         "max_interior_deviation": max(f.certificate["interior_deviation"] for f in frames),
+         "seconds_per_step": float(np.mean([f.seconds for f in frames])), "seconds_total": seconds,
+         "out": out, "files": files}
+    if frames and frames[0].fits:
+        d["fits"] = {name: {"max_G": max(f.fits[name].G for f in frames),
+                            "max_error": max(f.fits[name].max_error for f in frames),
+                            "min_clearance": min(f.fits[name].clearance for f in frames),
+                            "collisions": sum(bool(f.fits[name].collides) for f in frames)}
+                     for name in frames[0].fits}
+        d["fit"] = fit
+    return d
+
+
+def _summary_text(d):
+    lines = [f"{d['problem']}: {d['steps']} steps solved and certified",
+             f"  largest residual (eqs 11-12)  {d['max_residual']:.2e}",
+             f"  smallest clearance            {d['min_clearance']:.4f}",
+             f"  interior deviation            {d['max_interior_deviation']:.2e}",
+             f"  time per step                 {1e3 * d['seconds_per_step']:.2f} ms  (total {d['seconds_total']:.1f} s)"]
+    if "fits" in d:
+        lines.append(f"  {'fit':<12} {'max G':>10} {'max error':>10} {'min clear':>10} {'collisions':>10}")
+        for name, r in d["fits"].items():
+            lines.append(f"  {name:<12} {r['max_G']:>10.3e} {r['max_error']:>10.3e} {r['min_clearance']:>10.4f} "
+                         f"{r['collisions']:>10d}")
+    lines.append(f"  files in {d['out']}/: " + ", ".join(os.path.basename(f) for f in d["files"]))
+    return "\n".join(lines)
+
+
+def fit_command(args):
+    """``snakeopt fit``: fit every frame with every method and print the comparison table."""
+    from .fitting import compare_table, fit_solution
+    from .planner import Planner
+
+    pb = load_problem(args.file)
+    if args.links is not None:
+        if args.links < 1:
+            raise ProblemError(f"--links: expected an integer >= 1, found {args.links}")
+        pb = pb.with_options(links=args.links)
+    sol = Planner(pb).plan()
+    if not sol.success:
+        raise PlanningError(sol.message)
+    sol, table = fit_solution(pb, sol, links=pb.links)
+    if args.json:
+        print(json.dumps(table, indent=1))
+    elif args.compare or not args.plot:
+        print(compare_table(table, pb))
+    if args.plot:
+        from .plotting import plot_arm, plot_fit_errors, save_figure
+
+        os.makedirs(args.plot, exist_ok=True)
+        plt = _mpl()
+        fig, ax = plt.subplots(figsize=(6.5, 6.5))
+        plot_arm(pb, sol, fit="nonlinear", ax=ax)
+        save_figure(fig, os.path.join(args.plot, "discrete.png"))
+        fig, ax = plt.subplots(figsize=(7, 4))
+        plot_fit_errors({m: [f.fits[m].G for f in sol.frames] for m in sol.frames[0].fits} | {
+            "seed": table["per_frame"]["seed_G"]}, ax=ax)
+        save_figure(fig, os.path.join(args.plot, "fitting.png"))
+        if not args.json:
+            print(f"wrote {args.plot}/discrete.png and {args.plot}/fitting.png")
+    return 0

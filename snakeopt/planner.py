@@ -1,0 +1,387 @@
+"""The tunneling planner: time stepping of the composite curvature (eqs 10, 26).
+
+At insertion depth d (the tip's arc length past the first tunnel entrance, measured along the
+tunnels and the connectors between them) the manipulator s in [0, L] is split into segments:
+
+* ``base``: exterior, from the base frame to the first entrance, length L - d (eqs 11-12, 19-24);
+* ``tunnel``: interior, the tunnel's curvature as a travelling wave kappa_T(s - s_entry) (eq 25);
+* ``connector``: the tip is guided along the connector from one tunnel's exit to the next
+  entrance (a travelling wave of the connector's modal curvature);
+* ``between``: once the tip is in the next tunnel, the part between two tunnels is a two-ended
+  exterior segment under eqs 11-12 (Figure 3);
+* ``tip``: past the last tunnel, a free-ended exterior segment, pulled toward ``[goal]``.
+
+The connector between two tunnels is itself the optimum of the exterior NLP between the two
+frames, with the length that minimizes the scale-free bending energy l * int kappa^2; so when the
+tip enters the next tunnel the ``between`` segment starts exactly where the connector was and the
+motion is continuous.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .clearance import Field
+from .curve import ArcPiece, Curve, ModalPiece
+from .errors import PlanningError
+from .exterior import ExteriorNLP, initial_guess, relative_pose
+from .modes import inverse_j0, J0_FIRST_ZERO, mode_family
+from .solution import Frame, Segment, Solution
+from .certify import certify_frame
+
+__all__ = ["Planner", "solve", "Leg"]
+
+
+@dataclass(frozen=True)
+class Leg:
+    """A stretch of the tip's path: a tunnel or a connector, starting at path position ``start``."""
+
+    kind: str  # "tunnel" or "connector"
+    index: int
+    start: float
+    length: float
+    pieces: tuple  # ArcPiece... for tunnels, one ModalPiece for connectors
+    entry: tuple  # (point (2,), heading)
+    exit: tuple
+
+
+class Planner:
+    """Plans a whole maneuver for a :class:`~snakeopt.problem.Problem`.
+
+    Parameters
+    ----------
+    problem : Problem
+    solver : {"ipopt", "sqpmethod"}, optional
+        Overrides ``[exterior] solver``.
+    samples : int
+        Number of sampled arc lengths per frame (uniform in s).
+    certify : bool
+        Run the per-frame certification (exact geometry); off only for timing the bare plan.
+    """
+
+    def __init__(self, problem, solver=None, samples=201, certify=True, predictor=True):
+        self.problem = problem
+        self.solver = solver or problem.exterior.solver
+        self.samples = samples
+        self.certify = certify
+        self.predictor = predictor
+        ext = problem.exterior
+        self.family = mode_family(ext.modes, ext.count)
+        # connectors and the segments between tunnels need a general family
+        self.link_family = self.family if ext.modes not in ("paper", "paper-pair") else mode_family("fourier", 6)
+        self.field = Field(problem)
+        self.margin = problem.clearance_margin
+        self.kmax = problem.max_curvature
+        self._nlps = {}
+        self.legs = []
+        self.build_times = {}
+
+    # -- NLPs ----------------------------------------------------------------------------------
+    def nlp(self, role):
+        """The NLP for a segment role, built on first use and kept."""
+        free = role == "tip"
+        fam = self.family if role in ("base", "tip") else self.link_family
+        key = (fam, free)
+        if key not in self._nlps:
+            t0 = time.perf_counter()
+            self._nlps[key] = ExteriorNLP(fam, free_end=free, objective=self.problem.exterior.objective,
+                                          solver=self.solver, panels=self.problem.exterior.samples,
+                                          kappa_bound=math.isfinite(self.kmax),
+                                          smooth_weight=self.problem.exterior.smooth_weight)
+            self.build_times[f"{fam.name}{'/free' if free else ''}"] = time.perf_counter() - t0
+        return self._nlps[key]
+
+    def _planes(self, nlp, coeffs, p, length):
+        pts = nlp.sample_points(coeffs, p)
+        radius = max(4 * self.margin, 0.1 * self.problem.length, 2 * length / nlp.panels)
+        hp = self.field.half_planes(pts, nlp.planes, radius, self.margin)
+        if nlp.free_end is False:
+            hp.reshape(nlp.panels, nlp.planes, 3)[-1] = (0.0, 0.0, -1.0)  # the fixed entrance
+        return hp
+
+    def solve_segment(self, role, length, start, end=None, x0=None, lam=None, prev=None, goal=None,
+                      step=None, label=None):
+        """Solve one exterior segment; re-linearize the half-planes until exact clearance holds.
+
+        Returns (coeffs, ExteriorResult). Raises PlanningError on failure.
+        """
+        nlp = self.nlp(role)
+        p0, th0 = start
+        if end is not None:
+            z, dth = relative_pose(p0, th0, end[0], end[1])
+            target = (dth, z[0], z[1])
+        else:
+            target = (0.0, 0.0, 0.0)
+        if x0 is None:
+            x0 = initial_guess(nlp.family, length, target) if end is not None else np.zeros(nlp.family.count)
+        gvec = None
+        if goal is not None:
+            gh = goal.heading if goal.heading is not None else 0.0
+            gvec = (goal.position[0], goal.position[1], goal.weight, gh, goal.weight if goal.heading is not None else 0.0)
+        p = nlp.pack(length, target, (p0[0], p0[1], th0), prev=prev if prev is not None else x0, goal=gvec,
+                     kmax=self.kmax)
+        total_t, total_it = 0.0, 0
+        x = np.asarray(x0, dtype=float)
+        for attempt in range(4):
+            hp = self._planes(nlp, x, p, length)
+            p = nlp.pack(length, target, (p0[0], p0[1], th0), prev=prev if prev is not None else x0, goal=gvec,
+                         planes=hp, kmax=self.kmax)
+            res = nlp.solve(p, x, lam)
+            total_t += res.seconds
+            total_it += max(res.iterations, 0)
+            if not res.success:
+                raise PlanningError(
+                    f"step {step}: {label or role} segment: {self.solver} did not converge "
+                    f"(status {res.status}, residual {res.residual:.3g}, {res.iterations} iterations)")
+            x, lam = res.coeffs, res.multipliers
+            # exact check of the sample polyline against the linearization; re-linearize if needed
+            pts = np.vstack([np.asarray(p0)[None, :], nlp.sample_points(x, p)])
+            hp_new = self._planes(nlp, x, p, length)
+            viol = hp_new[:, 0] * np.repeat(pts[1:, 0], nlp.planes) + hp_new[:, 1] * np.repeat(pts[1:, 1], nlp.planes) - hp_new[:, 2]
+            if np.all(viol >= -1e-9):
+                break
+        from dataclasses import replace
+
+        return x, replace(res, seconds=total_t, iterations=total_it)
+
+    # -- the path of the tip -------------------------------------------------------------------
+    def build_legs(self):
+        """Tunnels and connectors in path order; connectors are solved here (once)."""
+        pb = self.problem
+        legs, pos = [], 0.0
+        for i, t in enumerate(pb.tunnels):
+            if i > 0:
+                legs.append(self._connector(i - 1, legs[-1].exit, (t.entrance, t.heading), pos))
+                pos += legs[-1].length
+            pcs = tuple(ArcPiece(l, k) for l, k in t.pieces)
+            legs.append(Leg("tunnel", i, pos, t.length, pcs, (t.entrance.copy(), t.heading), t.exit()))
+            pos += t.length
+        self.legs = legs
+        return legs
+
+    def _connector(self, index, start, end, pos):
+        z, _ = relative_pose(start[0], start[1], end[0], end[1])
+        chord = float(np.hypot(*z))
+
+        def energy(length, x0):
+            x, _ = self.solve_segment("between", length, start, end, x0=x0, label=f"connector {index}")
+            fam = self.link_family
+            return length * float(x @ fam.energy_matrix(length) @ x), x
+
+        # golden-section search for the length minimizing the scale-free bending energy l * E(l)
+        lo, hi = 1.02 * chord, 2.5 * chord
+        gr = (math.sqrt(5) - 1) / 2
+        a, b = hi - gr * (hi - lo), lo + gr * (hi - lo)
+        fa, xa = energy(a, None)
+        fb, xb = energy(b, xa)
+        for _ in range(30):
+            if fa < fb:
+                hi, b, fb, xb = b, a, fa, xa
+                a = hi - gr * (hi - lo)
+                fa, xa = energy(a, xb)
+            else:
+                lo, a, fa, xa = a, b, fb, xb
+                b = lo + gr * (hi - lo)
+                fb, xb = energy(b, xa)
+            if hi - lo < 1e-6 * chord:
+                break
+        length, x = (a, xa) if fa < fb else (b, xb)
+        piece = ModalPiece(self.link_family, tuple(x), length)
+        return Leg("connector", index, pos, length, (piece,), (np.asarray(start[0]), start[1]),
+                   (np.asarray(end[0]), end[1]))
+
+    @property
+    def path_end(self):
+        return self.legs[-1].start + self.legs[-1].length
+
+    def max_depth(self):
+        """Largest depth the manipulator length allows (the base segment must exceed its chord)."""
+        pb = self.problem
+        chord = float(np.hypot(*(pb.tunnels[0].entrance - pb.base_position)))
+        return pb.length - chord
+
+    # -- one frame -----------------------------------------------------------------------------
+    def layout(self, depth):
+        """Segments at a depth: list of (role, kind, s0, s1, leg or None), zero-length ones left out."""
+        L = self.problem.length
+        out = []
+        sb = L - depth
+        if sb > 0:
+            out.append(("base", "exterior", 0.0, sb, None))
+        for leg in self.legs:
+            if leg.start >= depth:
+                break
+            occ = min(leg.length, depth - leg.start)
+            s0 = sb + leg.start
+            if leg.kind == "tunnel":
+                out.append(("tunnel", "interior", s0, s0 + occ, leg))
+            elif depth > leg.start + leg.length:
+                out.append(("between", "exterior", s0, s0 + leg.length, leg))
+            else:
+                out.append(("connector", "interior", s0, s0 + occ, leg))
+        if depth > self.path_end:
+            out.append(("tip", "exterior", sb + self.path_end, L, None))
+        return out
+
+    def plan(self, progress=None) -> Solution:
+        """Solve every frame of the schedule; failures end the plan with ``success = False``."""
+        pb = self.problem
+        t_start = time.perf_counter()
+        frames = []
+        message = "all frames solved and certified"
+        success = True
+        try:
+            self.build_legs()
+            depths = pb.schedule.depths()
+            if depths[-1] >= self.max_depth():
+                raise PlanningError(f"step {len(depths) - 1}: base segment: depth {depths[-1]:.6g} leaves a base "
+                                    f"segment no longer than its chord (max depth {self.max_depth():.6g})")
+            state = {}
+            prev_frame = None
+            for k, d in enumerate(depths):
+                frame = self.frame(k, float(d), state, depths)
+                if self.certify:
+                    frame = certify_frame(self, frame, prev_frame)
+                    if frame.certificate["violations"]:
+                        raise PlanningError(f"step {k}: certification failed: {'; '.join(frame.certificate['violations'])}",
+                                            frame)
+                frames.append(frame)
+                prev_frame = frame
+                if progress is not None:
+                    progress(k, len(depths))
+        except PlanningError as exc:
+            success = False
+            message = str(exc)
+            if len(exc.args) > 1 and isinstance(exc.args[1], Frame):
+                frames.append(exc.args[1])
+        return Solution(problem=pb.name, success=success, message=message, frames=tuple(frames),
+                        seconds=time.perf_counter() - t_start, solver=self.solver,
+                        legs=tuple((l.kind, l.index, l.start, l.length) for l in self.legs),
+                        length=pb.length)
+
+    def frame(self, k, depth, state, depths=None) -> Frame:
+        """Solve and compose the frame at one depth. ``state`` carries warm starts between steps."""
+        pb = self.problem
+        t0 = time.perf_counter()
+        pieces, segs = [], []
+        iters = 0
+        for role, kind, s0, s1, leg in self.layout(depth):
+            length = s1 - s0
+            coeffs = ()
+            if role == "base":
+                coeffs, res = self._base(k, depth, length, state)
+                pieces.append(ModalPiece(self.family, tuple(coeffs), length))
+                iters += res.iterations
+            elif role == "tunnel":
+                pieces += _clip(leg.pieces, length)
+            elif role == "connector":
+                c = leg.pieces[0]
+                pieces.append(ModalPiece(c.family, c.coeffs, c.span, 0.0, length))
+            elif role == "between":
+                key = ("between", leg.index)
+                x0 = state.get(key, (np.array(leg.pieces[0].coeffs), None))
+                coeffs, res = self.solve_segment("between", leg.length, leg.entry, leg.exit, x0=x0[0], lam=x0[1],
+                                                 step=k, label=f"between tunnels {leg.index} and {leg.index + 1}")
+                state[key] = (coeffs, res.multipliers)
+                pieces.append(ModalPiece(self.link_family, tuple(coeffs), leg.length))
+                iters += res.iterations
+            elif role == "tip":
+                start = self.legs[-1].exit
+                prev = state.get("tip")
+                x0 = prev[0] if prev is not None else np.zeros(self.family.count)
+                coeffs, res = self.solve_segment("tip", length, start, None, x0=x0, lam=prev[1] if prev else None,
+                                                 prev=x0, goal=pb.goal, step=k, label="tip (free end)")
+                state["tip"] = (coeffs, res.multipliers)
+                pieces.append(ModalPiece(self.family, tuple(coeffs), length))
+                iters += res.iterations
+            segs.append(Segment(kind, role, s0, s1, -1 if leg is None else leg.index, tuple(float(c) for c in coeffs)))
+        curve = Curve(tuple(pieces), origin=pb.base_position, heading=pb.base_heading)
+        s = np.linspace(0.0, pb.length, self.samples)
+        xy = curve.position(s)
+        return Frame(index=k, depth=depth, segments=tuple(segs), s=s / pb.length, x1=xy[:, 0], x2=xy[:, 1],
+                     theta=curve.theta(s), kappa=curve.kappa(s), curve=curve, seconds=time.perf_counter() - t0,
+                     iterations=iters)
+
+    def _base(self, k, depth, length, state):
+        pb = self.problem
+        t = pb.tunnels[0]
+        start = (pb.base_position, pb.base_heading)
+        end = (t.entrance, t.heading)
+        prev = state.get("base")
+        if self.family.name == "paper":
+            h = float(np.hypot(*(t.entrance - pb.base_position)))
+            if length <= h:
+                raise PlanningError(f"step {k}: base segment: s1 = {length:.6g} <= h = {h:.6g}, so J0^-1(h/s1) of "
+                                    f"eq 23 has no solution; the entrance is out of reach")
+        if prev is None:
+            x0 = self._first_guess(length, start, end)
+            lam = None
+        else:
+            x0, lam, d_prev, rate = prev
+            if self.predictor and rate is not None:
+                x0 = x0 + rate * (depth - d_prev)
+        coeffs, res = self.solve_segment("base", length, start, end, x0=x0, lam=lam, prev=prev[0] if prev else None,
+                                         step=k, label="base (exterior 1)")
+        rate = None
+        if prev is not None and depth != prev[2]:
+            rate = (coeffs - prev[0]) / (depth - prev[2])
+        state["base"] = (coeffs, res.multipliers, depth, rate)
+        return coeffs, res
+
+    def _first_guess(self, length, start, end):
+        fam = self.family
+        z, dth = relative_pose(start[0], start[1], end[0], end[1])
+        if fam.name == "paper":
+            # the closed form of eq 23 as the first guess (a straight start is degenerate for eq 12)
+            h = float(z[1])
+            return np.array([2 * math.pi / length * inverse_j0(h / length, J0_FIRST_ZERO)])
+        best, best_d = None, -math.inf
+        for branch in (+1, -1):
+            x0 = initial_guess(fam, length, (dth, z[0], z[1]), branch)
+            c = Curve((ModalPiece(fam, tuple(x0), length),), origin=start[0], heading=start[1])
+            d = min(self.field.obstacle_distance(c.position(np.linspace(0, length, 100))),
+                    self.field.wall_distance(c.position(np.linspace(0, 0.95 * length, 100))))
+            if d > best_d:
+                best, best_d = x0, d
+        return best
+
+
+def _clip(pieces, length):
+    """The leading ``length`` of a chain of ArcPieces (an interior segment's travelling wave)."""
+    out, left = [], length
+    for p in pieces:
+        if left <= 0:
+            break
+        l = min(p.length, left)
+        out.append(ArcPiece(l, p.curvature))
+        left -= l
+    return out
+
+
+def solve(problem, solver=None, samples=201, certify=True, progress=None) -> Solution:
+    """Plan and certify a whole tunneling maneuver (eqs 10-12, 26).
+
+    Parameters
+    ----------
+    problem : Problem
+        From :func:`~snakeopt.problem.load_problem`.
+    solver : {"ipopt", "sqpmethod"}, optional
+        Overrides the problem's ``[exterior] solver``.
+    samples : int
+        Sampled arc lengths per frame.
+    certify : bool
+        Certify every frame (see :func:`~snakeopt.certify.certify_frame`).
+    progress : callable(k, n), optional
+        Called after every frame.
+
+    Returns
+    -------
+    Solution
+        ``success`` is False, with the frames solved so far and a message naming the step, the
+        segment, the solver status and the residual, when a step fails.
+    """
+    return Planner(problem, solver=solver, samples=samples, certify=certify).plan(progress=progress)

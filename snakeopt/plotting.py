@@ -1,0 +1,169 @@
+"""Pictures: every function takes ``ax=None``, draws, and returns the artists it made.
+
+matplotlib is imported inside the functions so that the numeric modules never pull it in.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "plot_backbone",
+    "plot_two_mode_examples",
+    "plot_field",
+    "plot_maneuver",
+    "plot_arm",
+    "plot_fit_errors",
+    "save_figure",
+]
+
+
+def _axes(ax, figsize=(6, 6)):
+    if ax is None:
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots(figsize=figsize)
+    return ax
+
+
+def save_figure(fig, path, dpi=110):
+    """Save ``fig`` to ``path`` atomically (a temporary file renamed) and close it."""
+    import os
+    import tempfile
+
+    import matplotlib.pyplot as plt
+
+    path = os.fspath(path)
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=d, suffix=os.path.splitext(path)[1])
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        plt.close(fig)
+
+
+def plot_backbone(xy, ax=None, **kwargs):
+    """Draw a backbone polyline; ``xy`` array shape (m, 2). Returns the Line2D."""
+    ax = _axes(ax)
+    kw = {"color": "k", "lw": 2}
+    kw.update(kwargs)
+    (line,) = ax.plot(xy[:, 0], xy[:, 1], **kw)
+    return line
+
+
+def plot_two_mode_examples(examples, ax=None):
+    """Figure 2 reproduction: two-mode manipulators reaching targets (eqs 6-8).
+
+    Parameters
+    ----------
+    examples : list of (target, a1, a2, xy)
+        Target shape (2,), participation factors and sampled backbone shape (m, 2).
+    """
+    ax = _axes(ax, figsize=(7, 4))
+    artists = []
+    colors = ["tab:blue", "tab:red"]
+    for k, (target, a1, a2, xy) in enumerate(examples):
+        c = colors[k % len(colors)]
+        artists.append(plot_backbone(xy, ax=ax, color=c, label=f"({target[0]:.4f}, {target[1]:.4f}): a1={a1:.4f}, a2={a2:.4f}"))
+        artists.append(ax.plot(*target, "o", ms=9, mfc="none", mec=c)[0])
+    ax.plot(0, 0, "ks", ms=7)
+    ax.set_aspect("equal")
+    ax.set_xlabel("$x_1$")
+    ax.set_ylabel("$x_2$")
+    ax.set_title("Two-mode inverse kinematics (paper Figure 2, eqs 6-8)")
+    ax.legend(loc="lower left", fontsize=8)
+    ax.grid(alpha=0.3)
+    return artists
+
+
+def plot_field(problem, ax=None, tunnels=True, base=True):
+    """Figure 4 style: obstacles, tunnel centrelines and walls, the base. Returns the artists."""
+    from matplotlib.patches import Circle, Polygon
+
+    ax = _axes(ax)
+    artists = []
+    for ob in problem.obstacles:
+        if ob.kind == "circle":
+            patch = Circle(ob.center, ob.radius, fc="0.75", ec="0.35")
+        else:
+            patch = Polygon(np.asarray(ob.vertices), closed=True, fc="0.75", ec="0.35")
+        ax.add_patch(patch)
+        artists.append(patch)
+    if tunnels:
+        for k, t in enumerate(problem.tunnels):
+            cl = t.sample(max(200, int(t.length / 0.002)))
+            artists.append(ax.plot(cl[:, 0], cl[:, 1], ls="--", color="tab:green", lw=1)[0])
+            for wall in t.walls():
+                artists.append(ax.plot(wall[:, 0], wall[:, 1], color="tab:green", lw=1.5)[0])
+            p, th = t.entrance, t.heading
+            artists.append(ax.annotate(f"T{k + 1}", p, xytext=(6, -10), textcoords="offset points", color="tab:green"))
+    if base:
+        p = problem.base_position
+        artists.append(ax.plot(*p, "ks", ms=8)[0])
+    if problem.goal is not None:
+        artists.append(ax.plot(*problem.goal.position, "*", color="tab:orange", ms=14)[0])
+    ax.set_aspect("equal")
+    ax.set_xlabel("$x_1$")
+    ax.set_ylabel("$x_2$")
+    ax.grid(alpha=0.25)
+    return artists
+
+
+def plot_maneuver(problem, solution, ax=None, frames=8, field=True):
+    """Figure 5 style: backbone configurations over the obstacle field, coloured by depth."""
+    import matplotlib.cm as cm
+
+    ax = _axes(ax)
+    artists = plot_field(problem, ax=ax) if field else []
+    n = len(solution.frames)
+    if n == 0:
+        return artists
+    picks = np.unique(np.linspace(0, n - 1, min(frames, n)).round().astype(int))
+    cmap = cm.viridis
+    for k in picks:
+        f = solution.frames[k]
+        artists.append(ax.plot(f.x1, f.x2, color=cmap(k / max(n - 1, 1)), lw=2, label=f"depth {f.depth:.3f}")[0])
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title(f"{problem.name}: tunneling maneuver")
+    return artists
+
+
+def plot_arm(problem, solution, fit="nonlinear", ax=None, frames=6):
+    """Figure 6 style: the fitted discrete arm (joints and links) over the maneuver frames."""
+    import matplotlib.cm as cm
+
+    ax = _axes(ax)
+    artists = plot_field(problem, ax=ax)
+    n = len(solution.frames)
+    picks = np.unique(np.linspace(0, n - 1, min(frames, n)).round().astype(int))
+    for k in picks:
+        f = solution.frames[k]
+        if not f.fits or fit not in f.fits:
+            continue
+        c = cm.plasma(k / max(n - 1, 1))
+        ax.plot(f.x1, f.x2, color=c, lw=0.8, alpha=0.5)
+        j = f.fits[fit].joints
+        artists.append(ax.plot(j[:, 0], j[:, 1], "-o", color=c, lw=1.5, ms=3)[0])
+    ax.set_title(f"{problem.name}: {fit} fit of the discrete arm")
+    return artists
+
+
+def plot_fit_errors(table, ax=None):
+    """G (eq 32) per frame for each fitting method; ``table`` maps method -> array (frames,)."""
+    ax = _axes(ax, figsize=(7, 4))
+    artists = []
+    for name, g in table.items():
+        g = np.maximum(np.asarray(g, dtype=float), 1e-18)
+        artists.append(ax.semilogy(np.arange(g.size), g, label=name)[0])
+    ax.set_xlabel("frame")
+    ax.set_ylabel("G (eq 32)")
+    ax.legend()
+    ax.grid(alpha=0.3, which="both")
+    return artists
