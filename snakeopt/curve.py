@@ -133,6 +133,9 @@ def _cumulative_quadrature(f, u, length):
     top = us[-1]
     regular = np.linspace(0.0, length, int(1 / _MAX_PANEL) + 1)
     grid = np.unique(np.concatenate(([0.0], us, regular[regular < top])))
+    if grid.size < 2:  # every query at u = 0
+        probe = np.asarray(f(np.zeros(1)))
+        return np.zeros(probe.shape[:-1] + (u.size,))
     a, b = grid[:-1], grid[1:]
     half = 0.5 * (b - a)
     mid = 0.5 * (a + b)

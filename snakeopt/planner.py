@@ -116,7 +116,10 @@ class Planner:
             target = (dth, z[0], z[1])
         else:
             target = (0.0, 0.0, 0.0)
-        if x0 is None:
+        # a cold start is solved first without obstacle planes: linearizing at a rough guess can make
+        # the planes inconsistent; they are then taken at the solution and the solve repeated
+        cold = x0 is None
+        if cold:
             x0 = initial_guess(nlp.family, length, target) if end is not None else np.zeros(nlp.family.count)
         gvec = None
         if goal is not None:
@@ -126,8 +129,8 @@ class Planner:
                      kmax=self.kmax)
         total_t, total_it = 0.0, 0
         x = np.asarray(x0, dtype=float)
-        for attempt in range(4):
-            hp = self._planes(nlp, x, p, length)
+        for attempt in range(5):
+            hp = nlp.inactive_planes() if (cold and attempt == 0) else self._planes(nlp, x, p, length)
             p = nlp.pack(length, target, (p0[0], p0[1], th0), prev=prev if prev is not None else x0, goal=gvec,
                          planes=hp, kmax=self.kmax)
             res = nlp.solve(p, x, lam)
@@ -167,29 +170,54 @@ class Planner:
         z, _ = relative_pose(start[0], start[1], end[0], end[1])
         chord = float(np.hypot(*z))
 
+        best = {}
+
         def energy(length, x0):
-            x, _ = self.solve_segment("between", length, start, end, x0=x0, label=f"connector {index}")
+            try:
+                x, _ = self.solve_segment("between", length, start, end, x0=x0, label=f"connector {index}")
+            except PlanningError as exc:
+                best.setdefault("error", str(exc))
+                return math.inf, x0
             fam = self.link_family
             return length * float(x @ fam.energy_matrix(length) @ x), x
 
-        # golden-section search for the length minimizing the scale-free bending energy l * E(l)
-        lo, hi = 1.02 * chord, 2.5 * chord
-        gr = (math.sqrt(5) - 1) / 2
-        a, b = hi - gr * (hi - lo), lo + gr * (hi - lo)
-        fa, xa = energy(a, None)
-        fb, xb = energy(b, xa)
-        for _ in range(30):
-            if fa < fb:
-                hi, b, fb, xb = b, a, fa, xa
-                a = hi - gr * (hi - lo)
-                fa, xa = energy(a, xb)
-            else:
-                lo, a, fa, xa = a, b, fb, xb
-                b = lo + gr * (hi - lo)
-                fb, xb = energy(b, xa)
-            if hi - lo < 1e-6 * chord:
-                break
+        # the length minimizing the scale-free bending energy l * E(l): a coarse scan (warm-started
+        # from the short end, where the connector is nearly straight), then golden-section refinement
+        grid = chord * np.linspace(1.01, 1.8, 12)
+        vals, xs, x = [], [], None
+        for length in grid:
+            f, xn = energy(length, x)
+            vals.append(f)
+            xs.append(xn)
+            if math.isfinite(f):
+                x = xn
+        j = int(np.argmin(vals))
+        if not math.isfinite(vals[j]):
+            fa = fb = math.inf
+        else:
+            lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, len(grid) - 1)]
+            gr = (math.sqrt(5) - 1) / 2
+            a, b = hi - gr * (hi - lo), lo + gr * (hi - lo)
+            fa, xa = energy(a, xs[j])
+            fb, xb = energy(b, xs[j])
+            for _ in range(40):
+                if hi - lo < 1e-6 * chord:
+                    break
+                if fa < fb:
+                    hi, b, fb, xb = b, a, fa, xa
+                    a = hi - gr * (hi - lo)
+                    fa, xa = energy(a, xb)
+                else:
+                    lo, a, fa, xa = a, b, fb, xb
+                    b = lo + gr * (hi - lo)
+                    fb, xb = energy(b, xa)
+        if not (math.isfinite(fa) or math.isfinite(fb)):
+            raise PlanningError(f"step 0: connector between tunnels {index} and {index + 1}: no feasible "
+                                f"connector of length {1.01 * chord:.4g} to {1.8 * chord:.4g} "
+                                f"({best.get('error', 'solver failure')})")
         length, x = (a, xa) if fa < fb else (b, xb)
+        # the final connector, solved once more at exactly this length
+        x, _ = self.solve_segment("between", length, start, end, x0=x, label=f"connector {index}")
         piece = ModalPiece(self.link_family, tuple(x), length)
         return Leg("connector", index, pos, length, (piece,), (np.asarray(start[0]), start[1]),
                    (np.asarray(end[0]), end[1]))

@@ -368,7 +368,7 @@ class _Validator:
         for i, t in enumerate(pb.tunnels):
             line = shapely.LineString(t.sample())
             for j, ob in enumerate(pb.obstacles):
-                d = ob.distance_to_line(t.sample()) + (CHORD_TOL if ob.kind == "polygon" else 0.0)
+                d = ob.distance_to_line(t.sample()) - CHORD_TOL  # the sampled centreline is within CHORD_TOL
                 if d < t.width / 2:
                     self.fail(f"tunnels[{i}]", f"centreline comes within {d:.6g} of obstacles[{j}], "
                               f"less than half the width ({t.width / 2:g})")
