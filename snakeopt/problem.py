@@ -28,6 +28,7 @@ __all__ = [
     "Schedule",
     "load_problem",
     "parse_problem",
+    "problem_from_dict",
     "default_problem_path",
     "SOLVERS",
     "OBJECTIVES",
@@ -154,6 +155,11 @@ def load_problem(path=None) -> Problem:
     return parse_problem(text, source=label)
 
 
+def problem_from_dict(data: dict, source: str = "<dict>") -> Problem:
+    """Validate an already-parsed problem table (the dict ``tomllib`` gives for a problem file)."""
+    return _Validator(source).problem(data)
+
+
 def parse_problem(text: str, source: str = "<string>") -> Problem:
     """Parse and validate problem-file text; ``source`` names it in error messages."""
     try:
@@ -193,6 +199,8 @@ class _Validator:
         v = float(v)
         if not math.isfinite(v):
             self.fail(key, f"expected a finite number, found {v}")
+        if abs(v) > 1e6:
+            self.fail(key, f"expected a number of magnitude at most 1e6, found {v:g}")
         if positive and v <= 0:
             self.fail(key, f"expected a positive number, found {v:g}")
         if nonneg and v < 0:

@@ -1,0 +1,49 @@
+import os
+from pathlib import Path
+
+import matplotlib
+import pytest
+
+matplotlib.use("Agg")
+
+ROOT = Path(__file__).resolve().parent.parent
+PROBLEMS = sorted((ROOT / "problems").glob("*.toml"))
+
+
+@pytest.fixture(scope="session")
+def problem_files():
+    return PROBLEMS
+
+
+VALID = """
+name = "tiny"
+description = "a valid problem the bad-file table mutates"
+[manipulator]
+length = 1.0
+links = 8
+max_curvature = 40.0
+[base]
+position = [0.0, 0.0]
+heading = 0.0
+[[tunnels]]
+entrance = [0.0, 0.4]
+heading = 0.0
+width = 0.05
+pieces = [ { line = 0.1 }, { arc = 0.2, curvature = -10.0 } ]
+[[obstacles]]
+circle = [0.3, 0.6, 0.05]
+[[obstacles]]
+polygon = [[-0.4, 0.8], [-0.3, 0.8], [-0.3, 0.9]]
+[exterior]
+modes = "fourier"
+count = 6
+objective = "bending"
+[schedule]
+steps = 10
+depth = [0.0, 0.3]
+"""
+
+
+@pytest.fixture
+def valid_text():
+    return VALID
