@@ -48,6 +48,7 @@ class Field:
             shapely.prepare(ob.geometry)
         # every feature as (geometry, kind, tunnel index or -1); circles are handled analytically
         self.features = [(ob, "obstacle", -1) for ob in self.obstacles] + [(w, "wall", i) for i, w, _ in self.walls]
+        self._bounds = [f.geometry.bounds if k == "obstacle" else f.bounds for f, k, _ in self.features]
 
     # -- clearance of polylines ---------------------------------------------------------------
     def obstacle_distance(self, xy) -> float:
@@ -95,8 +96,39 @@ class Field:
         m = p.shape[0]
         out = np.zeros((m, per_point, 3))
         out[:, :, 2] = -1.0
-        if not self.features:
+        # only features whose bounding box comes within ``radius`` of the points' box
+        lo, hi = p.min(axis=0) - radius, p.max(axis=0) + radius
+        near = [f for f, b in zip(self.features, self._bounds)
+                if b[0] <= hi[0] and b[2] >= lo[0] and b[1] <= hi[1] and b[3] >= lo[1]]
+        if not near:
             return out.reshape(-1, 3)
+        pts = shapely.points(p)
+        D = np.empty((len(near), m))
+        Q = np.empty((len(near), m, 2))
+        for i, (feat, kind, _) in enumerate(near):
+            if kind == "obstacle" and feat.kind == "circle":
+                Q[i] = feat.nearest_points(p)
+                D[i] = np.hypot(*(p - feat.center).T) - feat.radius
+                continue
+            geom = feat.geometry.exterior if kind == "obstacle" else feat
+            Q[i] = shapely.get_coordinates(shapely.shortest_line(geom, pts)).reshape(-1, 2, 2)[:, 0, :]
+            d = np.hypot(*(p - Q[i]).T)
+            if kind == "obstacle":
+                d = np.where(shapely.contains_xy(feat.geometry, p[:, 0], p[:, 1]), -d, d)
+            D[i] = d
+        order = np.argsort(D, axis=0)[:per_point]  # (r, m)
+        cols = np.arange(m)
+        for r in range(order.shape[0]):
+            f = order[r]
+            d = D[f, cols]
+            q = Q[f, cols]
+            v = p - q
+            nv = np.hypot(*v.T)
+            ok = (d <= radius) & (nv >= 1e-12)
+            n = np.where((d >= 0)[:, None], 1.0, -1.0) * v / np.where(nv > 0, nv, 1.0)[:, None]
+            c = np.sum(n * q, axis=1) + margin
+            out[ok, r, 0], out[ok, r, 1], out[ok, r, 2] = n[ok, 0], n[ok, 1], c[ok]
+        return out.reshape(-1, 3)
         dists, nears = [], []
         pts = shapely.points(p)
         for feat, kind, _ in self.features:

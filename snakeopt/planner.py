@@ -104,10 +104,11 @@ class Planner:
         return hp
 
     def solve_segment(self, role, length, start, end=None, x0=None, lam=None, prev=None, goal=None,
-                      step=None, label=None):
+                      step=None, label=None, planes=None):
         """Solve one exterior segment; re-linearize the half-planes until exact clearance holds.
 
-        Returns (coeffs, ExteriorResult). Raises PlanningError on failure.
+        ``planes`` are half-planes from a previous solution (reused as the first linearization).
+        Returns (coeffs, ExteriorResult, planes at the solution). Raises PlanningError on failure.
         """
         nlp = self.nlp(role)
         p0, th0 = start
@@ -125,14 +126,14 @@ class Planner:
         if goal is not None:
             gh = goal.heading if goal.heading is not None else 0.0
             gvec = (goal.position[0], goal.position[1], goal.weight, gh, goal.weight if goal.heading is not None else 0.0)
-        p = nlp.pack(length, target, (p0[0], p0[1], th0), prev=prev if prev is not None else x0, goal=gvec,
-                     kmax=self.kmax)
+        args = dict(target=target, start=(p0[0], p0[1], th0), prev=prev if prev is not None else x0, goal=gvec,
+                    kmax=self.kmax)
+        p = nlp.pack(length, **args)
         total_t, total_it = 0.0, 0
         x = np.asarray(x0, dtype=float)
+        hp = nlp.inactive_planes() if cold else (planes if planes is not None else self._planes(nlp, x, p, length))
         for attempt in range(5):
-            hp = nlp.inactive_planes() if (cold and attempt == 0) else self._planes(nlp, x, p, length)
-            p = nlp.pack(length, target, (p0[0], p0[1], th0), prev=prev if prev is not None else x0, goal=gvec,
-                         planes=hp, kmax=self.kmax)
+            p = nlp.pack(length, planes=hp, **args)
             res = nlp.solve(p, x, lam)
             total_t += res.seconds
             total_it += max(res.iterations, 0)
@@ -141,15 +142,18 @@ class Planner:
                     f"step {step}: {label or role} segment: {self.solver} did not converge "
                     f"(status {res.status}, residual {res.residual:.3g}, {res.iterations} iterations)")
             x, lam = res.coeffs, res.multipliers
-            # exact check of the sample polyline against the linearization; re-linearize if needed
-            pts = np.vstack([np.asarray(p0)[None, :], nlp.sample_points(x, p)])
+            # the sample points must keep the margin against planes taken at the solution itself
+            pts = nlp.sample_points(x, p)
             hp_new = self._planes(nlp, x, p, length)
-            viol = hp_new[:, 0] * np.repeat(pts[1:, 0], nlp.planes) + hp_new[:, 1] * np.repeat(pts[1:, 1], nlp.planes) - hp_new[:, 2]
+            k = nlp.planes
+            viol = hp_new[:, 0] * np.repeat(pts[:, 0], k) + hp_new[:, 1] * np.repeat(pts[:, 1], k) - hp_new[:, 2]
             if np.all(viol >= -1e-9):
+                hp = hp_new
                 break
+            hp = hp_new
         from dataclasses import replace
 
-        return x, replace(res, seconds=total_t, iterations=total_it)
+        return x, replace(res, seconds=total_t, iterations=total_it), hp
 
     # -- the path of the tip -------------------------------------------------------------------
     def build_legs(self):
@@ -174,7 +178,7 @@ class Planner:
 
         def energy(length, x0):
             try:
-                x, _ = self.solve_segment("between", length, start, end, x0=x0, label=f"connector {index}")
+                x, _, _ = self.solve_segment("between", length, start, end, x0=x0, label=f"connector {index}")
             except PlanningError as exc:
                 best.setdefault("error", str(exc))
                 return math.inf, x0
@@ -217,7 +221,7 @@ class Planner:
                                 f"({best.get('error', 'solver failure')})")
         length, x = (a, xa) if fa < fb else (b, xb)
         # the final connector, solved once more at exactly this length
-        x, _ = self.solve_segment("between", length, start, end, x0=x, label=f"connector {index}")
+        x, _, _ = self.solve_segment("between", length, start, end, x0=x, label=f"connector {index}")
         piece = ModalPiece(self.link_family, tuple(x), length)
         return Leg("connector", index, pos, length, (piece,), (np.asarray(start[0]), start[1]),
                    (np.asarray(end[0]), end[1]))
@@ -265,9 +269,6 @@ class Planner:
         try:
             self.build_legs()
             depths = pb.schedule.depths()
-            if depths[-1] >= self.max_depth():
-                raise PlanningError(f"step {len(depths) - 1}: base segment: depth {depths[-1]:.6g} leaves a base "
-                                    f"segment no longer than its chord (max depth {self.max_depth():.6g})")
             state = {}
             prev_frame = None
             for k, d in enumerate(depths):
@@ -311,19 +312,21 @@ class Planner:
                 pieces.append(ModalPiece(c.family, c.coeffs, c.span, 0.0, length))
             elif role == "between":
                 key = ("between", leg.index)
-                x0 = state.get(key, (np.array(leg.pieces[0].coeffs), None))
-                coeffs, res = self.solve_segment("between", leg.length, leg.entry, leg.exit, x0=x0[0], lam=x0[1],
-                                                 step=k, label=f"between tunnels {leg.index} and {leg.index + 1}")
-                state[key] = (coeffs, res.multipliers)
+                x0 = state.get(key, (np.array(leg.pieces[0].coeffs), None, None))
+                coeffs, res, hp = self.solve_segment("between", leg.length, leg.entry, leg.exit, x0=x0[0], lam=x0[1],
+                                                     planes=x0[2], step=k,
+                                                     label=f"between tunnels {leg.index} and {leg.index + 1}")
+                state[key] = (coeffs, res.multipliers, hp)
                 pieces.append(ModalPiece(self.link_family, tuple(coeffs), leg.length))
                 iters += res.iterations
             elif role == "tip":
                 start = self.legs[-1].exit
                 prev = state.get("tip")
                 x0 = prev[0] if prev is not None else np.zeros(self.family.count)
-                coeffs, res = self.solve_segment("tip", length, start, None, x0=x0, lam=prev[1] if prev else None,
-                                                 prev=x0, goal=pb.goal, step=k, label="tip (free end)")
-                state["tip"] = (coeffs, res.multipliers)
+                coeffs, res, hp = self.solve_segment("tip", length, start, None, x0=x0, lam=prev[1] if prev else None,
+                                                     prev=x0, goal=pb.goal, step=k, label="tip (free end)",
+                                                     planes=prev[2] if prev else None)
+                state["tip"] = (coeffs, res.multipliers, hp)
                 pieces.append(ModalPiece(self.family, tuple(coeffs), length))
                 iters += res.iterations
             segs.append(Segment(kind, role, s0, s1, -1 if leg is None else leg.index, tuple(float(c) for c in coeffs)))
@@ -340,24 +343,28 @@ class Planner:
         start = (pb.base_position, pb.base_heading)
         end = (t.entrance, t.heading)
         prev = state.get("base")
-        if self.family.name == "paper":
-            h = float(np.hypot(*(t.entrance - pb.base_position)))
-            if length <= h:
+        h = float(np.hypot(*(t.entrance - pb.base_position)))
+        if length <= h:
+            if self.family.name == "paper":
                 raise PlanningError(f"step {k}: base segment: s1 = {length:.6g} <= h = {h:.6g}, so J0^-1(h/s1) of "
-                                    f"eq 23 has no solution; the entrance is out of reach")
+                                    f"eq 23 has no solution; the entrance is out of reach (residual {h - length:.3g})")
+            raise PlanningError(f"step {k}: base segment: length {length:.6g} is not longer than the distance "
+                                f"{h:.6g} to the first entrance, which is out of reach (residual {h - length:.3g})")
+        planes = None
         if prev is None:
             x0 = self._first_guess(length, start, end)
             lam = None
         else:
-            x0, lam, d_prev, rate = prev
+            x0, lam, d_prev, rate, planes = prev
             if self.predictor and rate is not None:
                 x0 = x0 + rate * (depth - d_prev)
-        coeffs, res = self.solve_segment("base", length, start, end, x0=x0, lam=lam, prev=prev[0] if prev else None,
-                                         step=k, label="base (exterior 1)")
+        coeffs, res, hp = self.solve_segment("base", length, start, end, x0=x0, lam=lam,
+                                             prev=prev[0] if prev else None, planes=planes, step=k,
+                                             label="base (exterior 1)")
         rate = None
         if prev is not None and depth != prev[2]:
             rate = (coeffs - prev[0]) / (depth - prev[2])
-        state["base"] = (coeffs, res.multipliers, depth, rate)
+        state["base"] = (coeffs, res.multipliers, depth, rate, hp)
         return coeffs, res
 
     def _first_guess(self, length, start, end):

@@ -1,0 +1,199 @@
+"""The planner (eqs 10-12, 19-27): every library problem, the paper's example, failure reports."""
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from snakeopt.certify import TOLERANCES, certify_frame
+from snakeopt.curve import ArcPiece, Curve, ModalPiece
+from snakeopt.errors import PlanningError
+from snakeopt.exterior import ExteriorNLP, relative_pose
+from snakeopt.modes import J0_FIRST_ZERO, inverse_j0, mode_family
+from snakeopt.planner import Planner
+from snakeopt.problem import Schedule, load_problem, parse_problem
+
+from conftest import PROBLEMS, VALID
+
+H, L = 0.4, 0.2
+
+
+@pytest.fixture(scope="module")
+def solved():
+    out = {}
+    for path in PROBLEMS:
+        pb = load_problem(path)
+        pl = Planner(pb)
+        out[path.stem] = (pb, pl, pl.plan())
+    return out
+
+
+@pytest.mark.parametrize("name", [p.stem for p in PROBLEMS])
+def test_every_problem_solved_and_certified(solved, name):
+    pb, pl, sol = solved[name]
+    assert sol.success, sol.message
+    assert len(sol.frames) == pb.schedule.steps
+    for f in sol.frames:
+        c = f.certificate
+        assert c["residual"] <= 1e-9
+        assert c["c1_jump"] <= 1e-9
+        assert c["interior_deviation"] <= 1e-9
+        assert c["clearance"] > 0
+        assert not c["self_intersects"]
+        assert c["max_kappa"] <= pb.max_curvature * (1 + 1e-9)
+        assert c["motion"] <= 3.0  # no material point moves more than 3x the depth increment
+    assert np.allclose([f.depth for f in sol.frames], pb.schedule.depths())
+
+
+def test_multi_tunnel_goes_through_every_phase(solved):
+    pb, pl, sol = solved["multi_tunnel"]
+    roles = {tuple(g.role for g in f.segments) for f in sol.frames}
+    assert ("base", "tunnel") in roles
+    assert ("base", "tunnel", "connector") in roles
+    assert ("base", "tunnel", "between", "tunnel") in roles
+    assert ("base", "tunnel", "between", "tunnel", "tip") in roles
+
+
+def eq27(s, s1):
+    """theta(s) of the paper's example, eq 27 (eq 24 for the base segment)."""
+    W = lambda a, b: ((s >= a) & (s < b)).astype(float)
+    J = inverse_j0(H / s1, J0_FIRST_ZERO)
+    return (J * np.sin(2 * np.pi * s / s1) * W(0, s1) - np.pi / L * (s - s1) * W(s1, s1 + L)
+            + (np.pi / L * (s - s1 - L) - np.pi) * W(s1 + L, s1 + 2 * L)
+            - np.pi / L * (s - s1 - 2 * L) * W(s1 + 2 * L, s1 + 3 * L) - np.pi * W(s1 + 3 * L, 1.0 + 1e-12))
+
+
+def test_paper_example_reproduces_eq27():
+    pb = load_problem().with_options(steps=57)  # depth 0, 0.01, ..., 0.56: every s1 of Figure 5 is a step
+    sol = Planner(pb).plan()
+    assert sol.success
+    by_s1 = {round(1 - f.depth, 10): f for f in sol.frames}
+    for s1 in (1.00, 0.94, 0.83, 0.68, 0.54, 0.44):
+        f = by_s1[s1]
+        assert np.max(np.abs(f.theta - eq27(f.s, s1))) <= 1e-10
+        # eq 23: the base coefficient, and the tunnel entrance fixed at (0, h)
+        assert f.segments[0].coeffs[0] == pytest.approx(2 * np.pi / s1 * inverse_j0(H / s1, J0_FIRST_ZERO), abs=1e-10)
+        assert np.allclose(f.curve.position(np.array([s1])), [[0.0, H]], atol=1e-12)
+
+
+def test_paper_mode_solve_from_a_rough_guess_finds_eq23():
+    nlp = ExteriorNLP(mode_family("paper"), kappa_bound=False)
+    for s1 in (0.94, 0.6):
+        p = nlp.pack(s1, (0.0, 0.0, H), (0.0, 0.0, 0.0))
+        exact = 2 * np.pi / s1 * inverse_j0(H / s1, J0_FIRST_ZERO)
+        res = nlp.solve(p, np.array([0.6 * exact]))
+        assert res.success
+        assert res.coeffs[0] == pytest.approx(exact, abs=1e-10)
+
+
+def test_fourier_modes_on_the_paper_example(solved):
+    pb = load_problem().with_options(modes="fourier", count=6)
+    sol = Planner(pb).plan()
+    assert sol.success
+    for f in sol.frames:
+        assert f.certificate["residual"] <= 1e-9
+        assert np.allclose(f.curve.position(np.array([1 - f.depth])), [[0.0, H]], atol=1e-9)
+
+
+def test_sqpmethod_gives_the_same_solutions():
+    pb = load_problem().with_options(modes="fourier", count=6, steps=40)
+    a = Planner(pb, solver="ipopt").plan()
+    b = Planner(pb, solver="sqpmethod").plan()
+    assert a.success and b.success
+    for fa, fb in zip(a.frames, b.frames):
+        assert np.max(np.abs(fa.theta - fb.theta)) <= 1e-9
+        assert np.max(np.abs(fa.x1 - fb.x1)) <= 1e-9 and np.max(np.abs(fa.x2 - fb.x2)) <= 1e-9
+
+
+def test_infeasible_paper_request_is_a_clear_error():
+    pb = load_problem()
+    pb = replace(pb, schedule=Schedule(3, (0.5, 0.61)))  # s1 = 0.39 < h: no J0^-1 (bypasses validation)
+    sol = Planner(pb).plan()
+    assert not sol.success
+    assert "step 2" in sol.message and "s1 = 0.39 <= h = 0.4" in sol.message
+    assert len(sol.frames) == 2
+
+
+def test_blocked_problem_ends_with_a_message_naming_the_step():
+    text = VALID.replace('modes = "fourier"\ncount = 6', 'modes = "paper"').replace(
+        "circle = [0.3, 0.6, 0.05]", "circle = [0.22, 0.2, 0.05]")
+    pb = parse_problem(text, "blocked.toml")
+    sol = Planner(pb).plan()
+    assert not sol.success
+    assert sol.message.startswith("step ")
+    assert "base" in sol.message
+    assert ("did not converge" in sol.message) or ("collision" in sol.message)
+
+
+def _frame(name="paper_fig5", depth=0.3):
+    pb = load_problem(f"problems/{name}.toml")
+    pl = Planner(pb)
+    pl.build_legs()
+    return pb, pl, pl.frame(0, depth, {})
+
+
+def test_certification_catches_a_lagging_wave():
+    pb, pl, f = _frame()
+    good = certify_frame(pl, f)
+    assert good.certificate["violations"] == []
+    pcs = list(f.curve.pieces)
+    s1 = f.segments[0].s1
+    # the same interior curvature shifted by 1e-3 in s: the wave lags the entry point
+    lag = [ArcPiece(1e-3, 0.0)] + [ArcPiece(p.length, p.curvature) for p in pcs[1:]]
+    lag[-1] = ArcPiece(lag[-1].length - 1e-3, lag[-1].curvature)
+    bad = replace(f, curve=Curve(tuple([pcs[0]] + lag), origin=f.curve.origin, heading=f.curve.heading))
+    cert = certify_frame(pl, bad).certificate
+    assert cert["interior_deviation"] > 1e-6
+    assert any("interior_deviation" in v for v in cert["violations"])
+
+
+def test_certification_catches_a_dropped_constraint():
+    pb, pl, f = _frame("s_bend", 0.3)
+    base = f.curve.pieces[0]
+    # eq 11 dropped: the heading constraint is not met when the base is re-solved without it
+    a = np.array(base.coeffs)
+    a[0] += 1e-6
+    bad = replace(f, curve=Curve((ModalPiece(base.family, tuple(a), base.span),) + f.curve.pieces[1:],
+                                 origin=f.curve.origin, heading=f.curve.heading))
+    cert = certify_frame(pl, bad).certificate
+    assert cert["residual"] > 1e-9
+    assert any("residual" in v for v in cert["violations"])
+
+
+def test_certification_catches_a_collision():
+    pb, pl, f = _frame("multi_tunnel", 0.5)
+    moved = replace(f, curve=Curve(f.curve.pieces, origin=f.curve.origin + np.array([0.2, 0.0]),
+                                   heading=f.curve.heading))
+    cert = certify_frame(pl, moved).certificate
+    assert cert["clearance"] <= 0 or cert["residual"] > 1e-9
+    assert cert["violations"]
+
+
+def test_clearance_is_a_lower_bound_of_dense_sampling(solved):
+    pb, pl, sol = solved["paper_fig5"]
+    f = sol.frames[len(sol.frames) // 2]
+    xy = f.curve.position(np.linspace(0, 1, 20001))
+    d = min(ob.distance_to_line(xy) for ob in pb.obstacles)
+    assert f.certificate["clearance"] <= d + 1e-12
+
+
+def test_solution_json_schema_and_atomic_write(solved, tmp_path):
+    pb, pl, sol = solved["multi_tunnel"]
+    path = tmp_path / "solution.json"
+    sol.to_json(path)
+    d = json.loads(path.read_text())
+    assert d["format"] == "snakeopt.solution/1"
+    assert {"format", "problem", "success", "message", "frames"} <= set(d)
+    keys = {"index", "depth", "bounds", "kinds", "coefficients", "s", "x1", "x2", "theta", "kappa",
+            "residual", "clearance", "seconds"}
+    for fr, f in zip(d["frames"], sol.frames):
+        assert keys <= set(fr)
+        assert set(fr["kinds"]) <= {"exterior", "interior"}
+        assert len(fr["bounds"]) == len(fr["kinds"]) + 1
+        assert fr["bounds"][0] == 0.0 and fr["bounds"][-1] == pytest.approx(1.0)
+        assert np.allclose(fr["x1"], f.x1) and np.allclose(fr["theta"], f.theta)
+        for kind, c in zip(fr["kinds"], fr["coefficients"]):
+            assert (kind == "interior") == (c == [])
+    assert [p.name for p in tmp_path.iterdir()] == ["solution.json"]  # no temporary file left
