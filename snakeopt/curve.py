@@ -22,7 +22,7 @@ from .modes import ModeFamily
 __all__ = ["ArcPiece", "ModalPiece", "FunctionPiece", "Curve", "arc_displacement"]
 
 _XI, _W = np.polynomial.legendre.leggauss(12)
-#: Panels shorter than 1/1024 of a piece need far fewer nodes for the same 1e-14 accuracy.
+#: Panels shorter than 1/256 of a piece need far fewer nodes for the same 1e-14 accuracy.
 _XI_SHORT, _W_SHORT = np.polynomial.legendre.leggauss(5)
 #: Largest quadrature panel, as a fraction of a piece; with 12 nodes per panel this keeps the
 #: quadrature error below 1e-14 for the curvatures (|kappa| l <= ~100) a manipulator can hold.
@@ -139,7 +139,7 @@ def _cumulative_quadrature(f, u, length):
     a, b = grid[:-1], grid[1:]
     half = 0.5 * (b - a)
     mid = 0.5 * (a + b)
-    short = half <= length / 2048
+    short = half <= length / 512
     panel = None
     for sel, xi, w in ((short, _XI_SHORT, _W_SHORT), (~short, _XI, _W)):
         if not np.any(sel):
@@ -191,13 +191,15 @@ class Curve:
         lengths = np.array([p.length for p in pieces], dtype=float)
         object.__setattr__(self, "breaks", np.concatenate(([0.0], np.cumsum(lengths))))
         th = [float(self.heading)]
-        pos = [self.origin.copy()]
         for p in pieces:
-            end = np.array([p.length])
-            pos.append(pos[-1] + self._piece_displacement(p, end, th[-1])[0])
-            th.append(th[-1] + float(p.theta(end)[0]))
+            th.append(th[-1] + float(p.theta(np.array([p.length]))[0]))
         object.__setattr__(self, "_theta_start", np.array(th))
-        object.__setattr__(self, "_pos_start", np.array(pos))
+        object.__setattr__(self, "_pos_start", None)  # filled by the first position query
+
+    def _starts(self):
+        if self._pos_start is None:
+            self.position(np.zeros(0))
+        return self._pos_start
 
     # -- queries -------------------------------------------------------------------------------
     @property
@@ -233,11 +235,23 @@ class Curve:
         s, idx = self._locate(s)
         flat, fidx = s.reshape(-1), idx.reshape(-1)
         out = np.empty((flat.size, 2))
-        for j in np.unique(fidx):
+        starts = self._pos_start
+        build = starts is None
+        if build:
+            starts = [self.origin.copy()]
+        for j, piece in enumerate(self.pieces):
             m = fidx == j
-            out[m] = self._pos_start[j] + self._piece_displacement(
-                self.pieces[j], flat[m] - self.breaks[j], self._theta_start[j]
-            )
+            if not build and not np.any(m):
+                continue
+            u = flat[m] - self.breaks[j]
+            if build:  # the piece's end is integrated in the same pass as the queries
+                disp = self._piece_displacement(piece, np.append(u, piece.length), self._theta_start[j])
+                out[m] = starts[j] + disp[:-1]
+                starts.append(starts[j] + disp[-1])
+            else:
+                out[m] = starts[j] + self._piece_displacement(piece, u, self._theta_start[j])
+        if build:
+            object.__setattr__(self, "_pos_start", np.array(starts))
         return out.reshape(s.shape + (2,))
 
     def frame(self, s: float):
@@ -246,7 +260,7 @@ class Curve:
 
     def end_frame(self):
         """Pose at the end of the curve: (position shape (2,), theta)."""
-        return self._pos_start[-1].copy(), float(self._theta_start[-1])
+        return self._starts()[-1].copy(), float(self._theta_start[-1])
 
     # -- quadrature ----------------------------------------------------------------------------
     @staticmethod

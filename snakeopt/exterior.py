@@ -182,6 +182,14 @@ class ExteriorNLP:
         else:
             raise ValueError(f"unknown solver {solver!r}; expected 'ipopt' or 'sqpmethod'")
         self._solver = ca.nlpsol("exterior", solver, nlp, opts)
+        # the same NLP with only the equality constraints (eqs 11-12): when every inequality is
+        # inactive at its optimum, that optimum is also a KKT point of the full NLP (zero multipliers
+        # for the inequalities), and it is found in fewer, cheaper iterations
+        g_all = ca.vertcat(*g)
+        nlp_eq = {"x": a, "p": nlp["p"], "f": f, "g": g_all[: self.n_eq]} if self.n_eq else {"x": a, "p": nlp["p"], "f": f}
+        self._solver_eq = ca.nlpsol("exterior_eq", solver, nlp_eq, opts)
+        self._ineq = ca.Function("ineq", [a, nlp["p"]], [g_all[self.n_eq:]])
+        self._eq_first = True
         # the same formulas, as functions for the planner: sample-point world positions, end pose
         self._points = ca.Function("points", [a, ca.vertcat(*params)],
                                    [ca.horzcat(*[ca.vertcat(*p) for p in world]).T])
@@ -216,24 +224,46 @@ class ExteriorNLP:
         return np.array(self._end(coeffs, p)).ravel()
 
     # -- solve ---------------------------------------------------------------------------------
-    def solve(self, p, x0, lam_g0=None) -> ExteriorResult:
-        """Solve from the initial guess ``x0`` (shape (count,)) with parameters ``p``."""
+    def solve(self, p, x0, lam_g0=None, screen=True) -> ExteriorResult:
+        """Solve from the initial guess ``x0`` (shape (count,)) with parameters ``p``.
+
+        With ``screen`` the equality-constrained NLP is solved first (unless an inequality was active
+        in the previous solve) and its optimum is accepted when it satisfies every inequality
+        (curvature bound, obstacle half-planes): it is then a KKT point of the full NLP with zero
+        inequality multipliers. Otherwise the full NLP is solved.
+        """
         t0 = time.perf_counter()
-        args = {"x0": x0, "p": p, "lbg": self._lbg, "ubg": self._ubg}
-        if lam_g0 is not None and self.solver == "ipopt":
-            args["lam_g0"] = lam_g0
-        out = self._solver(**args)
-        dt = time.perf_counter() - t0
-        st = self._solver.stats()
+        lb_in, ub_in = self._lbg[self.n_eq:], self._ubg[self.n_eq:]
+        if screen and lb_in.size and self._eq_first:
+            res = self._run(self._solver_eq, p, x0, None if lam_g0 is None else lam_g0[: self.n_eq],
+                            self._lbg[: self.n_eq], self._ubg[: self.n_eq])
+            x = res[0]
+            gi = np.array(self._ineq(x, p)).ravel()
+            if res[2] and np.all(gi >= lb_in - 1e-12) and np.all(gi <= ub_in + 1e-12):
+                lam = np.zeros(self._lbg.size)
+                lam[: self.n_eq] = res[4]
+                return ExteriorResult(x, True, res[1], res[3], res[5], time.perf_counter() - t0, lam)
+        x, status, ok, iters, lam, residual = self._run(self._solver, p, x0, lam_g0, self._lbg, self._ubg)
+        # try the equality-only NLP first next time unless an inequality is active now
+        self._eq_first = not bool(np.any(np.abs(lam[self.n_eq:]) > 1e-8)) if lam.size else True
+        return ExteriorResult(x, ok, status, iters, residual, time.perf_counter() - t0, lam)
+
+    def _run(self, solver, p, x0, lam_g0, lbg, ubg):
+        args = {"x0": x0, "p": p}
+        if lbg.size:
+            args.update(lbg=lbg, ubg=ubg)
+            if lam_g0 is not None and self.solver == "ipopt":
+                args["lam_g0"] = lam_g0
+        out = solver(**args)
+        st = solver.stats()
         x = np.array(out["x"]).ravel()
-        g = np.array(out["g"]).ravel()
-        viol = np.concatenate([self._lbg - g, g - self._ubg])
+        g = np.array(out["g"]).ravel() if lbg.size else np.zeros(0)
+        viol = np.concatenate([lbg - g, g - ubg])
         residual = float(np.max(np.abs(g[: self.n_eq]))) if self.n_eq else 0.0
         infeas = float(max(0.0, np.max(viol))) if viol.size else 0.0
-        status = str(st.get("return_status", "unknown"))
-        success = bool(st.get("success", False)) and np.all(np.isfinite(x)) and infeas <= 1e-8
-        return ExteriorResult(x, success, status, int(st.get("iter_count", -1)), max(residual, infeas), dt,
-                              np.array(out["lam_g"]).ravel())
+        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(x))) and infeas <= 1e-8
+        lam = np.array(out["lam_g"]).ravel() if lbg.size else np.zeros(0)
+        return x, str(st.get("return_status", "unknown")), ok, int(st.get("iter_count", -1)), lam, max(residual, infeas)
 
 
 def initial_guess(family: ModeFamily, length: float, target, branch=+1) -> np.ndarray:
