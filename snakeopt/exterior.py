@@ -190,6 +190,15 @@ class ExteriorNLP:
         self._solver_eq = ca.nlpsol("exterior_eq", solver, nlp_eq, opts)
         self._ineq = ca.Function("ineq", [a, nlp["p"]], [g_all[self.n_eq:]])
         self._eq_first = True
+        # KKT derivatives for the sensitivity of the optimum to the parameters (implicit function
+        # theorem on grad_a L = 0, g_active = 0); CasADi differentiates the same expressions
+        lam = ca.SX.sym("lam", g_all.numel())
+        P = nlp["p"]
+        grad_l = ca.gradient(f + ca.dot(lam, g_all), a)
+        self._kkt = ca.Function("kkt", [a, lam, P], [ca.jacobian(grad_l, a), ca.jacobian(g_all, a),
+                                                     ca.jacobian(grad_l, P), ca.jacobian(g_all, P)])
+        self._end_jac = ca.Function("end_jac", [a, P], [ca.jacobian(ca.vertcat(th_end, lat, ax), a),
+                                                        ca.jacobian(ca.vertcat(th_end, lat, ax), P)])
         # the same formulas, as functions for the planner: sample-point world positions, end pose
         self._points = ca.Function("points", [a, ca.vertcat(*params)],
                                    [ca.horzcat(*[ca.vertcat(*p) for p in world]).T])
@@ -222,6 +231,31 @@ class ExteriorNLP:
     def end_pose(self, coeffs, p):
         """(dtheta, lateral, axial) at u = l by this NLP's own quadrature."""
         return np.array(self._end(coeffs, p)).ravel()
+
+    def sensitivity(self, coeffs, lam, p, dp, active_tol=1e-8):
+        """da*/dd: the derivative of the optimum along a parameter direction ``dp`` (shape like p).
+
+        Differentiates the KKT conditions of the active set (eqs 11-12 and any active inequality):
+        [H J^T; J 0] [da; dlam] = -[dgradL/dp . dp; dg/dp . dp]. For the bending objective the
+        exterior shape is a function of depth alone, and this is its rate (eqs 13-16).
+        """
+        H, J, Lp, Gp = (np.array(m) for m in self._kkt(coeffs, lam, p))
+        lam = np.asarray(lam, dtype=float)
+        active = np.zeros(J.shape[0], dtype=bool)
+        active[: self.n_eq] = True
+        active[self.n_eq:] = np.abs(lam[self.n_eq:]) > active_tol
+        JA = J[active]
+        n, m = H.shape[0], JA.shape[0]
+        K = np.zeros((n + m, n + m))
+        K[:n, :n], K[:n, n:], K[n:, :n] = H, JA.T, JA
+        rhs = -np.concatenate([Lp @ dp, (Gp @ dp)[active]])
+        sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+        return sol[:n]
+
+    def end_rate(self, coeffs, rate, p, dp):
+        """d/dd of (dtheta, lateral, axial) at u = l for coefficient rate ``rate`` (eqs 13-14)."""
+        Ja, Jp = (np.array(m) for m in self._end_jac(coeffs, p))
+        return Ja @ rate + Jp @ dp
 
     # -- solve ---------------------------------------------------------------------------------
     def solve(self, p, x0, lam_g0=None, screen=True) -> ExteriorResult:

@@ -153,6 +153,7 @@ class Planner:
             hp = hp_new
         from dataclasses import replace
 
+        self.last_solve = (nlp, p, lam)
         return x, replace(res, seconds=total_t, iterations=total_it), hp
 
     # -- the path of the tip -------------------------------------------------------------------
@@ -296,13 +297,14 @@ class Planner:
         """Solve and compose the frame at one depth. ``state`` carries warm starts between steps."""
         pb = self.problem
         t0 = time.perf_counter()
-        pieces, segs = [], []
+        pieces, segs, data = [], [], []
         iters = 0
         for role, kind, s0, s1, leg in self.layout(depth):
             length = s1 - s0
             coeffs = ()
             if role == "base":
                 coeffs, res = self._base(k, depth, length, state)
+                data.append((len(pieces), "base") + self.last_solve + (-1.0,))
                 pieces.append(ModalPiece(self.family, tuple(coeffs), length))
                 iters += res.iterations
             elif role == "tunnel":
@@ -317,6 +319,7 @@ class Planner:
                                                      planes=x0[2], step=k,
                                                      label=f"between tunnels {leg.index} and {leg.index + 1}")
                 state[key] = (coeffs, res.multipliers, hp)
+                data.append((len(pieces), "between") + self.last_solve + (0.0,))
                 pieces.append(ModalPiece(self.link_family, tuple(coeffs), leg.length))
                 iters += res.iterations
             elif role == "tip":
@@ -327,6 +330,7 @@ class Planner:
                                                      prev=x0, goal=pb.goal, step=k, label="tip (free end)",
                                                      planes=prev[2] if prev else None)
                 state["tip"] = (coeffs, res.multipliers, hp)
+                data.append((len(pieces), "tip") + self.last_solve + (1.0,))
                 pieces.append(ModalPiece(self.family, tuple(coeffs), length))
                 iters += res.iterations
             segs.append(Segment(kind, role, s0, s1, -1 if leg is None else leg.index, tuple(float(c) for c in coeffs)))
@@ -335,7 +339,7 @@ class Planner:
         xy = curve.position(s)
         return Frame(index=k, depth=depth, segments=tuple(segs), s=s / pb.length, x1=xy[:, 0], x2=xy[:, 1],
                      theta=curve.theta(s), kappa=curve.kappa(s), curve=curve, seconds=time.perf_counter() - t0,
-                     iterations=iters)
+                     iterations=iters, solver_data=tuple(data))
 
     def _base(self, k, depth, length, state):
         pb = self.problem
@@ -362,7 +366,13 @@ class Planner:
                                              prev=prev[0] if prev else None, planes=planes, step=k,
                                              label="base (exterior 1)")
         rate = None
-        if prev is not None and depth != prev[2]:
+        if pb.exterior.objective == "bending":
+            # the optimum is a function of depth alone: its rate is the KKT sensitivity (l = L - d)
+            nlp, p, lam = self.last_solve
+            dp = np.zeros(p.size)
+            dp[0] = -1.0
+            rate = nlp.sensitivity(coeffs, lam, p, dp)
+        elif prev is not None and depth != prev[2]:
             rate = (coeffs - prev[0]) / (depth - prev[2])
         state["base"] = (coeffs, res.multipliers, depth, rate, hp)
         return coeffs, res

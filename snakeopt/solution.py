@@ -73,6 +73,7 @@ class Frame:
     vx2: np.ndarray | None = None
     boundary_rates: np.ndarray | None = None
     fits: dict = field(default_factory=dict)
+    solver_data: tuple = field(default=(), repr=False, compare=False)
 
     @property
     def bounds(self) -> np.ndarray:

@@ -1,0 +1,118 @@
+"""Velocity kinematics (eqs 13-18) against finite differences of re-solved neighbouring depths."""
+
+import copy
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from snakeopt.planner import Planner
+from snakeopt.problem import load_problem
+from snakeopt.velocity import add_velocities, exterior_rates, frame_velocity, theta_rate
+
+from conftest import PROBLEMS
+
+
+def _frames_at(pb, depths_wanted):
+    """Frames at the given depths, each warm-started along the schedule, with their planner state."""
+    pl = Planner(pb, certify=False)
+    pl.build_legs()
+    out = []
+    for d in depths_wanted:
+        st = {}
+        grid = np.linspace(pb.schedule.depth[0], d, 8)
+        for k, dd in enumerate(grid):
+            f = pl.frame(k, float(dd), st)
+        out.append((pl, f, st))
+    return out
+
+
+def _fd_velocity(pl, f, st, delta=1e-7):
+    # delta small: where a boundary passes a sample, x(s, d) has a kink in dv/dd and the central
+    # difference is only first order there (error ~ delta * jump)
+    fp = pl.frame(0, f.depth + delta, copy.deepcopy(st))
+    fm = pl.frame(0, f.depth - delta, copy.deepcopy(st))
+    return (np.stack([fp.x1, fp.x2], 1) - np.stack([fm.x1, fm.x2], 1)) / (2 * delta)
+
+
+def _depths(pb):
+    d0, d1 = pb.schedule.depth
+    L = pb.length
+    ds = list(np.linspace(d0, d1, 5)[1:-1])
+    # depths where a boundary sits exactly on a sampled s (samples at multiples of L/200)
+    ds.append(L - round((L - (d0 + d1) / 2) * 200) / 200)
+    return ds
+
+
+@pytest.mark.parametrize("path", PROBLEMS, ids=lambda p: p.stem)
+def test_velocity_matches_central_differences(path):
+    pb = load_problem(path)
+    assert pb.exterior.objective == "bending"
+    for pl, f, st in _frames_at(pb, _depths(pb)):
+        v = np.stack(frame_velocity(f, exterior_rates(f)), 1)
+        fd = _fd_velocity(pl, f, st)
+        assert np.max(np.abs(fd - v)) <= 1e-6 * np.max(np.abs(v))
+
+
+def test_velocity_where_a_tunnel_junction_passes_a_sample():
+    pb = load_problem()  # paper: junctions at s1 + L and s1 + 2L
+    pl, f, st = _frames_at(pb, [0.3])[0]
+    junctions = [1 - 0.3 + 0.2, 1 - 0.3 + 0.4]
+    assert any(np.isclose(f.s, j, atol=1e-12).any() for j in junctions)
+    v = np.stack(frame_velocity(f, exterior_rates(f)), 1)
+    assert np.max(np.abs(_fd_velocity(pl, f, st) - v)) <= 1e-6 * np.max(np.abs(v))
+
+
+@pytest.mark.parametrize("name", ["paper_fig5", "multi_tunnel", "s_bend"])
+def test_interior_points_move_tangentially(name):
+    pb = load_problem(f"problems/{name}.toml")
+    pl = Planner(pb)
+    sol = add_velocities(pb, pl.plan())
+    for f in sol.frames[1:]:
+        th = f.theta
+        normal = f.vx1 * np.cos(th) - f.vx2 * np.sin(th)
+        speed_t = f.vx1 * np.sin(th) + f.vx2 * np.cos(th)
+        s = f.s * pb.length
+        for g in f.segments:
+            if g.role == "tunnel":
+                m = (s > g.s0 + 1e-12) & (s <= g.s1)
+                assert np.all(np.abs(normal[m]) <= 1e-9)
+                assert np.allclose(speed_t[m], 1.0, atol=1e-9)  # one unit along the tunnel per unit depth
+        assert abs(f.vx1[0]) < 1e-15 and abs(f.vx2[0]) < 1e-15  # the base is fixed
+
+
+@pytest.mark.parametrize("name,modes", [("paper_fig5", "paper"), ("paper_fig5", "fourier"),
+                                        ("s_bend", "legendre"), ("multi_tunnel", "fourier")])
+def test_rates_satisfy_eqs_15_16(name, modes):
+    pb = load_problem(f"problems/{name}.toml").with_options(modes=modes, count=1 if modes == "paper" else 6)
+    pl, f, st = _frames_at(pb, [0.35])[0]
+    rates = exterior_rates(f)
+    base = f.curve.pieces[0]
+    rate, dl, ds0 = rates[0]
+    l = base.span
+    fam = base.family
+    a = np.array(base.coeffs)
+    # eq 15 with an independent adaptive quadrature: int_0^l dkappa/dd ds + kappa(l) ds1/dd = 0, ds1/dd = dl/dd
+    eps = 1e-7
+    dk = lambda s: float(sum(r * b for r, b in zip(rate, fam.basis(np.array(s), l)))) + dl * (
+        float(fam.kappa(np.array(s), l + eps, a)) - float(fam.kappa(np.array(s), l - eps, a))) / (2 * eps)
+    eq15 = quad(dk, 0, l, epsabs=1e-13, limit=200)[0] + float(fam.kappa(np.array(l), l, a)) * dl
+    assert abs(eq15) <= 1e-7  # the l-derivative above is a central difference (error ~1e-8)
+    # eqs 15-16 exactly as the NLP states them (analytic theta, its quadrature, CasADi derivatives)
+    nlp, p = f.solver_data[0][2], f.solver_data[0][3]
+    dp = np.zeros(p.size)
+    dp[0] = dl
+    end = nlp.end_rate(a, rate, p, dp)
+    assert np.max(np.abs(end if modes != "paper" else end[2:])) <= 1e-10
+
+
+def test_smooth_objective_velocities_keep_the_entrance_fixed():
+    pb = load_problem().with_options(modes="fourier", count=6, objective="smooth", steps=30)
+    sol = Planner(pb).plan()
+    assert sol.success
+    for f in sol.frames:
+        s1 = f.segments[0].s1
+        vx1, vx2 = frame_velocity(f, exterior_rates(f, "smooth"), s=np.array([s1]))
+        # the entrance is fixed: d/dd x(s1(d), d) = v(s1) + x'(s1) ds1/dd = 0 with ds1/dd = -1
+        th = f.curve.theta(np.array([s1]))[0]
+        assert abs(vx1[0] - np.sin(th)) < 1e-9 and abs(vx2[0] - np.cos(th)) < 1e-9
