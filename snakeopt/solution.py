@@ -41,6 +41,7 @@ class FitResult:
     max_eps: float = 0.0
     collides: bool = False
     qdot: np.ndarray | None = None
+    reconstruction: float = 0.0
 
 
 @dataclass(frozen=True)

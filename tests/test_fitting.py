@@ -1,0 +1,159 @@
+"""Discrete fitting (section 3, eqs 28-33): the linearization, Gauss-Newton, IPOPT and scipy agree."""
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+from snakeopt.clearance import Field
+from snakeopt.fitting import (Fitter, _targets, angles_from_joints, fit_error, fit_solution, joints_from_angles,
+                              linearized_step, seed_angles)
+from snakeopt.planner import Planner
+from snakeopt.problem import load_problem
+
+
+@pytest.fixture(scope="module")
+def paper():
+    pb = load_problem().with_options(steps=25)
+    return pb, Planner(pb).plan()
+
+
+def _residual(q, tgt, base, heading, L):
+    return (tgt - joints_from_angles(q, base, heading, L)[1:]).reshape(-1)
+
+
+def test_forward_kinematics_eqs_28_30():
+    q = np.array([0.3, -0.2, 0.5, 0.1])
+    P = joints_from_angles(q)
+    psi = np.cumsum(q)
+    assert np.allclose(P[-1], [np.sum(np.sin(psi)) / 4, np.sum(np.cos(psi)) / 4], atol=1e-15)  # eqs 28-29
+    assert np.allclose(angles_from_joints(P), q, atol=1e-14)
+    assert np.allclose(np.hypot(*np.diff(P, axis=0).T), 0.25, atol=1e-15)
+
+
+def test_seed_is_eq31(paper):
+    pb, sol = paper
+    c = sol.frames[10].curve
+    n = 10
+    q = seed_angles(c, n)
+    th = lambda a: float(c.theta(np.array([a]))[0]) if a >= 0 else 0.0  # theta(alpha) = 0 for alpha < 0
+    for j in range(n):  # theta_{j+1} = theta((2j+1)/2n) - theta((2j-1)/2n)
+        assert q[j] == pytest.approx(th((2 * j + 1) / (2 * n)) - th((2 * j - 1) / (2 * n)), abs=1e-14)
+
+
+@pytest.mark.parametrize("n", [4, 10, 25])
+def test_linearized_fit_is_one_gauss_newton_step(paper, n):
+    pb, sol = paper
+    c = sol.frames[15].curve
+    base, L = np.zeros(2), 1.0
+    tgt = _targets(c, n)
+    q0 = seed_angles(c, n)
+    eps = linearized_step(q0, tgt, base, 0.0, L)
+    # Gauss-Newton with a central finite-difference Jacobian of the residual of eq 32
+    h = 1e-6
+    r0 = _residual(q0, tgt, base, 0.0, L)
+    J = np.array([(_residual(q0 + h * e, tgt, base, 0.0, L) - _residual(q0 - h * e, tgt, base, 0.0, L)) / (2 * h)
+                  for e in np.eye(n)]).T
+    gn = -np.linalg.solve(J.T @ J, J.T @ r0)
+    assert np.max(np.abs(eps - gn)) <= 1e-7 * max(1.0, np.max(np.abs(gn)))
+
+
+def _eq33(q0, tgt, n, shift):
+    """Eq 33 as a dense n x n system; ``shift`` = 0 uses link midpoints theta((2i-1)/2n) (derived),
+    ``shift`` = 1 the printed theta((2i+1)/2n)."""
+    psi = np.cumsum(q0)
+    psi = np.concatenate([psi, [psi[-1]]])[shift: shift + n]
+    S = lambda r, k: np.sum(np.sin(psi[r - 1:k])) / n
+    C = lambda r, k: np.sum(np.cos(psi[r - 1:k])) / n
+    x, y = tgt[:, 0], tgt[:, 1]
+    A = np.zeros((n, n))
+    b = np.zeros(n)
+    for m in range(1, n + 1):
+        for p in range(m, n + 1):
+            b[m - 1] += (x[p - 1] - S(1, p)) * C(m, p) - (y[p - 1] - C(1, p)) * S(m, p)
+            for i in range(1, p + 1):
+                A[m - 1, i - 1] += C(i, p) * C(m, p) + S(i, p) * S(m, p)
+    return np.linalg.solve(A, b)
+
+
+def test_eq33_with_corrected_indices_equals_the_sparse_solve_and_printed_one_does_not(paper):
+    pb, sol = paper
+    c = sol.frames[20].curve
+    n = 10
+    tgt = _targets(c, n)
+    q0 = seed_angles(c, n)
+    eps = linearized_step(q0, tgt, np.zeros(2), 0.0, 1.0)
+    assert np.allclose(_eq33(q0, tgt, n, 0), eps, atol=1e-11)
+    printed = _eq33(q0, tgt, n, 1)
+    assert np.max(np.abs(printed - eps)) > 1e-3
+    g = lambda e: fit_error(joints_from_angles(q0 + e), tgt)
+    assert g(eps) < g(printed)
+
+
+def test_nonlinear_fit_is_the_smallest_and_matches_scipy(paper):
+    pb, sol = paper
+    out, table = fit_solution(pb, sol, links=10, methods=("linear", "iterated", "nonlinear"))
+    for f in out.frames:
+        c = f.curve
+        tgt = _targets(c, 10)
+        q0 = seed_angles(c, 10)
+        G = {m: f.fits[m].G for m in f.fits}
+        g_seed = fit_error(joints_from_angles(q0), tgt)
+        assert G["nonlinear"] <= min(g_seed, G["linear"], G["iterated"]) + 1e-12
+        ls = least_squares(_residual, q0, args=(tgt, np.zeros(2), 0.0, 1.0), method="lm", xtol=1e-15,
+                           ftol=1e-15, gtol=1e-15)
+        assert abs(0.5 * float(ls.fun @ ls.fun) - G["nonlinear"]) <= 1e-10
+        assert f.fits["nonlinear"].reconstruction <= 1e-12  # eqs 28-30 on q give IPOPT's joints
+
+
+def test_position_formulation_equals_angle_formulation(paper):
+    pb, sol = paper
+    c = sol.frames[18].curve
+    n = 12
+    tgt = _targets(c, n)
+    q = ca.SX.sym("q", n)
+    psi = ca.cumsum(q)
+    P = ca.horzcat(ca.cumsum(ca.sin(psi)) / n, ca.cumsum(ca.cos(psi)) / n)
+    G = 0.5 * ca.sumsqr(P - ca.DM(tgt))
+    S = ca.nlpsol("angles", "ipopt", {"x": q, "f": G}, {"print_time": False, "ipopt.print_level": 0,
+                                                        "ipopt.sb": "yes", "ipopt.tol": 1e-14})
+    q0 = seed_angles(c, n)
+    qa = np.array(S(x0=q0)["x"]).ravel()
+    r = Fitter(n).fit(c, "nonlinear", np.zeros(2), 0.0)
+    assert abs(fit_error(joints_from_angles(qa), tgt) - r.G) <= 1e-13
+    assert np.allclose(qa, r.q, atol=1e-7)
+
+
+def test_few_links_break_the_linearization(paper):
+    pb, sol = paper
+    out, table = fit_solution(pb, sol, links=4, methods=("linear", "iterated", "nonlinear"))
+    lin = table["methods"]["linear"]
+    assert lin["max_eps"] > 0.5  # eps is not small: the assumption behind eq 33 fails
+    assert lin["max_ratio_to_nonlinear"] > 1.2  # and one linear step stays well above the optimum
+    ten = fit_solution(pb, sol, links=10, methods=("linear", "nonlinear"))[1]["methods"]["linear"]
+    assert ten["max_ratio_to_nonlinear"] < 1.1  # with 10 links it works well (Figure 6)
+
+
+def test_constrained_fit_clears_where_the_optimum_collides(paper):
+    pb, sol = paper
+    out, table = fit_solution(pb, sol, links=8)
+    fixed = table["nonlinear_collides_constrained_clear"]
+    assert fixed
+    field = Field(pb)
+    for k in fixed:
+        f = out.frames[k]
+        assert f.fits["nonlinear"].clearance <= 0
+        P = f.fits["constrained"].joints
+        assert min(field.obstacle_distance(P), field.wall_distance(P)) > 0
+        assert f.fits["constrained"].G >= f.fits["nonlinear"].G - 1e-12
+
+
+def test_joint_velocities_are_central_differences(paper):
+    pb, sol = paper
+    out, _ = fit_solution(pb, sol, links=6, methods=("nonlinear",))
+    d = np.array([f.depth for f in out.frames])
+    q = np.array([f.fits["nonlinear"].q for f in out.frames])
+    k = 5
+    assert np.allclose(out.frames[k].fits["nonlinear"].qdot, (q[k + 1] - q[k - 1]) / (d[k + 1] - d[k - 1]), atol=1e-12)
