@@ -15,19 +15,22 @@ clockwise.
 """
 
 from .curve import ArcPiece, Curve, FunctionPiece, ModalPiece
+from .export import joints_csv, write_joints_csv
+from .fitting import fit, fit_solution
 from .errors import GeometryError, PlanningError, ProblemError, SnakeoptError, UnreachableError
 from .modes import ModeFamily, fk_two_mode, ik_two_mode, inverse_j0, mode_family
 from .planner import Planner, solve
 from .plotting import plot_arm, plot_field, plot_fit_errors, plot_maneuver, plot_two_mode_examples
 from .problem import ExteriorOptions, Goal, Problem, Schedule, load_problem, parse_problem
 from .solution import FitResult, Frame, Segment, Solution
+from .velocity import add_velocities
 from .tunnel import Obstacle, Tunnel, circle_obstacle, polygon_obstacle
 
 __all__ = [
     "ArcPiece", "Curve", "FunctionPiece", "ModalPiece",
     "SnakeoptError", "ProblemError", "GeometryError", "PlanningError", "UnreachableError",
     "ModeFamily", "mode_family", "fk_two_mode", "ik_two_mode", "inverse_j0",
-    "Planner", "solve",
+    "Planner", "solve", "fit", "fit_solution", "add_velocities", "joints_csv", "write_joints_csv",
     "plot_field", "plot_maneuver", "plot_arm", "plot_fit_errors", "plot_two_mode_examples",
     "Problem", "ExteriorOptions", "Goal", "Schedule", "load_problem", "parse_problem",
     "Solution", "Frame", "Segment", "FitResult",

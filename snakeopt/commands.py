@@ -114,7 +114,8 @@ def _progress(quiet, total, desc):
         return None, (lambda: None)
     from tqdm import tqdm
 
-    bar = tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, leave=False, dynamic_ncols=True)
+    # disable=None: a bar only on a terminal, so logs and pipes see nothing but results and errors
+    bar = tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, leave=False, dynamic_ncols=True, disable=None)
 
     def step(k, n):
         bar.update(1)
@@ -152,6 +153,8 @@ def solve_command(args):
     if not sol.success:
         raise PlanningError(sol.message)
     sol, extras = _enrich(pb, sol, args)
+    if not (args.quiet or args.json) and sys.stderr.isatty():
+        print(f"writing pictures{'' if args.no_gif else ' and the animation'} ...", file=sys.stderr)
     files = write_outputs(pb, sol, out, fit=args.fit, gif=not args.no_gif, extras=extras)
     summary = _summary(pb, sol, files, out, time.perf_counter() - t0, args.fit)
     if args.json:
@@ -162,22 +165,18 @@ def solve_command(args):
 
 
 def _enrich(pb, sol, args):
-    """Velocities and fits for every frame (when those modules are present)."""
-    extras = {}
-    try:
-        from .velocity import add_velocities
-    except ImportError:  # pragma: no cover
-        add_velocities = None
-    if add_velocities is not None:
-        sol = add_velocities(pb, sol, solver=args.solver)
-    try:
-        from .fitting import fit_solution
-    except ImportError:  # pragma: no cover
-        fit_solution = None
-    if fit_solution is not None:
-        sol, table = fit_solution(pb, sol, links=pb.links)
-        extras["fit_table"] = table
-    return sol, extras
+    """Velocities (eqs 13-18) and fits (eqs 28-33) for every frame, with progress bars."""
+    from .fitting import fit_solution
+    from .velocity import add_velocities
+
+    quiet = args.quiet or args.json
+    step, close = _progress(quiet, len(sol.frames), "velocities")
+    sol = add_velocities(pb, sol, solver=args.solver, progress=step)
+    close()
+    step, close = _progress(quiet, len(sol.frames), f"fitting {pb.links} links")
+    sol, table = fit_solution(pb, sol, links=pb.links, progress=step)
+    close()
+    return sol, {"fit_table": table}
 
 
 def write_outputs(pb, sol, out, fit="nonlinear", gif=True, extras=None):

@@ -383,11 +383,11 @@ def fit_frame(frame, n, methods=METHODS, field=None, fitter=None, base=None, hea
     return out
 
 
-def fit_solution(problem, solution, links=None, methods=METHODS):
+def fit_solution(problem, solution, links=None, methods=METHODS, progress=None):
     """Fit every frame of a solution (section 3); returns (solution with ``fits``, comparison table).
 
     Joint velocities ``qdot`` (per unit depth) are central differences of the fitted angles along
-    the frames (one-sided at the ends).
+    the frames (one-sided at the ends). ``progress(k, n)`` is called after every frame.
     """
     n = links or problem.links
     field = Field(problem)
@@ -399,6 +399,8 @@ def fit_solution(problem, solution, links=None, methods=METHODS):
         for m, r in res.items():
             per[m].append(r)
         frames.append(res)
+        if progress is not None:
+            progress(len(frames), len(solution.frames))
     depths = np.array([f.depth for f in solution.frames])
     out = []
     for k, f in enumerate(solution.frames):
@@ -413,7 +415,25 @@ def fit_solution(problem, solution, links=None, methods=METHODS):
 
 
 def fit(problem, solution, links=None, methods=METHODS):
-    """Fit the discrete arm to every frame and return the solution with ``fits`` (see :func:`fit_solution`)."""
+    """Fit the discrete arm to every frame (section 3, eqs 28-33).
+
+    Parameters
+    ----------
+    problem : Problem
+    solution : Solution
+        From :func:`snakeopt.solve`.
+    links : int, optional
+        Number of links n (default ``problem.links``).
+    methods : tuple of str
+        Any of ``"linear"`` (eq 33, one step), ``"iterated"`` (eq 33 repeated: Gauss-Newton),
+        ``"nonlinear"`` (eq 32 by IPOPT), ``"constrained"`` (eq 32 with links clear of obstacles).
+
+    Returns
+    -------
+    Solution
+        Every frame has ``fits[method]`` -> :class:`FitResult` (q shape (n,), joints shape (n + 1, 2),
+        G, max_error, clearance, qdot).
+    """
     return fit_solution(problem, solution, links, methods)[0]
 
 

@@ -42,6 +42,9 @@ def save_figure(fig, path, dpi=110):
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
@@ -98,9 +101,10 @@ def plot_field(problem, ax=None, tunnels=True, base=True):
         artists.append(patch)
     if tunnels:
         for k, t in enumerate(problem.tunnels):
-            cl = t.sample(max(200, int(t.length / 0.002)))
+            m = max(200, int(t.length / 0.002))
+            cl = t.sample(m)
             artists.append(ax.plot(cl[:, 0], cl[:, 1], ls="--", color="tab:green", lw=1)[0])
-            for wall in t.walls():
+            for wall in t.walls(m):
                 artists.append(ax.plot(wall[:, 0], wall[:, 1], color="tab:green", lw=1.5)[0])
             p, th = t.entrance, t.heading
             artists.append(ax.annotate(f"T{k + 1}", p, xytext=(6, -10), textcoords="offset points", color="tab:green"))

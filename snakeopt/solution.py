@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-__all__ = ["Segment", "Frame", "Solution", "FitResult", "write_atomic", "FORMAT"]
+__all__ = ["Segment", "Frame", "Solution", "FitResult", "write_atomic", "FORMAT", "SCHEMA", "check_solution_dict"]
 
 FORMAT = "snakeopt.solution/1"
 
@@ -128,7 +128,8 @@ class Frame:
 
 
 def _fit_dict(f: FitResult) -> dict:
-    d = {"q": f.q.tolist(), "G": f.G, "max_error": f.max_error, "clearance": _num(f.clearance),
+    d = {"q": f.q.tolist(), "joints": np.asarray(f.joints).tolist(), "G": f.G, "max_error": f.max_error,
+         "clearance": _num(f.clearance),
          "seconds": f.seconds, "iterations": f.iterations, "max_eps": f.max_eps, "collides": bool(f.collides)}
     if f.qdot is not None:
         d["qdot"] = f.qdot.tolist()
@@ -172,6 +173,44 @@ class Solution:
         """Write ``solution.json`` atomically (a temporary file renamed into place)."""
         write_atomic(path, json.dumps(self.to_dict(), indent=1, allow_nan=False))
 
+    @classmethod
+    def from_dict(cls, d) -> "Solution":
+        """Rebuild a solution from its ``solution.json`` dict (frames carry no curve objects)."""
+        check_solution_dict(d)
+        L = float(d.get("length", 1.0))
+        frames = []
+        for fr in d["frames"]:
+            b = np.asarray(fr["bounds"], dtype=float) * L
+            roles = fr.get("roles", [""] * len(fr["kinds"]))
+            segs = tuple(Segment(k, r, float(b[i]), float(b[i + 1]), -1, tuple(c))
+                         for i, (k, r, c) in enumerate(zip(fr["kinds"], roles, fr["coefficients"])))
+            fits = {}
+            for name, f in fr.get("fits", {}).items():
+                fits[name] = FitResult(q=np.asarray(f["q"]), joints=np.asarray(f.get("joints", [])), G=f["G"],
+                                       max_error=f["max_error"],
+                                       clearance=math.nan if f["clearance"] is None else f["clearance"],
+                                       seconds=f.get("seconds", 0.0), iterations=f.get("iterations", 1),
+                                       max_eps=f.get("max_eps", 0.0), collides=f.get("collides", False),
+                                       qdot=None if "qdot" not in f else np.asarray(f["qdot"]))
+            cert = dict(fr.get("certificate", {}))
+            frames.append(Frame(index=fr["index"], depth=fr["depth"], segments=segs, s=np.asarray(fr["s"]),
+                                x1=np.asarray(fr["x1"]), x2=np.asarray(fr["x2"]), theta=np.asarray(fr["theta"]),
+                                kappa=np.asarray(fr["kappa"]), seconds=fr["seconds"],
+                                iterations=fr.get("iterations", 0), certificate=cert,
+                                vx1=None if "vx1" not in fr else np.asarray(fr["vx1"]),
+                                vx2=None if "vx2" not in fr else np.asarray(fr["vx2"]),
+                                boundary_rates=None if "boundary_rates" not in fr else np.asarray(fr["boundary_rates"]),
+                                fits=fits))
+        legs = tuple((g["kind"], g["index"], g["start"], g["length"]) for g in d.get("legs", []))
+        return cls(problem=d["problem"], success=d["success"], message=d["message"], frames=tuple(frames),
+                   seconds=d.get("seconds", 0.0), solver=d.get("solver", "ipopt"), legs=legs, length=L)
+
+    @classmethod
+    def from_json(cls, path) -> "Solution":
+        """Read a ``solution.json`` written by :meth:`to_json`."""
+        with open(path) as fh:
+            return cls.from_dict(json.load(fh))
+
     @property
     def max_residual(self) -> float:
         return max((f.residual for f in self.frames), default=math.nan)
@@ -190,6 +229,45 @@ class Solution:
         return plot_maneuver(problem, self, ax=ax, **kwargs)
 
 
+#: The documented keys of solution.json: key -> type (frames: per-frame keys; fits: per-method keys).
+SCHEMA = {
+    "top": {"format": str, "problem": str, "success": bool, "message": str, "frames": list},
+    "frame": {"index": int, "depth": float, "bounds": list, "kinds": list, "coefficients": list, "s": list,
+              "x1": list, "x2": list, "theta": list, "kappa": list, "residual": (float, type(None)),
+              "clearance": (float, type(None)), "seconds": float},
+    "velocity": {"vx1": list, "vx2": list, "boundary_rates": list},
+    "fit": {"q": list, "G": float, "max_error": float, "clearance": (float, type(None))},
+}
+
+
+def check_solution_dict(d) -> None:
+    """Raise ValueError if ``d`` does not follow :data:`SCHEMA` (the documented solution.json format)."""
+
+    def need(obj, spec, where):
+        for key, typ in spec.items():
+            if key not in obj:
+                raise ValueError(f"{where}: missing key {key!r}")
+            ok = isinstance(obj[key], typ) or (typ is float and isinstance(obj[key], int) and not isinstance(obj[key], bool))
+            if not ok:
+                raise ValueError(f"{where}.{key}: expected {typ}, found {type(obj[key]).__name__}")
+
+    need(d, SCHEMA["top"], "solution")
+    if d["format"] != FORMAT:
+        raise ValueError(f"solution.format: expected {FORMAT!r}, found {d['format']!r}")
+    for i, fr in enumerate(d["frames"]):
+        need(fr, SCHEMA["frame"], f"frames[{i}]")
+        m = len(fr["s"])
+        for key in ("x1", "x2", "theta", "kappa") + (("vx1", "vx2") if "vx1" in fr else ()):
+            if len(fr[key]) != m:
+                raise ValueError(f"frames[{i}].{key}: expected {m} values, found {len(fr[key])}")
+        if len(fr["bounds"]) != len(fr["kinds"]) + 1 or len(fr["coefficients"]) != len(fr["kinds"]):
+            raise ValueError(f"frames[{i}]: bounds, kinds and coefficients do not match")
+        if "vx1" in fr:
+            need(fr, SCHEMA["velocity"], f"frames[{i}]")
+        for name, f in fr.get("fits", {}).items():
+            need(f, SCHEMA["fit"], f"frames[{i}].fits.{name}")
+
+
 def write_atomic(path, text: str):
     """Write text to ``path`` through a temporary file in the same folder, then rename."""
     path = os.fspath(path)
@@ -198,6 +276,9 @@ def write_atomic(path, text: str):
     try:
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

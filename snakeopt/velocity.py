@@ -165,8 +165,12 @@ def frame_velocity(frame, rates, s=None):
     return out[:, 0], out[:, 1]
 
 
-def add_velocities(problem, solution, solver=None):
-    """Solution with ``vx1``, ``vx2`` and ``boundary_rates`` in every frame (eqs 13-18)."""
+def add_velocities(problem, solution, solver=None, progress=None):
+    """Solution with ``vx1``, ``vx2`` and ``boundary_rates`` in every frame (eqs 13-18).
+
+    Velocities are per unit insertion depth at the frame's sampled s; ``boundary_rates`` are
+    ds_i/dd of the normalized boundaries s_0 .. s_n. ``progress(k, n)`` is called after every frame.
+    """
     frames = list(solution.frames)
     out = []
     L = problem.length
@@ -176,6 +180,8 @@ def add_velocities(problem, solution, solver=None):
         vx1, vx2 = frame_velocity(f, rates)
         br = np.array([0.0] + [-1.0 / L] * (len(f.segments) - 1) + [0.0])  # normalized ds_i/dd
         out.append(replace(f, vx1=vx1, vx2=vx2, boundary_rates=br))
+        if progress is not None:
+            progress(k + 1, len(frames))
     return solution.with_frames(out)
 
 

@@ -1,0 +1,138 @@
+"""The command line as a user meets it: outputs, help, and errors (one line, exit code, no traceback)."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+from snakeopt.solution import Solution, check_solution_dict
+
+from conftest import PROBLEMS, ROOT, VALID
+
+
+def run(args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "snakeopt"] + args, capture_output=True, text=True, cwd=cwd,
+                          timeout=900)
+
+
+def _check_outputs(out, steps, links):
+    for name in ("solution.json", "joints.csv", "obstacles.png", "maneuver.png", "discrete.png", "fitting.png",
+                 "maneuver.gif"):
+        assert (out / name).is_file(), name
+    for name in ("obstacles.png", "maneuver.png", "discrete.png", "fitting.png"):
+        with Image.open(out / name) as im:
+            assert im.format == "PNG" and 300 <= im.width <= 3000 and 200 <= im.height <= 3000
+    with Image.open(out / "maneuver.gif") as im:
+        assert im.n_frames > 1 and im.width >= 200
+    d = json.loads((out / "solution.json").read_text())
+    check_solution_dict(d)
+    assert d["success"] and len(d["frames"]) == steps
+    assert Solution.from_json(out / "solution.json").to_dict() == d  # round trip
+    for fr in d["frames"]:
+        assert {"vx1", "vx2", "boundary_rates", "fits"} <= set(fr)
+        assert set(fr["fits"]) == {"linear", "iterated", "nonlinear", "constrained"}
+        assert len(fr["fits"]["nonlinear"]["q"]) == links
+    rows = list(csv.reader((out / "joints.csv").open()))
+    assert rows[0] == ["depth"] + [f"q{i}" for i in range(1, links + 1)] + [f"qdot{i}" for i in range(1, links + 1)]
+    assert len(rows) == steps + 1
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no staging leftovers
+
+
+def test_solve_with_no_argument_makes_every_file(tmp_path):
+    r = run(["solve"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "largest residual" in r.stdout and "files in" in r.stdout
+    _check_outputs(tmp_path / "snakeopt-out" / "paper-fig5", 100, 10)
+
+
+def test_solve_multi_tunnel_with_20_links(tmp_path):
+    r = run(["solve", str(ROOT / "problems" / "multi_tunnel.toml"), "--links", "20", "--out", str(tmp_path / "o"),
+             "--json"])
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["success"] and summary["steps"] == 120
+    assert summary["max_residual"] <= 1e-9
+    _check_outputs(tmp_path / "o", 120, 20)
+
+
+def _one_line_error(r, code, text):
+    assert r.returncode == code, (r.returncode, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert text in lines[0]
+    assert "Traceback" not in r.stderr
+
+
+def test_missing_file(tmp_path):
+    _one_line_error(run(["solve", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")]), 2, "no such file")
+    assert not (tmp_path / "o" / "solution.json").exists()
+
+
+def test_bad_problem_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(VALID.replace("steps = 10", "steps = -3"))
+    _one_line_error(run(["solve", str(bad), "--out", str(tmp_path / "o")]), 2, "schedule.steps: expected an integer >= 1")
+
+
+def test_unwritable_output_folder(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    _one_line_error(run(["solve", "--out", str(blocker / "out"), "--steps", "3"]), 2, "output folder")
+
+
+def test_infeasible_problem_leaves_no_output(tmp_path):
+    bad = tmp_path / "blocked.toml"
+    bad.write_text(VALID.replace('modes = "fourier"\ncount = 6', 'modes = "paper"').replace(
+        "circle = [0.3, 0.6, 0.05]", "circle = [0.22, 0.2, 0.05]"))
+    out = tmp_path / "o"
+    r = run(["solve", str(bad), "--out", str(out), "--no-gif"])
+    _one_line_error(r, 3, "step ")
+    assert "base" in r.stderr
+    assert not out.exists() or not any(out.iterdir())
+
+
+@pytest.mark.parametrize("cmd", ["ik", "figure2", "check", "show", "solve", "fit", "bench"])
+def test_every_command_has_help_with_examples(cmd):
+    r = run([cmd, "--help"])
+    assert r.returncode == 0
+    assert "examples:" in r.stdout and f"snakeopt {cmd}" in r.stdout
+
+
+def test_top_level_help_and_no_command():
+    assert "solve" in run(["--help"]).stdout
+    assert run([]).returncode == 0
+
+
+def test_ik_prints_the_paper_values():
+    r = run(["ik", "0.3433", "0.2733"])
+    assert r.returncode == 0 and "a1 = 1.358" in r.stdout and "a2 = 0.898" in r.stdout
+    d = json.loads(run(["ik", "-0.2933", "0.6133", "--branch", "-1", "--json"]).stdout)
+    assert d["a1"] == pytest.approx(-1.0957, abs=1e-3)
+    _one_line_error(run(["ik", "0.9", "0.9"]), 2, "beyond the manipulator")
+
+
+def test_figure2(tmp_path):
+    r = run(["figure2", "-o", str(tmp_path / "f2.png")])
+    assert r.returncode == 0
+    with Image.open(tmp_path / "f2.png") as im:
+        assert im.width > 300
+
+
+@pytest.mark.parametrize("path", PROBLEMS, ids=lambda p: p.stem)
+def test_check_and_show_every_problem(path, tmp_path):
+    r = run(["check", str(path), "--json"])
+    assert r.returncode == 0
+    assert json.loads(r.stdout)["valid"]
+    r = run(["show", str(path), "-o", str(tmp_path / "f.png")])
+    assert r.returncode == 0, r.stderr
+    with Image.open(tmp_path / "f.png") as im:
+        assert im.width > 300
+
+
+def test_bad_arguments_are_one_line():
+    _one_line_error(run(["solve", "--links", "zero"]), 2, "invalid int value")
+    _one_line_error(run(["frobnicate"]), 2, "invalid choice")
