@@ -15,7 +15,7 @@ import numpy as np
 __all__ = ["animate"]
 
 
-def animate(problem, solution, path, fit="nonlinear", fps=20, max_frames=80, mp4=True, dpi=80):
+def animate(problem, solution, path, fit="nonlinear", fps=20, max_frames=80, mp4=True, dpi=80, colors=128):
     """Write ``path`` (a GIF) and, when ffmpeg is on the machine, the same as MP4 beside it.
 
     Returns the list of files written.
@@ -66,7 +66,7 @@ def animate(problem, solution, path, fit="nonlinear", fps=20, max_frames=80, mp4
     plt.close(fig)
     written = []
     tmp = path + ".part.gif"
-    pil = [Image.fromarray(im).convert("P", palette=Image.Palette.ADAPTIVE, colors=128) for im in images]
+    pil = [Image.fromarray(im).convert("P", palette=Image.Palette.ADAPTIVE, colors=colors) for im in images]
     pil[0].save(tmp, save_all=True, append_images=pil[1:], duration=int(1000 / fps), loop=0, optimize=False)
     os.replace(tmp, path)
     written.append(path)

@@ -255,6 +255,12 @@ class Fitter:
                 if np.max(np.abs(eps)) < 1e-13:
                     break
         elif method in ("nonlinear", "constrained"):
+            if method == "constrained" and start is not None and self.field is not None:
+                # the eq 32 optimum already clear of everything is also the constrained optimum
+                P_start = joints_from_angles(start, base, heading, L)
+                if self.link_clearance(P_start) > 0:
+                    return self._result(start, tgt, q0, base, heading, L, time.perf_counter() - t0, 0, False,
+                                        0.0)
             warm = self._warm.get(method)
             # warm start: the previous frame's corrections to its seed, applied to this frame's seed;
             # the material slides along the backbone between frames, the corrections change slowly
@@ -289,9 +295,12 @@ class Fitter:
             self._warm[method] = (q - q0, lam)
         else:
             raise ValueError(f"unknown fitting method {method!r}")
-        seconds = time.perf_counter() - t0
         P = joints_from_angles(q, base, heading, L)  # eqs 28-30: the arm the angles describe
         recon = float(np.max(np.abs(P - P_raw))) if method in ("nonlinear", "constrained") else 0.0
+        return self._result(q, tgt, q0, base, heading, L, time.perf_counter() - t0, iters, collides, recon)
+
+    def _result(self, q, tgt, q0, base, heading, L, seconds, iters, collides, recon):
+        P = joints_from_angles(q, base, heading, L)
         err = np.hypot(*(tgt - P[1:]).T)
         clear = self.link_clearance(P) if self.field is not None else math.nan
         return FitResult(q=q, joints=P, G=fit_error(P, tgt), max_error=float(err.max()), clearance=clear,
@@ -316,6 +325,8 @@ class Fitter:
             x_new, lam_new, ok, status, it = self._solve(True, tgt, base, h, x, lam, planes)
             total += it
             if not ok:
+                if self.link_clearance(np.vstack([base, x.reshape(n, 2)])) > 0:
+                    return x, lam, True, status, total
                 break
             x, lam = x_new, lam_new
             P = np.vstack([base, x.reshape(n, 2)])

@@ -1,0 +1,44 @@
+"""The README keeps its promises: two set-up commands, a tutorial problem that solves, its claims."""
+
+import re
+
+import pytest
+
+from snakeopt.errors import ProblemError
+from snakeopt.planner import Planner
+from snakeopt.problem import parse_problem
+
+from conftest import ROOT
+
+README = (ROOT / "README.md").read_text()
+
+
+def _block_after(marker):
+    rest = README.split(marker, 1)[1]
+    return re.search(r"```[a-z]*\n(.*?)```", rest, re.S).group(1)
+
+
+def test_exactly_two_setup_commands_and_ci_runs_the_test_one():
+    assert README.count("<!-- main-command -->") == 1 and README.count("<!-- test-command -->") == 1
+    main = _block_after("<!-- main-command -->").strip()
+    test = _block_after("<!-- test-command -->").strip()
+    assert main.endswith("snakeopt solve") and "pip install" in main
+    assert test.endswith("-m pytest") and "'.[test]'" in test
+    assert "test-command" in (ROOT / ".ci" / "run").read_text()
+
+
+def test_tutorial_problem_solves():
+    text = _block_after("<!-- tutorial-problem -->")
+    pb = parse_problem(text, "my_first.toml").with_options(steps=12)
+    sol = Planner(pb).plan()
+    assert sol.success, sol.message
+    assert {g.role for g in sol.frames[-1].segments} == {"base", "tunnel", "tip"}
+    assert sol.max_residual <= 1e-9
+
+
+def test_tutorial_claims():
+    text = _block_after("<!-- tutorial-problem -->")
+    with pytest.raises(ProblemError, match=r"centreline comes within 0\.025 of obstacles\[0\]"):
+        parse_problem(text.replace("circle = [0.15, 0.45, 0.04]", "circle = [0.15, 0.45, 0.075]"))
+    with pytest.raises(ProblemError, match=r"schedule\.depth\[1\]: depth 0\.7 leaves a base segment"):
+        parse_problem(text.replace("depth = [0.05, 0.55]", "depth = [0.05, 0.7]"))
