@@ -153,9 +153,95 @@ def format_table(rows, mach):
 
 
 def bench_command(args):
+    if args.baselines:
+        import sys
+
+        problems = tuple(args.problems.split(",")) if args.problems else ("paper_fig5", "multi_tunnel")
+        ns = tuple(int(v) for v in args.links.split(",")) if args.links else (5, 10, 20, 50)
+        say = None if args.json else (lambda m: print(m, file=sys.stderr))
+        rows = run_baselines(problems, ns, cap=args.cap, seeds=args.seeds, progress=say)
+        mach = machine()
+        if args.json:
+            print(json.dumps({"machine": mach, "rows": rows}, indent=1))
+        else:
+            print(format_baselines(rows, mach))
+        return 0
     rows, mach = run_bench(quick=args.quick)
     if args.json:
         print(json.dumps({"machine": mach, "rows": rows}, indent=1))
     else:
         print(format_table(rows, mach))
     return 0
+
+
+# -- baselines (bench --baselines) ---------------------------------------------------------------
+
+def run_baselines(problems=("paper_fig5", "multi_tunnel"), ns=(5, 10, 20, 50), cap=10.0, seeds=3,
+                  planners=("RRTConnect", "KPIECE1"), progress=None):
+    """snakeopt against OMPL and the pseudo-inverse planner on the same arms; returns table rows."""
+    from .baselines import ArmChecker, ompl_available, ompl_plan, pseudo_inverse_plan
+    from .fitting import fit_solution
+    from .problem import load_problem
+
+    rows = []
+    have_ompl = ompl_available()
+    for name in problems:
+        pb = load_problem(name)
+        depths = pb.schedule.depths()
+        for n in ns:
+            t0 = time.perf_counter()
+            pl = Planner(pb)
+            sol = pl.plan()
+            sol, table = fit_solution(pb, sol, links=n, methods=("nonlinear",))
+            t_snake = time.perf_counter() - t0
+            coll = table["methods"]["nonlinear"]["collisions"]
+            ok = sol.success and coll == 0
+            rows.append({"problem": pb.name, "links": n, "method": "snakeopt (plan + nonlinear fit)", "success": "yes" if ok else "no",
+                         "collisions": coll, "seconds": t_snake, "per_frame": t_snake / len(depths), "ratio": 1.0,
+                         "note": "" if ok else f"{coll} frames where links cross"})
+            checker = ArmChecker(pb, n)
+            start = sol.frames[0].fits["nonlinear"].q
+            goal = sol.frames[-1].fits["nonlinear"].q
+            r = pseudo_inverse_plan(pl, checker, start, depths)
+            rows.append({"problem": pb.name, "links": n, "method": "pseudo-inverse follow-the-leader",
+                         "success": "yes" if r.success else "no", "collisions": r.collisions, "seconds": r.seconds,
+                         "per_frame": r.seconds / max(r.steps, 1), "ratio": r.seconds / t_snake, "note": r.note})
+            for planner in planners:
+                if not have_ompl:
+                    rows.append({"problem": pb.name, "links": n, "method": f"OMPL {planner}", "success": "-",
+                                 "collisions": None, "seconds": None, "per_frame": None, "ratio": None,
+                                 "note": "OMPL not installed (pip install 'snakeopt[bench]')"})
+                    continue
+                if checker.collides(start) or checker.collides(goal):
+                    rows.append({"problem": pb.name, "links": n, "method": f"OMPL {planner}", "success": "-",
+                                 "collisions": None, "seconds": None, "per_frame": None, "ratio": None,
+                                 "note": "start or goal arm collides (the fit's links cross a wall)"})
+                    continue
+                times, wins = [], 0
+                for seed in range(seeds):
+                    res = ompl_plan(checker, start, goal, planner, cap=cap, seed=seed)
+                    times.append(res.seconds)
+                    wins += res.success
+                    if progress:
+                        progress(f"{pb.name} n={n} {planner} seed {seed}: {res.note} in {res.seconds:.1f} s")
+                med = float(np.median(times))
+                rows.append({"problem": pb.name, "links": n, "method": f"OMPL {planner}",
+                             "success": f"{wins}/{seeds}", "collisions": 0, "seconds": med, "per_frame": None,
+                             "ratio": med / t_snake,
+                             "note": f"median of {seeds} seeds; cap {cap:g} s" + ("" if wins == seeds else
+                                                                                   " (timeouts count as the cap: ratio is a lower bound)")})
+    return rows
+
+
+def format_baselines(rows, mach):
+    lines = [f"machine: {mach}",
+             f"{'problem':<13} {'n':>3}  {'method':<33} {'success':>7} {'collide':>7} {'total s':>8} {'per frame ms':>12} {'ratio':>8}  note",
+             "-" * 130]
+    for r in rows:
+        sec = "" if r["seconds"] is None else f"{r['seconds']:.2f}"
+        pf = "" if r["per_frame"] is None else f"{1e3 * r['per_frame']:.2f}"
+        ratio = "" if r["ratio"] is None else f"{r['ratio']:.1f}"
+        col = "" if r["collisions"] is None else str(r["collisions"])
+        lines.append(f"{r['problem']:<13} {r['links']:>3}  {r['method']:<33} {r['success']:>7} {col:>7} {sec:>8} {pf:>12} "
+                     f"{ratio:>8}  {r['note']}")
+    return "\n".join(lines)

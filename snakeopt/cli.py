@@ -102,8 +102,16 @@ def build_parser():
 
     s = sub.add_parser("bench", help="measure solver and fitting speed, print a table", formatter_class=_fmt(),
                        description="Benchmarks measured in one run: exterior solves, whole maneuvers, the closed-form lower limit, fitting.",
-                       epilog="examples:\n  snakeopt bench\n  snakeopt bench --quick --json")
+                       epilog="examples:\n  snakeopt bench\n  snakeopt bench --quick --json\n"
+                              "  snakeopt bench --baselines\n"
+                              "  snakeopt bench --baselines --problems paper_fig5 --links 20 --cap 150")
     s.add_argument("--quick", action="store_true", help="fewer repetitions")
+    s.add_argument("--baselines", action="store_true",
+                   help="snakeopt against OMPL (optional extra 'bench') and a pseudo-inverse planner")
+    s.add_argument("--problems", help="with --baselines: comma-separated problem names (default paper_fig5,multi_tunnel)")
+    s.add_argument("--links", help="with --baselines: comma-separated link counts (default 5,10,20,50)")
+    s.add_argument("--cap", type=float, default=10.0, help="with --baselines: OMPL time cap per run, s (default 10)")
+    s.add_argument("--seeds", type=int, default=3, help="with --baselines: OMPL seeds (default 3)")
     s.add_argument("--json", action="store_true", help="print the table as JSON")
     return p
 

@@ -463,7 +463,8 @@ def _table(per, n, depths):
                    "worse_than_seed": int(np.sum(G > seed_G * (1 + 1e-12) + 1e-300)) if m != "seed" else 0,
                    "max_ratio_to_nonlinear": float(np.max(G / np.maximum(best_G, 1e-300))) if best_G is not None else None}
     collide_fixed = [k for k in range(len(depths))
-                     if "constrained" in per and per["nonlinear"][k].collides and not per["constrained"][k].collides]
+                     if "constrained" in per and "nonlinear" in per
+                     and per["nonlinear"][k].collides and not per["constrained"][k].collides]
     return {"links": n, "frames": len(depths), "methods": rows,
             "per_frame": {f"{m}_G": [r.G for r in rs] for m, rs in per.items()},
             "nonlinear_collides_constrained_clear": collide_fixed}

@@ -128,14 +128,24 @@ def default_problem_path():
 def load_problem(path=None) -> Problem:
     """Load and validate a problem file; with no path, the paper's example shipped in the package.
 
+    A bare name of a problem of the library that does not exist as a file (``"multi_tunnel"``) loads
+    the copy shipped in the package.
+
     Raises
     ------
     ProblemError
         One line naming the file, the key, what was expected and what was found.
     """
-    if path is None:
-        path = default_problem_path()
-        label = "paper_fig5.toml (built in)"
+    builtin = None
+    if path is not None and not os.path.exists(path):
+        name = os.path.basename(os.fspath(path))
+        name = name[:-5] if name.endswith(".toml") else name
+        candidate = resources.files("snakeopt") / "data" / f"{name}.toml"
+        if os.sep not in os.fspath(path) and candidate.is_file():
+            builtin = candidate
+    if path is None or builtin is not None:
+        path = builtin or default_problem_path()
+        label = f"{path.name} (built in)"
         text = path.read_text()
     else:
         label = os.fspath(path)
