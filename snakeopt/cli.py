@@ -1,4 +1,4 @@
-"""The ``snakeopt`` command line: ik, figure2, check, show, solve, fit, bench.
+"""The ``snakeopt`` command line: ik, figure2, check, show, synthesize, solve, fit, bench.
 
 Every command reports bad input as one line on stderr with a non-zero exit code (2 for bad input,
 3 for a numerical failure, 4 for an internal error), never a traceback; set SNAKEOPT_DEBUG=1 to see
@@ -39,6 +39,7 @@ def build_parser():
           snakeopt solve problems/multi_tunnel.toml --links 20
           snakeopt check problems/s_bend.toml
           snakeopt show problems/paper_fig5.toml -o field.png
+          snakeopt synthesize problems/field_two.toml -o two.toml
           snakeopt ik 0.3433 0.2733
           snakeopt bench"""))
     p.add_argument("--version", action="version", version=f"snakeopt {_version()}")
@@ -68,6 +69,18 @@ def build_parser():
                        epilog="examples:\n  snakeopt show problems/paper_fig5.toml -o figure4.png")
     s.add_argument("file", nargs="?", help="problem file (default: the built-in paper example)")
     s.add_argument("-o", "--output", default="field.png", help="PNG file (default field.png)")
+
+    s = sub.add_parser("synthesize", help="tunnels for an obstacle field, written as a problem file",
+                       formatter_class=_fmt(),
+                       description=textwrap.dedent("""\
+                       Find a G1 line-arc route from the base to the goal through a field file
+                       ([synthesis] and [goal] instead of [[tunnels]]), split it into tunnels and
+                       write an ordinary problem file."""),
+                       epilog="examples:\n  snakeopt synthesize problems/field_two.toml -o two.toml\n"
+                              "  snakeopt synthesize problems/field_random_50.toml -o r50.toml --json")
+    s.add_argument("file", help="field file")
+    s.add_argument("-o", "--output", required=True, help="problem file to write")
+    s.add_argument("--json", action="store_true", help="print a JSON summary")
 
     s = sub.add_parser("solve", help="plan, certify, fit and export a maneuver", formatter_class=_fmt(),
                        description=textwrap.dedent("""\
@@ -189,6 +202,12 @@ def _cmd_show(args):
     return 0
 
 
+def _cmd_synthesize(args):
+    from .commands import synthesize_command
+
+    return synthesize_command(args)
+
+
 def _cmd_solve(args):
     from .commands import solve_command
 
@@ -207,5 +226,5 @@ def _cmd_bench(args):
     return bench_command(args)
 
 
-_COMMANDS = {"ik": _cmd_ik, "figure2": _cmd_figure2, "check": _cmd_check, "show": _cmd_show,
+_COMMANDS = {"synthesize": _cmd_synthesize, "ik": _cmd_ik, "figure2": _cmd_figure2, "check": _cmd_check, "show": _cmd_show,
              "solve": _cmd_solve, "fit": _cmd_fit, "bench": _cmd_bench}

@@ -109,6 +109,29 @@ def show(path, output):
     return output
 
 
+def synthesize_command(args):
+    """``snakeopt synthesize``: tunnels for an obstacle field, written as an ordinary problem file."""
+    from .export import write_problem
+
+    pb = load_problem(args.file)
+    if pb.synthesis is None:
+        raise ProblemError("has [[tunnels]] already; synthesize takes a field file with [synthesis] and [goal]",
+                           path=args.file)
+    _check_writable(args.output)
+    write_problem(args.output, pb, note=f"(tunnels synthesized by snakeopt from {os.path.basename(args.file)})")
+    rep = pb.synthesis
+    if args.json:
+        print(json.dumps({"file": args.output, "tunnels": len(pb.tunnels), "route_length": rep["route_length"],
+                          "depth": list(pb.schedule.depth), "seconds": rep["seconds"],
+                          "lengths": [t.length for t in pb.tunnels]}, indent=1))
+    else:
+        print(f"{args.file}: route of length {rep['route_length']:.4f} in {1e3 * rep['seconds']:.1f} ms, "
+              f"{len(pb.tunnels)} tunnel(s) of length {', '.join(f'{t.length:.4f}' for t in pb.tunnels)}; "
+              f"depth {pb.schedule.depth[0]:.4f} -> {pb.schedule.depth[1]:.4f}")
+        print(f"wrote {args.output}")
+    return 0
+
+
 def _progress(quiet, total, desc):
     if quiet:
         return None, (lambda: None)

@@ -1,4 +1,5 @@
-"""Exports: ``joints.csv`` (one row per frame: depth, joint angles, joint velocities of one fit)."""
+"""Exports: ``joints.csv`` (one row per frame: depth, joint angles, joint velocities of one fit) and
+problem files written back as TOML (a synthesized problem with its tunnels spelled out)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 
 from .solution import write_atomic
 
-__all__ = ["joints_csv", "write_joints_csv"]
+__all__ = ["joints_csv", "write_joints_csv", "problem_toml", "write_problem"]
 
 
 def joints_csv(solution, fit="nonlinear") -> str:
@@ -33,3 +34,66 @@ def joints_csv(solution, fit="nonlinear") -> str:
 def write_joints_csv(path, solution, fit="nonlinear"):
     """Write ``joints.csv`` atomically."""
     write_atomic(path, joints_csv(solution, fit))
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(float(v))
+    if isinstance(v, str):
+        return '"""' + v.replace("\\", "\\\\").replace('"""', '\\"\\"\\"') + '"""' if "\n" in v else \
+            '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if hasattr(v, "tolist"):
+        return _toml_value(v.tolist())
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def problem_toml(problem, note=None) -> str:
+    """A problem file (TOML text) for ``problem``, tunnels written out (for synthesized problems)."""
+    raw = problem.raw or {}
+    desc = problem.description
+    if note:
+        desc = (desc.rstrip() + "\n" + note) if desc else note
+    lines = [f"name = {_toml_value(problem.name)}", f"description = {_toml_value(desc)}", ""]
+
+    def table(name, d):
+        if not d:
+            return
+        lines.append(f"[{name}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in d.items())
+        lines.append("")
+
+    table("manipulator", raw.get("manipulator", {"length": problem.length, "links": problem.links}))
+    table("base", raw.get("base", {"position": problem.base_position.tolist(), "heading": problem.base_heading}))
+    for t in problem.tunnels:
+        lines.append("[[tunnels]]")
+        lines.append(f"entrance = {_toml_value(t.entrance.tolist())}")
+        lines.append(f"heading = {_toml_value(float(t.heading))}")
+        lines.append(f"width = {_toml_value(float(t.width))}")
+        pcs = [{"line": l} if k == 0 else {"arc": l, "curvature": k} for l, k in t.pieces]
+        lines.append("pieces = [ " + ",\n           ".join(_toml_value(p) for p in pcs) + " ]")
+        lines.append("")
+    for ob in raw.get("obstacles", []):
+        lines.append("[[obstacles]]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in ob.items())
+        lines.append("")
+    ext = dict(raw.get("exterior", {}))
+    if problem.synthesis is not None:
+        ext.setdefault("samples", problem.exterior.samples)
+    table("exterior", ext)
+    table("schedule", {"steps": problem.schedule.steps, "depth": [float(x) for x in problem.schedule.depth]})
+    if "goal" in raw:
+        table("goal", raw["goal"])
+    return "\n".join(lines)
+
+
+def write_problem(path, problem, note=None):
+    """Write ``problem`` as a problem file atomically."""
+    write_atomic(path, problem_toml(problem, note))

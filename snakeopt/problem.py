@@ -98,6 +98,7 @@ class Problem:
     goal: Goal | None = None
     source: str | None = None
     raw: dict = field(default_factory=dict, repr=False, compare=False)
+    synthesis: dict | None = field(default=None, compare=False)
 
     @property
     def clearance_margin(self) -> float:
@@ -238,6 +239,8 @@ class _Validator:
 
     # the file
     def problem(self, d):
+        if isinstance(d, dict) and "synthesis" in d:
+            return self.synthesized(d)
         top = ("name", "description", "manipulator", "base", "tunnels", "obstacles", "exterior", "schedule", "goal")
         self.table(d, "", top, required=("name", "manipulator", "base", "tunnels", "schedule"), path="")
         name = self.string(d["name"], "name")
@@ -304,6 +307,78 @@ class _Validator:
                           Schedule(steps, (d0, d1)), goal, self.source, d)
         self.geometry(problem)
         return problem
+
+    def synthesized(self, d):
+        """A field file: [synthesis] and [goal] instead of [[tunnels]]; tunnels and depth are computed."""
+        import copy
+        from dataclasses import replace
+
+        from .synthesis import SynthesisError, synthesize_tunnels
+
+        top = ("name", "description", "manipulator", "base", "synthesis", "obstacles", "exterior", "schedule", "goal")
+        if "tunnels" in d:
+            self.fail("tunnels", "give either [[tunnels]] or [synthesis], not both")
+        self.table(d, "", top, required=("name", "manipulator", "base", "synthesis", "goal", "schedule"), path="")
+        m = self.table(d["manipulator"], "manipulator", ("length", "links", "max_curvature"), required=("links",))
+        length = self.number(m.get("length", 1.0), "manipulator.length", positive=True)
+        kmax = self.number(m["max_curvature"], "manipulator.max_curvature", positive=True) if "max_curvature" in m else math.inf
+        b = self.table(d["base"], "base", ("position", "heading"), required=("position",))
+        base = self.point(b["position"], "base.position")
+        sy = self.table(d["synthesis"], "synthesis", ("width", "margin", "max_curvature", "waypoints", "gap"),
+                        required=("width",))
+        width = self.number(sy["width"], "synthesis.width", positive=True)
+        margin = self.number(sy.get("margin", 0.1 * width), "synthesis.margin", nonneg=True)
+        skmax = self.number(sy["max_curvature"], "synthesis.max_curvature", positive=True) if "max_curvature" in sy else kmax
+        if skmax > kmax:
+            self.fail("synthesis.max_curvature", f"expected at most manipulator.max_curvature {kmax:g}, found {skmax:g}")
+        gap = self.number(sy["gap"], "synthesis.gap", positive=True) if "gap" in sy else None
+        wps = sy.get("waypoints", [])
+        if not isinstance(wps, list):
+            self.fail("synthesis.waypoints", f"expected an array of points [[x1, x2], ...], found {_short(wps)}")
+        waypoints = [self.point(w, f"synthesis.waypoints[{i}]") for i, w in enumerate(wps)]
+        g = self.table(d["goal"], "goal", ("position", "heading", "weight"), required=("position",))
+        goal = self.point(g["position"], "goal.position")
+        gh = self.number(g["heading"], "goal.heading") if "heading" in g else None
+        s = self.table(d["schedule"], "schedule", ("steps",), required=("steps",))
+        self.integer(s["steps"], "schedule.steps", minimum=2)
+        obstacles = self.obstacles(d.get("obstacles", []))
+        try:
+            tunnels, route, report = synthesize_tunnels(obstacles, base, goal, width, margin, skmax, length,
+                                                        waypoints, gap, gh)
+        except SynthesisError as exc:
+            self.fail("synthesis", str(exc))
+        d2 = {k: copy.deepcopy(v) for k, v in d.items() if k not in ("synthesis",)}
+        d2["tunnels"] = tunnels
+        # denser clearance samples for the exterior segments of a cluttered field
+        d2.setdefault("exterior", {}).setdefault("samples", 32)
+        d2["schedule"] = {"steps": s["steps"], "depth": [0.0, 0.0]}
+        try:
+            pb = self.problem(d2)
+        except ProblemError as exc:
+            self.fail("synthesis", f"the synthesized tunnels are invalid ({exc})")
+        from .planner import Planner
+
+        pl = Planner(pb, certify=False)
+        try:
+            pl.build_legs()
+        except Exception as exc:  # a connector the planner cannot build
+            self.fail("synthesis", f"the planner cannot connect the synthesized tunnels ({exc})")
+        depth = float(pl.path_end)
+        chord = float(np.hypot(*(pb.tunnels[0].entrance - base)))
+        if depth + chord >= length:
+            self.fail("synthesis", f"the route is too long: it needs length {depth + chord:.4g} (base to first "
+                      f"entrance {chord:.4g}, then {depth:.4g} along the tunnels), the manipulator has {length:g}")
+        # a base segment much longer than its chord coils (and sweeps a wide area, or crosses itself):
+        # start with the tip inside the first tunnel, at most 2.5 chords of base (the paper's 1/0.4)
+        start = max(0.0, length - 2.5 * chord)
+        if start >= 0.9 * depth:
+            self.fail("synthesis", f"the first entrance is {chord:.4g} from the base: the manipulator ({length:g}) "
+                      f"would coil before reaching it (the route needs a base segment of at most 2.5 times its "
+                      f"chord at the start)")
+        d2["schedule"]["depth"] = [start, depth]
+        pb = self.problem(d2)
+        report = dict(report, depth=depth, route=[list(map(float, p)) for p in route.corners])
+        return replace(pb, raw=d, synthesis=report)
 
     def tunnels(self, v, kmax, length):
         if not isinstance(v, list) or not v:

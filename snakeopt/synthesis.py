@@ -1,0 +1,342 @@
+"""Tunnels from an obstacle field: a G1 line-arc route from the base to the goal, split into tunnels.
+
+The paper leaves the tunnels to the user (sections 1.4 and 4); this module builds them:
+
+1. **Inflate** every obstacle by r = width/2 + margin + delta (shapely buffers, circumscribed so the
+   polygonal buffer contains the true one); delta is the room a corner fillet may cut.
+2. **Shortest path** from the base to the goal (through the waypoints, in order) in the visibility
+   graph of the inflated obstacles' convex corners (edges tested against the inflated union; the
+   search is scipy's Dijkstra).
+3. **Fillets**: every corner becomes a tangent arc whose radius is as large as the neighbouring
+   segments and the allowance delta permit; the route's curvature bound must hold (radius >= 1/kappa_max)
+   or the corner is reported.
+4. **Split**: stretches of the route within half a width (plus half the width and the margin) of an
+   obstacle become tunnels, with a lead of half a width on each side; open stretches longer than
+   ``gap`` (default 0.1 of the manipulator length) between them become exterior segments between
+   tunnels (the planner's connectors, Figure 3); the last tunnel ends at the goal, so at the end of
+   the schedule the tip is there. The first entrance is at least 0.15 of the length along the route.
+
+The result is an ordinary problem (validated by the same rules as a hand-written file). The schedule
+ends at the end of the last tunnel along the planner's path; it starts at depth 0 unless the base
+segment would then be more than 2.5 times longer than its chord (the paper's example starts at
+1/0.4), in which case the tip starts that far inside the first tunnel.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from .curve import ArcPiece, Curve
+
+__all__ = ["SynthesisError", "Route", "shortest_polyline", "fillet_route", "split_route", "synthesize_tunnels",
+           "random_field"]
+
+
+class SynthesisError(ValueError):
+    """No route: the goal is blocked, or the route is longer than the manipulator allows."""
+
+
+@dataclass(frozen=True)
+class Route:
+    """A G1 route: start pose, pieces (length, curvature), its corner polyline and timings."""
+
+    start: np.ndarray
+    heading: float
+    pieces: tuple
+    corners: np.ndarray
+    seconds: float
+
+    @property
+    def curve(self) -> Curve:
+        return Curve(tuple(ArcPiece(l, k) for l, k in self.pieces), origin=self.start, heading=self.heading)
+
+    @property
+    def length(self) -> float:
+        return float(sum(l for l, _ in self.pieces))
+
+
+def _inflate(obstacles, r, quad_segs=3):
+    """Inflated obstacles as polygons that contain the true inflation (r around each obstacle).
+
+    A circle becomes a regular polygon circumscribing the circle of radius (radius + r); a polygon is
+    buffered with its rounded corners' vertices pushed out so the chords lie outside the true buffer.
+    """
+    grow = 1.0 / math.cos(math.pi / (4 * quad_segs))
+    out = []
+    for ob in obstacles:
+        if ob.kind == "circle":
+            m = 4 * quad_segs
+            a = 2 * math.pi * (np.arange(m) + 0.5) / m
+            R = (ob.radius + r) / math.cos(math.pi / m)
+            out.append(shapely.Polygon(np.stack([ob.center[0] + R * np.cos(a), ob.center[1] + R * np.sin(a)], 1)))
+        else:
+            out.append(shapely.buffer(shapely.Polygon(ob.vertices), r * grow, quad_segs=quad_segs))
+    return out
+
+
+def _convex_vertices(poly):
+    """Convex vertices of a polygon's rings with their ring neighbours: arrays (m, 2), (m, 2), (m, 2)."""
+    out, prevs, nexts = [], [], []
+    rings = [poly.exterior] + list(poly.interiors)
+    for ring in rings:
+        c = np.asarray(ring.coords)[:-1]
+        if len(c) < 3:
+            continue
+        ccw = ring.is_ccw
+        prev, nxt = np.roll(c, 1, axis=0), np.roll(c, -1, axis=0)
+        cross = (c[:, 0] - prev[:, 0]) * (nxt[:, 1] - c[:, 1]) - (c[:, 1] - prev[:, 1]) * (nxt[:, 0] - c[:, 0])
+        # a vertex where the ring turns the way of its orientation is convex for the solid it bounds
+        # (for a hole the free side is inside the ring, so its reflex vertices are the useful ones)
+        convex = cross > 0 if ccw else cross < 0
+        if ring is not poly.exterior:
+            convex = np.ones(len(c), dtype=bool)  # inside an enclosed free region: keep every vertex
+        out.append(c[convex])
+        prevs.append(prev[convex])
+        nexts.append(nxt[convex])
+    if not out:
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2))
+    return np.concatenate(out), np.concatenate(prevs), np.concatenate(nexts)
+
+
+def shortest_polyline(obstacles, start, goal, r, waypoints=(), goal_heading=None, approach=()):
+    """Shortest polyline from ``start`` to ``goal`` keeping ``r`` from every obstacle (visibility graph).
+
+    With ``goal_heading`` the route arrives along it: a last waypoint is put back from the goal by the
+    first of the ``approach`` distances whose point is free.
+    Returns an array of corners, shape (m, 2). Raises SynthesisError when the goal is unreachable.
+    """
+    start, goal = np.asarray(start, float), np.asarray(goal, float)
+    inflated = _inflate(obstacles, r)
+    union = shapely.union_all(inflated) if inflated else shapely.Polygon()
+    solid = shapely.buffer(union, -1e-9) if not union.is_empty else union
+    shapely.prepare(solid)
+    waypoints = [np.asarray(w, float) for w in waypoints]
+    if goal_heading is not None:
+        tangent = np.array([math.sin(goal_heading), math.cos(goal_heading)])
+        for back in approach:
+            p = goal - back * tangent
+            seg = shapely.LineString([p, goal])
+            if solid.is_empty or not shapely.intersects(solid, seg):
+                waypoints.append(p)
+                break
+        else:
+            raise SynthesisError(f"no route: there is no room to arrive at the goal along heading {goal_heading:.4g} "
+                                 f"(the approach of {min(approach):.4g} meets an inflated obstacle)")
+    stops = [start] + waypoints + [goal]
+    for i, p in enumerate(stops[1:], 1):
+        if not solid.is_empty and solid.contains(shapely.Point(p)):
+            what = "the goal" if i == len(stops) - 1 else f"waypoint {i - 1}"
+            raise SynthesisError(f"no route: {what} {p.tolist()} is within {r:.4g} (half the width plus the "
+                                 f"margin) of an obstacle")
+    polys = [] if union.is_empty else (list(union.geoms) if hasattr(union, "geoms") else [union])
+    parts = [_convex_vertices(p) for p in polys]
+    verts = np.concatenate([p[0] for p in parts]) if parts else np.zeros((0, 2))
+    vprev = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, 2))
+    vnext = np.concatenate([p[2] for p in parts]) if parts else np.zeros((0, 2))
+    if len(verts):
+        keep = ~shapely.contains_xy(solid, verts[:, 0], verts[:, 1])
+        verts, vprev, vnext = verts[keep], vprev[keep], vnext[keep]
+    route = [start]
+    for a, b in zip(stops[:-1], stops[1:]):
+        nodes = np.vstack([a, b, verts])
+        prev = np.vstack([a, b, vprev])
+        nxt = np.vstack([a, b, vnext])
+        m = len(nodes)
+        i, j = np.triu_indices(m, 1)
+        # a shortest path leaves and meets an obstacle corner tangentially: both ring neighbours of the
+        # corner lie on one side of the edge (a cheap test that removes most pairs before the exact one)
+        d = nodes[j] - nodes[i]
+
+        def side(p, q):
+            return d[:, 0] * (q[:, 1] - p[:, 1]) - d[:, 1] * (q[:, 0] - p[:, 0])
+
+        tangent = np.ones(i.size, dtype=bool)
+        for end in (i, j):
+            corner = end >= 2
+            s1, s2 = side(nodes[end], prev[end]), side(nodes[end], nxt[end])
+            tangent &= ~corner | (s1 * s2 >= -1e-15)
+        i, j = i[tangent], j[tangent]
+        segs = shapely.linestrings(np.stack([nodes[i], nodes[j]], axis=1))
+        ok = ~shapely.intersects(solid, segs) if not solid.is_empty else np.ones(i.size, bool)
+        w = np.hypot(*(nodes[i] - nodes[j]).T)[ok]
+        g = csr_matrix((np.concatenate([w, w]), (np.concatenate([i[ok], j[ok]]), np.concatenate([j[ok], i[ok]]))),
+                       shape=(m, m))
+        dist, pred = dijkstra(g, indices=0, return_predecessors=True)
+        if not math.isfinite(dist[1]):
+            raise SynthesisError(f"no route: the way from {a.tolist()} to {b.tolist()} is blocked (obstacles "
+                                 f"inflated by half the width plus the margin, {r:.4g}, close every passage)")
+        path, k = [], 1
+        while k != 0:
+            path.append(nodes[k])
+            k = pred[k]
+        route += path[::-1]
+    return np.array(route)
+
+
+def fillet_route(corners, r_min, allowance, heading=None):
+    """Replace every corner of a polyline by a tangent arc (G1 chain of lines and arcs).
+
+    Each arc's radius is the largest that keeps the arc within ``allowance`` of its corner and its
+    tangent points within half of each neighbouring segment; it must be at least ``r_min``.
+
+    Returns (start point, start heading, pieces) with pieces as (length, signed curvature).
+    """
+    P = np.asarray(corners, float)
+    # drop repeated points
+    keep = np.concatenate(([True], np.hypot(*np.diff(P, axis=0).T) > 1e-12))
+    P = P[keep]
+    d = np.diff(P, axis=0)
+    L = np.hypot(*d.T)
+    head = np.arctan2(d[:, 0], d[:, 1])  # clockwise from +x2
+    pieces = []
+    used_start = np.zeros(len(L))
+    used_end = np.zeros(len(L))
+    arcs = []
+    for c in range(1, len(P) - 1):
+        turn = math.pi - (math.pi - (head[c] - head[c - 1])) % (2 * math.pi)  # wrapped, + = clockwise
+        if abs(turn) < 1e-12:
+            arcs.append(None)
+            continue
+        t = math.tan(abs(turn) / 2)
+        dev = 1 / math.cos(abs(turn) / 2) - 1
+        R = min(allowance / dev if dev > 0 else math.inf, 0.5 * L[c - 1] / t, 0.5 * L[c] / t)
+        if R < r_min:
+            raise SynthesisError(f"no route within the curvature bound: the corner at {P[c].round(4).tolist()} turns "
+                                 f"{math.degrees(abs(turn)):.1f} deg and only a radius {R:.4g} fits, below "
+                                 f"1/max_curvature = {r_min:.4g}")
+        T = R * t
+        used_end[c - 1] = T
+        used_start[c] = T
+        arcs.append((R * abs(turn), math.copysign(1 / R, turn)))
+    for s in range(len(L)):
+        line = L[s] - used_start[s] - used_end[s]
+        if line > 1e-12:
+            pieces.append((float(line), 0.0))
+        if s < len(arcs) and arcs[s] is not None:
+            pieces.append((float(arcs[s][0]), float(arcs[s][1])))
+    return P[0], float(head[0]), tuple(pieces)
+
+
+def _clip_pieces(pieces, a, b):
+    """The sub-chain of pieces between arclengths a < b."""
+    out, pos = [], 0.0
+    for l, k in pieces:
+        lo, hi = max(a, pos), min(b, pos + l)
+        if hi - lo > 1e-12:
+            out.append((hi - lo, k))
+        pos += l
+    return tuple(out)
+
+
+def split_route(route: Route, obstacles, width, margin, close, gap, lead, min_entry):
+    """Tunnel spans [a, b] (route arclength) where the route passes within ``close`` of obstacles.
+
+    The last span always ends at the goal (the route's end); the first starts no earlier than
+    ``min_entry`` along the route.
+    """
+    curve = route.curve
+    total = route.length
+    s = np.linspace(0.0, total, max(400, int(total / (0.25 * width))))
+    xy = curve.position(s)
+    pts = shapely.points(xy)
+    clear = np.full(s.size, np.inf)
+    for ob in obstacles:
+        clear = np.minimum(clear, shapely.distance(ob.geometry, pts))
+    near = clear < width / 2 + margin + close
+    spans = []
+    i = 0
+    while i < s.size:
+        if near[i]:
+            j = i
+            while j + 1 < s.size and near[j + 1]:
+                j += 1
+            spans.append([max(s[i] - lead, min_entry), min(s[j] + lead, total)])
+            i = j + 1
+        else:
+            i += 1
+    if not spans:
+        spans = [[max(total - 2 * lead, min_entry), total]]
+    spans[-1][1] = total
+    merged = [spans[0]]
+    for a, b in spans[1:]:
+        if a - merged[-1][1] < gap:
+            merged[-1][1] = max(merged[-1][1], b)
+        else:
+            merged.append([a, b])
+    merged = [sp for sp in merged if sp[1] - sp[0] > 1e-9]
+    return [(float(a), float(b)) for a, b in merged]
+
+
+def synthesize_tunnels(obstacles, base, goal, width, margin, max_curvature, length, waypoints=(), gap=None,
+                       goal_heading=None):
+    """Synthesize tunnels for a field; returns (list of tunnel dicts, Route, report dict).
+
+    Tunnel dicts have the problem-file keys (``entrance``, ``heading``, ``width``, ``pieces``).
+    """
+    t0 = time.perf_counter()
+    r_min = 1.0 / max_curvature if math.isfinite(max_curvature) else 0.0
+    r_min = max(r_min, 0.6 * width)  # an arc tighter than half the width has a degenerate inner wall
+    allowance = max(0.25 * width, r_min * 0.05)
+    r = width / 2 + margin + allowance
+    approach = [f * max(width, r_min) for f in (3.0, 2.0, 1.5, 1.0)]
+    corners = shortest_polyline(obstacles, base, goal, r, waypoints, goal_heading, approach)
+    start, heading, pieces = fillet_route(corners, r_min, allowance)
+    route = Route(np.asarray(start), heading, pieces, corners, time.perf_counter() - t0)
+    if route.length >= length:
+        raise SynthesisError(f"the shortest route is too long: it needs length {route.length:.4g} from the base to "
+                             f"the goal, the manipulator has {length:g}")
+    gap = 0.1 * length if gap is None else gap
+    spans = split_route(route, obstacles, width, margin, close=0.5 * width, gap=gap, lead=0.5 * width,
+                        min_entry=min(0.15 * length, 0.5 * route.length))
+    curve = route.curve
+    tunnels = []
+    for a, b in spans:
+        p, th = curve.frame(a)
+        pcs = _clip_pieces(pieces, a, b)
+        tunnels.append({"entrance": [float(p[0]), float(p[1])], "heading": float(th), "width": float(width),
+                        "pieces": [{"line": l} if k == 0 else {"arc": l, "curvature": k} for l, k in pcs]})
+    report = {"route_length": route.length, "tunnels": len(tunnels), "spans": spans,
+              "corners": len(corners), "seconds": time.perf_counter() - t0}
+    return tunnels, route, report
+
+
+def random_field(seed, count, box=((-0.45, 0.25), (0.45, 0.75)), keep_clear=(), radius=(0.015, 0.05)):
+    """A seeded random field of ``count`` polygons and circles inside ``box`` (for problems/ files).
+
+    ``keep_clear`` is a list of (point, distance) that no obstacle may come within.
+    Returns a list of problem-file obstacle tables.
+    """
+    rng = np.random.default_rng(seed)
+    (x0, y0), (x1, y1) = box
+    out, tries = [], 0
+    geoms = []
+    while len(out) < count and tries < 100 * count:
+        tries += 1
+        c = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
+        rad = rng.uniform(*radius)
+        if any(np.hypot(*(c - np.asarray(p))) < d + rad for p, d in keep_clear):
+            continue
+        if rng.random() < 0.5:
+            g = shapely.Point(c).buffer(rad, quad_segs=32)
+            tab = {"circle": [round(float(c[0]), 6), round(float(c[1]), 6), round(float(rad), 6)]}
+        else:
+            k = int(rng.integers(3, 7))
+            ang = np.sort(rng.uniform(0, 2 * np.pi, k))
+            rr = rad * rng.uniform(0.6, 1.0, k)
+            pts = np.stack([c[0] + rr * np.sin(ang), c[1] + rr * np.cos(ang)], 1)
+            g = shapely.Polygon(pts)
+            if not g.is_valid or g.area < 1e-5:
+                continue
+            tab = {"polygon": [[round(float(x), 6), round(float(y), 6)] for x, y in pts]}
+        if any(g.distance(h) < 0.07 for h in geoms):  # leave passages between obstacles
+            continue
+        geoms.append(g)
+        out.append(tab)
+    return out
