@@ -14,7 +14,8 @@ The paper leaves the tunnels to the user (sections 1.4 and 4); this module build
    obstacle become tunnels, with a lead of half a width on each side; open stretches longer than
    ``gap`` (default 0.1 of the manipulator length) between them become exterior segments between
    tunnels (the planner's connectors, Figure 3); the last tunnel ends at the goal, so at the end of
-   the schedule the tip is there. The first entrance is at least 0.15 of the length along the route.
+   the schedule the tip is there. The first entrance is where the route is first 0.3 of the length
+   away from the base (at least 0.15 of the length along it, at most 0.6 of the route).
 
 The result is an ordinary problem (validated by the same rules as a hand-written file). The schedule
 ends at the end of the last tunnel along the planner's path; it starts at depth 0 unless the base
@@ -293,8 +294,14 @@ def synthesize_tunnels(obstacles, base, goal, width, margin, max_curvature, leng
         raise SynthesisError(f"the shortest route is too long: it needs length {route.length:.4g} from the base to "
                              f"the goal, the manipulator has {length:g}")
     gap = 0.1 * length if gap is None else gap
+    # the first entrance: where the base is at least 0.3 of the length away (so the base segment does
+    # not coil at the start; the paper's example has 0.4), and never beyond 0.6 of the route
+    ss = np.linspace(0.0, route.length, 2000)
+    chord = np.hypot(*(route.curve.position(ss) - np.asarray(base, float)).T)
+    far = ss[chord >= 0.3 * length]
+    min_entry = min(max(0.15 * length, far[0] if far.size else 0.0), 0.6 * route.length)
     spans = split_route(route, obstacles, width, margin, close=0.5 * width, gap=gap, lead=0.5 * width,
-                        min_entry=min(0.15 * length, 0.5 * route.length))
+                        min_entry=min_entry)
     curve = route.curve
     tunnels = []
     for a, b in spans:

@@ -1,0 +1,133 @@
+"""Tunnel synthesis: routes through every field of problems/, certified, solved; blocked and too-long fields."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import shapely
+
+from snakeopt.errors import ProblemError
+from snakeopt.planner import Planner
+from snakeopt.problem import load_problem, parse_problem
+from snakeopt.synthesis import fillet_route
+
+from conftest import ROOT
+
+FIELDS = sorted((ROOT / "problems").glob("field_*.toml"))
+
+
+def test_the_field_library():
+    names = {p.stem for p in FIELDS}
+    assert {"field_maze", "field_gap", "field_two"} <= names
+    counts = [len(load_problem(p).obstacles) for p in FIELDS if "random" in p.stem]
+    assert len(counts) >= 3 and min(counts) >= 10 and max(counts) <= 50 and 50 in counts
+
+
+@pytest.mark.parametrize("path", FIELDS, ids=lambda p: p.stem)
+def test_field_route_is_certified_and_solved(path):
+    pb = load_problem(path)
+    assert pb.synthesis is not None and pb.goal is not None
+    w = pb.tunnels[0].width
+    margin = pb.raw["synthesis"].get("margin", 0.1 * w)
+    kmax = pb.raw["synthesis"].get("max_curvature", pb.max_curvature)
+    for t in pb.tunnels:
+        # exact clearance of the centreline (dense samples, chord error ~1e-9) and the curvature bound
+        cl = t.sample()
+        for ob in pb.obstacles:
+            assert ob.distance_to_line(cl) >= w / 2 + margin - 1e-8
+        assert t.max_curvature <= kmax + 1e-9
+    # G1: each tunnel's pieces meet with one heading (by construction of Curve), and the last tunnel ends at the goal
+    end, _ = pb.tunnels[-1].exit()
+    assert np.hypot(*(end - pb.goal.position)) < 1e-9
+    sol = Planner(pb).plan()
+    assert sol.success, sol.message
+    assert sol.max_residual <= 1e-9 and sol.min_clearance > 0
+    tip = np.array([sol.frames[-1].x1[-1], sol.frames[-1].x2[-1]])
+    assert np.hypot(*(tip - pb.goal.position)) < 1e-8  # the tip ends at the goal
+
+
+def test_two_tunnel_field_uses_a_connector():
+    pb = load_problem(ROOT / "problems" / "field_two.toml")
+    assert len(pb.tunnels) == 2
+    sol = Planner(pb).plan()
+    roles = {tuple(g.role for g in f.segments) for f in sol.frames}
+    assert ("base", "tunnel", "connector") in roles and ("base", "tunnel", "between", "tunnel") in roles
+
+
+def test_fillet_is_g1_and_within_the_allowance():
+    corners = np.array([[0.0, 0.0], [0.0, 0.5], [0.4, 0.6], [0.1, 1.0]])
+    with pytest.raises(ValueError, match=r"no route within the curvature bound: the corner at \[0\.4, 0\.6\]"):
+        fillet_route(corners, r_min=0.02, allowance=0.01)  # only a radius 0.0124 would fit that corner
+    start, heading, pieces = fillet_route(corners, r_min=0.02, allowance=0.03)
+    from snakeopt.curve import ArcPiece, Curve
+
+    c = Curve(tuple(ArcPiece(l, k) for l, k in pieces), origin=start, heading=heading)
+    assert np.allclose(c.end_frame()[0], corners[-1], atol=1e-12)
+    xy = c.position(np.linspace(0, c.length, 4000))
+    poly = shapely.LineString(corners)
+    # the arc is sampled every ~3e-4, so the distance from a corner to it is overestimated by up to ~1e-6
+    assert float(shapely.hausdorff_distance(poly, shapely.LineString(xy))) <= 0.03 + 1e-6
+    assert max(abs(k) for _, k in pieces) <= 1 / 0.02
+
+
+FIELD = """
+name = "f"
+[manipulator]
+links = 8
+max_curvature = 40.0
+[base]
+position = [0.0, 0.0]
+[synthesis]
+width = 0.05
+[goal]
+position = [0.0, 0.7]
+[schedule]
+steps = 10
+"""
+
+
+def test_blocked_field_is_reported():
+    # a closed ring of four walls around the goal
+    text = FIELD + "".join(f"[[obstacles]]\npolygon = {p}\n" for p in (
+        [[-0.2, 0.55], [0.2, 0.55], [0.2, 0.58], [-0.2, 0.58]], [[-0.2, 0.82], [0.2, 0.82], [0.2, 0.85], [-0.2, 0.85]],
+        [[-0.2, 0.55], [-0.17, 0.55], [-0.17, 0.85], [-0.2, 0.85]], [[0.17, 0.55], [0.2, 0.55], [0.2, 0.85], [0.17, 0.85]]))
+    with pytest.raises(ProblemError, match=r"synthesis: no route: the way from \[0\.0, 0\.0\] to \[0\.0, 0\.7\] is blocked"):
+        parse_problem(text, "blocked.toml")
+
+
+def test_goal_inside_an_obstacle_is_reported():
+    text = FIELD + "[[obstacles]]\ncircle = [0.0, 0.7, 0.05]\n"
+    with pytest.raises(ProblemError, match=r"no route: the goal \[0\.0, 0\.7\] is within"):
+        parse_problem(text, "goal.toml")
+
+
+def test_too_long_field_is_reported():
+    text = FIELD.replace("position = [0.0, 0.7]", "position = [0.0, 1.2]") + \
+        "[[obstacles]]\npolygon = [[-2, 0.4], [-0.1, 0.4], [-0.1, 0.45], [-2, 0.45]]\n" \
+        "[[obstacles]]\npolygon = [[0.0, 0.4], [2, 0.4], [2, 0.45], [0.0, 0.45]]\n"
+    with pytest.raises(ProblemError, match=r"too long: it needs length .* the manipulator has 1"):
+        parse_problem(text, "long.toml")
+
+
+def test_field_file_rules():
+    with pytest.raises(ProblemError, match=r"tunnels: give either \[\[tunnels\]\] or \[synthesis\], not both"):
+        parse_problem(FIELD + "[[tunnels]]\nentrance = [0, 0.3]\nwidth = 0.05\npieces = [ { line = 0.1 } ]\n")
+    with pytest.raises(ProblemError, match=r"goal: missing required key"):
+        parse_problem(FIELD.replace("[goal]\nposition = [0.0, 0.7]\n", ""))
+    with pytest.raises(ProblemError, match=r"synthesis\.width: expected a positive number"):
+        parse_problem(FIELD.replace("width = 0.05", "width = -1"))
+
+
+def test_synthesize_command_writes_an_ordinary_problem(tmp_path):
+    out = tmp_path / "two.toml"
+    r = subprocess.run([sys.executable, "-m", "snakeopt", "synthesize", str(ROOT / "problems" / "field_two.toml"),
+                        "-o", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    written = load_problem(out)
+    original = load_problem(ROOT / "problems" / "field_two.toml")
+    assert written.synthesis is None and len(written.tunnels) == len(original.tunnels)
+    for a, b in zip(written.tunnels, original.tunnels):
+        assert np.allclose(a.entrance, b.entrance, atol=1e-15) and a.pieces == b.pieces
+    assert written.schedule == original.schedule
