@@ -120,7 +120,34 @@ def run_bench(quick=False):
     rows.append({"what": "paper_fig5, 200 steps, ipopt, plan + certification", "median_ms": 1e3 * (time.perf_counter() - t0),
                  "max_ms": None, "target": "", "ratio": (time.perf_counter() - t0) / t_closed})
     rows += _extra_rows(quick)
+    rows += _synthesis_rows(quick)
     return rows, machine()
+
+
+def _synthesis_rows(quick):
+    """Tunnel synthesis (route + fillets + split) for the field files of the library."""
+    import tomllib
+    from importlib import resources
+
+    from .problem import _Validator
+    from .synthesis import synthesize_tunnels
+
+    rows = []
+    for name in ("field_random_10", "field_random_25", "field_random_50", "field_maze"):
+        d = tomllib.loads((resources.files("snakeopt") / "data" / f"{name}.toml").read_text())
+        v = _Validator(name)
+        obs = v.obstacles(d["obstacles"])
+        sy = d["synthesis"]
+        w = float(sy["width"])
+        ts = []
+        for _ in range(1 if quick else 5):
+            t0 = time.perf_counter()
+            synthesize_tunnels(obs, d["base"]["position"], d["goal"]["position"], w, sy.get("margin", 0.1 * w),
+                               d["manipulator"].get("max_curvature", math.inf), d["manipulator"].get("length", 1.0))
+            ts.append(time.perf_counter() - t0)
+        rows.append({"what": f"tunnel synthesis, {name} ({len(obs)} obstacles)", "median_ms": 1e3 * float(np.median(ts)),
+                     "max_ms": 1e3 * max(ts), "target": "<= 500 ms" if len(obs) == 50 else "", "ratio": None})
+    return rows
 
 
 def _extra_rows(quick):
