@@ -71,14 +71,6 @@ class Field:
             out = min(out, float(shapely.distance(w, line)) - sag)
         return out
 
-    def crosses(self, xy) -> bool:
-        """Whether a polyline touches any obstacle or wall (exact on the polylines)."""
-        line = shapely.LineString(xy)
-        for ob in self.obstacles:
-            if ob.distance_to_line(xy) <= 0:
-                return True
-        return any(shapely.intersects(w, line) for _, w, _ in self.walls)
-
     # -- linearized constraints for the NLP ----------------------------------------------------
     def half_planes(self, points, per_point, radius, margin, skip_walls_near=None):
         """Half-planes n . x >= c keeping ``points`` (shape (m, 2)) ``margin`` clear of their nearest features.

@@ -252,9 +252,13 @@ class ExteriorNLP:
         sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
         return sol[:n]
 
+    def end_jacobians(self, coeffs, p):
+        """Jacobians of (dtheta, lateral, axial) at u = l: w.r.t. the coefficients (3, count) and p (3, len(p))."""
+        return tuple(np.array(m) for m in self._end_jac(coeffs, p))
+
     def end_rate(self, coeffs, rate, p, dp):
         """d/dd of (dtheta, lateral, axial) at u = l for coefficient rate ``rate`` (eqs 13-14)."""
-        Ja, Jp = (np.array(m) for m in self._end_jac(coeffs, p))
+        Ja, Jp = self.end_jacobians(coeffs, p)
         return Ja @ rate + Jp @ dp
 
     # -- solve ---------------------------------------------------------------------------------

@@ -179,9 +179,7 @@ class Fitter:
             # each plane of link j binds both end joints: P_{j-1} (prev) and P_j
             ends = []
             for e in (prev, P):
-                rep = ca.repmat(e, 1, k) if k > 1 else e
-                cols = ca.horzcat(*[e for _ in range(k)]) if k > 1 else e
-                ends.append(cols)
+                ends.append(ca.horzcat(*[e for _ in range(k)]) if k > 1 else e)
             # order planes as [link0 plane0, link1 plane0, ..., link0 plane1, ...]
             for e in ends:
                 g.append((hp[0, :] * e[0, :] + hp[1, :] * e[1, :] - hp[2, :]).T)

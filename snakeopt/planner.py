@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -151,8 +151,6 @@ class Planner:
                 hp = hp_new
                 break
             hp = hp_new
-        from dataclasses import replace
-
         self.last_solve = (nlp, p, lam)
         return x, replace(res, seconds=total_t, iterations=total_it), hp
 
@@ -230,12 +228,6 @@ class Planner:
     @property
     def path_end(self):
         return self.legs[-1].start + self.legs[-1].length
-
-    def max_depth(self):
-        """Largest depth the manipulator length allows (the base segment must exceed its chord)."""
-        pb = self.problem
-        chord = float(np.hypot(*(pb.tunnels[0].entrance - pb.base_position)))
-        return pb.length - chord
 
     # -- one frame -----------------------------------------------------------------------------
     def layout(self, depth):

@@ -492,8 +492,6 @@ class _Validator:
         if d1 >= room:
             self.fail("schedule.depth[1]", f"depth {d1:g} leaves a base segment of {pb.length - d1:.6g}, not longer "
                       f"than the distance {chord:.6g} from the base to the first entrance (expected depth < {room:.6g})")
-        if len(pb.tunnels) == 1 and pb.goal is None and d1 > first.length + 1e-12 and pb.exterior.modes == "paper":
-            pass  # the free tip past the tunnel is straight (eq 27, last term)
         if pb.exterior.modes in ("paper", "paper-pair"):
             rel = _relative(pb.base_position, pb.base_heading, first.entrance, first.heading)
             if pb.exterior.modes == "paper" and (abs(rel[0]) > 1e-12 or abs(rel[2]) > 1e-12 or rel[1] <= 0):
