@@ -133,8 +133,9 @@ def plot_maneuver(problem, solution, ax=None, frames=8, field=True):
     cmap = cm.viridis
     for k in picks:
         f = solution.frames[k]
-        artists.append(ax.plot(f.x1, f.x2, color=cmap(k / max(n - 1, 1)), lw=2, label=f"depth {f.depth:.3f}")[0])
-    ax.legend(fontsize=7, loc="best")
+        artists.append(ax.plot(f.x1, f.x2, color=cmap(k / max(n - 1, 1)), lw=2, label=f"{f.depth:.3f}")[0])
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, title="depth",
+              title_fontsize=7)
     ax.set_title(f"{problem.name}: tunneling maneuver")
     return artists
 
