@@ -95,8 +95,10 @@ class Planner:
             self.build_times[f"{fam.name}{'/free' if free else ''}"] = time.perf_counter() - t0
         return self._nlps[key]
 
-    def _planes(self, nlp, coeffs, p, length):
-        pts = nlp.sample_points(coeffs, p)
+    def _planes(self, nlp, coeffs, p, length, pts=None):
+        """Half-planes at the NLP's clearance sample points for the coefficients ``coeffs``."""
+        if pts is None:
+            pts = nlp.sample_points(coeffs, p)
         radius = max(4 * self.margin, 0.1 * self.problem.length, 2 * length / nlp.panels)
         hp = self.field.half_planes(pts, nlp.planes, radius, self.margin)
         if nlp.free_end is False:
@@ -144,7 +146,7 @@ class Planner:
             x, lam = res.coeffs, res.multipliers
             # the sample points must keep the margin against planes taken at the solution itself
             pts = nlp.sample_points(x, p)
-            hp_new = self._planes(nlp, x, p, length)
+            hp_new = self._planes(nlp, x, p, length, pts)
             k = nlp.planes
             viol = hp_new[:, 0] * np.repeat(pts[:, 0], k) + hp_new[:, 1] * np.repeat(pts[:, 1], k) - hp_new[:, 2]
             if np.all(viol >= -1e-9):
