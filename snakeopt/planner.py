@@ -279,7 +279,7 @@ class Planner:
                     progress(k, len(depths))
         except PlanningError as exc:
             success = False
-            message = str(exc)
+            message = str(exc.args[0]) if exc.args else str(exc)
             if len(exc.args) > 1 and isinstance(exc.args[1], Frame):
                 frames.append(exc.args[1])
         return Solution(problem=pb.name, success=success, message=message, frames=tuple(frames),

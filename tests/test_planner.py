@@ -197,3 +197,21 @@ def test_solution_json_schema_and_atomic_write(solved, tmp_path):
         for kind, c in zip(fr["kinds"], fr["coefficients"]):
             assert (kind == "interior") == (c == [])
     assert [p.name for p in tmp_path.iterdir()] == ["solution.json"]  # no temporary file left
+
+
+def test_certification_failure_message_is_one_line():
+    pb = load_problem(f"problems/paper_fig5.toml")
+    pl = Planner(pb)
+    # a tolerance no frame can meet: the plan stops at step 0 with a one-line message and that frame
+    import snakeopt.certify as C
+
+    old = dict(C.TOLERANCES)
+    C.TOLERANCES["motion"] = -1.0
+    try:
+        sol = pl.plan()
+    finally:
+        C.TOLERANCES.update(old)
+    assert not sol.success
+    assert sol.message.startswith("step 0: certification failed: motion 0 > -1")
+    assert "\n" not in sol.message and "Frame(" not in sol.message
+    assert len(sol.frames) == 1  # the failing frame itself is kept for inspection
