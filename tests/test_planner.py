@@ -15,7 +15,7 @@ from snakeopt.modes import J0_FIRST_ZERO, inverse_j0, mode_family
 from snakeopt.planner import Planner
 from snakeopt.problem import Schedule, load_problem, parse_problem
 
-from conftest import PROBLEMS, VALID
+from conftest import PROBLEMS, ROOT, VALID
 
 H, L = 0.4, 0.2
 
@@ -128,7 +128,7 @@ def test_blocked_problem_ends_with_a_message_naming_the_step():
 
 
 def _frame(name="paper_fig5", depth=0.3):
-    pb = load_problem(f"problems/{name}.toml")
+    pb = load_problem(ROOT / "problems" / f"{name}.toml")
     pl = Planner(pb)
     pl.build_legs()
     return pb, pl, pl.frame(0, depth, {})
@@ -200,7 +200,7 @@ def test_solution_json_schema_and_atomic_write(solved, tmp_path):
 
 
 def test_certification_failure_message_is_one_line():
-    pb = load_problem(f"problems/paper_fig5.toml")
+    pb = load_problem(ROOT / "problems" / "paper_fig5.toml")
     pl = Planner(pb)
     # a tolerance no frame can meet: the plan stops at step 0 with a one-line message and that frame
     import snakeopt.certify as C

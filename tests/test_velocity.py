@@ -10,7 +10,7 @@ from snakeopt.planner import Planner
 from snakeopt.problem import load_problem
 from snakeopt.velocity import add_velocities, exterior_rates, frame_velocity, theta_rate
 
-from conftest import PROBLEMS
+from conftest import PROBLEMS, ROOT
 
 
 def _frames_at(pb, depths_wanted):
@@ -65,7 +65,7 @@ def test_velocity_where_a_tunnel_junction_passes_a_sample():
 
 @pytest.mark.parametrize("name", ["paper_fig5", "multi_tunnel", "s_bend"])
 def test_interior_points_move_tangentially(name):
-    pb = load_problem(f"problems/{name}.toml")
+    pb = load_problem(ROOT / "problems" / f"{name}.toml")
     pl = Planner(pb)
     sol = add_velocities(pb, pl.plan())
     for f in sol.frames[1:]:
@@ -84,7 +84,7 @@ def test_interior_points_move_tangentially(name):
 @pytest.mark.parametrize("name,modes", [("paper_fig5", "paper"), ("paper_fig5", "fourier"),
                                         ("s_bend", "legendre"), ("multi_tunnel", "fourier")])
 def test_rates_satisfy_eqs_15_16(name, modes):
-    pb = load_problem(f"problems/{name}.toml").with_options(modes=modes, count=1 if modes == "paper" else 6)
+    pb = load_problem(ROOT / "problems" / f"{name}.toml").with_options(modes=modes, count=1 if modes == "paper" else 6)
     pl, f, st = _frames_at(pb, [0.35])[0]
     rates = exterior_rates(f)
     base = f.curve.pieces[0]
