@@ -158,6 +158,7 @@ class Fitter:
         self._nlp = None
         self._cnlp = None
         self._warm = {}
+        self._clear_arm = None
 
     def _build(self, constrained):
         n = self.n
@@ -309,41 +310,48 @@ class Fitter:
     def _constrained(self, curve, tgt, base, h, x0, lam0):
         """Eq 32 with every link kept on the free side of half-planes, re-linearized until clear.
 
-        The first planes separate each feature from the backbone's own stretch for that link (the
-        backbone is certified clear, so they are consistent); later ones are taken at the links. If
-        no clear arm is found the best one is returned and reported as colliding.
+        First try: planes separating each feature from the backbone's own stretch for that link (the
+        backbone is certified clear, so they are consistent), re-linearized at the links. Second try,
+        when that fails: planes separating each feature from the links of the last clear arm (the
+        previous frame's constrained fit), started from that arm, which satisfies them. If no clear
+        arm is found the best one is returned and reported as colliding.
         """
         n = self.n
         L = curve.length
         arcs = [curve.position(np.linspace(j * L / n, (j + 1) * L / n, 12)) for j in range(n)]
-        planes = self.link_planes(arcs, curve.position((np.arange(n) + 0.5) * L / n))
-        x, lam = x0, lam0
+        tries = [(self.link_planes(arcs, curve.position((np.arange(n) + 0.5) * L / n)), x0, lam0)]
+        if self._clear_arm is not None:
+            Pc = self._clear_arm
+            tries.append((self.link_planes([Pc[j:j + 2] for j in range(n)]), Pc[1:].reshape(-1), None))
         total = 0
-        for _ in range(6):
-            x_new, lam_new, ok, status, it = self._solve(True, tgt, base, h, x, lam, planes)
-            total += it
-            if not ok:
-                if self.link_clearance(np.vstack([base, x.reshape(n, 2)])) > 0:
+        best = (x0, lam0)
+        for planes, x, lam in tries:
+            for _ in range(6):
+                x_new, lam_new, ok, status, it = self._solve(True, tgt, base, h, x, lam, planes)
+                total += it
+                if not ok:
+                    break
+                x, lam = x_new, lam_new
+                best = (x, lam)
+                P = np.vstack([base, x.reshape(n, 2)])
+                if self.link_clearance(P) > 0:
+                    self._clear_arm = P
                     return x, lam, True, status, total
-                break
-            x, lam = x_new, lam_new
-            P = np.vstack([base, x.reshape(n, 2)])
-            if self.link_clearance(P) > 0:
-                return x, lam, True, status, total
-            fresh = self.link_planes([P[j:j + 2] for j in range(n)], 0.5 * (P[:-1] + P[1:]))
-            keep = fresh[:, :, 2] == -1.0  # keep the backbone planes where a link has no near feature
-            planes = np.where(keep[:, :, None], planes, fresh)
-        return x, lam, True, "no collision-free arm found", total
+                fresh = self.link_planes([P[j:j + 2] for j in range(n)])
+                keep = fresh[:, :, 2] == -1.0  # keep the earlier planes where a link has no near feature
+                planes = np.where(keep[:, :, None], planes, fresh)
+        return best[0], best[1], True, "no collision-free arm found", total
 
-    def link_planes(self, pieces, mids):
+    def link_planes(self, pieces, mids=None):
         """Half-planes (n, k, 3) keeping each link on the free side of its nearest features.
 
         ``pieces`` is one polyline per link (a backbone stretch, or the link itself) used to pick the
-        ``k`` nearest features; ``mids`` (shape (n, 2)) are reference points on them. Each plane passes
-        through the feature's point nearest to the reference point, with its normal toward it, offset
-        by the margin; both end joints of the link are kept on that side (so the whole link is). For a
-        convex feature such as an arc's inner wall, the plane at the middle of the stretch is the
-        tangent that leaves the most room for a chord.
+        ``k`` nearest features; ``mids`` (shape (n, 2)), if given, are reference points on them, else
+        each polyline's own nearest point to the feature is. Each plane passes through the feature's
+        point nearest to the reference, with its normal toward it, offset by the margin; both end
+        joints of the link are kept on that side (so the whole link is). For a convex feature such as
+        an arc's inner wall, the plane at the middle of a backbone stretch is the tangent that leaves
+        the most room for a chord; for a clear link, its own nearest point gives a plane it satisfies.
         """
         import shapely
 
@@ -354,7 +362,7 @@ class Fitter:
         if not feats:
             return out
         lines = shapely.linestrings([np.asarray(p) for p in pieces])
-        pts = shapely.points(np.asarray(mids))
+        pts = lines if mids is None else shapely.points(np.asarray(mids))
         D = np.array([shapely.distance(g, lines) for g in feats])  # (features, n)
         order = np.argsort(D, axis=0)[:k]
         radius = 2 * max(np.hypot(*(np.asarray(p)[-1] - np.asarray(p)[0])) for p in pieces) + 0.05
