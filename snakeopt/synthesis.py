@@ -8,8 +8,9 @@ The paper leaves the tunnels to the user (sections 1.4 and 4); this module build
    graph of the inflated obstacles' convex corners (edges tested against the inflated union; the
    search is scipy's Dijkstra).
 3. **Fillets**: every corner becomes a tangent arc whose radius is as large as the neighbouring
-   segments and the allowance delta permit; the route's curvature bound must hold (radius >= 1/kappa_max)
-   or the corner is reported.
+   segments and the allowance delta permit; where that is below 1/kappa_max, the corner is replaced by
+   the shortest curvature-bounded (Dubins) path between the middles of its two segments, kept if it
+   stays clear; otherwise the corner is reported.
 4. **Split**: stretches of the route within half a width (plus half the width and the margin) of an
    obstacle become tunnels, with a lead of half a width on each side; open stretches longer than
    ``gap`` (default 0.1 of the manipulator length) between them become exterior segments between
@@ -36,7 +37,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from .curve import ArcPiece, Curve
 
-__all__ = ["SynthesisError", "Route", "shortest_polyline", "fillet_route", "split_route", "synthesize_tunnels",
+__all__ = ["SynthesisError", "Route", "shortest_polyline", "fillet_route", "dubins", "split_route", "synthesize_tunnels",
            "random_field"]
 
 
@@ -181,11 +182,75 @@ def shortest_polyline(obstacles, start, goal, r, waypoints=(), goal_heading=None
     return np.array(route)
 
 
-def fillet_route(corners, r_min, allowance, heading=None):
+def _mod2pi(a):
+    return a % (2 * math.pi)
+
+
+def dubins(p0, th0, p1, th1, r):
+    """Shortest Dubins path (curvature bound 1/r) between two poses, as (length, curvature) pieces.
+
+    Headings are clockwise from +x2 (the paper's); every word (LSL, RSR, LSR, RSL, RLR, LRL) is built
+    and the shortest whose end pose matches to 1e-9 is returned (None if none does).
+    """
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    phi0, phi1 = math.pi / 2 - th0, math.pi / 2 - th1  # counter-clockwise from +x1
+    dx, dy = p1 - p0
+    D = math.hypot(dx, dy)
+    d = D / r
+    ang = math.atan2(dy, dx)
+    a, b = _mod2pi(phi0 - ang), _mod2pi(phi1 - ang)
+    sa, sb, ca, cb = math.sin(a), math.sin(b), math.cos(a), math.cos(b)
+    words = []
+    p2 = 2 + d * d - 2 * math.cos(a - b) + 2 * d * (sa - sb)
+    if p2 >= 0:
+        tmp = math.atan2(cb - ca, d + sa - sb)
+        words.append(("LSL", _mod2pi(-a + tmp), math.sqrt(p2), _mod2pi(b - tmp)))
+    p2 = 2 + d * d - 2 * math.cos(a - b) + 2 * d * (sb - sa)
+    if p2 >= 0:
+        tmp = math.atan2(ca - cb, d - sa + sb)
+        words.append(("RSR", _mod2pi(a - tmp), math.sqrt(p2), _mod2pi(-b + tmp)))
+    p2 = -2 + d * d + 2 * math.cos(a - b) + 2 * d * (sa + sb)
+    if p2 >= 0:
+        pp = math.sqrt(p2)
+        tmp = math.atan2(-ca - cb, d + sa + sb) - math.atan2(-2.0, pp)
+        words.append(("LSR", _mod2pi(-a + tmp), pp, _mod2pi(-_mod2pi(b) + tmp)))
+    p2 = -2 + d * d + 2 * math.cos(a - b) - 2 * d * (sa + sb)
+    if p2 >= 0:
+        pp = math.sqrt(p2)
+        tmp = math.atan2(ca + cb, d - sa - sb) - math.atan2(2.0, pp)
+        words.append(("RSL", _mod2pi(a - tmp), pp, _mod2pi(b - tmp)))
+    tmp = (6 - d * d + 2 * math.cos(a - b) + 2 * d * (sa - sb)) / 8
+    if abs(tmp) <= 1:
+        pp = _mod2pi(2 * math.pi - math.acos(tmp))
+        t = _mod2pi(a - math.atan2(ca - cb, d - sa + sb) + pp / 2)
+        words.append(("RLR", t, pp, _mod2pi(a - b - t + pp)))
+    tmp = (6 - d * d + 2 * math.cos(a - b) + 2 * d * (-sa + sb)) / 8
+    if abs(tmp) <= 1:
+        pp = _mod2pi(2 * math.pi - math.acos(tmp))
+        t = _mod2pi(-a - math.atan2(ca - cb, d + sa - sb) + pp / 2)
+        words.append(("LRL", t, pp, _mod2pi(b - a - t + pp)))
+    best = None
+    for name, t, pmid, q in sorted(words, key=lambda w: w[1] + w[2] + w[3]):
+        k = {"L": -1.0 / r, "R": 1.0 / r, "S": 0.0}
+        pieces = [(t * r, k[name[0]]), (pmid * r, k[name[1]]), (q * r, k[name[2]])]
+        pieces = [(l, c) for l, c in pieces if l > 1e-12]
+        if not pieces:
+            continue
+        c = Curve(tuple(ArcPiece(l, kk) for l, kk in pieces), origin=p0, heading=th0)
+        end, th = c.end_frame()
+        if np.hypot(*(end - p1)) < 1e-9 and abs(math.pi - (math.pi - (th - th1)) % (2 * math.pi)) < 1e-9:
+            best = tuple(pieces)
+            break
+    return best
+
+
+def fillet_route(corners, r_min, allowance, heading=None, clear=None):
     """Replace every corner of a polyline by a tangent arc (G1 chain of lines and arcs).
 
     Each arc's radius is the largest that keeps the arc within ``allowance`` of its corner and its
-    tangent points within half of each neighbouring segment; it must be at least ``r_min``.
+    tangent points within half of each neighbouring segment; it must be at least ``r_min``. Where no
+    such arc fits, the corner is replaced by the shortest curvature-bounded (Dubins) path between the
+    midpoints of its two segments, accepted if ``clear(xy)`` (a polyline test; default: accept) holds.
 
     Returns (start point, start heading, pieces) with pieces as (length, signed curvature).
     """
@@ -209,9 +274,25 @@ def fillet_route(corners, r_min, allowance, heading=None):
         dev = 1 / math.cos(abs(turn) / 2) - 1
         R = min(allowance / dev if dev > 0 else math.inf, 0.5 * L[c - 1] / t, 0.5 * L[c] / t)
         if R < r_min:
-            raise SynthesisError(f"no route within the curvature bound: the corner at {P[c].round(4).tolist()} turns "
-                                 f"{math.degrees(abs(turn)):.1f} deg and only a radius {R:.4g} fits, below "
-                                 f"1/max_curvature = {r_min:.4g}")
+            # a Dubins path from the middle of the incoming segment to the middle of the outgoing one
+            ta, tb = 0.5 * L[c - 1], 0.5 * L[c]
+            if used_end[c - 1] or used_start[c - 1] > 0.5 * L[c - 1] - 1e-12:
+                ta = 0.5 * (L[c - 1] - used_start[c - 1])
+            A = P[c] - ta * d[c - 1] / L[c - 1]
+            B = P[c] + tb * d[c] / L[c]
+            path = dubins(A, head[c - 1], B, head[c], r_min)
+            ok = path is not None
+            if ok and clear is not None:
+                cv = Curve(tuple(ArcPiece(l, k) for l, k in path), origin=A, heading=head[c - 1])
+                ok = clear(cv.position(np.linspace(0, cv.length, 200)))
+            if not ok:
+                raise SynthesisError(f"no route within the curvature bound: the corner at {P[c].round(4).tolist()} "
+                                     f"turns {math.degrees(abs(turn)):.1f} deg, only a radius {R:.4g} fits (below "
+                                     f"1/max_curvature = {r_min:.4g}) and no clear Dubins path replaces it")
+            used_end[c - 1] = ta
+            used_start[c] = tb
+            arcs.append(("dubins", path))
+            continue
         T = R * t
         used_end[c - 1] = T
         used_start[c] = T
@@ -221,7 +302,10 @@ def fillet_route(corners, r_min, allowance, heading=None):
         if line > 1e-12:
             pieces.append((float(line), 0.0))
         if s < len(arcs) and arcs[s] is not None:
-            pieces.append((float(arcs[s][0]), float(arcs[s][1])))
+            if arcs[s][0] == "dubins":
+                pieces.extend((float(l), float(k)) for l, k in arcs[s][1])
+            else:
+                pieces.append((float(arcs[s][0]), float(arcs[s][1])))
     return P[0], float(head[0]), tuple(pieces)
 
 
@@ -288,7 +372,12 @@ def synthesize_tunnels(obstacles, base, goal, width, margin, max_curvature, leng
     r = width / 2 + margin + allowance
     approach = [f * max(width, r_min) for f in (3.0, 2.0, 1.5, 1.0)]
     corners = shortest_polyline(obstacles, base, goal, r, waypoints, goal_heading, approach)
-    start, heading, pieces = fillet_route(corners, r_min, allowance)
+    inflated = shapely.union_all(_inflate(obstacles, width / 2 + margin)) if obstacles else None
+
+    def clear(xy):
+        return inflated is None or not shapely.intersects(inflated, shapely.LineString(xy))
+
+    start, heading, pieces = fillet_route(corners, r_min, allowance, clear=clear)
     route = Route(np.asarray(start), heading, pieces, corners, time.perf_counter() - t0)
     if route.length >= length:
         raise SynthesisError(f"the shortest route is too long: it needs length {route.length:.4g} from the base to "

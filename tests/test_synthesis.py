@@ -58,8 +58,16 @@ def test_two_tunnel_field_uses_a_connector():
 
 def test_fillet_is_g1_and_within_the_allowance():
     corners = np.array([[0.0, 0.0], [0.0, 0.5], [0.4, 0.6], [0.1, 1.0]])
+    # only a radius 0.0124 fits the corner at (0.4, 0.6) within 0.01: a Dubins path replaces it, unless
+    # that path is not clear
     with pytest.raises(ValueError, match=r"no route within the curvature bound: the corner at \[0\.4, 0\.6\]"):
-        fillet_route(corners, r_min=0.02, allowance=0.01)  # only a radius 0.0124 would fit that corner
+        fillet_route(corners, r_min=0.02, allowance=0.01, clear=lambda xy: False)
+    from snakeopt.curve import ArcPiece as _A, Curve as _C
+
+    s0, h0, pcs = fillet_route(corners, r_min=0.02, allowance=0.01)
+    cd = _C(tuple(_A(l, k) for l, k in pcs), origin=s0, heading=h0)
+    assert np.allclose(cd.end_frame()[0], corners[-1], atol=1e-9)
+    assert max(abs(k) for _, k in pcs) <= 1 / 0.02 + 1e-9
     start, heading, pieces = fillet_route(corners, r_min=0.02, allowance=0.03)
     from snakeopt.curve import ArcPiece, Curve
 
@@ -86,6 +94,25 @@ position = [0.0, 0.7]
 [schedule]
 steps = 10
 """
+
+
+def test_dubins_paths_end_at_the_target_pose_and_are_short():
+    from snakeopt.curve import ArcPiece, Curve
+    from snakeopt.synthesis import dubins
+
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        p0, p1 = rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2)
+        t0, t1, r = rng.uniform(-math.pi, math.pi), rng.uniform(-math.pi, math.pi), rng.uniform(0.05, 0.5)
+        path = dubins(p0, t0, p1, t1, r)
+        c = Curve(tuple(ArcPiece(l, k) for l, k in path), origin=p0, heading=t0)
+        end, th = c.end_frame()
+        assert np.hypot(*(end - p1)) < 1e-9 and abs(math.remainder(th - t1, 2 * math.pi)) < 1e-9
+        assert all(abs(k) in (0.0, pytest.approx(1 / r)) for _, k in path)
+        # a CSC word is at most two arcs below a full turn each plus the line between the circles
+        assert c.length <= np.hypot(*(p1 - p0)) + 2 * r + 4 * math.pi * r + 1e-9
+    # straight ahead: the path is the segment itself
+    assert dubins([0, 0], 0.0, [0, 1], 0.0, 0.1) == ((1.0, 0.0),)
 
 
 def test_blocked_field_is_reported():
