@@ -248,14 +248,8 @@ class _Validator:
             self.fail("name", "expected a non-empty string")
         desc = self.string(d.get("description", ""), "description")
 
-        m = self.table(d["manipulator"], "manipulator", ("length", "links", "max_curvature"), required=("links",))
-        length = self.number(m.get("length", 1.0), "manipulator.length", positive=True)
-        links = self.integer(m["links"], "manipulator.links", minimum=1)
-        kmax = self.number(m["max_curvature"], "manipulator.max_curvature", positive=True) if "max_curvature" in m else math.inf
-
-        b = self.table(d["base"], "base", ("position", "heading"), required=("position",))
-        base = self.point(b["position"], "base.position")
-        base_heading = self.number(b.get("heading", 0.0), "base.heading")
+        length, links, kmax = self.manipulator(d["manipulator"])
+        base, base_heading = self.base(d["base"])
 
         tunnels = self.tunnels(d["tunnels"], kmax, length)
         obstacles = self.obstacles(d.get("obstacles", []))
@@ -308,6 +302,19 @@ class _Validator:
         self.geometry(problem)
         return problem
 
+    def manipulator(self, m):
+        """[manipulator] -> (length, links, max_curvature)."""
+        self.table(m, "manipulator", ("length", "links", "max_curvature"), required=("links",))
+        length = self.number(m.get("length", 1.0), "manipulator.length", positive=True)
+        links = self.integer(m["links"], "manipulator.links", minimum=1)
+        kmax = self.number(m["max_curvature"], "manipulator.max_curvature", positive=True) if "max_curvature" in m else math.inf
+        return length, links, kmax
+
+    def base(self, b):
+        """[base] -> (position, heading)."""
+        self.table(b, "base", ("position", "heading"), required=("position",))
+        return self.point(b["position"], "base.position"), self.number(b.get("heading", 0.0), "base.heading")
+
     def synthesized(self, d):
         """A field file: [synthesis] and [goal] instead of [[tunnels]]; tunnels and depth are computed."""
         import copy
@@ -319,11 +326,8 @@ class _Validator:
         if "tunnels" in d:
             self.fail("tunnels", "give either [[tunnels]] or [synthesis], not both")
         self.table(d, "", top, required=("name", "manipulator", "base", "synthesis", "goal", "schedule"), path="")
-        m = self.table(d["manipulator"], "manipulator", ("length", "links", "max_curvature"), required=("links",))
-        length = self.number(m.get("length", 1.0), "manipulator.length", positive=True)
-        kmax = self.number(m["max_curvature"], "manipulator.max_curvature", positive=True) if "max_curvature" in m else math.inf
-        b = self.table(d["base"], "base", ("position", "heading"), required=("position",))
-        base = self.point(b["position"], "base.position")
+        length, _, kmax = self.manipulator(d["manipulator"])
+        base, _ = self.base(d["base"])
         sy = self.table(d["synthesis"], "synthesis", ("width", "margin", "max_curvature", "waypoints", "gap"),
                         required=("width",))
         width = self.number(sy["width"], "synthesis.width", positive=True)
