@@ -39,21 +39,23 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
     residual = c1 = deviation = 0.0
     own_clear = math.inf
     parts = []  # (xy polyline, tunnels whose walls are skipped)
+    samples = []
     for g in frame.segments:
         n = max(8, int(math.ceil((g.s1 - g.s0) / (spacing * L))) + 1)
         s = np.linspace(g.s0, g.s1, n)
         xy = curve.position(s)
+        samples.append(s)
         skip = ()
         if g.role in ("base", "between"):
             target = pb.tunnels[0] if g.role == "base" else pb.tunnels[g.index + 1]
             p, th = curve.frame(g.s1)
             residual = max(residual, float(np.hypot(*(p - target.entrance))), abs(wrap_angle(th - target.heading)))
         if g.role in ("tunnel", "connector"):
-            leg = legs[(g.role, g.index)]
-            exact = _leg_curve(leg).position(s - g.s0)
+            leg_curve = _leg_curve(legs[(g.role, g.index)])
+            exact = leg_curve.position(s - g.s0)
             deviation = max(deviation, float(np.max(np.hypot(*(xy - exact).T))))
             th = curve.theta(np.array([g.s0, g.s1]))
-            want = _leg_curve(leg).theta(np.array([0.0, g.s1 - g.s0]))
+            want = leg_curve.theta(np.array([0.0, g.s1 - g.s0]))
             c1 = max(c1, float(np.max(np.abs([wrap_angle(a - b) for a, b in zip(th, want)]))))
             if g.role == "tunnel":
                 skip = (g.index,)
@@ -63,9 +65,7 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
             c1 = max(c1, abs(wrap_angle(th - legs[("connector", g.index)].entry[1])))
         parts.append((xy, skip))
     dense = np.vstack([p for p, _ in parts])
-    ds = np.concatenate([np.linspace(g.s0, g.s1, max(8, int(math.ceil((g.s1 - g.s0) / (spacing * L))) + 1))
-                         for g in frame.segments])
-    kap = np.abs(curve.kappa(ds))
+    kap = np.abs(curve.kappa(np.concatenate(samples)))
     kmax_seen = float(np.max(kap))
     k_bound = pb.max_curvature if math.isfinite(pb.max_curvature) else 1.1 * kmax_seen
     h = float(np.max(np.hypot(*np.diff(dense, axis=0).T))) if len(dense) > 1 else 0.0

@@ -273,15 +273,14 @@ class Fitter:
                 # the warm start may lead to another local minimum: restart from the best of the
                 # given candidates (the linearized fits of this frame) when one of them is better
                 G_warm = fit_error(np.vstack([base, x.reshape(n, 2)]), tgt) if ok else math.inf
-                for qc in sorted(candidates or (), key=lambda qq: fit_error(joints_from_angles(qq, base, heading, L), tgt)):
-                    if fit_error(joints_from_angles(qc, base, heading, L), tgt) >= G_warm - 1e-15:
-                        break
-                    x2, lam2, ok2, status2, it2 = self._solve(
-                        False, tgt, base, h, joints_from_angles(qc, base, heading, L)[1:].reshape(-1), None)
-                    iters += it2
-                    if ok2 and fit_error(np.vstack([base, x2.reshape(n, 2)]), tgt) < G_warm:
-                        x, lam, ok, status = x2, lam2, ok2, status2
-                    break
+                arms = [joints_from_angles(qc, base, heading, L) for qc in candidates or ()]
+                if arms:
+                    Pc = min(arms, key=lambda P: fit_error(P, tgt))
+                    if fit_error(Pc, tgt) < G_warm - 1e-15:
+                        x2, lam2, ok2, status2, it2 = self._solve(False, tgt, base, h, Pc[1:].reshape(-1), None)
+                        iters += it2
+                        if ok2 and fit_error(np.vstack([base, x2.reshape(n, 2)]), tgt) < G_warm:
+                            x, lam, ok, status = x2, lam2, ok2, status2
             else:
                 x, lam, ok, status, iters = self._constrained(curve, tgt, base, h, x0, lam0)
             if not ok:
