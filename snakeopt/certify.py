@@ -1,11 +1,17 @@
-"""Certification of every frame (planner issue, item 5).
+"""Certification of every frame (planner issue, item 5; binding-constraints issue, item 3).
 
 For each frame: the residual of eqs 11-12 measured on the composed curve by independent quadrature,
 the orientation mismatch at every pinned boundary (C1 continuity), the largest distance of interior
-points from their tunnel's centreline at the matching arclength, the minimum clearance of the whole
-backbone from every obstacle and tunnel wall (a certified lower bound: exact polygon/circle distance
-to a dense polyline minus its sagitta), self-intersection, the curvature bound and the motion since
-the previous frame per unit depth.
+points from their tunnel's centreline at the matching arclength, the clearance of the whole
+backbone from every obstacle and tunnel wall, the curvature bound, self-intersection and the motion
+since the previous frame per unit depth.
+
+Clearance and curvature are certified between samples, with the same tolerances as the planner's
+exchange loop (:data:`snakeopt.avoidance.CLEARANCE_TOL`, :data:`snakeopt.avoidance.KAPPA_RTOL`):
+the clearance by branch and bound on exact chord distances minus the sagitta
+(:meth:`snakeopt.clearance.Geometry.curve_clearance`), the curvature by branch and bound with the
+modes' second-derivative bound (:func:`snakeopt.curve.kappa_peaks`). Every segment must keep the
+problem's clearance margin; a frame the planner accepts is a frame this certificate accepts.
 """
 
 from __future__ import annotations
@@ -16,14 +22,15 @@ from dataclasses import replace
 import numpy as np
 import shapely
 
-from .clearance import sagitta
-from .curve import Curve
+from .avoidance import CLEARANCE_TOL, KAPPA_RTOL
+from .curve import Curve, kappa_peaks
 from .exterior import wrap_angle
 
 __all__ = ["certify_frame", "TOLERANCES"]
 
 #: Limits a frame must meet; ``motion`` is the largest material-point displacement per unit depth.
-TOLERANCES = {"residual": 1e-9, "c1_jump": 1e-9, "interior_deviation": 1e-9, "motion": 10.0}
+TOLERANCES = {"residual": 1e-9, "c1_jump": 1e-9, "interior_deviation": 1e-9, "motion": 10.0,
+              "clearance": CLEARANCE_TOL, "kappa": KAPPA_RTOL}
 
 
 def _leg_curve(leg):
@@ -31,20 +38,29 @@ def _leg_curve(leg):
 
 
 def certify_frame(planner, frame, prev=None, spacing=1e-3):
-    """Return ``frame`` with its ``certificate`` filled in (see the module docstring)."""
+    """Return ``frame`` with its ``certificate`` filled in (see the module docstring).
+
+    ``spacing`` (a fraction of the manipulator length) is the sampling of the interior deviation
+    and self-intersection checks; clearance and curvature refine their own samples.
+    """
     pb = planner.problem
     L = pb.length
     curve = frame.curve
+    geometry = planner.geometry
+    margin = pb.clearance_margin
+    kmax = pb.max_curvature
     legs = {(l.kind, l.index): l for l in planner.legs}
     residual = c1 = deviation = 0.0
     own_clear = math.inf
-    parts = []  # (xy polyline, tunnels whose walls are skipped)
-    samples = []
+    kmax_seen, k_upper = 0.0, 0.0
+    clear, worst_role = math.inf, ""
+    polyline = []
+    br = curve.breaks
     for g in frame.segments:
         n = max(8, int(math.ceil((g.s1 - g.s0) / (spacing * L))) + 1)
         s = np.linspace(g.s0, g.s1, n)
         xy = curve.position(s)
-        samples.append(s)
+        polyline.append(xy)
         skip = ()
         if g.role in ("base", "between"):
             target = pb.tunnels[0] if g.role == "base" else pb.tunnels[g.index + 1]
@@ -53,27 +69,29 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
         if g.role in ("tunnel", "connector"):
             leg_curve = _leg_curve(legs[(g.role, g.index)])
             exact = leg_curve.position(s - g.s0)
-            deviation = max(deviation, float(np.max(np.hypot(*(xy - exact).T))))
+            dev = float(np.max(np.hypot(*(xy - exact).T)))
+            deviation = max(deviation, dev)
             th = curve.theta(np.array([g.s0, g.s1]))
             want = leg_curve.theta(np.array([0.0, g.s1 - g.s0]))
             c1 = max(c1, float(np.max(np.abs([wrap_angle(a - b) for a, b in zip(th, want)]))))
             if g.role == "tunnel":
-                skip = (g.index,)
-                own_clear = min(own_clear, pb.tunnels[g.index].width / 2 - deviation)
+                skip = tuple(f for f in range(geometry.n_features) if geometry.tunnel_of[f] == g.index)
+                own_clear = min(own_clear, pb.tunnels[g.index].width / 2 - dev)
         if g.role == "between":
             th = curve.theta(np.array([g.s0]))[0]
             c1 = max(c1, abs(wrap_angle(th - legs[("connector", g.index)].entry[1])))
-        parts.append((xy, skip))
-    dense = np.vstack([p for p, _ in parts])
-    kap = np.abs(curve.kappa(np.concatenate(samples)))
-    kmax_seen = float(np.max(kap))
-    k_bound = pb.max_curvature if math.isfinite(pb.max_curvature) else 1.1 * kmax_seen
-    h = float(np.max(np.hypot(*np.diff(dense, axis=0).T))) if len(dense) > 1 else 0.0
-    sag = sagitta(k_bound, h)
-    clear = planner.field.obstacle_distance(dense) - sag if planner.field.obstacles else math.inf
-    for xy, skip in parts:
-        clear = min(clear, planner.field.wall_distance(xy, skip=skip) - sag)
+        # the curvature of every piece in the segment, certified between samples
+        seg_upper = 0.0
+        for j in np.flatnonzero((br[:-1] < g.s1 - 1e-15) & (br[1:] > g.s0 + 1e-15)):
+            rep = kappa_peaks(curve.pieces[j], threshold=kmax if math.isfinite(kmax) else math.inf, tol=KAPPA_RTOL)
+            kmax_seen, seg_upper = max(kmax_seen, rep.worst), max(seg_upper, rep.upper)
+        k_upper = max(k_upper, seg_upper)
+        rep = geometry.curve_clearance(curve.position, g.s0, g.s1, kbound=seg_upper, floor=margin, skip=skip,
+                                       tol=CLEARANCE_TOL, tight=True)
+        if rep.lower < clear:
+            clear, worst_role = rep.lower, g.role
     clear = min(clear, own_clear)
+    dense = np.vstack(polyline)
     # self-intersection: consecutive duplicate points at segment joins are removed first
     keep = np.concatenate(([True], np.hypot(*np.diff(dense, axis=0).T) > 1e-12))
     simple = bool(shapely.LineString(dense[keep]).is_simple)
@@ -81,16 +99,19 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
     if prev is not None and frame.depth != prev.depth:
         motion = float(np.max(np.hypot(frame.x1 - prev.x1, frame.x2 - prev.x2)) / abs(frame.depth - prev.depth))
     cert = {"residual": residual, "c1_jump": c1, "interior_deviation": deviation, "clearance": clear,
-            "self_intersects": not simple, "max_kappa": kmax_seen, "motion": motion, "sagitta": sag}
+            "self_intersects": not simple, "max_kappa": kmax_seen, "kappa_bound": k_upper, "motion": motion,
+            "margin": margin}
     v = []
     for key in ("residual", "c1_jump", "interior_deviation", "motion"):
         if cert[key] > TOLERANCES[key]:
             v.append(f"{key} {cert[key]:.3g} > {TOLERANCES[key]:g}")
     if clear <= 0:
-        v.append(f"collision: clearance {clear:.3g}")
+        v.append(f"collision: clearance {clear:.3g} ({worst_role} segment)")
+    elif clear < margin - CLEARANCE_TOL:
+        v.append(f"clearance {clear:.10g} below the margin {margin:g} ({worst_role} segment)")
     if not simple:
         v.append("the backbone crosses itself")
-    if kmax_seen > pb.max_curvature * (1 + 1e-9):
-        v.append(f"|kappa| {kmax_seen:.6g} exceeds max_curvature {pb.max_curvature:g}")
+    if math.isfinite(kmax) and k_upper > kmax * (1 + KAPPA_RTOL):
+        v.append(f"|kappa| {max(kmax_seen, k_upper):.10g} exceeds max_curvature {kmax:g}")
     cert["violations"] = v
     return replace(frame, certificate=cert)

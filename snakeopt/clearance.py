@@ -1,9 +1,18 @@
-"""Certification geometry: exact distances from backbones and links to obstacles and tunnel walls.
+"""Collision geometry: exact distances from backbones and links to obstacles and tunnel walls.
 
-Polygons and circles are exact (shapely / closed form). Curves -- the backbone and the tunnel walls
--- are polylines sampled at spacing h; the distance between a curve of curvature at most K and its
-chord polyline is at most K h^2 / 8 (the sagitta), and every clearance reported here subtracts that
-bound, so it is a certified lower bound of the true clearance.
+Every feature -- an obstacle, or one wall of a tunnel -- is a union of exact primitives: polygon
+edges and straight wall pieces are segments, circular obstacles are discs, the walls of arc pieces
+are circular arcs (the offsets of the centreline arc by +-width/2). :class:`Geometry` measures
+signed point distances, exact chord distances and, for the exterior NLP, the locally exact
+constraint of the nearest primitive (a plane for an edge, a circle for a disc, an arc or a vertex).
+
+A backbone is checked by branch and bound on its chords: the distance between a curve of curvature
+at most K and its chord of length h is at most K h^2 / 8 (the sagitta), so the exact distance of a
+chord minus its sagitta is a certified lower bound of the clearance over that stretch; stretches
+whose bound is not yet decisive are bisected (:meth:`Geometry.curve_clearance`).
+
+The older polyline helpers of :class:`Field` (walls sampled at a fixed spacing, shapely distances)
+serve the discrete arm's link checks and baselines.
 """
 
 from __future__ import annotations
@@ -121,34 +130,397 @@ class Field:
             c = np.sum(n * q, axis=1) + margin
             out[ok, r, 0], out[ok, r, 1], out[ok, r, 2] = n[ok, 0], n[ok, 1], c[ok]
         return out.reshape(-1, 3)
-        dists, nears = [], []
-        pts = shapely.points(p)
-        for feat, kind, _ in self.features:
-            if kind == "obstacle" and feat.kind == "circle":
-                q = feat.nearest_points(p)
-                d = np.hypot(*(p - feat.center).T) - feat.radius
+
+
+# -- exact primitives ---------------------------------------------------------------------------
+
+def _cross(u, v):
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def _point_segment(P, A, B):
+    """Distances of points P (m, 2) to segments A-B (n, 2): (d (m, n), t (m, n), nearest (m, n, 2))."""
+    AB = B - A
+    L2 = np.maximum(np.sum(AB * AB, axis=1), 1e-300)
+    AP = P[:, None, :] - A[None, :, :]
+    t = np.clip(np.sum(AP * AB[None], axis=2) / L2, 0.0, 1.0)
+    Q = A[None] + t[..., None] * AB[None]
+    return np.hypot(*(P[:, None, :] - Q).transpose(2, 0, 1)), t, Q
+
+
+def _segment_segment(P0, P1, A, B):
+    """Exact distances between chords P0-P1 (m, 2) and segments A-B (n, 2), shape (m, n)."""
+    d = np.minimum(_point_segment(P0, A, B)[0], _point_segment(P1, A, B)[0])
+    d = np.minimum(d, _point_segment(A, P0, P1)[0].T)
+    d = np.minimum(d, _point_segment(B, P0, P1)[0].T)
+    r = (P1 - P0)[:, None, :]
+    s = (B - A)[None, :, :]
+    o1 = _cross(r, A[None] - P0[:, None])
+    o2 = _cross(r, B[None] - P0[:, None])
+    o3 = _cross(s, P0[:, None] - A[None])
+    o4 = _cross(s, P1[:, None] - A[None])
+    return np.where((o1 * o2 < 0) & (o3 * o4 < 0), 0.0, d)
+
+
+def _on_arc(phi, a0, sweep):
+    """Whether the polar angles ``phi`` (m, n) lie on arcs starting at ``a0`` sweeping ``sweep`` (n,)."""
+    rel = np.mod((phi - a0) * np.sign(sweep), 2 * math.pi)
+    return rel <= np.abs(sweep) + 1e-15
+
+
+def _arc_ends(C, R, a0, sweep):
+    e0 = C + R[:, None] * np.stack([np.cos(a0), np.sin(a0)], axis=1)
+    e1 = C + R[:, None] * np.stack([np.cos(a0 + sweep), np.sin(a0 + sweep)], axis=1)
+    return e0, e1
+
+
+def _point_arc(P, C, R, a0, sweep):
+    """Distances of points (m, 2) to arcs (n): (d (m, n), interior (m, n) bool)."""
+    v = P[:, None, :] - C[None]
+    r = np.hypot(v[..., 0], v[..., 1])
+    inside = _on_arc(np.arctan2(v[..., 1], v[..., 0]), a0, sweep)
+    e0, e1 = _arc_ends(C, R, a0, sweep)
+    d_end = np.minimum(np.hypot(*(P[:, None] - e0[None]).transpose(2, 0, 1)),
+                       np.hypot(*(P[:, None] - e1[None]).transpose(2, 0, 1)))
+    return np.where(inside, np.abs(r - R), d_end), inside
+
+
+def _segment_arc(P0, P1, C, R, a0, sweep):
+    """Exact distances between chords P0-P1 (m, 2) and circular arcs (n), shape (m, n).
+
+    The minimum is at an end of one of them, or on the radial line perpendicular to the chord, or
+    zero where the chord crosses the arc; every candidate is a distance between a point of each.
+    """
+    d = np.minimum(_point_arc(P0, C, R, a0, sweep)[0], _point_arc(P1, C, R, a0, sweep)[0])
+    e0, e1 = _arc_ends(C, R, a0, sweep)
+    d = np.minimum(d, _point_segment(e0, P0, P1)[0].T)
+    d = np.minimum(d, _point_segment(e1, P0, P1)[0].T)
+    u = P1 - P0
+    L = np.maximum(np.hypot(*u.T), 1e-300)
+    u = u / L[:, None]
+    w = C[None] - P0[:, None]  # (m, n, 2)
+    tl = np.sum(w * u[:, None], axis=2)  # foot of the centre on the chord's line (arc length from P0)
+    foot = P0[:, None] + np.clip(tl, 0, L[:, None])[..., None] * u[:, None]
+    fv = foot - C[None]
+    dF = np.hypot(fv[..., 0], fv[..., 1])
+    ang = np.arctan2(fv[..., 1], fv[..., 0])
+    for sgn, a in ((1.0, ang), (-1.0, ang + math.pi)):
+        ok = _on_arc(a, a0, sweep)
+        d = np.where(ok, np.minimum(d, np.abs(dF - sgn * R[None]) if sgn > 0 else dF + R[None]), d)
+    # crossings of the chord's line with the circle, within the chord and on the arc
+    perp = np.hypot(*(P0[:, None] + tl[..., None] * u[:, None] - C[None]).transpose(2, 0, 1))
+    half = np.sqrt(np.maximum(R[None] ** 2 - perp**2, 0.0))
+    for sgn in (-1.0, 1.0):
+        tc = tl + sgn * half
+        X = P0[:, None] + tc[..., None] * u[:, None] - C[None]
+        hit = (perp <= R[None]) & (tc >= 0) & (tc <= L[:, None]) & _on_arc(np.arctan2(X[..., 1], X[..., 0]), a0, sweep)
+        d = np.where(hit, 0.0, d)
+    return d
+
+
+#: Columns of a constraint row: g(x) = wc * sigma * (|x - c| - rho) + n . x - c0 >= 0 (see Geometry.rows).
+ROW_WIDTH = 8
+UNUSED_ROW = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+
+
+@dataclass(frozen=True)
+class ClearanceReport:
+    """Result of :meth:`Geometry.curve_clearance` for one stretch of backbone.
+
+    Attributes
+    ----------
+    lower : float
+        Certified lower bound of the distance to every feature (negative: inside a solid obstacle).
+    worst_s : float
+        Arc length of the smallest distance evaluated (an upper bound of the true minimum there).
+    worst : float
+        That distance.
+    feature : int
+        The feature nearest there (-1 if none).
+    minima : tuple of (s, feature, distance)
+        The local minima, per feature, of the evaluated distances below ``floor + band``.
+    """
+
+    lower: float
+    worst_s: float
+    worst: float
+    feature: int
+    minima: tuple
+
+
+class Geometry:
+    """Exact collision geometry of a problem: obstacles and tunnel walls as primitives.
+
+    Features are numbered obstacles first (``0 .. n_obstacles - 1``, in file order), then the walls,
+    two per tunnel (right then left). ``labels[f]`` names feature f for messages.
+    """
+
+    def __init__(self, problem):
+        obs = list(problem.obstacles)
+        self.n_obstacles = len(obs)
+        labels, tunnel_of = [], []
+        segA, segB, segO = [], [], []
+        cC, cR, cO = [], [], []
+        aC, aR, a0, aS, aO = [], [], [], [], []
+        self.solids = []  # (feature, prepared polygon)
+        for i, ob in enumerate(obs):
+            labels.append(f"obstacle {i}")
+            tunnel_of.append(-1)
+            if ob.kind == "circle":
+                cC.append(ob.center)
+                cR.append(ob.radius)
+                cO.append(i)
             else:
-                geom = feat.geometry.exterior if kind == "obstacle" else feat
-                lines = shapely.shortest_line(geom, pts)
-                q = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 0, :]
-                d = shapely.distance(geom, pts)
-                if kind == "obstacle":
-                    inside = shapely.contains_xy(feat.geometry, p[:, 0], p[:, 1])
-                    d = np.where(inside, -d, d)
-            dists.append(d)
-            nears.append(q)
-        D = np.array(dists)  # (features, m)
-        Q = np.array(nears)  # (features, m, 2)
-        order = np.argsort(D, axis=0)
+                v = np.asarray(ob.vertices, dtype=float)
+                segA.append(v)
+                segB.append(np.roll(v, -1, axis=0))
+                segO += [i] * len(v)
+                g = shapely.Polygon(v)
+                shapely.prepare(g)
+                self.solids.append((i, g))
+        for t_i, t in enumerate(problem.tunnels):
+            h = t.width / 2
+            breaks = t.breaks
+            for side, sgn in (("right", 1.0), ("left", -1.0)):
+                f = len(labels)
+                labels.append(f"{side} wall of tunnel {t_i}")
+                tunnel_of.append(t_i)
+                for (l, k), u0 in zip(t.pieces, breaks[:-1]):
+                    p0 = t.point(np.array([u0]))[0]
+                    th = float(t.heading_at(np.array([u0]))[0])
+                    nrm = np.array([math.cos(th), -math.sin(th)])  # right-hand normal
+                    if k == 0:
+                        p1 = t.point(np.array([u0 + l]))[0]
+                        segA.append((p0 + sgn * h * nrm)[None])
+                        segB.append((p1 + sgn * h * nrm)[None])
+                        segO.append(f)
+                    else:
+                        c = p0 + nrm / k  # centre of curvature (positive kappa bends to the right)
+                        w = p0 + sgn * h * nrm - c
+                        aC.append(c)
+                        aR.append(abs(sgn * h - 1 / k))
+                        a0.append(math.atan2(w[1], w[0]))
+                        aS.append(-k * l)  # clockwise turn of the tangent = clockwise polar sweep
+                        aO.append(f)
+        self.labels = tuple(labels)
+        self.tunnel_of = np.array(tunnel_of, dtype=int)
+        self.n_features = len(labels)
+        cat = lambda xs: np.concatenate(xs) if xs else np.zeros((0, 2))
+        self.seg_a, self.seg_b, self.seg_own = cat(segA), cat(segB), np.array(segO, dtype=int)
+        self.circ_c = np.array(cC, dtype=float).reshape(-1, 2)
+        self.circ_r, self.circ_own = np.array(cR, dtype=float), np.array(cO, dtype=int)
+        self.arc_c = np.array(aC, dtype=float).reshape(-1, 2)
+        self.arc_r, self.arc_a0 = np.array(aR, dtype=float), np.array(a0, dtype=float)
+        self.arc_sweep, self.arc_own = np.array(aS, dtype=float), np.array(aO, dtype=int)
+
+    def is_wall(self, f) -> bool:
+        """Whether feature ``f`` is a tunnel wall (else an obstacle)."""
+        return f >= self.n_obstacles
+
+    # -- distances -----------------------------------------------------------------------------
+    def _reduce(self, m, parts):
+        D = np.full((self.n_features, m), np.inf)
+        for own, vals in parts:
+            if own.size:
+                np.minimum.at(D, own, vals.T)
+        return D.T
+
+    def _inside(self, P):
+        """(m, n_features) bool: points strictly inside a solid polygon."""
+        out = np.zeros((P.shape[0], self.n_features), dtype=bool)
+        for f, g in self.solids:
+            out[:, f] = shapely.contains_xy(g, P[:, 0], P[:, 1])
+        return out
+
+    def point_distances(self, points) -> np.ndarray:
+        """Signed distances of points (shape (m, 2)) to every feature, shape (m, n_features); < 0 inside."""
+        P = np.asarray(points, dtype=float).reshape(-1, 2)
+        parts = [(self.seg_own, _point_segment(P, self.seg_a, self.seg_b)[0])]
+        if self.circ_own.size:
+            parts.append((self.circ_own, np.hypot(*(P[:, None] - self.circ_c[None]).transpose(2, 0, 1)) - self.circ_r))
+        if self.arc_own.size:
+            parts.append((self.arc_own, _point_arc(P, self.arc_c, self.arc_r, self.arc_a0, self.arc_sweep)[0]))
+        D = self._reduce(P.shape[0], parts)
+        return np.where(self._inside(P), -D, D)
+
+    def chord_distances(self, P0, P1) -> np.ndarray:
+        """Lower bounds of the distances of chords P0-P1 (each shape (m, 2)) to every feature, shape (m, F).
+
+        Exact for every feature the chord does not enter; negative when an end is inside a solid.
+        """
+        P0, P1 = np.asarray(P0, dtype=float), np.asarray(P1, dtype=float)
+        parts = [(self.seg_own, _segment_segment(P0, P1, self.seg_a, self.seg_b))]
+        if self.circ_own.size:
+            parts.append((self.circ_own, _point_segment(self.circ_c, P0, P1)[0].T - self.circ_r))
+        if self.arc_own.size:
+            parts.append((self.arc_own, _segment_arc(P0, P1, self.arc_c, self.arc_r, self.arc_a0, self.arc_sweep)))
+        D = self._reduce(P0.shape[0], parts)
+        if self.solids:
+            ends = np.minimum(self.point_distances(P0), self.point_distances(P1))
+            D = np.where(ends < 0, np.minimum(D, ends), D)
+        return D
+
+    # -- constraints for the exterior NLP -------------------------------------------------------
+    def rows(self, points, per_point, radius, margin, skip=()):
+        """Locally exact constraints keeping ``points`` (shape (m, 2)) ``margin`` clear of their nearest features.
+
+        For each point, the ``per_point`` nearest features within ``radius`` each give one row for
+        the nearest primitive: a circle obstacle its exact distance (|x - c| - r - margin), a wall
+        arc its exact distance from the side the point is on, a polygon edge or straight wall its
+        line (n . x - n . q - margin, n the outward normal even from inside), a vertex or wall end
+        its exact distance from outside (a circle of radius 0) and, from inside a solid, the plane
+        through it facing out. Unused slots hold :data:`UNUSED_ROW` (g = 1).
+
+        Returns
+        -------
+        rows : ndarray, shape (m, per_point, 8)
+            (wc, sigma, c1, c2, rho, n1, n2, c0) with g(x) = wc sigma (|x - c| - rho) + n . x - c0.
+        features : ndarray of int, shape (m, per_point)
+            The feature of each row, -1 for unused slots.
+        """
+        P = np.asarray(points, dtype=float).reshape(-1, 2)
+        m = P.shape[0]
+        rows = np.tile(UNUSED_ROW, (m, per_point, 1))
+        feats = np.full((m, per_point), -1, dtype=int)
+        D = self.point_distances(P)
+        for f in skip:
+            D[:, f] = np.inf
+        inside = D < 0
+        order = np.argsort(D, axis=1)[:, :per_point]
+        dseg, tseg, qseg = _point_segment(P, self.seg_a, self.seg_b)
+        if self.arc_own.size:
+            darc, iarc = _point_arc(P, self.arc_c, self.arc_r, self.arc_a0, self.arc_sweep)
         for j in range(m):
-            for r in range(min(per_point, D.shape[0])):
-                f = order[r, j]
-                if D[f, j] > radius:
-                    break
-                v = p[j] - Q[f, j]
-                nv = np.hypot(*v)
-                if nv < 1e-12:
+            for r, f in enumerate(order[j]):
+                if not np.isfinite(D[j, f]) or D[j, f] > radius:
                     continue
-                n = v / nv if D[f, j] >= 0 else -v / nv
-                out[j, r] = (n[0], n[1], float(n @ Q[f, j]) + margin)
-        return out.reshape(-1, 3)
+                feats[j, r] = f
+                p = P[j]
+                ci = np.flatnonzero(self.circ_own == f)
+                if ci.size:
+                    c = self.circ_c[ci[0]]
+                    rows[j, r] = (1.0, 1.0, c[0], c[1], self.circ_r[ci[0]] + margin, 0.0, 0.0, 0.0)
+                    continue
+                best, kind, k = math.inf, None, -1
+                si = np.flatnonzero(self.seg_own == f)
+                if si.size:
+                    k = si[np.argmin(dseg[j, si])]
+                    best, kind = dseg[j, k], "seg"
+                ai = np.flatnonzero(self.arc_own == f)
+                if ai.size:
+                    ka = ai[np.argmin(darc[j, ai])]
+                    if darc[j, ka] < best:
+                        best, kind, k = darc[j, ka], "arc", ka
+                if kind == "arc" and iarc[j, k]:
+                    c, R = self.arc_c[k], self.arc_r[k]
+                    sig = 1.0 if np.hypot(*(p - c)) >= R else -1.0
+                    rows[j, r] = (1.0, sig, c[0], c[1], R + sig * margin, 0.0, 0.0, 0.0)
+                    continue
+                if kind == "arc":  # nearest is an end of the arc
+                    e0, e1 = _arc_ends(self.arc_c[k:k + 1], self.arc_r[k:k + 1], self.arc_a0[k:k + 1],
+                                       self.arc_sweep[k:k + 1])
+                    q = e0[0] if np.hypot(*(p - e0[0])) <= np.hypot(*(p - e1[0])) else e1[0]
+                    vertex = True
+                else:
+                    q = qseg[j, k]
+                    vertex = tseg[j, k] <= 0.0 or tseg[j, k] >= 1.0
+                if vertex and not inside[j, f]:
+                    rows[j, r] = (1.0, 1.0, q[0], q[1], margin, 0.0, 0.0, 0.0)
+                    continue
+                v = p - q
+                nv = math.hypot(*v)
+                if nv < 1e-14:  # on the boundary: the edge's own normal, facing out of a solid
+                    e = self.seg_b[k] - self.seg_a[k] if kind == "seg" else np.array([1.0, 0.0])
+                    v = np.array([e[1], -e[0]])
+                    probe = q + 1e-9 * v / max(math.hypot(*v), 1e-300)
+                    if self.point_distances(probe[None])[0, f] < 0:
+                        v = -v
+                    nv = math.hypot(*v)
+                n = (-v if inside[j, f] else v) / nv
+                rows[j, r] = (0.0, 0.0, 0.0, 0.0, 0.0, n[0], n[1], float(n @ q) + margin)
+        return rows, feats
+
+    # -- certified clearance of a curve --------------------------------------------------------
+    def curve_clearance(self, position, s0, s1, kbound, floor=0.0, skip=(), tol=1e-9, n0=None,
+                        band=None, max_depth=48, tight=False) -> ClearanceReport:
+        """Certified clearance of the curve stretch s in [s0, s1] from every feature not in ``skip``.
+
+        Branch and bound on chords: a stretch of length h between samples is within
+        ``kbound * h**2 / 8`` of its chord (the sagitta), so the chord's exact distance minus that is
+        a lower bound there. Stretches whose bound is below ``min(floor, best) - tol`` (``best`` the
+        smallest sampled distance) are bisected, so on return either the lower bound is within
+        ``tol`` of the true minimum, or it keeps ``floor - tol``, or some sampled point is closer
+        than ``floor - tol``. With ``tight`` the bound is refined to within ``tol`` of the minimum
+        in every case.
+
+        Parameters
+        ----------
+        position : callable
+            s (shape (k,)) -> points (shape (k, 2)).
+        kbound : float
+            Upper bound of |kappa| on the stretch.
+        floor : float
+            The clearance that must be kept (the margin); local minima below ``floor + band`` are
+            reported per feature.
+        skip : iterable of int
+            Features left out (an interior segment's own tunnel walls).
+        """
+        keep = np.ones(self.n_features, dtype=bool)
+        keep[list(skip)] = False
+        if not np.any(keep) or s1 <= s0:
+            return ClearanceReport(math.inf, s0, math.inf, -1, ())
+        if n0 is None:
+            n0 = 16
+        band = (s1 - s0) * 1e-3 if band is None else band
+
+        def dist(P):
+            D = self.point_distances(P)
+            D[:, ~keep] = np.inf
+            return D
+
+        s = np.linspace(s0, s1, n0 + 1)
+        P = position(s)
+        Dp = dist(P)
+        seen_s, seen_D = [s], [Dp]
+        a, b, Pa, Pb, Da, Db = s[:-1], s[1:], P[:-1], P[1:], Dp[:-1], Dp[1:]
+        lower = math.inf
+        best = float(np.min(Dp))
+        for _ in range(max_depth):
+            h = b - a
+            C = self.chord_distances(Pa, Pb)
+            C[:, ~keep] = np.inf
+            lb = np.min(C, axis=1) - sagitta(kbound, h)
+            need = lb < (best if tight else min(floor, best)) - tol
+            if not np.any(need):
+                lower = min(lower, float(np.min(lb)))
+                break
+            lower = min(lower, float(np.min(lb[~need]))) if np.any(~need) else lower
+            a, b, Pa, Pb, Da, Db = a[need], b[need], Pa[need], Pb[need], Da[need], Db[need]
+            if float(np.max(b - a)) <= 1e-13 * max(1.0, abs(s1)):
+                lower = min(lower, float(np.min(lb[need])))
+                break
+            m = 0.5 * (a + b)
+            Pm = position(m)
+            Dm = dist(Pm)
+            seen_s.append(m)
+            seen_D.append(Dm)
+            best = min(best, float(np.min(Dm)))
+            a, b = np.concatenate([a, m]), np.concatenate([m, b])
+            Pa, Pb = np.concatenate([Pa, Pm]), np.concatenate([Pm, Pb])
+            Da, Db = np.concatenate([Da, Dm]), np.concatenate([Dm, Db])
+        else:
+            lower = min(lower, best - sagitta(kbound, float(np.max(b - a))))
+        S = np.concatenate(seen_s)
+        D = np.concatenate(seen_D)
+        o = np.argsort(S, kind="stable")
+        S, D = S[o], D[o]
+        k = np.unravel_index(int(np.argmin(D)), D.shape)
+        minima = []
+        for f in np.flatnonzero(keep):
+            d = D[:, f]
+            if not np.any(d < floor + band):
+                continue
+            lo = np.r_[True, d[1:] <= d[:-1]] & np.r_[d[:-1] < d[1:], True]
+            for i in np.flatnonzero(lo & (d < floor + band)):
+                minima.append((float(S[i]), int(f), float(d[i])))
+        return ClearanceReport(min(lower, best), float(S[k[0]]), float(D[k]), int(k[1]), tuple(minima))

@@ -19,7 +19,7 @@ import numpy as np
 
 from .modes import ModeFamily
 
-__all__ = ["ArcPiece", "ModalPiece", "FunctionPiece", "Curve", "arc_displacement"]
+__all__ = ["ArcPiece", "ModalPiece", "FunctionPiece", "Curve", "arc_displacement", "kappa_peaks", "KappaReport"]
 
 _XI, _W = np.polynomial.legendre.leggauss(12)
 #: Panels shorter than 1/256 of a piece need far fewer nodes for the same 1e-14 accuracy.
@@ -275,3 +275,66 @@ class Curve:
             return np.stack([np.sin(th), np.cos(th)])
 
         return _cumulative_quadrature(integrand, u, piece.length).T
+
+
+@dataclass(frozen=True)
+class KappaReport:
+    """Certified largest |kappa| of a piece: ``upper`` bound, the sampled maximum ``worst`` at
+    ``worst_u`` and the local maxima ``peaks`` (u, |kappa|) above the threshold asked for."""
+
+    upper: float
+    worst_u: float
+    worst: float
+    peaks: tuple
+
+
+def kappa_peaks(piece, threshold=math.inf, tol=1e-9, n0=64, max_depth=60) -> KappaReport:
+    """Certified max |kappa| of one piece on [0, piece.length] (branch and bound).
+
+    With |kappa''| <= K2 (:meth:`ModeFamily.kappa2_bound`), |kappa| on a stretch of length h is at
+    most the larger end value plus K2 h^2 / 8. Stretches whose bound exceeds
+    ``max(best, threshold) * (1 + tol)`` are bisected, so on return ``upper`` is within a relative
+    ``tol`` of the true maximum, or some sample already exceeds ``threshold * (1 + tol)``. Local
+    maxima of the samples above ``threshold * (1 - 1e-3)`` are returned in ``peaks``.
+    """
+    L = float(piece.length)
+    if isinstance(piece, ArcPiece) or L <= 0:
+        k = abs(float(piece.curvature)) if isinstance(piece, ArcPiece) else 0.0
+        return KappaReport(k, 0.0, k, ())
+    if isinstance(piece, ModalPiece):
+        K2 = piece.family.kappa2_bound(piece.coeffs, piece.span)
+    else:
+        raise TypeError(f"kappa_peaks needs an ArcPiece or ModalPiece, got {type(piece).__name__}")
+    u = np.linspace(0.0, L, n0 + 1)
+    k = np.abs(piece.kappa(u))
+    seen_u, seen_k = [u], [k]
+    a, b, ka, kb = u[:-1], u[1:], k[:-1], k[1:]
+    best = float(np.max(k))
+    upper = best
+    for _ in range(max_depth):
+        ub = np.maximum(ka, kb) + 0.125 * K2 * (b - a) ** 2
+        need = ub > max(best, threshold) * (1 + tol)
+        if np.any(~need):
+            upper = max(upper, float(np.max(ub[~need])))
+        if not np.any(need) or best > threshold * (1 + tol):
+            upper = max(upper, float(np.max(ub[need]))) if np.any(need) else upper
+            break
+        a, b, ka, kb = a[need], b[need], ka[need], kb[need]
+        m = 0.5 * (a + b)
+        km = np.abs(piece.kappa(m))
+        seen_u.append(m)
+        seen_k.append(km)
+        best = max(best, float(np.max(km)))
+        a, b = np.concatenate([a, m]), np.concatenate([m, b])
+        ka, kb = np.concatenate([ka, km]), np.concatenate([km, kb])
+    else:
+        upper = max(upper, float(np.max(np.maximum(ka, kb) + 0.125 * K2 * (b - a) ** 2)))
+    U, Kv = np.concatenate(seen_u), np.concatenate(seen_k)
+    o = np.argsort(U, kind="stable")
+    U, Kv = U[o], Kv[o]
+    i = int(np.argmax(Kv))
+    peaks = ()
+    if math.isfinite(threshold):
+        hi = np.r_[True, Kv[1:] >= Kv[:-1]] & np.r_[Kv[:-1] > Kv[1:], True]
+        peaks = tuple((float(U[j]), float(Kv[j])) for j in np.flatnonzero(hi & (Kv > threshold * (1 - 1e-3))))
+    return KappaReport(max(upper, best), float(U[i]), float(Kv[i]), peaks)

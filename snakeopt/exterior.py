@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .clearance import ROW_WIDTH, UNUSED_ROW
 from .errors import UnreachableError
 from .modes import ModeFamily, ik_two_mode, inverse_j0, J0_FIRST_ZERO
 
@@ -59,7 +60,11 @@ def frame_to_world(p0, th0, local, xp=np):
 
 @dataclass(frozen=True)
 class ExteriorResult:
-    """One exterior solve: coefficients shape (count,), solver status and figures."""
+    """One exterior solve: coefficients shape (count,), solver status and figures.
+
+    ``objective`` is the NLP's objective at the solution; ``active`` (filled by
+    :func:`snakeopt.avoidance.solve_exterior`) counts the active inequality constraints.
+    """
 
     coeffs: np.ndarray
     success: bool
@@ -68,6 +73,12 @@ class ExteriorResult:
     residual: float
     seconds: float
     multipliers: np.ndarray | None = None
+    objective: float = math.nan
+    active: dict | None = None
+
+
+#: Fixed curvature-bound points per panel (the bound is linear in the coefficients, so they are cheap).
+KAPPA_PER_PANEL = 8
 
 
 class ExteriorNLP:
@@ -85,52 +96,100 @@ class ExteriorNLP:
     solver : {"ipopt", "sqpmethod"}
     panels, nodes : int
         Composite Gauss-Legendre rule: ``panels`` panels of ``nodes`` nodes; the panel ends are the
-        clearance sample points.
+        fixed clearance sample points.
     planes : int
-        Obstacle half-planes per sample point.
+        Obstacle constraint rows per clearance point (the nearest features).
     kappa_bound : bool
-        Whether |kappa| <= max_curvature is imposed (at the panel ends and midpoints).
+        Whether |kappa| <= max_curvature is imposed (at :data:`KAPPA_PER_PANEL` points per panel
+        and at the curvature exchange points).
+    exchange, kappa_exchange : int
+        Slots for clearance and curvature exchange points: arc lengths between the fixed samples
+        where the semi-infinite constraints are imposed (worst points found after a solve).
+
+    Notes
+    -----
+    The parameter vector is laid out as :attr:`layout` says (name -> slice): ``length``;
+    ``target`` (dtheta, lateral, axial); ``start`` (p0, theta0); ``prev`` (the previous shape);
+    ``goal`` (position, weight, heading, heading weight); ``rows`` ((panels + exchange) * planes
+    constraint rows of :data:`snakeopt.clearance.ROW_WIDTH` numbers, see
+    :meth:`snakeopt.clearance.Geometry.rows`); ``xpts`` (per exchange point the panel it lies in,
+    one-hot, then the fractions of the length where that panel and the point are); ``kpts``
+    (per curvature exchange point its fraction of the length and a weight, 0 for unused);
+    ``kmax``; ``wf`` (the objective weight of the elastic phase).
+
+    Constraint order: eqs 11-12 (``n_eq``), curvature at the fixed points and then the exchange
+    points (``n_kappa``), then the obstacle rows (``n_rows``).
     """
 
     def __init__(self, family: ModeFamily, free_end=False, objective="bending", solver="ipopt",
-                 panels=8, nodes=6, planes=2, kappa_bound=True, smooth_weight=1.0):
+                 panels=8, nodes=6, planes=2, kappa_bound=True, smooth_weight=1.0, exchange=12,
+                 kappa_exchange=24):
         self.family, self.free_end, self.objective, self.solver = family, free_end, objective, solver
         self.panels, self.nodes, self.planes, self.kappa_bound = panels, nodes, planes, kappa_bound
-        n = family.count
+        self.exchange, self.kappa_exchange = exchange, kappa_exchange
+        n, P, E, F = family.count, panels, exchange, planes
         a = ca.SX.sym("a", n)
         length = ca.SX.sym("length")
         target = ca.SX.sym("target", 3)  # dtheta, lateral, axial
         start = ca.SX.sym("start", 3)  # p0 (2), theta0
         prev = ca.SX.sym("prev", n)
         goal = ca.SX.sym("goal", 5)  # position (2), weight, heading, heading weight
-        hp = ca.SX.sym("hp", 3 * panels * planes)  # (n1, n2, c) per plane
+        rows = ca.SX.sym("rows", ROW_WIDTH * (P + E) * F)
+        xpts = ca.SX.sym("xpts", E * (P + 2))
+        kpts = ca.SX.sym("kpts", 2 * kappa_exchange)
         kmax = ca.SX.sym("kmax")
-        params = [length, target, start, prev, goal, hp, kmax]
-        self._sizes = [int(p.numel()) for p in params]
+        wf = ca.SX.sym("wf")
+        params = [("length", length), ("target", target), ("start", start), ("prev", prev), ("goal", goal),
+                  ("rows", rows), ("xpts", xpts), ("kpts", kpts), ("kmax", kmax), ("wf", wf)]
+        self.layout, k0 = {}, 0
+        for name, sym in params:
+            self.layout[name] = slice(k0, k0 + int(sym.numel()))
+            k0 += int(sym.numel())
+        P_all = ca.vertcat(*[sym for _, sym in params])
 
         xi, w = np.polynomial.legendre.leggauss(nodes)
+
+        def tangent(u):
+            th = family.theta(u, length, a, ca)
+            return ca.sin(th), ca.cos(th)
+
         lat = ax = 0
         energy = change = 0
-        pts = []
-        kap_pts = []
-        for k in range(panels):
+        pts = []  # local displacement at the end of every panel (eq 12 up to u_k)
+        kap_pts = [family.kappa(0 * length, length, a, ca)]
+        for k in range(P):
             for j in range(nodes):
-                u = length * (k + (1 + xi[j]) / 2) / panels
-                wt = length * w[j] / (2 * panels)
-                th = family.theta(u, length, a, ca)
-                lat += wt * ca.sin(th)
-                ax += wt * ca.cos(th)
+                u = length * (k + (1 + xi[j]) / 2) / P
+                wt = length * w[j] / (2 * P)
+                sn, cs = tangent(u)
+                lat += wt * sn
+                ax += wt * cs
                 kap = family.kappa(u, length, a, ca)
                 energy += wt * kap**2
                 if objective == "smooth":
                     change += wt * (kap - family.kappa(u, length, prev, ca)) ** 2
-            pts.append((lat, ax))  # local displacement at the end of panel k (eq 12 up to u_k)
-            kap_pts += [family.kappa(length * (k + 0.5) / panels, length, a, ca),
-                        family.kappa(length * (k + 1.0) / panels, length, a, ca)]
-        kap_pts.insert(0, family.kappa(0 * length, length, a, ca))
+            pts.append((lat, ax))
+            kap_pts += [family.kappa(length * (k + (q + 1) / KAPPA_PER_PANEL) / P, length, a, ca)
+                        for q in range(KAPPA_PER_PANEL)]
+        self.n_kappa_fixed = len(kap_pts)
+        # exchange points: the end of the panel they lie in plus a Gauss-Legendre rule over the rest
+        starts = [(0.0, 0.0)] + pts[:-1]
+        for e in range(E):
+            sel = xpts[e * (P + 2): e * (P + 2) + P]
+            ta, tb = xpts[e * (P + 2) + P], xpts[e * (P + 2) + P + 1]
+            ua, ub = ta * length, tb * length
+            px = sum(sel[k] * starts[k][0] for k in range(P))
+            py = sum(sel[k] * starts[k][1] for k in range(P))
+            for j in range(nodes):
+                sn, cs = tangent(ua + (ub - ua) * (1 + xi[j]) / 2)
+                px += (ub - ua) * w[j] / 2 * sn
+                py += (ub - ua) * w[j] / 2 * cs
+            pts.append((px, py))
+        for e in range(kappa_exchange):
+            kap_pts.append(kpts[2 * e + 1] * family.kappa(kpts[2 * e] * length, length, a, ca))
         th_end = family.theta(length, length, a, ca)
         f = energy + (smooth_weight * change if objective == "smooth" else 0)
-        g, lbg, ubg = [], [], []
+        eq = []
         if not free_end:
             if family.name == "paper":
                 # eq 24's single mode keeps eq 11 and the lateral part of eq 12 by symmetry; only the
@@ -138,36 +197,26 @@ class ExteriorNLP:
                 eq = [ax - target[2]]
             else:
                 eq = [th_end - target[0], lat - target[1], ax - target[2]]  # eqs 11, 12
-            g += eq
-            self.n_eq = len(eq)
         else:
-            self.n_eq = 0
             gx, gy = frame_to_world(start[:2], start[2], (lat, ax), ca)
             f += goal[2] * ((gx - goal[0]) ** 2 + (gy - goal[1]) ** 2)
             f += goal[4] * (start[2] + th_end - goal[3]) ** 2
-        lbg += [0.0] * self.n_eq
-        ubg += [0.0] * self.n_eq
-        self.n_kappa = 0
-        if kappa_bound:
-            for kp in kap_pts:
-                g += [kp / kmax]
-            self.n_kappa = len(kap_pts)
-            lbg += [-1.0] * self.n_kappa
-            ubg += [1.0] * self.n_kappa
-        # obstacle half-planes at the panel ends (the end point of a two-ended segment is the fixed
-        # tunnel entrance and is left out)
+        self.n_eq = len(eq)
+        kap_g = [kp / kmax for kp in kap_pts] if kappa_bound else []
+        self.n_kappa = len(kap_g)
         world = [frame_to_world(start[:2], start[2], p, ca) for p in pts]
-        m = 0
-        for k in range(panels):
-            for _ in range(planes):
-                n1, n2, c = hp[3 * m], hp[3 * m + 1], hp[3 * m + 2]
-                g.append(n1 * world[k][0] + n2 * world[k][1] - c)
-                m += 1
-        self.n_planes = panels * planes
-        lbg += [0.0] * self.n_planes
-        ubg += [ca.inf] * self.n_planes
-        self._lbg, self._ubg = np.array(lbg), np.array(ubg, dtype=float)
-        nlp = {"x": a, "p": ca.vertcat(*params), "f": f, "g": ca.vertcat(*g)}
+        obs_g = []
+        for q, (x1, x2) in enumerate(world):
+            for r in range(F):
+                o = ROW_WIDTH * (q * F + r)
+                wc, sig, c1, c2, rho, n1, n2, c0 = (rows[o + i] for i in range(ROW_WIDTH))
+                dist = ca.sqrt((x1 - c1) ** 2 + (x2 - c2) ** 2 + 1e-24)
+                obs_g.append(wc * sig * (dist - rho) + n1 * x1 + n2 * x2 - c0)
+        self.n_rows = len(obs_g)
+        g_all = ca.vertcat(*(eq + kap_g + obs_g))
+        self._lbg = np.array([0.0] * self.n_eq + [-1.0] * self.n_kappa + [0.0] * self.n_rows)
+        self._ubg = np.array([0.0] * self.n_eq + [1.0] * self.n_kappa + [math.inf] * self.n_rows)
+        nlp = {"x": a, "p": P_all, "f": f, "g": g_all}
         if solver == "ipopt":
             opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
                     "ipopt.constr_viol_tol": 1e-12, "ipopt.acceptable_iter": 0,
@@ -185,52 +234,92 @@ class ExteriorNLP:
         # the same NLP with only the equality constraints (eqs 11-12): when every inequality is
         # inactive at its optimum, that optimum is also a KKT point of the full NLP (zero multipliers
         # for the inequalities), and it is found in fewer, cheaper iterations
-        g_all = ca.vertcat(*g)
-        nlp_eq = {"x": a, "p": nlp["p"], "f": f, "g": g_all[: self.n_eq]} if self.n_eq else {"x": a, "p": nlp["p"], "f": f}
+        nlp_eq = {"x": a, "p": P_all, "f": f, "g": g_all[: self.n_eq]} if self.n_eq else {"x": a, "p": P_all, "f": f}
         self._solver_eq = ca.nlpsol("exterior_eq", solver, nlp_eq, opts)
-        self._ineq = ca.Function("ineq", [a, nlp["p"]], [g_all[self.n_eq:]])
-        self._eq_first = True
+        # the elastic phase: every inequality relaxed by one shared amount t >= 0, minimized (with
+        # the objective as a small tie-break); feasible from any start, t = 0 exactly when the
+        # constraints as linearized can all be met (the way out of a penetrating start)
+        t = ca.SX.sym("t")
+        kg = ca.vertcat(*kap_g) if kap_g else ca.SX(0, 1)
+        og = ca.vertcat(*obs_g) if obs_g else ca.SX(0, 1)
+        g_el = ca.vertcat(*(eq + [kg + t, kg - t, og + t]))
+        self._lbg_el = np.array([0.0] * self.n_eq + [-1.0] * self.n_kappa + [-math.inf] * self.n_kappa
+                                + [0.0] * self.n_rows)
+        self._ubg_el = np.array([0.0] * self.n_eq + [math.inf] * self.n_kappa + [1.0] * self.n_kappa
+                                + [math.inf] * self.n_rows)
+        el_opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-11,
+                   "ipopt.constr_viol_tol": 1e-11, "ipopt.max_iter": 500}
+        self._solver_el = ca.nlpsol("exterior_elastic", "ipopt",
+                                    {"x": ca.vertcat(a, t), "p": P_all, "f": t + wf * f, "g": g_el}, el_opts)
+        self._objective = ca.Function("objective", [a, P_all], [f])
+        self._ineq = ca.Function("ineq", [a, P_all], [g_all[self.n_eq:]])
         # KKT derivatives for the sensitivity of the optimum to the parameters (implicit function
         # theorem on grad_a L = 0, g_active = 0); CasADi differentiates the same expressions
         lam = ca.SX.sym("lam", g_all.numel())
-        P = nlp["p"]
+        dP = ca.SX.sym("dP", P_all.numel())
         grad_l = ca.gradient(f + ca.dot(lam, g_all), a)
-        self._kkt = ca.Function("kkt", [a, lam, P], [ca.jacobian(grad_l, a), ca.jacobian(g_all, a),
-                                                     ca.jacobian(grad_l, P), ca.jacobian(g_all, P)])
-        self._end_jac = ca.Function("end_jac", [a, P], [ca.jacobian(ca.vertcat(th_end, lat, ax), a),
-                                                        ca.jacobian(ca.vertcat(th_end, lat, ax), P)])
-        # the same formulas, as functions for the planner: sample-point world positions, end pose
-        self._points = ca.Function("points", [a, ca.vertcat(*params)],
-                                   [ca.horzcat(*[ca.vertcat(*p) for p in world]).T])
-        self._end = ca.Function("end", [a, ca.vertcat(*params)], [ca.vertcat(th_end, lat, ax)])
-        self._last_lam = None
+        self._kkt = ca.Function("kkt", [a, lam, P_all, dP], [ca.jacobian(grad_l, a), ca.jacobian(g_all, a),
+                                                             ca.jtimes(grad_l, P_all, dP), ca.jtimes(g_all, P_all, dP)])
+        end = ca.vertcat(th_end, lat, ax)
+        self._end_jac = ca.Function("end_jac", [a, P_all, dP], [ca.jacobian(end, a), ca.jtimes(end, P_all, dP)])
+        # the same formulas, as functions for the planner: panel-end world positions, end pose
+        self._points = ca.Function("points", [a, P_all], [ca.horzcat(*[ca.vertcat(*p) for p in world[:P]]).T])
+        self._end = ca.Function("end", [a, P_all], [end])
 
     # -- parameters ----------------------------------------------------------------------------
     def pack(self, length, target=(0.0, 0.0, 0.0), start=(0.0, 0.0, 0.0), prev=None, goal=None,
-             planes=None, kmax=math.inf):
-        """The parameter vector for one solve (see the class docstring for the meaning)."""
+             rows=None, xpts=None, kpts=None, kmax=math.inf, wf=0.0):
+        """The parameter vector for one solve (see the class notes for the meaning of each part)."""
         n = self.family.count
         prev = np.zeros(n) if prev is None else np.asarray(prev, dtype=float)
         if goal is None:
             goal = (0.0, 0.0, 0.0, 0.0, 0.0)
-        if planes is None:
-            planes = self.inactive_planes()
+        if rows is None:
+            rows = self.unused_rows()
+        if xpts is None:
+            xpts = self.unused_exchange()
+        if kpts is None:
+            kpts = np.zeros((self.kappa_exchange, 2))
         kmax = float(kmax) if math.isfinite(kmax) else 1e300
-        return np.concatenate([[length], target, start, prev, goal, np.asarray(planes).reshape(-1), [kmax]])
+        return np.concatenate([[length], target, start, prev, goal, np.asarray(rows, dtype=float).reshape(-1),
+                               np.asarray(xpts, dtype=float).reshape(-1), np.asarray(kpts, dtype=float).reshape(-1),
+                               [kmax, wf]])
 
-    def inactive_planes(self):
-        """Half-planes that never bind (0 . x >= -1), shape (panels * planes, 3)."""
-        hp = np.zeros((self.panels * self.planes, 3))
-        hp[:, 2] = -1.0
-        return hp
+    def unused_rows(self):
+        """Constraint rows that never bind (g = 1), shape ((panels + exchange) * planes, ROW_WIDTH)."""
+        return np.tile(UNUSED_ROW, ((self.panels + self.exchange) * self.planes, 1))
+
+    def unused_exchange(self):
+        """Exchange-point parameters of unused slots (at u = 0), shape (exchange, panels + 2)."""
+        x = np.zeros((self.exchange, self.panels + 2))
+        x[:, 0] = 1.0
+        return x
+
+    def exchange_params(self, u, length):
+        """Parameters of exchange points at local arc lengths ``u`` (shape (k,), k <= exchange)."""
+        x = self.unused_exchange()
+        for e, ue in enumerate(np.asarray(u, dtype=float)):
+            k = min(int(ue / length * self.panels), self.panels - 1)
+            x[e] = 0.0
+            x[e, k] = 1.0
+            x[e, self.panels:] = (k / self.panels, ue / length)
+        return x
 
     def sample_points(self, coeffs, p):
-        """World positions of the clearance sample points (panel ends), shape (panels, 2)."""
+        """World positions of the fixed clearance sample points (panel ends), shape (panels, 2)."""
         return np.array(self._points(coeffs, p))
 
     def end_pose(self, coeffs, p):
         """(dtheta, lateral, axial) at u = l by this NLP's own quadrature."""
         return np.array(self._end(coeffs, p)).ravel()
+
+    def objective_value(self, coeffs, p) -> float:
+        """The objective at ``coeffs``."""
+        return float(self._objective(coeffs, p))
+
+    def inequalities(self, coeffs, p):
+        """Curvature then obstacle-row constraint values, shape (n_kappa + n_rows,)."""
+        return np.array(self._ineq(coeffs, p)).ravel()
 
     def sensitivity(self, coeffs, lam, p, dp, active_tol=1e-8):
         """da*/dd: the derivative of the optimum along a parameter direction ``dp`` (shape like p).
@@ -239,7 +328,7 @@ class ExteriorNLP:
         [H J^T; J 0] [da; dlam] = -[dgradL/dp . dp; dg/dp . dp]. For the bending objective the
         exterior shape is a function of depth alone, and this is its rate (eqs 13-16).
         """
-        H, J, Lp, Gp = (np.array(m) for m in self._kkt(coeffs, lam, p))
+        H, J, Lp, Gp = (np.array(m) for m in self._kkt(coeffs, lam, p, dp))
         lam = np.asarray(lam, dtype=float)
         active = np.zeros(J.shape[0], dtype=bool)
         active[: self.n_eq] = True
@@ -248,43 +337,60 @@ class ExteriorNLP:
         n, m = H.shape[0], JA.shape[0]
         K = np.zeros((n + m, n + m))
         K[:n, :n], K[:n, n:], K[n:, :n] = H, JA.T, JA
-        rhs = -np.concatenate([Lp @ dp, (Gp @ dp)[active]])
+        rhs = -np.concatenate([Lp.ravel(), Gp.ravel()[active]])
         sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
         return sol[:n]
 
-    def end_jacobians(self, coeffs, p):
-        """Jacobians of (dtheta, lateral, axial) at u = l: w.r.t. the coefficients (3, count) and p (3, len(p))."""
-        return tuple(np.array(m) for m in self._end_jac(coeffs, p))
+    def end_jacobians(self, coeffs, p, dp):
+        """Derivatives of (dtheta, lateral, axial) at u = l: the Jacobian w.r.t. the coefficients
+        (shape (3, count)) and the directional derivative along the parameter direction ``dp`` (3,)."""
+        Ja, Jp = self._end_jac(coeffs, p, dp)
+        return np.array(Ja), np.array(Jp).ravel()
 
     def end_rate(self, coeffs, rate, p, dp):
         """d/dd of (dtheta, lateral, axial) at u = l for coefficient rate ``rate`` (eqs 13-14)."""
-        Ja, Jp = self.end_jacobians(coeffs, p)
-        return Ja @ rate + Jp @ dp
+        Ja, Jp = self.end_jacobians(coeffs, p, dp)
+        return Ja @ rate + Jp
 
     # -- solve ---------------------------------------------------------------------------------
     def solve(self, p, x0, lam_g0=None, screen=True) -> ExteriorResult:
         """Solve from the initial guess ``x0`` (shape (count,)) with parameters ``p``.
 
-        With ``screen`` the equality-constrained NLP is solved first (unless an inequality was active
-        in the previous solve) and its optimum is accepted when it satisfies every inequality
-        (curvature bound, obstacle half-planes): it is then a KKT point of the full NLP with zero
-        inequality multipliers. Otherwise the full NLP is solved.
+        With ``screen`` the equality-constrained NLP is solved first and its optimum is accepted
+        when it satisfies every inequality (curvature bound, obstacle rows): it is then a KKT
+        point of the full NLP with zero inequality multipliers. Otherwise the full NLP is solved.
         """
         t0 = time.perf_counter()
         lb_in, ub_in = self._lbg[self.n_eq:], self._ubg[self.n_eq:]
-        if screen and lb_in.size and self._eq_first:
+        if screen and lb_in.size:
             res = self._run(self._solver_eq, p, x0, None if lam_g0 is None else lam_g0[: self.n_eq],
                             self._lbg[: self.n_eq], self._ubg[: self.n_eq])
             x = res[0]
-            gi = np.array(self._ineq(x, p)).ravel()
+            gi = self.inequalities(x, p)
             if res[2] and np.all(gi >= lb_in - 1e-12) and np.all(gi <= ub_in + 1e-12):
                 lam = np.zeros(self._lbg.size)
                 lam[: self.n_eq] = res[4]
-                return ExteriorResult(x, True, res[1], res[3], res[5], time.perf_counter() - t0, lam)
+                return ExteriorResult(x, True, res[1], res[3], res[5], time.perf_counter() - t0, lam,
+                                      self.objective_value(x, p))
         x, status, ok, iters, lam, residual = self._run(self._solver, p, x0, lam_g0, self._lbg, self._ubg)
-        # try the equality-only NLP first next time unless an inequality is active now
-        self._eq_first = not bool(np.any(np.abs(lam[self.n_eq:]) > 1e-8)) if lam.size else True
-        return ExteriorResult(x, ok, status, iters, residual, time.perf_counter() - t0, lam)
+        return ExteriorResult(x, ok, status, iters, residual, time.perf_counter() - t0, lam,
+                              self.objective_value(x, p) if np.all(np.isfinite(x)) else math.nan)
+
+    def solve_elastic(self, p, x0):
+        """The elastic phase from ``x0``: returns (coeffs, t, status, iterations, constraint values).
+
+        Minimizes the largest violation t of the inequalities (curvature, obstacle rows) under the
+        end constraints, with ``p``'s ``wf`` times the objective as a tie-break. The constraint
+        values are those of the ordinary NLP at the result (curvature, then rows).
+        """
+        out = self._solver_el(x0=np.append(np.asarray(x0, dtype=float), 1.0), p=p, lbg=self._lbg_el,
+                              ubg=self._ubg_el, lbx=np.append(np.full(self.family.count, -np.inf), 0.0))
+        st = self._solver_el.stats()
+        z = np.array(out["x"]).ravel()
+        x, t = z[:-1], float(z[-1])
+        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(z)))
+        return x, t if ok else math.inf, str(st.get("return_status", "unknown")), int(st.get("iter_count", -1)), \
+            self.inequalities(x, p)
 
     def _run(self, solver, p, x0, lam_g0, lbg, ubg):
         args = {"x0": x0, "p": p}
@@ -304,12 +410,17 @@ class ExteriorNLP:
         return x, str(st.get("return_status", "unknown")), ok, int(st.get("iter_count", -1)), lam, max(residual, infeas)
 
 
-def initial_guess(family: ModeFamily, length: float, target, branch=+1) -> np.ndarray:
+def initial_guess(family: ModeFamily, length: float, target, branch=+1, periods=1) -> np.ndarray:
     """A buckled first guess for a two-ended segment (a straight start is degenerate for eq 12).
 
     The target position, scaled to unit length, is reached by the closed form of eqs 6-8 when it can
     be; otherwise by the single mode of eq 24 at the same axial distance. The resulting curvature is
     projected (least squares) onto ``family``.
+
+    With ``periods`` = k the same participation factors are spread over k periods,
+    kappa = (2 pi k / l)(a1 cos(2 pi k u / l) + a2 sin(2 pi k u / l)): theta returns to its start
+    value after every period, so each period is the one-period shape scaled by 1/k and the k of them
+    reach the same end point, with 1/k of the lateral reach.
 
     Parameters
     ----------
@@ -321,11 +432,13 @@ def initial_guess(family: ModeFamily, length: float, target, branch=+1) -> np.nd
     u = np.linspace(0.0, length, 400)
     try:
         a1, a2 = ik_two_mode(xs, ys, branch)
-        kap = (2 * math.pi / length) * (a1 * np.cos(2 * math.pi * u / length) + a2 * np.sin(2 * math.pi * u / length))
+        w = 2 * math.pi * periods / length
+        kap = w * (a1 * np.cos(w * u) + a2 * np.sin(w * u))
     except UnreachableError:
         r = min(max(math.hypot(xs, ys), 1e-3), 0.999)
         amp = branch * inverse_j0(r, J0_FIRST_ZERO)
-        kap = (2 * math.pi / length) * amp * np.cos(2 * math.pi * u / length)
+        w = 2 * math.pi * periods / length
+        kap = w * amp * np.cos(w * u)
     kap = kap + dth / length  # a constant bend toward the requested heading change
     if family.name == "paper":
         return np.array([float(np.mean(kap * np.cos(2 * math.pi * u / length)) * 2)])

@@ -140,6 +140,24 @@ class ModeFamily:
         """Relative orientation sum_i a_i Phi_i(u) (eqs 4-5), zero at u = 0."""
         return _combine(coeffs, self.basis_integral(u, length, xp))
 
+    def kappa2_bound(self, coeffs, length) -> float:
+        """Upper bound of |kappa''(u)| on [0, length]: sum_i |a_i| max |phi_i''|.
+
+        Fourier and paper modes: |d^2/du^2 cos(k pi u / l)| <= (k pi / l)^2; Legendre:
+        |P_k''(x)| <= P_k''(1) = (k - 1) k (k + 1) (k + 2) / 8 on [-1, 1], times (2 / l)^2.
+        Used to certify the curvature bound between samples (kappa <= interpolant + K2 h^2 / 8).
+        """
+        a = np.abs(np.asarray(coeffs, dtype=float))
+        if self.name == "paper":
+            return float(a[0] * (2 * math.pi / length) ** 2)
+        if self.name == "paper-pair":
+            return float(np.sum(a) * (2 * math.pi / length) ** 3)
+        if self.name == "fourier":
+            k = np.array([(i + 1) // 2 for i in range(self.count)], dtype=float)
+            return float(np.sum(a * (k * math.pi / length) ** 2))
+        k = np.arange(self.count, dtype=float)
+        return float(np.sum(a * (k - 1) * k * (k + 1) * (k + 2) / 8 * (2 / length) ** 2))
+
     def energy_matrix(self, length) -> np.ndarray:
         """Gram matrix M with int_0^l kappa^2 du = a^T M a, array shape (count, count).
 

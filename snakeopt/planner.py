@@ -25,15 +25,20 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .clearance import Field
+from .avoidance import BlockedError, ExteriorSpec, solve_exterior, solve_multistart, starts
+from .clearance import Field, Geometry
 from .curve import ArcPiece, Curve, ModalPiece
 from .errors import PlanningError
-from .exterior import ExteriorNLP, initial_guess, relative_pose
+from .exterior import ExteriorNLP, relative_pose
 from .modes import inverse_j0, J0_FIRST_ZERO, mode_family
 from .solution import Frame, Segment, Solution
 from .certify import certify_frame
 
 __all__ = ["Planner", "solve", "Leg"]
+
+#: Exterior NLPs by structure (family, free end, objective, solver, panels, bound, weight), built
+#: once per process: building one costs far more than a solve.
+_NLP_CACHE = {}
 
 
 @dataclass(frozen=True)
@@ -74,87 +79,49 @@ class Planner:
         # connectors and the segments between tunnels need a general family
         self.link_family = self.family if ext.modes not in ("paper", "paper-pair") else mode_family("fourier", 6)
         self.field = Field(problem)
+        self.geometry = Geometry(problem)
         self.margin = problem.clearance_margin
         self.kmax = problem.max_curvature
-        self._nlps = {}
         self.legs = []
         self.build_times = {}
 
     # -- NLPs ----------------------------------------------------------------------------------
     def nlp(self, role):
-        """The NLP for a segment role, built on first use and kept."""
+        """The NLP for a segment role, built on first use and kept (process-wide, per structure)."""
         free = role == "tip"
         fam = self.family if role in ("base", "tip") else self.link_family
-        key = (fam, free)
-        if key not in self._nlps:
+        ext = self.problem.exterior
+        key = (fam, free, ext.objective, self.solver, ext.samples, math.isfinite(self.kmax), ext.smooth_weight)
+        if key not in _NLP_CACHE:
             t0 = time.perf_counter()
-            self._nlps[key] = ExteriorNLP(fam, free_end=free, objective=self.problem.exterior.objective,
-                                          solver=self.solver, panels=self.problem.exterior.samples,
-                                          kappa_bound=math.isfinite(self.kmax),
-                                          smooth_weight=self.problem.exterior.smooth_weight)
+            _NLP_CACHE[key] = ExteriorNLP(fam, free_end=free, objective=ext.objective, solver=self.solver,
+                                          panels=ext.samples, kappa_bound=math.isfinite(self.kmax),
+                                          smooth_weight=ext.smooth_weight)
             self.build_times[f"{fam.name}{'/free' if free else ''}"] = time.perf_counter() - t0
-        return self._nlps[key]
+        return _NLP_CACHE[key]
 
-    def _planes(self, nlp, coeffs, p, length, pts=None):
-        """Half-planes at the NLP's clearance sample points for the coefficients ``coeffs``."""
-        if pts is None:
-            pts = nlp.sample_points(coeffs, p)
-        radius = max(4 * self.margin, 0.1 * self.problem.length, 2 * length / nlp.panels)
-        hp = self.field.half_planes(pts, nlp.planes, radius, self.margin)
-        if nlp.free_end is False:
-            hp.reshape(nlp.panels, nlp.planes, 3)[-1] = (0.0, 0.0, -1.0)  # the fixed entrance
-        return hp
+    def solve_segment(self, role, length, start, end=None, x0=None, warm=None, prev=None, goal=None,
+                      step=None, label=None):
+        """Solve one exterior segment with the clearance margin and curvature bound held everywhere.
 
-    def solve_segment(self, role, length, start, end=None, x0=None, lam=None, prev=None, goal=None,
-                      step=None, label=None, planes=None):
-        """Solve one exterior segment; re-linearize the half-planes until exact clearance holds.
-
-        ``planes`` are half-planes from a previous solution (reused as the first linearization).
-        Returns (coeffs, ExteriorResult, planes at the solution). Raises PlanningError on failure.
+        Without ``x0`` and ``warm`` (a cold start) every first shape of
+        :func:`snakeopt.avoidance.starts` is tried and the best certified optimum kept; a warm
+        start that fails falls back to the same. Returns (ExteriorResult, ExteriorState, p).
+        Raises BlockedError (a PlanningError) on failure.
         """
         nlp = self.nlp(role)
-        p0, th0 = start
-        if end is not None:
-            z, dth = relative_pose(p0, th0, end[0], end[1])
-            target = (dth, z[0], z[1])
-        else:
-            target = (0.0, 0.0, 0.0)
-        # a cold start is solved first without obstacle planes: linearizing at a rough guess can make
-        # the planes inconsistent; they are then taken at the solution and the solve repeated
-        cold = x0 is None
-        if cold:
-            x0 = initial_guess(nlp.family, length, target) if end is not None else np.zeros(nlp.family.count)
         gvec = None
         if goal is not None:
             gh = goal.heading if goal.heading is not None else 0.0
             gvec = (goal.position[0], goal.position[1], goal.weight, gh, goal.weight if goal.heading is not None else 0.0)
-        args = dict(target=target, start=(p0[0], p0[1], th0), prev=prev if prev is not None else x0, goal=gvec,
-                    kmax=self.kmax)
-        p = nlp.pack(length, **args)
-        total_t, total_it = 0.0, 0
-        x = np.asarray(x0, dtype=float)
-        hp = nlp.inactive_planes() if cold else (planes if planes is not None else self._planes(nlp, x, p, length))
-        for attempt in range(5):
-            p = nlp.pack(length, planes=hp, **args)
-            res = nlp.solve(p, x, lam)
-            total_t += res.seconds
-            total_it += max(res.iterations, 0)
-            if not res.success:
-                raise PlanningError(
-                    f"step {step}: {label or role} segment: {self.solver} did not converge "
-                    f"(status {res.status}, residual {res.residual:.3g}, {res.iterations} iterations)")
-            x, lam = res.coeffs, res.multipliers
-            # the sample points must keep the margin against planes taken at the solution itself
-            pts = nlp.sample_points(x, p)
-            hp_new = self._planes(nlp, x, p, length, pts)
-            k = nlp.planes
-            viol = hp_new[:, 0] * np.repeat(pts[:, 0], k) + hp_new[:, 1] * np.repeat(pts[:, 1], k) - hp_new[:, 2]
-            if np.all(viol >= -1e-9):
-                hp = hp_new
-                break
-            hp = hp_new
-        self.last_solve = (nlp, p, lam)
-        return x, replace(res, seconds=total_t, iterations=total_it), hp
+        spec = ExteriorSpec(length=length, start=start, end=end, margin=self.margin, kmax=self.kmax, goal=gvec,
+                            prev=prev, label=label or role, step=step)
+        if x0 is not None or warm is not None:
+            try:
+                return solve_exterior(nlp, self.geometry, spec, x0 if x0 is not None else warm.coeffs, warm)
+            except BlockedError:
+                pass  # the branch followed so far is gone: start afresh
+        return solve_multistart(nlp, self.geometry, spec, starts(nlp.family, spec))
 
     # -- the path of the tip -------------------------------------------------------------------
     def build_legs(self):
@@ -179,10 +146,11 @@ class Planner:
 
         def energy(length, x0):
             try:
-                x, _, _ = self.solve_segment("between", length, start, end, x0=x0, label=f"connector {index}")
+                res, _, _ = self.solve_segment("between", length, start, end, x0=x0, label=f"connector {index}")
             except PlanningError as exc:
                 best.setdefault("error", str(exc))
                 return math.inf, x0
+            x = res.coeffs
             fam = self.link_family
             return length * float(x @ fam.energy_matrix(length) @ x), x
 
@@ -222,8 +190,8 @@ class Planner:
                                 f"({best.get('error', 'solver failure')})")
         length, x = (a, xa) if fa < fb else (b, xb)
         # the final connector, solved once more at exactly this length
-        x, _, _ = self.solve_segment("between", length, start, end, x0=x, label=f"connector {index}")
-        piece = ModalPiece(self.link_family, tuple(x), length)
+        res, _, _ = self.solve_segment("between", length, start, end, x0=x, label=f"connector {index}")
+        piece = ModalPiece(self.link_family, tuple(res.coeffs), length)
         return Leg("connector", index, pos, length, (piece,), (np.asarray(start[0]), start[1]),
                    (np.asarray(end[0]), end[1]))
 
@@ -291,16 +259,16 @@ class Planner:
         """Solve and compose the frame at one depth. ``state`` carries warm starts between steps."""
         pb = self.problem
         t0 = time.perf_counter()
-        pieces, segs, data = [], [], []
+        pieces, segs, data, active = [], [], [], []
         iters = 0
         for role, kind, s0, s1, leg in self.layout(depth):
             length = s1 - s0
             coeffs = ()
+            res = None
             if role == "base":
-                coeffs, res = self._base(k, depth, length, state)
-                data.append((len(pieces), "base") + self.last_solve + (-1.0,))
-                pieces.append(ModalPiece(self.family, tuple(coeffs), length))
-                iters += res.iterations
+                res, p = self._base(k, depth, length, state)
+                data.append((len(pieces), "base", self.nlp("base"), p, res.multipliers, -1.0))
+                pieces.append(ModalPiece(self.family, tuple(res.coeffs), length))
             elif role == "tunnel":
                 pieces += _clip(leg.pieces, length)
             elif role == "connector":
@@ -308,32 +276,34 @@ class Planner:
                 pieces.append(ModalPiece(c.family, c.coeffs, c.span, 0.0, length))
             elif role == "between":
                 key = ("between", leg.index)
-                x0 = state.get(key, (np.array(leg.pieces[0].coeffs), None, None))
-                coeffs, res, hp = self.solve_segment("between", leg.length, leg.entry, leg.exit, x0=x0[0], lam=x0[1],
-                                                     planes=x0[2], step=k,
-                                                     label=f"between tunnels {leg.index} and {leg.index + 1}")
-                state[key] = (coeffs, res.multipliers, hp)
-                data.append((len(pieces), "between") + self.last_solve + (0.0,))
-                pieces.append(ModalPiece(self.link_family, tuple(coeffs), leg.length))
-                iters += res.iterations
+                warm = state.get(key)
+                res, st, p = self.solve_segment("between", leg.length, leg.entry, leg.exit,
+                                                x0=np.array(leg.pieces[0].coeffs) if warm is None else None,
+                                                warm=warm, step=k,
+                                                label=f"between tunnels {leg.index} and {leg.index + 1}")
+                state[key] = st
+                data.append((len(pieces), "between", self.nlp("between"), p, res.multipliers, 0.0))
+                pieces.append(ModalPiece(self.link_family, tuple(res.coeffs), leg.length))
             elif role == "tip":
                 start = self.legs[-1].exit
-                prev = state.get("tip")
-                x0 = prev[0] if prev is not None else np.zeros(self.family.count)
-                coeffs, res, hp = self.solve_segment("tip", length, start, None, x0=x0, lam=prev[1] if prev else None,
-                                                     prev=x0, goal=pb.goal, step=k, label="tip (free end)",
-                                                     planes=prev[2] if prev else None)
-                state["tip"] = (coeffs, res.multipliers, hp)
-                data.append((len(pieces), "tip") + self.last_solve + (1.0,))
-                pieces.append(ModalPiece(self.family, tuple(coeffs), length))
+                warm = state.get("tip")
+                res, st, p = self.solve_segment("tip", length, start, None, warm=warm,
+                                                prev=warm.coeffs if warm is not None else None, goal=pb.goal, step=k,
+                                                label="tip (free end)")
+                state["tip"] = st
+                data.append((len(pieces), "tip", self.nlp("tip"), p, res.multipliers, 1.0))
+                pieces.append(ModalPiece(self.family, tuple(res.coeffs), length))
+            if res is not None:
+                coeffs = res.coeffs
                 iters += res.iterations
+                active.append(dict({"segment": len(segs), "role": role}, **res.active))
             segs.append(Segment(kind, role, s0, s1, -1 if leg is None else leg.index, tuple(float(c) for c in coeffs)))
         curve = Curve(tuple(pieces), origin=pb.base_position, heading=pb.base_heading)
         s = np.linspace(0.0, pb.length, self.samples)
         xy = curve.position(s)
         return Frame(index=k, depth=depth, segments=tuple(segs), s=s / pb.length, x1=xy[:, 0], x2=xy[:, 1],
                      theta=curve.theta(s), kappa=curve.kappa(s), curve=curve, seconds=time.perf_counter() - t0,
-                     iterations=iters, solver_data=tuple(data))
+                     iterations=iters, solver_data=tuple(data), active=tuple(active))
 
     def _base(self, k, depth, length, state):
         pb = self.problem
@@ -348,45 +318,26 @@ class Planner:
                                     f"eq 23 has no solution; the entrance is out of reach (residual {h - length:.3g})")
             raise PlanningError(f"step {k}: base segment: length {length:.6g} is not longer than the distance "
                                 f"{h:.6g} to the first entrance, which is out of reach (residual {h - length:.3g})")
-        planes = None
-        if prev is None:
-            x0 = self._first_guess(length, start, end)
-            lam = None
-        else:
-            x0, lam, d_prev, rate, planes = prev
+        x0, warm = None, None
+        if prev is not None:
+            warm, d_prev, rate = prev
+            x0 = warm.coeffs
             if self.predictor and rate is not None:
                 x0 = x0 + rate * (depth - d_prev)
-        coeffs, res, hp = self.solve_segment("base", length, start, end, x0=x0, lam=lam,
-                                             prev=prev[0] if prev else None, planes=planes, step=k,
-                                             label="base (exterior 1)")
+        res, st, p = self.solve_segment("base", length, start, end, x0=x0, warm=warm,
+                                        prev=warm.coeffs if warm is not None else None, step=k,
+                                        label="base (exterior 1)")
         rate = None
         if pb.exterior.objective == "bending":
             # the optimum is a function of depth alone: its rate is the KKT sensitivity (l = L - d)
-            nlp, p, lam = self.last_solve
+            nlp = self.nlp("base")
             dp = np.zeros(p.size)
             dp[0] = -1.0
-            rate = nlp.sensitivity(coeffs, lam, p, dp)
-        elif prev is not None and depth != prev[2]:
-            rate = (coeffs - prev[0]) / (depth - prev[2])
-        state["base"] = (coeffs, res.multipliers, depth, rate, hp)
-        return coeffs, res
-
-    def _first_guess(self, length, start, end):
-        fam = self.family
-        z, dth = relative_pose(start[0], start[1], end[0], end[1])
-        if fam.name == "paper":
-            # the closed form of eq 23 as the first guess (a straight start is degenerate for eq 12)
-            h = float(z[1])
-            return np.array([2 * math.pi / length * inverse_j0(h / length, J0_FIRST_ZERO)])
-        best, best_d = None, -math.inf
-        for branch in (+1, -1):
-            x0 = initial_guess(fam, length, (dth, z[0], z[1]), branch)
-            c = Curve((ModalPiece(fam, tuple(x0), length),), origin=start[0], heading=start[1])
-            d = min(self.field.obstacle_distance(c.position(np.linspace(0, length, 100))),
-                    self.field.wall_distance(c.position(np.linspace(0, 0.95 * length, 100))))
-            if d > best_d:
-                best, best_d = x0, d
-        return best
+            rate = nlp.sensitivity(res.coeffs, res.multipliers, p, dp)
+        elif prev is not None and depth != prev[1]:
+            rate = (res.coeffs - prev[0].coeffs) / (depth - prev[1])
+        state["base"] = (st, depth, rate)
+        return res, p
 
 
 def _clip(pieces, length):

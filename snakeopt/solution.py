@@ -75,6 +75,7 @@ class Frame:
     boundary_rates: np.ndarray | None = None
     fits: dict = field(default_factory=dict)
     solver_data: tuple = field(default=(), repr=False, compare=False)
+    active: tuple = ()
 
     @property
     def bounds(self) -> np.ndarray:
@@ -117,6 +118,7 @@ class Frame:
             "seconds": self.seconds,
             "iterations": self.iterations,
             "certificate": {k: (_num(v) if isinstance(v, float) else v) for k, v in self.certificate.items()},
+            "active": [{k: (_num(v) if isinstance(v, float) else v) for k, v in a.items()} for a in self.active],
         }
         if self.vx1 is not None:
             d["vx1"] = self.vx1.tolist()
@@ -200,7 +202,7 @@ class Solution:
                                 vx1=None if "vx1" not in fr else np.asarray(fr["vx1"]),
                                 vx2=None if "vx2" not in fr else np.asarray(fr["vx2"]),
                                 boundary_rates=None if "boundary_rates" not in fr else np.asarray(fr["boundary_rates"]),
-                                fits=fits))
+                                fits=fits, active=tuple(dict(a) for a in fr.get("active", []))))
         legs = tuple((g["kind"], g["index"], g["start"], g["length"]) for g in d.get("legs", []))
         return cls(problem=d["problem"], success=d["success"], message=d["message"], frames=tuple(frames),
                    seconds=d.get("seconds", 0.0), solver=d.get("solver", "ipopt"), legs=legs, length=L)

@@ -87,9 +87,9 @@ def _smooth_rate(frame, j, a, nlp, p, dp, neighbours):
         (a0, d0), (a1, d1) = pts[0], pts[-1]
         rate = (a1 - a0) / (d1 - d0)
     if nlp.n_eq:  # nearest rate keeping eqs 15-16 (the end frame fixed)
-        Ja, Jp = nlp.end_jacobians(a, p)
+        Ja, Jp = nlp.end_jacobians(a, p, dp)
         rows = slice(2, 3) if nlp.family.name == "paper" else slice(0, 3)
-        Ja, r = Ja[rows], (Ja @ rate + Jp @ dp)[rows]
+        Ja, r = Ja[rows], (Ja @ rate + Jp)[rows]
         rate = rate - np.linalg.lstsq(Ja, r, rcond=None)[0]
     return rate
 

@@ -1,0 +1,403 @@
+"""Obstacle avoidance that holds when it binds: the constrained exterior solve.
+
+An exterior segment must keep the clearance margin from every obstacle and tunnel wall and
+|kappa| <= max_curvature at *every* arc length, not only at the NLP's samples: both are
+semi-infinite constraints. :func:`solve_exterior` solves them by exchange:
+
+1. the NLP (:class:`~snakeopt.exterior.ExteriorNLP`) imposes the constraints at its fixed sample
+   points (panel ends; for the curvature also the panel midpoints) and at exchange points;
+2. after each solve, the worst points are found densely with a proven bound between samples
+   (:meth:`~snakeopt.clearance.Geometry.curve_clearance` for the clearance,
+   :func:`~snakeopt.curve.kappa_peaks` for the curvature);
+3. the local minima of the clearance (and maxima of |kappa|) that come near the bound become the
+   exchange points, and the NLP is solved again, until the dense worst point keeps the margin to
+   1e-9 (absolute) and the bound to 1e-9 (relative): :data:`CLEARANCE_TOL`, :data:`KAPPA_RTOL`,
+   the tolerances of the certificate (:mod:`snakeopt.certify`), so a frame the NLP accepts is one
+   the certificate accepts.
+
+The obstacle rows are locally exact (circles and arcs exactly, edges as their lines, vertices as
+circles of radius zero, see :meth:`~snakeopt.clearance.Geometry.rows`) and stay meaningful from
+inside an obstacle (the outward normal). When the NLP is infeasible as linearized -- a start that
+penetrates an obstacle -- an elastic phase minimizes the largest violation t under the end
+constraints; each round re-linearizes at its result, so the start is pushed out (a homotopy that
+grows the obstacles back from the clearance the start has). If t stays positive the step is
+reported as blocked, naming the constraints that hold it.
+
+A cold start tries several first shapes (:func:`starts`): both branches of eq 8 and shapes with
+more periods at the same chord (eq 24 with k periods keeps x2 = s1 J0(A), with 1/k the lateral
+reach), and keeps the best certified optimum; warm starts from the previous step are the fast path.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from .curve import Curve, ModalPiece, kappa_peaks
+from .errors import PlanningError
+from .clearance import UNUSED_ROW
+from .exterior import KAPPA_PER_PANEL, initial_guess
+
+__all__ = ["ExteriorSpec", "ExteriorState", "solve_exterior", "starts", "CLEARANCE_TOL", "KAPPA_RTOL",
+           "BlockedError"]
+
+#: Absolute tolerance on the clearance margin (problem length units), shared with the certificate.
+CLEARANCE_TOL = 1e-9
+#: Relative tolerance on the curvature bound, shared with the certificate.
+KAPPA_RTOL = 1e-9
+#: Multipliers above this count a constraint as active.
+ACTIVE_TOL = 1e-8
+
+
+class BlockedError(PlanningError):
+    """An exterior step that cannot be solved; ``blockers`` names the constraint families."""
+
+    def __init__(self, message, blockers=()):
+        super().__init__(message)
+        self.blockers = tuple(blockers)
+
+
+@dataclass(frozen=True)
+class ExteriorSpec:
+    """One exterior segment to solve.
+
+    Attributes
+    ----------
+    length : float
+        Segment length l (problem units).
+    start : tuple
+        (point shape (2,), heading) of the start frame.
+    end : tuple or None
+        The end frame for a two-ended segment (eqs 11-12); None for the free tip.
+    margin : float
+        Clearance to keep from every obstacle and wall.
+    kmax : float
+        Curvature bound (inf for none).
+    goal : tuple or None
+        (x1, x2, weight, heading, heading weight) for the free tip.
+    prev : array or None
+        The previous step's coefficients (the smooth objective).
+    label : str
+        The segment's name in messages.
+    step : int or None
+        The time step, for messages.
+    """
+
+    length: float
+    start: tuple
+    end: tuple | None
+    margin: float
+    kmax: float
+    goal: tuple | None = None
+    prev: np.ndarray | None = None
+    label: str = "exterior"
+    step: int | None = None
+
+
+@dataclass(frozen=True)
+class ExteriorState:
+    """What one solve hands the next as a warm start: the solution, its multipliers, the rows
+    of the fixed points, the exchange points (local arc lengths) and whether any inequality was active."""
+
+    coeffs: np.ndarray
+    multipliers: np.ndarray
+    rows: np.ndarray
+    features: np.ndarray
+    exchange: tuple
+    kappa_exchange: tuple
+    active: bool
+    backoff: tuple = (1.0, 0.0)
+
+
+def _target(spec):
+    if spec.end is None:
+        return (0.0, 0.0, 0.0)
+    from .exterior import relative_pose
+
+    z, dth = relative_pose(spec.start[0], spec.start[1], spec.end[0], spec.end[1])
+    return (dth, z[0], z[1])
+
+
+def starts(family, spec, periods=(1, 2, 3)):
+    """First shapes for a cold start, shape (k, count) (see the module docstring).
+
+    Two-ended segments: both branches of eq 8 for each number of periods (the paper's single mode
+    has one start, the closed form of eq 23); the free tip: straight and two constant bends.
+    """
+    if spec.end is None:
+        n = family.count
+        out = [np.zeros(n)]
+        if family.name in ("fourier", "legendre") and math.isfinite(spec.kmax):
+            for sgn in (1.0, -1.0):
+                c = np.zeros(n)
+                c[0] = sgn * 0.5 * spec.kmax
+                out.append(c)
+        return out
+    tgt = _target(spec)
+    if family.name == "paper":
+        return [initial_guess(family, spec.length, tgt)]
+    out = []
+    for k in periods:
+        for branch in (+1, -1):
+            x = initial_guess(family, spec.length, tgt, branch, periods=k)
+            if not any(np.allclose(x, y, rtol=0, atol=1e-12) for y in out):
+                out.append(x)
+    return out
+
+
+def _check(geometry, family, spec, coeffs):
+    """Dense checks of one shape: (clearance report, kappa report, curve)."""
+    l = spec.length
+    piece = ModalPiece(family, tuple(coeffs), l)
+    kap = kappa_peaks(piece, threshold=spec.kmax if math.isfinite(spec.kmax) else math.inf, tol=KAPPA_RTOL)
+    curve = Curve((piece,), origin=spec.start[0], heading=spec.start[1])
+    clr = geometry.curve_clearance(curve.position, 0.0, l, kbound=kap.upper, floor=spec.margin,
+                                   tol=CLEARANCE_TOL, band=max(0.5 * spec.margin, 1e-3 * l))
+    return clr, kap
+
+
+class _Rows:
+    """Assembles the NLP's constraint rows: fixed points plus exchange points."""
+
+    def __init__(self, nlp, geometry, spec):
+        self.nlp, self.geometry, self.spec = nlp, geometry, spec
+        l = spec.length
+        self.radius = max(4 * spec.margin, 0.25 * l, 2 * l / nlp.panels)
+
+    def build(self, coeffs, p, exchange, margin):
+        nlp, P, F = self.nlp, self.nlp.panels, self.nlp.planes
+        pts = nlp.sample_points(coeffs, p)
+        rows, feats = self.geometry.rows(pts, F, self.radius, margin)
+        if self.spec.end is not None:  # the fixed end point (a tunnel entrance) is not constrained
+            rows[-1] = UNUSED_ROW
+            feats[-1] = -1
+        all_rows = np.tile(UNUSED_ROW, (P + nlp.exchange, F, 1))
+        all_rows[:P] = rows
+        all_feats = np.full((P + nlp.exchange, F), -1, dtype=int)
+        all_feats[:P] = feats
+        if exchange:
+            piece = ModalPiece(nlp.family, tuple(coeffs), self.spec.length)
+            c = Curve((piece,), origin=self.spec.start[0], heading=self.spec.start[1])
+            xr, xf = self.geometry.rows(c.position(np.array(exchange)), F, self.radius, margin)
+            all_rows[P:P + len(exchange)] = xr
+            all_feats[P:P + len(exchange)] = xf
+        return all_rows, all_feats
+
+
+def _polish(fun, u, h, l):
+    """The local minimizer of the scalar ``fun`` near ``u`` on [u - h, u + h] within [0, l]."""
+    lo, hi = max(0.0, u - h), min(l, u + h)
+    r = minimize_scalar(fun, bounds=(lo, hi), method="bounded", options={"xatol": 1e-12 * max(l, 1e-300)})
+    return float(r.x) if fun(r.x) <= fun(u) else float(u)
+
+
+def _pick(candidates, fixed, limit, l, keep=()):
+    """Exchange points: the new ``candidates`` [(u, score)], smallest score first, then the points
+    of the last round (``keep``, newest last) while there is room; at most ``limit``, none within
+    1e-9 l of a fixed sample or of each other."""
+    out = []
+    ranked = [u for u, _ in sorted(candidates, key=lambda c: c[1])] + list(reversed(keep))
+    for u in ranked:
+        if len(out) >= limit:
+            break
+        if np.min(np.abs(np.asarray(fixed) - u)) <= 1e-9 * l or any(abs(u - v) <= 1e-9 * l for v in out):
+            continue
+        out.append(u)
+    return tuple(sorted(out))
+
+
+#: Exchange rounds after which a bound still overshot between the exchange points is backed off
+#: by the overshoot measured (a saturated stretch, where the exchange alone converges slowly).
+BACKOFF_AFTER = 3
+
+
+def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | None = None,
+                   max_rounds=16, max_elastic=4):
+    """Solve one exterior segment with the clearance and curvature held between samples.
+
+    Each round solves the NLP, measures the dense worst points and, unless both hold, moves the
+    exchange points to the new local extrema. From round :data:`BACKOFF_AFTER` on, a bound that
+    is still overshot is also tightened in the NLP by the overshoot the dense check measured (the
+    curvature bound scaled by kmax / max|kappa|, the margin raised by margin - clearance): where
+    the optimum saturates the bound over a stretch, the exchange points alone converge slowly,
+    and the result keeps the bound at the cost of that (tiny) back-off.
+
+    Parameters
+    ----------
+    nlp : ExteriorNLP
+    geometry : Geometry
+    spec : ExteriorSpec
+    x0 : array, shape (count,)
+        First guess (the warm start's predicted coefficients, or a cold start).
+    warm : ExteriorState, optional
+        The previous step's state: its rows, exchange points, back-off and multipliers start
+        this solve.
+
+    Returns
+    -------
+    (ExteriorResult, ExteriorState, p)
+        The result (``active`` filled in), the state for the next step and the final parameter
+        vector (for the KKT sensitivity).
+
+    Raises
+    ------
+    BlockedError
+        When the step cannot be solved: the message names the step, the segment, the solver
+        status, the residual, the constraints that block it and what would help.
+    """
+    t0 = time.perf_counter()
+    l = spec.length
+    P = nlp.panels
+    fixed_u = np.arange(1, P + 1) * l / P
+    fixed_k = np.arange(0, KAPPA_PER_PANEL * P + 1) * l / (KAPPA_PER_PANEL * P)
+    base = dict(target=_target(spec), start=(spec.start[0][0], spec.start[0][1], spec.start[1]),
+                prev=spec.prev if spec.prev is not None else x0, goal=spec.goal)
+    assembler = _Rows(nlp, geometry, spec)
+    x = np.asarray(x0, dtype=float)
+    bounded = math.isfinite(spec.kmax)
+    if warm is not None:
+        exch, kex, lam = warm.exchange, warm.kappa_exchange, warm.multipliers
+        # the back-off of the last step, halved: where a bound is still saturated it is restored in
+        # a round, and it cannot accumulate over the steps
+        kscale, madd = 1.0 - 0.5 * (1.0 - warm.backoff[0]), 0.5 * warm.backoff[1]
+        screen = not warm.active
+    else:
+        exch, kex, lam, screen, kscale, madd = (), (), None, True, 1.0, 0.0
+
+    def pack(rows):
+        kpts = np.zeros((nlp.kappa_exchange, 2))
+        for e, u in enumerate(kex):
+            kpts[e] = (u / l, 1.0)
+        return nlp.pack(l, rows=rows, xpts=nlp.exchange_params(exch, l), kpts=kpts, kmax=spec.kmax * kscale, **base)
+
+    if warm is not None:
+        rows, feats = warm.rows, warm.features
+    else:
+        rows, feats = assembler.build(x, pack(None), exch, spec.margin)
+    iters, elastic_rounds, status, residual, blockers = 0, 0, "", math.nan, []
+    for rnd in range(max_rounds):
+        p = pack(rows)
+        res = nlp.solve(p, x, lam, screen=screen)
+        iters += max(res.iterations, 0)
+        status, residual = res.status, res.residual
+        if not res.success:
+            # the elastic phase: the least violation reachable under the end constraints
+            f0 = nlp.objective_value(x, p)
+            pe = p.copy()
+            pe[nlp.layout["wf"]] = 1e-6 / max(1.0, abs(f0)) if math.isfinite(f0) else 1e-9
+            xe, t, st_e, it_e, g = nlp.solve_elastic(pe, x)
+            iters += max(it_e, 0)
+            elastic_rounds += 1
+            if not math.isfinite(t):
+                blockers = ["the end constraints (eqs 11-12)"]
+                status = f"{res.status}; elastic phase {st_e}"
+                break
+            if t > 1e-9:
+                blockers = _blockers(nlp, geometry, g, feats, t)
+                if elastic_rounds >= max_elastic:
+                    status, residual = f"{res.status}; least violation {t:.3g}", t
+                    break
+            x, lam, screen = xe, None, False
+            rows, feats = assembler.build(x, p, exch, spec.margin + madd)
+            if t > 1e-9:
+                continue
+            p = pack(rows)
+            res = nlp.solve(p, x, None, screen=False)
+            iters += max(res.iterations, 0)
+            status, residual = res.status, res.residual
+            if not res.success:
+                continue
+        x, lam = res.coeffs, res.multipliers
+        clr, kap = _check(geometry, nlp.family, spec, x)
+        ok_clear = clr.lower >= spec.margin - CLEARANCE_TOL
+        ok_kap = (not bounded) or kap.upper <= spec.kmax * (1 + KAPPA_RTOL)
+        new_rows, new_feats = assembler.build(x, p, exch, spec.margin + madd)
+        rows_hold = bool(np.all(nlp.inequalities(x, pack(new_rows))[nlp.n_kappa:] >= -CLEARANCE_TOL))
+        if ok_clear and ok_kap and rows_hold:
+            ineq = np.abs(lam[nlp.n_eq:]) if lam.size else np.zeros(0)
+            kap_active = int(np.sum(ineq[: nlp.n_kappa] > ACTIVE_TOL))
+            obs_active = int(np.sum(ineq[nlp.n_kappa:] > ACTIVE_TOL))
+            active = {"obstacles": obs_active, "curvature": kap_active,
+                      "max_multiplier": float(np.max(ineq)) if ineq.size else 0.0, "rounds": rnd + 1,
+                      "clearance": float(clr.lower), "max_kappa": float(kap.worst)}
+            state = ExteriorState(x, lam, rows, feats, exch, kex, bool(kap_active + obs_active), (kscale, madd))
+            out = replace(res, iterations=iters, seconds=time.perf_counter() - t0, active=active)
+            return out, state, p
+        # exchange: the near-active local minima of the clearance and maxima of |kappa|, each
+        # polished to the exact local extremum (so the next round meets the moved one to second order)
+        piece = ModalPiece(nlp.family, tuple(x), l)
+        curve = Curve((piece,), origin=spec.start[0], heading=spec.start[1])
+        h = l / 32
+        mins = [(_polish(lambda v, f=f: geometry.point_distances(curve.position(np.array([v])))[0, f], s, h, l), d)
+                for s, f, d in clr.minima]
+        exch = _pick(mins, fixed_u, nlp.exchange, l, exch)
+        if bounded:
+            peaks = [(_polish(lambda v: -abs(float(piece.kappa(np.array([v]))[0])), u, h, l), -v)
+                     for u, v in kap.peaks]
+            kex = _pick(peaks, fixed_k, nlp.kappa_exchange, l, kex)
+        if rnd + 1 >= BACKOFF_AFTER:
+            if bounded and not ok_kap:
+                kscale *= spec.kmax / kap.upper
+            if not ok_clear:
+                madd += spec.margin - clr.lower
+        rows, feats = assembler.build(x, p, exch, spec.margin + madd)
+        screen = False
+    else:
+        blockers = blockers or [f"the exchange of worst points (no convergence in {max_rounds} rounds)"]
+        status = status or "exchange did not converge"
+    raise BlockedError(_message(nlp, spec, status, residual, iters, blockers), blockers)
+
+
+def _blockers(nlp, geometry, g, feats, t):
+    """The constraint families at the elastic phase's largest violation t."""
+    out = []
+    kap = g[: nlp.n_kappa]
+    if kap.size and np.any(np.abs(kap) >= 1 + t - 1e-7):
+        out.append("the curvature bound")
+    rows = g[nlp.n_kappa:]
+    fl = feats.reshape(-1)
+    for j in np.flatnonzero(rows <= -t + 1e-7):
+        if j < fl.size and fl[j] >= 0:
+            name = geometry.labels[fl[j]]
+            if name not in out:
+                out.append(name)
+    return out or ["the obstacle constraints"]
+
+
+def _message(nlp, spec, status, residual, iters, blockers):
+    hints = []
+    if any("curvature" in b for b in blockers):
+        hints.append("a larger max_curvature")
+    if any("obstacle" in b or "end constraints" in b or "exchange" in b for b in blockers):
+        hints.append("more modes ([exterior] count)")
+    if any("wall" in b for b in blockers):
+        hints.append("a wider tunnel")
+    step = f"step {spec.step}: " if spec.step is not None else ""
+    return (f"{step}{spec.label} segment: blocked by {', '.join(blockers)} ({nlp.solver} status {status}, "
+            f"residual {residual:.3g}, {iters} iterations); try {' or '.join(hints) or 'another start'}")
+
+
+def solve_multistart(nlp, geometry, spec, candidates):
+    """:func:`solve_exterior` from every start in ``candidates``; the best certified optimum.
+
+    Returns (result, state, p) of the lowest objective, with ``active["starts"]`` the number of
+    starts tried. Raises the first start's BlockedError when none succeeds.
+    """
+    best, first_err = None, None
+    for x0 in candidates:
+        try:
+            out = solve_exterior(nlp, geometry, spec, x0)
+        except BlockedError as exc:
+            first_err = first_err or exc
+            continue
+        if best is None or out[0].objective < best[0].objective - 1e-12 * max(1.0, abs(best[0].objective)):
+            best = out
+    if best is None:
+        msg = str(first_err).replace(" segment: blocked", f" segment ({len(candidates)} starts): blocked", 1)
+        raise BlockedError(msg, first_err.blockers)
+    res, state, p = best
+    return replace(res, active=dict(res.active, starts=len(candidates))), state, p
