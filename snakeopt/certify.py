@@ -87,7 +87,7 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
             kmax_seen, seg_upper = max(kmax_seen, rep.worst), max(seg_upper, rep.upper)
         k_upper = max(k_upper, seg_upper)
         rep = geometry.curve_clearance(curve.position, g.s0, g.s1, kbound=seg_upper, floor=margin, skip=skip,
-                                       tol=CLEARANCE_TOL, tight=True)
+                                       tol=CLEARANCE_TOL)
         if rep.lower < clear:
             clear, worst_role = rep.lower, g.role
     clear = min(clear, own_clear)

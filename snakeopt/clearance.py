@@ -442,16 +442,15 @@ class Geometry:
 
     # -- certified clearance of a curve --------------------------------------------------------
     def curve_clearance(self, position, s0, s1, kbound, floor=0.0, skip=(), tol=1e-9, n0=None,
-                        band=None, max_depth=48, tight=False) -> ClearanceReport:
+                        band=None, max_depth=48) -> ClearanceReport:
         """Certified clearance of the curve stretch s in [s0, s1] from every feature not in ``skip``.
 
         Branch and bound on chords: a stretch of length h between samples is within
         ``kbound * h**2 / 8`` of its chord (the sagitta), so the chord's exact distance minus that is
         a lower bound there. Stretches whose bound is below ``min(floor, best) - tol`` (``best`` the
         smallest sampled distance) are bisected, so on return either the lower bound is within
-        ``tol`` of the true minimum, or it keeps ``floor - tol``, or some sampled point is closer
-        than ``floor - tol``. With ``tight`` the bound is refined to within ``tol`` of the minimum
-        in every case.
+        ``tol`` of the true minimum, or it keeps ``floor - tol`` (then it is a lower bound, not
+        refined further), or some sampled point is closer than ``floor - tol``.
 
         Parameters
         ----------
@@ -490,7 +489,7 @@ class Geometry:
             C = self.chord_distances(Pa, Pb)
             C[:, ~keep] = np.inf
             lb = np.min(C, axis=1) - sagitta(kbound, h)
-            need = lb < (best if tight else min(floor, best)) - tol
+            need = lb < min(floor, best) - tol
             if not np.any(need):
                 lower = min(lower, float(np.min(lb)))
                 break

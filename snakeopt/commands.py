@@ -250,6 +250,7 @@ def _summary(pb, sol, files, out, seconds, fit):
     d = {"problem": pb.name, "success": sol.success, "steps": len(frames),
          "max_residual": sol.max_residual, "min_clearance": sol.min_clearance,
          "max_interior_deviation": max(f.certificate["interior_deviation"] for f in frames),
+         "steps_with_active_constraints": sum(1 for f in frames if any(a["obstacles"] + a["curvature"] for a in f.active)),
          "seconds_per_step": float(np.mean([f.seconds for f in frames])), "seconds_total": seconds,
          "out": out, "files": files}
     if frames and frames[0].fits:
@@ -266,6 +267,7 @@ def _summary_text(d):
     lines = [f"{d['problem']}: {d['steps']} steps solved and certified",
              f"  largest residual (eqs 11-12)  {d['max_residual']:.2e}",
              f"  smallest clearance            {d['min_clearance']:.4f}",
+             f"  steps with active constraints {d['steps_with_active_constraints']} of {d['steps']}",
              f"  interior deviation            {d['max_interior_deviation']:.2e}",
              f"  time per step                 {1e3 * d['seconds_per_step']:.2f} ms  (total {d['seconds_total']:.1f} s)"]
     if "fits" in d:

@@ -313,7 +313,7 @@ def kappa_peaks(piece, threshold=math.inf, tol=1e-9, n0=64, max_depth=60) -> Kap
     upper = best
     for _ in range(max_depth):
         ub = np.maximum(ka, kb) + 0.125 * K2 * (b - a) ** 2
-        need = ub > max(best, threshold) * (1 + tol)
+        need = ub > (max(best, threshold) if math.isfinite(threshold) else best) * (1 + tol)
         if np.any(~need):
             upper = max(upper, float(np.max(ub[~need])))
         if not np.any(need) or best > threshold * (1 + tol):

@@ -101,7 +101,7 @@ class Planner:
         return _NLP_CACHE[key]
 
     def solve_segment(self, role, length, start, end=None, x0=None, warm=None, prev=None, goal=None,
-                      step=None, label=None):
+                      step=None, label=None, fallback=True):
         """Solve one exterior segment with the clearance margin and curvature bound held everywhere.
 
         Without ``x0`` and ``warm`` (a cold start) every first shape of
@@ -118,9 +118,12 @@ class Planner:
                             prev=prev, label=label or role, step=step)
         if x0 is not None or warm is not None:
             try:
-                return solve_exterior(nlp, self.geometry, spec, x0 if x0 is not None else warm.coeffs, warm)
+                return solve_exterior(nlp, self.geometry, spec, x0 if x0 is not None else warm.coeffs, warm,
+                                      max_elastic=4 if fallback else 1)
             except BlockedError:
-                pass  # the branch followed so far is gone: start afresh
+                if not fallback:
+                    raise
+                # the branch followed so far is gone: start afresh
         return solve_multistart(nlp, self.geometry, spec, starts(nlp.family, spec))
 
     # -- the path of the tip -------------------------------------------------------------------
@@ -146,7 +149,8 @@ class Planner:
 
         def energy(length, x0):
             try:
-                res, _, _ = self.solve_segment("between", length, start, end, x0=x0, label=f"connector {index}")
+                res, _, _ = self.solve_segment("between", length, start, end, x0=x0, label=f"connector {index}",
+                                               fallback=x0 is None)
             except PlanningError as exc:
                 best.setdefault("error", str(exc))
                 return math.inf, x0
