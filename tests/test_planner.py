@@ -124,7 +124,7 @@ def test_blocked_problem_ends_with_a_message_naming_the_step():
     assert not sol.success
     assert sol.message.startswith("step ")
     assert "base" in sol.message
-    assert ("did not converge" in sol.message) or ("collision" in sol.message)
+    assert ("blocked by" in sol.message) or ("collision" in sol.message)
 
 
 def _frame(name="paper_fig5", depth=0.3):
