@@ -51,6 +51,12 @@ CLEARANCE_TOL = 1e-9
 KAPPA_RTOL = 1e-9
 #: Multipliers above this count a constraint as active.
 ACTIVE_TOL = 1e-8
+#: A clearance minimum within NEAR_ACTIVE * l of the margin is a contact; the exchange has
+#: converged when every contact is within CONTACT_TOL * l of a constraint point (each minimum is
+#: bracketed from distance values, then found by Newton steps on the exact derivative: a point
+#: off the contact by du moves the optimum by O(du), which a velocity check would see).
+NEAR_ACTIVE = 1e-7
+CONTACT_TOL = 1e-12
 
 
 class BlockedError(PlanningError):
@@ -101,7 +107,8 @@ class ExteriorSpec:
 @dataclass(frozen=True)
 class ExteriorState:
     """What one solve hands the next as a warm start: the solution, its multipliers, the rows
-    of the fixed points, the exchange points (local arc lengths) and whether any inequality was active."""
+    of the fixed points, the exchange points (local arc lengths), whether any inequality was active
+    and the curvature-bound back-off (the scale of kmax in the NLP) reached."""
 
     coeffs: np.ndarray
     multipliers: np.ndarray
@@ -110,7 +117,7 @@ class ExteriorState:
     exchange: tuple
     kappa_exchange: tuple
     active: bool
-    backoff: tuple = (1.0, 0.0)
+    backoff: float = 1.0
 
 
 def _target(spec):
@@ -147,6 +154,12 @@ def starts(family, spec, periods=(1, 2, 3)):
             if not any(np.allclose(x, y, rtol=0, atol=1e-12) for y in out):
                 out.append(x)
     return out
+
+
+def _base_args(spec, x0):
+    """The parameters of the NLP that a solve does not change (see ExteriorNLP.pack)."""
+    return dict(target=_target(spec), start=(spec.start[0][0], spec.start[0][1], spec.start[1]),
+                prev=spec.prev if spec.prev is not None else x0, goal=spec.goal)
 
 
 def _check(geometry, family, spec, coeffs):
@@ -195,12 +208,44 @@ def _polish(fun, u, h, l):
     return float(r.x) if fun(r.x) <= fun(u) else float(u)
 
 
-def _pick(candidates, fixed, limit, l, keep=()):
-    """Exchange points: the new ``candidates`` [(u, score)], smallest score first, then the points
-    of the last round (``keep``, newest last) while there is room; at most ``limit``, none within
-    1e-9 l of a fixed sample or of each other."""
+def _pairs(found, used):
+    """(point used, extremum found) for every extremum found, with the nearest point used."""
+    if not used:
+        return []
+    return [(used[int(np.argmin(np.abs(np.asarray(used) - m)))], m) for m, _ in found]
+
+
+def _track(found, used, history, h, l):
+    """Where the exchange points go next: [(u, score)] for every extremum ``found`` [(m, score)].
+
+    The extremum m(u) that a solve finds with its point at u is a smooth function of u, and the
+    point must sit at the extremum, m(u) = u. Moving the point to m(u) converges only linearly (m
+    moves a fixed fraction of the way); a secant step on m(u) - u through the last round's pair
+    (``history``) converges superlinearly. Without a usable pair the point moves to m.
+    """
     out = []
-    ranked = [u for u, _ in sorted(candidates, key=lambda c: c[1])] + list(reversed(keep))
+    for m, score in found:
+        u = m
+        if used:
+            u_used = used[int(np.argmin(np.abs(np.asarray(used) - m)))]
+            F = m - u_used
+            prev = [(a, b) for a, b in history if abs(a - u_used) <= h]
+            if prev and abs(F) <= h:
+                a0, m0 = prev[0]
+                F0 = m0 - a0
+                if u_used != a0 and F != F0:
+                    u = u_used - F * (u_used - a0) / (F - F0)
+                    if not (min(u_used, m) - 2 * abs(F) <= u <= max(u_used, m) + 2 * abs(F)) or not 0 < u < l:
+                        u = m
+        out.append((u, score))
+    return out
+
+
+def _pick(candidates, fixed, limit, l):
+    """Exchange points: ``candidates`` [(u, score)], smallest score first; at most ``limit``,
+    none within 1e-9 l of a fixed sample or of each other."""
+    out = []
+    ranked = [u for u, _ in sorted(candidates, key=lambda c: c[1])]
     for u in ranked:
         if len(out) >= limit:
             break
@@ -210,8 +255,8 @@ def _pick(candidates, fixed, limit, l, keep=()):
     return tuple(sorted(out))
 
 
-#: Exchange rounds after which a bound still overshot between the exchange points is backed off
-#: by the overshoot measured (a saturated stretch, where the exchange alone converges slowly).
+#: Exchange rounds after which a curvature bound still overshot between the exchange points is
+#: backed off by the overshoot measured (a saturated stretch, where the exchange alone converges slowly).
 BACKOFF_AFTER = 3
 
 
@@ -220,11 +265,13 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
     """Solve one exterior segment with the clearance and curvature held between samples.
 
     Each round solves the NLP, measures the dense worst points and, unless both hold, moves the
-    exchange points to the new local extrema. From round :data:`BACKOFF_AFTER` on, a bound that
-    is still overshot is also tightened in the NLP by the overshoot the dense check measured (the
-    curvature bound scaled by kmax / max|kappa|, the margin raised by margin - clearance): where
-    the optimum saturates the bound over a stretch, the exchange points alone converge slowly,
-    and the result keeps the bound at the cost of that (tiny) back-off.
+    clearance exchange points to the new local minima (each tracks its contact, converging like
+    Newton's method) and adds the new curvature maxima to the curvature exchange points. From round
+    :data:`BACKOFF_AFTER` on, a curvature bound still overshot is also tightened in the NLP by the
+    overshoot measured (kmax scaled by kmax / max|kappa|): a trigonometric or polynomial kappa
+    touches its bound at isolated but nearly degenerate maxima where a bound is saturated over a
+    stretch, and there the exchange alone converges slowly. The back-off is carried to the next
+    step as it is, so the plan stays a smooth function of the depth.
 
     Parameters
     ----------
@@ -254,19 +301,17 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
     P = nlp.panels
     fixed_u = np.arange(1, P + 1) * l / P
     fixed_k = np.arange(0, KAPPA_PER_PANEL * P + 1) * l / (KAPPA_PER_PANEL * P)
-    base = dict(target=_target(spec), start=(spec.start[0][0], spec.start[0][1], spec.start[1]),
-                prev=spec.prev if spec.prev is not None else x0, goal=spec.goal)
+    base = _base_args(spec, x0)
     assembler = _Rows(nlp, geometry, spec)
     x = np.asarray(x0, dtype=float)
     bounded = math.isfinite(spec.kmax)
     if warm is not None:
         exch, kex, lam = warm.exchange, warm.kappa_exchange, warm.multipliers
-        # the back-off of the last step, halved: where a bound is still saturated it is restored in
-        # a round, and it cannot accumulate over the steps
-        kscale, madd = 1.0 - 0.5 * (1.0 - warm.backoff[0]), 0.5 * warm.backoff[1]
+        # the curvature back-off of the last step: the plan stays a smooth function of the depth
+        kscale = warm.backoff
         screen = not warm.active
     else:
-        exch, kex, lam, screen, kscale, madd = (), (), None, True, 1.0, 0.0
+        exch, kex, lam, screen, kscale = (), (), None, True, 1.0
 
     def pack(rows):
         kpts = np.zeros((nlp.kappa_exchange, 2))
@@ -279,6 +324,7 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
     else:
         rows, feats = assembler.build(x, pack(None), exch, spec.margin)
     iters, elastic_rounds, status, residual, blockers = 0, 0, "", math.nan, []
+    history = []  # (point used, contact found) of the last round, per clearance exchange point
     for rnd in range(max_rounds):
         p = pack(rows)
         res = nlp.solve(p, x, lam, screen=screen)
@@ -302,7 +348,7 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
                     status, residual = f"{res.status}; least violation {t:.3g}", t
                     break
             x, lam, screen = xe, None, False
-            rows, feats = assembler.build(x, p, exch, spec.margin + madd)
+            rows, feats = assembler.build(x, p, exch, spec.margin)
             if t > 1e-9:
                 continue
             p = pack(rows)
@@ -315,36 +361,56 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
         clr, kap = _check(geometry, nlp.family, spec, x)
         ok_clear = clr.lower >= spec.margin - CLEARANCE_TOL
         ok_kap = (not bounded) or kap.upper <= spec.kmax * (1 + KAPPA_RTOL)
-        new_rows, new_feats = assembler.build(x, p, exch, spec.margin + madd)
+        new_rows, new_feats = assembler.build(x, p, exch, spec.margin)
         rows_hold = bool(np.all(nlp.inequalities(x, pack(new_rows))[nlp.n_kappa:] >= -CLEARANCE_TOL))
-        if ok_clear and ok_kap and rows_hold:
+        # the near-active local minima of the clearance, polished to the exact local minimum: the
+        # exchange has converged when every contact sits at a constraint point (so the result is
+        # the semi-infinite optimum, a smooth function of the depth, not one of its neighbours)
+        piece = ModalPiece(nlp.family, tuple(x), l)
+        curve = Curve((piece,), origin=spec.start[0], heading=spec.start[1])
+        h = l / 32
+        mins = []
+        for s_, f, d in clr.minima:
+            dist = lambda v, f=f: geometry.point_distances(curve.position(np.array([v])))[0, f]
+            u = _polish(dist, s_, h, l)
+            # then Newton on the derivative of the primitive's exact distance (values are flat there)
+            r, fs = geometry.rows(curve.position(np.array([u])), nlp.planes, math.inf, spec.margin)
+            if f in fs[0]:
+                un = nlp.extremum(x, p, u, r[0][list(fs[0]).index(f)])
+                if un is not None and abs(un - u) <= h and 0 < un < l and dist(un) <= dist(u) + 1e-15:
+                    u = un
+            mins.append((u, dist(u)))
+        peaks = []
+        for u_, v in kap.peaks if bounded else ():
+            neg = lambda v_: -abs(float(piece.kappa(np.array([v_]))[0]))
+            u = _polish(neg, u_, h, l)
+            un = nlp.extremum(x, p, u, UNUSED_ROW, kappa=True)
+            if un is not None and abs(un - u) <= h and 0 < un < l and neg(un) <= neg(u) + 1e-15 * spec.kmax:
+                u = un
+            peaks.append((u, neg(u) / spec.kmax))  # the score: -|kappa| / kmax, largest first
+        points = np.concatenate([fixed_u, np.asarray(exch, dtype=float)])
+        tracked = all(np.min(np.abs(points - u)) <= CONTACT_TOL * l for u, d in mins
+                      if d <= spec.margin + NEAR_ACTIVE * l)
+
+        if ok_clear and ok_kap and rows_hold and tracked:
             ineq = np.abs(lam[nlp.n_eq:]) if lam.size else np.zeros(0)
             kap_active = int(np.sum(ineq[: nlp.n_kappa] > ACTIVE_TOL))
             obs_active = int(np.sum(ineq[nlp.n_kappa:] > ACTIVE_TOL))
             active = {"obstacles": obs_active, "curvature": kap_active,
                       "max_multiplier": float(np.max(ineq)) if ineq.size else 0.0, "rounds": rnd + 1,
                       "clearance": float(clr.lower), "max_kappa": float(kap.worst)}
-            state = ExteriorState(x, lam, rows, feats, exch, kex, bool(kap_active + obs_active), (kscale, madd))
+            state = ExteriorState(x, lam, rows, feats, exch, kex, bool(kap_active + obs_active), kscale)
             out = replace(res, iterations=iters, seconds=time.perf_counter() - t0, active=active)
             return out, state, p
-        # exchange: the near-active local minima of the clearance and maxima of |kappa|, each
-        # polished to the exact local extremum (so the next round meets the moved one to second order)
-        piece = ModalPiece(nlp.family, tuple(x), l)
-        curve = Curve((piece,), origin=spec.start[0], heading=spec.start[1])
-        h = l / 32
-        mins = [(_polish(lambda v, f=f: geometry.point_distances(curve.position(np.array([v])))[0, f], s, h, l), d)
-                for s, f, d in clr.minima]
-        exch = _pick(mins, fixed_u, nlp.exchange, l, exch)
-        if bounded:
-            peaks = [(_polish(lambda v: -abs(float(piece.kappa(np.array([v]))[0])), u, h, l), -v)
-                     for u, v in kap.peaks]
-            kex = _pick(peaks, fixed_k, nlp.kappa_exchange, l, kex)
+        # exchange: every point moves toward its contact or peak (see _track)
+        exch, history = _track(mins, exch, history, h, l), _pairs(mins, exch)
+        exch = _pick(exch, fixed_u, nlp.exchange, l)
+        if bounded:  # the new peaks join the curvature points (kept: near-degenerate peaks cycle)
+            kex = _pick(peaks + [(u, 0.0) for u in kex], fixed_k, nlp.kappa_exchange, l)
         if rnd + 1 >= BACKOFF_AFTER:
-            if bounded and not ok_kap:
-                kscale *= spec.kmax / kap.upper
-            if not ok_clear:
-                madd += spec.margin - clr.lower
-        rows, feats = assembler.build(x, p, exch, spec.margin + madd)
+            if bounded and not ok_kap:  # by the true peak (kap.upper may stop early, loose, once over)
+                kscale *= spec.kmax / kappa_peaks(piece, tol=KAPPA_RTOL).upper
+        rows, feats = assembler.build(x, p, exch, spec.margin)
         screen = False
     else:
         blockers = blockers or [f"the exchange of worst points (no convergence in {max_rounds} rounds)"]

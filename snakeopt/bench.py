@@ -2,7 +2,9 @@
 
 Rows: one warm exterior solve (IPOPT and sqpmethod), the whole paper_fig5 maneuver at 200 steps
 (bare plan and with certification), the same 200 frames from the closed form (eqs 23, 24, 27: the
-lower limit), the predictor's saving, discrete fitting against the number of links.
+lower limit), a maneuver whose obstacle constraints bind against the same maneuver with the
+obstacles removed (its ratio), the predictor's saving, discrete fitting against the number of
+links. Times are medians of the repeats.
 """
 
 from __future__ import annotations
@@ -78,7 +80,7 @@ def run_bench(quick=False):
     base = load_problem().with_options(steps=200)
     depths = base.schedule.depths()
     closed = _time(lambda: _closed_form_frames(base, depths, 201), rep)
-    t_closed = min(closed)
+    t_closed = float(np.median(closed))
     rows.append({"what": "paper_fig5, 200 frames from the closed form (eqs 23-27)", "median_ms": 1e3 * t_closed,
                  "max_ms": 1e3 * max(closed), "target": "lower limit", "ratio": 1.0})
     for solver, targets in (("ipopt", (1.0, 0.3, 30)), ("sqpmethod", (0.15, None, 5))):
@@ -108,7 +110,7 @@ def run_bench(quick=False):
             rows.append({"what": f"one warm exterior solve, {solver}, modes={modes}", "median_ms": med,
                          "max_ms": 1e3 * float(np.max(solves)),
                          "target": f"<= {targets[0]} ms" if modes == "paper" else "", "ratio": None})
-            t_plan = min(plans)
+            t_plan = float(np.median(plans))
             rows.append({"what": f"paper_fig5, 200 steps, {solver}, modes={modes} (plan)", "median_ms": 1e3 * t_plan,
                          "max_ms": 1e3 * max(plans),
                          "target": (f"<= {targets[1] * 1e3:g} ms, ratio <= {targets[2]}" if targets[1] else
@@ -119,9 +121,34 @@ def run_bench(quick=False):
     sol = pl.plan()
     rows.append({"what": "paper_fig5, 200 steps, ipopt, plan + certification", "median_ms": 1e3 * (time.perf_counter() - t0),
                  "max_ms": None, "target": "", "ratio": (time.perf_counter() - t0) / t_closed})
+    rows += _binding_rows(rep)
     rows += _extra_rows(quick)
     rows += _synthesis_rows(quick)
     return rows, machine()
+
+
+def _binding_rows(rep):
+    """Active constraints against none: bind_pinch (obstacle constraints active in most frames)
+    planned and certified, and the same maneuver with the obstacles removed."""
+    from dataclasses import replace
+
+    pb = load_problem("bind_pinch")
+    free = replace(pb, obstacles=())
+    rows, times = [], {}
+    for label, prob in (("with its obstacles", pb), ("obstacles removed", free)):
+        ts, active = [], 0
+        for _ in range(rep):
+            t0 = time.perf_counter()
+            sol = Planner(prob).plan()
+            ts.append(time.perf_counter() - t0)
+            assert sol.success, sol.message
+            active = sum(1 for f in sol.frames if any(a["obstacles"] + a["curvature"] for a in f.active))
+        times[label] = float(np.median(ts))
+        rows.append({"what": f"bind_pinch, 100 steps, plan + certification, {label} ({active} steps active)",
+                     "median_ms": 1e3 * times[label], "max_ms": 1e3 * max(ts),
+                     "target": "ratio <= 3" if label == "with its obstacles" else "", "ratio": None})
+    rows[0]["ratio"] = times["with its obstacles"] / times["obstacles removed"]
+    return rows
 
 
 def _synthesis_rows(quick):

@@ -265,6 +265,25 @@ class ExteriorNLP:
         # the same formulas, as functions for the planner: panel-end world positions, end pose
         self._points = ca.Function("points", [a, P_all], [ca.horzcat(*[ca.vertcat(*p) for p in world[:P]]).T])
         self._end = ca.Function("end", [a, P_all], [end])
+        # the same constraints at a free arc length u, with their derivatives in u: an active
+        # constraint of the semi-infinite problem sits at a moving extremum u*(a, d) (see sensitivity)
+        u = ca.SX.sym("u")
+        row = ca.SX.sym("row", ROW_WIDTH)
+        lu = axu = 0
+        for k in range(P):
+            for j in range(nodes):
+                sn, cs = tangent(u * (k + (1 + xi[j]) / 2) / P)
+                lu += u * w[j] / (2 * P) * sn
+                axu += u * w[j] / (2 * P) * cs
+        x1, x2 = frame_to_world(start[:2], start[2], (lu, axu), ca)
+        wc, sig, c1, c2, rho, n1, n2, c0 = (row[i] for i in range(ROW_WIDTH))
+        g_obs = wc * sig * (ca.sqrt((x1 - c1) ** 2 + (x2 - c2) ** 2 + 1e-24) - rho) + n1 * x1 + n2 * x2 - c0
+        g_kap = family.kappa(u, length, a, ca) / kmax
+        outs = []
+        for g in (g_obs, g_kap):
+            gu = ca.jacobian(g, u)
+            outs += [gu, ca.jacobian(gu, u), ca.jacobian(gu, a), ca.jacobian(gu, length)]
+        self._sip = ca.Function("sip", [a, u, row, length, start, kmax], outs)
 
     # -- parameters ----------------------------------------------------------------------------
     def pack(self, length, target=(0.0, 0.0, 0.0), start=(0.0, 0.0, 0.0), prev=None, goal=None,
@@ -327,19 +346,88 @@ class ExteriorNLP:
         Differentiates the KKT conditions of the active set (eqs 11-12 and any active inequality):
         [H J^T; J 0] [da; dlam] = -[dgradL/dp . dp; dg/dp . dp]. For the bending objective the
         exterior shape is a function of depth alone, and this is its rate (eqs 13-16).
+
+        An active clearance or curvature constraint stands for the semi-infinite one: it holds at
+        the extremum u* of g(a, u) over the arc length, and u* moves with a and with the length.
+        The reduced constraint g*(a, l) = g(a, u*(a, l), l) has the gradient g_a (g_u = 0 at u*)
+        but the Hessian g_aa - g_au g_au^T / g_uu and the mixed derivative g_al - g_au g_ul / g_uu
+        (u absolute), where the NLP's point, a fixed fraction tau of the length, has g_aa and
+        g_al + tau g_au. Those differences, times the multiplier, are added for every active
+        constraint at an interior extremum (found from the NLP's point by Newton steps on g_u = 0).
+        Only the length component ``dp[0]`` moves an extremum; the other parameters enter as they are.
         """
         H, J, Lp, Gp = (np.array(m) for m in self._kkt(coeffs, lam, p, dp))
+        Lp = Lp.ravel().copy()
         lam = np.asarray(lam, dtype=float)
         active = np.zeros(J.shape[0], dtype=bool)
         active[: self.n_eq] = True
         active[self.n_eq:] = np.abs(lam[self.n_eq:]) > active_tol
+        for i in np.flatnonzero(active[self.n_eq:]):
+            corr = self._extremum_terms(coeffs, p, i)
+            if corr is not None:
+                gau, guu, gul, u = corr
+                l = float(p[self.layout["length"]][0])
+                H -= lam[self.n_eq + i] * np.outer(gau, gau) / guu
+                # the NLP's point moves with the length (u = tau l), the extremum by du*/dl = -g_ul / g_uu
+                Lp -= lam[self.n_eq + i] * gau * (gul / guu + u / l) * dp[0]
         JA = J[active]
         n, m = H.shape[0], JA.shape[0]
         K = np.zeros((n + m, n + m))
         K[:n, :n], K[:n, n:], K[n:, :n] = H, JA.T, JA
-        rhs = -np.concatenate([Lp.ravel(), Gp.ravel()[active]])
+        rhs = -np.concatenate([Lp, Gp.ravel()[active]])
         sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
         return sol[:n]
+
+    def extremum(self, coeffs, p, u, row, kappa=False, steps=8):
+        """The extremum of an obstacle row's g (or of kappa, with ``kappa``) in the arc length near
+        ``u``: Newton steps on g_u = 0 with exact derivatives; None if g_uu vanishes."""
+        L = self.layout
+        l = float(p[L["length"]][0])
+        start, kmax = p[L["start"]], float(p[L["kmax"]][0])
+        for _ in range(steps):
+            out = self._sip(coeffs, u, row, l, start, kmax)
+            gu, guu = (float(np.array(v).item()) for v in (out[4:6] if kappa else out[:2]))
+            if guu == 0.0:
+                return None
+            step = gu / guu
+            u -= step
+            if abs(step) <= 1e-14 * l:
+                break
+        return u
+
+    def _extremum_terms(self, coeffs, p, i):
+        """(g_au, g_uu, g_ul, u*) of inequality ``i`` (curvature, then rows) at its extremum, or None
+        where it holds at a fixed point (a segment end) rather than at an interior extremum."""
+        L = self.layout
+        l = float(p[L["length"]][0])
+        start, kmax = p[L["start"]], float(p[L["kmax"]][0])
+        P, F = self.panels, self.planes
+        if i < self.n_kappa:
+            kappa, row = True, np.zeros(ROW_WIDTH)
+            if i < self.n_kappa_fixed:
+                if i in (0, self.n_kappa_fixed - 1):
+                    return None  # the segment's ends: fixed points, not extrema
+                u = i * l / (KAPPA_PER_PANEL * P)
+            else:
+                e = i - self.n_kappa_fixed
+                u = float(p[L["kpts"]][2 * e]) * l
+        else:
+            kappa, r = False, i - self.n_kappa
+            q = r // F
+            row = p[L["rows"]][ROW_WIDTH * r: ROW_WIDTH * (r + 1)]
+            if q < P:
+                u = (q + 1) * l / P
+            else:
+                u = float(p[L["xpts"]][(q - P) * (P + 2) + P + 1]) * l
+        u0 = u
+        u = self.extremum(coeffs, p, u, row, kappa)
+        if u is None:
+            return None
+        if not (0.0 < u < l) or abs(u - u0) > l / P:
+            return None
+        out = [np.array(v, dtype=float) for v in self._sip(coeffs, u, row, l, start, kmax)]
+        gu, guu, gau, gul = out[4:] if kappa else out[:4]
+        return gau.ravel(), guu.item(), gul.item(), u
 
     def end_jacobians(self, coeffs, p, dp):
         """Derivatives of (dtheta, lateral, axial) at u = l: the Jacobian w.r.t. the coefficients

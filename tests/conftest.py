@@ -15,6 +15,20 @@ def problem_files():
     return PROBLEMS
 
 
+@pytest.fixture(scope="session")
+def solved():
+    """Every library problem planned once for the whole session: name -> (problem, planner, solution)."""
+    from snakeopt.planner import Planner
+    from snakeopt.problem import load_problem
+
+    out = {}
+    for path in PROBLEMS:
+        pb = load_problem(path)
+        pl = Planner(pb)
+        out[path.stem] = (pb, pl, pl.plan())
+    return out
+
+
 VALID = """
 name = "tiny"
 description = "a valid problem the bad-file table mutates"
