@@ -37,10 +37,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from .clearance import UNUSED_ROW
 from .curve import Curve, ModalPiece, kappa_peaks
 from .errors import PlanningError
-from .clearance import UNUSED_ROW
-from .exterior import KAPPA_PER_PANEL, initial_guess
+from .exterior import KAPPA_PER_PANEL, initial_guess, relative_pose
 
 __all__ = ["ExteriorSpec", "ExteriorState", "solve_exterior", "starts", "CLEARANCE_TOL", "KAPPA_RTOL",
            "BlockedError"]
@@ -123,8 +123,6 @@ class ExteriorState:
 def _target(spec):
     if spec.end is None:
         return (0.0, 0.0, 0.0)
-    from .exterior import relative_pose
-
     z, dth = relative_pose(spec.start[0], spec.start[1], spec.end[0], spec.end[1])
     return (dth, z[0], z[1])
 

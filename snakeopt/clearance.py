@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-__all__ = ["Field", "sagitta"]
+__all__ = ["Field", "Geometry", "ClearanceReport", "sagitta", "ROW_WIDTH", "UNUSED_ROW"]
 
 
 def sagitta(kappa_max, h):
@@ -79,57 +79,6 @@ class Field:
                 continue
             out = min(out, float(shapely.distance(w, line)) - sag)
         return out
-
-    # -- linearized constraints for the NLP ----------------------------------------------------
-    def half_planes(self, points, per_point, radius, margin, skip_walls_near=None):
-        """Half-planes n . x >= c keeping ``points`` (shape (m, 2)) ``margin`` clear of their nearest features.
-
-        For each point, the ``per_point`` nearest features (obstacles and walls) within ``radius``
-        give the plane through the feature's nearest point q with unit normal n = (p - q) / |p - q|,
-        offset by the margin: n . x >= n . q + margin. Unused slots never bind (0 . x >= -1).
-
-        Returns
-        -------
-        ndarray, shape (m * per_point, 3)
-            Rows (n1, n2, c).
-        """
-        p = np.asarray(points, dtype=float).reshape(-1, 2)
-        m = p.shape[0]
-        out = np.zeros((m, per_point, 3))
-        out[:, :, 2] = -1.0
-        # only features whose bounding box comes within ``radius`` of the points' box
-        lo, hi = p.min(axis=0) - radius, p.max(axis=0) + radius
-        near = [f for f, b in zip(self.features, self._bounds)
-                if b[0] <= hi[0] and b[2] >= lo[0] and b[1] <= hi[1] and b[3] >= lo[1]]
-        if not near:
-            return out.reshape(-1, 3)
-        pts = shapely.points(p)
-        D = np.empty((len(near), m))
-        Q = np.empty((len(near), m, 2))
-        for i, (feat, kind, _) in enumerate(near):
-            if kind == "obstacle" and feat.kind == "circle":
-                Q[i] = feat.nearest_points(p)
-                D[i] = np.hypot(*(p - feat.center).T) - feat.radius
-                continue
-            geom = feat.geometry.exterior if kind == "obstacle" else feat
-            Q[i] = shapely.get_coordinates(shapely.shortest_line(geom, pts)).reshape(-1, 2, 2)[:, 0, :]
-            d = np.hypot(*(p - Q[i]).T)
-            if kind == "obstacle":
-                d = np.where(shapely.contains_xy(feat.geometry, p[:, 0], p[:, 1]), -d, d)
-            D[i] = d
-        order = np.argsort(D, axis=0)[:per_point]  # (r, m)
-        cols = np.arange(m)
-        for r in range(order.shape[0]):
-            f = order[r]
-            d = D[f, cols]
-            q = Q[f, cols]
-            v = p - q
-            nv = np.hypot(*v.T)
-            ok = (d <= radius) & (nv >= 1e-12)
-            n = np.where((d >= 0)[:, None], 1.0, -1.0) * v / np.where(nv > 0, nv, 1.0)[:, None]
-            c = np.sum(n * q, axis=1) + margin
-            out[ok, r, 0], out[ok, r, 1], out[ok, r, 2] = n[ok, 0], n[ok, 1], c[ok]
-        return out.reshape(-1, 3)
 
 
 # -- exact primitives ---------------------------------------------------------------------------

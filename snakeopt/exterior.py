@@ -226,7 +226,7 @@ class ExteriorNLP:
         elif solver == "sqpmethod":
             opts = {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
                     "qpsol": "qrqp", "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
-                                                       "error_on_fail": False},
+                                                       "error_on_fail": False, "max_iter": 50},
                     "tol_pr": 1e-13, "tol_du": 1e-11, "max_iter": 100, "error_on_fail": False}
         else:
             raise ValueError(f"unknown solver {solver!r}; expected 'ipopt' or 'sqpmethod'")

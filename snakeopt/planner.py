@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .avoidance import BlockedError, ExteriorSpec, solve_exterior, solve_multistart, starts
-from .clearance import Field, Geometry
+from .clearance import Geometry
 from .curve import ArcPiece, Curve, ModalPiece
 from .errors import PlanningError
 from .exterior import ExteriorNLP, relative_pose
@@ -78,7 +78,6 @@ class Planner:
         self.family = mode_family(ext.modes, ext.count)
         # connectors and the segments between tunnels need a general family
         self.link_family = self.family if ext.modes not in ("paper", "paper-pair") else mode_family("fourier", 6)
-        self.field = Field(problem)
         self.geometry = Geometry(problem)
         self.margin = problem.clearance_margin
         self.kmax = problem.max_curvature
