@@ -5,7 +5,7 @@ An exterior segment must keep the clearance margin from every obstacle and tunne
 semi-infinite constraints. :func:`solve_exterior` solves them by exchange:
 
 1. the NLP (:class:`~snakeopt.exterior.ExteriorNLP`) imposes the constraints at its fixed sample
-   points (panel ends; for the curvature also the panel midpoints) and at exchange points;
+   points (panel ends; for the curvature 8 points a panel) and at exchange points;
 2. after each solve, the worst points are found densely with a proven bound between samples
    (:meth:`~snakeopt.clearance.Geometry.curve_clearance` for the clearance,
    :func:`~snakeopt.curve.kappa_peaks` for the curvature);
@@ -13,7 +13,8 @@ semi-infinite constraints. :func:`solve_exterior` solves them by exchange:
    exchange points, and the NLP is solved again, until the dense worst point keeps the margin to
    1e-9 (absolute) and the bound to 1e-9 (relative): :data:`CLEARANCE_TOL`, :data:`KAPPA_RTOL`,
    the tolerances of the certificate (:mod:`snakeopt.certify`), so a frame the NLP accepts is one
-   the certificate accepts.
+   the certificate accepts. Each clearance contact is tracked by its own exchange point until the
+   point sits on it (:data:`CONTACT_TOL`), so the result is the semi-infinite optimum.
 
 The obstacle rows are locally exact (circles and arcs exactly, edges as their lines, vertices as
 circles of radius zero, see :meth:`~snakeopt.clearance.Geometry.rows`) and stay meaningful from
@@ -42,8 +43,8 @@ from .curve import Curve, ModalPiece, kappa_peaks
 from .errors import PlanningError
 from .exterior import KAPPA_PER_PANEL, initial_guess, relative_pose
 
-__all__ = ["ExteriorSpec", "ExteriorState", "solve_exterior", "starts", "CLEARANCE_TOL", "KAPPA_RTOL",
-           "BlockedError"]
+__all__ = ["ExteriorSpec", "ExteriorState", "solve_exterior", "solve_multistart", "starts", "CLEARANCE_TOL",
+           "KAPPA_RTOL", "BlockedError"]
 
 #: Absolute tolerance on the clearance margin (problem length units), shared with the certificate.
 CLEARANCE_TOL = 1e-9
@@ -161,7 +162,7 @@ def _base_args(spec, x0):
 
 
 def _check(geometry, family, spec, coeffs):
-    """Dense checks of one shape: (clearance report, kappa report, curve)."""
+    """Dense checks of one shape: (clearance report, kappa report)."""
     l = spec.length
     piece = ModalPiece(family, tuple(coeffs), l)
     kap = kappa_peaks(piece, threshold=spec.kmax if math.isfinite(spec.kmax) else math.inf, tol=KAPPA_RTOL)
@@ -206,26 +207,21 @@ def _polish(fun, u, h, l):
     return float(r.x) if fun(r.x) <= fun(u) else float(u)
 
 
-def _pairs(found, used):
-    """(point used, extremum found) for every extremum found, with the nearest point used."""
-    if not used:
-        return []
-    return [(used[int(np.argmin(np.abs(np.asarray(used) - m)))], m) for m, _ in found]
-
-
 def _track(found, used, history, h, l):
-    """Where the exchange points go next: [(u, score)] for every extremum ``found`` [(m, score)].
+    """Where the exchange points go next: ([(u, score)] for every extremum ``found`` [(m, score)],
+    and the pairs (point used, extremum found) that the next round's secant steps start from).
 
     The extremum m(u) that a solve finds with its point at u is a smooth function of u, and the
     point must sit at the extremum, m(u) = u. Moving the point to m(u) converges only linearly (m
     moves a fixed fraction of the way); a secant step on m(u) - u through the last round's pair
     (``history``) converges superlinearly. Without a usable pair the point moves to m.
     """
-    out = []
+    out, pairs = [], []
     for m, score in found:
         u = m
         if used:
             u_used = used[int(np.argmin(np.abs(np.asarray(used) - m)))]
+            pairs.append((u_used, m))
             F = m - u_used
             prev = [(a, b) for a, b in history if abs(a - u_used) <= h]
             if prev and abs(F) <= h:
@@ -236,7 +232,7 @@ def _track(found, used, history, h, l):
                     if not (min(u_used, m) - 2 * abs(F) <= u <= max(u_used, m) + 2 * abs(F)) or not 0 < u < l:
                         u = m
         out.append((u, score))
-    return out
+    return out, pairs
 
 
 def _pick(candidates, fixed, limit, l):
@@ -263,13 +259,13 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
     """Solve one exterior segment with the clearance and curvature held between samples.
 
     Each round solves the NLP, measures the dense worst points and, unless both hold, moves the
-    clearance exchange points to the new local minima (each tracks its contact, converging like
-    Newton's method) and adds the new curvature maxima to the curvature exchange points. From round
+    clearance exchange points onto the new local minima (each tracks its contact by secant steps,
+    see :func:`_track`) and adds the new curvature maxima to the curvature exchange points. From round
     :data:`BACKOFF_AFTER` on, a curvature bound still overshot is also tightened in the NLP by the
     overshoot measured (kmax scaled by kmax / max|kappa|): a trigonometric or polynomial kappa
     touches its bound at isolated but nearly degenerate maxima where a bound is saturated over a
     stretch, and there the exchange alone converges slowly. The back-off is carried to the next
-    step as it is, so the plan stays a smooth function of the depth.
+    step as it is (halving it there made the shape jump between steps by the back-off's effect).
 
     Parameters
     ----------
@@ -401,8 +397,8 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
             out = replace(res, iterations=iters, seconds=time.perf_counter() - t0, active=active)
             return out, state, p
         # exchange: every point moves toward its contact or peak (see _track)
-        exch, history = _track(mins, exch, history, h, l), _pairs(mins, exch)
-        exch = _pick(exch, fixed_u, nlp.exchange, l)
+        moved, history = _track(mins, exch, history, h, l)
+        exch = _pick(moved, fixed_u, nlp.exchange, l)
         if bounded:  # the new peaks join the curvature points (kept: near-degenerate peaks cycle)
             kex = _pick(peaks + [(u, 0.0) for u in kex], fixed_k, nlp.kappa_exchange, l)
         if rnd + 1 >= BACKOFF_AFTER:
