@@ -182,6 +182,23 @@ def test_certifier_rejects_a_frame_that_crosses_an_obstacle(paper_frame):
     assert any(v.startswith("collision") for v in cert["violations"])
 
 
+def test_certifier_rejects_a_frame_closer_than_the_margin(paper_frame):
+    pb, pl, f = paper_frame
+    s = 0.3
+    p = f.curve.position(np.array([s]))[0]
+    th = f.curve.theta(np.array([s]))[0]
+    n = np.array([math.cos(th), -math.sin(th)])  # the backbone's normal there
+    m = pb.clearance_margin
+    for gap, bad in ((m / 2, True), (m + 1e-6, False)):
+        # a small circle beside the backbone, ``gap`` from it: inside the margin, or just outside
+        pb3 = replace(pb, obstacles=pb.obstacles + (circle_obstacle(p + n * (0.005 + gap), 0.005),))
+        pl3 = Planner(pb3)
+        pl3.build_legs()
+        cert = certify_frame(pl3, f).certificate
+        assert cert["clearance"] <= gap + 1e-12
+        assert any("below the margin" in v for v in cert["violations"]) == bad
+
+
 def test_certifier_rejects_curvature_overshoot_between_samples():
     pb = load_problem(ROOT / "problems" / "bind_kappa.toml").with_options(steps=2)
     pl = Planner(pb)
@@ -299,3 +316,16 @@ def test_the_readme_tutorial_with_a_far_goal_keeps_the_bound():
     assert sol.success, sol.message
     assert max(f.certificate["kappa_bound"] for f in sol.frames) <= pb.max_curvature * (1 + KAPPA_RTOL)
     assert any(a["curvature"] for f in sol.frames for a in f.active)
+
+
+def test_exchange_slots_keep_the_worst_points_when_full():
+    from snakeopt.avoidance import _pick
+
+    nlp = _nlp()
+    cands = [(0.001 * (k + 0.5), -k) for k in range(nlp.exchange + 5)]  # score: smaller is worse
+    fixed = np.arange(1, nlp.panels + 1) / nlp.panels
+    out = _pick(cands, fixed, nlp.exchange, 1.0)
+    assert len(out) == nlp.exchange
+    assert set(out) == {u for u, _ in sorted(cands, key=lambda c: c[1])[: nlp.exchange]}
+    # a candidate on a fixed sample is left out (it is constrained already)
+    assert _pick([(fixed[3], -1.0)], fixed, nlp.exchange, 1.0) == ()
