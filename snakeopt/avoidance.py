@@ -456,8 +456,34 @@ def solve_multistart(nlp, geometry, spec, candidates):
             continue
         if best is None or out[0].objective < best[0].objective - 1e-12 * max(1.0, abs(best[0].objective)):
             best = out
+    if best is None and math.isfinite(spec.kmax):
+        best = _continuation(nlp, geometry, spec, candidates)
     if best is None:
         msg = str(first_err).replace(" segment: blocked", f" segment ({len(candidates)} starts): blocked", 1)
         raise BlockedError(msg, first_err.blockers)
     res, state, p = best
     return replace(res, active=dict(res.active, starts=len(candidates))), state, p
+
+
+#: The curvature bounds, as multiples of max_curvature, of the continuation (see _continuation).
+CONTINUATION = (4.0, 2.0, 1.5, 1.25, 1.1, 1.0)
+
+
+def _continuation(nlp, geometry, spec, candidates):
+    """The last resort of a multistart: a homotopy in the curvature bound.
+
+    Where every start is stuck at an infeasible point of the clearance and curvature constraints
+    together, the obstacles alone are often easy to clear with a looser bound; the bound is then
+    tightened step by step (:data:`CONTINUATION`), each solve warm-started from the last. Returns
+    (result, state, p) at the true bound, or None.
+    """
+    for x0 in candidates:
+        warm, x = None, x0
+        try:
+            for scale in CONTINUATION:
+                res, warm, p = solve_exterior(nlp, geometry, replace(spec, kmax=spec.kmax * scale), x, warm)
+                x = res.coeffs
+            return res, warm, p
+        except BlockedError:
+            continue
+    return None

@@ -107,7 +107,7 @@ def test_planted_solutions_are_found_and_certified():
         ok += 1
     rate = ok / cases
     print(f"planted-solution success rate {rate:.3f} ({ok}/{cases}); failures: {failures}")
-    # the binding-constraints issue asks for 98 %; measured 84.5 % with these two starts (see the note)
+    # the binding-constraints issue asks for 98 %; measured 87 % with these two starts (see the note)
     assert rate >= 0.80, failures
 
 
