@@ -55,7 +55,12 @@ class Frame:
     x1, x2, theta, kappa : ndarray, shape (m,)
         Backbone position (problem units), orientation and curvature (1 / problem length unit).
     certificate : dict
-        residual, c1_jump, interior_deviation, clearance, self_intersects, max_kappa, motion, violations.
+        residual, c1_jump, interior_deviation, clearance, margin, self_intersects, max_kappa,
+        kappa_bound, motion, violations.
+    active : tuple of dict
+        Per exterior segment solved at this step: segment (index), role, obstacles and curvature
+        (active constraints), max_multiplier, rounds (exchange rounds), clearance, max_kappa and,
+        after a cold start, starts (first shapes tried).
     """
 
     index: int
