@@ -262,10 +262,6 @@ class Geometry:
         self.arc_r, self.arc_a0 = np.array(aR, dtype=float), np.array(a0, dtype=float)
         self.arc_sweep, self.arc_own = np.array(aS, dtype=float), np.array(aO, dtype=int)
 
-    def is_wall(self, f) -> bool:
-        """Whether feature ``f`` is a tunnel wall (else an obstacle)."""
-        return f >= self.n_obstacles
-
     # -- distances -----------------------------------------------------------------------------
     def _reduce(self, m, parts):
         D = np.full((self.n_features, m), np.inf)
