@@ -27,6 +27,10 @@ reported as blocked, naming the constraints that hold it.
 A cold start tries several first shapes (:func:`starts`): both branches of eq 8 and shapes with
 more periods at the same chord (eq 24 with k periods keeps x2 = s1 J0(A), with 1/k the lateral
 reach), and keeps the best certified optimum; warm starts from the previous step are the fast path.
+Each start is screened by one NLP solve and the full exchange runs from the best-screened starts
+only (:func:`solve_multistart`). Where every start fails, two homotopies follow: the curvature bound
+tightened from 4x (:func:`_continuation`), then the obstacles grown from the start's own clearance
+to the margin (:func:`_grow`).
 """
 
 from __future__ import annotations
@@ -161,14 +165,15 @@ def _base_args(spec, x0):
                 prev=spec.prev if spec.prev is not None else x0, goal=spec.goal)
 
 
-def _check(geometry, family, spec, coeffs):
-    """Dense checks of one shape: (clearance report, kappa report)."""
+def _check(geometry, family, spec, coeffs, seeds=()):
+    """Dense checks of one shape: (clearance report, kappa report); ``seeds`` the arc lengths of
+    known contacts (they speed up the clearance bound, see Geometry.curve_clearance)."""
     l = spec.length
     piece = ModalPiece(family, tuple(coeffs), l)
     kap = kappa_peaks(piece, threshold=spec.kmax if math.isfinite(spec.kmax) else math.inf, tol=KAPPA_RTOL)
     curve = Curve((piece,), origin=spec.start[0], heading=spec.start[1])
     clr = geometry.curve_clearance(curve.position, 0.0, l, kbound=kap.upper, floor=spec.margin,
-                                   tol=CLEARANCE_TOL, band=max(0.5 * spec.margin, 1e-3 * l))
+                                   tol=CLEARANCE_TOL, band=max(0.5 * spec.margin, 1e-3 * l), seeds=seeds)
     return clr, kap
 
 
@@ -203,7 +208,8 @@ class _Rows:
 def _polish(fun, u, h, l):
     """The local minimizer of the scalar ``fun`` near ``u`` on [u - h, u + h] within [0, l]."""
     lo, hi = max(0.0, u - h), min(l, u + h)
-    r = minimize_scalar(fun, bounds=(lo, hi), method="bounded", options={"xatol": 1e-12 * max(l, 1e-300)})
+    # to 1e-7 l: Newton steps on the exact derivative take it from there (ExteriorNLP.extremum)
+    r = minimize_scalar(fun, bounds=(lo, hi), method="bounded", options={"xatol": 1e-7 * max(l, 1e-300)})
     return float(r.x) if fun(r.x) <= fun(u) else float(u)
 
 
@@ -255,7 +261,7 @@ BACKOFF_AFTER = 3
 
 
 def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | None = None,
-                   max_rounds=16, max_elastic=4):
+                   max_rounds=16, max_elastic=4, exact=True):
     """Solve one exterior segment with the clearance and curvature held between samples.
 
     Each round solves the NLP, measures the dense worst points and, unless both hold, moves the
@@ -277,6 +283,9 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
     warm : ExteriorState, optional
         The previous step's state: its rows, exchange points, back-off and multipliers start
         this solve.
+    exact : bool
+        False for the intermediate solves of a homotopy: the margin and bound must hold, but the
+        contacts need not sit exactly on exchange points.
 
     Returns
     -------
@@ -352,7 +361,7 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
             if not res.success:
                 continue
         x, lam = res.coeffs, res.multipliers
-        clr, kap = _check(geometry, nlp.family, spec, x)
+        clr, kap = _check(geometry, nlp.family, spec, x, seeds=exch)
         ok_clear = clr.lower >= spec.margin - CLEARANCE_TOL
         ok_kap = (not bounded) or kap.upper <= spec.kmax * (1 + KAPPA_RTOL)
         new_rows, new_feats = assembler.build(x, p, exch, spec.margin)
@@ -383,8 +392,8 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
                 u = un
             peaks.append((u, neg(u) / spec.kmax))  # the score: -|kappa| / kmax, largest first
         points = np.concatenate([fixed_u, np.asarray(exch, dtype=float)])
-        tracked = all(np.min(np.abs(points - u)) <= CONTACT_TOL * l for u, d in mins
-                      if d <= spec.margin + NEAR_ACTIVE * l)
+        tracked = not exact or all(np.min(np.abs(points - u)) <= CONTACT_TOL * l for u, d in mins
+                                   if d <= spec.margin + NEAR_ACTIVE * l)
 
         if ok_clear and ok_kap and rows_hold and tracked:
             ineq = np.abs(lam[nlp.n_eq:]) if lam.size else np.zeros(0)
@@ -441,16 +450,46 @@ def _message(nlp, spec, status, residual, iters, blockers):
             f"residual {residual:.3g}, {iters} iterations); try {' or '.join(hints) or 'another start'}")
 
 
-def solve_multistart(nlp, geometry, spec, candidates):
-    """:func:`solve_exterior` from every start in ``candidates``; the best certified optimum.
+def _screen(nlp, geometry, spec, x0):
+    """One NLP solve from ``x0`` with the rows of its own shape (no exchange points): the objective
+    and the coefficients, or (inf, x0) when that solve fails. With exact rows for the nearest
+    features this is nearly a relaxation of the semi-infinite problem from the same start, so its
+    objective ranks the starts at a fraction of the cost of a full solve."""
+    x0 = np.asarray(x0, dtype=float)
+    base = _base_args(spec, x0)
+    l = spec.length
+    p = nlp.pack(l, rows=None, xpts=nlp.exchange_params((), l), kpts=np.zeros((nlp.kappa_exchange, 2)),
+                 kmax=spec.kmax, **base)
+    rows, _ = _Rows(nlp, geometry, spec).build(x0, p, (), spec.margin)
+    p = nlp.pack(l, rows=rows, xpts=nlp.exchange_params((), l), kpts=np.zeros((nlp.kappa_exchange, 2)),
+                 kmax=spec.kmax, **base)
+    res = nlp.solve(p, x0, None, screen=True)
+    if not res.success or not math.isfinite(res.objective):
+        return math.inf, x0
+    return float(res.objective), np.asarray(res.coeffs, dtype=float)
 
-    Returns (result, state, p) of the lowest objective, with ``active["starts"]`` the number of
-    starts tried. Raises the first start's BlockedError when none succeeds.
+
+def solve_multistart(nlp, geometry, spec, candidates):
+    """:func:`solve_exterior` from the starts in ``candidates``; the best certified optimum.
+
+    Every start is first screened (:func:`_screen`: one NLP solve); the full solve (exchange
+    rounds) runs from the best-screened start first, then from every other start whose screened
+    objective is below the best certified one (a start that screens higher cannot end lower, up to
+    the exchange's small corrections), and from the starts that failed screening only while none is
+    certified. Returns (result, state, p) of the lowest objective, with ``active["starts"]`` the
+    number of starts tried. Raises the first start's BlockedError when none succeeds.
     """
+    candidates = [np.asarray(x, dtype=float) for x in candidates]
+    screened = [_screen(nlp, geometry, spec, x0) for x0 in candidates] if len(candidates) > 1 else \
+        [(0.0, x) for x in candidates]
+    order = sorted(range(len(candidates)), key=lambda i: screened[i][0])
     best, first_err = None, None
-    for x0 in candidates:
+    for i in order:
+        f_i, x_i = screened[i]
+        if best is not None and not f_i < best[0].objective * (1 - 1e-6):
+            continue
         try:
-            out = solve_exterior(nlp, geometry, spec, x0)
+            out = solve_exterior(nlp, geometry, spec, x_i if math.isfinite(f_i) else candidates[i])
         except BlockedError as exc:
             first_err = first_err or exc
             continue
@@ -458,6 +497,8 @@ def solve_multistart(nlp, geometry, spec, candidates):
             best = out
     if best is None and math.isfinite(spec.kmax):
         best = _continuation(nlp, geometry, spec, candidates)
+    if best is None:
+        best = _grow(nlp, geometry, spec, candidates)
     if best is None:
         msg = str(first_err).replace(" segment: blocked", f" segment ({len(candidates)} starts): blocked", 1)
         raise BlockedError(msg, first_err.blockers)
@@ -487,3 +528,62 @@ def _continuation(nlp, geometry, spec, candidates):
         except BlockedError:
             continue
     return None
+
+
+#: Steps of the obstacle homotopy (see _grow).
+GROW_STEPS = 6
+
+
+def _grow(nlp, geometry, spec, candidates):
+    """The last resort after :func:`_continuation`: a homotopy that grows the obstacles.
+
+    A start that penetrates obstacles is solved with the margin lowered to its own clearance d0
+    (negative inside an obstacle: the constraints hold there as they are), then the margin is
+    raised to the true one in :data:`GROW_STEPS` steps, each warm-started from the last, so the
+    shape is pushed out of every obstacle on the side it already leans to. The first shapes are
+    the optimum with the obstacles ignored (margin -1e6 l), grown under the true curvature bound,
+    and the first two cold starts (both branches of eq 8), grown with the bound tightened from 4x
+    alongside (each recovers cases the other does not: planted-solution test).
+    Returns (result, state, p) at the true margin and bound, or None.
+    """
+    l = spec.length
+    bounded = math.isfinite(spec.kmax)
+    firsts = []  # (first shape, whether the curvature bound is tightened alongside)
+    try:
+        firsts.append((solve_multistart_free(nlp, geometry, spec, candidates[:2]), False))
+    except BlockedError:
+        pass
+    firsts += [(np.asarray(x, dtype=float), bounded) for x in candidates[:2]]
+    for x0, kgrow in firsts:
+        clr, _ = _check(geometry, nlp.family, replace(spec, margin=-1e6 * l, kmax=math.inf), x0)
+        d0 = min(clr.worst, spec.margin) - 1e-3 * l
+        warm, x = None, x0
+        try:
+            for i in range(GROW_STEPS + 1):
+                t = i / GROW_STEPS
+                step = replace(spec, margin=d0 + t * (spec.margin - d0),
+                               kmax=spec.kmax * (1 + 3 * (1 - t) if kgrow else 1.0))
+                res, warm, p = solve_exterior(nlp, geometry, step, x, warm, exact=i == GROW_STEPS)
+                x = res.coeffs
+            return res, warm, p
+        except BlockedError:
+            continue
+    return None
+
+
+def solve_multistart_free(nlp, geometry, spec, candidates):
+    """The lowest optimum over ``candidates`` with the obstacles and walls ignored (the curvature
+    bound kept), shape (count,); raises BlockedError when no start converges."""
+    free = replace(spec, margin=-1e6 * spec.length)
+    best, err = None, None
+    for x0 in candidates:
+        try:
+            res = solve_exterior(nlp, geometry, free, x0, exact=False)[0]
+        except BlockedError as exc:
+            err = err or exc
+            continue
+        if best is None or res.objective < best.objective:
+            best = res
+    if best is None:
+        raise err
+    return np.asarray(best.coeffs, dtype=float)

@@ -387,7 +387,7 @@ class Geometry:
 
     # -- certified clearance of a curve --------------------------------------------------------
     def curve_clearance(self, position, s0, s1, kbound, floor=0.0, skip=(), tol=1e-9, n0=None,
-                        band=None, max_depth=48) -> ClearanceReport:
+                        band=None, max_depth=48, seeds=()) -> ClearanceReport:
         """Certified clearance of the curve stretch s in [s0, s1] from every feature not in ``skip``.
 
         Branch and bound on chords: a stretch of length h between samples is within
@@ -408,6 +408,10 @@ class Geometry:
             reported per feature.
         skip : iterable of int
             Features left out (an interior segment's own tunnel walls).
+        seeds : iterable of float
+            Arc lengths where the minimum is expected (known contacts): a grid refined geometrically
+            towards each is added to the first samples, so the bisection does not have to get there
+            level by level. The result is certified all the same; seeds only save work.
         """
         keep = np.ones(self.n_features, dtype=bool)
         keep[list(skip)] = False
@@ -423,6 +427,12 @@ class Geometry:
             return D
 
         s = np.linspace(s0, s1, n0 + 1)
+        seeds = [float(u) for u in seeds if s0 < u < s1]
+        if seeds:
+            h = (s1 - s0) / n0
+            ladder = h * 2.0 ** -np.arange(1, 16)  # h/2 ... h/32768 on each side of a seed
+            extra = np.concatenate([u + np.concatenate([-ladder, [0.0], ladder]) for u in seeds])
+            s = np.unique(np.concatenate([s, extra[(extra > s0) & (extra < s1)]]))
         P = position(s)
         Dp = dist(P)
         seen_s, seen_D = [s], [Dp]

@@ -329,3 +329,35 @@ def test_exchange_slots_keep_the_worst_points_when_full():
     assert set(out) == {u for u, _ in sorted(cands, key=lambda c: c[1])[: nlp.exchange]}
     # a candidate on a fixed sample is left out (it is constrained already)
     assert _pick([(fixed[3], -1.0)], fixed, nlp.exchange, 1.0) == ()
+
+
+# planted case 11 of the seeded test above (inputs rounded to 8 digits): neither start nor the
+# curvature continuation gets out of the obstacles; the obstacle homotopy does
+GROW_CASE = dict(
+    circle=((0.28043559, 0.61423377), 0.03877401839982473),
+    square=[(0.3060549032943215, 0.39881117829062873), (0.4129685222263114, 0.39881117829062873),
+            (0.4129685222263114, 0.5057247972226188), (0.3060549032943215, 0.5057247972226188)],
+    end=(np.array([0.07890492, 0.62904977]), -1.836047825297681), kmax=12.285307167712077)
+
+
+def test_the_obstacle_homotopy_finds_what_the_starts_miss(monkeypatch):
+    import snakeopt.avoidance as av
+
+    c = GROW_CASE
+    obs = [circle_obstacle(np.array(c["circle"][0]), c["circle"][1]), polygon_obstacle(c["square"])]
+    used = []
+    grow = av._grow
+    monkeypatch.setattr(av, "_grow", lambda *a: used.append(1) or grow(*a))
+    (res, state, p), geo, spec = _solve(obs, c["end"], c["kmax"])
+    assert used  # the starts and the continuation failed: the homotopy was needed
+    piece = ModalPiece(FAM, tuple(res.coeffs), 1.0)
+    curve = Curve((piece,))
+    pe, the = curve.end_frame()
+    assert np.hypot(*(pe - c["end"][0])) <= 1e-9 and abs(wrap_angle(the - c["end"][1])) <= 1e-9
+    rep = geo.curve_clearance(curve.position, 0.0, 1.0, kbound=c["kmax"], floor=0.01, tol=CLEARANCE_TOL, n0=160)
+    assert rep.lower >= 0.01 - 2 * CLEARANCE_TOL  # shapely-independent check: dense polyline distances too
+    P = curve.position(np.linspace(0, 1, 4001))
+    for o in obs:
+        assert np.min(o.signed_distance(P)) >= 0.01 - 1e-9
+    assert kappa_peaks(piece, threshold=c["kmax"]).upper <= c["kmax"] * (1 + KAPPA_RTOL)
+    assert res.active["obstacles"] >= 1  # it binds
