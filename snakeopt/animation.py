@@ -39,7 +39,7 @@ def animate(problem, solution, path, fit="nonlinear", fps=20, max_frames=80, mp4
     pad = 0.05 * problem.length
     ax.set_xlim(min(ax.get_xlim()[0], allx.min() - pad), max(ax.get_xlim()[1], allx.max() + pad))
     ax.set_ylim(min(ax.get_ylim()[0], ally.min() - pad), max(ax.get_ylim()[1], ally.max() + pad))
-    ax.set_title(f"{problem.name}: tunneling maneuver")
+    ax.set_title(f"{problem.name}: tunneling maneuver", parse_math=False)  # names are plain text
     (curve,) = ax.plot([], [], color="tab:blue", lw=2.5, label="backbone", animated=True)
     has_fit = bool(frames[0].fits) and fit in frames[0].fits
     (arm,) = ax.plot([], [], "-o", color="tab:red", lw=1.2, ms=3, label=f"{fit} fit", animated=True)

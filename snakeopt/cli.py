@@ -14,6 +14,7 @@ import os
 import sys
 import textwrap
 
+from . import interrupt
 from .errors import PlanningError, ProblemError, SnakeoptError
 
 EXIT_INPUT, EXIT_NUMERIC, EXIT_INTERNAL = 2, 3, 4
@@ -86,20 +87,23 @@ def build_parser():
                        description=textwrap.dedent("""\
                        Plan the whole maneuver, certify every frame, fit the discrete arm and write
                        solution.json, joints.csv, obstacles.png, maneuver.png, discrete.png,
-                       fitting.png and maneuver.gif into DIR (default ./snakeopt-out/<name>/)."""),
+                       fitting.png and maneuver.gif into DIR (default ./snakeopt-out/<slug of the name>/),
+                       replacing an earlier result there as a unit."""),
                        epilog=textwrap.dedent("""\
                        examples:
                          snakeopt solve
                          snakeopt solve problems/multi_tunnel.toml --links 20 --out results/
                          snakeopt solve problems/paper_fig5.toml --solver sqpmethod --no-gif --json"""))
     s.add_argument("file", nargs="?", help="problem file (default: the built-in paper example)")
-    s.add_argument("--out", metavar="DIR", help="output folder (default ./snakeopt-out/<problem name>/)")
+    s.add_argument("--out", metavar="DIR", help="output folder (default ./snakeopt-out/<slug of the problem name>/)")
     s.add_argument("--links", type=int, help="links of the discrete arm (default: the file's manipulator.links)")
     s.add_argument("--fit", default="nonlinear", choices=("linear", "iterated", "nonlinear", "constrained"),
                    help="fit written to joints.csv and drawn (default nonlinear)")
     s.add_argument("--solver", choices=("ipopt", "sqpmethod"), help="NLP solver (default: the file's, else ipopt)")
     s.add_argument("--steps", type=int, help="override schedule.steps")
     s.add_argument("--no-gif", action="store_true", help="skip the animation")
+    s.add_argument("--force", action="store_true",
+                   help="write into a folder that holds files snakeopt did not write (they are kept)")
     s.add_argument("--quiet", action="store_true", help="no progress bar or table")
     s.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
 
@@ -111,6 +115,8 @@ def build_parser():
     s.add_argument("--links", type=int, help="links (default: the file's manipulator.links)")
     s.add_argument("--compare", action="store_true", help="print the comparison table")
     s.add_argument("--plot", metavar="DIR", help="draw discrete.png and fitting.png into DIR")
+    s.add_argument("--force", action="store_true",
+                   help="with --plot: write into a folder that holds files snakeopt did not write")
     s.add_argument("--json", action="store_true", help="print the table as JSON")
 
     s = sub.add_parser("bench", help="measure solver and fitting speed, print a table", formatter_class=_fmt(),
@@ -145,7 +151,8 @@ def main(argv=None) -> int:
         parser.print_help()
         return 0
     try:
-        return _COMMANDS[args.command](args)
+        with interrupt.deferred():
+            return _COMMANDS[args.command](args)
     except ProblemError as exc:
         print(f"snakeopt: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
@@ -158,6 +165,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("snakeopt: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `snakeopt check FILE | head -1`: the reader left; say nothing more
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return 141  # 128 + SIGPIPE, as a shell reports a command killed by the closed pipe
     except Exception as exc:  # never a traceback for a user
         if os.environ.get("SNAKEOPT_DEBUG"):
             raise

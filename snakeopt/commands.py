@@ -5,14 +5,14 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import sys
-import tempfile
 import time
 
 import numpy as np
 
+from . import interrupt
 from .errors import PlanningError, ProblemError
+from .outdir import OutputFolder, default_folder
 from .problem import load_problem
 
 __all__ = ["figure2", "check_summary", "show", "solve_command", "fit_command", "write_outputs"]
@@ -28,6 +28,8 @@ def _mpl():
 
 
 def _check_writable(path):
+    if os.path.isdir(path):
+        raise ProblemError("expected a file name for the output, found a folder", path=path)
     d = os.path.dirname(os.path.abspath(path)) or "."
     if not os.path.isdir(d):
         raise ProblemError("the output folder does not exist", path=d)
@@ -104,7 +106,7 @@ def show(path, output):
     plt = _mpl()
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
     plot_field(pb, ax=ax)
-    ax.set_title(f"{pb.name}: obstacles and tunnels")
+    ax.set_title(f"{pb.name}: obstacles and tunnels", parse_math=False)  # names are plain text
     save_figure(fig, output)
     return output
 
@@ -133,8 +135,9 @@ def synthesize_command(args):
 
 
 def _progress(quiet, total, desc):
+    """(step(k, n), close()): a progress bar on a terminal; every step also honours a pending Ctrl-C."""
     if quiet:
-        return None, (lambda: None)
+        return (lambda k, n: interrupt.check()), (lambda: None)
     from tqdm import tqdm
 
     # disable=None: a bar only on a terminal, so logs and pipes see nothing but results and errors
@@ -142,6 +145,7 @@ def _progress(quiet, total, desc):
 
     def step(k, n):
         bar.update(1)
+        interrupt.check()
 
     return step, bar.close
 
@@ -162,13 +166,8 @@ def solve_command(args):
         changes["steps"] = args.steps
     if changes:
         pb = pb.with_options(**changes)
-    out = args.out or os.path.join("snakeopt-out", pb.name)
-    try:
-        os.makedirs(out, exist_ok=True)
-    except OSError as exc:
-        raise ProblemError(f"cannot create the output folder ({exc.strerror})", path=out) from None
-    if not os.access(out, os.W_OK):
-        raise ProblemError("the output folder is not writable", path=out)
+    folder = OutputFolder(args.out or default_folder(pb.name), force=getattr(args, "force", False))
+    folder.preflight()  # before the plan: a folder that may not be written is refused at once
     t0 = time.perf_counter()
     step, close = _progress(args.quiet or args.json, pb.schedule.steps, f"planning {pb.name}")
     sol = Planner(pb, solver=args.solver).plan(progress=step)
@@ -178,8 +177,8 @@ def solve_command(args):
     sol, extras = _enrich(pb, sol, args)
     if not (args.quiet or args.json) and sys.stderr.isatty():
         print(f"writing pictures{'' if args.no_gif else ' and the animation'} ...", file=sys.stderr)
-    files = write_outputs(pb, sol, out, fit=args.fit, gif=not args.no_gif, extras=extras)
-    summary = _summary(pb, sol, files, out, time.perf_counter() - t0, args.fit)
+    files = write_outputs(pb, sol, folder, fit=args.fit, gif=not args.no_gif, extras=extras)
+    summary = _summary(pb, sol, files, folder.shown, time.perf_counter() - t0, args.fit)
     if args.json:
         print(json.dumps(summary, indent=1))
     elif not args.quiet:
@@ -202,47 +201,51 @@ def _enrich(pb, sol, args):
     return sol, {"fit_table": table}
 
 
-def write_outputs(pb, sol, out, fit="nonlinear", gif=True, extras=None):
-    """Write every output into ``out`` through a staging folder; solution.json is moved last."""
+def write_outputs(pb, sol, out, fit="nonlinear", gif=True, extras=None, force=False):
+    """Write every output into the folder ``out`` (a path or an :class:`~snakeopt.outdir.OutputFolder`)
+    as a unit: staged beside it, swapped in by rename (see :mod:`snakeopt.outdir`). Returns the paths."""
+    folder = out if isinstance(out, OutputFolder) else OutputFolder(out, force=force)
+    with folder:
+        stage = folder.stage
+        files = _write_files(pb, sol, stage, fit, gif)
+        interrupt.check()  # Ctrl-C while writing: the old folder stays as it was
+        return folder.commit(files)
+
+
+def _write_files(pb, sol, stage, fit, gif):
     from .plotting import plot_arm, plot_field, plot_fit_errors, plot_maneuver, save_figure
 
     plt = _mpl()
-    stage = tempfile.mkdtemp(prefix=".snakeopt-", dir=out)
     files = []
-    try:
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    plot_field(pb, ax=ax)
+    ax.set_title(f"{pb.name}: obstacles and tunnels", parse_math=False)  # names are plain text
+    save_figure(fig, os.path.join(stage, "obstacles.png"))
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    plot_maneuver(pb, sol, ax=ax)
+    save_figure(fig, os.path.join(stage, "maneuver.png"))
+    files += ["obstacles.png", "maneuver.png"]
+    if sol.frames and sol.frames[0].fits:
         fig, ax = plt.subplots(figsize=(6.5, 6.5))
-        plot_field(pb, ax=ax)
-        ax.set_title(f"{pb.name}: obstacles and tunnels")
-        save_figure(fig, os.path.join(stage, "obstacles.png"))
-        fig, ax = plt.subplots(figsize=(6.5, 6.5))
-        plot_maneuver(pb, sol, ax=ax)
-        save_figure(fig, os.path.join(stage, "maneuver.png"))
-        files += ["obstacles.png", "maneuver.png"]
-        if sol.frames and sol.frames[0].fits:
-            fig, ax = plt.subplots(figsize=(6.5, 6.5))
-            plot_arm(pb, sol, fit=fit, ax=ax)
-            save_figure(fig, os.path.join(stage, "discrete.png"))
-            table = {name: [f.fits[name].G for f in sol.frames] for name in sol.frames[0].fits}
-            fig, ax = plt.subplots(figsize=(7, 4))
-            plot_fit_errors(table, ax=ax)
-            ax.set_title(f"{pb.name}: fitting error per frame, {pb.links} links")
-            save_figure(fig, os.path.join(stage, "fitting.png"))
-            from .export import write_joints_csv
+        plot_arm(pb, sol, fit=fit, ax=ax)
+        save_figure(fig, os.path.join(stage, "discrete.png"))
+        table = {name: [f.fits[name].G for f in sol.frames] for name in sol.frames[0].fits}
+        fig, ax = plt.subplots(figsize=(7, 4))
+        plot_fit_errors(table, ax=ax)
+        ax.set_title(f"{pb.name}: fitting error per frame, {pb.links} links", parse_math=False)
+        save_figure(fig, os.path.join(stage, "fitting.png"))
+        from .export import write_joints_csv
 
-            write_joints_csv(os.path.join(stage, "joints.csv"), sol, fit)
-            files += ["discrete.png", "fitting.png", "joints.csv"]
-        if gif:
-            from .animation import animate
+        write_joints_csv(os.path.join(stage, "joints.csv"), sol, fit)
+        files += ["discrete.png", "fitting.png", "joints.csv"]
+    if gif:
+        from .animation import animate
 
-            made = animate(pb, sol, os.path.join(stage, "maneuver.gif"), fit=fit)
-            files += [os.path.basename(m) for m in made]
-        sol.to_json(os.path.join(stage, "solution.json"))
-        files.append("solution.json")
-        for name in files:  # solution.json last: its presence means the folder is complete
-            os.replace(os.path.join(stage, name), os.path.join(out, name))
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
-    return [os.path.join(out, f) for f in files]
+        made = animate(pb, sol, os.path.join(stage, "maneuver.gif"), fit=fit)
+        files += [os.path.basename(m) for m in made]
+    sol.to_json(os.path.join(stage, "solution.json"))
+    files.append("solution.json")
+    return files
 
 
 def _summary(pb, sol, files, out, seconds, fit):
@@ -289,6 +292,8 @@ def fit_command(args):
         if args.links < 1:
             raise ProblemError(f"--links: expected an integer >= 1, found {args.links}")
         pb = pb.with_options(links=args.links)
+    if args.plot:
+        OutputFolder(args.plot, force=getattr(args, "force", False)).preflight()
     sol = Planner(pb).plan()
     if not sol.success:
         raise PlanningError(sol.message)
@@ -300,15 +305,18 @@ def fit_command(args):
     if args.plot:
         from .plotting import plot_arm, plot_fit_errors, save_figure
 
-        os.makedirs(args.plot, exist_ok=True)
-        plt = _mpl()
-        fig, ax = plt.subplots(figsize=(6.5, 6.5))
-        plot_arm(pb, sol, fit="nonlinear", ax=ax)
-        save_figure(fig, os.path.join(args.plot, "discrete.png"))
-        fig, ax = plt.subplots(figsize=(7, 4))
-        plot_fit_errors({m: [f.fits[m].G for f in sol.frames] for m in sol.frames[0].fits} | {
-            "seed": table["per_frame"]["seed_G"]}, ax=ax)
-        save_figure(fig, os.path.join(args.plot, "fitting.png"))
+        folder = OutputFolder(args.plot, force=getattr(args, "force", False))
+        with folder:
+            plt = _mpl()
+            fig, ax = plt.subplots(figsize=(6.5, 6.5))
+            plot_arm(pb, sol, fit="nonlinear", ax=ax)
+            save_figure(fig, os.path.join(folder.stage, "discrete.png"))
+            fig, ax = plt.subplots(figsize=(7, 4))
+            plot_fit_errors({m: [f.fits[m].G for f in sol.frames] for m in sol.frames[0].fits} | {
+                "seed": table["per_frame"]["seed_G"]}, ax=ax)
+            save_figure(fig, os.path.join(folder.stage, "fitting.png"))
+            interrupt.check()
+            folder.commit(["discrete.png", "fitting.png"])
         if not args.json:
             print(f"wrote {args.plot}/discrete.png and {args.plot}/fitting.png")
     return 0

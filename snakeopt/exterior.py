@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from . import interrupt
 from .clearance import ROW_WIDTH, UNUSED_ROW
 from .errors import UnreachableError
 from .modes import ModeFamily, ik_two_mode, inverse_j0, J0_FIRST_ZERO
@@ -218,13 +219,13 @@ class ExteriorNLP:
         self._ubg = np.array([0.0] * self.n_eq + [1.0] * self.n_kappa + [math.inf] * self.n_rows)
         nlp = {"x": a, "p": P_all, "f": f, "g": g_all}
         if solver == "ipopt":
-            opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
+            opts = {"print_time": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
                     "ipopt.constr_viol_tol": 1e-12, "ipopt.acceptable_iter": 0,
                     "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                     "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6,
                     "ipopt.max_iter": 200}
         elif solver == "sqpmethod":
-            opts = {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
+            opts = {"print_time": False, "show_eval_warnings": False, "print_header": False, "print_iteration": False, "print_status": False,
                     "qpsol": "qrqp", "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
                                                        "error_on_fail": False, "max_iter": 50},
                     "tol_pr": 1e-13, "tol_du": 1e-11, "max_iter": 100, "error_on_fail": False}
@@ -247,7 +248,7 @@ class ExteriorNLP:
                                 + [0.0] * self.n_rows)
         self._ubg_el = np.array([0.0] * self.n_eq + [math.inf] * self.n_kappa + [1.0] * self.n_kappa
                                 + [math.inf] * self.n_rows)
-        el_opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-11,
+        el_opts = {"print_time": False, "show_eval_warnings": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-11,
                    "ipopt.constr_viol_tol": 1e-11, "ipopt.max_iter": 500}
         self._solver_el = ca.nlpsol("exterior_elastic", "ipopt",
                                     {"x": ca.vertcat(a, t), "p": P_all, "f": t + wf * f, "g": g_el}, el_opts)
@@ -473,6 +474,7 @@ class ExteriorNLP:
         """
         out = self._solver_el(x0=np.append(np.asarray(x0, dtype=float), 1.0), p=p, lbg=self._lbg_el,
                               ubg=self._ubg_el, lbx=np.append(np.full(self.family.count, -np.inf), 0.0))
+        interrupt.check()
         st = self._solver_el.stats()
         z = np.array(out["x"]).ravel()
         x, t = z[:-1], float(z[-1])
@@ -487,6 +489,7 @@ class ExteriorNLP:
             if lam_g0 is not None and self.solver == "ipopt":
                 args["lam_g0"] = lam_g0
         out = solver(**args)
+        interrupt.check()
         st = solver.stats()
         x = np.array(out["x"]).ravel()
         g = np.array(out["g"]).ravel() if lbg.size else np.zeros(0)

@@ -39,6 +39,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from . import interrupt
 from .clearance import Field
 from .solution import FitResult
 
@@ -187,7 +188,7 @@ class Fitter:
             lbg += [0.0] * (2 * n * k)
             ubg += [math.inf] * (2 * n * k)
         nlp = {"x": X, "p": ca.vertcat(*[ca.vec(p) for p in params]), "f": f, "g": ca.vertcat(*g)}
-        opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
+        opts = {"print_time": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
                 "ipopt.constr_viol_tol": 1e-12, "ipopt.acceptable_iter": 0, "ipopt.max_iter": 300,
                 "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6 if not constrained else 1e-4,
                 "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
@@ -212,6 +213,7 @@ class Fitter:
         if lam0 is not None and lam0.size == lbg.size:
             args["lam_g0"] = lam0
         out = solver(**args)
+        interrupt.check()
         st = solver.stats()
         g = np.array(out["g"]).ravel()
         viol = max(float(np.max(np.maximum(lbg - g, g - ubg), initial=0.0)), 0.0)

@@ -136,7 +136,7 @@ def plot_maneuver(problem, solution, ax=None, frames=8, field=True):
         artists.append(ax.plot(f.x1, f.x2, color=cmap(k / max(n - 1, 1)), lw=2, label=f"{f.depth:.3f}")[0])
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, title="depth",
               title_fontsize=7)
-    ax.set_title(f"{problem.name}: tunneling maneuver")
+    ax.set_title(f"{problem.name}: tunneling maneuver", parse_math=False)  # names are plain text
     return artists
 
 
@@ -156,7 +156,7 @@ def plot_arm(problem, solution, fit="nonlinear", ax=None, frames=6):
         ax.plot(f.x1, f.x2, color=c, lw=0.8, alpha=0.5)
         j = f.fits[fit].joints
         artists.append(ax.plot(j[:, 0], j[:, 1], "-o", color=c, lw=1.5, ms=3)[0])
-    ax.set_title(f"{problem.name}: {fit} fit of the discrete arm")
+    ax.set_title(f"{problem.name}: {fit} fit of the discrete arm", parse_math=False)  # names are plain text
     return artists
 
 

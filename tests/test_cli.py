@@ -39,7 +39,9 @@ def _check_outputs(out, steps, links):
     rows = list(csv.reader((out / "joints.csv").open()))
     assert rows[0] == ["depth"] + [f"q{i}" for i in range(1, links + 1)] + [f"qdot{i}" for i in range(1, links + 1)]
     assert len(rows) == steps + 1
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no staging leftovers
+    # the manifest is the one hidden file; no staging or lock leftovers beside the folder
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".snakeopt-manifest"]
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.snakeopt-")]
 
 
 def test_solve_with_no_argument_makes_every_file(tmp_path):
@@ -92,7 +94,22 @@ def test_infeasible_problem_leaves_no_output(tmp_path):
     r = run(["solve", str(bad), "--out", str(out), "--no-gif"])
     _one_line_error(r, 3, "step ")
     assert "base" in r.stderr
-    assert not out.exists() or not any(out.iterdir())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["blocked.toml"]  # not even an empty folder
+
+
+def test_solver_fit_quiet_and_a_bare_library_name(tmp_path):
+    out = tmp_path / "o"
+    r = run(["solve", "paper_fig5", "--solver", "sqpmethod", "--fit", "linear", "--quiet", "--steps", "4",
+             "--no-gif", "--out", str(out)], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == "" and r.stderr == ""  # --quiet: nothing but errors
+    d = json.loads((out / "solution.json").read_text())
+    assert d["solver"] == "sqpmethod" and len(d["frames"]) == 4 and not (out / "maneuver.gif").exists()
+    rows = list(csv.reader((out / "joints.csv").open()))[1:]
+    for row, fr in zip(rows, d["frames"]):  # joints.csv holds the fit chosen by --fit
+        q = fr["fits"]["linear"]["q"]
+        assert [float(v) for v in row[1:1 + len(q)]] == pytest.approx(q, rel=0, abs=1e-12)
+        assert q != pytest.approx(fr["fits"]["nonlinear"]["q"], rel=0, abs=1e-12)
 
 
 @pytest.mark.parametrize("cmd", ["ik", "figure2", "check", "show", "solve", "fit", "bench"])
@@ -136,3 +153,21 @@ def test_check_and_show_every_problem(path, tmp_path):
 def test_bad_arguments_are_one_line():
     _one_line_error(run(["solve", "--links", "zero"]), 2, "invalid int value")
     _one_line_error(run(["frobnicate"]), 2, "invalid choice")
+
+
+def test_a_closed_pipe_is_not_an_error():
+    # `snakeopt check FILE | head -1` once ended in a BrokenPipeError traceback
+    r = subprocess.run(["bash", "-c", f'"{sys.executable}" -m snakeopt check "{ROOT / "problems" / "paper_fig5.toml"}" '
+                        '--json | true; echo "rc=${PIPESTATUS[0]}" >&2'],
+                       capture_output=True, text=True, timeout=120)
+    # `true` leaves before snakeopt has imported anything, so the write always meets a closed pipe
+    assert r.stderr.strip() == "rc=141", r.stderr
+
+
+def test_show_and_synthesize_onto_an_existing_folder(tmp_path):
+    (tmp_path / "d").mkdir()
+    _one_line_error(run(["show", str(ROOT / "problems" / "paper_fig5.toml"), "-o", str(tmp_path / "d")]), 2,
+                    "expected a file name for the output, found a folder")
+    _one_line_error(run(["synthesize", str(ROOT / "problems" / "field_gap.toml"), "-o", str(tmp_path / "d")]), 2,
+                    "expected a file name for the output, found a folder")
+    assert not any((tmp_path / "d").iterdir())

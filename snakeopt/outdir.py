@@ -1,0 +1,234 @@
+"""Output folders: a safe default name, one writer at a time, replaced as a unit.
+
+``snakeopt solve`` writes a handful of files into one folder. Three rules keep that folder honest:
+
+* **The name.** The default folder is ``./snakeopt-out/<slug>/`` where the slug keeps letters,
+  digits and ``._-`` of the problem's ``name`` (anything else becomes ``-``; no leading dot; never
+  empty): a name such as ``..``, ``../../x`` or ``/tmp/x`` cannot leave ``./snakeopt-out/``.
+  ``--out`` is the only way to choose another path.
+* **A unit.** Every file is written into a staging folder beside the target
+  (``.<folder>.snakeopt-stage-*``), then the old folder is renamed aside, the staging folder renamed
+  into place and the old one removed: a reader sees the old result or the new one, never a mix.
+  ``solution.json`` is the mark of a complete folder. Staging and old folders of a killed run are
+  removed by the next run into the same folder (an old folder whose swap was cut off is renamed
+  back first).
+* **Ownership.** A folder holding files snakeopt did not write (anything not in its manifest,
+  :data:`MANIFEST`, or among :data:`KNOWN_FILES`) is refused unless ``force``; with ``force``
+  snakeopt's own files are replaced in place (``solution.json`` removed first and written last)
+  and the others are left as they are.
+* **One writer.** A lock (``fcntl.flock`` on ``.<folder>.snakeopt-lock`` beside it, released by the
+  kernel if the process dies) makes a second run into the same folder fail at once with a clear
+  message.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import glob
+import os
+import re
+import secrets
+import shutil
+import tempfile
+
+from .errors import ProblemError
+
+__all__ = ["slug", "default_folder", "OutputFolder", "MANIFEST", "KNOWN_FILES"]
+
+#: The file in every output folder listing the files snakeopt wrote there.
+MANIFEST = ".snakeopt-manifest"
+#: Files snakeopt writes (recognized as its own in folders written before the manifest existed).
+KNOWN_FILES = frozenset({"solution.json", "joints.csv", "obstacles.png", "maneuver.png", "discrete.png",
+                         "fitting.png", "maneuver.gif", "maneuver.mp4", MANIFEST})
+_SLUG_MAX = 80
+
+
+def slug(name: str) -> str:
+    """A folder name made from ``name``: letters, digits and ``._-`` only, no leading dot, not empty.
+
+    >>> slug("../../etc")
+    'etc'
+    >>> slug("my problem #2")
+    'my-problem-2'
+    """
+    s = re.sub(r"[^A-Za-z0-9._-]+", "-", str(name)).strip("-")
+    s = s.lstrip(".-")[:_SLUG_MAX].rstrip("-")
+    return s or "problem"
+
+
+def default_folder(name: str) -> str:
+    """``snakeopt-out/<slug(name)>`` (relative to the working folder)."""
+    return os.path.join("snakeopt-out", slug(name))
+
+
+def _manifest(path):
+    try:
+        with open(os.path.join(path, MANIFEST), encoding="utf-8") as fh:
+            return {line.strip() for line in fh if line.strip() and "/" not in line}
+    except OSError:
+        return set()
+
+
+def _foreign(path):
+    """Entries of the folder ``path`` that snakeopt did not write, sorted."""
+    ours = KNOWN_FILES | _manifest(path)
+    return sorted(e for e in os.listdir(path) if e not in ours or not os.path.isfile(os.path.join(path, e)))
+
+
+def _nearest_existing(path):
+    p = os.path.abspath(path)
+    while not os.path.exists(p):
+        parent = os.path.dirname(p)
+        if parent == p:
+            break
+        p = parent
+    return p
+
+
+class OutputFolder:
+    """Write a set of files into ``path`` as a unit (see the module docstring).
+
+    Use :meth:`preflight` before long work (it checks without creating anything), then::
+
+        with OutputFolder(path) as out:
+            write files into out.stage
+            out.commit(["solution.json", ...])
+
+    Leaving the block without :meth:`commit` (an error, an interrupt) leaves the old folder as it
+    was and removes the staging folder.
+
+    Parameters
+    ----------
+    path : str
+        The output folder.
+    force : bool
+        Write into a folder holding files snakeopt did not write (they are kept).
+    """
+
+    def __init__(self, path, force=False):
+        self.path = os.path.abspath(path)
+        self.shown = path
+        self.force = force
+        self.parent, self.base = os.path.split(self.path)
+        self.stage = None
+        self._lock = None
+
+    # -- checks ----------------------------------------------------------------------------------
+    def preflight(self):
+        """Refuse, before any work, a target that cannot or may not be written. Creates nothing."""
+        if not self.base:
+            raise ProblemError("expected a folder name, found the root folder", path=self.shown)
+        if os.path.lexists(self.path) and not os.path.isdir(self.path) or os.path.islink(self.path):
+            raise ProblemError("expected a folder for the output, found a file or link", path=self.shown)
+        if os.path.isdir(self.path):
+            foreign = _foreign(self.path)
+            if foreign and not self.force:
+                shown = ", ".join(repr(f) for f in foreign[:3]) + (" ..." if len(foreign) > 3 else "")
+                raise ProblemError(f"the output folder holds files snakeopt did not write ({shown}); "
+                                   "choose another --out or pass --force to write beside them", path=self.shown)
+            if not os.access(self.path, os.W_OK):
+                raise ProblemError("the output folder is not writable", path=self.shown)
+        anc = _nearest_existing(self.parent)
+        if not os.path.isdir(anc):
+            raise ProblemError(f"cannot create the output folder: {anc} is not a folder", path=self.shown)
+        if not os.access(anc, os.W_OK | os.X_OK):
+            raise ProblemError(f"cannot create the output folder: {anc} is not writable", path=self.shown)
+
+    # -- the lock and the staging folder ---------------------------------------------------------
+    def __enter__(self):
+        self.preflight()
+        try:
+            os.makedirs(self.parent, exist_ok=True)
+        except OSError as exc:
+            raise ProblemError(f"cannot create the output folder ({exc.strerror})", path=self.shown) from None
+        self._acquire()
+        try:
+            self._recover()
+            self.preflight()  # again, under the lock
+            self.stage = tempfile.mkdtemp(prefix=f".{self.base}.snakeopt-stage-", dir=self.parent)
+        except BaseException:
+            self._release()
+            raise
+        return self
+
+    def __exit__(self, *exc):
+        try:
+            if self.stage is not None:
+                shutil.rmtree(self.stage, ignore_errors=True)
+                self.stage = None
+        finally:
+            self._release()
+        return False
+
+    def _acquire(self):
+        lock = os.path.join(self.parent, f".{self.base}.snakeopt-lock")
+        for _ in range(10):
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                os.close(fd)
+                if exc.errno in (errno.EAGAIN, errno.EACCES):
+                    raise ProblemError("another snakeopt run is writing this output folder; wait for it or "
+                                       "choose another --out", path=self.shown) from None
+                raise
+            # the file may have been removed by the run that held it just before: lock the live one
+            try:
+                same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                self._lock = (fd, lock)
+                return
+            os.close(fd)
+        raise ProblemError("could not lock the output folder", path=self.shown)
+
+    def _release(self):
+        if self._lock is None:
+            return
+        fd, lock = self._lock
+        self._lock = None
+        try:
+            os.unlink(lock)
+        except OSError:
+            pass
+        os.close(fd)
+
+    def _recover(self):
+        """Under the lock: put back an old folder whose swap was cut off, remove stale staging."""
+        olds = sorted(glob.glob(os.path.join(glob.escape(self.parent), f".{glob.escape(self.base)}.snakeopt-old-*")))
+        if olds and not os.path.lexists(self.path):
+            os.rename(olds.pop(), self.path)
+        stale = olds + glob.glob(os.path.join(glob.escape(self.parent), f".{glob.escape(self.base)}.snakeopt-stage-*"))
+        for d in stale:
+            shutil.rmtree(d, ignore_errors=True)
+
+    # -- the swap --------------------------------------------------------------------------------
+    def commit(self, files):
+        """Make the staged ``files`` (names in the staging folder) the content of the folder.
+
+        Returns the paths of the files in the output folder.
+        """
+        files = list(files)
+        with open(os.path.join(self.stage, MANIFEST), "w", encoding="utf-8") as fh:
+            fh.write("\n".join(files + [MANIFEST]) + "\n")
+        if os.path.isdir(self.path) and _foreign(self.path):  # only with force: in place, beside theirs
+            old = _manifest(self.path) | (KNOWN_FILES & set(os.listdir(self.path)))
+            for name in ["solution.json"] + sorted(old - {"solution.json"}):
+                try:
+                    os.unlink(os.path.join(self.path, name))
+                except FileNotFoundError:
+                    pass
+            for name in sorted(files + [MANIFEST], key=lambda f: f == "solution.json"):
+                os.replace(os.path.join(self.stage, name), os.path.join(self.path, name))
+        else:
+            old = None
+            if os.path.lexists(self.path):
+                old = os.path.join(self.parent, f".{self.base}.snakeopt-old-{os.getpid()}-{secrets.token_hex(4)}")
+                os.rename(self.path, old)
+            os.rename(self.stage, self.path)
+            self.stage = None
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+        return [os.path.join(self.shown, f) for f in files]

@@ -1,0 +1,179 @@
+"""Output folders: safe default names, replaced as a unit, foreign files refused, one writer, Ctrl-C."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from snakeopt.errors import ProblemError
+from snakeopt.outdir import MANIFEST, OutputFolder, default_folder, slug
+
+from conftest import ROOT
+
+
+@pytest.mark.parametrize("name, expected", [
+    ("paper-fig5", "paper-fig5"), ("..", "problem"), ("../../x", "x"), ("/tmp/x", "tmp-x"), ("", "problem"),
+    (".hidden", "hidden"), ("my problem #2", "my-problem-2"), ("a/../../b", "a-..-..-b"), ("\x00\n", "problem"),
+    ("über", "ber"), ("-.-", "problem"), ("x" * 300, "x" * 80)])
+def test_slug_table(name, expected):
+    assert slug(name) == expected
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text(max_size=120))
+def test_default_folder_never_leaves_snakeopt_out(name):
+    d = default_folder(name)
+    head, base = os.path.split(d)
+    assert head == "snakeopt-out" and base and not base.startswith(".") and base not in ("..", ".")
+    assert os.path.normpath(d) == d and set(base) <= set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-")
+
+
+def _write(folder, files):
+    for name, text in files.items():
+        with open(os.path.join(folder.stage, name), "w") as fh:
+            fh.write(text)
+    return folder.commit(list(files))
+
+
+def test_a_second_write_replaces_the_folder_as_a_unit(tmp_path):
+    out = tmp_path / "o"
+    with OutputFolder(str(out)) as f:
+        _write(f, {"solution.json": "old", "maneuver.gif": "gif"})
+    with OutputFolder(str(out)) as f:
+        _write(f, {"solution.json": "new"})
+    # the old GIF is gone with the old folder (a --no-gif re-run leaves no stale animation)
+    assert sorted(os.listdir(out)) == [MANIFEST, "solution.json"]
+    assert (out / "solution.json").read_text() == "new"
+    assert sorted(os.listdir(tmp_path)) == ["o"]  # no staging folder, old folder or lock left
+
+
+def test_an_error_before_commit_leaves_the_old_folder_as_it_was(tmp_path):
+    out = tmp_path / "o"
+    with OutputFolder(str(out)) as f:
+        _write(f, {"solution.json": "old"})
+    with pytest.raises(KeyboardInterrupt):
+        with OutputFolder(str(out)) as f:
+            (open(os.path.join(f.stage, "solution.json"), "w")).close()
+            raise KeyboardInterrupt
+    assert (out / "solution.json").read_text() == "old"
+    assert sorted(os.listdir(tmp_path)) == ["o"]
+
+
+def test_foreign_files_are_refused_unless_forced(tmp_path):
+    out = tmp_path / "project"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    (out / "solution.json").write_text("an older snakeopt result")
+    with pytest.raises(ProblemError, match="holds files snakeopt did not write .'notes.txt'.; choose another --out"):
+        OutputFolder(str(out)).preflight()
+    assert (out / "notes.txt").read_text() == "mine"
+    with OutputFolder(str(out), force=True) as f:
+        _write(f, {"solution.json": "new", "joints.csv": "q"})
+    assert (out / "notes.txt").read_text() == "mine" and (out / "solution.json").read_text() == "new"
+    assert sorted(os.listdir(out)) == [MANIFEST, "joints.csv", "notes.txt", "solution.json"]
+    # a file where the folder should be, and an empty name
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ProblemError, match="expected a folder for the output, found a file"):
+        OutputFolder(str(tmp_path / "file")).preflight()
+
+
+def test_a_killed_swap_and_stale_staging_are_cleaned_by_the_next_run(tmp_path):
+    # a run killed between its two renames: the old folder aside, the target missing
+    old = tmp_path / ".o.snakeopt-old-123-abcd"
+    old.mkdir()
+    (old / "solution.json").write_text("old")
+    stage = tmp_path / ".o.snakeopt-stage-xyz"
+    stage.mkdir()
+    (stage / "maneuver.png").write_text("half written")
+    f = OutputFolder(str(tmp_path / "o"))
+    with f:
+        assert (tmp_path / "o" / "solution.json").read_text() == "old"  # put back before anything else
+        assert not old.exists() and not stage.exists()
+    assert sorted(os.listdir(tmp_path)) == ["o"]
+
+
+def test_a_second_writer_is_refused_while_the_first_holds_the_folder(tmp_path):
+    out = str(tmp_path / "o")
+    with OutputFolder(out):
+        with pytest.raises(ProblemError, match="another snakeopt run is writing this output folder"):
+            with OutputFolder(out):
+                pass
+    with OutputFolder(out) as f:  # released: free again
+        _write(f, {"solution.json": "x"})
+
+
+def test_the_lock_dies_with_its_process(tmp_path):
+    out = str(tmp_path / "o")
+    code = ("import os, sys; from snakeopt.outdir import OutputFolder; f = OutputFolder(sys.argv[1]); f.__enter__(); "
+            "print('locked', flush=True); os.kill(os.getpid(), 9)")
+    r = subprocess.run([sys.executable, "-c", code, out], capture_output=True, text=True, timeout=60)
+    assert r.returncode == -9 and "locked" in r.stdout
+    with OutputFolder(out) as f:  # the stale lock file and staging folder are no obstacle
+        _write(f, {"solution.json": "x"})
+    assert sorted(os.listdir(tmp_path)) == ["o"]
+
+
+@pytest.mark.parametrize("toml_name, folder", [('".."', "problem"), (r'"$\\foo$ and $x^2$"', "foo-and-x-2")])
+def test_a_hostile_name_writes_only_under_snakeopt_out(tmp_path, toml_name, folder):
+    """``name = ".."`` once overwrote the project's own files; a name with $...$ broke the titles."""
+    proj = tmp_path / "project"
+    proj.mkdir()
+    (proj / "solution.json").write_text("the user's own")
+    (proj / "joints.csv").write_text("the user's own")
+    text = (ROOT / "problems" / "paper_fig5.toml").read_text().replace('name = "paper-fig5"', f"name = {toml_name}")
+    assert f"name = {toml_name}" in text
+    (proj / "p.toml").write_text(text)
+    r = subprocess.run([sys.executable, "-m", "snakeopt", "solve", "p.toml", "--steps", "3", "--quiet"],
+                       cwd=proj, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert (proj / "solution.json").read_text() == "the user's own" == (proj / "joints.csv").read_text()
+    assert (proj / "snakeopt-out" / folder / "solution.json").is_file()
+    assert (proj / "snakeopt-out" / folder / "maneuver.gif").is_file()
+    assert sorted(os.listdir(proj)) == ["joints.csv", "p.toml", "snakeopt-out", "solution.json"]
+
+
+def test_ctrl_c_ends_with_130_one_line_and_no_new_output(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "solution.json").write_text("old")
+    p = subprocess.Popen([sys.executable, "-m", "snakeopt", "solve", str(ROOT / "problems" / "paper_fig5.toml"),
+                          "--out", str(out), "--quiet", "--steps", "600"], stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    time.sleep(4.0)  # past the imports, inside the plan (IPOPT calls) or the velocities
+    assert p.poll() is None, "the solve ended before the interrupt"
+    p.send_signal(signal.SIGINT)
+    t0 = time.monotonic()
+    _, err = p.communicate(timeout=60)
+    assert time.monotonic() - t0 <= 10.0  # within one NLP solve, not at the end of the run
+    assert p.returncode == 130 and err.strip().splitlines() == ["snakeopt: interrupted"], err
+    assert (out / "solution.json").read_text() == "old" and sorted(os.listdir(out)) == ["solution.json"]
+    assert sorted(os.listdir(tmp_path)) == ["o"]
+
+
+def test_sigint_inside_the_solver_is_raised_by_our_check_not_swallowed():
+    """SIGINT arrives while IPOPT runs (a thread sends it): the plan stops with a KeyboardInterrupt
+    raised by :func:`snakeopt.interrupt.check` right after that solve, not by CasADi's poll."""
+    import threading
+    import traceback
+
+    from snakeopt import interrupt
+    from snakeopt.planner import Planner
+    from snakeopt.problem import load_problem
+
+    pb = load_problem(ROOT / "problems" / "bind_pinch.toml")
+    pl = Planner(pb)
+    timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT))
+    with interrupt.deferred():
+        timer.start()
+        t0 = time.monotonic()
+        with pytest.raises(KeyboardInterrupt) as info:
+            pl.plan()
+        elapsed = time.monotonic() - t0
+    last = traceback.extract_tb(info.tb)[-1]
+    assert last.name == "check" and last.filename.endswith("interrupt.py")
+    assert 1.0 <= elapsed <= 3.0  # the plan takes ~12 s; one exterior solve is far below a second
+    assert not interrupt.pending()
+
