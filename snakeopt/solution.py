@@ -1,18 +1,33 @@
-"""Results: frozen frames and solutions, and the ``solution.json`` file (format snakeopt.solution/1)."""
+"""Results: frozen frames and solutions, and the ``solution.json`` file (format snakeopt.solution/1).
+
+A ``solution.json`` is read as hostile input: :meth:`Solution.from_json` reads at most
+:data:`MAX_BYTES` from a regular file (or takes the JSON text itself), and
+:func:`check_solution_dict` checks every value -- types, finite numbers, array lengths, the fits'
+joint counts and that ``success`` agrees with the frames' certificates -- before anything is built.
+Every failure is a one-line :class:`ValueError` naming the key path (``frames[3].x1[7]: expected a
+finite number, found 'abc'``).
+"""
 
 from __future__ import annotations
 
+import errno
 import json
 import math
+import numbers
 import os
+import stat
 import tempfile
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-__all__ = ["Segment", "Frame", "Solution", "FitResult", "write_atomic", "FORMAT", "SCHEMA", "check_solution_dict"]
+__all__ = ["Segment", "Frame", "Solution", "FitResult", "write_atomic", "FORMAT", "SCHEMA", "MAX_BYTES",
+           "check_solution_dict"]
 
 FORMAT = "snakeopt.solution/1"
+
+#: The largest ``solution.json`` (bytes, or characters of JSON text) :meth:`Solution.from_json` reads.
+MAX_BYTES = 64 * 1024 * 1024
 
 
 @dataclass(frozen=True)
@@ -94,11 +109,15 @@ class Frame:
 
     @property
     def residual(self) -> float:
-        return float(self.certificate.get("residual", math.nan))
+        """The certificate's residual; NaN when absent or not finite (``null`` in solution.json)."""
+        v = self.certificate.get("residual")
+        return math.nan if v is None else float(v)
 
     @property
     def clearance(self) -> float:
-        return float(self.certificate.get("clearance", math.nan))
+        """The certificate's clearance; NaN when absent or not finite (``null`` in solution.json)."""
+        v = self.certificate.get("clearance")
+        return math.nan if v is None else float(v)
 
     @property
     def xy(self) -> np.ndarray:
@@ -182,41 +201,88 @@ class Solution:
 
     @classmethod
     def from_dict(cls, d) -> "Solution":
-        """Rebuild a solution from its ``solution.json`` dict (frames carry no curve objects)."""
+        """Rebuild a solution from its ``solution.json`` dict (frames carry no curve objects).
+
+        Parameters
+        ----------
+        d : dict
+            The parsed ``solution.json``; checked by :func:`check_solution_dict` first.
+
+        Returns
+        -------
+        Solution
+
+        Raises
+        ------
+        ValueError
+            ``d`` breaks the format; the message names the key path.
+        """
         check_solution_dict(d)
         L = float(d.get("length", 1.0))
+
+        def arr(v):
+            return np.asarray(v, dtype=float)
+
         frames = []
         for fr in d["frames"]:
-            b = np.asarray(fr["bounds"], dtype=float) * L
+            b = arr(fr["bounds"]) * L
             roles = fr.get("roles", [""] * len(fr["kinds"]))
             segs = tuple(Segment(k, r, float(b[i]), float(b[i + 1]), -1, tuple(c))
                          for i, (k, r, c) in enumerate(zip(fr["kinds"], roles, fr["coefficients"])))
             fits = {}
             for name, f in fr.get("fits", {}).items():
-                fits[name] = FitResult(q=np.asarray(f["q"]), joints=np.asarray(f.get("joints", [])), G=f["G"],
+                fits[name] = FitResult(q=arr(f["q"]), joints=arr(f.get("joints", [])), G=f["G"],
                                        max_error=f["max_error"],
                                        clearance=math.nan if f["clearance"] is None else f["clearance"],
                                        seconds=f.get("seconds", 0.0), iterations=f.get("iterations", 1),
                                        max_eps=f.get("max_eps", 0.0), collides=f.get("collides", False),
-                                       qdot=None if "qdot" not in f else np.asarray(f["qdot"]))
+                                       qdot=None if "qdot" not in f else arr(f["qdot"]))
             cert = dict(fr.get("certificate", {}))
-            frames.append(Frame(index=fr["index"], depth=fr["depth"], segments=segs, s=np.asarray(fr["s"]),
-                                x1=np.asarray(fr["x1"]), x2=np.asarray(fr["x2"]), theta=np.asarray(fr["theta"]),
-                                kappa=np.asarray(fr["kappa"]), seconds=fr["seconds"],
+            frames.append(Frame(index=fr["index"], depth=fr["depth"], segments=segs, s=arr(fr["s"]),
+                                x1=arr(fr["x1"]), x2=arr(fr["x2"]), theta=arr(fr["theta"]),
+                                kappa=arr(fr["kappa"]), seconds=fr["seconds"],
                                 iterations=fr.get("iterations", 0), certificate=cert,
-                                vx1=None if "vx1" not in fr else np.asarray(fr["vx1"]),
-                                vx2=None if "vx2" not in fr else np.asarray(fr["vx2"]),
-                                boundary_rates=None if "boundary_rates" not in fr else np.asarray(fr["boundary_rates"]),
+                                vx1=None if "vx1" not in fr else arr(fr["vx1"]),
+                                vx2=None if "vx2" not in fr else arr(fr["vx2"]),
+                                boundary_rates=None if "boundary_rates" not in fr else arr(fr["boundary_rates"]),
                                 fits=fits, active=tuple(dict(a) for a in fr.get("active", []))))
         legs = tuple((g["kind"], g["index"], g["start"], g["length"]) for g in d.get("legs", []))
         return cls(problem=d["problem"], success=d["success"], message=d["message"], frames=tuple(frames),
                    seconds=d.get("seconds", 0.0), solver=d.get("solver", "ipopt"), legs=legs, length=L)
 
     @classmethod
-    def from_json(cls, path) -> "Solution":
-        """Read a ``solution.json`` written by :meth:`to_json`."""
-        with open(path) as fh:
-            return cls.from_dict(json.load(fh))
+    def from_json(cls, source) -> "Solution":
+        """Read a ``solution.json`` written by :meth:`to_json`, trusting nothing in it.
+
+        Parameters
+        ----------
+        source : str, os.PathLike, bytes or bytearray
+            A path naming an existing regular file; or the JSON text itself, as a ``str`` whose first
+            character after whitespace is ``{``, or as ``bytes`` (UTF-8, -16 or -32).
+
+        Returns
+        -------
+        Solution
+
+        Raises
+        ------
+        ValueError
+            One line: the source is of another type, names no regular file (a FIFO, a device, a
+            folder) or cannot be read, is larger than :data:`MAX_BYTES`, is not JSON, or breaks the
+            format (see :func:`check_solution_dict`). Messages about a file start with its path.
+        """
+        data, where = _read_source(source)
+        prefix = f"{where}: " if where else ""
+        try:
+            d = json.loads(data)
+        except RecursionError:
+            raise ValueError(f"{prefix}invalid JSON: nested too deeply") from None
+        except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError, an integer of too many digits
+            raise ValueError(f"{prefix}invalid JSON: {exc}") from None
+        try:
+            return cls.from_dict(d)
+        except ValueError as exc:
+            raise ValueError(f"{prefix}{exc}") from None
 
     @property
     def max_residual(self) -> float:
@@ -236,43 +302,422 @@ class Solution:
         return plot_maneuver(problem, self, ax=ax, **kwargs)
 
 
+# -- reading and checking solution.json ------------------------------------------------------------
+
+
+def _read_source(source):
+    """The JSON document of :meth:`Solution.from_json`'s ``source``: (text or bytes, file label or None)."""
+    if isinstance(source, (bytes, bytearray, memoryview)):
+        data = bytes(source)
+        if len(data) > MAX_BYTES:
+            raise ValueError(f"JSON bytes: {len(data)} bytes, more than the {MAX_BYTES} a solution may have")
+        return data, None
+    if isinstance(source, str) and source.lstrip().startswith("{"):
+        if len(source) > MAX_BYTES:
+            raise ValueError(f"JSON text: {len(source)} characters, more than the {MAX_BYTES} a solution may have")
+        return source, None
+    if not isinstance(source, (str, os.PathLike)):
+        raise ValueError(f"Solution.from_json: expected a path, JSON text or bytes, found {type(source).__name__}")
+    try:
+        path = os.fspath(source)
+    except TypeError as exc:
+        raise ValueError(f"Solution.from_json: expected a path, JSON text or bytes ({exc})") from None
+    return _read_file(path), _label(path)
+
+
+def _label(path) -> str:
+    p = os.fsdecode(path)
+    return p if len(p) <= 200 and p.isprintable() else _show(p)
+
+
+def _read_file(path) -> bytes:
+    """At most :data:`MAX_BYTES` of a regular file; never opens a FIFO, a device or a folder."""
+    where = _label(path)
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError) as exc:  # ValueError: an embedded NUL
+        if isinstance(exc, OSError) and exc.errno not in (errno.ENOENT, errno.ENAMETOOLONG, errno.ENOTDIR):
+            raise ValueError(f"{where}: cannot read the file ({exc.strerror or exc})") from None
+        raise ValueError(f"{where}: no such file (and not JSON text, which starts with '{{')") from None
+    _check_regular(st, where)
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
+    try:
+        # non-blocking: a FIFO swapped in after the stat cannot hang the open
+        with os.fdopen(os.open(path, flags), "rb") as fh:
+            _check_regular(os.fstat(fh.fileno()), where)  # the file opened, not the one looked at
+            data = fh.read(MAX_BYTES + 1)
+    except OSError as exc:
+        raise ValueError(f"{where}: cannot read the file ({exc.strerror or exc})") from None
+    if len(data) > MAX_BYTES:
+        raise ValueError(f"{where}: more than the {MAX_BYTES} bytes a solution file may have")
+    return data
+
+
+def _check_regular(st, where):
+    if not stat.S_ISREG(st.st_mode):
+        raise ValueError(f"{where}: not a regular file")
+    if st.st_size > MAX_BYTES:
+        raise ValueError(f"{where}: {st.st_size} bytes, more than the {MAX_BYTES} a solution file may have")
+
+
+def _show(v) -> str:
+    """A short JSON-style rendering of a found value, for messages."""
+    if v is None:
+        return "null"
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if isinstance(v, numbers.Integral):
+        return str(int(v)) if int(v).bit_length() < 200 else "a huge integer"
+    if isinstance(v, numbers.Real):
+        f = float(v)
+        return "NaN" if math.isnan(f) else ("Infinity" if f > 0 else "-Infinity") if math.isinf(f) else repr(f)
+    if isinstance(v, str):
+        r = repr(v)
+        return r if len(r) <= 42 else r[:38] + "...'"
+    if isinstance(v, list):
+        return f"a list of {len(v)}"
+    if isinstance(v, dict):
+        return "an object"
+    return type(v).__name__
+
+
+def _fail(path, expected, found):
+    raise ValueError(f"{path or 'solution'}: expected {expected}, found {found}")
+
+
+def _at(path, key) -> str:
+    """The key path of ``key`` (an int index or an object key) inside ``path``."""
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    if key.isidentifier():
+        return f"{path}.{key}" if path else key
+    return f"{path}[{key!r}]"
+
+
+def _is_num(v) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+
+
+class _Num:
+    """A finite real number (never a boolean) in [lo, hi] (lo excluded if ``open``), or null if allowed."""
+
+    pytype = float
+
+    def __init__(self, lo=None, hi=None, open=False, null=False):
+        self.lo, self.hi, self.open, self.null = lo, hi, open, null
+        if null:
+            self.pytype = (float, type(None))
+
+    def describe(self):
+        what = "a finite number"
+        if self.lo is not None and self.hi is not None:
+            what += f" in [{self.lo:g}, {self.hi:g}]"
+        elif self.lo is not None:
+            what += f" {'>' if self.open else '>='} {self.lo:g}"
+        return what + (" or null" if self.null else "")
+
+    def walk(self, v, path):
+        if v is None and self.null:
+            return
+        try:
+            ok = _is_num(v) and math.isfinite(float(v))
+        except OverflowError:  # an int too large for a float
+            ok = False
+        if ok:
+            f = float(v)
+            ok = ((self.lo is None or f > self.lo or (f == self.lo and not self.open))
+                  and (self.hi is None or f <= self.hi))
+        if not ok:
+            _fail(path, self.describe(), _show(v))
+
+
+class _Int:
+    """An integer (never a boolean) >= lo."""
+
+    pytype = int
+
+    def __init__(self, lo=0):
+        self.lo = lo
+
+    def walk(self, v, path):
+        if not (isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_)) and v >= self.lo):
+            _fail(path, f"an integer >= {self.lo}", _show(v))
+
+
+class _Bool:
+    pytype = bool
+
+    def walk(self, v, path):
+        if not isinstance(v, (bool, np.bool_)):
+            _fail(path, "true or false", _show(v))
+
+
+class _Str:
+    """A string, one of ``choices`` if given."""
+
+    pytype = str
+
+    def __init__(self, choices=None):
+        self.choices = choices
+
+    def walk(self, v, path):
+        if not isinstance(v, str):
+            _fail(path, "a string", _show(v))
+        if self.choices is not None and v not in self.choices:
+            _fail(path, "one of " + ", ".join(repr(c) for c in self.choices), _show(v))
+
+
+class _Scalar:
+    """Any JSON scalar: a string, true/false, null or a finite number."""
+
+    def walk(self, v, path):
+        if v is None or isinstance(v, (str, bool, np.bool_)):
+            return
+        if not _is_num(v):
+            _fail(path, "a string, number, true, false or null", _show(v))
+        _NUMBER.walk(v, path)
+
+
+class _List:
+    """A list of ``item``: exactly ``size`` items if given, else at least ``least``."""
+
+    pytype = list
+
+    def __init__(self, item, least=0, size=None):
+        self.item, self.least, self.size = item, least, size
+
+    def walk(self, v, path):
+        if not isinstance(v, list):
+            _fail(path, "a list", _show(v))
+        if self.size is not None and len(v) != self.size:
+            _fail(path, f"a list of {self.size}", _show(v))
+        if len(v) < self.least:
+            _fail(path, f"a list of at least {self.least}", _show(v))
+        for i, x in enumerate(v):
+            self.item.walk(x, _at(path, i))
+
+
+class _Obj:
+    """An object with ``required`` and ``optional`` keys (key -> spec); other keys are ignored, or
+    checked against ``extra`` when given; ``rules(obj, path)`` then checks relations between keys."""
+
+    pytype = dict
+
+    def __init__(self, required, optional=None, extra=None, rules=None):
+        self.required, self.optional, self.extra, self.rules = required, optional or {}, extra, rules
+
+    def walk(self, v, path):
+        if not isinstance(v, dict):
+            _fail(path, "an object", _show(v))
+        for key in self.required:
+            if key not in v:
+                raise ValueError(f"{path or 'solution'}: missing key {key!r}")
+        for key, x in v.items():
+            spec = self.required.get(key) or self.optional.get(key) or self.extra
+            if spec is not None:
+                spec.walk(x, _at(path, key))
+        if self.rules is not None:
+            self.rules(v, path)
+
+
+class _Map:
+    """An object whose keys are names (strings) and whose values all follow ``value``."""
+
+    pytype = dict
+
+    def __init__(self, value):
+        self.value = value
+
+    def walk(self, v, path):
+        if not isinstance(v, dict):
+            _fail(path, "an object", _show(v))
+        for key, x in v.items():
+            if not isinstance(key, str):
+                _fail(path, "names (strings) as keys", _show(key))
+            self.value.walk(x, _at(path, key))
+
+
+# relations between the keys of one object, run after its keys were walked
+
+
+def _fit_rules(f, path):
+    # n links: joints P_0 .. P_n (n + 1 points), one relative angle per link in q, qdot like q
+    # (snakeopt.fitting); joints is [] when the file the solution was read from had none
+    joints = f.get("joints")
+    if joints and len(f["q"]) != len(joints) - 1:
+        _fail(_at(path, "q"), f"{len(joints) - 1} joint angles (one per link between the {len(joints)} joints)",
+              _show(f["q"]))
+    if "qdot" in f and len(f["qdot"]) != len(f["q"]):
+        _fail(_at(path, "qdot"), f"{len(f['q'])} joint velocities (as many as the angles of q)", _show(f["qdot"]))
+
+
+_KIND_OF_ROLE = {"base": "exterior", "between": "exterior", "tip": "exterior", "tunnel": "interior",
+                 "connector": "interior"}
+_VELOCITY = ("vx1", "vx2", "boundary_rates")
+
+
+def _increasing(values, path):
+    for i in range(1, len(values)):
+        if values[i] < values[i - 1]:
+            _fail(_at(path, i), f"a value >= {_show(values[i - 1])} (the values increase)", _show(values[i]))
+
+
+def _frame_rules(fr, path):
+    m = len(fr["s"])
+    for key in ("x1", "x2", "theta", "kappa", "vx1", "vx2"):
+        if key in fr and len(fr[key]) != m:
+            _fail(_at(path, key), f"{m} values (as many as s)", _show(fr[key]))
+    _increasing(fr["s"], _at(path, "s"))
+    n = len(fr["kinds"])
+    for key, size in (("bounds", n + 1), ("coefficients", n), ("roles", n), ("boundary_rates", n + 1)):
+        if key in fr and len(fr[key]) != size:
+            _fail(_at(path, key), f"{size} values ({n} segments in kinds)", _show(fr[key]))
+    b = fr["bounds"]  # normalized s_0 .. s_n (Frame.bounds): 0 to 1
+    for i, want in ((0, 0), (len(b) - 1, 1)):
+        if b[i] != want:
+            _fail(_at(_at(path, "bounds"), i), f"{want} (boundaries run from 0 to 1)", _show(b[i]))
+    _increasing(b, _at(path, "bounds"))
+    for i, (kind, c) in enumerate(zip(fr["kinds"], fr["coefficients"])):
+        if kind == "interior" and c:
+            _fail(_at(_at(path, "coefficients"), i), "[] (an interior segment has no coefficients)", _show(c))
+    roles = fr.get("roles")
+    for i, role in enumerate(roles or ()):
+        if role and _KIND_OF_ROLE[role] != fr["kinds"][i]:
+            _fail(_at(_at(path, "roles"), i), f"a role of an {fr['kinds'][i]} segment", _show(role))
+    present = [k for k in _VELOCITY if k in fr]
+    if present and len(present) < len(_VELOCITY):
+        missing = next(k for k in _VELOCITY if k not in fr)
+        raise ValueError(f"{path}: missing key {missing!r} (vx1, vx2 and boundary_rates go together)")
+    cert = fr.get("certificate", {})
+    for key in ("residual", "clearance"):  # copies of the certificate's values (Frame.to_dict)
+        if fr[key] != cert.get(key):
+            _fail(_at(path, key), f"the certificate's {key} ({_show(cert.get(key))})", _show(fr[key]))
+    for j, a in enumerate(fr.get("active", ())):
+        where = _at(_at(path, "active"), j)
+        if a["segment"] >= n:
+            _fail(_at(where, "segment"), f"a segment index < {n}", _show(a["segment"]))
+        if roles is not None and roles[a["segment"]] != a["role"]:
+            _fail(_at(where, "role"), f"the role of segment {a['segment']} ({roles[a['segment']]!r})", _show(a["role"]))
+
+
+#: What a passing certificate holds (snakeopt.certify.certify_frame).
+_CERT_KEYS = ("residual", "c1_jump", "interior_deviation", "clearance", "margin", "self_intersects", "max_kappa",
+              "kappa_bound", "motion", "violations")
+
+
+def _certificate_passes(cert, path):
+    """A certificate ``certify_frame`` accepts: no violations, and its own numbers within the limits."""
+    from .avoidance import CLEARANCE_TOL
+    from .certify import TOLERANCES
+
+    why = " (success is true)"
+    for key in _CERT_KEYS:
+        if key not in cert:
+            raise ValueError(f"{path}: missing key {key!r}{why}")
+    if cert["violations"]:
+        _fail(_at(path, "violations"), "no violations" + why, _show(cert["violations"][0]))
+    if cert["self_intersects"]:
+        _fail(_at(path, "self_intersects"), "false" + why, "true")
+    for key in ("residual", "c1_jump", "interior_deviation", "motion"):
+        v = cert[key]
+        if v is None or v > TOLERANCES[key]:
+            _fail(_at(path, key), f"a number <= {TOLERANCES[key]:g}{why}", _show(v))
+    if cert["margin"] is None:
+        _fail(_at(path, "margin"), "a number" + why, "null")
+    c, margin = cert["clearance"], cert["margin"]
+    if c is None or c <= 0 or c < margin - CLEARANCE_TOL:  # certify_frame: a collision, or inside the margin
+        _fail(_at(path, "clearance"), f"a clearance > 0 and >= the margin {margin:g}{why}", _show(c))
+
+
+def _solution_rules(d, path):
+    frames = d["frames"]
+    for i in range(1, len(frames)):
+        if frames[i]["index"] <= frames[i - 1]["index"]:
+            _fail(f"frames[{i}].index", f"an index > {frames[i - 1]['index']} (indices increase)",
+                  _show(frames[i]["index"]))
+    links = None  # the number of links: the length of the first fit's q, the same in every fit
+    for i, fr in enumerate(frames):
+        for name, f in fr.get("fits", {}).items():
+            where = _at(_at(f"frames[{i}]", "fits"), name)
+            if links is None:
+                links, first = len(f["q"]), where
+            elif len(f["q"]) != links:
+                _fail(_at(where, "q"), f"{links} joint angles (as in {first}.q)", _show(f["q"]))
+    if d["success"]:
+        if not frames:
+            _fail("frames", "at least one frame (success is true)", "[]")
+        for i, fr in enumerate(frames):
+            if "certificate" not in fr:
+                raise ValueError(f"frames[{i}]: missing key 'certificate' (success is true)")
+            _certificate_passes(fr["certificate"], f"frames[{i}].certificate")
+
+
+_NUMBER, _NUMBER_OR_NULL, _NONNEG = _Num(), _Num(null=True), _Num(lo=0)
+_ARRAY = _List(_NUMBER)
+
+_CERTIFICATE = _Obj({}, {key: _Num(lo=0, null=True) for key in ("residual", "c1_jump", "interior_deviation", "margin",
+                                                                   "max_kappa", "kappa_bound", "motion")}
+                    | {"clearance": _NUMBER_OR_NULL, "self_intersects": _Bool(), "violations": _List(_Str())},
+                    extra=_Scalar())
+
+_ACTIVE = _Obj({"segment": _Int(), "role": _Str(tuple(_KIND_OF_ROLE))},
+               {"obstacles": _Int(), "curvature": _Int(), "max_multiplier": _Num(lo=0, null=True),
+                "rounds": _Int(1), "clearance": _NUMBER_OR_NULL, "max_kappa": _Num(lo=0, null=True),
+                "starts": _Int(1)}, extra=_Scalar())
+
+_FIT = _Obj({"q": _List(_NUMBER, least=1), "G": _NONNEG, "max_error": _NONNEG, "clearance": _NUMBER_OR_NULL},
+            {"joints": _List(_List(_NUMBER, size=2)), "seconds": _NONNEG, "iterations": _Int(),
+             "max_eps": _NONNEG, "collides": _Bool(), "qdot": _ARRAY}, rules=_fit_rules)
+
+_FRAME = _Obj({"index": _Int(), "depth": _NUMBER, "bounds": _List(_NUMBER, least=2),
+               "kinds": _List(_Str(("exterior", "interior")), least=1), "coefficients": _List(_ARRAY),
+               "s": _List(_Num(0, 1), least=1), "x1": _ARRAY, "x2": _ARRAY, "theta": _ARRAY, "kappa": _ARRAY,
+               "residual": _NUMBER_OR_NULL, "clearance": _NUMBER_OR_NULL, "seconds": _NONNEG},
+              {"roles": _List(_Str(tuple(_KIND_OF_ROLE) + ("",))), "iterations": _Int(),
+               "certificate": _CERTIFICATE, "active": _List(_ACTIVE),
+               "vx1": _ARRAY, "vx2": _ARRAY, "boundary_rates": _ARRAY, "fits": _Map(_FIT)}, rules=_frame_rules)
+
+_LEG = _Obj({"kind": _Str(("tunnel", "connector")), "index": _Int(), "start": _NONNEG, "length": _NONNEG})
+
+_SOLUTION = _Obj({"format": _Str((FORMAT,)), "problem": _Str(), "success": _Bool(), "message": _Str(),
+                  "frames": _List(_FRAME)},
+                 {"solver": _Str(), "seconds": _NONNEG, "length": _Num(lo=0, open=True), "legs": _List(_LEG)},
+                 rules=_solution_rules)
+
 #: The documented keys of solution.json: key -> type (frames: per-frame keys; fits: per-method keys).
+#: The full rules are the specs above, which :func:`check_solution_dict` walks.
 SCHEMA = {
-    "top": {"format": str, "problem": str, "success": bool, "message": str, "frames": list},
-    "frame": {"index": int, "depth": float, "bounds": list, "kinds": list, "coefficients": list, "s": list,
-              "x1": list, "x2": list, "theta": list, "kappa": list, "residual": (float, type(None)),
-              "clearance": (float, type(None)), "seconds": float},
-    "velocity": {"vx1": list, "vx2": list, "boundary_rates": list},
-    "fit": {"q": list, "G": float, "max_error": float, "clearance": (float, type(None))},
+    "top": {k: v.pytype for k, v in _SOLUTION.required.items()},
+    "frame": {k: v.pytype for k, v in _FRAME.required.items()},
+    "velocity": {k: _FRAME.optional[k].pytype for k in _VELOCITY},
+    "fit": {k: v.pytype for k, v in _FIT.required.items()},
 }
 
 
 def check_solution_dict(d) -> None:
-    """Raise ValueError if ``d`` does not follow :data:`SCHEMA` (the documented solution.json format)."""
+    """Check a parsed ``solution.json`` value by value, trusting nothing.
 
-    def need(obj, spec, where):
-        for key, typ in spec.items():
-            if key not in obj:
-                raise ValueError(f"{where}: missing key {key!r}")
-            ok = isinstance(obj[key], typ) or (typ is float and isinstance(obj[key], int) and not isinstance(obj[key], bool))
-            if not ok:
-                raise ValueError(f"{where}.{key}: expected {typ}, found {type(obj[key]).__name__}")
+    Types (a boolean is not a number), finite numbers, the lengths of each frame's arrays (s, x1,
+    x2, theta, kappa and the velocities alike; bounds, kinds, coefficients and roles per segment),
+    the fits (n angles q, n + 1 joints, n velocities qdot, the same n in every fit), increasing
+    frame indices, and ``success``: true needs at least one frame and every frame's certificate
+    passing (no violations, residuals and motion within :data:`snakeopt.certify.TOLERANCES`, no
+    self-intersection, clearance above the margin). Unknown keys are ignored, except in
+    certificates and ``active`` entries (kept by :meth:`Solution.from_dict`), where they must be
+    JSON scalars.
 
-    need(d, SCHEMA["top"], "solution")
-    if d["format"] != FORMAT:
-        raise ValueError(f"solution.format: expected {FORMAT!r}, found {d['format']!r}")
-    for i, fr in enumerate(d["frames"]):
-        need(fr, SCHEMA["frame"], f"frames[{i}]")
-        m = len(fr["s"])
-        for key in ("x1", "x2", "theta", "kappa") + (("vx1", "vx2") if "vx1" in fr else ()):
-            if len(fr[key]) != m:
-                raise ValueError(f"frames[{i}].{key}: expected {m} values, found {len(fr[key])}")
-        if len(fr["bounds"]) != len(fr["kinds"]) + 1 or len(fr["coefficients"]) != len(fr["kinds"]):
-            raise ValueError(f"frames[{i}]: bounds, kinds and coefficients do not match")
-        if "vx1" in fr:
-            need(fr, SCHEMA["velocity"], f"frames[{i}]")
-        for name, f in fr.get("fits", {}).items():
-            need(f, SCHEMA["fit"], f"frames[{i}].fits.{name}")
+    Parameters
+    ----------
+    d : object
+        The value of a parsed ``solution.json``.
+
+    Raises
+    ------
+    ValueError
+        One line naming the key path, what was expected and what was found, e.g.
+        ``frames[3].x1[7]: expected a finite number, found 'abc'``.
+    """
+    _SOLUTION.walk(d, "")
 
 
 def write_atomic(path, text: str):

@@ -1,0 +1,545 @@
+"""solution.json as hostile input: every tampered value refused with its key path; real solutions round-trip."""
+
+import copy
+import errno
+import json
+import math
+import os
+import re
+import signal
+from pathlib import Path
+
+import pytest
+
+import snakeopt.solution as S
+from snakeopt.solution import Solution, check_solution_dict
+
+NAN, INF = math.nan, math.inf
+
+
+@pytest.fixture(scope="module")
+def real(tmp_path_factory):
+    """A small real plan of the paper's example with velocities and fits: (path, parsed dict)."""
+    from snakeopt.fitting import fit_solution
+    from snakeopt.planner import Planner
+    from snakeopt.problem import load_problem
+    from snakeopt.velocity import add_velocities
+
+    pb = load_problem().with_options(steps=4, links=6)
+    sol = Planner(pb).plan()
+    assert sol.success
+    sol = add_velocities(pb, sol)
+    sol, _ = fit_solution(pb, sol, links=pb.links)
+    path = tmp_path_factory.mktemp("real") / "solution.json"
+    sol.to_json(path)
+    d = json.loads(path.read_text())
+    # the layout the table below relies on
+    assert len(d["frames"]) == 4 and d["frames"][1]["kinds"] == ["exterior", "interior"]
+    assert len(d["frames"][1]["s"]) == 201 and len(d["frames"][1]["fits"]["linear"]["q"]) == 6
+    assert d["frames"][1]["active"][0]["segment"] == 0 and d["frames"][1]["certificate"]["margin"] > 0
+    return path, d
+
+
+# -- mutations: small functions on the dict ---------------------------------------------------------
+
+
+def _walk(d, keys):
+    for k in keys:
+        d = d[k]
+    return d
+
+
+def put(*keys_and_value):
+    *keys, value = keys_and_value
+
+    def mutate(d):
+        _walk(d, keys[:-1])[keys[-1]] = copy.deepcopy(value)
+
+    return mutate
+
+
+def drop(*keys):
+    def mutate(d):
+        del _walk(d, keys[:-1])[keys[-1]]
+
+    return mutate
+
+
+def edit(*keys_and_fn):
+    *keys, fn = keys_and_fn
+
+    def mutate(d):
+        parent = _walk(d, keys[:-1])
+        parent[keys[-1]] = fn(parent[keys[-1]])
+
+    return mutate
+
+
+def both(*mutations):
+    def mutate(d):
+        for m in mutations:
+            m(d)
+
+    return mutate
+
+
+def every_frame(key, value):
+    """Set ``key`` of every frame and of its certificate (the frame's copy must agree)."""
+
+    def mutate(d):
+        for fr in d["frames"]:
+            fr[key] = fr["certificate"][key] = value
+
+    return mutate
+
+
+def swap(*keys_i_j):
+    *keys, i, j = keys_i_j
+
+    def mutate(d):
+        a = _walk(d, keys)
+        a[i], a[j] = a[j], a[i]
+
+    return mutate
+
+
+def cert(key, value, frame=1):
+    """Set a certificate value and the frame's copy of it (residual, clearance)."""
+    muts = [put("frames", frame, "certificate", key, value)]
+    if key in ("residual", "clearance"):
+        muts.append(put("frames", frame, key, value))
+    return both(*muts)
+
+
+F1, FIT = ("frames", 1), ("frames", 1, "fits", "linear")
+
+BAD = [
+    # top level
+    ("format missing", drop("format"), "solution: missing key 'format'"),
+    ("format other", put("format", "snakeopt.solution/2"), "format: expected one of 'snakeopt.solution/1'"),
+    ("problem number", put("problem", 3), "problem: expected a string, found 3"),
+    ("success string", put("success", "yes"), "success: expected true or false, found 'yes'"),
+    ("success number", put("success", 1), "success: expected true or false, found 1"),
+    ("message null", put("message", None), "message: expected a string, found null"),
+    ("solver list", put("solver", []), "solver: expected a string, found a list of 0"),
+    ("seconds negative", put("seconds", -1.0), "seconds: expected a finite number >= 0, found -1.0"),
+    ("length zero", put("length", 0), "length: expected a finite number > 0, found 0"),
+    ("frames object", put("frames", {}), "frames: expected a list, found an object"),
+    ("legs object", put("legs", {}), "legs: expected a list, found an object"),
+    ("leg string", put("legs", 0, "x"), "legs[0]: expected an object, found 'x'"),
+    ("leg kind", put("legs", 0, "kind", "pipe"), "legs[0].kind: expected one of 'tunnel', 'connector', found 'pipe'"),
+    ("leg index", put("legs", 0, "index", -1), "legs[0].index: expected an integer >= 0, found -1"),
+    ("leg start NaN", put("legs", 0, "start", NAN), "legs[0].start: expected a finite number >= 0, found NaN"),
+    ("leg length missing", drop("legs", 0, "length"), "legs[0]: missing key 'length'"),
+    # a frame and its scalars
+    ("frame null", put(*F1, None), "frames[1]: expected an object, found null"),
+    ("frame number", put(*F1, 3), "frames[1]: expected an object, found 3"),
+    ("frame key missing", drop(*F1, "x1"), "frames[1]: missing key 'x1'"),
+    ("index string", put(*F1, "index", "1"), "frames[1].index: expected an integer >= 0, found '1'"),
+    ("index bool", put(*F1, "index", True), "frames[1].index: expected an integer >= 0, found true"),
+    ("index float", put(*F1, "index", 1.0), "frames[1].index: expected an integer >= 0, found 1.0"),
+    ("index repeated", put(*F1, "index", 0), "frames[1].index: expected an index > 0 (indices increase), found 0"),
+    ("depth NaN", put(*F1, "depth", NAN), "frames[1].depth: expected a finite number, found NaN"),
+    ("depth inf", put(*F1, "depth", -INF), "frames[1].depth: expected a finite number, found -Infinity"),
+    ("depth bool", put(*F1, "depth", True), "frames[1].depth: expected a finite number, found true"),
+    ("depth huge", put(*F1, "depth", 10 ** 400), "frames[1].depth: expected a finite number, found a huge integer"),
+    ("seconds frame", put(*F1, "seconds", -1), "frames[1].seconds: expected a finite number >= 0, found -1"),
+    ("iterations float", put(*F1, "iterations", 1.5), "frames[1].iterations: expected an integer >= 0, found 1.5"),
+    # the sampled backbone
+    ("x1 string", put(*F1, "x1", 7, "abc"), "frames[1].x1[7]: expected a finite number, found 'abc'"),
+    ("x1 null", put(*F1, "x1", 7, None), "frames[1].x1[7]: expected a finite number, found null"),
+    ("x1 nested", put(*F1, "x1", 7, [1.0]), "frames[1].x1[7]: expected a finite number, found a list of 1"),
+    ("x1 object", put(*F1, "x1", {}), "frames[1].x1: expected a list, found an object"),
+    ("x2 short", edit(*F1, "x2", lambda a: a[:-1]), "frames[1].x2: expected 201 values (as many as s), found a list of 200"),
+    ("theta long", edit(*F1, "theta", lambda a: a + [0.0]), "frames[1].theta: expected 201 values"),
+    ("kappa inf", put(*F1, "kappa", 0, INF), "frames[1].kappa[0]: expected a finite number, found Infinity"),
+    ("s empty", both(*(put(*F1, k, []) for k in ("s", "x1", "x2", "theta", "kappa", "vx1", "vx2"))),
+     "frames[1].s: expected a list of at least 1, found a list of 0"),
+    ("s above 1", put(*F1, "s", -1, 1.5), "frames[1].s[200]: expected a finite number in [0, 1], found 1.5"),
+    ("s decreasing", swap(*F1, "s", 3, 4), "frames[1].s[4]: expected a value >= 0.02"),
+    # segments
+    ("bounds first", put(*F1, "bounds", 0, 0.1), "frames[1].bounds[0]: expected 0 (boundaries run from 0 to 1), found 0.1"),
+    ("bounds last", put(*F1, "bounds", 2, 0.9), "frames[1].bounds[2]: expected 1"),
+    ("bounds decreasing", put(*F1, "bounds", 1, 1.5), "frames[1].bounds[2]: expected a value >= 1.5"),
+    ("bounds count", edit(*F1, "bounds", lambda b: b + [1.0]), "frames[1].bounds: expected 3 values (2 segments in kinds)"),
+    ("bounds one", both(put(*F1, "bounds", [0.0])), "frames[1].bounds: expected a list of at least 2, found a list of 1"),
+    ("bounds string", put(*F1, "bounds", 1, "half"), "frames[1].bounds[1]: expected a finite number, found 'half'"),
+    ("kind unknown", put(*F1, "kinds", 0, "outside"), "frames[1].kinds[0]: expected one of 'exterior', 'interior'"),
+    ("kinds empty", put("frames", 0, "kinds", []), "frames[0].kinds: expected a list of at least 1"),
+    ("coefficients count", edit(*F1, "coefficients", lambda c: c[:1]), "frames[1].coefficients: expected 2 values"),
+    ("coefficient string", put(*F1, "coefficients", 0, 0, "x"), "frames[1].coefficients[0][0]: expected a finite number"),
+    ("coefficients flat", put(*F1, "coefficients", 0, 1.0), "frames[1].coefficients[0]: expected a list, found 1.0"),
+    ("interior coefficients", put(*F1, "coefficients", 1, [1.0]), "frames[1].coefficients[1]: expected []"),
+    ("roles count", edit(*F1, "roles", lambda r: r[:1]), "frames[1].roles: expected 2 values"),
+    ("role unknown", put(*F1, "roles", 0, "arm"), "frames[1].roles[0]: expected one of 'base'"),
+    ("role of another kind", put(*F1, "roles", 0, "tunnel"), "frames[1].roles[0]: expected a role of an exterior segment"),
+    # the frame's copies of the certificate
+    ("residual copy", put(*F1, "residual", 0.5), "frames[1].residual: expected the certificate's residual"),
+    ("clearance copy", put(*F1, "clearance", -0.5), "frames[1].clearance: expected the certificate's clearance"),
+    ("residual string", put(*F1, "residual", "x"), "frames[1].residual: expected a finite number or null, found 'x'"),
+    # certificate values
+    ("certificate list", put(*F1, "certificate", []), "frames[1].certificate: expected an object, found a list of 0"),
+    ("self_intersects string", put(*F1, "certificate", "self_intersects", "no"),
+     "frames[1].certificate.self_intersects: expected true or false, found 'no'"),
+    ("violation number", put(*F1, "certificate", "violations", [1]),
+     "frames[1].certificate.violations[0]: expected a string, found 1"),
+    ("certificate negative", cert("c1_jump", -1.0), "frames[1].certificate.c1_jump: expected a finite number >= 0 or null"),
+    ("certificate clearance string", put(*F1, "certificate", "clearance", "far"),
+     "frames[1].certificate.clearance: expected a finite number or null, found 'far'"),
+    ("certificate extra object", put(*F1, "certificate", "note", {}),
+     "frames[1].certificate.note: expected a string, number, true, false or null, found an object"),
+    ("certificate extra NaN", put(*F1, "certificate", "note", NAN), "frames[1].certificate.note: expected a finite number"),
+    # active constraints
+    ("active object", put(*F1, "active", {}), "frames[1].active: expected a list, found an object"),
+    ("active entry", put(*F1, "active", 0, "x"), "frames[1].active[0]: expected an object, found 'x'"),
+    ("active segment missing", drop(*F1, "active", 0, "segment"), "frames[1].active[0]: missing key 'segment'"),
+    ("active segment out", put(*F1, "active", 0, "segment", 5), "frames[1].active[0].segment: expected a segment index < 2"),
+    ("active role", put(*F1, "active", 0, "role", "tip"), "frames[1].active[0].role: expected the role of segment 0"),
+    ("active rounds", put(*F1, "active", 0, "rounds", 0), "frames[1].active[0].rounds: expected an integer >= 1, found 0"),
+    ("active multiplier", put(*F1, "active", 0, "max_multiplier", "big"),
+     "frames[1].active[0].max_multiplier: expected a finite number >= 0 or null"),
+    ("active extra list", put(*F1, "active", 0, "x", [1]), "frames[1].active[0].x: expected a string, number"),
+    # velocities
+    ("vx1 missing", drop(*F1, "vx1"), "frames[1]: missing key 'vx1' (vx1, vx2 and boundary_rates go together)"),
+    ("vx1 short", edit(*F1, "vx1", lambda a: a[:5]), "frames[1].vx1: expected 201 values (as many as s), found a list of 5"),
+    ("vx2 NaN", put(*F1, "vx2", 3, NAN), "frames[1].vx2[3]: expected a finite number, found NaN"),
+    ("boundary rates count", edit(*F1, "boundary_rates", lambda a: a[:2]), "frames[1].boundary_rates: expected 3 values"),
+    # fits
+    ("fits list", put(*F1, "fits", []), "frames[1].fits: expected an object, found a list of 0"),
+    ("fit null", put(*FIT, None), "frames[1].fits.linear: expected an object, found null"),
+    ("fit odd name", put(*F1, "fits", "my fit", None), "frames[1].fits['my fit']: expected an object, found null"),
+    ("fit q missing", drop(*FIT, "q"), "frames[1].fits.linear: missing key 'q'"),
+    ("fit q empty", both(put(*FIT, "q", []), drop(*FIT, "joints"), drop(*FIT, "qdot")),
+     "frames[1].fits.linear.q: expected a list of at least 1, found a list of 0"),
+    ("fit q string", put(*FIT, "q", 0, "x"), "frames[1].fits.linear.q[0]: expected a finite number, found 'x'"),
+    ("two angles for six links", edit(*FIT, "q", lambda q: q[:2]),
+     "frames[1].fits.linear.q: expected 6 joint angles (one per link between the 7 joints), found a list of 2"),
+    ("joints one short", edit(*FIT, "joints", lambda j: j[:-1]), "frames[1].fits.linear.q: expected 5 joint angles"),
+    ("fewer links in one fit", both(edit(*FIT, "q", lambda q: q[:2]), edit(*FIT, "joints", lambda j: j[:3]),
+                                    edit(*FIT, "qdot", lambda q: q[:2])),
+     "frames[1].fits.linear.q: expected 6 joint angles (as in frames[0].fits.linear.q), found a list of 2"),
+    ("joint not a pair", put(*FIT, "joints", 2, [1.0]), "frames[1].fits.linear.joints[2]: expected a list of 2, found a list of 1"),
+    ("joint NaN", put(*FIT, "joints", 2, 0, NAN), "frames[1].fits.linear.joints[2][0]: expected a finite number, found NaN"),
+    ("qdot count", edit(*FIT, "qdot", lambda q: q + [0.0]), "frames[1].fits.linear.qdot: expected 6 joint velocities"),
+    ("G negative", put(*FIT, "G", -1.0), "frames[1].fits.linear.G: expected a finite number >= 0, found -1.0"),
+    ("G string", put(*FIT, "G", "small"), "frames[1].fits.linear.G: expected a finite number >= 0, found 'small'"),
+    ("max_error NaN", put(*FIT, "max_error", NAN), "frames[1].fits.linear.max_error: expected a finite number >= 0"),
+    ("fit clearance string", put(*FIT, "clearance", "ok"), "frames[1].fits.linear.clearance: expected a finite number or null"),
+    ("collides string", put(*FIT, "collides", "no"), "frames[1].fits.linear.collides: expected true or false, found 'no'"),
+    ("fit iterations", put(*FIT, "iterations", -1), "frames[1].fits.linear.iterations: expected an integer >= 0"),
+    # success must agree with the frames and their certificates
+    ("success without frames", put("frames", []), "frames: expected at least one frame (success is true), found []"),
+    ("clearance -0.5 everywhere", every_frame("clearance", -0.5),
+     "frames[0].certificate.clearance: expected a clearance > 0 and >= the margin 0.01 (success is true), found -0.5"),
+    ("clearance inside the margin", cert("clearance", 0.005, frame=2), "frames[2].certificate.clearance: expected a clearance > 0"),
+    ("clearance null", cert("clearance", None), "frames[1].certificate.clearance: expected a clearance > 0"),
+    ("violations listed", put(*F1, "certificate", "violations", ["the backbone crosses itself"]),
+     "frames[1].certificate.violations: expected no violations (success is true), found 'the backbone crosses itself'"),
+    ("self-intersecting", put(*F1, "certificate", "self_intersects", True),
+     "frames[1].certificate.self_intersects: expected false (success is true), found true"),
+    ("residual too large", cert("residual", 1e-3), "frames[1].certificate.residual: expected a number <= 1e-09 (success is true)"),
+    ("residual null", cert("residual", None), "frames[1].certificate.residual: expected a number <= 1e-09 (success is true), found null"),
+    ("c1 jump too large", cert("c1_jump", 0.1), "frames[1].certificate.c1_jump: expected a number <= 1e-09"),
+    ("deviation too large", cert("interior_deviation", 0.1), "frames[1].certificate.interior_deviation: expected a number <= 1e-09"),
+    ("motion too large", cert("motion", 11.0), "frames[1].certificate.motion: expected a number <= 10"),
+    ("margin null", cert("margin", None), "frames[1].certificate.margin: expected a number (success is true), found null"),
+    ("certificate key missing", drop(*F1, "certificate", "max_kappa"), "frames[1].certificate: missing key 'max_kappa' (success is true)"),
+    ("certificate missing", both(drop(*F1, "certificate"), put(*F1, "residual", None), put(*F1, "clearance", None)),
+     "frames[1]: missing key 'certificate' (success is true)"),
+]
+
+
+@pytest.mark.parametrize("mutate, message", [pytest.param(m, msg, id=name) for name, m, msg in BAD])
+def test_tampered_solution_is_refused_with_its_key_path(real, tmp_path, mutate, message):
+    d = copy.deepcopy(real[1])
+    mutate(d)
+    with pytest.raises(ValueError) as exc:
+        check_solution_dict(d)
+    assert message in str(exc.value) and "\n" not in str(exc.value)
+    with pytest.raises(ValueError, match="^" + re.escape(message)):
+        Solution.from_dict(d)
+    text = json.dumps(d)  # NaN and Infinity are written as such: from_json reads them and refuses them
+    for source in (text, text.encode()):
+        with pytest.raises(ValueError, match="^" + re.escape(message)):
+            Solution.from_json(source)
+    bad = tmp_path / "bad.json"
+    bad.write_text(text)
+    with pytest.raises(ValueError) as exc:
+        Solution.from_json(bad)
+    assert str(exc.value).startswith(f"{bad}: ") and message in str(exc.value)
+
+
+def test_not_an_object():
+    for d in ([], None, "{}", 3):
+        with pytest.raises(ValueError, match="^solution: expected an object"):
+            check_solution_dict(d)
+    with pytest.raises(ValueError, match="^solution: expected an object, found a list of 2"):
+        Solution.from_json(b"[1, 2]")
+
+
+def test_a_failed_plan_needs_no_passing_certificate(real):
+    """success = false: no frames, a collision, no certificate all load (the rule gates success only)."""
+    _, good = real
+    for mutate in (put("frames", []), every_frame("clearance", -0.5),
+                   both(put(*F1, "certificate", {}), put(*F1, "residual", None), put(*F1, "clearance", None)),
+                   put(*F1, "certificate", "violations", ["collision: clearance -0.5 (base segment)"])):
+        d = copy.deepcopy(good)
+        d["success"] = False
+        mutate(d)
+        assert Solution.from_dict(d).to_dict() == d
+    d = copy.deepcopy(good)
+    d["success"] = False
+    both(drop(*F1, "certificate"), put(*F1, "residual", None), put(*F1, "clearance", None))(d)
+    assert Solution.from_dict(d).frames[1].certificate == {}  # written back as "certificate": {}
+
+
+def test_null_certificate_values_read_as_nan(real):
+    _, good = real
+    d = copy.deepcopy(good)
+    d["success"] = False
+    for key in ("residual", "clearance"):
+        d["frames"][1][key] = d["frames"][1]["certificate"][key] = None
+    sol = Solution.from_dict(d)
+    assert math.isnan(sol.frames[1].residual) and math.isnan(sol.frames[1].clearance) and sol.to_dict() == d
+
+
+def test_scalar_extras_in_certificate_and_active_are_kept(real):
+    _, good = real
+    d = copy.deepcopy(good)
+    d["frames"][1]["certificate"] |= {"note": "hand-checked", "checked": True, "by": None, "rev": 3}
+    d["frames"][1]["active"][0]["note"] = "binding"
+    assert Solution.from_dict(d).to_dict() == d
+
+
+def test_fits_without_joints_load_and_write_back(real):
+    _, good = real
+    d = copy.deepcopy(good)
+    for fr in d["frames"]:
+        for f in fr["fits"].values():
+            del f["joints"]
+    again = Solution.from_dict(d).to_dict()  # written back as "joints": []
+    assert all(f["joints"] == [] for fr in again["frames"] for f in fr["fits"].values())
+    assert Solution.from_dict(again).to_dict() == again
+
+
+def test_unknown_keys_are_ignored(real):
+    _, good = real
+    d = copy.deepcopy(good)
+    d["comment"] = {"any": [NAN]}
+    d["frames"][1]["comment"] = "x"
+    assert Solution.from_dict(d).to_dict() == good
+
+
+def test_values_of_no_json_type_in_a_dict(real):
+    _, good = real
+    d = copy.deepcopy(good)
+    d["problem"] = object()
+    with pytest.raises(ValueError, match="^problem: expected a string, found object$"):
+        check_solution_dict(d)
+    d = copy.deepcopy(good)
+    d["frames"][1]["fits"][7] = d["frames"][1]["fits"]["linear"]
+    with pytest.raises(ValueError, match=r"^frames\[1\]\.fits: expected names \(strings\) as keys, found 7$"):
+        check_solution_dict(d)
+
+
+# -- round trips -----------------------------------------------------------------------------------
+
+
+def test_real_solution_round_trips_from_path_text_and_bytes(real):
+    path, good = real
+    text = path.read_text()
+    for source in (path, str(path), text, "\n  " + text, text.encode(), bytearray(text.encode()),
+                   memoryview(text.encode()), text.encode("utf-16")):
+        sol = Solution.from_json(source)
+        assert sol.to_dict() == good
+        assert all(f.x1.dtype == float and f.fits["nonlinear"].q.dtype == float for f in sol.frames)
+    assert Solution.from_dict(copy.deepcopy(good)).to_dict() == good
+
+
+def test_plan_without_velocities_or_fits_round_trips(tmp_path):
+    from snakeopt.planner import Planner
+    from snakeopt.problem import load_problem
+
+    sol = Planner(load_problem().with_options(steps=3)).plan()
+    sol.to_json(tmp_path / "solution.json")
+    d = json.loads((tmp_path / "solution.json").read_text())
+    assert "vx1" not in d["frames"][0] and "fits" not in d["frames"][0]
+    assert Solution.from_json(tmp_path / "solution.json").to_dict() == d
+
+
+def test_every_library_plan_round_trips(solved, tmp_path):
+    """The session's plans of every library problem (one, two tunnels, fields, binding) load back."""
+    for name, (_, _, sol) in solved.items():
+        sol.to_json(tmp_path / f"{name}.json")
+        d = json.loads((tmp_path / f"{name}.json").read_text())
+        assert Solution.from_json(tmp_path / f"{name}.json").to_dict() == d, name
+
+
+# -- the source: type, file kind, size, text ---------------------------------------------------------
+
+
+@pytest.mark.parametrize("source", [None, 3, 2.5, {"format": S.FORMAT}, ["{}"], object()],
+                         ids=["None", "int", "float", "dict", "list", "object"])
+def test_source_of_another_type(source):
+    with pytest.raises(ValueError, match=r"^Solution\.from_json: expected a path, JSON text or bytes, found "):
+        Solution.from_json(source)
+
+
+def test_file_object_and_bad_pathlike_are_refused(real):
+    path, _ = real
+
+    class BadPath(os.PathLike):
+        def __fspath__(self):
+            return 3
+
+    with open(path) as fh, pytest.raises(ValueError, match="expected a path, JSON text or bytes"):
+        Solution.from_json(fh)
+    with pytest.raises(ValueError, match="expected a path, JSON text or bytes"):
+        Solution.from_json(BadPath())
+
+
+@pytest.mark.parametrize("source", ["nope.json", "", "[" + "1, " * 5000 + "1]", "null", "a\0b", "x" * 300],
+                         ids=["missing", "empty", "long text not starting with {", "null", "NUL", "long name"])
+def test_neither_a_file_nor_json_text(tmp_path, monkeypatch, source):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError) as exc:
+        Solution.from_json(source)
+    msg = str(exc.value)
+    assert "no such file (and not JSON text, which starts with '{')" in msg
+    assert "File name too long" not in msg and len(msg) < 300 and "\n" not in msg
+
+
+def test_unreadable_path(tmp_path):
+    loop = tmp_path / "loop.json"
+    loop.symlink_to(loop)
+    with pytest.raises(ValueError, match="cannot read the file") as exc:
+        Solution.from_json(loop)
+    assert os.strerror(errno.ELOOP) in str(exc.value)
+
+
+def test_permission_denied(real, tmp_path, monkeypatch):
+    p = tmp_path / "secret.json"
+    p.write_bytes(real[0].read_bytes())
+    if os.geteuid() == 0:  # root reads every file: the open is made to fail as it would for a user
+        def refuse(*_):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES))
+
+        monkeypatch.setattr(S.os, "open", refuse)
+    else:
+        p.chmod(0)
+    with pytest.raises(ValueError, match=f"^{p}: cannot read the file \\({os.strerror(errno.EACCES)}\\)$"):
+        Solution.from_json(p)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("  {not json", "invalid JSON: Expecting property name"),
+    (b'{"format": "\xff"}', "invalid JSON: 'utf-8' codec can't decode"),
+    ('{"a": ' + "[" * 100000 + "]" * 100000 + "}", "invalid JSON: nested too deeply"),
+    ('{"a": ' + "9" * 5000 + "}", "invalid JSON: Exceeds the limit"),
+], ids=["syntax", "bad utf-8", "deep", "too many digits"])
+def test_invalid_json(text, message):
+    with pytest.raises(ValueError, match=message):
+        Solution.from_json(text)
+
+
+def test_invalid_json_in_a_file_names_the_file(tmp_path):
+    p = tmp_path / "solution.json"
+    p.write_text("{")
+    with pytest.raises(ValueError, match=f"^{p}: invalid JSON"):
+        Solution.from_json(p)
+
+
+def test_json_infinity_and_nan_literals_are_refused_with_their_path(real):
+    text = real[0].read_text()
+    d = json.loads(text)
+    depth = json.dumps(d["frames"][1]["depth"])
+    assert text.count(f'"depth": {depth}') == 1
+    for literal, shown in (("NaN", "NaN"), ("1e999", "Infinity"), ("-Infinity", "-Infinity")):
+        with pytest.raises(ValueError, match=f"^frames\\[1\\].depth: expected a finite number, found {shown}"):
+            Solution.from_json(text.replace(f'"depth": {depth}', f'"depth": {literal}'))
+
+
+@pytest.fixture
+def alarm():
+    """Fail instead of hanging if a read blocks."""
+
+    def hang(*_):
+        raise TimeoutError("from_json blocked")
+
+    old = signal.signal(signal.SIGALRM, hang)
+    signal.alarm(10)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, old)
+
+
+def test_fifo_is_refused_without_blocking(tmp_path, alarm):
+    fifo = tmp_path / "solution.json"
+    os.mkfifo(fifo)
+    with pytest.raises(ValueError, match=f"^{fifo}: not a regular file$"):
+        Solution.from_json(fifo)
+
+
+@pytest.mark.parametrize("path", ["/dev/zero", "/dev/null", "."])
+def test_devices_and_folders_are_refused(path, alarm):
+    if not os.path.exists(path):
+        pytest.skip(f"no {path}")
+    with pytest.raises(ValueError, match="not a regular file"):
+        Solution.from_json(path)
+
+
+def test_oversize_file_text_and_bytes_are_refused(real, monkeypatch):
+    path, good = real
+    size = path.stat().st_size
+    monkeypatch.setattr(S, "MAX_BYTES", size - 1)
+    with pytest.raises(ValueError, match=f"^{path}: {size} bytes, more than the {size - 1} a solution file may have"):
+        Solution.from_json(path)
+    text = path.read_text()
+    with pytest.raises(ValueError, match=f"^JSON text: {len(text)} characters, more than the {size - 1}"):
+        Solution.from_json(text)
+    with pytest.raises(ValueError, match=f"^JSON bytes: {size} bytes, more than the {size - 1}"):
+        Solution.from_json(text.encode())
+    monkeypatch.setattr(S, "MAX_BYTES", size)  # exactly at the cap still loads
+    assert Solution.from_json(path).to_dict() == good
+
+
+def _lying_stat(monkeypatch, target, stand_in):
+    """os.stat reports ``stand_in`` for ``target``: the file is swapped between the look and the open."""
+    real_stat = os.stat
+
+    def fake(p, *args, **kwargs):
+        return real_stat(stand_in if os.fspath(p) == os.fspath(target) else p, *args, **kwargs)
+
+    monkeypatch.setattr(S.os, "stat", fake)
+
+
+def test_fifo_swapped_in_after_the_stat_is_refused(real, tmp_path, monkeypatch, alarm):
+    fifo = tmp_path / "solution.json"
+    os.mkfifo(fifo)
+    with monkeypatch.context() as m:
+        _lying_stat(m, fifo, real[0])
+        with pytest.raises(ValueError, match=f"^{fifo}: not a regular file$"):
+            Solution.from_json(fifo)
+
+
+def test_file_grown_after_the_stat_is_refused(real, tmp_path, monkeypatch):
+    path, _ = real
+    small = tmp_path / "small.json"
+    small.write_text("{}")
+    monkeypatch.setattr(S, "MAX_BYTES", 100)
+    real_fstat = os.fstat
+
+    def fstat_small(fd):
+        st = real_fstat(fd)
+        return os.stat_result(tuple(st)[:6] + (2,) + tuple(st)[7:])  # st_size is field 6
+
+    with monkeypatch.context() as m:  # stat and fstat see 2 bytes, the read finds more than the cap
+        _lying_stat(m, path, small)
+        m.setattr(S.os, "fstat", fstat_small)
+        with pytest.raises(ValueError, match=f"^{path}: more than the 100 bytes a solution file may have$"):
+            Solution.from_json(path)
+
+
+def test_pathlike_and_str_name_the_same_file(real):
+    path, good = real
+    assert Solution.from_json(Path(str(path))).to_dict() == Solution.from_json(os.fspath(path)).to_dict() == good
