@@ -73,7 +73,7 @@ def test_jacobian_matches_finite_differences():
         e = np.zeros(5)
         e[j] = h
         fd = (joints_from_angles(q + e, (0, 0), 0.2, 1.3) - joints_from_angles(q - e, (0, 0), 0.2, 1.3))[1:] / (2 * h)
-        assert np.allclose(J[:, :, j], fd, atol=1e-7)
+        assert np.allclose(J[:, :, j], fd, rtol=0, atol=1e-7)
 
 
 def test_pseudo_inverse_follows_the_leader_with_many_links():

@@ -45,9 +45,9 @@ def test_piecewise_curve_with_jumps_against_quadrature():
 
 def test_arc_closed_form():
     d = arc_displacement(np.array([math.pi / 2]), 0.0, 1.0)[0]  # quarter circle of radius 1, clockwise
-    assert np.allclose(d, [1.0, 1.0], atol=1e-15)
+    assert np.allclose(d, [1.0, 1.0], rtol=0, atol=1e-15)
     d = arc_displacement(np.array([0.3]), 0.2, 1e-300)[0]  # a line
-    assert np.allclose(d, [0.3 * math.sin(0.2), 0.3 * math.cos(0.2)], atol=1e-16)
+    assert np.allclose(d, [0.3 * math.sin(0.2), 0.3 * math.cos(0.2)], rtol=0, atol=1e-16)
 
 
 def test_positive_curvature_bends_clockwise():
@@ -64,9 +64,9 @@ def test_vectorized_and_unsorted_queries():
     s = rng.uniform(0, 1, 10000)
     p = c.position(s)
     order = np.argsort(s)
-    assert np.allclose(p[order], c.position(s[order]), atol=1e-14)
+    assert np.allclose(p[order], c.position(s[order]), rtol=0, atol=1e-14)
     one = np.array([c.position(np.array([v]))[0] for v in s[:20]])
-    assert np.allclose(one, p[:20], atol=1e-13)
+    assert np.allclose(one, p[:20], rtol=0, atol=1e-13)
 
 
 def test_modal_window_is_a_shifted_copy():
@@ -74,5 +74,5 @@ def test_modal_window_is_a_shifted_copy():
     whole = ModalPiece(fam, (1, -2, 3, 0.5, 0.2, -1), 0.6)
     part = ModalPiece(fam, whole.coeffs, 0.6, start=0.2, length=0.3)
     u = np.linspace(0, 0.3, 7)
-    assert np.allclose(part.kappa(u), whole.kappa(u + 0.2), atol=1e-15)
-    assert np.allclose(part.theta(u), whole.theta(u + 0.2) - whole.theta(np.array(0.2)), atol=1e-15)
+    assert np.allclose(part.kappa(u), whole.kappa(u + 0.2), rtol=0, atol=1e-15)
+    assert np.allclose(part.theta(u), whole.theta(u + 0.2) - whole.theta(np.array(0.2)), rtol=0, atol=1e-15)

@@ -28,9 +28,9 @@ def test_forward_kinematics_eqs_28_30():
     q = np.array([0.3, -0.2, 0.5, 0.1])
     P = joints_from_angles(q)
     psi = np.cumsum(q)
-    assert np.allclose(P[-1], [np.sum(np.sin(psi)) / 4, np.sum(np.cos(psi)) / 4], atol=1e-15)  # eqs 28-29
-    assert np.allclose(angles_from_joints(P), q, atol=1e-14)
-    assert np.allclose(np.hypot(*np.diff(P, axis=0).T), 0.25, atol=1e-15)
+    assert np.allclose(P[-1], [np.sum(np.sin(psi)) / 4, np.sum(np.cos(psi)) / 4], rtol=0, atol=1e-15)  # eqs 28-29
+    assert np.allclose(angles_from_joints(P), q, rtol=0, atol=1e-14)
+    assert np.allclose(np.hypot(*np.diff(P, axis=0).T), 0.25, rtol=0, atol=1e-15)
 
 
 def test_seed_is_eq31(paper):
@@ -85,7 +85,7 @@ def test_eq33_with_corrected_indices_equals_the_sparse_solve_and_printed_one_doe
     tgt = _targets(c, n)
     q0 = seed_angles(c, n)
     eps = linearized_step(q0, tgt, np.zeros(2), 0.0, 1.0)
-    assert np.allclose(_eq33(q0, tgt, n, 0), eps, atol=1e-11)
+    assert np.allclose(_eq33(q0, tgt, n, 0), eps, rtol=0, atol=1e-11)
     printed = _eq33(q0, tgt, n, 1)
     assert np.max(np.abs(printed - eps)) > 1e-3
     g = lambda e: fit_error(joints_from_angles(q0 + e), tgt)
@@ -123,7 +123,7 @@ def test_position_formulation_equals_angle_formulation(paper):
     qa = np.array(S(x0=q0)["x"]).ravel()
     r = Fitter(n).fit(c, "nonlinear", np.zeros(2), 0.0)
     assert abs(fit_error(joints_from_angles(qa), tgt) - r.G) <= 1e-13
-    assert np.allclose(qa, r.q, atol=1e-7)
+    assert np.allclose(qa, r.q, rtol=0, atol=1e-7)
 
 
 def test_few_links_break_the_linearization(paper):
@@ -156,4 +156,4 @@ def test_joint_velocities_are_central_differences(paper):
     d = np.array([f.depth for f in out.frames])
     q = np.array([f.fits["nonlinear"].q for f in out.frames])
     k = 5
-    assert np.allclose(out.frames[k].fits["nonlinear"].qdot, (q[k + 1] - q[k - 1]) / (d[k + 1] - d[k - 1]), atol=1e-12)
+    assert np.allclose(out.frames[k].fits["nonlinear"].qdot, (q[k + 1] - q[k - 1]) / (d[k + 1] - d[k - 1]), rtol=0, atol=1e-12)

@@ -119,10 +119,10 @@ def test_paper_pair_is_eq6_on_unit_length():
     fam = mode_family("paper-pair")
     s = np.linspace(0, 1, 5)
     phi = fam.basis(s, 1.0)
-    assert np.allclose(phi[0], 2 * np.pi * np.cos(2 * np.pi * s), atol=1e-15)
-    assert np.allclose(phi[1], 2 * np.pi * np.sin(2 * np.pi * s), atol=1e-15)
+    assert np.allclose(phi[0], 2 * np.pi * np.cos(2 * np.pi * s), rtol=0, atol=1e-15)
+    assert np.allclose(phi[1], 2 * np.pi * np.sin(2 * np.pi * s), rtol=0, atol=1e-15)
     end = Curve((ModalPiece(fam, (1.3588, 0.8984), 1.0),)).end_frame()[0]
-    assert np.allclose(end, fk_two_mode(1.3588, 0.8984), atol=1e-12)
+    assert np.allclose(end, fk_two_mode(1.3588, 0.8984), rtol=0, atol=1e-12)
 
 
 def test_bad_family_arguments():

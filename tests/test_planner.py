@@ -67,7 +67,7 @@ def test_paper_example_reproduces_eq27():
         assert np.max(np.abs(f.theta - eq27(f.s, s1))) <= 1e-10
         # eq 23: the base coefficient, and the tunnel entrance fixed at (0, h)
         assert f.segments[0].coeffs[0] == pytest.approx(2 * np.pi / s1 * inverse_j0(H / s1, J0_FIRST_ZERO), abs=1e-10)
-        assert np.allclose(f.curve.position(np.array([s1])), [[0.0, H]], atol=1e-12)
+        assert np.allclose(f.curve.position(np.array([s1])), [[0.0, H]], rtol=0, atol=1e-12)
 
 
 def test_paper_mode_solve_from_a_rough_guess_finds_eq23():
@@ -86,7 +86,7 @@ def test_fourier_modes_on_the_paper_example(solved):
     assert sol.success
     for f in sol.frames:
         assert f.certificate["residual"] <= 1e-9
-        assert np.allclose(f.curve.position(np.array([1 - f.depth])), [[0.0, H]], atol=1e-9)
+        assert np.allclose(f.curve.position(np.array([1 - f.depth])), [[0.0, H]], rtol=0, atol=1e-9)
 
 
 def test_sqpmethod_gives_the_same_solutions():

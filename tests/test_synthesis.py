@@ -66,13 +66,13 @@ def test_fillet_is_g1_and_within_the_allowance():
 
     s0, h0, pcs = fillet_route(corners, r_min=0.02, allowance=0.01)
     cd = _C(tuple(_A(l, k) for l, k in pcs), origin=s0, heading=h0)
-    assert np.allclose(cd.end_frame()[0], corners[-1], atol=1e-9)
+    assert np.allclose(cd.end_frame()[0], corners[-1], rtol=0, atol=1e-9)
     assert max(abs(k) for _, k in pcs) <= 1 / 0.02 + 1e-9
     start, heading, pieces = fillet_route(corners, r_min=0.02, allowance=0.03)
     from snakeopt.curve import ArcPiece, Curve
 
     c = Curve(tuple(ArcPiece(l, k) for l, k in pieces), origin=start, heading=heading)
-    assert np.allclose(c.end_frame()[0], corners[-1], atol=1e-12)
+    assert np.allclose(c.end_frame()[0], corners[-1], rtol=0, atol=1e-12)
     xy = c.position(np.linspace(0, c.length, 4000))
     poly = shapely.LineString(corners)
     # the arc is sampled every ~3e-4, so the distance from a corner to it is overestimated by up to ~1e-6
@@ -156,5 +156,5 @@ def test_synthesize_command_writes_an_ordinary_problem(tmp_path):
     original = load_problem(ROOT / "problems" / "field_two.toml")
     assert written.synthesis is None and len(written.tunnels) == len(original.tunnels)
     for a, b in zip(written.tunnels, original.tunnels):
-        assert np.allclose(a.entrance, b.entrance, atol=1e-15) and a.pieces == b.pieces
+        assert np.allclose(a.entrance, b.entrance, rtol=0, atol=1e-15) and a.pieces == b.pieces
     assert written.schedule == original.schedule

@@ -20,7 +20,7 @@ def paper_tunnel():
 
 def test_paper_tunnel_exit_by_hand_geometry():
     p, th = paper_tunnel().exit()
-    assert np.allclose(p, [-6 * L / math.pi, H], atol=1e-14)
+    assert np.allclose(p, [-6 * L / math.pi, H], rtol=0, atol=1e-14)
     assert th == pytest.approx(-math.pi, abs=1e-14)
     assert paper_tunnel().length == pytest.approx(3 * L, abs=1e-15)
 
@@ -30,7 +30,7 @@ def test_semicircle_midpoints_by_hand():
     r = L / math.pi
     # the top of the first dome, the bottom of the second, the top of the third
     pts = t.point(np.array([L / 2, 1.5 * L, 2.5 * L]))
-    assert np.allclose(pts, [[-r, H + r], [-3 * r, H - r], [-5 * r, H + r]], atol=1e-14)
+    assert np.allclose(pts, [[-r, H + r], [-3 * r, H - r], [-5 * r, H + r]], rtol=0, atol=1e-14)
 
 
 def test_junctions_are_g1():
@@ -42,8 +42,8 @@ def test_junctions_are_g1():
         th = t.heading_at(np.array([b]))[0]
         # one heading at the junction, and the position is continuous
         assert abs(t.heading_at(np.array([b - 1e-15]))[0] - th) < 1e-14
-        assert np.allclose(left[0], [math.sin(th), math.cos(th)], atol=1e-6)
-        assert np.allclose(right[0], [math.sin(th), math.cos(th)], atol=1e-6)
+        assert np.allclose(left[0], [math.sin(th), math.cos(th)], rtol=0, atol=1e-6)
+        assert np.allclose(right[0], [math.sin(th), math.cos(th)], rtol=0, atol=1e-6)
 
 
 def test_curvature_profile_is_piecewise_constant():
@@ -57,7 +57,7 @@ def test_walls_at_exactly_half_width():
     u = np.linspace(0, t.length, 301)
     c = t.point(u)
     for wall in t.walls(301):
-        assert np.allclose(np.hypot(*(wall - c).T), 0.03, atol=1e-14)
+        assert np.allclose(np.hypot(*(wall - c).T), 0.03, rtol=0, atol=1e-14)
         # the offset is normal to the tangent
         th = t.heading_at(u)
         tangent = np.stack([np.sin(th), np.cos(th)], 1)
@@ -68,8 +68,8 @@ def test_arc_wall_radius():
     t = Tunnel([0.0, 0.0], 0.0, 0.05, [(0.5, 4.0)])
     centre = np.array([0.25, 0.0])  # positive curvature bends clockwise: centre on the right
     right, left = t.walls(101)
-    assert np.allclose(np.hypot(*(right - centre).T), 0.25 - 0.025, atol=1e-14)
-    assert np.allclose(np.hypot(*(left - centre).T), 0.25 + 0.025, atol=1e-14)
+    assert np.allclose(np.hypot(*(right - centre).T), 0.25 - 0.025, rtol=0, atol=1e-14)
+    assert np.allclose(np.hypot(*(left - centre).T), 0.25 + 0.025, rtol=0, atol=1e-14)
 
 
 @pytest.mark.parametrize("width,pieces,match", [
@@ -87,11 +87,11 @@ def test_bad_tunnels(width, pieces, match):
 def test_polygon_signed_distance_convex_and_not():
     sq = polygon_obstacle([[0, 0], [1, 0], [1, 1], [0, 1]])
     d = sq.signed_distance([[0.5, 0.5], [2.0, 0.5], [0.5, -0.25], [2, 2]])
-    assert np.allclose(d, [-0.5, 1.0, 0.25, math.sqrt(2)], atol=1e-15)
+    assert np.allclose(d, [-0.5, 1.0, 0.25, math.sqrt(2)], rtol=0, atol=1e-15)
     ell = polygon_obstacle([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]])  # an L shape
     d = ell.signed_distance([[1.5, 1.5], [0.5, 1.5], [1.2, 1.1]])
     assert ell.signed_distance([[2.5, 1.5]])[0] == pytest.approx(math.hypot(0.5, 0.5), abs=1e-15)
-    assert np.allclose(d, [0.5, -0.5, 0.1], atol=1e-14)  # (1.5, 1.5) is 0.5 above the edge y = 1
+    assert np.allclose(d, [0.5, -0.5, 0.1], rtol=0, atol=1e-14)  # (1.5, 1.5) is 0.5 above the edge y = 1
 
 
 def test_circle_signed_distance_and_intersection():

@@ -80,7 +80,7 @@ def test_interior_points_move_tangentially(name):
             if g.role == "tunnel":
                 m = (s > g.s0 + 1e-12) & (s <= g.s1)
                 assert np.all(np.abs(normal[m]) <= 1e-9)
-                assert np.allclose(speed_t[m], 1.0, atol=1e-9)  # one unit along the tunnel per unit depth
+                assert np.allclose(speed_t[m], 1.0, rtol=0, atol=1e-9)  # one unit along the tunnel per unit depth
         assert abs(f.vx1[0]) < 1e-15 and abs(f.vx2[0]) < 1e-15  # the base is fixed
 
 
