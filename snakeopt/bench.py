@@ -116,11 +116,10 @@ def run_bench(quick=False):
                          "target": (f"<= {targets[1] * 1e3:g} ms, ratio <= {targets[2]}" if targets[1] else
                                     f"ratio <= {targets[2]}") if modes == "paper" else "",
                          "ratio": t_plan / t_closed})
-    pl = Planner(base, certify=True)
-    t0 = time.perf_counter()
-    sol = pl.plan()
-    rows.append({"what": "paper_fig5, 200 steps, ipopt, plan + certification", "median_ms": 1e3 * (time.perf_counter() - t0),
-                 "max_ms": None, "target": "", "ratio": (time.perf_counter() - t0) / t_closed})
+    certified = _time(lambda: Planner(base, certify=True).plan(), rep)
+    rows.append({"what": "paper_fig5, 200 steps, ipopt, plan + certification",
+                 "median_ms": 1e3 * float(np.median(certified)), "max_ms": 1e3 * max(certified), "target": "",
+                 "ratio": float(np.median(certified)) / t_closed})
     rows += _binding_rows(rep)
     rows += _extra_rows(quick)
     rows += _synthesis_rows(quick)
@@ -134,6 +133,7 @@ def _binding_rows(rep):
 
     pb = load_problem("bind_pinch")
     free = replace(pb, obstacles=())
+    Planner(free).plan()  # untimed: builds the NLPs both runs share (the first would pay for them)
     rows, times = [], {}
     for label, prob in (("with its obstacles", pb), ("obstacles removed", free)):
         ts, active = [], 0
