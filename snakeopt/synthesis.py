@@ -41,6 +41,11 @@ __all__ = ["SynthesisError", "Route", "shortest_polyline", "fillet_route", "dubi
            "random_field"]
 
 
+#: Largest number of route samples :func:`split_route` takes (a quarter of a width apart): a width
+#: below 4 * route length / SPLIT_SAMPLES is refused rather than sampled into gigabytes.
+SPLIT_SAMPLES = 200_000
+
+
 class SynthesisError(ValueError):
     """No route: the goal is blocked, or the route is longer than the manipulator allows."""
 
@@ -328,7 +333,12 @@ def split_route(route: Route, obstacles, width, margin, close, gap, lead, min_en
     """
     curve = route.curve
     total = route.length
-    s = np.linspace(0.0, total, max(400, int(total / (0.25 * width))))
+    need = total / (0.25 * width)  # samples a quarter of a width apart
+    if not need <= SPLIT_SAMPLES:
+        raise SynthesisError(f"a width of {width:.4g} would need {need:.3g} samples along the route of length "
+                             f"{total:.4g}, more than the {SPLIT_SAMPLES} allowed; use a width of at least "
+                             f"{4 * total / SPLIT_SAMPLES:.3g}")
+    s = np.linspace(0.0, total, max(400, int(need)))
     xy = curve.position(s)
     pts = shapely.points(xy)
     clear = np.full(s.size, np.inf)

@@ -107,8 +107,9 @@ def test_planted_solutions_are_found_and_certified():
         ok += 1
     rate = ok / cases
     print(f"planted-solution success rate {rate:.3f} ({ok}/{cases}); failures: {failures}")
-    # the binding-constraints issue asks for 98 %; measured 87 % with these two starts (see the note)
-    assert rate >= 0.80, failures
+    # the binding-constraints issue asks for 98 %; measured 89.5 % with these two starts, the curvature
+    # continuation and the obstacle homotopy (87 % without the homotopy; see the note)
+    assert rate >= 0.85, failures
 
 
 def test_multipliers_are_the_derivative_of_the_optimal_energy():

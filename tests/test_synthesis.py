@@ -158,3 +158,20 @@ def test_synthesize_command_writes_an_ordinary_problem(tmp_path):
     for a, b in zip(written.tunnels, original.tunnels):
         assert np.allclose(a.entrance, b.entrance, rtol=0, atol=1e-15) and a.pieces == b.pieces
     assert written.schedule == original.schedule
+
+
+def test_a_width_that_would_need_too_many_samples_is_refused(tmp_path):
+    """``[synthesis] width = 1e-9`` once took 6 GB in ``check``; the cap is SPLIT_SAMPLES."""
+    import resource
+    import time
+
+    from snakeopt.synthesis import SPLIT_SAMPLES
+
+    text = (ROOT / "problems" / "field_gap.toml").read_text()
+    assert "width = 0.05" in text
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    t0 = time.perf_counter()
+    with pytest.raises(ProblemError, match=rf"synthesis: a width of 1e-09 would need .* more than the {SPLIT_SAMPLES}"):
+        parse_problem(text.replace("width = 0.05", "width = 1e-9"), "tiny.toml")
+    assert time.perf_counter() - t0 <= 10.0
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0 <= 500_000  # KiB: well under 1 GB
