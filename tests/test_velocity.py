@@ -35,11 +35,23 @@ def _fd_velocity(pl, f, st, delta=1e-7):
     return (np.stack([fp.x1, fp.x2], 1) - np.stack([fm.x1, fm.x2], 1)) / (2 * delta)
 
 
+def _fd4_velocity(pl, f, st, delta=1e-5):
+    """Fourth-order central difference (Richardson of the central differences at delta and 2 delta):
+    truncation ~delta**4, so delta can be large enough to keep the solver's noise (~1e-13) small."""
+    def at(dd):
+        fr = pl.frame(0, f.depth + dd, copy.deepcopy(st))
+        return np.stack([fr.x1, fr.x2], 1)
+
+    return (8 * (at(delta) - at(-delta)) - (at(2 * delta) - at(-2 * delta))) / (12 * delta)
+
+
 def _depths(pb):
+    """Three depths between the schedule's samples, off the grid where a boundary sits on a sampled s
+    (half a sample spacing away), and one on it."""
     d0, d1 = pb.schedule.depth
     L = pb.length
-    ds = list(np.linspace(d0, d1, 5)[1:-1])
-    # depths where a boundary sits exactly on a sampled s (samples at multiples of L/200)
+    ds = [d + 0.5 * L / 200 for d in np.linspace(d0, d1, 5)[1:-1]]
+    # a depth where a boundary sits exactly on a sampled s (samples at multiples of L/200)
     ds.append(L - round((L - (d0 + d1) / 2) * 200) / 200)
     return ds
 
@@ -48,13 +60,25 @@ def _depths(pb):
 def test_velocity_matches_central_differences(path):
     pb = load_problem(path)
     assert pb.exterior.objective == "bending"
-    for pl, f, st in _frames_at(pb, _depths(pb)):
+    frames = _frames_at(pb, _depths(pb))
+    for k, (pl, f, st) in enumerate(frames):
         v = np.stack(frame_velocity(f, exterior_rates(f)), 1)
-        fd = _fd_velocity(pl, f, st)
         # where the curvature bound is active the exchange's back-off (a relative ~1e-6 on kmax,
         # see snakeopt.avoidance) moves between neighbouring depths: measured up to 4.4e-2 there
         kappa_active = any(a["curvature"] for a in f.active)
-        assert np.max(np.abs(fd - v)) <= (5e-2 if kappa_active else 1e-6) * np.max(np.abs(v))
+        if k < len(frames) - 1:
+            # smooth in the depth except where a curvature jump (a segment boundary or a junction of
+            # tunnel pieces, moving along s) passes a sample: those samples are left out here
+            fd = _fd4_velocity(pl, f, st)
+            breaks = np.asarray(f.curve.breaks) / pb.length  # f.s is normalized, the curve in lengths
+            near = np.min(np.abs(f.s[:, None] - breaks[None, :]), axis=1) <= 1e-4
+            err = np.max(np.abs(fd - v)[~near]) / np.max(np.abs(v))
+            assert err <= (5e-2 if kappa_active else 1e-8), err  # measured <= 9e-10 (bind_pinch)
+        else:
+            # a boundary on a sample: x(s, d) has a kink in dv/dd there, so only the second-order
+            # difference at a small delta (error ~ delta * jump ~ 4e-7, the noise ~1e-13 / delta)
+            fd = _fd_velocity(pl, f, st)
+            assert np.max(np.abs(fd - v)) <= (5e-2 if kappa_active else 1e-6) * np.max(np.abs(v))
 
 
 def test_velocity_where_a_tunnel_junction_passes_a_sample():
