@@ -112,8 +112,9 @@ class ExteriorSpec:
 @dataclass(frozen=True)
 class ExteriorState:
     """What one solve hands the next as a warm start: the solution, its multipliers, the rows
-    of the fixed points, the exchange points (local arc lengths), whether any inequality was active
-    and the curvature-bound back-off (the scale of kmax in the NLP) reached."""
+    of the fixed points, the exchange points (local arc lengths), whether any inequality was active,
+    the curvature-bound back-off (the scale of kmax in the NLP) reached, the segment length, and the
+    exchange points and length of the solve before (to extrapolate the contacts to the next step)."""
 
     coeffs: np.ndarray
     multipliers: np.ndarray
@@ -123,6 +124,9 @@ class ExteriorState:
     kappa_exchange: tuple
     active: bool
     backoff: float = 1.0
+    length: float = math.nan
+    prev_exchange: tuple = ()
+    prev_length: float = math.nan
 
 
 def _target(spec):
@@ -203,6 +207,26 @@ class _Rows:
             all_rows[P:P + len(exchange)] = xr
             all_feats[P:P + len(exchange)] = xf
         return all_rows, all_feats
+
+
+def _predict(warm, l):
+    """The exchange points for a step of length ``l`` after ``warm``: each contact extrapolated
+    linearly in the segment length from its last two positions (the length moves with the depth),
+    so the first solve starts O(step^2), not O(step), from it. Points without a predecessor within
+    l/32 stay where they were."""
+    ex, l1, l0 = warm.exchange, warm.length, warm.prev_length
+    if not ex or not warm.prev_exchange or not (math.isfinite(l1) and math.isfinite(l0)) or l1 == l0:
+        return ex
+    r = (l - l1) / (l1 - l0)
+    if not abs(r) <= 4.0:  # a jump in the depth (a new leg, a finite-difference probe): no trend to follow
+        return ex
+    prev = np.asarray(warm.prev_exchange)
+    out = []
+    for u in ex:
+        j = int(np.argmin(np.abs(prev - u)))
+        v = u + r * (u - prev[j]) if abs(prev[j] - u) <= l / 32 else u
+        out.append(float(v) if 0.0 < v < l else u)
+    return tuple(out)
 
 
 def _polish(fun, u, h, l):
@@ -309,7 +333,7 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
     x = np.asarray(x0, dtype=float)
     bounded = math.isfinite(spec.kmax)
     if warm is not None:
-        exch, kex, lam = warm.exchange, warm.kappa_exchange, warm.multipliers
+        exch, kex, lam = _predict(warm, l), warm.kappa_exchange, warm.multipliers
         # the curvature back-off of the last step: the plan stays a smooth function of the depth
         kscale = warm.backoff
         screen = not warm.active
@@ -322,7 +346,7 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
             kpts[e] = (u / l, 1.0)
         return nlp.pack(l, rows=rows, xpts=nlp.exchange_params(exch, l), kpts=kpts, kmax=spec.kmax * kscale, **base)
 
-    if warm is not None:
+    if warm is not None and exch == warm.exchange:
         rows, feats = warm.rows, warm.features
     else:
         rows, feats = assembler.build(x, pack(None), exch, spec.margin)
@@ -402,7 +426,9 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
             active = {"obstacles": obs_active, "curvature": kap_active,
                       "max_multiplier": float(np.max(ineq)) if ineq.size else 0.0, "rounds": rnd + 1,
                       "clearance": float(clr.lower), "max_kappa": float(kap.worst)}
-            state = ExteriorState(x, lam, rows, feats, exch, kex, bool(kap_active + obs_active), kscale)
+            state = ExteriorState(x, lam, rows, feats, exch, kex, bool(kap_active + obs_active), kscale, l,
+                                  warm.exchange if warm is not None else (),
+                                  warm.length if warm is not None else math.nan)
             out = replace(res, iterations=iters, seconds=time.perf_counter() - t0, active=active)
             return out, state, p
         # exchange: every point moves toward its contact or peak (see _track)
