@@ -13,7 +13,7 @@ import numpy as np
 from . import interrupt
 from .errors import PlanningError, ProblemError
 from .outdir import OutputFolder, default_folder
-from .problem import load_problem
+from .problem import check_limit, load_problem, validate_problem
 
 __all__ = ["figure2", "check_summary", "show", "solve_command", "fit_command", "write_outputs"]
 
@@ -159,13 +159,13 @@ def solve_command(args):
     if args.links is not None:
         if args.links < 1:
             raise ProblemError(f"--links: expected an integer >= 1, found {args.links}")
-        changes["links"] = args.links
+        changes["links"] = check_limit("links", args.links, "--links")
     if args.steps is not None:
         if args.steps < 2:
             raise ProblemError(f"--steps: expected an integer >= 2, found {args.steps}")
-        changes["steps"] = args.steps
-    if changes:
-        pb = pb.with_options(**changes)
+        changes["steps"] = check_limit("steps", args.steps, "--steps")
+    if changes:  # the products of the limits (links x steps) and the rules for the new values
+        pb = validate_problem(pb.with_options(**changes))
     folder = OutputFolder(args.out or default_folder(pb.name), force=getattr(args, "force", False))
     folder.preflight()  # before the plan: a folder that may not be written is refused at once
     t0 = time.perf_counter()
@@ -291,7 +291,7 @@ def fit_command(args):
     if args.links is not None:
         if args.links < 1:
             raise ProblemError(f"--links: expected an integer >= 1, found {args.links}")
-        pb = pb.with_options(links=args.links)
+        pb = validate_problem(pb.with_options(links=check_limit("links", args.links, "--links")))
     if args.plot:
         OutputFolder(args.plot, force=getattr(args, "force", False)).preflight()
     sol = Planner(pb).plan()

@@ -28,7 +28,7 @@ import numpy as np
 from .avoidance import BlockedError, ExteriorSpec, solve_exterior, solve_multistart, starts
 from .clearance import Geometry
 from .curve import ArcPiece, Curve, ModalPiece
-from .errors import PlanningError
+from .errors import PlanningError, ProblemError
 from .exterior import ExteriorNLP, relative_pose
 from .modes import inverse_j0, J0_FIRST_ZERO, mode_family
 from .solution import Frame, Segment, Solution
@@ -376,5 +376,21 @@ def solve(problem, solver=None, samples=201, certify=True, progress=None) -> Sol
     Solution
         ``success`` is False, with the frames solved so far and a message naming the step, the
         segment, the solver status and the residual, when a step fails.
+
+    Raises
+    ------
+    ProblemError
+        ``problem`` breaks a rule of the problem files (it is checked again here: a Problem changed
+        with ``dataclasses.replace`` may hold a NaN bound, no steps or a negative length), or
+        ``solver`` / ``samples`` are not allowed.
     """
+    from .problem import Problem, validate_problem
+
+    if not isinstance(problem, Problem):
+        raise ProblemError(f"solve: expected a Problem (from load_problem), found {type(problem).__name__}")
+    validate_problem(problem)
+    if solver not in (None, "ipopt", "sqpmethod"):
+        raise ProblemError(f"solve: solver: expected 'ipopt' or 'sqpmethod', found {solver!r}")
+    if isinstance(samples, bool) or not isinstance(samples, int) or not 2 <= samples <= 100_000:
+        raise ProblemError(f"solve: samples: expected an integer in [2, 100000], found {samples!r}")
     return Planner(problem, solver=solver, samples=samples, certify=certify).plan(progress=progress)

@@ -8,9 +8,13 @@ from 0), what was expected and what was found. The format is documented in the R
 from __future__ import annotations
 
 import difflib
+import json
 import math
 import os
+import re
+import stat
 import tomllib
+import unicodedata
 from dataclasses import dataclass, field
 from importlib import resources
 
@@ -30,6 +34,12 @@ __all__ = [
     "parse_problem",
     "problem_from_dict",
     "default_problem_path",
+    "validate_problem",
+    "check_limit",
+    "LIMITS",
+    "MAX_FILE_BYTES",
+    "MAX_NESTING",
+    "MAX_INTEGER",
     "SOLVERS",
     "OBJECTIVES",
 ]
@@ -37,6 +47,79 @@ __all__ = [
 SOLVERS = ("ipopt", "sqpmethod")
 OBJECTIVES = ("bending", "smooth")
 MODES = ("paper", "fourier", "legendre", "paper-pair")
+
+MAX_FILE_BYTES = 4 * 1024 * 1024
+"""Largest problem file :func:`load_problem` reads (4 MB; the largest library file is a few kB).
+
+Only regular files are read, at most ``MAX_FILE_BYTES + 1`` bytes of them; a larger file, a FIFO,
+a device or a directory is a :class:`~snakeopt.errors.ProblemError`.
+"""
+
+MAX_NESTING = 16
+"""Deepest nesting of arrays and tables in a problem (the format itself needs 5: ``obstacles[i].polygon[j]``)."""
+
+MAX_INTEGER = 2 ** 53
+"""Largest integer magnitude accepted for any key: beyond it a float no longer holds every integer."""
+
+LIMITS = {
+    "links": 10000,
+    "steps": 5000,
+    "links*steps": 200000,
+    "samples": 256,
+    "count": 40,
+    "samples*count": 1280,
+    "tunnels": 64,
+    "pieces": 256,
+    "centreline": 1000000,
+    "vertices": 1024,
+    "obstacles": 1024,
+    "waypoints": 256,
+    "corners": 8192,
+}
+"""Largest value of every size a problem file sets, checked when it loads (name -> maximum).
+
+=================  ==============================  =============================================
+name               key                             what it sizes
+=================  ==============================  =============================================
+``links``          ``[manipulator] links``         the discrete arm of the fits (and ``--links``)
+``steps``          ``[schedule] steps``            frames planned, certified, fitted (``--steps``)
+``links*steps``    both                            the fits keep about 6.5 kB per link and frame
+``samples``        ``[exterior] samples``          quadrature panels of every exterior NLP
+``count``          ``[exterior] count``            modes N of an exterior segment
+``samples*count``  both                            an exterior NLP takes about 1 MB per panel-mode
+``tunnels``        ``[[tunnels]]``                 tunnels (every pair is checked for overlap)
+``pieces``         ``tunnels[i].pieces``           line and arc pieces of one tunnel
+``centreline``     ``[[tunnels]]``                 points sampling all centrelines and walls (to a
+                                                   chord error of 1e-9 in the file's length unit)
+``vertices``       ``obstacles[i].polygon``        points of one polygon obstacle
+``obstacles``      ``[[obstacles]]``               obstacles
+``waypoints``      ``[synthesis] waypoints``       points a synthesized route passes
+``corners``        ``[[obstacles]]`` of a field    corners of the inflated obstacles (a circle has
+                                                   12); the route search pairs them all
+=================  ==============================  =============================================
+
+The caps are far above the library's problems (at most 16 links, 120 steps, 32 samples, 8 modes,
+50 obstacles, 785 corners, 58000 centreline points) and keep a solve within about 2 GB of memory.
+:func:`check_limit` applies one of them, for example to a command-line override.
+"""
+
+_NOUNS = {"count": "modes", "corners": "corners of the inflated obstacles (the route search's graph)"}
+
+
+def check_limit(name, value, where=None, *, source=None):
+    """Check ``value`` against ``LIMITS[name]``; returns it, or raises :class:`ProblemError`.
+
+    ``where`` is the key (or option, ``"--links"``) the message names, ``source`` the file. Only the
+    maximum is checked (and that ``value`` is an integer); minimums stay with the caller.
+    """
+    cap = LIMITS[name]
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ProblemError(f"expected an integer, found {_typename(value)} {_short(value)}", path=source,
+                           key=where or name)
+    if value > cap:
+        raise ProblemError(f"expected at most {cap} {_NOUNS.get(name, name)}, found {_size(value)}",
+                           path=source, key=where or name)
+    return value
 
 
 @dataclass(frozen=True)
@@ -129,55 +212,324 @@ def default_problem_path():
 def load_problem(path=None) -> Problem:
     """Load and validate a problem file; with no path, the paper's example shipped in the package.
 
-    A bare name of a problem of the library that does not exist as a file (``"multi_tunnel"``) loads
-    the copy shipped in the package.
+    ``path`` is a ``str`` or ``os.PathLike`` (TOML text goes to :func:`parse_problem`, a parsed table
+    to :func:`problem_from_dict`). A bare name of a problem of the library that does not exist as a
+    file (``"multi_tunnel"``) loads the copy shipped in the package. Only a regular file of at most
+    :data:`MAX_FILE_BYTES` is read.
 
     Raises
     ------
     ProblemError
         One line naming the file, the key, what was expected and what was found.
     """
-    builtin = None
-    if path is not None and not os.path.exists(path):
-        name = os.path.basename(os.fspath(path))
+    if path is None:
+        return _load_builtin(default_problem_path())
+    if isinstance(path, (bytes, bytearray, memoryview)) or not isinstance(path, (str, os.PathLike)):
+        hint = {dict: " (problem_from_dict validates a parsed table)",
+                bytes: " (parse_problem parses TOML text)"}.get(type(path), "")
+        raise ProblemError(f"load_problem expected a path (str or os.PathLike) or None, found "
+                           f"{_typename(path)}{hint}")
+    try:
+        p = os.fspath(path)
+    except TypeError as exc:
+        raise ProblemError(f"load_problem expected a path, found {_typename(path)} ({exc})") from None
+    if not isinstance(p, str):
+        raise ProblemError(f"load_problem expected a path that is a str, found {_typename(path)} giving {_typename(p)}")
+    label = _label(p)
+    if "\x00" in p:
+        raise ProblemError("expected a path, found a str with a NUL character", path=label)
+    if "\n" in p or len(p) > 4096:
+        raise ProblemError("expected the path of a problem file, found what looks like TOML text "
+                           "(parse_problem parses text)", path=label)
+    if not os.path.lexists(p):
+        name = os.path.basename(p)
         name = name[:-5] if name.endswith(".toml") else name
         candidate = resources.files("snakeopt") / "data" / f"{name}.toml"
-        if os.sep not in os.fspath(path) and candidate.is_file():
-            builtin = candidate
-    if path is None or builtin is not None:
-        path = builtin or default_problem_path()
-        label = f"{path.name} (built in)"
-        text = path.read_text()
-    else:
-        label = os.fspath(path)
-        try:
-            with open(path, "rb") as fh:
-                data = fh.read()
-        except FileNotFoundError:
-            raise ProblemError("no such file", path=label) from None
-        except IsADirectoryError:
-            raise ProblemError("is a directory, expected a TOML problem file", path=label) from None
-        except OSError as exc:
-            raise ProblemError(f"cannot read ({exc.strerror})", path=label) from None
-        try:
-            text = data.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise ProblemError(f"not UTF-8 text (byte {exc.start})", path=label) from None
-    return parse_problem(text, source=label)
+        if os.sep not in p and name and candidate.is_file():
+            return _load_builtin(candidate)
+    return parse_problem(_read_file(p, label), source=label)
+
+
+def _load_builtin(path):
+    return parse_problem(path.read_text(), source=f"{path.name} (built in)")
+
+
+_KINDS = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISSOCK, "a socket"))
+
+
+def _read_file(p, label):
+    """The UTF-8 text of a regular file of at most MAX_FILE_BYTES, or a ProblemError."""
+
+    def check(st):
+        if stat.S_ISDIR(st.st_mode):
+            raise ProblemError("is a directory, expected a TOML problem file", path=label)
+        if not stat.S_ISREG(st.st_mode):
+            kind = next((k for f, k in _KINDS if f(st.st_mode)), "not a regular file")
+            raise ProblemError(f"is {kind}, expected a regular TOML problem file", path=label)
+        if st.st_size > MAX_FILE_BYTES:
+            raise ProblemError(f"is {st.st_size} bytes, expected a problem file of at most {MAX_FILE_BYTES} "
+                               f"bytes (4 MB)", path=label)
+
+    try:
+        check(os.stat(p))
+        # O_NONBLOCK: a FIFO put in the file's place after the stat cannot block the open; the
+        # descriptor is checked again before anything is read
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+        with os.fdopen(fd, "rb") as fh:
+            check(os.fstat(fh.fileno()))
+            data = fh.read(MAX_FILE_BYTES + 1)
+    except FileNotFoundError:
+        raise ProblemError("no such file", path=label) from None
+    except OSError as exc:
+        raise ProblemError(f"cannot read ({exc.strerror or exc})", path=label) from None
+    if len(data) > MAX_FILE_BYTES:
+        raise ProblemError(f"is larger than {MAX_FILE_BYTES} bytes (4 MB), expected a smaller problem file",
+                           path=label)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProblemError(f"not UTF-8 text (byte {exc.start})", path=label) from None
 
 
 def problem_from_dict(data: dict, source: str = "<dict>") -> Problem:
     """Validate an already-parsed problem table (the dict ``tomllib`` gives for a problem file)."""
-    return _Validator(source).problem(data)
+    return _Validator(source).validate(data)
 
 
 def parse_problem(text: str, source: str = "<string>") -> Problem:
     """Parse and validate problem-file text; ``source`` names it in error messages."""
+    if not isinstance(text, str):
+        raise ProblemError(f"parse_problem expected TOML text (a str), found {_typename(text)}", path=source)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProblemError(f"malformed TOML: {exc}", path=source) from None
-    return _Validator(source).problem(data)
+    except RecursionError:
+        line, key = _deep_line(text)
+        where = f" (line {line})" if line else ""
+        raise ProblemError(f"arrays or tables nested too deeply for the TOML parser, expected at most "
+                           f"{MAX_NESTING} levels{where}", path=source, key=key) from None
+    except ValueError as exc:  # an integer beyond int's digit limit (4300 digits)
+        line, key, digits = _long_integer(text)
+        if line is None:
+            raise ProblemError(f"malformed TOML: {_one_line(str(exc))}", path=source) from None
+        raise ProblemError(f"expected an integer of magnitude at most 2**53, found an integer of {digits} digits "
+                           f"(line {line})", path=source, key=key) from None
+    return _Validator(source).validate(data)
+
+
+def validate_problem(pb: Problem) -> Problem:
+    """Check an already-built :class:`Problem` (one changed with ``dataclasses.replace``) by the file's rules.
+
+    The problem's fields are written back into a problem table (tunnels and obstacles as the file
+    keys that make them, an unbounded ``max_curvature`` left out) and that table goes through the
+    validator that loads files, so every rule, limit and message is the same, keys named as in a
+    file. A synthesized problem is checked as its tunnels (nothing is synthesized or solved again).
+    Returns ``pb`` itself.
+
+    Raises
+    ------
+    ProblemError
+        The first broken rule, naming ``pb.source`` and the key.
+    """
+    source = pb.source if isinstance(pb, Problem) and isinstance(pb.source, str) else "<Problem>"
+    v = _Validator(source)
+    if not isinstance(pb, Problem):
+        v.fail(None, f"expected a Problem, found {_typename(pb)}")
+    v.validate(_problem_table(pb, v))
+    return pb
+
+
+def _plain(x):
+    """numpy scalars and arrays as Python numbers and lists (what tomllib gives); anything else as is."""
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, tuple):
+        return [_plain(y) for y in x]
+    return x
+
+
+def _problem_table(pb, v):
+    """The problem table (as tomllib would give it) that builds the fields of ``pb``."""
+    for name, cls in (("exterior", ExteriorOptions), ("schedule", Schedule)):
+        if not isinstance(getattr(pb, name), cls):
+            v.fail(name, f"expected {cls.__name__}, found {_typename(getattr(pb, name))}")
+    if pb.goal is not None and not isinstance(pb.goal, Goal):
+        v.fail("goal", f"expected a Goal or None, found {_typename(pb.goal)}")
+    man = {"length": _plain(pb.length), "links": _plain(pb.links)}
+    kmax = _plain(pb.max_curvature)
+    if not (isinstance(kmax, float) and kmax == math.inf):
+        man["max_curvature"] = kmax
+    tunnels = []
+    if not isinstance(pb.tunnels, (tuple, list)):
+        v.fail("tunnels", f"expected a tuple of Tunnel, found {_typename(pb.tunnels)}")
+    for i, t in enumerate(pb.tunnels):
+        if not isinstance(t, Tunnel):
+            v.fail(f"tunnels[{i}]", f"expected a Tunnel, found {_typename(t)}")
+        pieces = []
+        for j, p in enumerate(_plain(t.pieces)):
+            if not isinstance(p, list) or len(p) != 2:
+                v.fail(f"tunnels[{i}].pieces[{j}]", f"expected (length, curvature), found {_short(p)}")
+            line = p[1] == 0 and not isinstance(p[1], bool)
+            pieces.append({"line": p[0]} if line else {"arc": p[0], "curvature": p[1]})
+        tunnels.append({"entrance": _plain(t.entrance), "heading": _plain(t.heading), "width": _plain(t.width),
+                        "pieces": pieces})
+    obstacles = []
+    if not isinstance(pb.obstacles, (tuple, list)):
+        v.fail("obstacles", f"expected a tuple of Obstacle, found {_typename(pb.obstacles)}")
+    for i, ob in enumerate(pb.obstacles):
+        if not isinstance(ob, Obstacle) or ob.kind not in ("circle", "polygon"):
+            v.fail(f"obstacles[{i}]", f"expected an Obstacle, found {_typename(ob)}")
+        if ob.kind == "circle":
+            c = _plain(ob.center)
+            obstacles.append({"circle": (c if isinstance(c, list) else [c]) + [_plain(ob.radius)]})
+        else:
+            obstacles.append({"polygon": _plain(ob.vertices)})
+    e = pb.exterior
+    ext = {k: _plain(getattr(e, k)) for k in ExteriorOptions.__dataclass_fields__}
+    if ext["clearance"] is None:
+        del ext["clearance"]
+    d = {"name": pb.name, "description": pb.description, "manipulator": man,
+         "base": {"position": _plain(pb.base_position), "heading": _plain(pb.base_heading)},
+         "tunnels": tunnels, "obstacles": obstacles, "exterior": ext,
+         "schedule": {"steps": _plain(pb.schedule.steps), "depth": _plain(pb.schedule.depth)}}
+    if pb.goal is not None:
+        g = pb.goal
+        d["goal"] = {"position": _plain(g.position), "weight": _plain(g.weight)}
+        if g.heading is not None:
+            d["goal"]["heading"] = _plain(g.heading)
+    return d
+
+
+def _walk(data, fail):
+    """Reject nesting beyond MAX_NESTING, integers beyond MAX_INTEGER and non-string keys, anywhere.
+
+    Iterative (a cyclic or very deep structure built in Python cannot overflow the stack); key paths
+    are only spelt out for the message.
+    """
+
+    def path(node, key=None):
+        parts = [] if key is None else [key]
+        while node is not None:
+            node, k = node[1], node[2]
+            if k is not None:
+                parts.append(k)
+        out = ""
+        for k in reversed(parts):
+            out = f"{out}[{k}]" if isinstance(k, int) else _join(out, k)
+        return out or None
+
+    stack = [(data, None, None, 0)]  # (value, parent entry, key in the parent, level)
+    while stack:
+        node = stack.pop()
+        v, depth = node[0], node[3]
+        if isinstance(v, dict):
+            for k in v:
+                if not isinstance(k, str):
+                    fail(path(node), f"expected string keys, found {_typename(k)} {_short(k)}")
+            items = v.items()
+        else:
+            items = enumerate(v)
+        for k, x in items:
+            if isinstance(x, (dict, list)):
+                if depth >= MAX_NESTING:  # top-level keys are level 1
+                    fail(path(node, k), f"arrays or tables nested deeper than {MAX_NESTING} levels")
+                stack.append((x, node, k, depth + 1))
+            elif isinstance(x, int) and not isinstance(x, bool) and abs(x) > MAX_INTEGER:
+                fail(path(node, k), f"expected an integer of magnitude at most 2**53, found {_size(x)}")
+
+
+def _deep_line(text):
+    """(line, key) where arrays or inline tables in ``text`` first nest beyond MAX_NESTING ((None, None) if not found).
+
+    A small scanner that knows strings, comments and table headers, used only to place an error the
+    TOML parser gives up on (it recurses once per level).
+    """
+    depth, line, i, n = 0, 1, 0, len(text)
+    line_start, table, key = 0, "", None
+    while i < n:
+        c = text[i]
+        if c == "\n":
+            line, line_start = line + 1, i + 1
+        elif c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        elif c in "\"'":
+            q = text[i:i + 3] if text[i:i + 3] in ('"""', "'''") else c
+            j = i + len(q)
+            while j < n and text[j:j + len(q)] != q:
+                if c == '"' and text[j] == "\\":
+                    j += 1
+                if text[j:j + 1] == "\n":
+                    line, line_start = line + 1, j + 1
+                    if len(q) == 1:
+                        break
+                j += 1
+            i = j + len(q)
+            continue
+        elif c == "=" and depth == 0:
+            key = _text_key(table, text[line_start:i])
+        elif c == "[" and depth == 0 and not text[line_start:i].strip():  # a table header
+            j = text.find("\n", i)
+            j = n if j < 0 else j
+            table = text[i:j].split("#")[0].strip().strip("[]").strip()
+            i = j
+            continue
+        elif c in "[{":
+            depth += 1
+            if depth > MAX_NESTING:
+                return line, key
+        elif c in "]}":
+            depth = max(depth - 1, 0)
+        i += 1
+    return None, None
+
+
+_LONG_INT = re.compile(r"(?<![\w.\"'])[+-]?(\d[\d_]{4299,})")
+_KEY_LINE = re.compile(r"^[ \t]*([^=\n#\[]+?)[ \t]*=", re.M)
+_HEADER_LINE = re.compile(r"^[ \t]*\[+([^\]\n]*)\]", re.M)
+
+
+def _long_integer(text):
+    """(line, key, digits) of a decimal integer too long for int(), or (None, None, None)."""
+    m = _LONG_INT.search(text)
+    if m is None:
+        return None, None, None
+    keys = list(_KEY_LINE.finditer(text, 0, m.start()))
+    headers = list(_HEADER_LINE.finditer(text, 0, m.start()))
+    table = headers[-1].group(1) if headers and keys and headers[-1].start() < keys[-1].start() else ""
+    key = _text_key(table, keys[-1].group(1)) if keys else None
+    return text.count("\n", 0, m.start()) + 1, key, len(m.group(1).replace("_", ""))
+
+
+def _text_key(table, key):
+    """``table.key`` as written in the text (dotted keys kept), one printable line, or None."""
+    table, key = table.strip(), key.strip()
+    k = f"{table}.{key}" if table and key else key
+    return (k if k.isprintable() and len(k) <= 80 else _short(k)) if k else None
+
+
+def _label(p):
+    """A path as it appears in a message: itself, or its repr shortened when it is not one printable line."""
+    return p if p and p.isprintable() and len(p) <= 1000 else _short(p)
+
+
+def _one_line(s):
+    return " ".join(s.split())
+
+
+def _size(n):
+    """An integer for a message: itself, or its number of digits when it is huge."""
+    if abs(n) < 10 ** 30:
+        return str(n)
+    try:
+        return f"an integer of {len(str(abs(n)))} digits"
+    except ValueError:  # beyond int's digit limit for str()
+        return f"an integer of about {int(abs(n).bit_length() * math.log10(2)) + 1} digits"
 
 
 # -- validation -------------------------------------------------------------------------------
@@ -188,6 +540,28 @@ class _Validator:
 
     def fail(self, key, msg):
         raise ProblemError(msg, path=self.source, key=key)
+
+    def validate(self, d):
+        """The problem of a parsed table: the structural checks on the whole tree, then every rule."""
+        _walk(d, self.fail)
+        return self.problem(d)
+
+    def limit(self, name, value, key):
+        return check_limit(name, value, key, source=self.source)
+
+    def product(self, name, a, b, key):
+        """LIMITS["x*y"] on the product of two sizes that are each within their own limit."""
+        x, y = name.split("*")
+        if a * b > LIMITS[name]:
+            self.fail(key, f"expected {_NOUNS.get(x, x)} × {_NOUNS.get(y, y)} at most {LIMITS[name]}, found "
+                      f"{a} × {b} = {a * b}")
+
+    def array(self, v, key, limit, what):
+        """An array (list) of at most LIMITS[limit] entries."""
+        if not isinstance(v, list):
+            self.fail(key, f"expected {what}, found {_short(v)}")
+        self.limit(limit, len(v), key)
+        return v
 
     # primitive checks
     def table(self, d, key, allowed, required=(), path=None):
@@ -206,7 +580,7 @@ class _Validator:
 
     def number(self, v, key, positive=False, nonneg=False):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            self.fail(key, f"expected a number, found {_typename(v)} {v!r}")
+            self.fail(key, f"expected a number, found {_typename(v)} {_short(v)}")
         v = float(v)
         if not math.isfinite(v):
             self.fail(key, f"expected a finite number, found {v}")
@@ -218,19 +592,40 @@ class _Validator:
             self.fail(key, f"expected a number >= 0, found {v:g}")
         return v
 
-    def integer(self, v, key, minimum=1):
+    def integer(self, v, key, minimum=1, limit=None):
         if isinstance(v, bool) or not isinstance(v, int):
-            self.fail(key, f"expected an integer, found {_typename(v)} {v!r}")
+            self.fail(key, f"expected an integer, found {_typename(v)} {_short(v)}")
         if v < minimum:
-            self.fail(key, f"expected an integer >= {minimum}, found {v}")
+            self.fail(key, f"expected an integer >= {minimum}, found {_size(v)}")
+        if limit is not None:
+            self.limit(limit, v, key)
         return v
+
+    def angle(self, v, key):
+        """A heading in radians; |value| > 2 pi is taken for degrees and rejected."""
+        a = self.number(v, key)
+        if abs(a) > 2 * math.pi * (1 + 1e-12):
+            self.fail(key, f"expected an angle in radians, |angle| <= 2π, found {a:g}: looks like degrees; "
+                      f"angles are in radians ({a:g}° = {math.radians(a):.5g})")
+        return a
 
     def string(self, v, key, choices=None):
         if not isinstance(v, str):
-            self.fail(key, f"expected a string, found {_typename(v)} {v!r}")
+            self.fail(key, f"expected a string, found {_typename(v)} {_short(v)}")
         if choices is not None and v not in choices:
-            self.fail(key, f"expected one of {', '.join(map(repr, choices))}, found {v!r}")
+            self.fail(key, f"expected one of {', '.join(map(repr, choices))}, found {_short(v)}")
         return v
+
+    def name(self, v):
+        """``name``: free text, non-empty, one line without control characters."""
+        name = self.string(v, "name")
+        if not name.strip():
+            self.fail("name", "expected a non-empty string")
+        bad = next((c for c in name if unicodedata.category(c) in ("Cc", "Zl", "Zp")), None)
+        if bad is not None:
+            self.fail("name", f"expected a name without NUL or control characters, found {bad!r} at position "
+                      f"{name.index(bad)}")
+        return name
 
     def point(self, v, key):
         if not isinstance(v, list) or len(v) != 2:
@@ -243,9 +638,7 @@ class _Validator:
             return self.synthesized(d)
         top = ("name", "description", "manipulator", "base", "tunnels", "obstacles", "exterior", "schedule", "goal")
         self.table(d, "", top, required=("name", "manipulator", "base", "tunnels", "schedule"), path="")
-        name = self.string(d["name"], "name")
-        if not name.strip():
-            self.fail("name", "expected a non-empty string")
+        name = self.name(d["name"])
         desc = self.string(d.get("description", ""), "description")
 
         length, links, kmax = self.manipulator(d["manipulator"])
@@ -254,32 +647,14 @@ class _Validator:
         tunnels = self.tunnels(d["tunnels"], kmax, length)
         obstacles = self.obstacles(d.get("obstacles", []))
 
-        e = self.table(d.get("exterior", {}), "exterior",
-                       ("modes", "count", "objective", "solver", "clearance", "smooth_weight", "samples"))
-        modes = self.string(e.get("modes", "fourier"), "exterior.modes", MODES)
-        natural = {"paper": 1, "paper-pair": 2}
-        count = self.integer(e.get("count", natural.get(modes, 6)), "exterior.count", minimum=1)
-        if modes in natural and count != natural[modes]:
-            self.fail("exterior.count", f"modes = {modes!r} has exactly {natural[modes]} mode(s), found {count}")
-        if count > 40:
-            self.fail("exterior.count", f"expected at most 40 modes, found {count}")
-        ext = ExteriorOptions(
-            modes=modes,
-            count=count,
-            objective=self.string(e.get("objective", "bending"), "exterior.objective", OBJECTIVES),
-            solver=self.string(e.get("solver", "ipopt"), "exterior.solver", SOLVERS),
-            clearance=self.number(e["clearance"], "exterior.clearance", nonneg=True) if "clearance" in e else None,
-            smooth_weight=self.number(e.get("smooth_weight", 1.0), "exterior.smooth_weight", nonneg=True),
-            samples=self.integer(e.get("samples", 16), "exterior.samples", minimum=4),
-        )
+        ext = self.exterior(d.get("exterior", {}))
         if ext.clearance is not None and ext.clearance >= min(t.width for t in tunnels) / 2:
             self.fail("exterior.clearance", f"expected less than half the narrowest tunnel width "
                       f"({min(t.width for t in tunnels) / 2:g}), found {ext.clearance:g}")
 
         s = self.table(d["schedule"], "schedule", ("steps", "depth"), required=("steps", "depth"))
-        steps = self.integer(s["steps"], "schedule.steps", minimum=1)
-        if steps > 100000:
-            self.fail("schedule.steps", f"expected at most 100000 steps, found {steps}")
+        steps = self.integer(s["steps"], "schedule.steps", minimum=1, limit="steps")
+        self.product("links*steps", links, steps, "schedule.steps")
         dv = s["depth"]
         if not isinstance(dv, list) or len(dv) != 2:
             self.fail("schedule.depth", f"expected an array [start, end], found {_short(dv)}")
@@ -289,12 +664,16 @@ class _Validator:
             self.fail("schedule.depth", f"expected start <= end, found [{d0:g}, {d1:g}]")
         if steps == 1 and d1 != d0:
             self.fail("schedule.steps", "expected at least 2 steps for a depth range with start != end")
+        if steps > 1 and d1 == d0:
+            # every frame would be the same and the joint rates (per unit depth) 0/0
+            self.fail("schedule.depth", f"expected start < end for {steps} steps, found a flat range "
+                      f"[{d0:g}, {d1:g}] (for a single frame at one depth use steps = 1)")
 
         goal = None
         if "goal" in d:
             g = self.table(d["goal"], "goal", ("position", "heading", "weight"), required=("position",))
             goal = Goal(self.point(g["position"], "goal.position"),
-                        self.number(g["heading"], "goal.heading") if "heading" in g else None,
+                        self.angle(g["heading"], "goal.heading") if "heading" in g else None,
                         self.number(g.get("weight", 100.0), "goal.weight", positive=True))
 
         problem = Problem(name, desc, length, links, kmax, base, base_heading, tunnels, obstacles, ext,
@@ -302,31 +681,57 @@ class _Validator:
         self.geometry(problem)
         return problem
 
+    def exterior(self, e, samples=16):
+        """[exterior] -> ExteriorOptions (the clearance is compared with the tunnels by the caller)."""
+        e = self.table(e, "exterior",
+                       ("modes", "count", "objective", "solver", "clearance", "smooth_weight", "samples"))
+        modes = self.string(e.get("modes", "fourier"), "exterior.modes", MODES)
+        natural = {"paper": 1, "paper-pair": 2}
+        count = self.integer(e.get("count", natural.get(modes, 6)), "exterior.count", minimum=1, limit="count")
+        if modes in natural and count != natural[modes]:
+            self.fail("exterior.count", f"modes = {modes!r} has exactly {natural[modes]} mode(s), found {count}")
+        samples = self.integer(e.get("samples", samples), "exterior.samples", minimum=4, limit="samples")
+        self.product("samples*count", samples, count, "exterior.samples")
+        return ExteriorOptions(
+            modes=modes,
+            count=count,
+            objective=self.string(e.get("objective", "bending"), "exterior.objective", OBJECTIVES),
+            solver=self.string(e.get("solver", "ipopt"), "exterior.solver", SOLVERS),
+            clearance=self.number(e["clearance"], "exterior.clearance", nonneg=True) if "clearance" in e else None,
+            smooth_weight=self.number(e.get("smooth_weight", 1.0), "exterior.smooth_weight", nonneg=True),
+            samples=samples,
+        )
+
     def manipulator(self, m):
         """[manipulator] -> (length, links, max_curvature)."""
         self.table(m, "manipulator", ("length", "links", "max_curvature"), required=("links",))
         length = self.number(m.get("length", 1.0), "manipulator.length", positive=True)
-        links = self.integer(m["links"], "manipulator.links", minimum=1)
+        links = self.integer(m["links"], "manipulator.links", minimum=1, limit="links")
         kmax = self.number(m["max_curvature"], "manipulator.max_curvature", positive=True) if "max_curvature" in m else math.inf
         return length, links, kmax
 
     def base(self, b):
         """[base] -> (position, heading)."""
         self.table(b, "base", ("position", "heading"), required=("position",))
-        return self.point(b["position"], "base.position"), self.number(b.get("heading", 0.0), "base.heading")
+        return self.point(b["position"], "base.position"), self.angle(b.get("heading", 0.0), "base.heading")
 
     def synthesized(self, d):
         """A field file: [synthesis] and [goal] instead of [[tunnels]]; tunnels and depth are computed."""
         import copy
         from dataclasses import replace
 
-        from .synthesis import SynthesisError, synthesize_tunnels
+        from .synthesis import SynthesisError, _inflate, synthesize_tunnels
 
         top = ("name", "description", "manipulator", "base", "synthesis", "obstacles", "exterior", "schedule", "goal")
         if "tunnels" in d:
             self.fail("tunnels", "give either [[tunnels]] or [synthesis], not both")
         self.table(d, "", top, required=("name", "manipulator", "base", "synthesis", "goal", "schedule"), path="")
-        length, _, kmax = self.manipulator(d["manipulator"])
+        # the keys the synthesis does not read are checked first, so that their errors are not
+        # reported as errors of the synthesized tunnels
+        self.name(d["name"])
+        self.string(d.get("description", ""), "description")
+        self.exterior(d.get("exterior", {}), samples=32)
+        length, links, kmax = self.manipulator(d["manipulator"])
         base, _ = self.base(d["base"])
         sy = self.table(d["synthesis"], "synthesis", ("width", "margin", "max_curvature", "waypoints", "gap"),
                         required=("width",))
@@ -336,16 +741,26 @@ class _Validator:
         if skmax > kmax:
             self.fail("synthesis.max_curvature", f"expected at most manipulator.max_curvature {kmax:g}, found {skmax:g}")
         gap = self.number(sy["gap"], "synthesis.gap", positive=True) if "gap" in sy else None
-        wps = sy.get("waypoints", [])
-        if not isinstance(wps, list):
-            self.fail("synthesis.waypoints", f"expected an array of points [[x1, x2], ...], found {_short(wps)}")
+        wps = self.array(sy.get("waypoints", []), "synthesis.waypoints", "waypoints",
+                         "an array of points [[x1, x2], ...]")
         waypoints = [self.point(w, f"synthesis.waypoints[{i}]") for i, w in enumerate(wps)]
         g = self.table(d["goal"], "goal", ("position", "heading", "weight"), required=("position",))
         goal = self.point(g["position"], "goal.position")
-        gh = self.number(g["heading"], "goal.heading") if "heading" in g else None
+        gh = self.angle(g["heading"], "goal.heading") if "heading" in g else None
+        self.number(g.get("weight", 100.0), "goal.weight", positive=True)
+        far = float(np.hypot(*(goal - base)))
+        if far < max(width / 2, 1e-9):
+            # the last tunnel ends at the goal: closer than half its width to the base it passes over it
+            self.fail("goal.position", f"the goal is {far:.6g} from the base, expected at least half the width "
+                      f"({width / 2:g}) away")
         s = self.table(d["schedule"], "schedule", ("steps",), required=("steps",))
-        self.integer(s["steps"], "schedule.steps", minimum=2)
+        steps = self.integer(s["steps"], "schedule.steps", minimum=2, limit="steps")
+        self.product("links*steps", links, steps, "schedule.steps")
         obstacles = self.obstacles(d.get("obstacles", []))
+        # the route search's visibility graph pairs every corner of the inflated obstacles: its
+        # memory grows with the square of their number
+        corners = sum(int(shapely.get_num_coordinates(p)) for p in _inflate(obstacles, width / 2 + margin))
+        self.limit("corners", corners, "obstacles")
         try:
             tunnels, route, report = synthesize_tunnels(obstacles, base, goal, width, margin, skmax, length,
                                                         waypoints, gap, gh)
@@ -355,7 +770,7 @@ class _Validator:
         d2["tunnels"] = tunnels
         # denser clearance samples for the exterior segments of a cluttered field
         d2.setdefault("exterior", {}).setdefault("samples", 32)
-        d2["schedule"] = {"steps": s["steps"], "depth": [0.0, 0.0]}
+        d2["schedule"] = {"steps": 1, "depth": [0.0, 0.0]}  # the depth range is found below
         try:
             pb = self.problem(d2)
         except ProblemError as exc:
@@ -379,7 +794,7 @@ class _Validator:
             self.fail("synthesis", f"the first entrance is {chord:.4g} from the base: the manipulator ({length:g}) "
                       f"would coil before reaching it (the route needs a base segment of at most 2.5 times its "
                       f"chord at the start)")
-        d2["schedule"]["depth"] = [start, depth]
+        d2["schedule"] = {"steps": steps, "depth": [start, depth]}
         pb = self.problem(d2)
         report = dict(report, depth=depth, route=[list(map(float, p)) for p in route.corners])
         return replace(pb, raw=d, synthesis=report)
@@ -387,16 +802,18 @@ class _Validator:
     def tunnels(self, v, kmax, length):
         if not isinstance(v, list) or not v:
             self.fail("tunnels", f"expected a non-empty array of tables [[tunnels]], found {_short(v)}")
-        out = []
+        self.limit("tunnels", len(v), "tunnels")
+        out, total = [], 0
         for i, t in enumerate(v):
             key = f"tunnels[{i}]"
             self.table(t, key, ("entrance", "heading", "width", "pieces"), required=("entrance", "width", "pieces"))
             ent = self.point(t["entrance"], f"{key}.entrance")
-            hd = self.number(t.get("heading", 0.0), f"{key}.heading")
+            hd = self.angle(t.get("heading", 0.0), f"{key}.heading")
             width = self.number(t["width"], f"{key}.width", positive=True)
             pcs = t["pieces"]
             if not isinstance(pcs, list) or not pcs:
                 self.fail(f"{key}.pieces", f"expected a non-empty array of pieces, found {_short(pcs)}")
+            self.limit("pieces", len(pcs), f"{key}.pieces")
             pieces = []
             for j, p in enumerate(pcs):
                 pk = f"{key}.pieces[{j}]"
@@ -426,12 +843,17 @@ class _Validator:
                 self.fail(key, str(exc))
             if tun.length >= length:
                 self.fail(f"{key}.pieces", f"tunnel length {tun.length:.6g} is not shorter than the manipulator ({length:g})")
+            n = _tunnel_samples(tun)
+            total += n
+            if total > LIMITS["centreline"]:
+                self.fail(key, f"needs {n} points to sample its centreline and walls (to a chord error of "
+                          f"{CHORD_TOL:g} in the file's length unit), expected at most {LIMITS['centreline']} in all "
+                          f"tunnels: give lengths in a larger unit")
             out.append(tun)
         return tuple(out)
 
     def obstacles(self, v):
-        if not isinstance(v, list):
-            self.fail("obstacles", f"expected an array of tables [[obstacles]], found {_short(v)}")
+        self.array(v, "obstacles", "obstacles", "an array of tables [[obstacles]]")
         out = []
         for i, o in enumerate(v):
             key = f"obstacles[{i}]"
@@ -450,6 +872,7 @@ class _Validator:
             p = o["polygon"]
             if not isinstance(p, list) or len(p) < 3:
                 self.fail(f"{key}.polygon", f"expected at least 3 points [[x1, x2], ...], found {_short(p)}")
+            self.limit("vertices", len(p), f"{key}.polygon")
             pts = [self.point(q, f"{key}.polygon[{j}]") for j, q in enumerate(p)]
             try:
                 out.append(polygon_obstacle(pts))
@@ -498,7 +921,8 @@ class _Validator:
                       f"than the distance {chord:.6g} from the base to the first entrance (expected depth < {room:.6g})")
         if pb.exterior.modes in ("paper", "paper-pair"):
             rel = _relative(pb.base_position, pb.base_heading, first.entrance, first.heading)
-            if pb.exterior.modes == "paper" and (abs(rel[0]) > 1e-12 or abs(rel[2]) > 1e-12 or rel[1] <= 0):
+            turn = _wrap(rel[2])  # headings are directions: 2 pi is 0
+            if pb.exterior.modes == "paper" and (abs(rel[0]) > 1e-12 or abs(turn) > 1e-12 or rel[1] <= 0):
                 self.fail("exterior.modes", "modes = 'paper' (eq 24) needs the first entrance straight ahead "
                           "of the base with the same heading")
             if len(pb.tunnels) > 1:
@@ -513,7 +937,27 @@ def _relative(p0, th0, p1, th1):
     return float(d @ n), float(d @ t), float(th1 - th0)
 
 
+def _tunnel_samples(t):
+    """The most points a tunnel is sampled with: its centreline to CHORD_TOL (Tunnel.sample), its
+    walls and region at 1e-3 spacing (clearance.Geometry, Tunnel.region)."""
+    centre_h = math.sqrt(8 * CHORD_TOL / t.max_curvature) if t.max_curvature > 0 else math.inf
+    n = max(t.length / centre_h, t.length * (1 + t.width / 2 * t.max_curvature) / 1e-3, 200.0)
+    return int(n) + 2
+
+
+def _wrap(a):
+    """An angle difference wrapped to [-pi, pi)."""
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
+
 def _join(path, k):
+    """``path.k``; a key that is not a bare TOML key is quoted (escaped, shortened: one line)."""
+    k = str(k)
+    if len(k) > 40 or not _BARE_KEY.fullmatch(k):
+        k = json.dumps(k if len(k) <= 40 else k[:37] + "...")
     return f"{path}.{k}" if path else k
 
 

@@ -171,3 +171,17 @@ def test_show_and_synthesize_onto_an_existing_folder(tmp_path):
     _one_line_error(run(["synthesize", str(ROOT / "problems" / "field_gap.toml"), "-o", str(tmp_path / "d")]), 2,
                     "expected a file name for the output, found a folder")
     assert not any((tmp_path / "d").iterdir())
+
+
+def test_command_line_overrides_meet_the_file_limits(tmp_path):
+    from snakeopt.problem import LIMITS
+
+    out = str(tmp_path / "o")
+    # --steps 1000000000 once bypassed the file's cap (7.9 GB in 60 s); --links 10000000 took 8 GB
+    _one_line_error(run(["solve", "--steps", str(10 ** 9), "--out", out]), 2, f"--steps: expected at most {LIMITS['steps']}")
+    _one_line_error(run(["solve", "--links", str(LIMITS["links"] + 1), "--out", out]), 2, "--links: expected at most")
+    _one_line_error(run(["fit", "--links", str(10 ** 7)]), 2, "--links: expected at most")
+    # each cap alone is allowed, their product is not
+    _one_line_error(run(["solve", "--links", str(LIMITS["links"]), "--steps", str(LIMITS["steps"]), "--out", out]), 2,
+                    "links")
+    assert not (tmp_path / "o").exists()

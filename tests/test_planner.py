@@ -207,3 +207,30 @@ def test_certification_failure_message_is_one_line():
     assert sol.message.startswith("step 0: certification failed: motion 0 > -1")
     assert "\n" not in sol.message and "Frame(" not in sol.message
     assert len(sol.frames) == 1  # the failing frame itself is kept for inspection
+
+
+@pytest.mark.parametrize("change, key", [({"max_curvature": float("nan")}, "max_curvature"),
+                                         ({"length": float("nan")}, "length"), ({"length": -1.0}, "length"),
+                                         ({"schedule": None}, "schedule"), ({"links": 0}, "links")])
+def test_solve_checks_a_replaced_problem_like_a_file(change, key):
+    """``max_curvature = NaN`` once switched the bound off silently (success with |kappa| 12.9)."""
+    from snakeopt.errors import ProblemError
+    from snakeopt.planner import solve
+
+    pb = load_problem()
+    with pytest.raises(ProblemError, match=key):
+        solve(replace(pb, **change))
+
+
+def test_solve_refuses_what_is_not_a_problem():
+    from snakeopt.errors import ProblemError
+    from snakeopt.planner import solve
+
+    for bad in (None, "problems/paper_fig5.toml", {"name": "x"}):
+        with pytest.raises(ProblemError, match="expected a Problem"):
+            solve(bad)
+    with pytest.raises(ProblemError, match="samples"):
+        solve(load_problem(), samples=1)
+    pb = load_problem()  # steps = 0 once reported "all frames solved and certified" with no frames
+    with pytest.raises(ProblemError, match="steps"):
+        solve(replace(pb, schedule=replace(pb.schedule, steps=0)))

@@ -2,18 +2,23 @@
 
 import copy
 import math
+import os
+import re
 import subprocess
 import sys
 import tomllib
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from snakeopt.errors import ProblemError
-from snakeopt.problem import load_problem, parse_problem, problem_from_dict
+from snakeopt.problem import (LIMITS, MAX_FILE_BYTES, Goal, check_limit, load_problem, parse_problem,
+                              problem_from_dict, validate_problem)
+from snakeopt.tunnel import circle_obstacle
 
-from conftest import PROBLEMS, VALID
+from conftest import PROBLEMS, ROOT, VALID
 
 
 def test_library_has_the_required_files():
@@ -181,3 +186,331 @@ def test_truncated_files_are_valid_or_rejected(which, frac):
         parse_problem(cut, "cut.toml")
     except ProblemError as exc:
         assert str(exc).startswith("cut.toml: ")
+
+
+# -- hostile input: sizes, structure, paths, angles -------------------------------------------
+
+def _deep(n):
+    return "[" * n + "0.0" + "]" * n
+
+
+HOSTILE = [
+    # (id, edit, expected message)
+    ("name-nul", lambda t: _edit(t, 'name = "tiny"', 'name = "ti\\u0000ny"'), r"name: expected a name without NUL or control characters, found '\\x00' at position 2"),
+    ("name-newline", lambda t: _edit(t, 'name = "tiny"', 'name = "ti\\nny"'), r"name: expected a name without NUL or control characters, found '\\n'"),
+    ("name-escape", lambda t: _edit(t, 'name = "tiny"', 'name = "\\u001b[2Jtiny"'), r"name: expected a name without NUL or control characters, found '\\x1b'"),
+    ("base-heading-degrees", lambda t: _edit(t, "position = [0.0, 0.0]\nheading = 0.0", "position = [0.0, 0.0]\nheading = 90"), r"base\.heading: expected an angle in radians, \|angle\| <= 2π, found 90: looks like degrees; angles are in radians \(90° = 1\.5708\)"),
+    ("tunnel-heading-degrees", lambda t: _edit(t, "entrance = [0.0, 0.4]\nheading = 0.0", "entrance = [0.0, 0.4]\nheading = 180.0"), r"tunnels\[0\]\.heading: .*looks like degrees; angles are in radians \(180° = 3\.1416\)"),
+    ("goal-heading-degrees", lambda t: t + "[goal]\nposition = [0.0, 0.9]\nheading = -90\n", r"goal\.heading: .*found -90: looks like degrees; angles are in radians \(-90° = -1\.5708\)"),
+    ("heading-just-above-2pi", lambda t: _edit(t, "position = [0.0, 0.0]\nheading = 0.0", "position = [0.0, 0.0]\nheading = 6.2832"), r"base\.heading: expected an angle in radians"),
+    ("integer-400-digits", lambda t: _edit(t, "links = 8", "links = " + "9" * 400), r"manipulator\.links: expected an integer of magnitude at most 2\*\*53, found an integer of 400 digits"),
+    ("integer-5000-digits", lambda t: _edit(t, "links = 8", "links = " + "9" * 5000), r"manipulator\.links: expected an integer of magnitude at most 2\*\*53, found an integer of 5000 digits \(line 6\)"),
+    ("integer-hex-huge", lambda t: _edit(t, "steps = 10", "steps = 0x" + "f" * 6000), r"schedule\.steps: expected an integer of magnitude at most 2\*\*53, found an integer of about"),
+    ("integer-2**53+1", lambda t: _edit(t, "{ line = 0.1 }", "{ line = 9007199254740993 }"), r"tunnels\[0\]\.pieces\[0\]\.line: expected an integer of magnitude at most 2\*\*53, found 9007199254740993"),
+    ("nesting-17", lambda t: _edit(t, "position = [0.0, 0.0]", "position = " + _deep(17)), r"base\.position(\[0\]){15}: arrays or tables nested deeper than 16 levels"),
+    ("nesting-5000", lambda t: _edit(t, "position = [0.0, 0.0]", "position = " + _deep(5000)), r"base\.position: arrays or tables nested too deeply for the TOML parser, expected at most 16 levels \(line 9\)"),
+    ("nesting-inline-tables", lambda t: _edit(t, "[exterior]", "[exterior]\nx = " + "{a = " * 3000 + "1" + "}" * 3000), r"exterior\.x: arrays or tables nested too deeply"),
+    ("key-with-newline", lambda t: '"a\\nb" = 1\n' + t, r'"a\\nb": unknown key'),
+    ("flat-depth-range", lambda t: _edit(t, "steps = 10\ndepth = [0.0, 0.3]", "steps = 5\ndepth = [0.2, 0.2]"), r"schedule\.depth: expected start < end for 5 steps, found a flat range \[0\.2, 0\.2\] \(for a single frame at one depth use steps = 1\)"),
+    ("huge-string-is-shortened", lambda t: _edit(t, 'modes = "fourier"', 'modes = "' + "x" * 100000 + '"'), r"exterior\.modes: expected one of .*found 'xxx.{40,60}\.\.\.$"),
+]
+
+
+@pytest.mark.parametrize("edit,match", [b[1:] for b in HOSTILE], ids=[b[0] for b in HOSTILE])
+def test_hostile_files_are_rejected_with_one_line(edit, match, tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(edit(VALID))
+    with pytest.raises(ProblemError, match=match) as info:
+        load_problem(path)
+    msg = str(info.value)
+    assert msg.startswith(str(path) + ": ")
+    assert len(msg.splitlines()) == 1 and len(msg) < 400
+
+
+def test_a_single_frame_at_one_depth_loads():
+    flat = _edit(VALID, "steps = 10\ndepth = [0.0, 0.3]", "steps = 1\ndepth = [0.2, 0.2]")
+    assert parse_problem(flat).schedule.depths().tolist() == [0.2]
+
+
+def test_angles_up_to_2pi_are_directions():
+    pb = parse_problem(_edit(VALID, "position = [0.0, 0.0]\nheading = 0.0", "position = [0.0, 0.0]\nheading = -6.283185307179586"))
+    assert pb.base_heading == -2 * math.pi
+    # modes = "paper" needs the entrance heading equal to the base heading as a direction: 2 pi is 0
+    paper = _edit(_edit(VALID, 'modes = "fourier"\ncount = 6', 'modes = "paper"'), "entrance = [0.0, 0.4]\nheading = 0.0",
+                  "entrance = [0.0, 0.4]\nheading = 6.283185307179586")
+    assert parse_problem(paper).tunnels[0].heading == pytest.approx(2 * math.pi)
+    with pytest.raises(ProblemError, match="needs the first entrance straight ahead"):
+        parse_problem(paper.replace("heading = 6.283185307179586", "heading = 3.14159"))
+
+
+# -- limits: the cap itself loads, one more is rejected ----------------------------------------
+
+def _tunnels(n):
+    """VALID with n straight tunnels in a column (and a manipulator long enough for all of them)."""
+    head, tail = VALID[: VALID.index("[[tunnels]]")], VALID[VALID.index("[[obstacles]]"):]
+    col = "".join(f"[[tunnels]]\nentrance = [0.0, {0.4 + 0.1 * i:.1f}]\nwidth = 0.05\npieces = [ {{ line = 0.05 }} ]\n"
+                  for i in range(n))
+    return _edit(head, "length = 1.0", "length = 10.0") + col + tail
+
+
+def _polygon(n):
+    pts = ", ".join(f"[{-0.35 + 0.05 * math.cos(2 * math.pi * k / n):.9f}, {0.85 + 0.05 * math.sin(2 * math.pi * k / n):.9f}]"
+                    for k in range(n))
+    return _edit(VALID, "polygon = [[-0.4, 0.8], [-0.3, 0.8], [-0.3, 0.9]]", f"polygon = [{pts}]")
+
+
+def _obstacles(n):
+    head = VALID[: VALID.index("[[obstacles]]")]
+    tail = VALID[VALID.index("[exterior]"):]
+    obs = "".join(f"[[obstacles]]\ncircle = [{2 + 0.01 * (k % 32):.2f}, {0.01 * (k // 32):.2f}, 0.004]\n" for k in range(n))
+    return head + obs + tail
+
+
+def _waypoints(n):
+    wps = ", ".join(f"[0.0, {0.05 + 0.5 * i / n:.6f}]" for i in range(n))
+    return (f'name = "wp"\n[manipulator]\nlength = 1.0\nlinks = 8\nmax_curvature = 40.0\n[base]\nposition = [0.0, 0.0]\n'
+            f'[synthesis]\nwidth = 0.05\nwaypoints = [{wps}]\n[goal]\nposition = [0.0, 0.62]\n[schedule]\nsteps = 10\n')
+
+
+LIMIT_FILES = {
+    "links": (lambda n: _edit(VALID, "links = 8", f"links = {n}"), r"manipulator\.links: expected at most {cap} links, found {n}"),
+    "steps": (lambda n: _edit(VALID, "steps = 10", f"steps = {n}"), r"schedule\.steps: expected at most {cap} steps, found {n}"),
+    "samples": (lambda n: _edit(VALID, 'count = 6\nobjective = "bending"', f'count = 5\nobjective = "bending"\nsamples = {n}'), r"exterior\.samples: expected at most {cap} samples, found {n}"),
+    "count": (lambda n: _edit(VALID, "count = 6", f"count = {n}"), r"exterior\.count: expected at most {cap} modes, found {n}"),
+    "tunnels": (_tunnels, r"tunnels: expected at most {cap} tunnels, found {n}"),
+    "pieces": (lambda n: _edit(VALID, "pieces = [ { line = 0.1 }, { arc = 0.2, curvature = -10.0 } ]",
+                               "pieces = [ " + ", ".join(["{ line = 0.001 }"] * n) + " ]"), r"tunnels\[0\]\.pieces: expected at most {cap} pieces, found {n}"),
+    "vertices": (_polygon, r"obstacles\[1\]\.polygon: expected at most {cap} vertices, found {n}"),
+    "obstacles": (_obstacles, r"obstacles: expected at most {cap} obstacles, found {n}"),
+    "waypoints": (_waypoints, r"synthesis\.waypoints: expected at most {cap} waypoints, found {n}"),
+}
+
+
+PRODUCTS = {  # name: (file for a, b; a, b at the cap; a, b one above it; message)
+    "links*steps": (lambda a, b: _edit(_edit(VALID, "links = 8", f"links = {a}"), "steps = 10", f"steps = {b}"),
+                    (40, 5000), (489, 409), r"schedule\.steps: expected links × steps at most 200000, found 489 × 409 = 200001"),
+    "samples*count": (lambda a, b: _edit(VALID, 'count = 6', f'count = {b}\nsamples = {a}'),
+                      (32, 40), (61, 21), r"exterior\.samples: expected samples × modes at most 1280, found 61 × 21 = 1281"),
+}
+
+
+def test_every_limit_has_a_boundary_test():
+    assert set(LIMIT_FILES) | set(PRODUCTS) | {"corners", "centreline"} == set(LIMITS)
+
+
+@pytest.mark.parametrize("name", sorted(PRODUCTS))
+def test_product_limit_boundaries(name):
+    make, at, above, match = PRODUCTS[name]
+    assert at[0] * at[1] == LIMITS[name] == above[0] * above[1] - 1
+    parse_problem(make(*at))
+    with pytest.raises(ProblemError, match=match):
+        parse_problem(make(*above))
+
+
+def test_centreline_limit(monkeypatch):
+    """Tunnels sampled to an absolute chord error: a file in small units asks for millions of points."""
+    n = int(0.3 / math.sqrt(8e-9 / 10.0)) + 2  # VALID's tunnel (0.3 long, |kappa| 10) to a 1e-9 chord error
+    monkeypatch.setitem(LIMITS, "centreline", n)
+    parse_problem(VALID)
+    monkeypatch.setitem(LIMITS, "centreline", n - 1)
+    with pytest.raises(ProblemError, match=rf"^x: tunnels\[0\]: needs {n} points to sample its centreline and walls "
+                                           r"\(to a chord error of 1e-09 in the file's length unit\), expected at most "
+                                           rf"{n - 1} in all tunnels: give lengths in a larger unit$"):
+        parse_problem(VALID, "x")
+    monkeypatch.undo()
+    huge = _edit(_edit(VALID, "length = 1.0", "length = 100000.0"), "{ line = 0.1 }", "{ line = 50000.0 }")
+    with pytest.raises(ProblemError, match=r"tunnels\[0\]: needs \d+ points .* expected at most 1000000"):
+        parse_problem(huge)
+
+
+@pytest.mark.parametrize("name", sorted(LIMIT_FILES))
+def test_limit_boundaries(name, tmp_path):
+    make, match = LIMIT_FILES[name]
+    cap = LIMITS[name]
+    path = tmp_path / "at.toml"
+    path.write_text(make(cap))
+    load_problem(path)  # the cap itself is accepted
+    path.write_text(make(cap + 1))
+    with pytest.raises(ProblemError, match=match.format(cap=cap, n=cap + 1)) as info:
+        load_problem(path)
+    assert str(info.value).startswith(str(path) + ": ") and "\n" not in str(info.value)
+
+
+def test_corners_limit_of_a_field(monkeypatch):
+    """The route search's graph: its size is checked before any route is searched."""
+    text = (ROOT / "problems" / "field_two.toml").read_text()
+    corners = 68  # the four walls of field_two, inflated
+    monkeypatch.setitem(LIMITS, "corners", corners)
+    parse_problem(text, "field_two.toml")
+    monkeypatch.setitem(LIMITS, "corners", corners - 1)
+    with pytest.raises(ProblemError, match=rf"^field_two\.toml: obstacles: expected at most {corners - 1} corners of the "
+                                           rf"inflated obstacles \(the route search's graph\), found {corners}$"):
+        parse_problem(text, "field_two.toml")
+
+
+def test_huge_links_fail_fast():
+    for n in (10 ** 12, 2 ** 53):
+        with pytest.raises(ProblemError, match=rf"manipulator\.links: expected at most {LIMITS['links']} links, found {n}"):
+            parse_problem(_edit(VALID, "links = 8", f"links = {n}"))
+
+
+def test_check_limit_for_command_line_overrides():
+    assert check_limit("links", LIMITS["links"], "--links") == LIMITS["links"]
+    with pytest.raises(ProblemError, match=rf"^--links: expected at most {LIMITS['links']} links, found 1000000000000$"):
+        check_limit("links", 10 ** 12, "--links")
+    with pytest.raises(ProblemError, match=r"^--steps: expected an integer, found a string 'ten'$"):
+        check_limit("steps", "ten", "--steps")
+    with pytest.raises(ProblemError, match=r"^x\.toml: schedule\.steps: expected at most"):
+        check_limit("steps", LIMITS["steps"] + 1, "schedule.steps", source="x.toml")
+
+
+# -- what load_problem reads ----------------------------------------------------------------
+
+class _BytesPath:
+    def __fspath__(self):
+        return b"/tmp/x.toml"
+
+
+@pytest.mark.parametrize("arg,match", [
+    (VALID.encode(), r"found bytes \(parse_problem parses TOML text\)"),
+    (bytearray(b"x"), r"found bytearray"),
+    ({"name": "tiny"}, r"found a table \(problem_from_dict validates a parsed table\)"),
+    (3, r"found an integer"),  # not a file descriptor
+    (2.5, r"found a float"),
+    (["problems/paper_fig5.toml"], r"found an array"),
+    (_BytesPath(), r"expected a path that is a str"),
+    (VALID, r"found what looks like TOML text \(parse_problem parses text\)"),
+    ("x" * 5000, r"found what looks like TOML text"),
+    ("ti\0ny.toml", r"expected a path, found a str with a NUL character"),
+], ids=["bytes", "bytearray", "dict", "int", "float", "list", "pathlike-bytes", "toml-text", "long-str", "nul"])
+def test_load_problem_takes_only_a_path(arg, match):
+    with pytest.raises(ProblemError, match=match) as info:
+        load_problem(arg)
+    assert len(str(info.value).splitlines()) == 1 and len(str(info.value)) < 300
+
+
+def test_non_regular_files_are_not_opened(tmp_path):
+    fifo = tmp_path / "pipe.toml"
+    os.mkfifo(fifo)  # opening it for reading would block until a writer comes
+    with pytest.raises(ProblemError, match=rf"^{re.escape(str(fifo))}: is a FIFO, expected a regular TOML problem file$"):
+        load_problem(fifo)
+    with pytest.raises(ProblemError, match=r"^/dev/zero: is a character device, expected a regular TOML problem file$"):
+        load_problem("/dev/zero")
+    with pytest.raises(ProblemError, match=r"is a directory"):
+        load_problem(tmp_path)
+
+
+def test_file_size_cap(tmp_path):
+    path = tmp_path / "big.toml"
+    pad = "# " + "x" * 99 + "\n"
+    body = VALID + pad * ((MAX_FILE_BYTES - len(VALID)) // len(pad))
+    body += "#" * (MAX_FILE_BYTES - len(body) - 1) + "\n"
+    path.write_text(body)
+    assert path.stat().st_size == MAX_FILE_BYTES
+    assert load_problem(path).name == "tiny"  # exactly the cap is read
+    path.write_text(body + "\n")
+    with pytest.raises(ProblemError, match=rf"^{re.escape(str(path))}: is {MAX_FILE_BYTES + 1} bytes, expected a problem "
+                                           rf"file of at most {MAX_FILE_BYTES} bytes \(4 MB\)$"):
+        load_problem(path)
+
+
+def test_problem_from_dict_structure():
+    """A dict built in Python: deep or cyclic nesting, huge integers, non-string keys."""
+    d = tomllib.loads(VALID)
+    deep = 0.0
+    for _ in range(5000):
+        deep = [deep]
+    bad = copy.deepcopy(d)
+    bad["base"]["position"] = deep
+    with pytest.raises(ProblemError, match=r"base\.position(\[0\]){15}: arrays or tables nested deeper than 16 levels"):
+        problem_from_dict(bad)
+    cyc = []
+    cyc.append(cyc)
+    bad = copy.deepcopy(d)
+    bad["obstacles"] = cyc
+    with pytest.raises(ProblemError, match=r"nested deeper than 16 levels"):
+        problem_from_dict(bad)
+    bad = copy.deepcopy(d)
+    bad["schedule"]["steps"] = 10 ** 5000
+    with pytest.raises(ProblemError, match=r"schedule\.steps: expected an integer of magnitude at most 2\*\*53, found an integer of about 5001 digits"):
+        problem_from_dict(bad)
+    bad = copy.deepcopy(d)
+    bad["exterior"][3] = "x"
+    with pytest.raises(ProblemError, match=r"exterior: expected string keys, found an integer 3"):
+        problem_from_dict(bad)
+
+
+def test_field_goal_at_the_base():
+    text = (ROOT / "problems" / "field_two.toml").read_text()
+    text = _edit(text, "position = [0.25, 0.72]\nheading = 0.0", "position = [0.0, 0.0]")
+    with pytest.raises(ProblemError, match=r"^f\.toml: goal\.position: the goal is 0 from the base, expected at least "
+                                           r"half the width \(0\.025\) away$"):
+        parse_problem(text, "f.toml")
+
+
+# -- validate_problem -------------------------------------------------------------------------
+
+def test_validate_problem_accepts_what_loads():
+    for path in PROBLEMS:
+        pb = load_problem(path)
+        assert validate_problem(pb) is pb
+    pb = load_problem()
+    assert validate_problem(pb.with_options(steps=np.int64(12), links=20, count=1)) is not None
+
+
+@pytest.mark.parametrize("change,match", [
+    (lambda pb: replace(pb, max_curvature=float("nan")), r"manipulator\.max_curvature: expected a finite number, found nan"),
+    (lambda pb: replace(pb, length=float("nan")), r"manipulator\.length: expected a finite number, found nan"),
+    (lambda pb: pb.with_options(steps=0), r"schedule\.steps: expected an integer >= 1, found 0"),
+    (lambda pb: pb.with_options(steps=10 ** 9), r"schedule\.steps: expected at most \d+ steps, found 1000000000"),
+    (lambda pb: pb.with_options(links=10 ** 12), r"manipulator\.links: expected at most \d+ links"),
+    (lambda pb: pb.with_options(links=2.5), r"manipulator\.links: expected an integer, found a float 2\.5"),
+    (lambda pb: pb.with_options(samples=3), r"exterior\.samples: expected an integer >= 4"),
+    (lambda pb: pb.with_options(depth=(0.2, 0.2)), r"schedule\.depth: expected start < end for 100 steps"),
+    (lambda pb: replace(pb, base_heading=90.0), r"base\.heading: .*looks like degrees"),
+    (lambda pb: replace(pb, base_position=np.array([0.0, float("nan")])), r"base\.position\[1\]: expected a finite number"),
+    (lambda pb: replace(pb, name="a\0b"), r"name: expected a name without NUL"),
+    (lambda pb: replace(pb, tunnels=()), r"tunnels: expected a non-empty array"),
+    (lambda pb: replace(pb, tunnels=("tunnel",)), r"tunnels\[0\]: expected a Tunnel, found a string"),
+    (lambda pb: replace(pb, obstacles=pb.obstacles + (circle_obstacle((0.0, 0.0), 0.05),)), r"obstacles\[7\]: the base \[0\.0, 0\.0\] lies inside"),
+    (lambda pb: replace(pb, goal=Goal(np.array([0.1, 0.9]), weight=-1.0)), r"goal\.weight: expected a positive number"),
+    (lambda pb: replace(pb, exterior="fourier"), r"exterior: expected ExteriorOptions, found a string"),
+], ids=["kmax-nan", "length-nan", "steps-0", "steps-huge", "links-huge", "links-float", "samples-3", "flat-depth",
+        "heading-degrees", "base-nan", "name-nul", "no-tunnels", "tunnel-type", "base-in-obstacle", "goal-weight", "exterior-type"])
+def test_validate_problem_rejects_replaced_fields(change, match):
+    pb = load_problem()
+    with pytest.raises(ProblemError, match=r"^paper_fig5\.toml \(built in\): " + match) as info:
+        validate_problem(change(pb))
+    assert "\n" not in str(info.value)
+
+
+def test_validate_problem_of_a_synthesized_problem():
+    pb = load_problem(ROOT / "problems" / "field_two.toml")
+    assert validate_problem(pb) is pb
+    with pytest.raises(ProblemError, match=r"schedule\.steps: expected an integer >= 1, found 0"):
+        validate_problem(pb.with_options(steps=0))
+
+
+# -- the command line: exit 2 and one line for each ------------------------------------------
+
+def test_cli_check_hostile_files_one_line(tmp_path):
+    cases = {
+        "degrees.toml": (_edit(VALID, "position = [0.0, 0.0]\nheading = 0.0", "position = [0.0, 0.0]\nheading = 90"), "looks like degrees"),
+        "digits.toml": (_edit(VALID, "links = 8", "links = " + "9" * 5000), "manipulator.links: expected an integer of magnitude"),
+        "deep.toml": (_edit(VALID, "position = [0.0, 0.0]", "position = " + _deep(5000)), "nested too deeply"),
+        "links.toml": (_edit(VALID, "links = 8", "links = 1000000000000"), "manipulator.links: expected at most"),
+        "name.toml": (_edit(VALID, 'name = "tiny"', 'name = "ti\\u0000\\nny"'), "name: expected a name without NUL"),
+    }
+    for name, (text, expected) in cases.items():
+        (tmp_path / name).write_text(text)
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    cases["fifo.toml"] = (None, "is a FIFO")
+    for name, (_, expected) in cases.items():
+        r = subprocess.run([sys.executable, "-m", "snakeopt", "check", str(tmp_path / name)], capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 2, (name, r.stderr)
+        assert r.stdout == ""
+        lines = r.stderr.splitlines()
+        assert len(lines) == 1 and expected in lines[0], (name, r.stderr)
+        assert "Traceback" not in r.stderr
