@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from .curve import ArcPiece, Curve, ModalPiece
+from .errors import ProblemError
 from .modes import J0_FIRST_ZERO, inverse_j0, mode_family
 from .planner import Planner
 from .problem import load_problem
@@ -71,6 +72,20 @@ def _time(fn, repeat):
         fn()
         ts.append(time.perf_counter() - t0)
     return ts
+
+
+def _link_counts(text):
+    """``--links 5,10,20``: link counts in [1, LIMITS['links']], or a ProblemError."""
+    from .problem import LIMITS
+
+    try:
+        ns = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise ProblemError(f"--links: expected comma-separated integers, found {text!r}") from None
+    bad = [n for n in ns if not 1 <= n <= LIMITS["links"]]
+    if bad:
+        raise ProblemError(f"--links: expected link counts in [1, {LIMITS['links']}], found {bad[0]}")
+    return ns
 
 
 def run_bench(quick=False):
@@ -211,7 +226,9 @@ def bench_command(args):
         import sys
 
         problems = tuple(args.problems.split(",")) if args.problems else ("paper_fig5", "multi_tunnel")
-        ns = tuple(int(v) for v in args.links.split(",")) if args.links else (5, 10, 20, 50)
+        ns = _link_counts(args.links) if args.links else (5, 10, 20, 50)
+        if args.seeds < 1 or not args.cap > 0:
+            raise ProblemError(f"--seeds: expected >= 1 and --cap > 0, found {args.seeds} and {args.cap:g}")
         say = None if args.json else (lambda m: print(m, file=sys.stderr))
         rows = run_baselines(problems, ns, cap=args.cap, seeds=args.seeds, progress=say)
         mach = machine()

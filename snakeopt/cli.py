@@ -171,6 +171,10 @@ def main(argv=None) -> int:
         except OSError:
             pass
         return 141  # 128 + SIGPIPE, as a shell reports a command killed by the closed pipe
+    except OSError as exc:  # the file system refused (a full disk, /dev/full as stdout): one line, not a traceback
+        where = f" ({exc.filename})" if getattr(exc, "filename", None) else ""
+        print(f"snakeopt: error: cannot write or read{where}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_INPUT
     except Exception as exc:  # never a traceback for a user
         if os.environ.get("SNAKEOPT_DEBUG"):
             raise

@@ -27,9 +27,26 @@ def _mpl():
     return plt
 
 
-def _check_writable(path):
+#: Picture formats ``figure2 -o`` and ``show -o`` write (by the file's extension).
+PICTURE_FORMATS = (".png", ".pdf", ".svg")
+
+
+def _check_writable(path, picture=False):
+    """Refuse, before any work, an output file that cannot or may not be written: an empty name, a
+    folder, anything that is not a regular file (a device, a FIFO: it would be replaced), a name too
+    long for its folder, and for pictures an extension not in :data:`PICTURE_FORMATS`."""
+    if not path:
+        raise ProblemError("expected a file name for the output, found ''")
     if os.path.isdir(path):
         raise ProblemError("expected a file name for the output, found a folder", path=path)
+    if os.path.lexists(path) and not os.path.isfile(path):
+        raise ProblemError("expected a regular file for the output (it would be replaced), found a device, "
+                           "FIFO or link", path=path)
+    if len(os.path.basename(path)) > 200:
+        raise ProblemError(f"expected a file name of at most 200 characters, found {len(os.path.basename(path))}")
+    if picture and os.path.splitext(path)[1].lower() not in PICTURE_FORMATS:
+        raise ProblemError(f"expected a picture file ending in {', '.join(PICTURE_FORMATS)}, found "
+                           f"{os.path.splitext(path)[1] or 'no extension'!r}", path=path)
     d = os.path.dirname(os.path.abspath(path)) or "."
     if not os.path.isdir(d):
         raise ProblemError("the output folder does not exist", path=d)
@@ -43,7 +60,7 @@ def figure2(output):
     from .modes import ik_two_mode, mode_family
     from .plotting import plot_two_mode_examples, save_figure
 
-    _check_writable(output)
+    _check_writable(output, picture=True)
     fam = mode_family("paper-pair")
     examples = []
     for target, branch in (((0.3433, 0.2733), +1), ((-0.2933, 0.6133), -1)):
@@ -102,7 +119,7 @@ def show(path, output):
     from .plotting import plot_field, save_figure
 
     pb = load_problem(path)
-    _check_writable(output)
+    _check_writable(output, picture=True)
     plt = _mpl()
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
     plot_field(pb, ax=ax)
@@ -167,17 +184,19 @@ def solve_command(args):
     if changes:  # the products of the limits (links x steps) and the rules for the new values
         pb = validate_problem(pb.with_options(**changes))
     folder = OutputFolder(args.out or default_folder(pb.name), force=getattr(args, "force", False))
-    folder.preflight()  # before the plan: a folder that may not be written is refused at once
-    t0 = time.perf_counter()
-    step, close = _progress(args.quiet or args.json, pb.schedule.steps, f"planning {pb.name}")
-    sol = Planner(pb, solver=args.solver).plan(progress=step)
-    close()
-    if not sol.success:
-        raise PlanningError(sol.message)
-    sol, extras = _enrich(pb, sol, args)
-    if not (args.quiet or args.json) and sys.stderr.isatty():
-        print(f"writing pictures{'' if args.no_gif else ' and the animation'} ...", file=sys.stderr)
-    files = write_outputs(pb, sol, folder, fit=args.fit, gif=not args.no_gif, extras=extras)
+    # the folder is checked and locked before the plan: a second run into it fails at once, and
+    # a folder that may not be written is refused before minutes of work
+    with folder:
+        t0 = time.perf_counter()
+        step, close = _progress(args.quiet or args.json, pb.schedule.steps, f"planning {pb.name}")
+        sol = Planner(pb, solver=args.solver).plan(progress=step)
+        close()
+        if not sol.success:
+            raise PlanningError(sol.message)
+        sol, extras = _enrich(pb, sol, args)
+        if not (args.quiet or args.json) and sys.stderr.isatty():
+            print(f"writing pictures{'' if args.no_gif else ' and the animation'} ...", file=sys.stderr)
+        files = write_outputs(pb, sol, folder, fit=args.fit, gif=not args.no_gif, extras=extras)
     summary = _summary(pb, sol, files, folder.shown, time.perf_counter() - t0, args.fit)
     if args.json:
         print(json.dumps(summary, indent=1))
@@ -205,11 +224,16 @@ def write_outputs(pb, sol, out, fit="nonlinear", gif=True, extras=None, force=Fa
     """Write every output into the folder ``out`` (a path or an :class:`~snakeopt.outdir.OutputFolder`)
     as a unit: staged beside it, swapped in by rename (see :mod:`snakeopt.outdir`). Returns the paths."""
     folder = out if isinstance(out, OutputFolder) else OutputFolder(out, force=force)
+    if folder.stage is not None:  # entered (and locked) by the caller
+        return _stage_and_commit(pb, sol, folder, fit, gif)
     with folder:
-        stage = folder.stage
-        files = _write_files(pb, sol, stage, fit, gif)
-        interrupt.check()  # Ctrl-C while writing: the old folder stays as it was
-        return folder.commit(files)
+        return _stage_and_commit(pb, sol, folder, fit, gif)
+
+
+def _stage_and_commit(pb, sol, folder, fit, gif):
+    files = _write_files(pb, sol, folder.stage, fit, gif)
+    interrupt.check()  # Ctrl-C while writing: the old folder stays as it was
+    return folder.commit(files)
 
 
 def _write_files(pb, sol, stage, fit, gif):

@@ -407,7 +407,13 @@ def fit_solution(problem, solution, links=None, methods=METHODS, progress=None):
     Joint velocities ``qdot`` (per unit depth) are central differences of the fitted angles along
     the frames (one-sided at the ends). ``progress(k, n)`` is called after every frame.
     """
-    n = links or problem.links
+    if links is not None:
+        from .errors import ProblemError
+        from .problem import LIMITS
+
+        if isinstance(links, bool) or not isinstance(links, (int, np.integer)) or not 1 <= links <= LIMITS["links"]:
+            raise ProblemError(f"links: expected an integer in [1, {LIMITS['links']}], found {links!r}")
+    n = int(links) if links is not None else problem.links
     field = Field(problem)
     fitter = Fitter(n, field)
     per = {m: [] for m in ("seed",) + tuple(methods)}

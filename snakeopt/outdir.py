@@ -34,6 +34,9 @@ import tempfile
 
 from .errors import ProblemError
 
+#: Longest output folder name (the staging, old and lock names beside it add about 30 characters).
+MAX_NAME = 200
+
 __all__ = ["slug", "default_folder", "OutputFolder", "MANIFEST", "KNOWN_FILES"]
 
 #: The file in every output folder listing the files snakeopt wrote there.
@@ -63,17 +66,30 @@ def default_folder(name: str) -> str:
 
 
 def _manifest(path):
+    """The file names the manifest of folder ``path`` lists (plain names only), or an empty set."""
     try:
         with open(os.path.join(path, MANIFEST), encoding="utf-8") as fh:
-            return {line.strip() for line in fh if line.strip() and "/" not in line}
-    except OSError:
+            names = {line.strip() for line in fh}
+    except (OSError, UnicodeDecodeError):
         return set()
+    return {n for n in names if n and n not in (".", "..") and "/" not in n and "\0" not in n}
+
+
+def _ours(path):
+    """The names snakeopt wrote in folder ``path``: its manifest's, or (a folder written before the
+    manifest existed) the known names when solution.json is there; nothing otherwise, so a user's
+    own ``joints.csv`` alone in a folder is not taken for ours."""
+    listed = _manifest(path)
+    if listed:
+        return listed | {MANIFEST}
+    return set(KNOWN_FILES) if os.path.isfile(os.path.join(path, "solution.json")) else set()
 
 
 def _foreign(path):
-    """Entries of the folder ``path`` that snakeopt did not write, sorted."""
-    ours = KNOWN_FILES | _manifest(path)
-    return sorted(e for e in os.listdir(path) if e not in ours or not os.path.isfile(os.path.join(path, e)))
+    """Entries of the folder ``path`` that snakeopt did not write (or that are not regular files), sorted."""
+    ours = _ours(path)
+    return sorted(e for e in os.listdir(path) if e not in ours or not os.path.isfile(os.path.join(path, e))
+                  or os.path.islink(os.path.join(path, e)))
 
 
 def _nearest_existing(path):
@@ -117,12 +133,21 @@ class OutputFolder:
     # -- checks ----------------------------------------------------------------------------------
     def preflight(self):
         """Refuse, before any work, a target that cannot or may not be written. Creates nothing."""
-        if not self.base:
-            raise ProblemError("expected a folder name, found the root folder", path=self.shown)
+        if not self.base or not self.shown:
+            raise ProblemError("expected a folder name for the output, found the root folder or ''",
+                               path=self.shown or None)
+        if len(self.base) > MAX_NAME:  # the staging and lock names beside it add ~30 characters
+            raise ProblemError(f"expected an output folder name of at most {MAX_NAME} characters, found "
+                               f"{len(self.base)}")
         if os.path.lexists(self.path) and not os.path.isdir(self.path) or os.path.islink(self.path):
             raise ProblemError("expected a folder for the output, found a file or link", path=self.shown)
         if os.path.isdir(self.path):
             foreign = _foreign(self.path)
+            clash = [f for f in foreign if f in KNOWN_FILES and os.path.lexists(os.path.join(self.path, f))
+                     and not os.path.isfile(os.path.join(self.path, f))]
+            if clash:
+                raise ProblemError(f"the output folder holds {clash[0]!r}, which is not a regular file; snakeopt "
+                                   "cannot write its file of that name there", path=self.shown)
             if foreign and not self.force:
                 shown = ", ".join(repr(f) for f in foreign[:3]) + (" ..." if len(foreign) > 3 else "")
                 raise ProblemError(f"the output folder holds files snakeopt did not write ({shown}); "
@@ -138,17 +163,28 @@ class OutputFolder:
     # -- the lock and the staging folder ---------------------------------------------------------
     def __enter__(self):
         self.preflight()
+        self._made = []  # folders created here, removed again if nothing is committed
+        p = self.parent
+        while not os.path.isdir(p) and os.path.dirname(p) != p:
+            self._made.append(p)
+            p = os.path.dirname(p)
         try:
             os.makedirs(self.parent, exist_ok=True)
         except OSError as exc:
             raise ProblemError(f"cannot create the output folder ({exc.strerror})", path=self.shown) from None
-        self._acquire()
+        self.committed = False
+        try:
+            self._acquire()
+        except BaseException:
+            self._unmake()
+            raise
         try:
             self._recover()
             self.preflight()  # again, under the lock
             self.stage = tempfile.mkdtemp(prefix=f".{self.base}.snakeopt-stage-", dir=self.parent)
         except BaseException:
             self._release()
+            self._unmake()
             raise
         return self
 
@@ -159,12 +195,24 @@ class OutputFolder:
                 self.stage = None
         finally:
             self._release()
+            if not self.committed:
+                self._unmake()
         return False
+
+    def _unmake(self):
+        for d in self._made:  # innermost first; only if still empty
+            try:
+                os.rmdir(d)
+            except OSError:
+                break
 
     def _acquire(self):
         lock = os.path.join(self.parent, f".{self.base}.snakeopt-lock")
         for _ in range(10):
-            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise ProblemError(f"cannot lock the output folder ({exc.strerror})", path=self.shown) from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as exc:
@@ -213,13 +261,13 @@ class OutputFolder:
         files = list(files)
         with open(os.path.join(self.stage, MANIFEST), "w", encoding="utf-8") as fh:
             fh.write("\n".join(files + [MANIFEST]) + "\n")
+        self.committed = True
         if os.path.isdir(self.path) and _foreign(self.path):  # only with force: in place, beside theirs
-            old = _manifest(self.path) | (KNOWN_FILES & set(os.listdir(self.path)))
+            old = _ours(self.path)
             for name in ["solution.json"] + sorted(old - {"solution.json"}):
-                try:
-                    os.unlink(os.path.join(self.path, name))
-                except FileNotFoundError:
-                    pass
+                target = os.path.join(self.path, name)
+                if os.path.isfile(target) and not os.path.islink(target):
+                    os.unlink(target)
             for name in sorted(files + [MANIFEST], key=lambda f: f == "solution.json"):
                 os.replace(os.path.join(self.stage, name), os.path.join(self.path, name))
         else:

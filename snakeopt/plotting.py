@@ -37,6 +37,9 @@ def save_figure(fig, path, dpi=110):
     import matplotlib.pyplot as plt
 
     path = os.fspath(path)
+    if os.path.lexists(path) and not os.path.isfile(path):  # a device or FIFO would be replaced by the rename
+        plt.close(fig)
+        raise ValueError(f"{path}: expected a regular file for the picture, found a device, folder, FIFO or link")
     d = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(dir=d, suffix=os.path.splitext(path)[1])
     os.close(fd)

@@ -56,6 +56,8 @@ a device or a directory is a :class:`~snakeopt.errors.ProblemError`.
 """
 
 MAX_NESTING = 16
+#: Longest ``name`` (it titles every picture and, as a slug, names the default output folder).
+MAX_NAME = 200
 """Deepest nesting of arrays and tables in a problem (the format itself needs 5: ``obstacles[i].polygon[j]``)."""
 
 MAX_INTEGER = 2 ** 53
@@ -244,9 +246,10 @@ def load_problem(path=None) -> Problem:
     if not os.path.lexists(p):
         name = os.path.basename(p)
         name = name[:-5] if name.endswith(".toml") else name
-        candidate = resources.files("snakeopt") / "data" / f"{name}.toml"
-        if os.sep not in p and name and candidate.is_file():
-            return _load_builtin(candidate)
+        if os.sep not in p and name and len(name) <= 100 and name.replace("_", "").replace("-", "").isalnum():
+            candidate = resources.files("snakeopt") / "data" / f"{name}.toml"  # a library name
+            if candidate.is_file():
+                return _load_builtin(candidate)
     return parse_problem(_read_file(p, label), source=label)
 
 
@@ -621,7 +624,10 @@ class _Validator:
         name = self.string(v, "name")
         if not name.strip():
             self.fail("name", "expected a non-empty string")
-        bad = next((c for c in name if unicodedata.category(c) in ("Cc", "Zl", "Zp")), None)
+        if len(name) > MAX_NAME:  # it titles every picture: 300000 characters ran out of memory there
+            self.fail("name", f"expected at most {MAX_NAME} characters, found {len(name)}")
+        # control characters, and the format ones (U+202E reverses the text that follows)
+        bad = next((c for c in name if unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp")), None)
         if bad is not None:
             self.fail("name", f"expected a name without NUL or control characters, found {bad!r} at position "
                       f"{name.index(bad)}")

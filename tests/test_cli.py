@@ -185,3 +185,28 @@ def test_command_line_overrides_meet_the_file_limits(tmp_path):
     _one_line_error(run(["solve", "--links", str(LIMITS["links"]), "--steps", str(LIMITS["steps"]), "--out", out]), 2,
                     "links")
     assert not (tmp_path / "o").exists()
+
+
+def test_bench_and_fit_options_are_checked(tmp_path):
+    for links in ("abc", "0", "-5", "50000"):
+        _one_line_error(run(["bench", "--baselines", "--links", links]), 2, "--links: expected")
+    _one_line_error(run(["bench", "--baselines", "--seeds", "0"]), 2, "--seeds: expected >= 1")
+    _one_line_error(run(["check", "b" * 300]), 2, "File name too long")
+    r = subprocess.run([sys.executable, "-m", "snakeopt", "check", "s_bend"], stdout=open("/dev/full", "w"),
+                       stderr=subprocess.PIPE, text=True, timeout=120)
+    _one_line_error(r, 2, "No space left on device")
+
+
+def test_the_fit_api_checks_links():
+    """``links=-3`` was a ZeroDivisionError, ``links=0`` silently the file's count, 10**6 unbounded."""
+    from snakeopt.errors import ProblemError
+    from snakeopt.fitting import fit
+    from snakeopt.planner import solve
+    from snakeopt.problem import load_problem
+
+    pb = load_problem().with_options(steps=3)
+    sol = solve(pb)
+    for links in (-3, 0, 10 ** 6, 2.5, True):
+        with pytest.raises(ProblemError, match="links: expected an integer in"):
+            fit(pb, sol, links=links)
+    assert len(fit(pb, sol, links=4).frames[0].fits["nonlinear"].q) == 4

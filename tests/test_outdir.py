@@ -177,3 +177,62 @@ def test_sigint_inside_the_solver_is_raised_by_our_check_not_swallowed():
     assert 1.0 <= elapsed <= 3.0  # the plan takes ~12 s; one exterior solve is far below a second
     assert not interrupt.pending()
 
+
+
+def test_the_lock_is_held_for_the_whole_run_so_a_second_solve_fails_at_once(tmp_path):
+    out = str(tmp_path / "o")
+    with OutputFolder(out):  # a first run, planning
+        t0 = time.monotonic()
+        r = subprocess.run([sys.executable, "-m", "snakeopt", "solve", "--out", out, "--steps", "3", "--no-gif"],
+                           capture_output=True, text=True, timeout=300)
+        assert time.monotonic() - t0 <= 30.0  # refused before the plan, not after it
+    assert r.returncode == 2 and "another snakeopt run is writing this output folder" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_what_is_not_ours_stays_foreign(tmp_path):
+    # a user's own joints.csv alone is not a snakeopt result
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "joints.csv").write_text("mine")
+    with pytest.raises(ProblemError, match="holds files snakeopt did not write .'joints.csv'."):
+        OutputFolder(str(tmp_path / "a")).preflight()
+    # a manifest cannot claim '.', '..' or paths
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "notes.txt").write_text("mine")
+    (tmp_path / "b" / MANIFEST).write_text(".\n..\n../x\nnotes.txt/\n")
+    with pytest.raises(ProblemError, match="did not write"):
+        OutputFolder(str(tmp_path / "b")).preflight()
+    # a folder named like one of our files: refused even with force
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "solution.json").mkdir()
+    with pytest.raises(ProblemError, match="holds 'solution.json', which is not a regular file"):
+        OutputFolder(str(tmp_path / "c"), force=True).preflight()
+    with pytest.raises(ProblemError, match="at most 200 characters"):
+        OutputFolder(str(tmp_path / ("L" * 250))).preflight()
+    with pytest.raises(ProblemError, match="expected a folder name"):
+        OutputFolder("").preflight()
+
+
+def test_a_failed_run_removes_the_folders_it_made(tmp_path):
+    out = tmp_path / "snakeopt-out" / "deep" / "o"
+    with pytest.raises(RuntimeError):
+        with OutputFolder(str(out)):
+            assert (tmp_path / "snakeopt-out").is_dir()
+            raise RuntimeError("the plan failed")
+    assert not (tmp_path / "snakeopt-out").exists()
+
+
+@pytest.mark.parametrize("name, expected", [("", "expected a file name for the output, found ''"),
+                                            ("plainname", "expected a picture file ending in .png"),
+                                            ("x.banana", "expected a picture file ending in .png"),
+                                            ("fifo.png", "expected a regular file for the output")])
+def test_picture_outputs_refuse_what_they_would_clobber(tmp_path, name, expected):
+    """``show -o /dev/null`` once replaced the device by an empty file (save_figure renames over it)."""
+    os.mkfifo(tmp_path / "fifo.png")
+    r = subprocess.run([sys.executable, "-m", "snakeopt", "show", "s_bend", "-o", name and str(tmp_path / name)],
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 2 and expected in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["fifo.png"]  # no temporary picture left
+    import stat
+
+    assert stat.S_ISFIFO(os.stat(tmp_path / "fifo.png").st_mode)

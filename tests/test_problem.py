@@ -514,3 +514,13 @@ def test_cli_check_hostile_files_one_line(tmp_path):
         lines = r.stderr.splitlines()
         assert len(lines) == 1 and expected in lines[0], (name, r.stderr)
         assert "Traceback" not in r.stderr
+
+
+def test_names_are_bounded_and_carry_no_format_characters():
+    from snakeopt.problem import MAX_NAME
+
+    parse_problem(VALID.replace('name = "tiny"', f'name = "{"n" * MAX_NAME}"'))  # the cap itself
+    with pytest.raises(ProblemError, match=f"name: expected at most {MAX_NAME} characters, found {MAX_NAME + 1}"):
+        parse_problem(VALID.replace('name = "tiny"', f'name = "{"n" * (MAX_NAME + 1)}"'))
+    with pytest.raises(ProblemError, match="name: expected a name without NUL or control characters"):
+        parse_problem(VALID.replace('name = "tiny"', 'name = "abc\\u202edef"'))  # right-to-left override
