@@ -14,17 +14,66 @@ clockwise from the x2 axis, x1 = int sin theta, x2 = int cos theta, positive cur
 clockwise.
 """
 
-from .curve import ArcPiece, Curve, FunctionPiece, ModalPiece
-from .export import joints_csv, write_joints_csv
-from .fitting import fit, fit_solution
-from .errors import GeometryError, PlanningError, ProblemError, SnakeoptError, UnreachableError
-from .modes import ModeFamily, fk_two_mode, ik_two_mode, inverse_j0, mode_family
-from .planner import Planner, solve
-from .plotting import plot_arm, plot_field, plot_fit_errors, plot_maneuver, plot_two_mode_examples
-from .problem import ExteriorOptions, Goal, Problem, Schedule, load_problem, parse_problem
-from .solution import FitResult, Frame, Segment, Solution
-from .velocity import add_velocities
-from .tunnel import Obstacle, Tunnel, circle_obstacle, polygon_obstacle
+# Loaded on first use (PEP 562): `import snakeopt` and the command line start without CasADi,
+# numpy or matplotlib, so `snakeopt --help` is quick and a Ctrl-C while the heavy modules load
+# meets the CLI's handler instead of an import traceback.
+_HOMES = {
+    'ArcPiece': 'curve',
+    'Curve': 'curve',
+    'FunctionPiece': 'curve',
+    'ModalPiece': 'curve',
+    'GeometryError': 'errors',
+    'PlanningError': 'errors',
+    'ProblemError': 'errors',
+    'SnakeoptError': 'errors',
+    'UnreachableError': 'errors',
+    'joints_csv': 'export',
+    'write_joints_csv': 'export',
+    'fit': 'fitting',
+    'fit_solution': 'fitting',
+    'ModeFamily': 'modes',
+    'fk_two_mode': 'modes',
+    'ik_two_mode': 'modes',
+    'inverse_j0': 'modes',
+    'mode_family': 'modes',
+    'Planner': 'planner',
+    'solve': 'planner',
+    'plot_arm': 'plotting',
+    'plot_field': 'plotting',
+    'plot_fit_errors': 'plotting',
+    'plot_maneuver': 'plotting',
+    'plot_two_mode_examples': 'plotting',
+    'ExteriorOptions': 'problem',
+    'Goal': 'problem',
+    'Problem': 'problem',
+    'Schedule': 'problem',
+    'load_problem': 'problem',
+    'parse_problem': 'problem',
+    'FitResult': 'solution',
+    'Frame': 'solution',
+    'Segment': 'solution',
+    'Solution': 'solution',
+    'Obstacle': 'tunnel',
+    'Tunnel': 'tunnel',
+    'circle_obstacle': 'tunnel',
+    'polygon_obstacle': 'tunnel',
+    'add_velocities': 'velocity',
+}
+
+
+def __getattr__(name):
+    if name in _HOMES:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_HOMES[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'snakeopt' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_HOMES))
+
 
 __all__ = [
     "ArcPiece", "Curve", "FunctionPiece", "ModalPiece",

@@ -178,12 +178,13 @@ def solve_command(args):
             raise ProblemError(f"--links: expected an integer >= 1, found {args.links}")
         changes["links"] = check_limit("links", args.links, "--links")
     if args.steps is not None:
-        if args.steps < 2:
-            raise ProblemError(f"--steps: expected an integer >= 2, found {args.steps}")
+        if args.steps < 1:  # 1 only for a point depth range: the file's rule, checked below
+            raise ProblemError(f"--steps: expected an integer >= 1, found {args.steps}")
         changes["steps"] = check_limit("steps", args.steps, "--steps")
     if changes:  # the products of the limits (links x steps) and the rules for the new values
         pb = validate_problem(pb.with_options(**changes))
-    folder = OutputFolder(args.out or default_folder(pb.name), force=getattr(args, "force", False))
+    folder = OutputFolder(args.out if args.out is not None else default_folder(pb.name),
+                          force=getattr(args, "force", False))
     # the folder is checked and locked before the plan: a second run into it fails at once, and
     # a folder that may not be written is refused before minutes of work
     with folder:

@@ -182,6 +182,9 @@ class OutputFolder:
             self._recover()
             self.preflight()  # again, under the lock
             self.stage = tempfile.mkdtemp(prefix=f".{self.base}.snakeopt-stage-", dir=self.parent)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(self.stage, 0o777 & ~umask)  # mkdtemp's 0700 would become the result's mode
         except BaseException:
             self._release()
             self._unmake()

@@ -33,6 +33,7 @@ def save_figure(fig, path, dpi=110):
     """Save ``fig`` to ``path`` atomically (a temporary file renamed) and close it."""
     import os
     import tempfile
+    import warnings
 
     import matplotlib.pyplot as plt
 
@@ -44,7 +45,9 @@ def save_figure(fig, path, dpi=110):
     fd, tmp = tempfile.mkstemp(dir=d, suffix=os.path.splitext(path)[1])
     os.close(fd)
     try:
-        fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        with warnings.catch_warnings():  # "Glyph ... missing from font": a name in another script
+            warnings.filterwarnings("ignore", message=r".*[Gg]lyph.*missing", category=UserWarning)
+            fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)

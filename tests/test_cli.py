@@ -184,6 +184,8 @@ def test_command_line_overrides_meet_the_file_limits(tmp_path):
     # each cap alone is allowed, their product is not
     _one_line_error(run(["solve", "--links", str(LIMITS["links"]), "--steps", str(LIMITS["steps"]), "--out", out]), 2,
                     "links")
+    _one_line_error(run(["solve", "--out", ""]), 2, "expected a folder name")  # '' once meant the default
+    _one_line_error(run(["solve", "--steps", "1", "--out", out]), 2, "steps")  # the file's rule decides
     assert not (tmp_path / "o").exists()
 
 

@@ -48,6 +48,9 @@ def test_a_second_write_replaces_the_folder_as_a_unit(tmp_path):
     # the old GIF is gone with the old folder (a --no-gif re-run leaves no stale animation)
     assert sorted(os.listdir(out)) == [MANIFEST, "solution.json"]
     assert (out / "solution.json").read_text() == "new"
+    umask = os.umask(0)
+    os.umask(umask)
+    assert os.stat(out).st_mode & 0o777 == 0o777 & ~umask  # not mkdtemp's 0700
     assert sorted(os.listdir(tmp_path)) == ["o"]  # no staging folder, old folder or lock left
 
 
@@ -236,3 +239,15 @@ def test_picture_outputs_refuse_what_they_would_clobber(tmp_path, name, expected
     import stat
 
     assert stat.S_ISFIFO(os.stat(tmp_path / "fifo.png").st_mode)
+
+
+@pytest.mark.parametrize("delay", [0.3, 1.0])
+def test_ctrl_c_while_starting_up_is_one_line_too(tmp_path, delay):
+    """A Ctrl-C while the heavy modules loaded once printed an import traceback (16-57 lines)."""
+    p = subprocess.Popen([sys.executable, "-m", "snakeopt", "solve", "--out", str(tmp_path / "o"), "--quiet"],
+                         stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    time.sleep(delay)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130 and err.strip().splitlines() == ["snakeopt: interrupted"], err
+    assert not (tmp_path / "o").exists()
