@@ -11,7 +11,7 @@ semi-infinite constraints. :func:`solve_exterior` solves them by exchange:
    :func:`~snakeopt.curve.kappa_peaks` for the curvature);
 3. the local minima of the clearance (and maxima of |kappa|) that come near the bound become the
    exchange points, and the NLP is solved again, until the dense worst point keeps the margin to
-   1e-9 (absolute) and the bound to 1e-9 (relative): :data:`CLEARANCE_TOL`, :data:`KAPPA_RTOL`,
+   1e-9 (of the manipulator length) and the bound to 1e-9 (relative): :data:`CLEARANCE_TOL`, :data:`KAPPA_RTOL`,
    the tolerances of the certificate (:mod:`snakeopt.certify`), so a frame the NLP accepts is one
    the certificate accepts. Each clearance contact is tracked by its own exchange point until the
    point sits on it (:data:`CONTACT_TOL`), so the result is the semi-infinite optimum.
@@ -50,7 +50,8 @@ from .exterior import KAPPA_PER_PANEL, initial_guess, relative_pose
 __all__ = ["ExteriorSpec", "ExteriorState", "solve_exterior", "solve_multistart", "starts", "CLEARANCE_TOL",
            "KAPPA_RTOL", "BlockedError"]
 
-#: Absolute tolerance on the clearance margin (problem length units), shared with the certificate.
+#: Tolerance on the clearance margin, in units of the manipulator length (the planner poses every
+#: segment in them), shared with the certificate.
 CLEARANCE_TOL = 1e-9
 #: Relative tolerance on the curvature bound, shared with the certificate.
 KAPPA_RTOL = 1e-9
@@ -495,7 +496,7 @@ def _screen(nlp, geometry, spec, x0):
     return float(res.objective), np.asarray(res.coeffs, dtype=float)
 
 
-def solve_multistart(nlp, geometry, spec, candidates):
+def solve_multistart(nlp, geometry, spec, candidates, near=None):
     """:func:`solve_exterior` from the starts in ``candidates``; the best certified optimum.
 
     Every start is first screened (:func:`_screen`: one NLP solve); the full solve (exchange
@@ -503,24 +504,32 @@ def solve_multistart(nlp, geometry, spec, candidates):
     objective is below the best certified one (a start that screens higher cannot end lower, up to
     the exchange's small corrections), and from the starts that failed screening only while none is
     certified. Returns (result, state, p) of the lowest objective, with ``active["starts"]`` the
-    number of starts tried. Raises the first start's BlockedError when none succeeds.
+    number of starts tried. Optima that tie (mirror images, equal to 1e-9) are decided by ``near``
+    (the previous step's coefficients: the one closest to it, so the motion stays continuous), else
+    by the order of ``candidates``. Raises the first start's BlockedError when none succeeds.
     """
     candidates = [np.asarray(x, dtype=float) for x in candidates]
     screened = [_screen(nlp, geometry, spec, x0) for x0 in candidates] if len(candidates) > 1 else \
         [(0.0, x) for x in candidates]
-    order = sorted(range(len(candidates)), key=lambda i: screened[i][0])
-    best, first_err = None, None
+    # starts whose screened optima tie (mirror images, to rounding) are ordered by ``near``, else kept
+    fmin = min((f for f, _ in screened if math.isfinite(f)), default=math.inf)
+    tied = [math.isfinite(f) and f <= fmin + 1e-9 * abs(fmin) for f, _ in screened]
+    dist = [0.0 if near is None else float(np.linalg.norm(x - near)) for _, x in screened]
+    order = sorted(range(len(candidates)), key=lambda i: (not tied[i], dist[i] if tied[i] else screened[i][0], i))
+    done, first_err = [], None
     for i in order:
         f_i, x_i = screened[i]
-        if best is not None and not f_i < best[0].objective * (1 - 1e-6):
+        if done and not f_i < min(o[0].objective for o in done) * (1 - 1e-6):
             continue
         try:
-            out = solve_exterior(nlp, geometry, spec, x_i if math.isfinite(f_i) else candidates[i])
+            done.append(solve_exterior(nlp, geometry, spec, x_i if math.isfinite(f_i) else candidates[i]))
         except BlockedError as exc:
             first_err = first_err or exc
-            continue
-        if best is None or out[0].objective < best[0].objective - 1e-12 * max(1.0, abs(best[0].objective)):
-            best = out
+    best = None
+    if done:
+        e = min(o[0].objective for o in done)
+        ties = [o for o in done if o[0].objective <= e + 1e-9 * max(1.0, abs(e))]
+        best = ties[0] if near is None else min(ties, key=lambda o: float(np.linalg.norm(o[0].coeffs - near)))
     if best is None and math.isfinite(spec.kmax):
         best = _continuation(nlp, geometry, spec, candidates)
     if best is None:

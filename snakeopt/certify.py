@@ -12,6 +12,11 @@ the clearance by branch and bound on exact chord distances minus the sagitta
 (:meth:`snakeopt.clearance.Geometry.curve_clearance`), the curvature by branch and bound with the
 modes' second-derivative bound (:func:`snakeopt.curve.kappa_peaks`). Every segment must keep the
 problem's clearance margin; a frame the planner accepts is a frame this certificate accepts.
+
+Like the planner's exterior solves, the certificate is scale-free: the position residual and the
+interior deviation are measured in units of the manipulator length L, the clearance is certified on
+the problem's geometry in units of L (``planner.unit_geometry``, tolerance ``CLEARANCE_TOL * L`` in
+problem units), so a problem scaled by any factor certifies exactly like the original.
 """
 
 from __future__ import annotations
@@ -28,7 +33,9 @@ from .exterior import wrap_angle
 
 __all__ = ["certify_frame", "TOLERANCES"]
 
-#: Limits a frame must meet; ``motion`` is the largest material-point displacement per unit depth.
+#: Limits a frame must meet, all scale-free: ``residual`` (positions in units of the manipulator
+#: length, angles in radians), ``interior_deviation`` (units of the length), ``clearance`` (units of
+#: the length, below the margin), ``motion`` (the largest material-point displacement per unit depth).
 TOLERANCES = {"residual": 1e-9, "c1_jump": 1e-9, "interior_deviation": 1e-9, "motion": 10.0,
               "clearance": CLEARANCE_TOL, "kappa": KAPPA_RTOL}
 
@@ -46,7 +53,8 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
     pb = planner.problem
     L = pb.length
     curve = frame.curve
-    geometry = planner.geometry
+    geometry = getattr(planner, "unit_geometry", planner.geometry) if L != 1.0 else planner.geometry
+    unit_position = curve.position if L == 1.0 else (lambda s: curve.position(s * L) / L)
     margin = pb.clearance_margin
     kmax = pb.max_curvature
     legs = {(l.kind, l.index): l for l in planner.legs}
@@ -65,12 +73,12 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
         if g.role in ("base", "between"):
             target = pb.tunnels[0] if g.role == "base" else pb.tunnels[g.index + 1]
             p, th = curve.frame(g.s1)
-            residual = max(residual, float(np.hypot(*(p - target.entrance))), abs(wrap_angle(th - target.heading)))
+            residual = max(residual, float(np.hypot(*(p - target.entrance))) / L, abs(wrap_angle(th - target.heading)))
         if g.role in ("tunnel", "connector"):
             leg_curve = _leg_curve(legs[(g.role, g.index)])
             exact = leg_curve.position(s - g.s0)
             dev = float(np.max(np.hypot(*(xy - exact).T)))
-            deviation = max(deviation, dev)
+            deviation = max(deviation, dev / L)
             th = curve.theta(np.array([g.s0, g.s1]))
             want = leg_curve.theta(np.array([0.0, g.s1 - g.s0]))
             c1 = max(c1, float(np.max(np.abs([wrap_angle(a - b) for a, b in zip(th, want)]))))
@@ -82,18 +90,19 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
             c1 = max(c1, abs(wrap_angle(th - legs[("connector", g.index)].entry[1])))
         # the curvature of every piece in the segment, certified between samples
         seg_upper = 0.0
-        for j in np.flatnonzero((br[:-1] < g.s1 - 1e-15) & (br[1:] > g.s0 + 1e-15)):
+        for j in np.flatnonzero((br[:-1] < g.s1 - 1e-15 * L) & (br[1:] > g.s0 + 1e-15 * L)):
             rep = kappa_peaks(curve.pieces[j], threshold=kmax if math.isfinite(kmax) else math.inf, tol=KAPPA_RTOL)
             kmax_seen, seg_upper = max(kmax_seen, rep.worst), max(seg_upper, rep.upper)
         k_upper = max(k_upper, seg_upper)
-        rep = geometry.curve_clearance(curve.position, g.s0, g.s1, kbound=seg_upper, floor=margin, skip=skip,
-                                       tol=CLEARANCE_TOL)
-        if rep.lower < clear:
-            clear, worst_role = rep.lower, g.role
+        # in units of L, as the planner's exchange loop measures it
+        rep = geometry.curve_clearance(unit_position, g.s0 / L, g.s1 / L, kbound=seg_upper * L, floor=margin / L,
+                                       skip=skip, tol=CLEARANCE_TOL)
+        if rep.lower * L < clear:
+            clear, worst_role = rep.lower * L, g.role
     clear = min(clear, own_clear)
     dense = np.vstack(polyline)
     # self-intersection: consecutive duplicate points at segment joins are removed first
-    keep = np.concatenate(([True], np.hypot(*np.diff(dense, axis=0).T) > 1e-12))
+    keep = np.concatenate(([True], np.hypot(*np.diff(dense, axis=0).T) > 1e-12 * L))
     simple = bool(shapely.LineString(dense[keep]).is_simple)
     motion = 0.0
     if prev is not None and frame.depth != prev.depth:
@@ -107,7 +116,7 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
             v.append(f"{key} {cert[key]:.3g} > {TOLERANCES[key]:g}")
     if clear <= 0:
         v.append(f"collision: clearance {clear:.3g} ({worst_role} segment)")
-    elif clear < margin - CLEARANCE_TOL:
+    elif clear < margin - CLEARANCE_TOL * L:
         v.append(f"clearance {clear:.10g} below the margin {margin:g} ({worst_role} segment)")
     if not simple:
         v.append("the backbone crosses itself")

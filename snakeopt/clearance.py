@@ -39,7 +39,8 @@ class Field:
     ----------
     problem : Problem
     wall_spacing : float
-        Sampling of the wall polylines (their sagitta is added to every clearance bound).
+        Sampling of the wall polylines as a fraction of the manipulator length (their sagitta is
+        added to every clearance bound).
     """
 
     def __init__(self, problem, wall_spacing=1e-3):
@@ -49,7 +50,7 @@ class Field:
         for i, t in enumerate(problem.tunnels):
             h = t.width / 2
             tight = max((abs(k) / (1 - abs(k) * h) for _, k in t.pieces if k != 0), default=0.0)
-            n = max(2, int(math.ceil(t.length * (1 + h * t.max_curvature) / wall_spacing)) + 1)
+            n = max(2, int(math.ceil(t.length * (1 + h * t.max_curvature) / (wall_spacing * problem.length))) + 1)
             for w in t.walls(n):
                 seg = float(np.max(np.hypot(*np.diff(w, axis=0).T)))
                 self.walls.append((i, shapely.LineString(w), sagitta(tight, seg)))

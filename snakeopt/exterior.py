@@ -32,12 +32,23 @@ from .clearance import ROW_WIDTH, UNUSED_ROW
 from .errors import UnreachableError
 from .modes import ModeFamily, ik_two_mode, inverse_j0, J0_FIRST_ZERO
 
-__all__ = ["ExteriorNLP", "ExteriorResult", "initial_guess", "relative_pose", "frame_to_world", "wrap_angle"]
+__all__ = ["ExteriorNLP", "ExteriorResult", "initial_guess", "relative_pose", "frame_to_world", "wrap_angle",
+           "coeff_scale"]
 
 
 def wrap_angle(a):
     """Angle wrapped to (-pi, pi]."""
     return math.pi - (math.pi - a) % (2 * math.pi)
+
+
+def coeff_scale(family, unit):
+    """Factor from modal coefficients of a segment posed in units of the length ``unit`` to problem units.
+
+    Curvature scales as 1 / unit, so do the coefficients of modes that are functions of u / l alone
+    (``fourier``, ``legendre``, ``paper``); the ``paper-pair`` modes carry 1 / l themselves, so their
+    coefficients are dimensionless.
+    """
+    return 1.0 if family.name == "paper-pair" else 1.0 / unit
 
 
 def relative_pose(p0, th0, p1, th1):

@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -29,10 +30,11 @@ from .avoidance import BlockedError, ExteriorSpec, solve_exterior, solve_multist
 from .clearance import Geometry
 from .curve import ArcPiece, Curve, ModalPiece
 from .errors import PlanningError, ProblemError
-from .exterior import ExteriorNLP, relative_pose
+from .exterior import ExteriorNLP, coeff_scale, relative_pose
 from .modes import inverse_j0, J0_FIRST_ZERO, mode_family
 from .solution import Frame, Segment, Solution
 from .certify import certify_frame
+from .tunnel import Tunnel, circle_obstacle, polygon_obstacle
 
 __all__ = ["Planner", "solve", "Leg"]
 
@@ -66,6 +68,15 @@ class Planner:
         Number of sampled arc lengths per frame (uniform in s).
     certify : bool
         Run the per-frame certification (exact geometry); off only for timing the bare plan.
+
+    Notes
+    -----
+    Every exterior segment is posed to the NLP and its exchange loop in units of the manipulator
+    length (``unit``; :attr:`unit_geometry` is the problem's geometry in those units), so the
+    solver's and the exchange's tolerances (:data:`snakeopt.avoidance.CLEARANCE_TOL`, ...) are
+    relative to it and a problem scaled by any factor is planned exactly like the original, scaled.
+    :meth:`solve_segment` takes and returns coefficients in problem units; the warm-start states,
+    the parameter vectors and the multipliers (``Frame.solver_data``) are in units of ``unit``.
     """
 
     def __init__(self, problem, solver=None, samples=201, certify=True, predictor=True):
@@ -79,6 +90,8 @@ class Planner:
         # connectors and the segments between tunnels need a general family
         self.link_family = self.family if ext.modes not in ("paper", "paper-pair") else mode_family("fourier", 6)
         self.geometry = Geometry(problem)
+        self.unit = float(problem.length)
+        self.unit_geometry = self.geometry if self.unit == 1.0 else Geometry(_scaled(problem, 1.0 / self.unit))
         self.margin = problem.clearance_margin
         self.kmax = problem.max_curvature
         self.legs = []
@@ -107,23 +120,42 @@ class Planner:
         :func:`snakeopt.avoidance.starts` is tried and the best certified optimum kept; a warm
         start that fails falls back to the same. Returns (ExteriorResult, ExteriorState, p).
         Raises BlockedError (a PlanningError) on failure.
+
+        Lengths, frames, ``x0`` and ``prev`` are in problem units, and so are the result's
+        coefficients and its ``active`` clearance and max_kappa; the segment is solved in units of
+        the manipulator length (:attr:`unit`), and the result's objective and multipliers, the
+        state and ``p`` are those of that NLP (the same numbers at unit 1).
         """
         nlp = self.nlp(role)
+        L = self.unit
+        f = coeff_scale(nlp.family, L)  # problem-unit coefficients = f * coefficients in units of L
         gvec = None
         if goal is not None:
             gh = goal.heading if goal.heading is not None else 0.0
-            gvec = (goal.position[0], goal.position[1], goal.weight, gh, goal.weight if goal.heading is not None else 0.0)
-        spec = ExteriorSpec(length=length, start=start, end=end, margin=self.margin, kmax=self.kmax, goal=gvec,
-                            prev=prev, label=label or role, step=step)
+            # the goal weights are relative to the manipulator length, as every other quantity here
+            gvec = (goal.position[0] / L, goal.position[1] / L, goal.weight, gh,
+                    goal.weight if goal.heading is not None else 0.0)
+        unit = lambda fr: None if fr is None else (np.asarray(fr[0], dtype=float) / L, fr[1])
+        spec = ExteriorSpec(length=length / L, start=unit(start), end=unit(end), margin=self.margin / L,
+                            kmax=self.kmax * L, goal=gvec, prev=None if prev is None else np.asarray(prev, dtype=float) / f,
+                            label=label or role, step=step)
+        x0 = None if x0 is None else np.asarray(x0, dtype=float) / f
         if x0 is not None or warm is not None:
             try:
-                return solve_exterior(nlp, self.geometry, spec, x0 if x0 is not None else warm.coeffs, warm,
-                                      max_elastic=4 if fallback else 1)
+                out = solve_exterior(nlp, self.unit_geometry, spec, x0 if x0 is not None else warm.coeffs, warm,
+                                     max_elastic=4 if fallback else 1)
+                return _in_problem_units(out, f, L)
             except BlockedError:
                 if not fallback:
                     raise
                 # the branch followed so far is gone: start afresh
-        return solve_multistart(nlp, self.geometry, spec, starts(nlp.family, spec))
+        near = None if warm is None else np.asarray(warm.coeffs, dtype=float)  # keep the motion continuous
+        return _in_problem_units(solve_multistart(nlp, self.unit_geometry, spec, starts(nlp.family, spec), near=near),
+                                 f, L)
+
+    def state_coeffs(self, role, state):
+        """The coefficients of a warm-start state (kept in units of :attr:`unit`) in problem units."""
+        return np.asarray(state.coeffs, dtype=float) * coeff_scale(self.nlp(role).family, self.unit)
 
     # -- the path of the tip -------------------------------------------------------------------
     def build_legs(self):
@@ -206,22 +238,23 @@ class Planner:
     def layout(self, depth):
         """Segments at a depth: list of (role, kind, s0, s1, leg or None), zero-length ones left out."""
         L = self.problem.length
+        eps = 1e-12 * L  # depths this close to a leg's start or end are at it (no sliver segments)
         out = []
         sb = L - depth
         if sb > 0:
             out.append(("base", "exterior", 0.0, sb, None))
         for leg in self.legs:
-            if leg.start >= depth:
+            if leg.start >= depth - eps:
                 break
             occ = min(leg.length, depth - leg.start)
             s0 = sb + leg.start
             if leg.kind == "tunnel":
                 out.append(("tunnel", "interior", s0, s0 + occ, leg))
-            elif depth > leg.start + leg.length:
+            elif depth > leg.start + leg.length + eps:
                 out.append(("between", "exterior", s0, s0 + leg.length, leg))
             else:
                 out.append(("connector", "interior", s0, s0 + occ, leg))
-        if depth > self.path_end:
+        if depth > self.path_end + eps:
             out.append(("tip", "exterior", sb + self.path_end, L, None))
         return out
 
@@ -270,7 +303,7 @@ class Planner:
             res = None
             if role == "base":
                 res, p = self._base(k, depth, length, state)
-                data.append((len(pieces), "base", self.nlp("base"), p, res.multipliers, -1.0))
+                data.append((len(pieces), "base", self.nlp("base"), p, res.multipliers, -1.0, self.unit))
                 pieces.append(ModalPiece(self.family, tuple(res.coeffs), length))
             elif role == "tunnel":
                 pieces += _clip(leg.pieces, length)
@@ -285,16 +318,16 @@ class Planner:
                                                 warm=warm, step=k,
                                                 label=f"between tunnels {leg.index} and {leg.index + 1}")
                 state[key] = st
-                data.append((len(pieces), "between", self.nlp("between"), p, res.multipliers, 0.0))
+                data.append((len(pieces), "between", self.nlp("between"), p, res.multipliers, 0.0, self.unit))
                 pieces.append(ModalPiece(self.link_family, tuple(res.coeffs), leg.length))
             elif role == "tip":
                 start = self.legs[-1].exit
                 warm = state.get("tip")
                 res, st, p = self.solve_segment("tip", length, start, None, warm=warm,
-                                                prev=warm.coeffs if warm is not None else None, goal=pb.goal, step=k,
-                                                label="tip (free end)")
+                                                prev=self.state_coeffs("tip", warm) if warm is not None else None,
+                                                goal=pb.goal, step=k, label="tip (free end)")
                 state["tip"] = st
-                data.append((len(pieces), "tip", self.nlp("tip"), p, res.multipliers, 1.0))
+                data.append((len(pieces), "tip", self.nlp("tip"), p, res.multipliers, 1.0, self.unit))
                 pieces.append(ModalPiece(self.family, tuple(res.coeffs), length))
             if res is not None:
                 coeffs = res.coeffs
@@ -321,26 +354,47 @@ class Planner:
                                     f"eq 23 has no solution; the entrance is out of reach (residual {h - length:.3g})")
             raise PlanningError(f"step {k}: base segment: length {length:.6g} is not longer than the distance "
                                 f"{h:.6g} to the first entrance, which is out of reach (residual {h - length:.3g})")
-        x0, warm = None, None
+        x0, warm, a_prev = None, None, None
         if prev is not None:
             warm, d_prev, rate = prev
-            x0 = warm.coeffs
+            x0 = a_prev = self.state_coeffs("base", warm)
             if self.predictor and rate is not None:
                 x0 = x0 + rate * (depth - d_prev)
-        res, st, p = self.solve_segment("base", length, start, end, x0=x0, warm=warm,
-                                        prev=warm.coeffs if warm is not None else None, step=k,
+        res, st, p = self.solve_segment("base", length, start, end, x0=x0, warm=warm, prev=a_prev, step=k,
                                         label="base (exterior 1)")
         rate = None
         if pb.exterior.objective == "bending":
-            # the optimum is a function of depth alone: its rate is the KKT sensitivity (l = L - d)
+            # the optimum is a function of depth alone: its rate is the KKT sensitivity (l = L - d),
+            # of the NLP in units of the manipulator length (dl/dd = -1 / unit there)
             nlp = self.nlp("base")
             dp = np.zeros(p.size)
-            dp[0] = -1.0
-            rate = nlp.sensitivity(res.coeffs, res.multipliers, p, dp)
+            dp[0] = -1.0 / self.unit
+            rate = nlp.sensitivity(st.coeffs, res.multipliers, p, dp) * coeff_scale(nlp.family, self.unit)
         elif prev is not None and depth != prev[1]:
-            rate = (res.coeffs - prev[0].coeffs) / (depth - prev[1])
+            rate = (res.coeffs - a_prev) / (depth - prev[1])
         state["base"] = (st, depth, rate)
         return res, p
+
+
+def _in_problem_units(out, f, L):
+    """(result, state, p) of a segment solved in units of L, with the result's coefficients (times
+    ``f``) and its reported clearance and curvature in problem units."""
+    res, st, p = out
+    active = dict(res.active)
+    if "clearance" in active:
+        active["clearance"] = active["clearance"] * L
+    if "max_kappa" in active:
+        active["max_kappa"] = active["max_kappa"] / L
+    return replace(res, coeffs=np.asarray(res.coeffs, dtype=float) * f, active=active), st, p
+
+
+def _scaled(problem, c):
+    """The obstacles and tunnels of ``problem`` with every length times ``c`` (for :class:`Geometry`)."""
+    obs = tuple(circle_obstacle(ob.center * c, ob.radius * c) if ob.kind == "circle"
+                else polygon_obstacle(np.asarray(ob.vertices, dtype=float) * c) for ob in problem.obstacles)
+    tunnels = tuple(Tunnel(t.entrance * c, t.heading, t.width * c, tuple((l * c, k / c) for l, k in t.pieces))
+                    for t in problem.tunnels)
+    return SimpleNamespace(obstacles=obs, tunnels=tunnels)
 
 
 def _clip(pieces, length):

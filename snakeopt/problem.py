@@ -23,7 +23,7 @@ import shapely
 
 from .errors import GeometryError, ProblemError
 from .modes import FAMILIES
-from .tunnel import CHORD_TOL, Obstacle, Tunnel, circle_obstacle, polygon_obstacle
+from .tunnel import CHORD_RTOL, Obstacle, Tunnel, circle_obstacle, polygon_obstacle
 
 __all__ = [
     "Problem",
@@ -853,8 +853,7 @@ class _Validator:
             total += n
             if total > LIMITS["centreline"]:
                 self.fail(key, f"needs {n} points to sample its centreline and walls (to a chord error of "
-                          f"{CHORD_TOL:g} in the file's length unit), expected at most {LIMITS['centreline']} in all "
-                          f"tunnels: give lengths in a larger unit")
+                          f"{CHORD_RTOL:g} x its width), expected at most {LIMITS['centreline']} in all tunnels")
             out.append(tun)
         return tuple(out)
 
@@ -892,9 +891,10 @@ class _Validator:
             if ob.signed_distance(pb.base_position[None, :])[0] <= 0:
                 self.fail(f"obstacles[{i}]", f"the base {pb.base_position.tolist()} lies inside this obstacle")
         for i, t in enumerate(pb.tunnels):
-            line = shapely.LineString(t.sample())
+            cl = t.sample()
+            line = shapely.LineString(cl)
             for j, ob in enumerate(pb.obstacles):
-                d = ob.distance_to_line(t.sample()) - CHORD_TOL  # the sampled centreline is within CHORD_TOL
+                d = ob.distance_to_line(cl) - t.chord_error  # the sampled centreline is within chord_error
                 if d < t.width / 2:
                     self.fail(f"tunnels[{i}]", f"centreline comes within {d:.6g} of obstacles[{j}], "
                               f"less than half the width ({t.width / 2:g})")
@@ -904,7 +904,7 @@ class _Validator:
         for i in range(len(regions)):
             for j in range(i + 1, len(regions)):
                 ov = regions[i].intersection(regions[j]).area
-                if ov > 1e-12:
+                if ov > 1e-12 * pb.length ** 2:
                     self.fail(f"tunnels[{j}]", f"overlaps tunnels[{i}] (common area {ov:.3g})")
         # reachability: the base exterior segment must be longer than the straight-line distance
         first = pb.tunnels[0]
@@ -928,7 +928,7 @@ class _Validator:
         if pb.exterior.modes in ("paper", "paper-pair"):
             rel = _relative(pb.base_position, pb.base_heading, first.entrance, first.heading)
             turn = _wrap(rel[2])  # headings are directions: 2 pi is 0
-            if pb.exterior.modes == "paper" and (abs(rel[0]) > 1e-12 or abs(turn) > 1e-12 or rel[1] <= 0):
+            if pb.exterior.modes == "paper" and (abs(rel[0]) > 1e-12 * pb.length or abs(turn) > 1e-12 or rel[1] <= 0):
                 self.fail("exterior.modes", "modes = 'paper' (eq 24) needs the first entrance straight ahead "
                           "of the base with the same heading")
             if len(pb.tunnels) > 1:
@@ -944,11 +944,12 @@ def _relative(p0, th0, p1, th1):
 
 
 def _tunnel_samples(t):
-    """The most points a tunnel is sampled with: its centreline to CHORD_TOL (Tunnel.sample), its
-    walls and region at 1e-3 spacing (clearance.Geometry, Tunnel.region)."""
-    centre_h = math.sqrt(8 * CHORD_TOL / t.max_curvature) if t.max_curvature > 0 else math.inf
-    n = max(t.length / centre_h, t.length * (1 + t.width / 2 * t.max_curvature) / 1e-3, 200.0)
-    return int(n) + 2
+    """The most points a tunnel is sampled with: its centreline and walls to a chord error of
+    CHORD_RTOL x width (Tunnel.sample, Tunnel.walls); the same in any length unit."""
+    tol = CHORD_RTOL * t.width
+    k = t.max_curvature * (1 + t.width / 2 * t.max_curvature)
+    centre_h = math.sqrt(8 * tol / k) if k > 0 else math.inf
+    return int(max(t.length * (1 + t.width / 2 * t.max_curvature) / centre_h, 200.0)) + 2
 
 
 def _wrap(a):

@@ -112,17 +112,18 @@ def _convex_vertices(poly):
     return np.concatenate(out), np.concatenate(prevs), np.concatenate(nexts)
 
 
-def shortest_polyline(obstacles, start, goal, r, waypoints=(), goal_heading=None, approach=()):
+def shortest_polyline(obstacles, start, goal, r, waypoints=(), goal_heading=None, approach=(), scale=1.0):
     """Shortest polyline from ``start`` to ``goal`` keeping ``r`` from every obstacle (visibility graph).
 
     With ``goal_heading`` the route arrives along it: a last waypoint is put back from the goal by the
-    first of the ``approach`` distances whose point is free.
+    first of the ``approach`` distances whose point is free. ``scale`` is the problem's length unit
+    (the manipulator length): the geometric tolerances are relative to it.
     Returns an array of corners, shape (m, 2). Raises SynthesisError when the goal is unreachable.
     """
     start, goal = np.asarray(start, float), np.asarray(goal, float)
     inflated = _inflate(obstacles, r)
     union = shapely.union_all(inflated) if inflated else shapely.Polygon()
-    solid = shapely.buffer(union, -1e-9) if not union.is_empty else union
+    solid = shapely.buffer(union, -1e-9 * scale) if not union.is_empty else union
     shapely.prepare(solid)
     waypoints = [np.asarray(w, float) for w in waypoints]
     if goal_heading is not None:
@@ -168,7 +169,7 @@ def shortest_polyline(obstacles, start, goal, r, waypoints=(), goal_heading=None
         for end in (i, j):
             corner = end >= 2
             s1, s2 = side(nodes[end], prev[end]), side(nodes[end], nxt[end])
-            tangent &= ~corner | (s1 * s2 >= -1e-15)
+            tangent &= ~corner | (s1 * s2 >= -1e-15 * scale**4)
         i, j = i[tangent], j[tangent]
         segs = shapely.linestrings(np.stack([nodes[i], nodes[j]], axis=1))
         ok = ~shapely.intersects(solid, segs) if not solid.is_empty else np.ones(i.size, bool)
@@ -191,11 +192,12 @@ def _mod2pi(a):
     return a % (2 * math.pi)
 
 
-def dubins(p0, th0, p1, th1, r):
+def dubins(p0, th0, p1, th1, r, scale=1.0):
     """Shortest Dubins path (curvature bound 1/r) between two poses, as (length, curvature) pieces.
 
     Headings are clockwise from +x2 (the paper's); every word (LSL, RSR, LSR, RSL, RLR, LRL) is built
-    and the shortest whose end pose matches to 1e-9 is returned (None if none does).
+    and the shortest whose end pose matches to 1e-9 (positions relative to ``scale``) is returned
+    (None if none does).
     """
     p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
     phi0, phi1 = math.pi / 2 - th0, math.pi / 2 - th1  # counter-clockwise from +x1
@@ -238,18 +240,18 @@ def dubins(p0, th0, p1, th1, r):
     for name, t, pmid, q in sorted(words, key=lambda w: w[1] + w[2] + w[3]):
         k = {"L": -1.0 / r, "R": 1.0 / r, "S": 0.0}
         pieces = [(t * r, k[name[0]]), (pmid * r, k[name[1]]), (q * r, k[name[2]])]
-        pieces = [(l, c) for l, c in pieces if l > 1e-12]
+        pieces = [(l, c) for l, c in pieces if l > 1e-12 * scale]
         if not pieces:
             continue
         c = Curve(tuple(ArcPiece(l, kk) for l, kk in pieces), origin=p0, heading=th0)
         end, th = c.end_frame()
-        if np.hypot(*(end - p1)) < 1e-9 and abs(math.pi - (math.pi - (th - th1)) % (2 * math.pi)) < 1e-9:
+        if np.hypot(*(end - p1)) < 1e-9 * scale and abs(math.pi - (math.pi - (th - th1)) % (2 * math.pi)) < 1e-9:
             best = tuple(pieces)
             break
     return best
 
 
-def fillet_route(corners, r_min, allowance, heading=None, clear=None):
+def fillet_route(corners, r_min, allowance, heading=None, clear=None, scale=1.0):
     """Replace every corner of a polyline by a tangent arc (G1 chain of lines and arcs).
 
     Each arc's radius is the largest that keeps the arc within ``allowance`` of its corner and its
@@ -257,11 +259,13 @@ def fillet_route(corners, r_min, allowance, heading=None, clear=None):
     such arc fits, the corner is replaced by the shortest curvature-bounded (Dubins) path between the
     midpoints of its two segments, accepted if ``clear(xy)`` (a polyline test; default: accept) holds.
 
+    Lengths below 1e-12 ``scale`` (the problem's length unit) are dropped.
+
     Returns (start point, start heading, pieces) with pieces as (length, signed curvature).
     """
     P = np.asarray(corners, float)
     # drop repeated points
-    keep = np.concatenate(([True], np.hypot(*np.diff(P, axis=0).T) > 1e-12))
+    keep = np.concatenate(([True], np.hypot(*np.diff(P, axis=0).T) > 1e-12 * scale))
     P = P[keep]
     d = np.diff(P, axis=0)
     L = np.hypot(*d.T)
@@ -281,11 +285,11 @@ def fillet_route(corners, r_min, allowance, heading=None, clear=None):
         if R < r_min:
             # a Dubins path from the middle of the incoming segment to the middle of the outgoing one
             ta, tb = 0.5 * L[c - 1], 0.5 * L[c]
-            if used_end[c - 1] or used_start[c - 1] > 0.5 * L[c - 1] - 1e-12:
+            if used_end[c - 1] or used_start[c - 1] > 0.5 * L[c - 1] - 1e-12 * scale:
                 ta = 0.5 * (L[c - 1] - used_start[c - 1])
             A = P[c] - ta * d[c - 1] / L[c - 1]
             B = P[c] + tb * d[c] / L[c]
-            path = dubins(A, head[c - 1], B, head[c], r_min)
+            path = dubins(A, head[c - 1], B, head[c], r_min, scale)
             ok = path is not None
             if ok and clear is not None:
                 cv = Curve(tuple(ArcPiece(l, k) for l, k in path), origin=A, heading=head[c - 1])
@@ -304,7 +308,7 @@ def fillet_route(corners, r_min, allowance, heading=None, clear=None):
         arcs.append((R * abs(turn), math.copysign(1 / R, turn)))
     for s in range(len(L)):
         line = L[s] - used_start[s] - used_end[s]
-        if line > 1e-12:
+        if line > 1e-12 * scale:
             pieces.append((float(line), 0.0))
         if s < len(arcs) and arcs[s] is not None:
             if arcs[s][0] == "dubins":
@@ -314,18 +318,18 @@ def fillet_route(corners, r_min, allowance, heading=None, clear=None):
     return P[0], float(head[0]), tuple(pieces)
 
 
-def _clip_pieces(pieces, a, b):
-    """The sub-chain of pieces between arclengths a < b."""
+def _clip_pieces(pieces, a, b, scale=1.0):
+    """The sub-chain of pieces between arclengths a < b (slivers below 1e-12 ``scale`` left out)."""
     out, pos = [], 0.0
     for l, k in pieces:
         lo, hi = max(a, pos), min(b, pos + l)
-        if hi - lo > 1e-12:
+        if hi - lo > 1e-12 * scale:
             out.append((hi - lo, k))
         pos += l
     return tuple(out)
 
 
-def split_route(route: Route, obstacles, width, margin, close, gap, lead, min_entry):
+def split_route(route: Route, obstacles, width, margin, close, gap, lead, min_entry, scale=1.0):
     """Tunnel spans [a, b] (route arclength) where the route passes within ``close`` of obstacles.
 
     The last span always ends at the goal (the route's end); the first starts no earlier than
@@ -365,7 +369,7 @@ def split_route(route: Route, obstacles, width, margin, close, gap, lead, min_en
             merged[-1][1] = max(merged[-1][1], b)
         else:
             merged.append([a, b])
-    merged = [sp for sp in merged if sp[1] - sp[0] > 1e-9]
+    merged = [sp for sp in merged if sp[1] - sp[0] > 1e-9 * scale]
     return [(float(a), float(b)) for a, b in merged]
 
 
@@ -381,13 +385,13 @@ def synthesize_tunnels(obstacles, base, goal, width, margin, max_curvature, leng
     allowance = max(0.25 * width, r_min * 0.05)
     r = width / 2 + margin + allowance
     approach = [f * max(width, r_min) for f in (3.0, 2.0, 1.5, 1.0)]
-    corners = shortest_polyline(obstacles, base, goal, r, waypoints, goal_heading, approach)
+    corners = shortest_polyline(obstacles, base, goal, r, waypoints, goal_heading, approach, scale=length)
     inflated = shapely.union_all(_inflate(obstacles, width / 2 + margin)) if obstacles else None
 
     def clear(xy):
         return inflated is None or not shapely.intersects(inflated, shapely.LineString(xy))
 
-    start, heading, pieces = fillet_route(corners, r_min, allowance, clear=clear)
+    start, heading, pieces = fillet_route(corners, r_min, allowance, clear=clear, scale=length)
     route = Route(np.asarray(start), heading, pieces, corners, time.perf_counter() - t0)
     if route.length >= length:
         raise SynthesisError(f"the shortest route is too long: it needs length {route.length:.4g} from the base to "
@@ -400,12 +404,12 @@ def synthesize_tunnels(obstacles, base, goal, width, margin, max_curvature, leng
     far = ss[chord >= 0.3 * length]
     min_entry = min(max(0.15 * length, far[0] if far.size else 0.0), 0.6 * route.length)
     spans = split_route(route, obstacles, width, margin, close=0.5 * width, gap=gap, lead=0.5 * width,
-                        min_entry=min_entry)
+                        min_entry=min_entry, scale=length)
     curve = route.curve
     tunnels = []
     for a, b in spans:
         p, th = curve.frame(a)
-        pcs = _clip_pieces(pieces, a, b)
+        pcs = _clip_pieces(pieces, a, b, scale=length)
         tunnels.append({"entrance": [float(p[0]), float(p[1])], "heading": float(th), "width": float(width),
                         "pieces": [{"line": l} if k == 0 else {"arc": l, "curvature": k} for l, k in pcs]})
     report = {"route_length": route.length, "tunnels": len(tunnels), "spans": spans,

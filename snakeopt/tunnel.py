@@ -18,16 +18,32 @@ from .errors import GeometryError
 
 __all__ = ["Tunnel", "Obstacle", "circle_obstacle", "polygon_obstacle", "rotation_heading"]
 
-#: Spacing bound for sampled curves, chosen so the chord error (kappa h^2 / 8) stays below 1e-9 for
-#: |kappa| <= 100; every clearance computed from samples subtracts that bound.
+#: Chord error of the default samples as a fraction of the tunnel's width: every sampled curve
+#: (:meth:`Tunnel.sample`, :meth:`Tunnel.walls`) is within ``CHORD_RTOL * width`` of the true one
+#: (1e-9 for the library's 0.05-wide tunnels), so sampling, and the time it takes, does not depend
+#: on the units of the problem. Every clearance computed from samples subtracts that bound
+#: (:attr:`Tunnel.chord_error`).
+CHORD_RTOL = 2e-8
+#: Former absolute bound (problem units), kept for importers; the sampling no longer uses it.
 CHORD_TOL = 1e-9
+#: Most samples a default-sampled curve gets (beyond it the chord error grows, and is reported).
+MAX_SAMPLES = 200_000
 
 
-def _samples_for(length, kappa_max, tol=CHORD_TOL):
+def _samples_for(length, kappa_max, tol):
     if kappa_max <= 0:
         return 2
     h = math.sqrt(8 * tol / kappa_max)
-    return max(2, int(math.ceil(length / h)) + 1)
+    return min(MAX_SAMPLES, max(2, int(math.ceil(length / h)) + 1))
+
+
+def _arc_counts(pieces, tol, limit=MAX_SAMPLES):
+    """Samples per piece for a chord error ``tol`` (2 for a line), at most ``limit`` in all: (counts, error)."""
+    need = [1.0 if k == 0 else max(1.0, l * math.sqrt(abs(k) / (8 * tol))) for l, k in pieces]
+    scale = min(1.0, max(limit - len(pieces) - 1, 1) / sum(need))
+    counts = [max(1, int(math.ceil(n * scale))) for n in need]
+    err = max((abs(k) * (l / c) ** 2 / 8 for (l, k), c in zip(pieces, counts) if k != 0), default=0.0)
+    return counts, err
 
 
 def rotation_heading(theta):
@@ -121,30 +137,65 @@ class Tunnel:
         th = self.heading_at(u)
         return np.stack([np.cos(th), -np.sin(th)], axis=-1)
 
+    def _piece_u(self, tol, limit=MAX_SAMPLES):
+        """Sample arclengths: each line's ends, each arc dense enough for chords within ``tol`` of it
+        (at most ``limit`` in all); returns (u, the chord error reached)."""
+        counts, err = _arc_counts(self.pieces, tol, limit)
+        b = self.breaks
+        u = np.concatenate([np.linspace(b[j], b[j + 1], c + 1)[:-1] for j, c in enumerate(counts)] + [[b[-1]]])
+        return u, err
+
+    def _default_u(self):
+        return self._piece_u(CHORD_RTOL * self.width)
+
+    @property
+    def chord_error(self) -> float:
+        """Largest distance between the default samples' polyline and the centreline (problem units)."""
+        return self._default_u()[1]
+
     def sample(self, n=None):
-        """Centreline samples, shape (n, 2); by default dense enough for a 1e-9 chord error."""
+        """Centreline samples, shape (n, 2): ``n`` equally spaced; by default the ends of every line
+        and arcs dense enough for a chord error of ``CHORD_RTOL * width`` (:attr:`chord_error`)."""
         if n is None:
-            n = _samples_for(self.length, self.max_curvature)
+            return self.point(self._default_u()[0])
         return self.point(np.linspace(0.0, self.length, n))
 
     def walls(self, n=None):
-        """The two walls (right, left) as offset curves at +-width/2, each shape (n, 2)."""
+        """The two walls (right, left) as offset curves at +-width/2, each shape (n, 2).
+
+        By default ``n`` gives a chord error of ``CHORD_RTOL * width`` on both walls."""
         if n is None:
             h = self.width / 2
             tight = max((abs(k) / (1 - abs(k) * h) for _, k in self.pieces if k != 0), default=0.0)
-            n = _samples_for(self.length * (1 + h * self.max_curvature), tight)
+            n = _samples_for(self.length * (1 + h * self.max_curvature), tight, CHORD_RTOL * self.width)
         u = np.linspace(0.0, self.length, n)
         c, nr = self.point(u), self.normal(u)
         h = self.width / 2
         return c + h * nr, c - h * nr
 
     def wall_lines(self):
-        """The walls as shapely LineStrings (dense: chord error <= 1e-9)."""
+        """The walls as shapely LineStrings (dense: chord error <= CHORD_RTOL * width)."""
         return tuple(shapely.LineString(w) for w in self.walls())
 
     def region(self):
-        """The tunnel's free region as a shapely polygon (centreline buffered by width/2, flat ends)."""
-        return shapely.LineString(self.sample(max(200, int(self.length / 1e-3)))).buffer(self.width / 2, cap_style="flat")
+        """The tunnel's free region as a shapely polygon (centreline buffered by width/2, flat ends).
+
+        The centreline is sampled at each line's ends and along each arc for a chord error of
+        1e-4 of the width: a few hundred points whatever the units (buffering is quadratic in them).
+        A centreline that turns more than a full circle (it winds over itself, where one buffer
+        takes minutes) is buffered in stretches of at most a quarter turn, overlapping by one
+        chord, and their union taken."""
+        u, _ = self._piece_u(1e-4 * self.width, limit=20_000)
+        xy = self.point(u)
+        h = self.width / 2
+        if sum(abs(k) * l for l, k in self.pieces) <= 2 * math.pi:
+            return shapely.LineString(xy).buffer(h, cap_style="flat")
+        turn = np.concatenate(([0.0], np.cumsum(np.abs(np.diff(self.heading_at(u))))))
+        cuts = np.unique(np.concatenate(([0], np.searchsorted(turn, np.arange(1, turn[-1] / (np.pi / 2) + 1) * (np.pi / 2)),
+                                         [len(u) - 1])))
+        cuts = cuts[cuts <= len(u) - 1]
+        parts = [shapely.LineString(xy[a:min(b + 2, len(u))]) for a, b in zip(cuts[:-1], cuts[1:])]
+        return shapely.union_all(shapely.buffer(parts, h, cap_style="flat"))
 
     def distance_to_centreline(self, points):
         """Distance of points from the sampled centreline (shapely), shape (m,)."""

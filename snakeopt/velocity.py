@@ -35,6 +35,7 @@ import casadi as ca
 import numpy as np
 
 from .curve import ArcPiece, ModalPiece, _cumulative_quadrature
+from .exterior import coeff_scale
 
 __all__ = ["add_velocities", "frame_velocity", "theta_rate", "bench_rows", "exterior_rates"]
 
@@ -55,23 +56,29 @@ def _family_functions(family):
 def exterior_rates(frame, objective="bending", neighbours=None):
     """da/dd for every exterior segment of a frame: dict piece index -> (rate, dl/dd, ds_start/dd).
 
-    ``neighbours`` = (previous frame, next frame), used for the smooth objective.
+    ``neighbours`` = (previous frame, next frame), used for the smooth objective. The NLP data of
+    ``frame.solver_data`` (parameters, multipliers) are in units of the length ``unit`` the planner
+    posed the segment in (its 7th entry, the manipulator length); rates are in problem units.
     """
     out = {}
-    for j, role, nlp, p, lam, dl in frame.solver_data:
+    for j, role, nlp, p, lam, dl, *rest in frame.solver_data:
+        unit = float(rest[0]) if rest else 1.0
+        f = coeff_scale(nlp.family, unit)
         piece = frame.curve.pieces[j]
         a = np.array(piece.coeffs)
         dp = np.zeros(p.size)
-        dp[0] = dl
+        dp[0] = dl / unit
         if objective == "bending" or role == "between":
-            rate = nlp.sensitivity(a, lam, p, dp)
+            rate = nlp.sensitivity(a / f, lam, p, dp) * f
         else:
-            rate = _smooth_rate(frame, j, a, nlp, p, dp, neighbours)
+            rate = _smooth_rate(frame, j, a, nlp, p, dp, neighbours, f)
         out[j] = (rate, dl, 0.0 if role == "base" else -1.0)
     return out
 
 
-def _smooth_rate(frame, j, a, nlp, p, dp, neighbours):
+def _smooth_rate(frame, j, a, nlp, p, dp, neighbours, f=1.0):
+    """The rate of the planner's coefficients (central differences), projected onto eqs 15-16 in
+    the NLP's units (coefficients there are the problem's divided by ``f``)."""
     prev, nxt = neighbours if neighbours is not None else (None, None)
 
     def coeffs(f):
@@ -87,10 +94,10 @@ def _smooth_rate(frame, j, a, nlp, p, dp, neighbours):
         (a0, d0), (a1, d1) = pts[0], pts[-1]
         rate = (a1 - a0) / (d1 - d0)
     if nlp.n_eq:  # nearest rate keeping eqs 15-16 (the end frame fixed)
-        Ja, Jp = nlp.end_jacobians(a, p, dp)
+        Ja, Jp = nlp.end_jacobians(a / f, p, dp)
         rows = slice(2, 3) if nlp.family.name == "paper" else slice(0, 3)
-        Ja, r = Ja[rows], (Ja @ rate + Jp)[rows]
-        rate = rate - np.linalg.lstsq(Ja, r, rcond=None)[0]
+        Ja, r = Ja[rows], (Ja @ (rate / f) + Jp)[rows]
+        rate = (rate / f - np.linalg.lstsq(Ja, r, rcond=None)[0]) * f
     return rate
 
 

@@ -308,14 +308,21 @@ def test_product_limit_boundaries(name):
 
 
 def test_centreline_limit(monkeypatch):
-    """Tunnels sampled to an absolute chord error: a file in small units asks for millions of points."""
-    n = int(0.3 / math.sqrt(8e-9 / 10.0)) + 2  # VALID's tunnel (0.3 long, |kappa| 10) to a 1e-9 chord error
+    """Tunnels sampled to a chord error relative to their width: a tunnel very long for its width asks
+    for millions of points (the same in any unit)."""
+    from snakeopt.problem import _tunnel_samples
+
+    t = parse_problem(VALID).tunnels[0]
+    n = _tunnel_samples(t)
+    tol = 2e-8 * t.width  # CHORD_RTOL x width; the sagitta of a chord h on the outer wall is k h^2 / 8
+    k = t.max_curvature * (1 + t.width / 2 * t.max_curvature)
+    assert n == int(t.length * (1 + t.width / 2 * t.max_curvature) / math.sqrt(8 * tol / k)) + 2
     monkeypatch.setitem(LIMITS, "centreline", n)
     parse_problem(VALID)
     monkeypatch.setitem(LIMITS, "centreline", n - 1)
     with pytest.raises(ProblemError, match=rf"^x: tunnels\[0\]: needs {n} points to sample its centreline and walls "
-                                           r"\(to a chord error of 1e-09 in the file's length unit\), expected at most "
-                                           rf"{n - 1} in all tunnels: give lengths in a larger unit$"):
+                                           rf"\(to a chord error of 2e-08 x its width\), expected at most {n - 1} in all "
+                                           r"tunnels$"):
         parse_problem(VALID, "x")
     monkeypatch.undo()
     huge = _edit(_edit(VALID, "length = 1.0", "length = 100000.0"), "{ line = 0.1 }", "{ line = 50000.0 }")
