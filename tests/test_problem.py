@@ -95,15 +95,6 @@ def test_valid_text_is_valid(valid_text):
     assert pb.name == "tiny"
 
 
-@pytest.mark.parametrize("edit,match", [b[1:] for b in BAD], ids=[b[0] for b in BAD])
-def test_bad_files_are_rejected_with_a_message(edit, match, tmp_path):
-    path = tmp_path / "bad.toml"
-    path.write_text(edit(VALID))
-    with pytest.raises(ProblemError, match=match) as info:
-        load_problem(path)
-    msg = str(info.value)
-    assert msg.startswith(str(path) + ": ")
-    assert "\n" not in msg
 
 
 def test_missing_file_and_directory(tmp_path):
@@ -216,15 +207,16 @@ HOSTILE = [
 ]
 
 
-@pytest.mark.parametrize("edit,match", [b[1:] for b in HOSTILE], ids=[b[0] for b in HOSTILE])
-def test_hostile_files_are_rejected_with_one_line(edit, match, tmp_path):
+@pytest.mark.parametrize("edit,match", [b[1:] for b in BAD + HOSTILE], ids=[b[0] for b in BAD + HOSTILE])
+def test_bad_and_hostile_files_are_rejected_with_one_line(edit, match, tmp_path):
+    """Both tables (BAD: careless files; HOSTILE: adversarial ones): one short line naming the file."""
     path = tmp_path / "bad.toml"
     path.write_text(edit(VALID))
     with pytest.raises(ProblemError, match=match) as info:
         load_problem(path)
     msg = str(info.value)
     assert msg.startswith(str(path) + ": ")
-    assert len(msg.splitlines()) == 1 and len(msg) < 400
+    assert "\n" not in msg and len(msg.splitlines()) == 1 and len(msg) < 400
 
 
 def test_a_single_frame_at_one_depth_loads():
