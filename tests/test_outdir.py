@@ -228,7 +228,8 @@ def test_a_failed_run_removes_the_folders_it_made(tmp_path):
 @pytest.mark.parametrize("name, expected", [("", "expected a file name for the output, found ''"),
                                             ("plainname", "expected a picture file ending in .png"),
                                             ("x.banana", "expected a picture file ending in .png"),
-                                            ("fifo.png", "expected a regular file for the output")])
+                                            ("fifo.png", "expected a regular file for the output"),
+                                            ("n" * 197 + ".png", "expected a file name of at most 200 characters")])
 def test_picture_outputs_refuse_what_they_would_clobber(tmp_path, name, expected):
     """``show -o /dev/null`` once replaced the device by an empty file (save_figure renames over it)."""
     os.mkfifo(tmp_path / "fifo.png")
