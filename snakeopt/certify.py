@@ -62,6 +62,7 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
     own_clear = math.inf
     kmax_seen, k_upper = 0.0, 0.0
     clear, worst_role = math.inf, ""
+    roles = {"residual": "", "kappa": ""}  # the segment where each worst figure was found
     polyline = []
     br = curve.breaks
     for g in frame.segments:
@@ -73,7 +74,9 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
         if g.role in ("base", "between"):
             target = pb.tunnels[0] if g.role == "base" else pb.tunnels[g.index + 1]
             p, th = curve.frame(g.s1)
-            residual = max(residual, float(np.hypot(*(p - target.entrance))) / L, abs(wrap_angle(th - target.heading)))
+            r = max(float(np.hypot(*(p - target.entrance))) / L, abs(wrap_angle(th - target.heading)))
+            if r > residual:
+                residual, roles["residual"] = r, g.role
         if g.role in ("tunnel", "connector"):
             leg_curve = _leg_curve(legs[(g.role, g.index)])
             exact = leg_curve.position(s - g.s0)
@@ -93,7 +96,8 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
         for j in np.flatnonzero((br[:-1] < g.s1 - 1e-15 * L) & (br[1:] > g.s0 + 1e-15 * L)):
             rep = kappa_peaks(curve.pieces[j], threshold=kmax if math.isfinite(kmax) else math.inf, tol=KAPPA_RTOL)
             kmax_seen, seg_upper = max(kmax_seen, rep.worst), max(seg_upper, rep.upper)
-        k_upper = max(k_upper, seg_upper)
+        if seg_upper > k_upper:
+            k_upper, roles["kappa"] = seg_upper, g.role
         # in units of L, as the planner's exchange loop measures it
         rep = geometry.curve_clearance(unit_position, g.s0 / L, g.s1 / L, kbound=seg_upper * L, floor=margin / L,
                                        skip=skip, tol=CLEARANCE_TOL)
@@ -113,7 +117,8 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
     v = []
     for key in ("residual", "c1_jump", "interior_deviation", "motion"):
         if cert[key] > TOLERANCES[key]:
-            v.append(f"{key} {cert[key]:.3g} > {TOLERANCES[key]:g}")
+            where = f" ({roles['residual']} segment)" if key == "residual" and roles["residual"] else ""
+            v.append(f"{key} {cert[key]:.3g} > {TOLERANCES[key]:g}{where}")
     if clear <= 0:
         v.append(f"collision: clearance {clear:.3g} ({worst_role} segment)")
     elif clear < margin - CLEARANCE_TOL * L:
@@ -121,6 +126,6 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
     if not simple:
         v.append("the backbone crosses itself")
     if math.isfinite(kmax) and k_upper > kmax * (1 + KAPPA_RTOL):
-        v.append(f"|kappa| {max(kmax_seen, k_upper):.10g} exceeds max_curvature {kmax:g}")
+        v.append(f"|kappa| {max(kmax_seen, k_upper):.10g} exceeds max_curvature {kmax:g} ({roles['kappa']} segment)")
     cert["violations"] = v
     return replace(frame, certificate=cert)

@@ -150,6 +150,7 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    interrupt.note_committed(None)
     try:
         with interrupt.deferred():
             return _COMMANDS[args.command](args)
@@ -163,7 +164,8 @@ def main(argv=None) -> int:
         print(f"snakeopt: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
-        print("snakeopt: interrupted", file=sys.stderr)
+        done = interrupt.committed()  # the swap by rename had happened: say that the folder is whole
+        print("snakeopt: interrupted" + (f" after {done} was written completely" if done else ""), file=sys.stderr)
         return 130
     except BrokenPipeError:  # `snakeopt check FILE | head -1`: the reader left; say nothing more
         try:

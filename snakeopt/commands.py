@@ -234,7 +234,9 @@ def write_outputs(pb, sol, out, fit="nonlinear", gif=True, extras=None, force=Fa
 def _stage_and_commit(pb, sol, folder, fit, gif):
     files = _write_files(pb, sol, folder.stage, fit, gif)
     interrupt.check()  # Ctrl-C while writing: the old folder stays as it was
-    return folder.commit(files)
+    paths = folder.commit(files)
+    interrupt.note_committed(folder.shown)
+    return paths
 
 
 def _write_files(pb, sol, stage, fit, gif):

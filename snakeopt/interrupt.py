@@ -5,7 +5,11 @@ is either swallowed (IPOPT stops with "User_Requested_Stop" and the run goes on)
 ``SystemError``. While :func:`deferred` is active (the CLI wraps every command in it), SIGINT only
 records that it arrived; :func:`check`, called after every CasADi solve, at every planned or
 fitted frame and before output files are committed, then raises ``KeyboardInterrupt`` from plain
-Python. The work stops within one NLP solve and no output folder is touched.
+Python. The work stops within one NLP solve and no output folder is touched. A SIGINT that
+arrives after the last check is raised when :func:`deferred` ends, so it is never swallowed; the
+CLI's entry point (:mod:`snakeopt.entry`) calls :func:`install` before its modules load, so a
+Ctrl-C while starting up is recorded too. A parent that ignores SIGINT (``nohup``, a background
+job of a non-interactive shell) is obeyed: the signal stays ignored.
 """
 
 from __future__ import annotations
@@ -14,9 +18,10 @@ import signal
 import threading
 from contextlib import contextmanager
 
-__all__ = ["deferred", "check", "pending"]
+__all__ = ["deferred", "check", "pending", "install", "note_committed", "committed"]
 
 _pending = False
+_committed = None
 
 
 def _handler(signum, frame):
@@ -29,9 +34,35 @@ def pending() -> bool:
     return _pending
 
 
+def install() -> bool:
+    """Record SIGINT from now on, for a process that is the CLI (unless SIGINT is ignored).
+
+    Returns whether the handler was installed.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return False
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        return False
+    signal.signal(signal.SIGINT, _handler)
+    return True
+
+
+def note_committed(path):
+    """Say that the output folder ``path`` is complete: a later Ctrl-C reports it."""
+    global _committed
+    _committed = path
+
+
+def committed():
+    """The output folder committed in this run, or None."""
+    return _committed
+
+
 def check():
-    """Raise KeyboardInterrupt if a SIGINT arrived (a no-op otherwise)."""
+    """Raise KeyboardInterrupt if a SIGINT arrived (a no-op otherwise); the SIGINT is then delivered."""
+    global _pending
     if _pending:
+        _pending = False
         raise KeyboardInterrupt
 
 
@@ -42,10 +73,17 @@ def deferred():
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    _pending = False
-    old = signal.signal(signal.SIGINT, _handler)
+    old = signal.getsignal(signal.SIGINT)
+    if old is signal.SIG_IGN:  # the parent asked for Ctrl-C to be ignored: keep it so
+        yield
+        return
+    if old is not _handler:  # not installed by the entry point: nothing has arrived yet
+        _pending = False
+    signal.signal(signal.SIGINT, _handler)
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, old)
-        _pending = False
+        arrived, _pending = _pending, False
+    if arrived:  # after the last check (or while starting up): raised here, never swallowed
+        raise KeyboardInterrupt

@@ -4,7 +4,8 @@
 
 * **The name.** The default folder is ``./snakeopt-out/<slug>/`` where the slug keeps letters,
   digits and ``._-`` of the problem's ``name`` (anything else becomes ``-``; no leading dot; never
-  empty): a name such as ``..``, ``../../x`` or ``/tmp/x`` cannot leave ``./snakeopt-out/``.
+  empty; a slug that differs from the name gets 8 hex digits of its hash, so ``a/b`` and ``a b``
+  never share a folder): a name such as ``..``, ``../../x`` or ``/tmp/x`` cannot leave ``./snakeopt-out/``.
   ``--out`` is the only way to choose another path.
 * **A unit.** Every file is written into a staging folder beside the target
   (``.<folder>.snakeopt-stage-*``), then the old folder is renamed aside, the staging folder renamed
@@ -26,6 +27,7 @@ from __future__ import annotations
 import errno
 import fcntl
 import glob
+import hashlib
 import os
 import re
 import secrets
@@ -61,8 +63,18 @@ def slug(name: str) -> str:
 
 
 def default_folder(name: str) -> str:
-    """``snakeopt-out/<slug(name)>`` (relative to the working folder)."""
-    return os.path.join("snakeopt-out", slug(name))
+    """``snakeopt-out/<slug(name)>`` (relative to the working folder); when the slug is not the name
+    itself, 8 hex digits of the name's SHA-256 follow it, so two names never share a folder.
+
+    >>> default_folder("paper-fig5")
+    'snakeopt-out/paper-fig5'
+    >>> default_folder("a/b"), default_folder("a b")
+    ('snakeopt-out/a-b-c14cddc0', 'snakeopt-out/a-b-c8687a08')
+    """
+    s = slug(name)
+    if s != name:  # "a/b", "a b" and "a-b" would otherwise overwrite each other's results
+        s = f"{s}-{hashlib.sha256(str(name).encode('utf-8', 'surrogatepass')).hexdigest()[:8]}"
+    return os.path.join("snakeopt-out", s)
 
 
 def _manifest(path):

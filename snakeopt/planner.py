@@ -275,8 +275,7 @@ class Planner:
                 if self.certify:
                     frame = certify_frame(self, frame, prev_frame)
                     if frame.certificate["violations"]:
-                        raise PlanningError(f"step {k}: certification failed: {'; '.join(frame.certificate['violations'])}",
-                                            frame)
+                        raise PlanningError(_certificate_message(k, frame, state.get("solves", ())), frame)
                 frames.append(frame)
                 prev_frame = frame
                 if progress is not None:
@@ -295,8 +294,9 @@ class Planner:
         """Solve and compose the frame at one depth. ``state`` carries warm starts between steps."""
         pb = self.problem
         t0 = time.perf_counter()
-        pieces, segs, data, active = [], [], [], []
+        pieces, segs, data, active, solves = [], [], [], [], []
         iters = 0
+        state["solves"] = solves  # read by plan() for the message when the certificate fails
         for role, kind, s0, s1, leg in self.layout(depth):
             length = s1 - s0
             coeffs = ()
@@ -333,6 +333,7 @@ class Planner:
                 coeffs = res.coeffs
                 iters += res.iterations
                 active.append(dict({"segment": len(segs), "role": role}, **res.active))
+                solves.append(f"{role} {self.solver} status {res.status}, residual {res.residual:.3g}")
             segs.append(Segment(kind, role, s0, s1, -1 if leg is None else leg.index, tuple(float(c) for c in coeffs)))
         curve = Curve(tuple(pieces), origin=pb.base_position, heading=pb.base_heading)
         s = np.linspace(0.0, pb.length, self.samples)
@@ -395,6 +396,25 @@ def _scaled(problem, c):
     tunnels = tuple(Tunnel(t.entrance * c, t.heading, t.width * c, tuple((l * c, k / c) for l, k in t.pieces))
                     for t in problem.tunnels)
     return SimpleNamespace(obstacles=obs, tunnels=tunnels)
+
+
+def _certificate_message(k, frame, solves):
+    """One line for a frame whose solves converged but whose certificate fails: the step, the
+    violations with their segments, each exterior solve's status and residual, and what would help."""
+    v = frame.certificate["violations"]
+    hints = []
+    text = " ".join(v)
+    if "kappa" in text:
+        hints.append("more modes ([exterior] count) or a larger max_curvature")
+    if "clearance" in text:
+        hints.append("a smaller clearance_margin or a wider gap between the obstacles")
+    if "residual" in text or "c1_jump" in text:
+        hints.append("more modes ([exterior] count) or an entrance nearer the base")
+    if "crosses itself" in text or "deviation" in text or "motion" in text:
+        hints.append("more steps ([schedule] steps) or more modes")
+    solved = f" (solves: {'; '.join(solves)})" if solves else ""
+    return (f"step {k}: certification failed: {'; '.join(v)}{solved}; "
+            f"try {' or '.join(dict.fromkeys(hints)) or 'more modes'}")
 
 
 def _clip(pieces, length):

@@ -431,8 +431,12 @@ class _Num:
             _fail(path, self.describe(), _show(v))
 
 
+#: Largest integer a solution file may hold (a float holds it exactly; the problem files' rule too).
+MAX_INTEGER = 2 ** 53
+
+
 class _Int:
-    """An integer (never a boolean) >= lo."""
+    """An integer (never a boolean) in [lo, MAX_INTEGER]."""
 
     pytype = int
 
@@ -440,8 +444,9 @@ class _Int:
         self.lo = lo
 
     def walk(self, v, path):
-        if not (isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_)) and v >= self.lo):
-            _fail(path, f"an integer >= {self.lo}", _show(v))
+        if not (isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_))
+                and self.lo <= v <= MAX_INTEGER):
+            _fail(path, f"an integer in [{self.lo}, 2^53]", _show(v))
 
 
 class _Bool:

@@ -214,6 +214,8 @@ def test_certifier_rejects_curvature_overshoot_between_samples():
         pl2.build_legs()
         v = certify_frame(pl2, f).certificate["violations"]
         assert any("exceeds max_curvature" in x for x in v) == bad
+        if bad:  # the violation names the segment where the peak is (bind_kappa's base segment)
+            assert any(x.endswith("(base segment)") for x in v if "kappa" in x)
 
 
 def test_certifier_rejects_a_backbone_that_crosses_itself(paper_frame):

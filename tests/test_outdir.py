@@ -1,5 +1,6 @@
 """Output folders: safe default names, replaced as a unit, foreign files refused, one writer, Ctrl-C."""
 
+import hashlib
 import os
 import signal
 import subprocess
@@ -13,6 +14,11 @@ from snakeopt.errors import ProblemError
 from snakeopt.outdir import MANIFEST, OutputFolder, default_folder, slug
 
 from conftest import ROOT
+
+
+def _h(name):
+    """8 hex digits of the SHA-256 of ``name`` (computed here, apart from outdir.py)."""
+    return hashlib.sha256(name.encode()).hexdigest()[:8]
 
 
 @pytest.mark.parametrize("name, expected", [
@@ -30,6 +36,19 @@ def test_default_folder_never_leaves_snakeopt_out(name):
     head, base = os.path.split(d)
     assert head == "snakeopt-out" and base and not base.startswith(".") and base not in ("..", ".")
     assert os.path.normpath(d) == d and set(base) <= set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-")
+
+
+@pytest.mark.parametrize("name, folder", [("paper-fig5", "paper-fig5"), ("a_b.c", "a_b.c"), ("a/b", f"a-b-{_h('a/b')}"),
+                                          ("a b", f"a-b-{_h('a b')}"), ("x" * 81, "x" * 80 + "-" + _h("x" * 81))])
+def test_a_name_that_is_not_its_own_slug_gets_a_hash(name, folder):
+    assert default_folder(name) == os.path.join("snakeopt-out", folder)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text(max_size=100), st.text(max_size=100))
+def test_two_names_never_share_a_default_folder(a, b):
+    """``a/b`` and ``a-b`` once wrote one folder: a second problem silently replaced the first's result."""
+    assert (default_folder(a) == default_folder(b)) == (a == b)
 
 
 def _write(folder, files):
@@ -120,7 +139,8 @@ def test_the_lock_dies_with_its_process(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["o"]
 
 
-@pytest.mark.parametrize("toml_name, folder", [('".."', "problem"), (r'"$\\foo$ and $x^2$"', "foo-and-x-2")])
+@pytest.mark.parametrize("toml_name, folder", [('".."', f"problem-{_h('..')}"),
+                                               (r'"$\\foo$ and $x^2$"', f"foo-and-x-2-{_h(chr(36) + chr(92) + 'foo$ and $x^2$')}")])
 def test_a_hostile_name_writes_only_under_snakeopt_out(tmp_path, toml_name, folder):
     """``name = ".."`` once overwrote the project's own files; a name with $...$ broke the titles."""
     proj = tmp_path / "project"
@@ -252,3 +272,49 @@ def test_ctrl_c_while_starting_up_is_one_line_too(tmp_path, delay):
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130 and err.strip().splitlines() == ["snakeopt: interrupted"], err
     assert not (tmp_path / "o").exists()
+
+
+def test_ctrl_c_after_the_swap_says_the_folder_is_complete(tmp_path, monkeypatch, capsys):
+    """A SIGINT that arrives once the new folder is swapped in (while the old one is removed or the
+    summary printed): exit 130, and the one line says the folder is whole rather than nothing new."""
+    from snakeopt import cli
+
+    real = OutputFolder.commit
+
+    def commit_then_interrupt(self, files):
+        out = real(self, files)
+        os.kill(os.getpid(), signal.SIGINT)  # recorded by the handler, raised when the command ends
+        return out
+
+    monkeypatch.setattr(OutputFolder, "commit", commit_then_interrupt)
+    out = tmp_path / "o"
+    rc = cli.main(["solve", "s_bend", "--steps", "2", "--no-gif", "--quiet", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 130 and err == [f"snakeopt: interrupted after {out} was written completely"], err
+    assert (out / "solution.json").is_file() and (out / ".snakeopt-manifest").is_file()
+    assert sorted(os.listdir(tmp_path)) == ["o"]  # no stage, old folder or lock left beside it
+
+
+def test_a_sigint_after_the_last_check_is_raised_when_deferred_ends():
+    from snakeopt import interrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        with interrupt.deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.01)
+            assert interrupt.pending()  # recorded, not raised inside the block
+    assert not interrupt.pending()
+
+
+def test_an_ignored_sigint_stays_ignored(tmp_path):
+    """`nohup` and a non-interactive shell's background jobs start with SIGINT ignored: obeyed."""
+    code = ("import os, signal, time\n"
+            "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+            "from snakeopt import interrupt\n"
+            "assert not interrupt.install()\n"
+            "with interrupt.deferred():\n"
+            "    os.kill(os.getpid(), signal.SIGINT); time.sleep(0.01)\n"
+            "    assert not interrupt.pending()\n"
+            "print('ran on')\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout == "ran on\n", r.stderr

@@ -205,6 +205,9 @@ def test_certification_failure_message_is_one_line():
         C.TOLERANCES.update(old)
     assert not sol.success
     assert sol.message.startswith("step 0: certification failed: motion 0 > -1")
+    # the exterior solves behind the frame (they converged: the certificate is what failed), and a hint
+    assert "(solves: base ipopt status Solve_Succeeded, residual " in sol.message
+    assert sol.message.endswith("try more steps ([schedule] steps) or more modes")
     assert "\n" not in sol.message and "Frame(" not in sol.message
     assert len(sol.frames) == 1  # the failing frame itself is kept for inspection
 
