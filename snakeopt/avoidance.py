@@ -14,7 +14,10 @@ semi-infinite constraints. :func:`solve_exterior` solves them by exchange:
    1e-9 (of the manipulator length) and the bound to 1e-9 (relative): :data:`CLEARANCE_TOL`, :data:`KAPPA_RTOL`,
    the tolerances of the certificate (:mod:`snakeopt.certify`), so a frame the NLP accepts is one
    the certificate accepts. Each clearance contact is tracked by its own exchange point until the
-   point sits on it (:data:`CONTACT_TOL`), so the result is the semi-infinite optimum.
+   point sits on it (:data:`CONTACT_TOL`), so the result is the semi-infinite optimum. From step
+   to step the contacts are extrapolated quadratically in the segment length (:func:`_predict`)
+   and the first move of each point is a Newton step with the slope of its exchange map measured
+   the step before (:func:`_track`): an active step takes three solves, not four.
 
 The obstacle rows are locally exact (circles and arcs exactly, edges as their lines, vertices as
 circles of radius zero, see :meth:`~snakeopt.clearance.Geometry.rows`) and stay meaningful from
@@ -22,7 +25,10 @@ inside an obstacle (the outward normal). When the NLP is infeasible as linearize
 penetrates an obstacle -- an elastic phase minimizes the largest violation t under the end
 constraints; each round re-linearizes at its result, so the start is pushed out (a homotopy that
 grows the obstacles back from the clearance the start has). If t stays positive the step is
-reported as blocked, naming the constraints that hold it.
+reported as blocked, naming the constraints that hold it. A solve that starts from a clear shape
+can still slip through an obstacle between its constraint points (a large first step); the next
+solve then starts again from the last clear shape, with points at the slip and rows that separate
+it from the whole obstacle (:data:`MAX_RESTARTS`).
 
 A cold start tries several first shapes (:func:`starts`): both branches of eq 8 and shapes with
 more periods at the same chord (eq 24 with k periods keeps x2 = s1 J0(A), with 1/k the lateral
@@ -30,7 +36,8 @@ reach), and keeps the best certified optimum; warm starts from the previous step
 Each start is screened by one NLP solve and the full exchange runs from the best-screened starts
 only (:func:`solve_multistart`). Where every start fails, two homotopies follow: the curvature bound
 tightened from 4x (:func:`_continuation`), then the obstacles grown from the start's own clearance
-to the margin (:func:`_grow`).
+to the margin (:func:`_grow`), from the free optimum, from the first starts, and from the free
+optimum led round the obstacles it cuts on their other sides (:func:`_side_starts`).
 """
 
 from __future__ import annotations
@@ -114,8 +121,10 @@ class ExteriorSpec:
 class ExteriorState:
     """What one solve hands the next as a warm start: the solution, its multipliers, the rows
     of the fixed points, the exchange points (local arc lengths), whether any inequality was active,
-    the curvature-bound back-off (the scale of kmax in the NLP) reached, the segment length, and the
-    exchange points and length of the solve before (to extrapolate the contacts to the next step)."""
+    the curvature-bound back-off (the scale of kmax in the NLP) reached, the segment length, the
+    ``trail`` of (length, exchange points) of the two solves before (to extrapolate the contacts to
+    the next step, see :func:`_predict`), and the slopes of the contacts' exchange map [(u, dF/du)]
+    (see :func:`_track`)."""
 
     coeffs: np.ndarray
     multipliers: np.ndarray
@@ -126,8 +135,8 @@ class ExteriorState:
     active: bool
     backoff: float = 1.0
     length: float = math.nan
-    prev_exchange: tuple = ()
-    prev_length: float = math.nan
+    trail: tuple = ()
+    slopes: tuple = ()
 
 
 def _target(spec):
@@ -190,10 +199,18 @@ class _Rows:
         l = spec.length
         self.radius = max(4 * spec.margin, 0.25 * l, 2 * l / nlp.panels)
 
-    def build(self, coeffs, p, exchange, margin):
+    def build(self, coeffs, p, exchange, margin, radius=None, separate=False):
+        """Rows at the fixed points and ``exchange`` points of the shape ``coeffs``: for each, the
+        nearest features within ``radius`` (default: the assembler's). With ``separate``, a polygon's
+        vertex row (its distance, which a curve can keep while it crosses the polygon elsewhere) is
+        replaced by the line through the vertex facing the point: it separates the point from the
+        whole polygon when the polygon is convex."""
         nlp, P, F = self.nlp, self.nlp.panels, self.nlp.planes
+        radius = self.radius if radius is None else radius
         pts = nlp.sample_points(coeffs, p)
-        rows, feats = self.geometry.rows(pts, F, self.radius, margin)
+        rows, feats = self.geometry.rows(pts, F, radius, margin)
+        if separate:
+            self._separate(rows, feats, pts, margin)
         if self.spec.end is not None:  # the fixed end point (a tunnel entrance) is not constrained
             rows[-1] = UNUSED_ROW
             feats[-1] = -1
@@ -204,50 +221,86 @@ class _Rows:
         if exchange:
             piece = ModalPiece(nlp.family, tuple(coeffs), self.spec.length)
             c = Curve((piece,), origin=self.spec.start[0], heading=self.spec.start[1])
-            xr, xf = self.geometry.rows(c.position(np.array(exchange)), F, self.radius, margin)
+            xp = c.position(np.array(exchange))
+            xr, xf = self.geometry.rows(xp, F, radius, margin)
+            if separate:
+                self._separate(xr, xf, xp, margin)
             all_rows[P:P + len(exchange)] = xr
             all_feats[P:P + len(exchange)] = xf
         return all_rows, all_feats
 
+    def _separate(self, rows, feats, pts, margin):
+        geo = self.geometry
+        for j, r in zip(*np.nonzero((feats >= 0) & (feats < geo.n_obstacles))):
+            f = feats[j, r]
+            row = rows[j, r]
+            if f in geo.circ_own or row[0] == 0.0:
+                continue
+            v = pts[j] - row[2:4]
+            nv = math.hypot(*v)
+            if nv > 1e-14:
+                n = v / nv
+                rows[j, r] = (0.0, 0.0, 0.0, 0.0, 0.0, n[0], n[1], float(n @ row[2:4]) + margin)
+
 
 def _predict(warm, l):
-    """The exchange points for a step of length ``l`` after ``warm``: each contact extrapolated
-    linearly in the segment length from its last two positions (the length moves with the depth),
-    so the first solve starts O(step^2), not O(step), from it. Points without a predecessor within
-    l/32 stay where they were."""
-    ex, l1, l0 = warm.exchange, warm.length, warm.prev_length
-    if not ex or not warm.prev_exchange or not (math.isfinite(l1) and math.isfinite(l0)) or l1 == l0:
+    """The exchange points for a step of length ``l`` after ``warm``: each contact extrapolated in
+    the segment length (the length moves with the depth) through its positions in this solve and
+    the ones before (``warm.trail``): quadratically through three, so the first solve starts
+    O(step^3) from it, linearly through two. Points without a predecessor within l/32 stay where
+    they were; a jump in the length (a new leg, a finite-difference probe) extrapolates nothing."""
+    ex, l1 = warm.exchange, warm.length
+    trail = [(lt, np.asarray(e, dtype=float)) for lt, e in warm.trail if e and math.isfinite(lt)]
+    if not ex or not trail or not math.isfinite(l1):
         return ex
-    r = (l - l1) / (l1 - l0)
-    if not abs(r) <= 4.0:  # a jump in the depth (a new leg, a finite-difference probe): no trend to follow
-        return ex
-    prev = np.asarray(warm.prev_exchange)
     out = []
     for u in ex:
-        j = int(np.argmin(np.abs(prev - u)))
-        v = u + r * (u - prev[j]) if abs(prev[j] - u) <= l / 32 else u
+        ls, us = [l1], [u]
+        for lt, e in reversed(trail):  # the newest first
+            j = int(np.argmin(np.abs(e - us[-1])))
+            if abs(e[j] - us[-1]) > l / 32 or lt == ls[-1]:
+                break
+            ls.append(lt)
+            us.append(float(e[j]))
+        v = u
+        if len(ls) >= 2 and abs((l - ls[0]) / (ls[0] - ls[1])) <= 4.0:
+            # Lagrange extrapolation through the points kept (in the segment length)
+            v = 0.0
+            for i, (li, ui) in enumerate(zip(ls, us)):
+                wgt = 1.0
+                for k, lk in enumerate(ls):
+                    if k != i:
+                        wgt *= (l - lk) / (li - lk)
+                v += wgt * ui
         out.append(float(v) if 0.0 < v < l else u)
     return tuple(out)
+
+
+#: Where the bracketing search of a contact or curvature peak hands over to Newton's method.
+POLISH_TOL = 1e-5
 
 
 def _polish(fun, u, h, l):
     """The local minimizer of the scalar ``fun`` near ``u`` on [u - h, u + h] within [0, l]."""
     lo, hi = max(0.0, u - h), min(l, u + h)
-    # to 1e-7 l: Newton steps on the exact derivative take it from there (ExteriorNLP.extremum)
-    r = minimize_scalar(fun, bounds=(lo, hi), method="bounded", options={"xatol": 1e-7 * max(l, 1e-300)})
+    # to POLISH_TOL l: Newton steps on the exact derivative take it from there (ExteriorNLP.extremum)
+    r = minimize_scalar(fun, bounds=(lo, hi), method="bounded", options={"xatol": POLISH_TOL * max(l, 1e-300)})
     return float(r.x) if fun(r.x) <= fun(u) else float(u)
 
 
-def _track(found, used, history, h, l):
+def _track(found, used, history, h, l, slopes=()):
     """Where the exchange points go next: ([(u, score)] for every extremum ``found`` [(m, score)],
-    and the pairs (point used, extremum found) that the next round's secant steps start from).
+    the pairs (point used, extremum found) that the next round's secant steps start from, and the
+    slopes of F(u) = m(u) - u measured [(u, dF/du)]).
 
     The extremum m(u) that a solve finds with its point at u is a smooth function of u, and the
     point must sit at the extremum, m(u) = u. Moving the point to m(u) converges only linearly (m
-    moves a fixed fraction of the way); a secant step on m(u) - u through the last round's pair
-    (``history``) converges superlinearly. Without a usable pair the point moves to m.
+    moves a fixed fraction of the way); a secant step on F through the last round's pair
+    (``history``) converges superlinearly. Without a usable pair, a slope of the previous step
+    (``slopes``, within h: F is a smooth function of the depth too) gives a Newton step at once;
+    without either the point moves to m.
     """
-    out, pairs = [], []
+    out, pairs, measured = [], [], []
     for m, score in found:
         u = m
         if used:
@@ -255,15 +308,21 @@ def _track(found, used, history, h, l):
             pairs.append((u_used, m))
             F = m - u_used
             prev = [(a, b) for a, b in history if abs(a - u_used) <= h]
+            old = [sg for us, sg in slopes if abs(us - u_used) <= h]
             if prev and abs(F) <= h:
                 a0, m0 = prev[0]
                 F0 = m0 - a0
                 if u_used != a0 and F != F0:
-                    u = u_used - F * (u_used - a0) / (F - F0)
-                    if not (min(u_used, m) - 2 * abs(F) <= u <= max(u_used, m) + 2 * abs(F)) or not 0 < u < l:
-                        u = m
+                    sigma = (F - F0) / (u_used - a0)
+                    u = u_used - F / sigma
+                    measured.append((u, sigma))
+            elif old and abs(F) <= h and old[0] != 0.0:
+                u = u_used - F / old[0]
+                measured.append((u, old[0]))
+            if not (min(u_used, m) - 2 * abs(F) <= u <= max(u_used, m) + 2 * abs(F)) or not 0 < u < l:
+                u = m
         out.append((u, score))
-    return out, pairs
+    return out, pairs, measured
 
 
 def _pick(candidates, fixed, limit, l):
@@ -279,6 +338,9 @@ def _pick(candidates, fixed, limit, l):
         out.append(u)
     return tuple(sorted(out))
 
+
+#: Restarts from the last clear shape after a solve slipped through an obstacle (see solve_exterior).
+MAX_RESTARTS = 4
 
 #: Exchange rounds after which a curvature bound still overshot between the exchange points is
 #: backed off by the overshoot measured (a saturated stretch, where the exchange alone converges slowly).
@@ -353,6 +415,8 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
         rows, feats = assembler.build(x, pack(None), exch, spec.margin)
     iters, elastic_rounds, status, residual, blockers = 0, 0, "", math.nan, []
     history = []  # (point used, contact found) of the last round, per clearance exchange point
+    x_start, clear_x, start_checked, restarts = x, None, False, 0  # for the restarts after a slip
+    slopes = warm.slopes if warm is not None else ()  # dF/du of the contacts (see _track)
     for rnd in range(max_rounds):
         p = pack(rows)
         res = nlp.solve(p, x, lam, screen=screen)
@@ -400,13 +464,22 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
         mins = []
         for s_, f, d in clr.minima:
             dist = lambda v, f=f: geometry.point_distances(curve.position(np.array([v])))[0, f]
-            u = _polish(dist, s_, h, l)
-            # then Newton on the derivative of the primitive's exact distance (values are flat there)
-            r, fs = geometry.rows(curve.position(np.array([u])), nlp.planes, math.inf, spec.margin)
-            if f in fs[0]:
-                un = nlp.extremum(x, p, u, r[0][list(fs[0]).index(f)])
-                if un is not None and abs(un - u) <= h and 0 < un < l and dist(un) <= dist(u) + 1e-15:
-                    u = un
+
+            def newton(u, radius, f=f, dist=dist):
+                """Newton on the derivative of the primitive's exact distance (values are flat there)."""
+                r, fs = geometry.rows(curve.position(np.array([u])), nlp.planes, math.inf, spec.margin)
+                if f in fs[0]:
+                    un = nlp.extremum(x, p, u, r[0][list(fs[0]).index(f)])
+                    if un is not None and abs(un - u) <= radius and 0 < un < l and dist(un) <= dist(u) + 1e-15:
+                        return un
+                return None
+
+            # a minimum found at or next to an exchange point (the ladder of samples around it) is
+            # within Newton's reach at once; elsewhere a bracketing search comes first
+            u = newton(s_, h / 64)
+            if u is None:
+                u = _polish(dist, s_, h, l)
+                u = newton(u, h) or u
             mins.append((u, dist(u)))
         peaks = []
         for u_, v in kap.peaks if bounded else ():
@@ -427,20 +500,42 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
             active = {"obstacles": obs_active, "curvature": kap_active,
                       "max_multiplier": float(np.max(ineq)) if ineq.size else 0.0, "rounds": rnd + 1,
                       "clearance": float(clr.lower), "max_kappa": float(kap.worst)}
+            trail = ((warm.trail + ((warm.length, warm.exchange),))[-2:]) if warm is not None else ()
+            if history and mins:  # the last secant's slope, kept for the next step's first Newton step
+                slopes = tuple(_track(mins, exch, history, h, l, slopes)[2]) or slopes
             state = ExteriorState(x, lam, rows, feats, exch, kex, bool(kap_active + obs_active), kscale, l,
-                                  warm.exchange if warm is not None else (),
-                                  warm.length if warm is not None else math.nan)
+                                  trail, slopes)
             out = replace(res, iterations=iters, seconds=time.perf_counter() - t0, active=active)
             return out, state, p
         # exchange: every point moves toward its contact or peak (see _track)
-        moved, history = _track(mins, exch, history, h, l)
-        exch = _pick(moved, fixed_u, nlp.exchange, l)
+        moved, history, measured = _track(mins, exch, history, h, l, slopes)
+        slopes = tuple(measured) or slopes
+        if ok_clear:
+            clear_x = x
+        elif clr.worst < 0.0 and clear_x is None and not start_checked:
+            start_checked = True
+            if _check(geometry, nlp.family, spec, x_start)[0].lower >= spec.margin - CLEARANCE_TOL:
+                clear_x = x_start
+        back = clr.worst < 0.0 and clear_x is not None and restarts < MAX_RESTARTS
+        if back:
+            # the solve slipped through an obstacle between its constraint points (from a shape that
+            # was clear of it): the points where it slipped join the ones it had (those away from
+            # every new one, ranked after the new contacts), and the next solve starts again from
+            # the last clear shape, whose rows (separating lines at polygon vertices, every obstacle
+            # in reach) hold it on its own side
+            restarts += 1
+            olds = [(u, spec.margin + 1e-3 * l) for u in exch if all(abs(u - m) > 1e-3 * l for m, _ in moved)]
+            exch = _pick(moved + olds, fixed_u, nlp.exchange, l)
+            x, lam, history = clear_x, None, []
+        else:
+            exch = _pick(moved, fixed_u, nlp.exchange, l)
         if bounded:  # the new peaks join the curvature points (kept: near-degenerate peaks cycle)
             kex = _pick(peaks + [(u, 0.0) for u in kex], fixed_k, nlp.kappa_exchange, l)
         if rnd + 1 >= BACKOFF_AFTER:
             if bounded and not ok_kap:  # by the true peak (kap.upper may stop early, loose, once over)
                 kscale *= spec.kmax / kappa_peaks(piece, tol=KAPPA_RTOL).upper
-        rows, feats = assembler.build(x, p, exch, spec.margin)
+        # after a slip the features it went into may lie beyond the usual radius of the clear shape
+        rows, feats = assembler.build(x, p, exch, spec.margin, radius=math.inf if back else None, separate=back)
         screen = False
     else:
         blockers = blockers or [f"the exchange of worst points (no convergence in {max_rounds} rounds)"]
@@ -578,7 +673,9 @@ def _grow(nlp, geometry, spec, candidates):
     shape is pushed out of every obstacle on the side it already leans to. The first shapes are
     the optimum with the obstacles ignored (margin -1e6 l), grown under the true curvature bound,
     and the first two cold starts (both branches of eq 8), grown with the bound tightened from 4x
-    alongside (each recovers cases the other does not: planted-solution test).
+    alongside (each recovers cases the other does not: planted-solution test), then the free
+    optimum led round the obstacles it cuts on other sides (:func:`_side_starts`): growing pushes a
+    shape out on the side it leans to, which is not always the side a feasible shape passes on.
     Returns (result, state, p) at the true margin and bound, or None.
     """
     l = spec.length
@@ -589,6 +686,8 @@ def _grow(nlp, geometry, spec, candidates):
     except BlockedError:
         pass
     firsts += [(np.asarray(x, dtype=float), bounded) for x in candidates[:2]]
+    if firsts and not firsts[0][1]:  # the free optimum, led round the obstacles it cuts on the other sides
+        firsts += [(x, bounded) for x in _side_starts(nlp, geometry, spec, firsts[0][0])]
     for x0, kgrow in firsts:
         clr, _ = _check(geometry, nlp.family, replace(spec, margin=-1e6 * l, kmax=math.inf), x0)
         d0 = min(clr.worst, spec.margin) - 1e-3 * l
@@ -604,6 +703,63 @@ def _grow(nlp, geometry, spec, candidates):
         except BlockedError:
             continue
     return None
+
+
+#: Obstacles cut by the free optimum whose sides are varied by _side_starts (2^k - 1 starts).
+SIDE_OBSTACLES = 3
+
+
+def _side_starts(nlp, geometry, spec, x):
+    """Shapes that pass the obstacles cut by ``x`` (shape (count,)) on other sides, shape (k, count).
+
+    For every obstacle that ``x`` comes within the margin of (at most :data:`SIDE_OBSTACLES`, the
+    deepest first; an obstacle counts as the disc round it: a circle, or a polygon's vertices'
+    centroid and farthest vertex), the side ``x`` passes on is the sign of its offset from the
+    centre along the normal at the deepest point. For every other assignment of sides, the panel
+    ends within reach of each obstacle are held by a half-plane beyond its far side (normal: the
+    chosen side of that normal; offset: radius + margin past the centre) and the NLP is solved
+    with those rows alone under the curvature bound relaxed 4x. The shapes it reaches are starts
+    for the obstacle homotopy; they need not be clear of everything.
+    """
+    l, P, F = spec.length, nlp.panels, nlp.planes
+    piece = ModalPiece(nlp.family, tuple(x), l)
+    curve = Curve((piece,), origin=spec.start[0], heading=spec.start[1])
+    s = np.linspace(0.0, l, 401)
+    pts, th = curve.position(s), curve.theta(s)
+    discs = [(geometry.circ_c[i], float(geometry.circ_r[i])) for i in range(geometry.circ_c.shape[0])]
+    for own in np.unique(geometry.seg_own[geometry.seg_own < geometry.n_obstacles]):
+        v = geometry.seg_a[geometry.seg_own == own]
+        c = v.mean(axis=0)
+        discs.append((c, float(np.max(np.hypot(*(v - c).T)))))
+    cut = []
+    for c, r in discs:
+        d = np.hypot(*(pts - c).T) - r
+        i = int(np.argmin(d))
+        if d[i] < spec.margin:
+            nrm = np.array([math.cos(th[i]), -math.sin(th[i])])
+            side = 1.0 if float(np.dot(pts[i] - c, nrm)) >= 0 else -1.0
+            cut.append((float(d[i]), s[i], c, r, nrm, side))
+    cut = sorted(cut, key=lambda t: t[0])[:SIDE_OBSTACLES]
+    if not cut:
+        return []
+    ends = np.arange(1, P + 1) * l / P
+    out = []
+    for k in range(1, 2 ** len(cut)):  # every assignment of sides but the one x has
+        rows = nlp.unused_rows().reshape(P + nlp.exchange, F, -1)
+        used = np.zeros(P, dtype=int)
+        for j, (_, sj, c, r, nrm, side) in enumerate(cut):
+            n = nrm * (side if not (k >> j) & 1 else -side)
+            for q in np.flatnonzero(np.abs(ends - sj) <= 1.5 * (r + spec.margin)):
+                if used[q] < F:
+                    rows[q, used[q]] = (0.0, 0.0, 0.0, 0.0, 0.0, n[0], n[1], float(n @ c) + r + spec.margin)
+                    used[q] += 1
+        if not used.any():
+            continue
+        p = nlp.pack(l, rows=rows.reshape(-1, rows.shape[-1]), kmax=4.0 * spec.kmax, **_base_args(spec, x))
+        res = nlp.solve(p, x, None, screen=False)
+        if res.success:
+            out.append(np.asarray(res.coeffs, dtype=float))
+    return out
 
 
 def solve_multistart_free(nlp, geometry, spec, candidates):

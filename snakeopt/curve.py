@@ -183,6 +183,7 @@ class Curve:
     breaks: np.ndarray = field(init=False, repr=False)
     _theta_start: np.ndarray = field(init=False, repr=False)
     _pos_start: np.ndarray = field(init=False, repr=False)
+    _grids: dict = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         pieces = tuple(self.pieces)
@@ -195,6 +196,7 @@ class Curve:
             th.append(th[-1] + float(p.theta(np.array([p.length]))[0]))
         object.__setattr__(self, "_theta_start", np.array(th))
         object.__setattr__(self, "_pos_start", None)  # filled by the first position query
+        object.__setattr__(self, "_grids", {})  # per modal piece: its displacement at the regular grid
 
     def _starts(self):
         if self._pos_start is None:
@@ -245,11 +247,11 @@ class Curve:
                 continue
             u = flat[m] - self.breaks[j]
             if build:  # the piece's end is integrated in the same pass as the queries
-                disp = self._piece_displacement(piece, np.append(u, piece.length), self._theta_start[j])
+                disp = self._displacement(j, np.append(u, piece.length))
                 out[m] = starts[j] + disp[:-1]
                 starts.append(starts[j] + disp[-1])
             else:
-                out[m] = starts[j] + self._piece_displacement(piece, u, self._theta_start[j])
+                out[m] = starts[j] + self._displacement(j, u)
         if build:
             object.__setattr__(self, "_pos_start", np.array(starts))
         return out.reshape(s.shape + (2,))
@@ -263,6 +265,30 @@ class Curve:
         return self._starts()[-1].copy(), float(self._theta_start[-1])
 
     # -- quadrature ----------------------------------------------------------------------------
+    def _displacement(self, j, u):
+        """int_0^u (sin theta, cos theta) over piece ``j``, shape (len(u), 2).
+
+        A modal piece's integral is kept at its regular grid (panels of ``length * _MAX_PANEL``, the
+        panels of :func:`_cumulative_quadrature`) the first time it is asked for; a query then adds
+        one 12-node Gauss-Legendre panel from the grid point below it, so the many small queries of
+        the clearance bisection cost their own size, not the whole piece.
+        """
+        piece, theta0 = self.pieces[j], self._theta_start[j]
+        u = np.asarray(u, dtype=float)
+        if piece.displacement is not None or u.size == 0:
+            return self._piece_displacement(piece, u, theta0)
+        grid = self._grids.get(j)
+        if grid is None:
+            g = np.linspace(0.0, piece.length, int(round(1 / _MAX_PANEL)) + 1)
+            grid = (g, self._piece_displacement(piece, g, theta0))
+            self._grids[j] = grid
+        g, cum = grid
+        k = np.clip(np.searchsorted(g, u, side="right") - 1, 0, g.size - 2)
+        half = 0.5 * (u - g[k])
+        nodes = (g[k] + half)[:, None] + half[:, None] * _XI[None, :]
+        th = theta0 + piece.theta(nodes.reshape(-1)).reshape(nodes.shape)
+        return cum[k] + np.stack([(np.sin(th) @ _W) * half, (np.cos(th) @ _W) * half], axis=1)
+
     @staticmethod
     def _piece_displacement(piece, u, theta0):
         u = np.asarray(u, dtype=float)

@@ -6,6 +6,7 @@ modules load, so a Ctrl-C while starting up ends like any other: exit 130 and on
 
 from __future__ import annotations
 
+import signal
 import sys
 
 
@@ -19,4 +20,15 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("snakeopt: interrupted", file=sys.stderr)
         return 130
-    return cli_main(argv)
+    rc = cli_main(argv)
+    # a Ctrl-C after the command's last word (its summary printed) is still reported, and one
+    # during the interpreter's shutdown is ignored: never a silent 130 with nothing said
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread (an embedding program): its handlers are its own
+        pass
+    if interrupt.take():
+        done = interrupt.committed()
+        print("snakeopt: interrupted" + (f" after {done} was written completely" if done else ""), file=sys.stderr)
+        return 130
+    return rc

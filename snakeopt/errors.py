@@ -13,6 +13,7 @@ __all__ = [
     "ProblemError",
     "GeometryError",
     "PlanningError",
+    "expect_arguments",
 ]
 
 
@@ -44,3 +45,21 @@ class ProblemError(SnakeoptError, ValueError):
 
 class PlanningError(SnakeoptError):
     """The planner could not produce a certified frame (solver failure, unreachable entrance)."""
+
+
+_UNCHECKED = object()
+
+
+def expect_arguments(func: str, problem=_UNCHECKED, solution=_UNCHECKED):
+    """Raise ProblemError unless ``problem`` is a Problem and ``solution`` a Solution (each when passed).
+
+    The API's entry points call it first, so a wrong argument gives one line naming the function,
+    the argument and what was expected, not an AttributeError deep inside.
+    """
+    from .problem import Problem
+    from .solution import Solution
+
+    for name, value, cls, where in (("problem", problem, Problem, "from load_problem"),
+                                    ("solution", solution, Solution, "from solve or Solution.from_json")):
+        if value is not _UNCHECKED and not isinstance(value, cls):
+            raise ProblemError(f"{func}: {name}: expected a {cls.__name__} ({where}), found {type(value).__name__}")

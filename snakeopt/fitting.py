@@ -407,6 +407,9 @@ def fit_solution(problem, solution, links=None, methods=METHODS, progress=None):
     Joint velocities ``qdot`` (per unit depth) are central differences of the fitted angles along
     the frames (one-sided at the ends). ``progress(k, n)`` is called after every frame.
     """
+    from .errors import expect_arguments
+
+    expect_arguments("fit", problem, solution)
     if links is not None:
         from .errors import ProblemError
         from .problem import LIMITS

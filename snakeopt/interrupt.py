@@ -18,7 +18,7 @@ import signal
 import threading
 from contextlib import contextmanager
 
-__all__ = ["deferred", "check", "pending", "install", "note_committed", "committed"]
+__all__ = ["deferred", "check", "pending", "take", "install", "note_committed", "committed"]
 
 _pending = False
 _committed = None
@@ -56,6 +56,13 @@ def note_committed(path):
 def committed():
     """The output folder committed in this run, or None."""
     return _committed
+
+
+def take() -> bool:
+    """Whether a SIGINT arrived; the flag is cleared (the caller delivers it)."""
+    global _pending
+    arrived, _pending = _pending, False
+    return arrived
 
 
 def check():

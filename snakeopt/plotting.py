@@ -96,6 +96,9 @@ def plot_field(problem, ax=None, tunnels=True, base=True):
     """Figure 4 style: obstacles, tunnel centrelines and walls, the base. Returns the artists."""
     from matplotlib.patches import Circle, Polygon
 
+    from .errors import expect_arguments
+
+    expect_arguments("plot_field", problem)
     ax = _axes(ax)
     artists = []
     for ob in problem.obstacles:
@@ -130,6 +133,9 @@ def plot_maneuver(problem, solution, ax=None, frames=8, field=True):
     """Figure 5 style: backbone configurations over the obstacle field, coloured by depth."""
     import matplotlib.cm as cm
 
+    from .errors import expect_arguments
+
+    expect_arguments("plot_maneuver", problem, solution)
     ax = _axes(ax)
     artists = plot_field(problem, ax=ax) if field else []
     n = len(solution.frames)
@@ -150,6 +156,9 @@ def plot_arm(problem, solution, fit="nonlinear", ax=None, frames=6):
     """Figure 6 style: the fitted discrete arm (joints and links) over the maneuver frames."""
     import matplotlib.cm as cm
 
+    from .errors import expect_arguments
+
+    expect_arguments("plot_arm", problem, solution)
     ax = _axes(ax)
     artists = plot_field(problem, ax=ax)
     n = len(solution.frames)

@@ -852,7 +852,7 @@ class _Validator:
             n = _tunnel_samples(tun)
             total += n
             if total > LIMITS["centreline"]:
-                self.fail(key, f"needs {n} points to sample its centreline and walls (to a chord error of "
+                self.fail(key, f"needs {n if n < 1e12 else 'more than 1e12'} points to sample its centreline and walls (to a chord error of "
                           f"{CHORD_RTOL:g} x its width), expected at most {LIMITS['centreline']} in all tunnels")
             out.append(tun)
         return tuple(out)
@@ -901,6 +901,12 @@ class _Validator:
             if shapely.distance(base, line) < t.width / 2:
                 self.fail(f"tunnels[{i}]", "the tunnel passes over the base")
         regions = [t.region() for t in pb.tunnels]
+        for i, (t, reg) in enumerate(zip(pb.tunnels, regions)):
+            # a band that does not overlap itself covers length x width (lines and arcs alike)
+            cover = reg.area / (t.length * t.width)
+            if cover < 1 - SELF_OVERLAP_RTOL:
+                self.fail(f"tunnels[{i}].pieces", f"the tunnel crosses or winds over itself (its band covers "
+                          f"{cover:.4g} of length x width, expected 1)")
         for i in range(len(regions)):
             for j in range(i + 1, len(regions)):
                 ov = regions[i].intersection(regions[j]).area
@@ -943,13 +949,21 @@ def _relative(p0, th0, p1, th1):
     return float(d @ n), float(d @ t), float(th1 - th0)
 
 
+#: A tunnel's band (Tunnel.region) may cover this much less than length x width (sampling) before
+#: the tunnel counts as overlapping itself.
+SELF_OVERLAP_RTOL = 1e-3
+
+
 def _tunnel_samples(t):
     """The most points a tunnel is sampled with: its centreline and walls to a chord error of
     CHORD_RTOL x width (Tunnel.sample, Tunnel.walls); the same in any length unit."""
     tol = CHORD_RTOL * t.width
     k = t.max_curvature * (1 + t.width / 2 * t.max_curvature)
     centre_h = math.sqrt(8 * tol / k) if k > 0 else math.inf
-    return int(max(t.length * (1 + t.width / 2 * t.max_curvature) / centre_h, 200.0)) + 2
+    if centre_h == 0.0:  # a width so small that the tolerance underflows: no number of samples does
+        return math.inf
+    n = t.length * (1 + t.width / 2 * t.max_curvature) / centre_h
+    return int(max(n, 200.0)) + 2 if math.isfinite(n) else math.inf
 
 
 def _wrap(a):

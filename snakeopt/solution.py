@@ -726,8 +726,17 @@ def check_solution_dict(d) -> None:
 
 
 def write_atomic(path, text: str):
-    """Write text to ``path`` through a temporary file in the same folder, then rename."""
+    """Write text to ``path`` through a temporary file in the same folder, then rename.
+
+    Raises ProblemError when ``path`` exists and is not a regular file (a device, a FIFO, a folder,
+    a link): the rename would replace it (``/dev/null`` by a file).
+    """
     path = os.fspath(path)
+    if os.path.lexists(path) and (os.path.islink(path) or not os.path.isfile(path)):
+        from .errors import ProblemError
+
+        raise ProblemError("expected a regular file for the output (it would be replaced), "
+                           "found a device, FIFO, folder or link", path=path)
     d = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.basename(path))
     try:

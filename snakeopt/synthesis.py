@@ -35,6 +35,7 @@ import shapely
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from . import interrupt
 from .curve import ArcPiece, Curve
 
 __all__ = ["SynthesisError", "Route", "shortest_polyline", "fillet_route", "dubins", "split_route", "synthesize_tunnels",
@@ -112,6 +113,10 @@ def _convex_vertices(poly):
     return np.concatenate(out), np.concatenate(prevs), np.concatenate(nexts)
 
 
+#: Node pairs tested for visibility at a time by shortest_polyline (memory, and the Ctrl-C latency).
+VISIBILITY_BLOCK = 200_000
+
+
 def shortest_polyline(obstacles, start, goal, r, waypoints=(), goal_heading=None, approach=(), scale=1.0):
     """Shortest polyline from ``start`` to ``goal`` keeping ``r`` from every obstacle (visibility graph).
 
@@ -157,25 +162,35 @@ def shortest_polyline(obstacles, start, goal, r, waypoints=(), goal_heading=None
         prev = np.vstack([a, b, vprev])
         nxt = np.vstack([a, b, vnext])
         m = len(nodes)
-        i, j = np.triu_indices(m, 1)
-        # a shortest path leaves and meets an obstacle corner tangentially: both ring neighbours of the
-        # corner lie on one side of the edge (a cheap test that removes most pairs before the exact one)
-        d = nodes[j] - nodes[i]
+        edges_i, edges_j, edges_w = [], [], []
+        rows = max(1, VISIBILITY_BLOCK // m)
+        # the pairs (i < j) in blocks of rows: memory stays at a block's size, and a Ctrl-C is
+        # acted on between blocks (a field with thousands of corners takes seconds)
+        for r0 in range(0, m, rows):
+            I, J = np.meshgrid(np.arange(r0, min(m, r0 + rows)), np.arange(m), indexing="ij")
+            keep_ij = J > I
+            i, j = I[keep_ij], J[keep_ij]
+            # a shortest path leaves and meets an obstacle corner tangentially: both ring neighbours of
+            # the corner lie on one side of the edge (a cheap test that removes most pairs before the exact one)
+            d = nodes[j] - nodes[i]
 
-        def side(p, q):
-            return d[:, 0] * (q[:, 1] - p[:, 1]) - d[:, 1] * (q[:, 0] - p[:, 0])
+            def side(p, q, d=d):
+                return d[:, 0] * (q[:, 1] - p[:, 1]) - d[:, 1] * (q[:, 0] - p[:, 0])
 
-        tangent = np.ones(i.size, dtype=bool)
-        for end in (i, j):
-            corner = end >= 2
-            s1, s2 = side(nodes[end], prev[end]), side(nodes[end], nxt[end])
-            tangent &= ~corner | (s1 * s2 >= -1e-15 * scale**4)
-        i, j = i[tangent], j[tangent]
-        segs = shapely.linestrings(np.stack([nodes[i], nodes[j]], axis=1))
-        ok = ~shapely.intersects(solid, segs) if not solid.is_empty else np.ones(i.size, bool)
-        w = np.hypot(*(nodes[i] - nodes[j]).T)[ok]
-        g = csr_matrix((np.concatenate([w, w]), (np.concatenate([i[ok], j[ok]]), np.concatenate([j[ok], i[ok]]))),
-                       shape=(m, m))
+            tangent = np.ones(i.size, dtype=bool)
+            for end in (i, j):
+                corner = end >= 2
+                s1, s2 = side(nodes[end], prev[end]), side(nodes[end], nxt[end])
+                tangent &= ~corner | (s1 * s2 >= -1e-15 * scale**4)
+            i, j = i[tangent], j[tangent]
+            segs = shapely.linestrings(np.stack([nodes[i], nodes[j]], axis=1))
+            ok = ~shapely.intersects(solid, segs) if not solid.is_empty else np.ones(i.size, bool)
+            edges_i.append(i[ok])
+            edges_j.append(j[ok])
+            edges_w.append(np.hypot(*(nodes[i] - nodes[j]).T)[ok])
+            interrupt.check()
+        i, j, w = (np.concatenate(e) for e in (edges_i, edges_j, edges_w))
+        g = csr_matrix((np.concatenate([w, w]), (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(m, m))
         dist, pred = dijkstra(g, indices=0, return_predecessors=True)
         if not math.isfinite(dist[1]):
             raise SynthesisError(f"no route: the way from {a.tolist()} to {b.tolist()} is blocked (obstacles "

@@ -178,6 +178,9 @@ def add_velocities(problem, solution, solver=None, progress=None):
     Velocities are per unit insertion depth at the frame's sampled s; ``boundary_rates`` are
     ds_i/dd of the normalized boundaries s_0 .. s_n. ``progress(k, n)`` is called after every frame.
     """
+    from .errors import expect_arguments
+
+    expect_arguments("add_velocities", problem, solution)
     frames = list(solution.frames)
     out = []
     L = problem.length

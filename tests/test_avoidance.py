@@ -107,9 +107,10 @@ def test_planted_solutions_are_found_and_certified():
         ok += 1
     rate = ok / cases
     print(f"planted-solution success rate {rate:.3f} ({ok}/{cases}); failures: {failures}")
-    # the binding-constraints issue asks for 98 %; measured 89.5 % with these two starts, the curvature
-    # continuation and the obstacle homotopy (87 % without the homotopy; see the note)
-    assert rate >= 0.85, failures
+    # the binding-constraints issue asks for 98 %; measured 94.5 % with these two starts, the restarts
+    # after a slip, the curvature continuation and the obstacle homotopy with its side starts (90 %
+    # without the restarts and side starts, 87 % without the homotopy; see the notes)
+    assert rate >= 0.93, failures
 
 
 def test_multipliers_are_the_derivative_of_the_optimal_energy():
@@ -351,6 +352,9 @@ def test_the_obstacle_homotopy_finds_what_the_starts_miss(monkeypatch):
     used = []
     grow = av._grow
     monkeypatch.setattr(av, "_grow", lambda *a: used.append(1) or grow(*a))
+    # the restarts after a slip now find this case from the first starts (test below); without them
+    # the starts and the continuation fail as they did, and the homotopy is what finds it
+    monkeypatch.setattr(av, "MAX_RESTARTS", 0)
     (res, state, p), geo, spec = _solve(obs, c["end"], c["kmax"])
     assert used  # the starts and the continuation failed: the homotopy was needed
     piece = ModalPiece(FAM, tuple(res.coeffs), 1.0)
@@ -364,3 +368,143 @@ def test_the_obstacle_homotopy_finds_what_the_starts_miss(monkeypatch):
         assert np.min(o.signed_distance(P)) >= 0.01 - 1e-9
     assert kappa_peaks(piece, threshold=c["kmax"]).upper <= c["kmax"] * (1 + KAPPA_RTOL)
     assert res.active["obstacles"] >= 1  # it binds
+
+
+# -- the exchange's own steps: prediction, Newton steps, restarts after a slip, other sides -------------
+
+def test_the_prediction_is_exact_for_contacts_quadratic_in_the_length():
+    """Three solves of a contact u(l) = q(l), q quadratic, predict the fourth exactly (Lagrange
+    through three points); with only two, the linear extrapolation misses by q'' dl^2."""
+    import snakeopt.avoidance as A
+
+    q = lambda l: 0.3 + 0.2 * l - 0.15 * l ** 2  # noqa: E731
+    ls = [0.60, 0.62, 0.64]
+    st = A.ExteriorState(np.zeros(3), np.zeros(0), None, None, (q(ls[2]),), (), True, 1.0, ls[2],
+                         trail=((ls[0], (q(ls[0]),)), (ls[1], (q(ls[1]),))))
+    (u,) = A._predict(st, 0.66)
+    assert abs(u - q(0.66)) <= 1e-14
+    st2 = replace(st, trail=st.trail[1:])
+    (u2,) = A._predict(st2, 0.66)
+    assert abs(u2 - q(0.66)) == pytest.approx(0.15 * 0.02 * 0.04, rel=1e-6)  # q'' / 2 (l - l1)(l - l2)
+    # a jump in the length (a new leg): nothing is extrapolated
+    assert A._predict(st, 0.9) == st.exchange
+
+
+def test_the_first_move_of_a_point_is_a_newton_step_with_the_last_slope():
+    """F(u) = m(u) - u linear with slope sigma: with the slope of the step before, one step lands on
+    the fixed point u*; without it the point only moves to m (linear convergence); with a pair of
+    this round's history the secant is exact too."""
+    import snakeopt.avoidance as A
+
+    sigma, ustar, h, l = -1.5, 0.4, 1 / 32, 1.0
+    m = lambda u: u + sigma * (u - ustar)  # noqa: E731
+    u0 = 0.40001
+    out, pairs, measured = A._track([(m(u0), 0.01)], (u0,), [], h, l, slopes=((0.40002, sigma),))
+    assert abs(out[0][0] - ustar) <= 1e-15 and measured == [(out[0][0], sigma)]
+    out, _, measured = A._track([(m(u0), 0.01)], (u0,), [], h, l)
+    assert out[0][0] == m(u0) and measured == []
+    u1 = m(u0)
+    out, _, measured = A._track([(m(u1), 0.01)], (u1,), pairs, h, l)
+    assert abs(out[0][0] - ustar) <= 1e-15 and measured[0][1] == pytest.approx(sigma, rel=1e-9)
+
+
+def test_active_steps_take_three_solves():
+    """bind_pinch at its 100 steps: with the contacts predicted quadratically and Newton-stepped,
+    an active step needs three solves (four with the secant alone): measured 54 of 62 active
+    steps at 3 (at 40 steps, 2.5x the step, the median is 3.5)."""
+    pb = load_problem(ROOT / "problems" / "bind_pinch.toml")
+    sol = Planner(pb).plan()
+    assert sol.success
+    rounds = [a["rounds"] for f in sol.frames[3:] for a in f.active if a["obstacles"]]
+    assert len(rounds) >= 50 and float(np.median(rounds)) <= 3
+
+
+# planted case 58 of the planted-solution test (seed 20261213), written out
+CASE58 = dict(a=[-0.697992217335786, 0.11904114555568884, -1.887758503599068, -3.0826983401788417,
+                 1.8787272686022922, 4.426083424703258],
+              end=(np.array([-0.4491239835395414, 0.7920080633627405]), -1.8997766061819903), kmax=10.35520469668664,
+              obs=(circle_obstacle([-0.1477135681601042, 0.5713670646985661], 0.026560322850268495),
+                   polygon_obstacle([[-0.20622711330009175, 0.6252428860424987], [-0.1694000701532667, 0.6252428860424987],
+                                     [-0.1694000701532667, 0.6620699291893236], [-0.20622711330009175, 0.6620699291893236]])))
+
+
+def test_a_solve_that_slips_through_an_obstacle_restarts_from_the_clear_shape(monkeypatch):
+    """From the planted shape (clear by 0.031) the first solve slips through the circle between its
+    points; restarted from the clear shape with points at the slip it converges in two rounds.
+    Without restarts the exchange cycles and the step is reported blocked."""
+    import snakeopt.avoidance as A
+
+    geo = Geometry(SimpleNamespace(obstacles=CASE58["obs"], tunnels=()))
+    spec = ExteriorSpec(length=1.0, start=(np.zeros(2), 0.0), end=CASE58["end"], margin=0.01, kmax=CASE58["kmax"],
+                        label="planted")
+    nlp = _nlp(True)
+    x0 = np.array(CASE58["a"])
+    assert A._check(geo, nlp.family, spec, x0)[0].lower >= 0.03
+    res, _, _ = solve_exterior(nlp, geo, spec, x0)
+    c = Curve((ModalPiece(FAM, tuple(res.coeffs), 1.0),))
+    rep = geo.curve_clearance(c.position, 0.0, 1.0, kbound=CASE58["kmax"], floor=0.01, tol=CLEARANCE_TOL, n0=160)
+    assert rep.lower >= 0.01 - 2 * CLEARANCE_TOL and res.active["obstacles"] >= 1
+    monkeypatch.setattr(A, "MAX_RESTARTS", 0)
+    with pytest.raises(BlockedError, match="exchange of worst points"):
+        solve_exterior(nlp, geo, spec, x0)
+
+
+def test_separating_rows_exclude_the_whole_convex_polygon():
+    """A vertex row (its distance) lets a curve cross the square elsewhere; the separating line
+    through the vertex, facing the point, excludes every point of the square."""
+    import snakeopt.avoidance as A
+
+    sq = polygon_obstacle([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    geo = Geometry(SimpleNamespace(obstacles=(sq,), tunnels=()))
+    spec = ExteriorSpec(length=1.0, start=(np.zeros(2), 0.0), end=None, margin=0.1, kmax=math.inf, label="t")
+    asm = A._Rows(_nlp(False), geo, spec)
+    pts = np.array([[1.5, 1.2], [-0.3, -0.8], [2.0, 0.5]])  # two near a vertex, one facing an edge
+    rows, feats = geo.rows(pts, 1, math.inf, 0.1)
+    vertex = rows[:, 0, 0] == 1.0
+    assert vertex.tolist() == [True, True, False]
+    sep = rows.copy()
+    asm._separate(sep, feats, pts, 0.1)
+    g = lambda row, x: row[0] * row[1] * (np.hypot(*(x - row[2:4]).T) - row[4]) + x @ row[5:7] - row[7]  # noqa: E731
+    inside = np.random.default_rng(1).uniform(0.0, 1.0, (500, 2))
+    for j in range(3):
+        assert np.all(g(sep[j, 0], inside) < 0)  # every point of the square is refused
+        assert g(sep[j, 0], pts[j:j + 1])[0] == pytest.approx(g(rows[j, 0], pts[j:j + 1])[0], abs=1e-12)
+    assert np.any(g(rows[0, 0], inside) > 0)  # while the vertex distance alone admits most of the square
+
+
+def test_side_starts_pass_an_obstacle_on_its_other_side():
+    """A circle of radius 0.05 centred 0.005 off the free optimum's middle (to its right) is cut by
+    it on its left half. The side start passes right of the centre, and the solve from it passes
+    right of the circle, clear of the margin (certified)."""
+    import snakeopt.avoidance as A
+
+    spec = ExteriorSpec(length=1.0, start=(np.zeros(2), 0.0), end=(np.array([0.1, 0.8]), 0.3), margin=0.01,
+                        kmax=60.0, label="t")
+    nlp = _nlp(True)
+    none = Geometry(SimpleNamespace(obstacles=(), tunnels=()))
+    free = A.solve_multistart_free(nlp, none, spec, A.starts(nlp.family, spec, periods=(1,))[:2])
+    fc = Curve((ModalPiece(FAM, tuple(free), 1.0),))
+    p, th = fc.frame(0.5)
+    n = np.array([math.cos(th), -math.sin(th)])  # the right-hand normal at the middle
+    c = p + 0.005 * n
+    geo = Geometry(SimpleNamespace(obstacles=(circle_obstacle(c, 0.05),), tunnels=()))
+    side = A._side_starts(nlp, geo, spec, free)
+    assert len(side) == 1  # one obstacle cut: one other side
+    def side_of(coeffs):
+        """(x - c) . n at the point nearest the centre, n the curve's right-hand normal there: < 0
+        when the centre is on the curve's right, > 0 on its left; and that distance."""
+        curve = Curve((ModalPiece(FAM, tuple(coeffs), 1.0),))
+        s = np.linspace(0, 1, 2001)
+        x = curve.position(s)
+        k = int(np.argmin(np.hypot(*(x - c).T)))
+        t = curve.theta(s[k:k + 1])[0]
+        return float((x[k] - c) @ np.array([math.cos(t), -math.sin(t)])), float(np.hypot(*(x[k] - c)))
+
+    assert side_of(free)[0] < 0  # the free optimum: the centre on its right
+    assert side_of(side[0])[0] > 0  # the side start: the centre on its left
+    res, _, _ = solve_exterior(nlp, geo, spec, side[0])
+    off, dist = side_of(res.coeffs)
+    assert off > 0 and dist >= 0.05 + 0.01 - 1e-6  # passes the circle on that side, clear of the margin
+    rep = geo.curve_clearance(Curve((ModalPiece(FAM, tuple(res.coeffs), 1.0),)).position, 0.0, 1.0, kbound=60.0,
+                              floor=0.01, tol=CLEARANCE_TOL, n0=160)
+    assert rep.lower >= 0.01 - 2 * CLEARANCE_TOL

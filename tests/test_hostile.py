@@ -75,3 +75,25 @@ def test_a_random_toml_value_anywhere_is_exit_0_or_one_line_and_exit_2(tmp_path,
     assert code in (0, 2), err
     if code == 2:
         assert len(err.strip().splitlines()) == 1 and err.startswith(f"snakeopt: error: {f}"), err
+
+
+def test_the_api_names_a_wrong_argument_in_one_line():
+    """fit, add_velocities and the plotting helpers check their arguments as solve does (they once
+    raised AttributeError deep inside)."""
+    import pytest
+
+    import snakeopt
+    from snakeopt.errors import ProblemError
+
+    pb = snakeopt.load_problem("s_bend").with_options(steps=2)
+    sol = snakeopt.solve(pb)
+    cases = [(lambda: snakeopt.fit(pb, "solution.json"), "fit: solution: expected a Solution"),
+             (lambda: snakeopt.fit("s_bend", sol), "fit: problem: expected a Problem (from load_problem), found str"),
+             (lambda: snakeopt.add_velocities(pb, None), "add_velocities: solution: expected a Solution"),
+             (lambda: snakeopt.plot_field(None), "plot_field: problem: expected a Problem"),
+             (lambda: snakeopt.plot_maneuver(sol, pb), "plot_maneuver: problem: expected a Problem (from load_problem), found Solution"),
+             (lambda: snakeopt.plot_arm(pb, {}), "plot_arm: solution: expected a Solution")]
+    for call, message in cases:
+        with pytest.raises(ProblemError) as info:
+            call()
+        assert str(info.value).startswith(message) and "\n" not in str(info.value)

@@ -318,3 +318,27 @@ def test_an_ignored_sigint_stays_ignored(tmp_path):
             "print('ran on')\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout == "ran on\n", r.stderr
+
+
+def test_a_ctrl_c_after_the_last_word_is_reported_not_silent(monkeypatch, capsys):
+    """A SIGINT once the command has returned (its summary printed, while Python shuts down) ended
+    with exit 130 and nothing said; the entry point now reports it, and ignores later ones."""
+    import snakeopt.cli as cli
+    from snakeopt import entry, interrupt
+
+    def command(argv):
+        interrupt.note_committed("snakeopt-out/x")
+        os.kill(os.getpid(), signal.SIGINT)  # after the command's own last check
+        time.sleep(0.01)
+        return 0
+
+    monkeypatch.setattr(cli, "main", command)
+    old = signal.getsignal(signal.SIGINT)
+    try:
+        rc = entry.main(["solve"])
+        ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, old)
+        interrupt.note_committed(None)
+    assert rc == 130 and ignored and not interrupt.pending()  # delivered: nothing left for a later command
+    assert capsys.readouterr().err.splitlines() == ["snakeopt: interrupted after snakeopt-out/x was written completely"]

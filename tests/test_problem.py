@@ -203,6 +203,9 @@ HOSTILE = [
     ("nesting-inline-tables", lambda t: _edit(t, "[exterior]", "[exterior]\nx = " + "{a = " * 3000 + "1" + "}" * 3000), r"exterior\.x: arrays or tables nested too deeply"),
     ("key-with-newline", lambda t: '"a\\nb" = 1\n' + t, r'"a\\nb": unknown key'),
     ("flat-depth-range", lambda t: _edit(t, "steps = 10\ndepth = [0.0, 0.3]", "steps = 5\ndepth = [0.2, 0.2]"), r"schedule\.depth: expected start < end for 5 steps, found a flat range \[0\.2, 0\.2\] \(for a single frame at one depth use steps = 1\)"),
+    ("tunnel-winds-over-itself", lambda t: _edit(t, "{ arc = 0.2, curvature = -10.0 }", "{ arc = 0.7, curvature = -10.0 }"), r"tunnels\[0\]\.pieces: the tunnel crosses or winds over itself \(its band covers 0\.\d+ of length x width, expected 1\)"),
+    ("tunnel-crosses-itself", lambda t: _edit(t, "{ arc = 0.2, curvature = -10.0 }", "{ arc = 0.5, curvature = -10.0 }, { line = 0.15 }"), r"tunnels\[0\]\.pieces: the tunnel crosses or winds over itself"),
+    ("width-subnormal", lambda t: _edit(t, "width = 0.05", "width = 5e-324"), r"tunnels\[0\]: needs more than 1e12 points to sample its centreline"),
     ("huge-string-is-shortened", lambda t: _edit(t, 'modes = "fourier"', 'modes = "' + "x" * 100000 + '"'), r"exterior\.modes: expected one of .*found 'xxx.{40,60}\.\.\.$"),
 ]
 

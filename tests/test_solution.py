@@ -545,3 +545,27 @@ def test_file_grown_after_the_stat_is_refused(real, tmp_path, monkeypatch):
 def test_pathlike_and_str_name_the_same_file(real):
     path, good = real
     assert Solution.from_json(Path(str(path))).to_dict() == Solution.from_json(os.fspath(path)).to_dict() == good
+
+
+@pytest.mark.parametrize("kind", ["fifo", "folder", "link"])
+def test_writing_over_a_fifo_folder_or_link_is_refused(real, tmp_path, kind):
+    """``to_json('/dev/null')`` once replaced the device with a regular file (as root); a FIFO, a
+    folder and a link are refused the same way, and left as they were."""
+    from snakeopt.errors import ProblemError
+    from snakeopt.export import write_joints_csv
+
+    sol = Solution.from_json(real[0])
+    target = tmp_path / "out"
+    if kind == "fifo":
+        os.mkfifo(target)
+    elif kind == "folder":
+        target.mkdir()
+    else:
+        (tmp_path / "elsewhere").write_text("theirs")
+        target.symlink_to(tmp_path / "elsewhere")
+    for write in (lambda: sol.to_json(target), lambda: write_joints_csv(target, sol)):
+        with pytest.raises(ProblemError, match="expected a regular file for the output"):
+            write()
+    assert (kind != "fifo" or S.stat.S_ISFIFO(os.lstat(target).st_mode)) and (kind != "folder" or target.is_dir())
+    assert kind != "link" or (target.is_symlink() and (tmp_path / "elsewhere").read_text() == "theirs")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["out"] + (["elsewhere"] if kind == "link" else []))

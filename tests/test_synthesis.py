@@ -175,3 +175,30 @@ def test_a_width_that_would_need_too_many_samples_is_refused(tmp_path):
         parse_problem(text.replace("width = 0.05", "width = 1e-9"), "tiny.toml")
     assert time.perf_counter() - t0 <= 10.0
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0 <= 500_000  # KiB: well under 1 GB
+
+
+def test_ctrl_c_inside_the_visibility_graph_is_acted_on_within_a_block():
+    """A field of 600 squares (thousands of corners): the visibility test runs in blocks of pairs
+    and honours a pending Ctrl-C after each, so a SIGINT stops it within a block, not at its end
+    (22 s later before), and memory stays at a block's size."""
+    import os
+    import signal
+    import threading
+    import time
+    import traceback
+
+    from snakeopt import interrupt
+    from snakeopt.synthesis import shortest_polyline
+    from snakeopt.tunnel import polygon_obstacle
+
+    obs = [polygon_obstacle([[x, y], [x + 0.02, y], [x + 0.02, y + 0.02], [x, y + 0.02]])
+           for x in np.arange(25) * 0.04 for y in np.arange(24) * 0.04]
+    timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT))
+    with interrupt.deferred():
+        timer.start()
+        t0 = time.monotonic()
+        with pytest.raises(KeyboardInterrupt) as info:
+            shortest_polyline(obs, (-0.1, -0.1), (1.1, 1.1), 0.005)
+        elapsed = time.monotonic() - t0
+    assert traceback.extract_tb(info.tb)[-1].name == "check"
+    assert elapsed <= 2.5, elapsed
