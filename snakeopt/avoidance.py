@@ -591,7 +591,7 @@ def _screen(nlp, geometry, spec, x0):
     return float(res.objective), np.asarray(res.coeffs, dtype=float)
 
 
-def solve_multistart(nlp, geometry, spec, candidates, near=None):
+def solve_multistart(nlp, geometry, spec, candidates, near=None, rescue=True):
     """:func:`solve_exterior` from the starts in ``candidates``; the best certified optimum.
 
     Every start is first screened (:func:`_screen`: one NLP solve); the full solve (exchange
@@ -602,6 +602,8 @@ def solve_multistart(nlp, geometry, spec, candidates, near=None):
     number of starts tried. Optima that tie (mirror images, equal to 1e-9) are decided by ``near``
     (the previous step's coefficients: the one closest to it, so the motion stays continuous), else
     by the order of ``candidates``. Raises the first start's BlockedError when none succeeds.
+    With ``rescue`` False the last resorts (:func:`_continuation`, :func:`_grow`, seconds each) are
+    skipped: for a search that tries many lengths and only needs the feasible ones.
     """
     candidates = [np.asarray(x, dtype=float) for x in candidates]
     screened = [_screen(nlp, geometry, spec, x0) for x0 in candidates] if len(candidates) > 1 else \
@@ -625,9 +627,9 @@ def solve_multistart(nlp, geometry, spec, candidates, near=None):
         e = min(o[0].objective for o in done)
         ties = [o for o in done if o[0].objective <= e + 1e-9 * max(1.0, abs(e))]
         best = ties[0] if near is None else min(ties, key=lambda o: float(np.linalg.norm(o[0].coeffs - near)))
-    if best is None and math.isfinite(spec.kmax):
+    if best is None and rescue and math.isfinite(spec.kmax):
         best = _continuation(nlp, geometry, spec, candidates)
-    if best is None:
+    if best is None and rescue:
         best = _grow(nlp, geometry, spec, candidates)
     if best is None:
         msg = str(first_err).replace(" segment: blocked", f" segment ({len(candidates)} starts): blocked", 1)

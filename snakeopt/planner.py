@@ -113,12 +113,13 @@ class Planner:
         return _NLP_CACHE[key]
 
     def solve_segment(self, role, length, start, end=None, x0=None, warm=None, prev=None, goal=None,
-                      step=None, label=None, fallback=True):
+                      step=None, label=None, fallback=True, rescue=True):
         """Solve one exterior segment with the clearance margin and curvature bound held everywhere.
 
         Without ``x0`` and ``warm`` (a cold start) every first shape of
         :func:`snakeopt.avoidance.starts` is tried and the best certified optimum kept; a warm
-        start that fails falls back to the same. Returns (ExteriorResult, ExteriorState, p).
+        start that fails falls back to the same (with ``rescue`` False, without the multistart's
+        slow last resorts). Returns (ExteriorResult, ExteriorState, p).
         Raises BlockedError (a PlanningError) on failure.
 
         Lengths, frames, ``x0`` and ``prev`` are in problem units, and so are the result's
@@ -150,8 +151,8 @@ class Planner:
                     raise
                 # the branch followed so far is gone: start afresh
         near = None if warm is None else np.asarray(warm.coeffs, dtype=float)  # keep the motion continuous
-        return _in_problem_units(solve_multistart(nlp, self.unit_geometry, spec, starts(nlp.family, spec), near=near),
-                                 f, L)
+        return _in_problem_units(solve_multistart(nlp, self.unit_geometry, spec, starts(nlp.family, spec), near=near,
+                                                  rescue=rescue), f, L)
 
     def state_coeffs(self, role, state):
         """The coefficients of a warm-start state (kept in units of :attr:`unit`) in problem units."""
@@ -177,11 +178,12 @@ class Planner:
         chord = float(np.hypot(*z))
 
         best = {}
+        rescue = [False]  # the scan first without the multistart's last resorts (seconds per infeasible length)
 
         def energy(length, x0):
             try:
                 res, _, _ = self.solve_segment("between", length, start, end, x0=x0, label=f"connector {index}",
-                                               fallback=x0 is None)
+                                               fallback=x0 is None, rescue=rescue[0])
             except PlanningError as exc:
                 best.setdefault("error", str(exc))
                 return math.inf, x0
@@ -192,13 +194,17 @@ class Planner:
         # the length minimizing the scale-free bending energy l * E(l): a coarse scan (warm-started
         # from the short end, where the connector is nearly straight), then golden-section refinement
         grid = chord * np.linspace(1.01, 1.8, 12)
-        vals, xs, x = [], [], None
-        for length in grid:
-            f, xn = energy(length, x)
-            vals.append(f)
-            xs.append(xn)
-            if math.isfinite(f):
-                x = xn
+        while True:
+            vals, xs, x = [], [], None
+            for length in grid:
+                f, xn = energy(length, x)
+                vals.append(f)
+                xs.append(xn)
+                if math.isfinite(f):
+                    x = xn
+            if any(math.isfinite(v) for v in vals) or rescue[0]:
+                break
+            rescue[0] = True  # no length solved from the plain starts: again with the last resorts
         j = int(np.argmin(vals))
         if not math.isfinite(vals[j]):
             fa = fb = math.inf

@@ -237,3 +237,33 @@ def test_solve_refuses_what_is_not_a_problem():
     pb = load_problem()  # steps = 0 once reported "all frames solved and certified" with no frames
     with pytest.raises(ProblemError, match="steps"):
         solve(replace(pb, schedule=replace(pb.schedule, steps=0)))
+
+
+def test_the_connector_scan_skips_the_slow_last_resorts_until_it_needs_them(monkeypatch):
+    """bind_between: the shortest connector lengths are blocked by the pillar; the scan once ran the
+    curvature continuation and the obstacle homotopy on each of them (15 of its 20 s). It now skips
+    them (the same connector results), and runs them when no length solves without."""
+    import snakeopt.avoidance as A
+    import snakeopt.planner as P
+
+    pb = load_problem(ROOT / "problems" / "bind_between.toml")
+    calls = []
+    grow = A._grow
+    monkeypatch.setattr(A, "_grow", lambda *a: calls.append(1) or grow(*a))
+    Planner(pb).build_legs()
+    assert calls == []  # the feasible lengths were found without the last resorts
+
+    real = P.solve_multistart
+    seen = []
+
+    def plain_starts_fail(*a, rescue=True, **k):  # as if no length solved from the plain starts
+        seen.append(rescue)
+        if not rescue:
+            raise A.BlockedError("blocked (test)")
+        return real(*a, rescue=rescue, **k)
+
+    mt = load_problem(ROOT / "problems" / "multi_tunnel.toml")  # a connector the plain starts find quickly
+    want = Planner(mt).build_legs()[1].length
+    monkeypatch.setattr(P, "solve_multistart", plain_starts_fail)
+    assert Planner(mt).build_legs()[1].length == pytest.approx(want, rel=1e-9)
+    assert False in seen and True in seen  # the scan ran again with the last resorts allowed
