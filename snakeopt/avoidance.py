@@ -684,12 +684,13 @@ def _grow(nlp, geometry, spec, candidates):
     bounded = math.isfinite(spec.kmax)
     firsts = []  # (first shape, whether the curvature bound is tightened alongside)
     try:
-        firsts.append((solve_multistart_free(nlp, geometry, spec, candidates[:2]), False))
+        free = solve_multistart_free(nlp, geometry, spec, candidates[:2])
+        firsts.append((free, False))
     except BlockedError:
-        pass
+        free = None
     firsts += [(np.asarray(x, dtype=float), bounded) for x in candidates[:2]]
-    if firsts and not firsts[0][1]:  # the free optimum, led round the obstacles it cuts on the other sides
-        firsts += [(x, bounded) for x in _side_starts(nlp, geometry, spec, firsts[0][0])]
+    if free is not None:  # the free optimum, led round the obstacles it cuts on the other sides
+        firsts += [(x, bounded) for x in _side_starts(nlp, geometry, spec, free)]
     for x0, kgrow in firsts:
         clr, _ = _check(geometry, nlp.family, replace(spec, margin=-1e6 * l, kmax=math.inf), x0)
         d0 = min(clr.worst, spec.margin) - 1e-3 * l
