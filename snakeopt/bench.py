@@ -227,8 +227,10 @@ def bench_command(args):
 
         problems = tuple(args.problems.split(",")) if args.problems else ("paper_fig5", "multi_tunnel")
         ns = _link_counts(args.links) if args.links else (5, 10, 20, 50)
-        if args.seeds < 1 or not args.cap > 0:
-            raise ProblemError(f"--seeds: expected >= 1 and --cap > 0, found {args.seeds} and {args.cap:g}")
+        if args.seeds < 1:
+            raise ProblemError(f"--seeds: expected an integer >= 1, found {args.seeds}")
+        if not (args.cap > 0 and math.isfinite(args.cap)):
+            raise ProblemError(f"--cap: expected a finite time > 0 s, found {args.cap:g}")
         say = None if args.json else (lambda m: print(m, file=sys.stderr))
         rows = run_baselines(problems, ns, cap=args.cap, seeds=args.seeds, progress=say)
         mach = machine()

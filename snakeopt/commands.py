@@ -132,11 +132,11 @@ def synthesize_command(args):
     """``snakeopt synthesize``: tunnels for an obstacle field, written as an ordinary problem file."""
     from .export import write_problem
 
+    _check_writable(args.output)  # before the synthesis (loading a field synthesizes it: seconds)
     pb = load_problem(args.file)
     if pb.synthesis is None:
         raise ProblemError("has [[tunnels]] already; synthesize takes a field file with [synthesis] and [goal]",
                            path=args.file)
-    _check_writable(args.output)
     write_problem(args.output, pb, note=f"(tunnels synthesized by snakeopt from {os.path.basename(args.file)})")
     rep = pb.synthesis
     if args.json:

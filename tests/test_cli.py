@@ -2,6 +2,7 @@
 
 import csv
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -192,7 +193,9 @@ def test_command_line_overrides_meet_the_file_limits(tmp_path):
 def test_bench_and_fit_options_are_checked(tmp_path):
     for links in ("abc", "0", "-5", "50000"):
         _one_line_error(run(["bench", "--baselines", "--links", links]), 2, "--links: expected")
-    _one_line_error(run(["bench", "--baselines", "--seeds", "0"]), 2, "--seeds: expected >= 1")
+    _one_line_error(run(["bench", "--baselines", "--seeds", "0"]), 2, "--seeds: expected an integer >= 1, found 0")
+    for cap in ("nan", "inf", "0"):  # 'nan' was once reported under --seeds
+        _one_line_error(run(["bench", "--baselines", "--cap", cap]), 2, "--cap: expected a finite time > 0 s")
     _one_line_error(run(["check", "b" * 300]), 2, "File name too long")
     r = subprocess.run([sys.executable, "-m", "snakeopt", "check", "s_bend"], stdout=open("/dev/full", "w"),
                        stderr=subprocess.PIPE, text=True, timeout=120)
@@ -212,3 +215,21 @@ def test_the_fit_api_checks_links():
         with pytest.raises(ProblemError, match="links: expected an integer in"):
             fit(pb, sol, links=links)
     assert len(fit(pb, sol, links=4).frames[0].fits["nonlinear"].q) == 4
+
+
+def test_synthesize_refuses_an_unwritable_output_before_the_synthesis(tmp_path, monkeypatch, capsys):
+    """``synthesize FIELD -o .`` was refused only after the seconds of synthesis (loading a field
+    synthesizes it): the output is now checked first."""
+    import snakeopt.commands as C
+    from snakeopt.cli import main
+
+    def no_load(*a, **k):
+        raise AssertionError("the field was loaded (and synthesized) before the output was checked")
+
+    monkeypatch.setattr(C, "load_problem", no_load)
+    os.mkfifo(tmp_path / "fifo.toml")
+    for out, message in ((str(tmp_path), "found a folder"), (str(tmp_path / "fifo.toml"), "found a device, FIFO or link"),
+                         (str(tmp_path / "missing" / "p.toml"), "the output folder does not exist")):
+        assert main(["synthesize", "field_two", "-o", out]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
