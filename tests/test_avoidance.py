@@ -107,7 +107,7 @@ def test_planted_solutions_are_found_and_certified():
         ok += 1
     rate = ok / cases
     print(f"planted-solution success rate {rate:.3f} ({ok}/{cases}); failures: {failures}")
-    # the binding-constraints issue asks for 98 %; measured 94.5 % with these two starts, the restarts
+    # the binding-constraints issue asks for 98 %; measured 95.5 % with these two starts, the restarts
     # after a slip, the curvature continuation and the obstacle homotopy with its side starts (90 %
     # without the restarts and side starts, 87 % without the homotopy; see the notes)
     assert rate >= 0.93, failures
