@@ -67,9 +67,7 @@ def take() -> bool:
 
 def check():
     """Raise KeyboardInterrupt if a SIGINT arrived (a no-op otherwise); the SIGINT is then delivered."""
-    global _pending
-    if _pending:
-        _pending = False
+    if take():
         raise KeyboardInterrupt
 
 
@@ -91,6 +89,6 @@ def deferred():
         yield
     finally:
         signal.signal(signal.SIGINT, old)
-        arrived, _pending = _pending, False
+        arrived = take()
     if arrived:  # after the last check (or while starting up): raised here, never swallowed
         raise KeyboardInterrupt
