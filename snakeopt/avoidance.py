@@ -14,10 +14,16 @@ semi-infinite constraints. :func:`solve_exterior` solves them by exchange:
    1e-9 (of the manipulator length) and the bound to 1e-9 (relative): :data:`CLEARANCE_TOL`, :data:`KAPPA_RTOL`,
    the tolerances of the certificate (:mod:`snakeopt.certify`), so a frame the NLP accepts is one
    the certificate accepts. Each clearance contact is tracked by its own exchange point until the
-   point sits on it (:data:`CONTACT_TOL`), so the result is the semi-infinite optimum. From step
-   to step the contacts are extrapolated quadratically in the segment length (:func:`_predict`)
-   and the first move of each point is a Newton step with the slope of its exchange map measured
-   the step before (:func:`_track`): an active step takes three solves, not four.
+   point sits on it (:data:`CONTACT_TOL`), so the result is the semi-infinite optimum.
+
+An exchange point near its nearest obstacle is *held* (local reduction of the semi-infinite
+problem): its arc length is a variable of the solve, constrained to the extremum of that
+obstacle's row, d g / d u = 0, so the solve ends with the point on the moving contact and a step
+whose contacts are known takes one solve (bind_pinch: 99 of 100 steps; the exchange of fixed
+points alone took three, contacts moved by secant steps). Where a held point's extremum leaves
+its window the round is solved again with the points fixed. From step to step the contacts are
+extrapolated quadratically in the segment length (:func:`_predict`) and a point not held moves by
+a Newton step with the slope of its exchange map measured the step before (:func:`_track`).
 
 The obstacle rows are locally exact (circles and arcs exactly, edges as their lines, vertices as
 circles of radius zero, see :meth:`~snakeopt.clearance.Geometry.rows`) and stay meaningful from
@@ -339,6 +345,10 @@ def _pick(candidates, fixed, limit, l):
     return tuple(sorted(out))
 
 
+#: Hold the exchange points on their contacts in the solve (the local reduction, see the module
+#: notes); False gives the exchange of fixed points alone (three solves an active step, not one).
+HOLD_CONTACTS = True
+
 #: Restarts from the last clear shape after a solve slipped through an obstacle (see solve_exterior).
 MAX_RESTARTS = 4
 
@@ -403,13 +413,31 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
     else:
         exch, kex, lam, screen, kscale = (), (), None, True, 1.0
 
-    def pack(rows):
+    def pack(rows, xw=None):
         kpts = np.zeros((nlp.kappa_exchange, 2))
         for e, u in enumerate(kex):
             kpts[e] = (u / l, 1.0)
-        return nlp.pack(l, rows=rows, xpts=nlp.exchange_params(exch, l), kpts=kpts, kmax=spec.kmax * kscale, **base)
+        return nlp.pack(l, rows=rows, xpts=nlp.exchange_params(exch, l), kpts=kpts, kmax=spec.kmax * kscale,
+                        xw=xw, **base)
 
-    if warm is not None and exch == warm.exchange:
+    band = max(0.5 * spec.margin, 1e-3 * l)
+
+    def held(rows, feats, x):
+        """The weights that hold the exchange points at the extremum of their nearest row (the
+        local reduction, see ExteriorNLP): every point whose nearest feature is within the band."""
+        if not exch:
+            return None
+        g = nlp.inequalities(x, pack(rows))[nlp.n_kappa:].reshape(P + nlp.exchange, nlp.planes)
+        w = np.zeros((nlp.exchange, nlp.planes))
+        for e in range(len(exch)):
+            if feats[P + e][0] >= 0 and g[P + e, 0] <= band:
+                w[e, 0] = 1.0
+        return w if w.any() else None
+
+    if warm is not None and warm.rows is not None and len(exch) == len(warm.exchange) and \
+            all(abs(u - v) <= 1e-3 * l for u, v in zip(exch, warm.exchange)):
+        # the points moved by the prediction only: the same features (the rows are exact for each,
+        # so they hold wherever the points go; rows_hold below checks them at the result)
         rows, feats = warm.rows, warm.features
     else:
         rows, feats = assembler.build(x, pack(None), exch, spec.margin)
@@ -417,11 +445,24 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
     history = []  # (point used, contact found) of the last round, per clearance exchange point
     x_start, clear_x, start_checked, restarts = x, None, False, 0  # for the restarts after a slip
     slopes = warm.slopes if warm is not None else ()  # dF/du of the contacts (see _track)
+    # held points: off for a round after a restart (its rows are separating lines, not contacts) and
+    # for the rest of the solve once a held solve failed (a shape still far from its contacts)
+    hold, holding = True, HOLD_CONTACTS
     for rnd in range(max_rounds):
-        p = pack(rows)
+        xw = held(rows, feats, x) if hold and holding else None
+        p = pack(rows, xw)
         res = nlp.solve(p, x, lam, screen=screen)
         iters += max(res.iterations, 0)
+        if not res.success and xw is not None:  # a point whose extremum left its window: fixed points
+            xw, p, holding = None, pack(rows), False
+            res = nlp.solve(p, x, lam, screen=screen)
+            iters += max(res.iterations, 0)
+        hold = True
         status, residual = res.status, res.residual
+        if res.success and xw is not None and res.points is not None:
+            # the held points moved with the solve, onto their contacts
+            exch = tuple(float(res.points[e]) * l if xw[e].any() else u for e, u in enumerate(exch))
+            p = pack(rows, xw)
         if not res.success:
             # the elastic phase: the least violation reachable under the end constraints
             f0 = nlp.objective_value(x, p)
@@ -499,7 +540,8 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
             obs_active = int(np.sum(ineq[nlp.n_kappa:] > ACTIVE_TOL))
             active = {"obstacles": obs_active, "curvature": kap_active,
                       "max_multiplier": float(np.max(ineq)) if ineq.size else 0.0, "rounds": rnd + 1,
-                      "clearance": float(clr.lower), "max_kappa": float(kap.worst)}
+                      "clearance": float(clr.lower), "max_kappa": float(kap.worst),
+                      "contacts": tuple(sorted(float(u) for u, d in mins if d <= spec.margin + NEAR_ACTIVE * l))}
             trail = ((warm.trail + ((warm.length, warm.exchange),))[-2:]) if warm is not None else ()
             if history and mins:  # the last secant's slope, kept for the next step's first Newton step
                 slopes = tuple(_track(mins, exch, history, h, l, slopes)[2]) or slopes
@@ -536,6 +578,7 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
                 kscale *= spec.kmax / kappa_peaks(piece, tol=KAPPA_RTOL).upper
         # after a slip the features it went into may lie beyond the usual radius of the clear shape
         rows, feats = assembler.build(x, p, exch, spec.margin, radius=math.inf if back else None, separate=back)
+        hold = not back
         screen = False
     else:
         blockers = blockers or [f"the exchange of worst points (no convergence in {max_rounds} rounds)"]
@@ -613,11 +656,14 @@ def solve_multistart(nlp, geometry, spec, candidates, near=None, rescue=True):
     tied = [math.isfinite(f) and f <= fmin + 1e-9 * abs(fmin) for f, _ in screened]
     dist = [0.0 if near is None else float(np.linalg.norm(x - near)) for _, x in screened]
     order = sorted(range(len(candidates)), key=lambda i: (not tied[i], dist[i] if tied[i] else screened[i][0], i))
-    done, first_err = [], None
+    done, first_err, solved = [], None, []
     for i in order:
         f_i, x_i = screened[i]
         if done and not f_i < min(o[0].objective for o in done) * (1 - 1e-6):
             continue
+        if near is None and math.isfinite(f_i) and any(abs(f_i - f) <= 1e-9 * abs(f) for f in solved):
+            continue  # its screened optimum ties one solved (a mirror image): the tie goes to the first anyway
+        solved.append(f_i)
         try:
             done.append(solve_exterior(nlp, geometry, spec, x_i if math.isfinite(f_i) else candidates[i]))
         except BlockedError as exc:

@@ -98,9 +98,11 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
             kmax_seen, seg_upper = max(kmax_seen, rep.worst), max(seg_upper, rep.upper)
         if seg_upper > k_upper:
             k_upper, roles["kappa"] = seg_upper, g.role
-        # in units of L, as the planner's exchange loop measures it
+        # in units of L, as the planner's exchange loop measures it; the contacts the planner reports
+        # only seed the first samples (the bound is proven all the same, wherever they are)
+        seeds = [u / L for a in frame.active for u in a.get("contacts", ()) if g.s0 < u < g.s1]
         rep = geometry.curve_clearance(unit_position, g.s0 / L, g.s1 / L, kbound=seg_upper * L, floor=margin / L,
-                                       skip=skip, tol=CLEARANCE_TOL)
+                                       skip=skip, tol=CLEARANCE_TOL, seeds=seeds)
         if rep.lower * L < clear:
             clear, worst_role = rep.lower * L, g.role
     clear = min(clear, own_clear)

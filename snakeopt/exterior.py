@@ -75,7 +75,9 @@ class ExteriorResult:
     """One exterior solve: coefficients shape (count,), solver status and figures.
 
     ``objective`` is the NLP's objective at the solution; ``active`` (filled by
-    :func:`snakeopt.avoidance.solve_exterior`) counts the active inequality constraints.
+    :func:`snakeopt.avoidance.solve_exterior`) counts the active inequality constraints;
+    ``points`` (shape (exchange,)) are the clearance exchange points the solve ended at, as
+    fractions of the length (they move where the parameters ``xw`` hold them stationary).
     """
 
     coeffs: np.ndarray
@@ -87,6 +89,7 @@ class ExteriorResult:
     multipliers: np.ndarray | None = None
     objective: float = math.nan
     active: dict | None = None
+    points: np.ndarray | None = None
 
 
 #: Fixed curvature-bound points per panel (the bound is linear in the coefficients, so they are cheap).
@@ -127,7 +130,13 @@ class ExteriorNLP:
     :meth:`snakeopt.clearance.Geometry.rows`); ``xpts`` (per exchange point the panel it lies in,
     one-hot, then the fractions of the length where that panel and the point are); ``kpts``
     (per curvature exchange point its fraction of the length and a weight, 0 for unused);
-    ``kmax``; ``wf`` (the objective weight of the elastic phase).
+    ``kmax``; ``wf`` (the objective weight of the elastic phase); ``xw`` (per clearance exchange
+    point one weight per row, shape (exchange, planes): a point with a weight is *held*, its
+    fraction of the length a variable of the main solve constrained to the extremum of the
+    weighted row, d g / d tau = 0 -- the local reduction of the semi-infinite constraint; a point
+    without is fixed at its ``xpts`` fraction). Everywhere but the main solve (the elastic phase,
+    the constraint values, the KKT sensitivity) the point is where ``xpts`` puts it, so a
+    parameter vector repacked with the solved points describes the solution.
 
     Constraint order: eqs 11-12 (``n_eq``), curvature at the fixed points and then the exchange
     points (``n_kappa``), then the obstacle rows (``n_rows``).
@@ -151,8 +160,9 @@ class ExteriorNLP:
         kpts = ca.SX.sym("kpts", 2 * kappa_exchange)
         kmax = ca.SX.sym("kmax")
         wf = ca.SX.sym("wf")
+        xw = ca.SX.sym("xw", E * F)
         params = [("length", length), ("target", target), ("start", start), ("prev", prev), ("goal", goal),
-                  ("rows", rows), ("xpts", xpts), ("kpts", kpts), ("kmax", kmax), ("wf", wf)]
+                  ("rows", rows), ("xpts", xpts), ("kpts", kpts), ("kmax", kmax), ("wf", wf), ("xw", xw)]
         self.layout, k0 = {}, 0
         for name, sym in params:
             self.layout[name] = slice(k0, k0 + int(sym.numel()))
@@ -184,12 +194,15 @@ class ExteriorNLP:
             kap_pts += [family.kappa(length * (k + (q + 1) / KAPPA_PER_PANEL) / P, length, a, ca)
                         for q in range(KAPPA_PER_PANEL)]
         self.n_kappa_fixed = len(kap_pts)
-        # exchange points: the end of the panel they lie in plus a Gauss-Legendre rule over the rest
+        # exchange points: the end of the panel they lie in plus a Gauss-Legendre rule over the rest,
+        # up to tau (a variable of the main solve, the parameter tb everywhere else)
+        tau = ca.SX.sym("tau", E)
+        tbs = ca.vertcat(*[xpts[e * (P + 2) + P + 1] for e in range(E)]) if E else ca.SX(0, 1)
         starts = [(0.0, 0.0)] + pts[:-1]
         for e in range(E):
             sel = xpts[e * (P + 2): e * (P + 2) + P]
-            ta, tb = xpts[e * (P + 2) + P], xpts[e * (P + 2) + P + 1]
-            ua, ub = ta * length, tb * length
+            ta = xpts[e * (P + 2) + P]
+            ua, ub = ta * length, tau[e] * length
             px = sum(sel[k] * starts[k][0] for k in range(P))
             py = sum(sel[k] * starts[k][1] for k in range(P))
             for j in range(nodes):
@@ -225,10 +238,23 @@ class ExteriorNLP:
                 dist = ca.sqrt((x1 - c1) ** 2 + (x2 - c2) ** 2 + 1e-24)
                 obs_g.append(wc * sig * (dist - rho) + n1 * x1 + n2 * x2 - c0)
         self.n_rows = len(obs_g)
-        g_all = ca.vertcat(*(eq + kap_g + obs_g))
+        # local reduction of the semi-infinite constraint: an exchange point that tracks a contact
+        # (weights xw on its rows, summing to 1) is a variable held at the extremum of its row,
+        # d g / d tau = 0, so the solve ends with the point on the contact; the others are fixed,
+        # tau = tb. At the optimum the multipliers of these equalities vanish (lambda g_tau = 0
+        # there), so the NLP's multipliers are those of the semi-infinite problem.
+        stat = []
+        for e in range(E):
+            w_e = [xw[e * F + r] for r in range(F)]
+            d = sum(w_e[r] * ca.jacobian(obs_g[(P + e) * F + r], tau[e]) for r in range(F))
+            stat.append(d + (1 - sum(w_e)) * (tau[e] - tbs[e]))
+        self.n_stat = len(stat)
+        g_tau = ca.vertcat(*(eq + kap_g + obs_g))
+        g_all = ca.substitute(g_tau, tau, tbs) if E else g_tau
+        obs_g = [ca.substitute(g, tau, tbs) for g in obs_g] if E else obs_g
         self._lbg = np.array([0.0] * self.n_eq + [-1.0] * self.n_kappa + [0.0] * self.n_rows)
         self._ubg = np.array([0.0] * self.n_eq + [1.0] * self.n_kappa + [math.inf] * self.n_rows)
-        nlp = {"x": a, "p": P_all, "f": f, "g": g_all}
+        nlp = {"x": ca.vertcat(a, tau), "p": P_all, "f": f, "g": ca.vertcat(g_tau, *stat)}
         if solver == "ipopt":
             opts = {"print_time": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
                     "ipopt.constr_viol_tol": 1e-12, "ipopt.acceptable_iter": 0,
@@ -243,6 +269,7 @@ class ExteriorNLP:
         else:
             raise ValueError(f"unknown solver {solver!r}; expected 'ipopt' or 'sqpmethod'")
         self._solver = ca.nlpsol("exterior", solver, nlp, opts)
+        self._tb = ca.Function("tb", [P_all], [tbs])
         # the same NLP with only the equality constraints (eqs 11-12): when every inequality is
         # inactive at its optimum, that optimum is also a KKT point of the full NLP (zero multipliers
         # for the inequalities), and it is found in fewer, cheaper iterations
@@ -299,7 +326,7 @@ class ExteriorNLP:
 
     # -- parameters ----------------------------------------------------------------------------
     def pack(self, length, target=(0.0, 0.0, 0.0), start=(0.0, 0.0, 0.0), prev=None, goal=None,
-             rows=None, xpts=None, kpts=None, kmax=math.inf, wf=0.0):
+             rows=None, xpts=None, kpts=None, kmax=math.inf, wf=0.0, xw=None):
         """The parameter vector for one solve (see the class notes for the meaning of each part)."""
         n = self.family.count
         prev = np.zeros(n) if prev is None else np.asarray(prev, dtype=float)
@@ -311,10 +338,12 @@ class ExteriorNLP:
             xpts = self.unused_exchange()
         if kpts is None:
             kpts = np.zeros((self.kappa_exchange, 2))
+        if xw is None:
+            xw = np.zeros((self.exchange, self.planes))
         kmax = float(kmax) if math.isfinite(kmax) else 1e300
         return np.concatenate([[length], target, start, prev, goal, np.asarray(rows, dtype=float).reshape(-1),
                                np.asarray(xpts, dtype=float).reshape(-1), np.asarray(kpts, dtype=float).reshape(-1),
-                               [kmax, wf]])
+                               [kmax, wf], np.asarray(xw, dtype=float).reshape(-1)])
 
     def unused_rows(self):
         """Constraint rows that never bind (g = 1), shape ((panels + exchange) * planes, ROW_WIDTH)."""
@@ -472,9 +501,23 @@ class ExteriorNLP:
                 lam[: self.n_eq] = res[4]
                 return ExteriorResult(x, True, res[1], res[3], res[5], time.perf_counter() - t0, lam,
                                       self.objective_value(x, p))
-        x, status, ok, iters, lam, residual = self._run(self._solver, p, x0, lam_g0, self._lbg, self._ubg)
+        n, E, P = self.family.count, self.exchange, self.panels
+        tb = np.array(self._tb(p)).ravel()
+        # the exchange points' variables: fixed (tau = tb) unless held stationary, then within a
+        # panel either side of the panel their quadrature starts from
+        xp = np.asarray(p[self.layout["xpts"]]).reshape(E, P + 2)
+        held = np.asarray(p[self.layout["xw"]]).reshape(E, self.planes).sum(axis=1) > 0
+        lbx = np.concatenate([np.full(n, -np.inf), np.where(held, np.maximum(0.0, xp[:, P] - 1.0 / P), -1.0)])
+        ubx = np.concatenate([np.full(n, np.inf), np.where(held, np.minimum(1.0, xp[:, P] + 2.0 / P), 2.0)])
+        lam0 = None if lam_g0 is None else np.concatenate([np.asarray(lam_g0, dtype=float)[: self._lbg.size],
+                                                          np.zeros(self.n_stat)])
+        z0 = np.concatenate([np.asarray(x0, dtype=float), np.clip(tb, lbx[n:], ubx[n:])])
+        z, status, ok, iters, lam, residual = self._run(
+            self._solver, p, z0, lam0, np.concatenate([self._lbg, np.zeros(self.n_stat)]),
+            np.concatenate([self._ubg, np.zeros(self.n_stat)]), lbx, ubx)
+        x, lam = z[:n], lam[: self._lbg.size]
         return ExteriorResult(x, ok, status, iters, residual, time.perf_counter() - t0, lam,
-                              self.objective_value(x, p) if np.all(np.isfinite(x)) else math.nan)
+                              self.objective_value(x, p) if np.all(np.isfinite(x)) else math.nan, points=z[n:])
 
     def solve_elastic(self, p, x0):
         """The elastic phase from ``x0``: returns (coeffs, t, status, iterations, constraint values).
@@ -493,8 +536,10 @@ class ExteriorNLP:
         return x, t if ok else math.inf, str(st.get("return_status", "unknown")), int(st.get("iter_count", -1)), \
             self.inequalities(x, p)
 
-    def _run(self, solver, p, x0, lam_g0, lbg, ubg):
+    def _run(self, solver, p, x0, lam_g0, lbg, ubg, lbx=None, ubx=None):
         args = {"x0": x0, "p": p}
+        if lbx is not None:
+            args.update(lbx=lbx, ubx=ubx)
         if lbg.size:
             args.update(lbg=lbg, ubg=ubg)
             if lam_g0 is not None and self.solver == "ipopt":

@@ -338,7 +338,10 @@ class Planner:
             if res is not None:
                 coeffs = res.coeffs
                 iters += res.iterations
-                active.append(dict({"segment": len(segs), "role": role}, **res.active))
+                seg_active = dict({"segment": len(segs), "role": role}, **res.active)
+                if "contacts" in seg_active:  # arc lengths along the whole backbone
+                    seg_active["contacts"] = tuple(s0 + u for u in seg_active["contacts"])
+                active.append(seg_active)
                 solves.append(f"{role} {self.solver} status {res.status}, residual {res.residual:.3g}")
             segs.append(Segment(kind, role, s0, s1, -1 if leg is None else leg.index, tuple(float(c) for c in coeffs)))
         curve = Curve(tuple(pieces), origin=pb.base_position, heading=pb.base_heading)
@@ -392,6 +395,8 @@ def _in_problem_units(out, f, L):
         active["clearance"] = active["clearance"] * L
     if "max_kappa" in active:
         active["max_kappa"] = active["max_kappa"] / L
+    if "contacts" in active:
+        active["contacts"] = tuple(u * L for u in active["contacts"])
     return replace(res, coeffs=np.asarray(res.coeffs, dtype=float) * f, active=active), st, p
 
 

@@ -74,8 +74,9 @@ class Frame:
         kappa_bound, motion, violations.
     active : tuple of dict
         Per exterior segment solved at this step: segment (index), role, obstacles and curvature
-        (active constraints), max_multiplier, rounds (exchange rounds), clearance, max_kappa and,
-        after a cold start, starts (first shapes tried).
+        (active constraints), max_multiplier, rounds (exchange rounds), clearance, max_kappa,
+        contacts (tuple of arc lengths s where the margin is touched) and, after a cold start,
+        starts (first shapes tried).
     """
 
     index: int
@@ -142,7 +143,8 @@ class Frame:
             "seconds": self.seconds,
             "iterations": self.iterations,
             "certificate": {k: (_num(v) if isinstance(v, float) else v) for k, v in self.certificate.items()},
-            "active": [{k: (_num(v) if isinstance(v, float) else v) for k, v in a.items()} for a in self.active],
+            "active": [{k: (_num(v) if isinstance(v, float) else list(v) if isinstance(v, tuple) else v)
+                        for k, v in a.items()} for a in self.active],
         }
         if self.vx1 is not None:
             d["vx1"] = self.vx1.tolist()
@@ -245,7 +247,8 @@ class Solution:
                                 vx1=None if "vx1" not in fr else arr(fr["vx1"]),
                                 vx2=None if "vx2" not in fr else arr(fr["vx2"]),
                                 boundary_rates=None if "boundary_rates" not in fr else arr(fr["boundary_rates"]),
-                                fits=fits, active=tuple(dict(a) for a in fr.get("active", []))))
+                                fits=fits, active=tuple({k: tuple(v) if isinstance(v, list) else v for k, v in a.items()}
+                                                        for a in fr.get("active", []))))
         legs = tuple((g["kind"], g["index"], g["start"], g["length"]) for g in d.get("legs", []))
         return cls(problem=d["problem"], success=d["success"], message=d["message"], frames=tuple(frames),
                    seconds=d.get("seconds", 0.0), solver=d.get("solver", "ipopt"), legs=legs, length=L)
@@ -668,7 +671,7 @@ _CERTIFICATE = _Obj({}, {key: _Num(lo=0, null=True) for key in ("residual", "c1_
 _ACTIVE = _Obj({"segment": _Int(), "role": _Str(tuple(_KIND_OF_ROLE))},
                {"obstacles": _Int(), "curvature": _Int(), "max_multiplier": _Num(lo=0, null=True),
                 "rounds": _Int(1), "clearance": _NUMBER_OR_NULL, "max_kappa": _Num(lo=0, null=True),
-                "starts": _Int(1)}, extra=_Scalar())
+                "starts": _Int(1), "contacts": _List(_NUMBER)}, extra=_Scalar())
 
 _FIT = _Obj({"q": _List(_NUMBER, least=1), "G": _NONNEG, "max_error": _NONNEG, "clearance": _NUMBER_OR_NULL},
             {"joints": _List(_List(_NUMBER, size=2)), "seconds": _NONNEG, "iterations": _Int(),

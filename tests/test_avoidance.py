@@ -184,6 +184,26 @@ def test_certifier_rejects_a_frame_that_crosses_an_obstacle(paper_frame):
     assert any(v.startswith("collision") for v in cert["violations"])
 
 
+def test_certifier_does_not_trust_the_contacts_it_is_given(solved):
+    """The planner's contacts only seed the certificate's clearance search: moved anywhere, or
+    on a frame that crosses an obstacle, they change neither its figure nor its verdict."""
+    pb, pl, sol = solved["bind_pinch"]
+    f = sol.frames[len(sol.frames) // 2]
+    assert any(a.get("contacts") for a in f.active)
+    honest = certify_frame(pl, f).certificate
+    moved = tuple(dict(a, contacts=(0.013, 0.5 * pb.length)) for a in f.active)
+    lying = certify_frame(pl, replace(f, active=moved)).certificate
+    assert honest["violations"] == lying["violations"] == []
+    assert np.allclose(lying["clearance"], honest["clearance"], rtol=0, atol=1e-9 * pb.length)
+    s = f.active[0]["contacts"][0]
+    p = f.curve.position(np.array([s]))[0]
+    pb2 = replace(pb, obstacles=pb.obstacles + (circle_obstacle(p, 0.005),))
+    pl2 = Planner(pb2)
+    pl2.build_legs()
+    cert = certify_frame(pl2, replace(f, active=moved)).certificate
+    assert any(v.startswith("collision") for v in cert["violations"])
+
+
 def test_certifier_rejects_a_frame_closer_than_the_margin(paper_frame):
     pb, pl, f = paper_frame
     s = 0.3
@@ -344,19 +364,20 @@ GROW_CASE = dict(
     end=(np.array([0.07890492, 0.62904977]), -1.836047825297681), kmax=12.285307167712077)
 
 
-def test_the_obstacle_homotopy_finds_what_the_starts_miss(monkeypatch):
+def test_the_obstacle_homotopy_finds_what_the_starts_miss():
     import snakeopt.avoidance as av
 
     c = GROW_CASE
     obs = [circle_obstacle(np.array(c["circle"][0]), c["circle"][1]), polygon_obstacle(c["square"])]
-    used = []
-    grow = av._grow
-    monkeypatch.setattr(av, "_grow", lambda *a: used.append(1) or grow(*a))
-    # the restarts after a slip now find this case from the first starts (test below); without them
-    # the starts and the continuation fail as they did, and the homotopy is what finds it
-    monkeypatch.setattr(av, "MAX_RESTARTS", 0)
-    (res, state, p), geo, spec = _solve(obs, c["end"], c["kmax"])
-    assert used  # the starts and the continuation failed: the homotopy was needed
+    # the restarts after a slip and the local reduction now find this case from the first starts
+    # (test below), so the homotopy is run on its own, from the same starts: it must find it too
+    geo = Geometry(SimpleNamespace(obstacles=tuple(obs), tunnels=()))
+    spec = ExteriorSpec(length=1.0, start=(np.zeros(2), 0.0), end=c["end"], margin=0.01, kmax=c["kmax"],
+                        label="planted")
+    nlp = _nlp(True)
+    found = av._grow(nlp, geo, spec, starts(nlp.family, spec, periods=(1,)))
+    assert found is not None
+    res, state, p = found
     piece = ModalPiece(FAM, tuple(res.coeffs), 1.0)
     curve = Curve((piece,))
     pe, the = curve.end_frame()
@@ -408,15 +429,22 @@ def test_the_first_move_of_a_point_is_a_newton_step_with_the_last_slope():
     assert abs(out[0][0] - ustar) <= 1e-15 and measured[0][1] == pytest.approx(sigma, rel=1e-9)
 
 
-def test_active_steps_take_three_solves():
-    """bind_pinch at its 100 steps: with the contacts predicted quadratically and Newton-stepped,
-    an active step needs three solves (four with the secant alone): measured 54 of 62 active
-    steps at 3 (at 40 steps, 2.5x the step, the median is 3.5)."""
+def test_active_steps_take_one_solve(monkeypatch):
+    """bind_pinch at its 100 steps: with the exchange points held on their contacts (the local
+    reduction) an active step takes one solve (measured: 99 of 100 steps); with the points fixed
+    and moved between solves (contacts predicted quadratically, Newton and secant steps) three."""
+    import snakeopt.avoidance as A
+
     pb = load_problem(ROOT / "problems" / "bind_pinch.toml")
-    sol = Planner(pb).plan()
-    assert sol.success
-    rounds = [a["rounds"] for f in sol.frames[3:] for a in f.active if a["obstacles"]]
-    assert len(rounds) >= 50 and float(np.median(rounds)) <= 3
+    medians = []
+    for hold in (True, False):
+        monkeypatch.setattr(A, "HOLD_CONTACTS", hold)
+        sol = Planner(pb).plan()
+        assert sol.success
+        rounds = [a["rounds"] for f in sol.frames[3:] for a in f.active if a["obstacles"]]
+        assert len(rounds) >= 50
+        medians.append(float(np.median(rounds)))
+    assert medians[0] == 1 and medians[1] >= 3, medians
 
 
 # planted case 58 of the planted-solution test (seed 20261213), written out
@@ -431,8 +459,11 @@ CASE58 = dict(a=[-0.697992217335786, 0.11904114555568884, -1.887758503599068, -3
 def test_a_solve_that_slips_through_an_obstacle_restarts_from_the_clear_shape(monkeypatch):
     """From the planted shape (clear by 0.031) the first solve slips through the circle between its
     points; restarted from the clear shape with points at the slip it converges in two rounds.
-    Without restarts the exchange cycles and the step is reported blocked."""
+    Without restarts the exchange cycles and the step is reported blocked. (With the points held on
+    their contacts the first solve does not slip: the exchange of fixed points is tested here.)"""
     import snakeopt.avoidance as A
+
+    monkeypatch.setattr(A, "HOLD_CONTACTS", False)
 
     geo = Geometry(SimpleNamespace(obstacles=CASE58["obs"], tunnels=()))
     spec = ExteriorSpec(length=1.0, start=(np.zeros(2), 0.0), end=CASE58["end"], margin=0.01, kmax=CASE58["kmax"],

@@ -102,6 +102,33 @@ def test_curve_clearance_is_a_certified_bound_that_binds():
     assert rep.minima and rep.minima[0][1] == 0
 
 
+def test_seeds_save_work_and_never_change_the_bound():
+    """An arc of curvature k = 2 (centre (1/k, 0)) passes a circle inside it; the exact clearance is
+    R - rho - r = 0.1 at s* = 0.4. With the floor at the exact value the bound must be refined to
+    1e-9 there: seeds at the contact save most of the work, seeds anywhere else change nothing."""
+    k, r, s_star = 2.0, 0.05, 0.4
+    R = 1.0 / k
+    rho = R - 0.15
+    C = np.array([R, 0.0]) + rho * np.array([-math.cos(k * s_star), math.sin(k * s_star)])
+    G = Geometry(SimpleNamespace(obstacles=(circle_obstacle(C, r),), tunnels=()))
+    c = Curve((ArcPiece(1.0, k),))
+    exact = R - rho - r
+    calls = []
+
+    def position(s):
+        calls.append(np.size(s))
+        return c.position(s)
+
+    work = {}
+    for label, seeds in (("none", ()), ("contact", (s_star,)), ("near", (s_star + 1e-3,)), ("far", (0.9, 0.05))):
+        calls.clear()
+        rep = G.curve_clearance(position, 0.0, 1.0, kbound=k, floor=exact, tol=1e-9, seeds=seeds)
+        assert exact - 1e-9 <= rep.lower <= exact + 1e-12, label
+        assert abs(rep.worst_s - s_star) <= 1e-3 + 1.0 / 16, label
+        work[label] = len(calls)
+    assert work["contact"] <= work["none"] / 2, work  # the bisection levels the seeds save
+
+
 def test_sagitta_bound_holds_on_an_arc():
     k, h = 7.0, 0.05
     arc = Curve((ArcPiece(h, k),))
