@@ -1,4 +1,4 @@
-"""The ``snakeopt`` command line: ik, figure2, check, show, synthesize, solve, fit, bench.
+"""The ``snakeopt`` command line: ik, figure2, check, show, synthesize, solve, fit, bench, compare.
 
 Every command reports bad input as one line on stderr with a non-zero exit code (2 for bad input,
 3 for a numerical failure, 4 for an internal error), never a traceback; set SNAKEOPT_DEBUG=1 to see
@@ -42,7 +42,8 @@ def build_parser():
           snakeopt show problems/paper_fig5.toml -o field.png
           snakeopt synthesize problems/field_two.toml -o two.toml
           snakeopt ik 0.3433 0.2733
-          snakeopt bench"""))
+          snakeopt bench
+          snakeopt compare out/solution.json tests/golden/paper_fig5.json"""))
     p.add_argument("--version", action="version", version=f"snakeopt {_version()}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
@@ -118,6 +119,18 @@ def build_parser():
     s.add_argument("--force", action="store_true",
                    help="with --plot: write into a folder that holds files snakeopt did not write")
     s.add_argument("--json", action="store_true", help="print the table as JSON")
+
+    s = sub.add_parser("compare", help="compare two solution.json files frame by frame (regression tests)",
+                       formatter_class=_fmt(),
+                       description="Exit 0 when two solutions agree within the tolerances, 1 with a short report "
+                                   "when they do not: positions, curvature, coefficients, fits and certificates "
+                                   "(|a - b| <= atol + rtol |b|; timings are not compared).",
+                       epilog="examples:\n  snakeopt compare out/solution.json tests/golden/paper_fig5.json\n"
+                              "  snakeopt compare a.json b.json --rtol 0 --atol 1e-8")
+    s.add_argument("a", help="a solution.json")
+    s.add_argument("b", help="the solution.json to compare it against (the reference)")
+    s.add_argument("--rtol", type=float, default=1e-9, help="relative tolerance (default 1e-9)")
+    s.add_argument("--atol", type=float, default=1e-9, help="absolute tolerance, problem units (default 1e-9)")
 
     s = sub.add_parser("bench", help="measure solver and fitting speed, print a table", formatter_class=_fmt(),
                        description="Benchmarks measured in one run: exterior solves, whole maneuvers, the closed-form lower limit, fitting.",
@@ -239,6 +252,28 @@ def _cmd_fit(args):
     return fit_command(args)
 
 
+def _cmd_compare(args):
+    from .compare import compare_solutions, report
+    from .solution import Solution
+
+    for name in ("rtol", "atol"):
+        v = getattr(args, name)
+        if not (math.isfinite(v) and v >= 0):
+            raise ProblemError(f"--{name}: expected a finite number >= 0, found {v:g}")
+    sols = []
+    for path in (args.a, args.b):
+        try:
+            sols.append(Solution.from_json(os.fspath(path)))
+        except ValueError as exc:
+            raise ProblemError(str(exc)) from None
+    diffs = compare_solutions(*sols, rtol=args.rtol, atol=args.atol)
+    if diffs:
+        print(f"{args.a} and {args.b} differ: " + report(diffs))
+        return 1
+    print(f"{args.a} and {args.b} agree ({len(sols[0].frames)} frames within atol {args.atol:g}, rtol {args.rtol:g})")
+    return 0
+
+
 def _cmd_bench(args):
     from .bench import bench_command
 
@@ -246,4 +281,4 @@ def _cmd_bench(args):
 
 
 _COMMANDS = {"synthesize": _cmd_synthesize, "ik": _cmd_ik, "figure2": _cmd_figure2, "check": _cmd_check, "show": _cmd_show,
-             "solve": _cmd_solve, "fit": _cmd_fit, "bench": _cmd_bench}
+             "solve": _cmd_solve, "fit": _cmd_fit, "bench": _cmd_bench, "compare": _cmd_compare}
