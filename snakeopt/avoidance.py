@@ -152,11 +152,19 @@ def _target(spec):
     return (dth, z[0], z[1])
 
 
+#: A two-ended segment whose end heading differs from its start's by more than this (radians) is
+#: also started turning the other way round (see :func:`starts`).
+TURN_OTHER_WAY = 2 * math.pi / 3
+
+
 def starts(family, spec, periods=(1, 2, 3)):
     """First shapes for a cold start, shape (k, count) (see the module docstring).
 
     Two-ended segments: both branches of eq 8 for each number of periods (the paper's single mode
-    has one start, the closed form of eq 23); the free tip: straight and two constant bends.
+    has one start, the closed form of eq 23) and, where the end heading differs from the start's by
+    more than :data:`TURN_OTHER_WAY`, the first two turning the other way round to it (eq 11 is a
+    total turning: the wrapped dtheta and dtheta - 2 pi sign(dtheta) are both the end frame's
+    heading); the free tip: straight and two constant bends.
     """
     if spec.end is None:
         n = family.count
@@ -176,12 +184,33 @@ def starts(family, spec, periods=(1, 2, 3)):
             x = initial_guess(family, spec.length, tgt, branch, periods=k)
             if not any(np.allclose(x, y, rtol=0, atol=1e-12) for y in out):
                 out.append(x)
+    if abs(tgt[0]) > TURN_OTHER_WAY:
+        # the end heading reached the other way round (dtheta - 2 pi sign(dtheta)): the same shapes
+        # with a constant curvature added that turns them by that much (mode 0 is the constant)
+        other = tgt[0] - math.copysign(2 * math.pi, tgt[0])
+        out += [x + np.eye(family.count)[0] * (other - _turning(family, spec.length, x)) / spec.length
+                for x in out[:2]]
     return out
 
 
-def _base_args(spec, x0):
-    """The parameters of the NLP that a solve does not change (see ExteriorNLP.pack)."""
-    return dict(target=_target(spec), start=(spec.start[0][0], spec.start[0][1], spec.start[1]),
+def _turning(family, length, x):
+    """The segment's total turning theta(l) - theta(0) for coefficients ``x`` (radians)."""
+    return float(np.asarray(family.theta(np.array([length]), length, np.asarray(x, dtype=float))).ravel()[0])
+
+
+def _base_args(spec, x0, family=None):
+    """The parameters of the NLP that a solve does not change (see ExteriorNLP.pack).
+
+    The end heading is an angle, eq 11 a total turning: of the targets dtheta + 2 pi k that meet the
+    end frame, the one nearest the start's own turning is imposed (with ``family``; for the paper's
+    single mode eq 11 holds by symmetry). A warm start keeps the branch of the step before; a cold
+    start turning the other way round (see :func:`starts`) tries the other branch.
+    """
+    tgt = _target(spec)
+    if family is not None and spec.end is not None and family.name != "paper":
+        k = round((_turning(family, spec.length, x0) - tgt[0]) / (2 * math.pi))
+        tgt = (tgt[0] + 2 * math.pi * k, tgt[1], tgt[2])
+    return dict(target=tgt, start=(spec.start[0][0], spec.start[0][1], spec.start[1]),
                 prev=spec.prev if spec.prev is not None else x0, goal=spec.goal)
 
 
@@ -401,7 +430,7 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
     P = nlp.panels
     fixed_u = np.arange(1, P + 1) * l / P
     fixed_k = np.arange(0, KAPPA_PER_PANEL * P + 1) * l / (KAPPA_PER_PANEL * P)
-    base = _base_args(spec, x0)
+    base = _base_args(spec, x0, nlp.family)
     assembler = _Rows(nlp, geometry, spec)
     x = np.asarray(x0, dtype=float)
     bounded = math.isfinite(spec.kmax)
@@ -621,7 +650,7 @@ def _screen(nlp, geometry, spec, x0):
     features this is nearly a relaxation of the semi-infinite problem from the same start, so its
     objective ranks the starts at a fraction of the cost of a full solve."""
     x0 = np.asarray(x0, dtype=float)
-    base = _base_args(spec, x0)
+    base = _base_args(spec, x0, nlp.family)
     l = spec.length
     p = nlp.pack(l, rows=None, xpts=nlp.exchange_params((), l), kpts=np.zeros((nlp.kappa_exchange, 2)),
                  kmax=spec.kmax, **base)
@@ -804,7 +833,7 @@ def _side_starts(nlp, geometry, spec, x):
                     used[q] += 1
         if not used.any():
             continue
-        p = nlp.pack(l, rows=rows.reshape(-1, rows.shape[-1]), kmax=4.0 * spec.kmax, **_base_args(spec, x))
+        p = nlp.pack(l, rows=rows.reshape(-1, rows.shape[-1]), kmax=4.0 * spec.kmax, **_base_args(spec, x, nlp.family))
         res = nlp.solve(p, x, None, screen=False)
         if res.success:
             out.append(np.asarray(res.coeffs, dtype=float))

@@ -107,10 +107,32 @@ def test_planted_solutions_are_found_and_certified():
         ok += 1
     rate = ok / cases
     print(f"planted-solution success rate {rate:.3f} ({ok}/{cases}); failures: {failures}")
-    # the binding-constraints issue asks for 98 %; measured 95.5 % with these two starts, the restarts
-    # after a slip, the curvature continuation and the obstacle homotopy with its side starts (90 %
-    # without the restarts and side starts, 87 % without the homotopy; see the notes)
-    assert rate >= 0.93, failures
+    # the binding-constraints issue asks for 98 %; measured 99.5 % (199/200) with these two starts
+    # and the two turning the other way round to the end heading, the restarts after a slip, the
+    # curvature continuation and the obstacle homotopy with its side starts (95.5 % when eq 11 was
+    # imposed on the wrapped heading only: a shape turning by -3.19 rad was asked to turn +3.09)
+    assert rate >= 0.98, failures
+
+
+def test_an_end_heading_past_pi_is_reached_on_the_branch_the_shape_turns():
+    """A circular arc turning -3.2 rad (beyond -pi: the wrapped relative heading is +3.083). Its
+    turning is the branch of eq 11 to impose: among shapes turning by T, int kappa^2 >= T^2 / l
+    (Cauchy-Schwarz) with equality for the constant curvature, so from a nearby start the optimum
+    is the arc itself, energy 3.2^2. The cold starts include shapes turning the other way round."""
+    T = -3.2
+    arc = Curve((ModalPiece(FAM, (T,) + (0.0,) * (FAM.count - 1), 1.0),))
+    end = arc.end_frame()
+    geo = Geometry(SimpleNamespace(obstacles=(), tunnels=()))
+    spec = ExteriorSpec(length=1.0, start=(np.zeros(2), 0.0), end=end, margin=0.01, kmax=1.2 * abs(T), label="arc")
+    assert abs(wrap_angle(end[1]) - (T + 2 * math.pi)) <= 1e-12
+    nlp = _nlp(True)
+    x0 = np.array([T, 0.3, -0.2, 0.1, 0.0, 0.1])
+    res, _, _ = solve_exterior(nlp, geo, spec, x0)
+    assert abs(res.objective - T ** 2) <= 1e-9 * T ** 2
+    assert np.allclose(res.coeffs, [T, 0, 0, 0, 0, 0], rtol=0, atol=1e-6)
+    cands = starts(nlp.family, spec, periods=(1,))
+    turns = [float(FAM.theta(np.array([1.0]), 1.0, x)[0]) for x in cands]
+    assert len(cands) == 4 and min(turns) <= T + 1e-9 and max(turns) >= -1e-9, turns
 
 
 def test_multipliers_are_the_derivative_of_the_optimal_energy():
