@@ -428,7 +428,8 @@ class Geometry:
             return D
 
         s = np.linspace(s0, s1, n0 + 1)
-        seeds = [float(u) for u in seeds if s0 < u < s1]
+        # distinct, and few: each adds 31 samples; the bound does not depend on them
+        seeds = sorted({float(u) for u in seeds if s0 < u < s1})[:64]
         if seeds:
             h = (s1 - s0) / n0
             ladder = h * 2.0 ** -np.arange(1, 16)  # h/2 ... h/32768 on each side of a seed

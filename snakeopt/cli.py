@@ -11,6 +11,7 @@ import argparse
 import json
 import math
 import os
+import pathlib
 import sys
 import textwrap
 
@@ -263,7 +264,8 @@ def _cmd_compare(args):
     sols = []
     for path in (args.a, args.b):
         try:
-            sols.append(Solution.from_json(os.fspath(path)))
+            # a Path, not a str: an argument starting with '{' names a file, it is not JSON text
+            sols.append(Solution.from_json(pathlib.Path(path)))
         except ValueError as exc:
             raise ProblemError(str(exc)) from None
     diffs = compare_solutions(*sols, rtol=args.rtol, atol=args.atol)

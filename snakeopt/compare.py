@@ -2,12 +2,19 @@
 
 :func:`compare_solutions` lists every difference between two :class:`~snakeopt.solution.Solution`
 objects beyond a tolerance: the problem, success and frame count; per frame the depth, the sampled
-backbone (s, x1, x2, theta, kappa), the velocities when both have them, every segment's kind, role,
-bounds and coefficients, every fit (joint angles, G, the largest error, clearance) and the
-certificate (its figures, and its violations exactly). Numbers agree when
+backbone (s, x1, x2, theta, kappa), the velocities and boundary rates when both have them, every
+segment's kind, role, bounds and coefficients, the legs, every fit (joint angles, joint positions,
+joint velocities, G, the largest error and eps, clearance) and the certificate (its figures, and its
+violations exactly); frames are paired in order and their indices must match. Numbers agree when
 ``|a - b| <= atol + rtol * |b|`` (numpy's ``isclose``; NaN agrees with NaN), with ``atol`` in the
-problem's units. Timings, iteration counts and the exchange's bookkeeping (``active``) are not
-compared: they are not results.
+problem's units. Timings, iteration counts, the message, the solver's name and the exchange's
+bookkeeping (``active``) are not compared: they are not results.
+
+The certificate's ``clearance`` is a certified lower bound, refined only as far as the margin needs:
+above the margin it can stop early, where the search happened to sample (the planner's contacts seed
+it), so two frames whose curves agree can report clearances that differ by a few percent there; at the
+margin it is tight to 1e-9. Give it a tolerance of its own (``tolerances={"certificate.clearance":
+(0.25, 1e-9)}``) when comparing runs of different code.
 
 :func:`snakeopt.testing.assert_solutions_close` raises the same report as an AssertionError.
 """
@@ -42,7 +49,8 @@ class Difference:
 
     def __str__(self):
         where = "solution" if self.frame is None else f"frame {self.frame}"
-        return f"{where}: {self.key}: {self.detail}"
+        detail = self.detail if len(self.detail) <= 200 else self.detail[:197] + "..."
+        return f"{where}: {self.key}: {detail}"
 
 
 def _numbers(out, frame, key, a, b, rtol, atol):
@@ -53,10 +61,11 @@ def _numbers(out, frame, key, a, b, rtol, atol):
         return
     if a.size == 0:
         return
-    ok = np.isclose(a, b, rtol=rtol, atol=atol, equal_nan=True)
-    if np.all(ok):
-        return
-    diff = np.where(ok, 0.0, np.abs(a - b))
+    with np.errstate(over="ignore"):  # |a - b| of two huge numbers of opposite sign is inf, which is fine
+        ok = np.isclose(a, b, rtol=rtol, atol=atol, equal_nan=True)
+        if np.all(ok):
+            return
+        diff = np.where(ok, 0.0, np.abs(a - b))
     diff = np.where(np.isnan(diff), np.inf, diff)  # a NaN against a number
     i = int(np.argmax(diff))
     at = "" if a.ndim == 0 else f" at {np.unravel_index(i, a.shape) if a.ndim > 1 else i}"
@@ -79,8 +88,9 @@ def compare_solutions(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=Non
     rtol, atol : float
         Relative tolerance and absolute tolerance (problem units), both >= 0.
     tolerances : dict, optional
-        Per key, ``name -> (rtol, atol)``: a key's own name (``x1``, ``coefficients``, ``q``,
-        ``clearance``) or its group (``fits``, ``certificate``, ``segments``); the own name wins.
+        Per key, ``name -> (rtol, atol)``: a whole key without indices (``certificate.clearance``,
+        ``segments.coefficients``), a key's own name (``x1``, ``coefficients``, ``q``) or its group
+        (``fits``, ``certificate``, ``segments``, ``legs``), tried in that order.
 
     Returns
     -------
@@ -98,7 +108,8 @@ def compare_solutions(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=Non
     def num(frame, key, va, vb):
         parts = key.split(".")
         r, t = rtol, atol
-        for name in (parts[-1], parts[0].split("[")[0]):  # the key's own name first, then its group
+        whole = ".".join(q.split("[")[0] for q in parts)
+        for name in (whole, parts[-1], parts[0].split("[")[0]):  # the key, its own name, its group
             if name in tolerances:
                 r, t = tolerances[name]
                 break
@@ -108,16 +119,23 @@ def compare_solutions(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=Non
     _exact(out, None, "problem", a.problem, b.problem)
     _exact(out, None, "success", a.success, b.success)
     num(None, "length", a.length, b.length)
+    if len(a.legs) != len(b.legs):
+        out.append(Difference(None, "legs", math.nan, f"{len(a.legs)} legs against {len(b.legs)}"))
+    for j, (la, lb) in enumerate(zip(a.legs, b.legs)):
+        _exact(out, None, f"legs[{j}].kind", tuple(la[:2]), tuple(lb[:2]))
+        num(None, f"legs[{j}].start", la[2:], lb[2:])
     if len(a.frames) != len(b.frames):
         out.append(Difference(None, "frames", math.nan, f"{len(a.frames)} frames against {len(b.frames)}"))
     for fa, fb in zip(a.frames, b.frames):
         k = fa.index
+        _exact(out, k, "index", fa.index, fb.index)
         num(k, "depth", fa.depth, fb.depth)
         for key in ("s", "x1", "x2", "theta", "kappa"):
             num(k, key, getattr(fa, key), getattr(fb, key))
         if fa.vx1 is not None and fb.vx1 is not None:
             num(k, "vx1", fa.vx1, fb.vx1)
             num(k, "vx2", fa.vx2, fb.vx2)
+            num(k, "boundary_rates", fa.boundary_rates, fb.boundary_rates)
         elif (fa.vx1 is None) != (fb.vx1 is None):
             out.append(Difference(k, "vx1", math.nan, "velocities in one solution only"))
         if len(fa.segments) != len(fb.segments):
@@ -129,9 +147,13 @@ def compare_solutions(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=Non
         _exact(out, k, "fits", sorted(fa.fits), sorted(fb.fits))
         for m in sorted(set(fa.fits) & set(fb.fits)):
             xa, xb = fa.fits[m], fb.fits[m]
-            for key in ("q", "G", "max_error", "clearance"):
+            for key in ("q", "joints", "G", "max_error", "max_eps", "clearance"):
                 num(k, f"fits.{m}.{key}", getattr(xa, key), getattr(xb, key))
             _exact(out, k, f"fits.{m}.collides", bool(xa.collides), bool(xb.collides))
+            if (xa.qdot is None) != (xb.qdot is None):
+                out.append(Difference(k, f"fits.{m}.qdot", math.nan, "joint velocities in one solution only"))
+            elif xa.qdot is not None:
+                num(k, f"fits.{m}.qdot", xa.qdot, xb.qdot)
         ca, cb = fa.certificate, fb.certificate
         for key in _CERT_NUMBERS:
             if key in ca or key in cb:

@@ -20,7 +20,8 @@ GOLDEN = ROOT / "tests" / "golden"
 #: 1e-12; these leave room for another BLAS or platform while catching any change of method.
 GOLDEN_TOL = {"x1": (0.0, 1e-8), "x2": (0.0, 1e-8), "s": (0.0, 1e-12), "theta": (0.0, 1e-8),
               "kappa": (1e-7, 1e-7), "coefficients": (1e-6, 1e-8), "bounds": (0.0, 1e-10),
-              "vx1": (1e-6, 1e-7), "vx2": (1e-6, 1e-7), "fits": (1e-6, 1e-8), "certificate": (1e-6, 1e-9),
+              "vx1": (1e-6, 1e-7), "vx2": (1e-6, 1e-7), "boundary_rates": (1e-6, 1e-7), "fits": (1e-6, 1e-8),
+              "certificate": (1e-6, 1e-9), "certificate.clearance": (0.25, 1e-9), "legs": (0.0, 1e-10),
               "depth": (0.0, 1e-12)}
 
 
@@ -80,11 +81,36 @@ def test_every_part_of_a_frame_is_compared():
     for key, change in cases.items():
         d = compare_solutions(_with_frame(a, 3, **change), a)
         assert [x.key for x in d] == [key] and d[0].frame == 3, (key, d)
+    qdot = fit.qdot.copy()
+    qdot[1] += 1e-6
+    more = {"boundary_rates": dict(boundary_rates=f.boundary_rates + 1e-6),
+            f"fits.{method}.qdot": dict(fits=dict(f.fits, **{method: replace(fit, qdot=qdot)})),
+            f"fits.{method}.joints": dict(fits=dict(f.fits, **{method: replace(fit, joints=fit.joints + 1e-6)})),
+            "index": dict(index=f.index + 10)}
+    for key, change in more.items():
+        d = compare_solutions(_with_frame(a, 3, **change), a)
+        assert [x.key for x in d] == [key], (key, d)
+    legs = list(a.legs)
+    legs[0] = legs[0][:2] + (legs[0][2] + 1e-6, legs[0][3])
+    assert [x.key for x in compare_solutions(replace(a, legs=tuple(legs)), a)] == ["legs[0].start"]
     d = compare_solutions(a.with_frames(a.frames[:-1]), a)
     assert [x.key for x in d] == ["frames"]
     assert compare_solutions(replace(a, success=False), a)[0].key == "success"
     nan = _with_frame(a, 0, theta=np.full(f.theta.size, math.nan))
     assert compare_solutions(nan, nan) == []  # NaN agrees with NaN
+
+
+def test_reports_stay_short_and_quiet():
+    a = _golden("paper_fig5")
+    f = a.frames[0]
+    long = _with_frame(a, 0, certificate=dict(f.certificate, violations=["x" * 100000]))
+    (d,) = compare_solutions(long, a)
+    assert len(str(d)) < 300 and len(report([d] * 50)) < 300 * 11
+    huge = _with_frame(a, 0, x1=np.where(np.arange(f.x1.size) == 3, 1e308, f.x1))
+    neg = _with_frame(a, 0, x1=np.where(np.arange(f.x1.size) == 3, -1e308, f.x1))
+    with np.errstate(all="raise"):  # no overflow warning escapes: the difference of the two is inf
+        (d,) = compare_solutions(huge, neg)
+    assert d.size == math.inf
 
 
 def test_tolerances_are_checked():
@@ -134,6 +160,9 @@ def test_compare_command(tmp_path):
     assert r.returncode == 1 and "frame 1: x1:" in r.stdout and "at 40" in r.stdout, (r.stdout, r.stderr)
     assert run([str(tmp_path / "b.json"), gold, "--atol", "1e-6"]).returncode == 0
     (tmp_path / "bad.json").write_text("{not json")
+    brace = tmp_path / "{golden}.json"  # a file name that starts like JSON text is still a file name
+    brace.write_bytes((GOLDEN / "bind_pinch.json").read_bytes())
+    assert run([str(brace), gold]).returncode == 0
     for args, text in (([str(tmp_path / "nope.json"), gold], "nope.json"),
                        ([str(tmp_path / "bad.json"), gold], "invalid JSON"),
                        ([gold, gold, "--rtol", "-1"], "--rtol: expected a finite number >= 0"),
