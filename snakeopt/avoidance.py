@@ -20,8 +20,10 @@ An exchange point near its nearest obstacle is *held* (local reduction of the se
 problem): its arc length is a variable of the solve, constrained to the extremum of that
 obstacle's row, d g / d u = 0, so the solve ends with the point on the moving contact and a step
 whose contacts are known takes one solve (bind_pinch: 99 of 100 steps; the exchange of fixed
-points alone took three, contacts moved by secant steps). Where a held point's extremum leaves
-its window the round is solved again with the points fixed. From step to step the contacts are
+points alone took three, contacts moved by secant steps). A held solve counts only where the
+multipliers of the holding equalities vanish (:data:`HELD_MULTIPLIER_RTOL`: a point held off its
+contact bends the shape); otherwise, or where it fails, the round is solved again with the points
+fixed. From step to step the contacts are
 extrapolated quadratically in the segment length (:func:`_predict`) and a point not held moves by
 a Newton step with the slope of its exchange map measured the step before (:func:`_track`).
 
@@ -198,16 +200,16 @@ def _turning(family, length, x):
     return float(np.asarray(family.theta(np.array([length]), length, np.asarray(x, dtype=float))).ravel()[0])
 
 
-def _base_args(spec, x0, family=None):
+def _base_args(spec, x0, family):
     """The parameters of the NLP that a solve does not change (see ExteriorNLP.pack).
 
     The end heading is an angle, eq 11 a total turning: of the targets dtheta + 2 pi k that meet the
-    end frame, the one nearest the start's own turning is imposed (with ``family``; for the paper's
-    single mode eq 11 holds by symmetry). A warm start keeps the branch of the step before; a cold
+    end frame, the one nearest the start's own turning is imposed (for the paper's single mode eq 11
+    holds by symmetry). A warm start keeps the branch of the step before; a cold
     start turning the other way round (see :func:`starts`) tries the other branch.
     """
     tgt = _target(spec)
-    if family is not None and spec.end is not None and family.name != "paper":
+    if spec.end is not None and family.name != "paper":
         k = round((_turning(family, spec.length, x0) - tgt[0]) / (2 * math.pi))
         tgt = (tgt[0] + 2 * math.pi * k, tgt[1], tgt[2])
     return dict(target=tgt, start=(spec.start[0][0], spec.start[0][1], spec.start[1]),
@@ -378,6 +380,11 @@ def _pick(candidates, fixed, limit, l):
 #: notes); False gives the exchange of fixed points alone (three solves an active step, not one).
 HOLD_CONTACTS = True
 
+#: A held solve counts only where the multipliers of the equalities that hold its points vanish (to
+#: this fraction of the largest multiplier): a point held away from its contact bends the shape to
+#: put an extremum there (measured on bind_pinch: 6e-14 on the contact, 37 three panels off).
+HELD_MULTIPLIER_RTOL = 1e-8
+
 #: Restarts from the last clear shape after a solve slipped through an obstacle (see solve_exterior).
 MAX_RESTARTS = 4
 
@@ -482,6 +489,10 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
         p = pack(rows, xw)
         res = nlp.solve(p, x, lam, screen=screen)
         iters += max(res.iterations, 0)
+        if res.success and xw is not None and res.point_multipliers is not None:
+            mu = np.abs(res.point_multipliers[: nlp.exchange][xw.any(axis=1)])
+            if mu.size and float(np.max(mu)) > HELD_MULTIPLIER_RTOL * max(1.0, float(np.max(np.abs(res.multipliers)))):
+                res = replace(res, success=False)  # holding bent the shape: not the semi-infinite optimum
         if not res.success and xw is not None:  # a point whose extremum left its window: fixed points
             xw, p, holding = None, pack(rows), False
             res = nlp.solve(p, x, lam, screen=screen)

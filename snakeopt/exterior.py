@@ -77,7 +77,9 @@ class ExteriorResult:
     ``objective`` is the NLP's objective at the solution; ``active`` (filled by
     :func:`snakeopt.avoidance.solve_exterior`) counts the active inequality constraints;
     ``points`` (shape (exchange,)) are the clearance exchange points the solve ended at, as
-    fractions of the length (they move where the parameters ``xw`` hold them stationary).
+    fractions of the length (they move where the parameters ``xw`` hold them stationary), and
+    ``point_multipliers`` the multipliers of the equalities that hold them: zero at an optimum of
+    the semi-infinite problem, nonzero where holding a point bends the shape.
     """
 
     coeffs: np.ndarray
@@ -90,6 +92,7 @@ class ExteriorResult:
     objective: float = math.nan
     active: dict | None = None
     points: np.ndarray | None = None
+    point_multipliers: np.ndarray | None = None
 
 
 #: Fixed curvature-bound points per panel (the bound is linear in the coefficients, so they are cheap).
@@ -515,9 +518,10 @@ class ExteriorNLP:
         z, status, ok, iters, lam, residual = self._run(
             self._solver, p, z0, lam0, np.concatenate([self._lbg, np.zeros(self.n_stat)]),
             np.concatenate([self._ubg, np.zeros(self.n_stat)]), lbx, ubx)
-        x, lam = z[:n], lam[: self._lbg.size]
+        x, mu, lam = z[:n], lam[self._lbg.size:], lam[: self._lbg.size]
         return ExteriorResult(x, ok, status, iters, residual, time.perf_counter() - t0, lam,
-                              self.objective_value(x, p) if np.all(np.isfinite(x)) else math.nan, points=z[n:])
+                              self.objective_value(x, p) if np.all(np.isfinite(x)) else math.nan, points=z[n:],
+                              point_multipliers=mu)
 
     def solve_elastic(self, p, x0):
         """The elastic phase from ``x0``: returns (coeffs, t, status, iterations, constraint values).

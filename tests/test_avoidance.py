@@ -451,6 +451,61 @@ def test_the_first_move_of_a_point_is_a_newton_step_with_the_last_slope():
     assert abs(out[0][0] - ustar) <= 1e-15 and measured[0][1] == pytest.approx(sigma, rel=1e-9)
 
 
+def test_a_held_point_ends_on_its_contact_and_only_within_its_window(monkeypatch):
+    """bind_pinch's base segment at depth 0 touches the circle at one point, which the solve holds.
+    Started 0.01 off, the held point ends on the contact, where a dense search of the exact distance
+    puts it too, and the multiplier of the equality that holds it vanishes. With its quadrature
+    started three panels away (outside the window of one panel before and two after) IPOPT holds it
+    at the window's end by bending the shape: that multiplier is large, which solve_exterior refuses
+    (HELD_MULTIPLIER_RTOL); a held solve refused or failed is solved again with fixed points: the
+    same optimum."""
+    import snakeopt.avoidance as A
+
+    pb = load_problem(ROOT / "problems" / "bind_pinch.toml")
+    pl = Planner(pb)
+    t = pb.tunnels[0]
+    args = ("base", pb.length, (pb.base_position, pb.base_heading), (t.entrance, t.heading))
+    res, st, p = pl.solve_segment(*args)
+    nlp = pl.nlp("base")
+    L, l, P = nlp.layout, pb.length, nlp.panels
+    (u_star,) = res.active["contacts"]
+    assert np.asarray(p[L["xw"]]).reshape(nlp.exchange, nlp.planes)[0, 0] == 1.0  # held
+    # the exact distance along the backbone, minimized densely (an independent location of the contact)
+    curve = Curve((ModalPiece(nlp.family, tuple(res.coeffs), l),), origin=pb.base_position, heading=pb.base_heading)
+    dist = lambda u: float(np.min(pl.geometry.point_distances(curve.position(np.atleast_1d(u)))))  # noqa: E731
+    from scipy.optimize import minimize_scalar
+
+    u_scan = minimize_scalar(dist, bounds=(u_star - 0.05, u_star + 0.05), method="bounded",
+                             options={"xatol": 1e-10}).x
+    assert abs(u_scan - u_star) <= 1e-6
+    q = p.copy()
+    q[L["xpts"]] = nlp.exchange_params((u_star + 0.01,), l).ravel()
+    r = nlp.solve(q, st.coeffs, st.multipliers, screen=False)
+    assert r.success and abs(r.points[0] * l - u_star) <= 1e-9
+    assert np.allclose(r.coeffs, res.coeffs, rtol=0, atol=1e-8)
+    lam_max = float(np.max(np.abs(r.multipliers)))
+    assert abs(r.point_multipliers[0]) <= A.HELD_MULTIPLIER_RTOL * lam_max
+    q[L["xpts"]] = nlp.exchange_params((u_star + 3 * l / P,), l).ravel()
+    far = nlp.solve(q, st.coeffs, st.multipliers, screen=False)
+    assert abs(far.points[0] - (9 + 2) / P) <= 1e-9  # the end of its window, not the contact
+    assert abs(far.point_multipliers[0]) > 1e3 * A.HELD_MULTIPLIER_RTOL * float(np.max(np.abs(far.multipliers)))
+    assert far.objective > res.objective * (1 + 1e-3)
+    # solve_exterior's way out: a held solve that fails is solved again with the points fixed
+    solve = type(nlp).solve
+    failed = []
+
+    def fail_held(self, p, *a, **k):
+        if np.any(np.asarray(p[L["xw"]]) != 0) and not failed:
+            failed.append(1)
+            return replace(solve(self, p, *a, **k), success=False)
+        return solve(self, p, *a, **k)
+
+    monkeypatch.setattr(type(nlp), "solve", fail_held)
+    res2, _, _ = pl.solve_segment(*args)
+    assert failed and abs(res2.objective - res.objective) <= 1e-9 * res.objective
+    assert np.allclose(res2.active["contacts"], res.active["contacts"], rtol=0, atol=1e-9)
+
+
 def test_active_steps_take_one_solve(monkeypatch):
     """bind_pinch at its 100 steps: with the exchange points held on their contacts (the local
     reduction) an active step takes one solve (measured: 99 of 100 steps); with the points fixed

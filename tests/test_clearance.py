@@ -127,6 +127,16 @@ def test_seeds_save_work_and_never_change_the_bound():
         assert abs(rep.worst_s - s_star) <= 1e-3 + 1.0 / 16, label
         work[label] = len(calls)
     assert work["contact"] <= work["none"] / 2, work  # the bisection levels the seeds save
+    # seeds are distinct and at most 64 (each adds 31 samples): 100 copies of one seed are one seed,
+    # and of 200 distinct seeds the 64 lowest are used
+    samples = {}
+    for label, seeds in (("one", (s_star,)), ("copies", (s_star,) * 100),
+                         ("200", tuple(np.linspace(0.001, 0.999, 200))), ("64", tuple(np.linspace(0.001, 0.999, 200)[:64]))):
+        calls.clear()
+        rep = G.curve_clearance(position, 0.0, 1.0, kbound=k, floor=exact, tol=1e-9, seeds=seeds)
+        assert exact - 1e-9 <= rep.lower <= exact + 1e-12, label
+        samples[label] = sum(calls)
+    assert samples["copies"] == samples["one"] and samples["200"] == samples["64"], samples
 
 
 def test_sagitta_bound_holds_on_an_arc():
