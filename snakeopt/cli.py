@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import pathlib
 import sys
@@ -254,13 +253,14 @@ def _cmd_fit(args):
 
 
 def _cmd_compare(args):
-    from .compare import compare_solutions, report
+    from .compare import check_tolerance, compare_solutions, report
     from .solution import Solution
 
     for name in ("rtol", "atol"):
-        v = getattr(args, name)
-        if not (math.isfinite(v) and v >= 0):
-            raise ProblemError(f"--{name}: expected a finite number >= 0, found {v:g}")
+        try:
+            check_tolerance(f"--{name}", getattr(args, name))
+        except ValueError as exc:
+            raise ProblemError(str(exc)) from None
     sols = []
     for path in (args.a, args.b):
         try:

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Difference", "compare_solutions", "report", "DEFAULT_RTOL", "DEFAULT_ATOL"]
+__all__ = ["Difference", "check_tolerance", "compare_solutions", "report", "DEFAULT_RTOL", "DEFAULT_ATOL"]
 
 #: Default tolerances of ``snakeopt compare`` (relative; absolute, in the problem's units).
 DEFAULT_RTOL, DEFAULT_ATOL = 1e-9, 1e-9
@@ -79,6 +79,13 @@ def _exact(out, frame, key, a, b):
         out.append(Difference(frame, key, math.nan, f"{a!r} against {b!r}"))
 
 
+def check_tolerance(name, v):
+    """Raise ValueError (one line naming ``name``) unless ``v`` is a finite number >= 0."""
+    if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
+        raise ValueError(f"{name}: expected a finite number >= 0, found {v:g}" if isinstance(v, float)
+                         else f"{name}: expected a finite number >= 0, found {v!r}")
+
+
 def compare_solutions(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=None):
     """Every difference between the solutions ``a`` and ``b`` beyond the tolerances.
 
@@ -97,13 +104,12 @@ def compare_solutions(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=Non
     list of Difference
         Empty when the solutions agree.
     """
-    for name, v in (("rtol", rtol), ("atol", atol)):
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-            raise ValueError(f"{name}: expected a finite number >= 0, found {v!r}")
+    check_tolerance("rtol", rtol)
+    check_tolerance("atol", atol)
     tolerances = dict(tolerances or {})
     for name, (r, t) in tolerances.items():
-        if not all(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 for v in (r, t)):
-            raise ValueError(f"tolerances[{name!r}]: expected (rtol, atol), finite numbers >= 0, found {(r, t)!r}")
+        check_tolerance(f"tolerances[{name!r}] rtol", r)
+        check_tolerance(f"tolerances[{name!r}] atol", t)
 
     def num(frame, key, va, vb):
         parts = key.split(".")
