@@ -120,17 +120,39 @@ def build_parser():
                    help="with --plot: write into a folder that holds files snakeopt did not write")
     s.add_argument("--json", action="store_true", help="print the table as JSON")
 
-    s = sub.add_parser("compare", help="compare two solution.json files frame by frame (regression tests)",
+    s = sub.add_parser("compare", help="compare two solution.json files frame by frame, or two sweep tables "
+                                       "case by case (regression tests)",
                        formatter_class=_fmt(),
                        description="Exit 0 when two solutions agree within the tolerances, 1 with a short report "
                                    "when they do not: positions, curvature, coefficients, fits and certificates "
-                                   "(|a - b| <= atol + rtol |b|; timings are not compared).",
+                                   "(|a - b| <= atol + rtol |b|; timings are not compared). Two sweep tables "
+                                   "(results.csv files or sweep folders) are compared case by case, by case key.",
                        epilog="examples:\n  snakeopt compare out/solution.json tests/golden/paper_fig5.json\n"
-                              "  snakeopt compare a.json b.json --rtol 0 --atol 1e-8")
-    s.add_argument("a", help="a solution.json")
-    s.add_argument("b", help="the solution.json to compare it against (the reference)")
+                              "  snakeopt compare a.json b.json --rtol 0 --atol 1e-8\n"
+                              "  snakeopt compare study/results.csv golden/results.csv --rtol 1e-6")
+    s.add_argument("a", help="a solution.json (or a sweep table: results.csv, or its folder)")
+    s.add_argument("b", help="the one to compare it against (the reference)")
     s.add_argument("--rtol", type=float, default=1e-9, help="relative tolerance (default 1e-9)")
     s.add_argument("--atol", type=float, default=1e-9, help="absolute tolerance, problem units (default 1e-9)")
+
+    s = sub.add_parser("sweep", help="run a study of many cases on Dask (problems x random fields x a grid)",
+                       formatter_class=_fmt(),
+                       description="Run every case of a sweep file (problems, seeded random fields, a grid of "
+                                   "overrides) on a dask.distributed cluster; rows stream into DIR/results.csv, "
+                                   "a second run resumes, DIR/summary.md and plots report. With --study min-links "
+                                   "FILES: the fewest links whose fit keeps every frame clear, per problem.",
+                       epilog="examples:\n  snakeopt sweep study.toml --out study --workers 2\n"
+                              "  snakeopt sweep study.toml --out study --scheduler tcp://10.0.0.5:8786\n"
+                              "  snakeopt sweep --study min-links paper_fig5 problems/bind_*.toml --out minlinks")
+    s.add_argument("files", nargs="+", metavar="FILE", help="the sweep file (with --study: problem files or library names)")
+    s.add_argument("--out", metavar="DIR", help="output folder (default ./snakeopt-out/sweep-<name>/)")
+    s.add_argument("--workers", type=int, help="local worker processes (default: the CPU count; 0: in this process, no Dask)")
+    s.add_argument("--scheduler", metavar="ADDRESS", help="an existing dask.distributed scheduler, tcp://host:port")
+    s.add_argument("--study", choices=("min-links",), help="a built-in study over the FILEs instead of a sweep file")
+    s.add_argument("--fit", default="nonlinear", choices=("linear", "iterated", "nonlinear", "constrained"),
+                   help="with --study min-links: the fit that must keep every frame clear (default nonlinear)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    s.add_argument("--json", action="store_true", help="print a JSON summary on stdout")
 
     s = sub.add_parser("bench", help="measure solver and fitting speed, print a table", formatter_class=_fmt(),
                        description="Benchmarks measured in one run: exterior solves, whole maneuvers, the closed-form lower limit, fitting.",
@@ -261,6 +283,12 @@ def _cmd_compare(args):
             check_tolerance(f"--{name}", getattr(args, name))
         except ValueError as exc:
             raise ProblemError(str(exc)) from None
+    tables = [_is_table(p) for p in (args.a, args.b)]
+    if all(tables):
+        return _compare_tables(args)
+    if any(tables):
+        raise ProblemError(f"expected two solution.json files or two sweep tables, found one of each "
+                           f"({args.a}, {args.b})")
     sols = []
     for path in (args.a, args.b):
         try:
@@ -276,6 +304,40 @@ def _cmd_compare(args):
     return 0
 
 
+def _is_table(path):
+    """Whether ``path`` names a sweep table (a .csv file, or a sweep folder holding results.csv)."""
+    p = pathlib.Path(path)
+    return p.suffix.lower() == ".csv" or (p.is_dir() and (p / "results.csv").is_file())
+
+
+def _compare_tables(args):
+    from .cluster import ResultsTable
+    from .compare import compare_tables, report
+    from .sweep import COLUMNS, MIN_LINKS_COLUMNS
+
+    tables = []
+    for path in (args.a, args.b):
+        p = pathlib.Path(path)
+        p = p / "results.csv" if p.is_dir() else p
+        try:
+            tables.append(ResultsTable.read(p, (COLUMNS, MIN_LINKS_COLUMNS)))
+        except ValueError as exc:
+            raise ProblemError(str(exc)) from None
+    diffs = compare_tables(*tables, rtol=args.rtol, atol=args.atol)
+    if diffs:
+        print(f"{args.a} and {args.b} differ: " + report(diffs))
+        return 1
+    print(f"{args.a} and {args.b} agree ({len(tables[0])} cases within atol {args.atol:g}, rtol {args.rtol:g}; "
+          "timings and memory not compared)")
+    return 0
+
+
+def _cmd_sweep(args):
+    from .commands import sweep_command
+
+    return sweep_command(args)
+
+
 def _cmd_bench(args):
     from .bench import bench_command
 
@@ -283,4 +345,4 @@ def _cmd_bench(args):
 
 
 _COMMANDS = {"synthesize": _cmd_synthesize, "ik": _cmd_ik, "figure2": _cmd_figure2, "check": _cmd_check, "show": _cmd_show,
-             "solve": _cmd_solve, "fit": _cmd_fit, "bench": _cmd_bench, "compare": _cmd_compare}
+             "solve": _cmd_solve, "fit": _cmd_fit, "bench": _cmd_bench, "compare": _cmd_compare, "sweep": _cmd_sweep}

@@ -15,7 +15,7 @@ from .errors import PlanningError, ProblemError
 from .outdir import OutputFolder, default_folder
 from .problem import check_limit, load_problem, validate_problem
 
-__all__ = ["figure2", "check_summary", "show", "solve_command", "fit_command", "write_outputs"]
+__all__ = ["figure2", "check_summary", "show", "solve_command", "fit_command", "sweep_command", "write_outputs"]
 
 
 def _mpl():
@@ -347,3 +347,121 @@ def fit_command(args):
         if not args.json:
             print(f"wrote {args.plot}/discrete.png and {args.plot}/fitting.png")
     return 0
+
+
+def sweep_command(args):
+    """``snakeopt sweep``: run a sweep's cases (or the min-links study) on Dask, then write its report."""
+    from . import cluster, sweep
+    from .outdir import SweepFolder, slug
+    from .solution import write_atomic
+
+    if args.workers is not None and not 0 <= args.workers <= 1024:
+        raise ProblemError(f"--workers: expected an integer in [0, 1024], found {args.workers}")
+    if args.study is None:
+        if len(args.files) != 1:
+            raise ProblemError(f"expected one sweep file, found {len(args.files)} arguments (--study min-links takes "
+                               "problem files)")
+        sw = sweep.load_sweep(args.files[0])
+        func, blank, columns, table = sweep.run_case, sweep._blank_row, sweep.COLUMNS, "results.csv"
+    else:
+        text = "problems = [" + ", ".join(json.dumps(os.path.abspath(f) if os.path.exists(f) else f)
+                                          for f in args.files) + "]\n"
+        if args.fit != "nonlinear":
+            text += f'[grid]\nfit = ["{args.fit}"]\n'
+        sw = sweep.parse_sweep(text, source="--study min-links", folder=os.getcwd())
+        sw = type(sw)(name="min-links", source="--study min-links", problems=tuple(
+            (os.path.relpath(lab) if os.path.isabs(lab) else lab, t) for lab, t in sw.problems),
+            random=None, grid=sw.grid, text=text)
+        func, blank, columns, table = sweep.min_links, _min_links_blank, sweep.MIN_LINKS_COLUMNS, "min_links.csv"
+    out = args.out if args.out is not None else os.path.join("snakeopt-out", "sweep-" + slug(sw.name))
+    total = len(sw)
+    quiet = args.quiet or args.json
+    with SweepFolder(out) as folder:
+        meta_path = folder.file("sweep.json")
+        meta = {"format": "snakeopt-sweep-1", "name": sw.name, "source": sw.source, "study": args.study or "cases",
+                "version": sweep.version(), "cases": total, "complete": False}
+        if os.path.isfile(meta_path):
+            try:
+                with open(meta_path, encoding="utf-8") as fh:
+                    old = json.load(fh)
+            except (OSError, ValueError):
+                old = {}
+            if isinstance(old, dict) and old.get("study", "cases") != meta["study"]:
+                raise ProblemError(f"the output folder holds a sweep of another kind ({old.get('study')!r}); "
+                                   "choose another --out", path=out)
+        write_atomic(meta_path, json.dumps(meta, indent=1) + "\n")
+        keys = set()
+        with cluster.ResultsTable(folder.file(table), columns) as results:
+            done = results.open()
+            bar = None
+            if not quiet:
+                from tqdm import tqdm
+
+                bar = tqdm(total=total, desc=f"sweep {sw.name}", unit="case", file=sys.stderr, leave=False,
+                           dynamic_ncols=True, disable=None)
+            failed = [0]
+
+            def cases():
+                for c in sw.cases():
+                    keys.add(c.key)
+                    if c.key in done and bar is not None:
+                        bar.update(1)
+                    yield c
+
+            def progress(row):
+                failed[0] += not row.get("success")
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(failed=failed[0], refresh=False)
+
+            try:
+                info = cluster.run_cases(cases(), func, results.append, blank, workers=args.workers,
+                                         scheduler=args.scheduler, skip=done, progress=progress)
+            finally:
+                if bar is not None:
+                    bar.close()
+        rows = [r for r in cluster.ResultsTable.read(folder.file(table)) if r["key"] in keys]
+        complete = len(rows) >= len(keys)
+        info.update(source=sw.source, version=meta["version"])
+        _sweep_report(folder, sw, args.study, rows, len(keys), info)
+        meta.update(complete=complete, cases=len(keys), done=len(rows),
+                    solved=sum(bool(r.get("success")) for r in rows), last_run=info)
+        write_atomic(meta_path, json.dumps(meta, indent=1) + "\n")
+    summary = {"sweep": sw.name, "out": out, "cases": len(keys), "done": len(rows), "ran": info["ran"],
+               "skipped": info["skipped"], "solved": meta["solved"], "complete": complete,
+               "seconds": info["seconds"], "workers": info["workers"], "table": os.path.join(out, table)}
+    if args.json:
+        print(json.dumps(summary, indent=1))
+    elif not args.quiet:
+        print(f"{sw.name}: {len(rows)} of {len(keys)} cases done ({info['ran']} now, {info['skipped']} from "
+              f"earlier runs), {meta['solved']} solved; {info['ran']} cases in {info['seconds']:.1f} s on "
+              f"{info['workers']} workers\n  files in {out}/: {table}, summary.md, sweep.json"
+              + ("" if args.study else ", success_vs_links.png, time_per_case.png, fit_G.png"))
+    return 0
+
+
+def _min_links_blank(case):
+    from .sweep import MIN_LINKS_COLUMNS
+
+    row = dict.fromkeys(MIN_LINKS_COLUMNS)
+    row.update(key=case.key, problem=case.problem, success=False)
+    return row
+
+
+def _sweep_report(folder, sw, study, rows, total, info):
+    from .plotting import plot_sweep_fits, plot_sweep_success, plot_sweep_times, save_figure
+    from .report import min_links_markdown, summary_markdown
+    from .solution import write_atomic
+
+    if study == "min-links":
+        write_atomic(folder.file("summary.md"), min_links_markdown(rows, total))
+        return
+    write_atomic(folder.file("summary.md"), summary_markdown(sw.name, rows, total, info))
+    plt = _mpl()
+    for name, draw, size in (("success_vs_links.png", plot_sweep_success, (7, 4.5)),
+                             ("time_per_case.png", plot_sweep_times, (7, 4)),
+                             ("fit_G.png", plot_sweep_fits, (5.5, 5.5))):
+        fig, ax = plt.subplots(figsize=size)
+        draw(rows, ax=ax)
+        ax.set_title(f"sweep {sw.name}: {len(rows)} cases", parse_math=False)
+        save_figure(fig, folder.file(name))

@@ -26,7 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Difference", "check_tolerance", "compare_solutions", "report", "DEFAULT_RTOL", "DEFAULT_ATOL"]
+__all__ = ["Difference", "check_tolerance", "compare_solutions", "compare_tables", "report", "DEFAULT_RTOL",
+           "DEFAULT_ATOL", "TABLE_SKIPPED"]
 
 #: Default tolerances of ``snakeopt compare`` (relative; absolute, in the problem's units).
 DEFAULT_RTOL, DEFAULT_ATOL = 1e-9, 1e-9
@@ -46,9 +47,10 @@ class Difference:
     key: str
     size: float
     detail: str
+    case: str | None = None  # a sweep table's case (its key, problem and links)
 
     def __str__(self):
-        where = "solution" if self.frame is None else f"frame {self.frame}"
+        where = f"case {self.case}" if self.case is not None else "solution" if self.frame is None else f"frame {self.frame}"
         detail = self.detail if len(self.detail) <= 200 else self.detail[:197] + "..."
         return f"{where}: {self.key}: {detail}"
 
@@ -170,6 +172,46 @@ def compare_solutions(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=Non
                     num(k, f"certificate.{key}", va, vb)
         for key in ("self_intersects", "violations"):
             _exact(out, k, f"certificate.{key}", ca.get(key), cb.get(key))
+    return out
+
+
+#: Columns of a sweep table that are not compared: timings and memory are not results.
+TABLE_SKIPPED = frozenset({"seconds", "plan_seconds", "fit_seconds", "peak_rss_mb"})
+
+
+def compare_tables(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=None):
+    """Every difference between two sweep tables (lists of rows, as
+    :meth:`snakeopt.cluster.ResultsTable.read` gives them), case by case.
+
+    Cases are paired by their key; a case in one table only is a difference. Every column but
+    :data:`TABLE_SKIPPED` is compared: numbers with ``|a - b| <= atol + rtol |b|`` (per column
+    ``tolerances[name] = (rtol, atol)``), everything else (success, stage, message, the frames
+    where links collide) exactly.
+    """
+    tolerances = tolerances or {}
+    out = []
+    ia = {r["key"]: r for r in a}
+    ib = {r["key"]: r for r in b}
+
+    def label(r):
+        return f"{r['key']} ({r.get('problem')}, links {r.get('links')})"
+
+    for k in ia.keys() - ib.keys():
+        out.append(Difference(None, "key", math.nan, "only in the first table", case=label(ia[k])))
+    for k in ib.keys() - ia.keys():
+        out.append(Difference(None, "key", math.nan, "only in the second table", case=label(ib[k])))
+    for k in [k for k in ia if k in ib]:
+        ra, rb = ia[k], ib[k]
+        for col in sorted((set(ra) | set(rb)) - TABLE_SKIPPED - {"key"}):
+            va, vb = ra.get(col), rb.get(col)
+            nums = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (va, vb))
+            if nums:
+                rt, at = tolerances.get(col, (rtol, atol))
+                found = []
+                _numbers(found, None, col, va, vb, rt, at)
+                out += [Difference(None, d.key, d.size, d.detail, case=label(ra)) for d in found]
+            elif va != vb:
+                out.append(Difference(None, col, math.nan, f"{va!r} against {vb!r}", case=label(ra)))
     return out
 
 

@@ -39,7 +39,7 @@ from .errors import ProblemError
 #: Longest output folder name (the staging, old and lock names beside it add about 30 characters).
 MAX_NAME = 200
 
-__all__ = ["slug", "default_folder", "OutputFolder", "MANIFEST", "KNOWN_FILES"]
+__all__ = ["slug", "default_folder", "OutputFolder", "SweepFolder", "MANIFEST", "KNOWN_FILES", "SWEEP_FILES"]
 
 #: The file in every output folder listing the files snakeopt wrote there.
 MANIFEST = ".snakeopt-manifest"
@@ -295,3 +295,67 @@ class OutputFolder:
             if old is not None:
                 shutil.rmtree(old, ignore_errors=True)
         return [os.path.join(self.shown, f) for f in files]
+
+
+#: Files ``snakeopt sweep`` writes in its folder (``sweep.json`` marks the folder as a sweep's).
+SWEEP_FILES = frozenset({"sweep.json", "results.csv", "min_links.csv", "summary.md", "success_vs_links.png",
+                         "time_per_case.png", "fit_G.png"})
+
+
+class SweepFolder:
+    """The folder of a sweep: its rows grow case by case, so it is not replaced as a unit.
+
+    A new or empty folder, or one a sweep wrote (``sweep.json`` in it), is taken; anything else is
+    refused. One writer at a time (the lock of :class:`OutputFolder`). ``sweep.json`` says whether
+    the sweep is complete; it is written when the sweep starts (``complete: false``) and again
+    when it ends, so a folder whose run was cut off never looks complete. Use as::
+
+        with SweepFolder(path) as folder:
+            folder.file("results.csv") ...
+    """
+
+    def __init__(self, path):
+        self.path = os.path.abspath(path)
+        self.shown = path
+        self._guard = OutputFolder(path)
+
+    def preflight(self):
+        """Refuse, before any work, a folder that is not a sweep's or cannot be written. Creates nothing."""
+        if not os.path.isdir(self.path) or os.path.islink(self.path):
+            self._guard.preflight()  # a new folder: its name and the nearest existing folder
+        else:
+            entries = os.listdir(self.path)
+            if entries and "sweep.json" not in entries:
+                shown = ", ".join(repr(f) for f in sorted(entries)[:3]) + (" ..." if len(entries) > 3 else "")
+                raise ProblemError(f"the output folder holds files that are not a sweep's ({shown}); choose an "
+                                   "empty or new --out, or the folder of an earlier run of a sweep", path=self.shown)
+            odd = sorted(e for e in entries if e in SWEEP_FILES and not os.path.isfile(os.path.join(self.path, e))
+                         or os.path.islink(os.path.join(self.path, e)))
+            if odd:
+                raise ProblemError(f"the output folder holds {odd[0]!r}, which is not a regular file", path=self.shown)
+            if not os.access(self.path, os.W_OK | os.X_OK):
+                raise ProblemError("the output folder is not writable", path=self.shown)
+
+    def __enter__(self):
+        self.preflight()
+        try:
+            os.makedirs(self.path, exist_ok=True)
+        except OSError as exc:
+            raise ProblemError(f"cannot create the output folder ({exc.strerror})", path=self.shown) from None
+        self._guard._acquire()
+        try:
+            self.preflight()  # again, under the lock
+        except BaseException:
+            self._guard._release()
+            raise
+        return self
+
+    def __exit__(self, *exc):
+        self._guard._release()
+        return False
+
+    def file(self, name):
+        """The path of one of :data:`SWEEP_FILES` in the folder."""
+        if name not in SWEEP_FILES:
+            raise ValueError(f"not a sweep file: {name!r}")
+        return os.path.join(self.path, name)

@@ -14,6 +14,9 @@ __all__ = [
     "plot_maneuver",
     "plot_arm",
     "plot_fit_errors",
+    "plot_sweep_success",
+    "plot_sweep_times",
+    "plot_sweep_fits",
     "save_figure",
 ]
 
@@ -186,4 +189,74 @@ def plot_fit_errors(table, ax=None):
     ax.set_ylabel("G (eq 32)")
     ax.legend()
     ax.grid(alpha=0.3, which="both")
+    return artists
+
+
+def plot_sweep_success(rows, ax=None):
+    """A sweep: the share of cases solved with a fit clear in every frame, against links, per problem.
+
+    ``rows`` are sweep rows (:data:`snakeopt.sweep.COLUMNS`); random fields are grouped by obstacle count.
+    """
+    from collections import defaultdict
+
+    from .report import clear, group
+
+    ax = _axes(ax, (7, 4.5))
+    by = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        if r.get("links") is not None:
+            by[group(r)][r["links"]].append(clear(r))
+    artists = []
+    for i, (g, per) in enumerate(sorted(by.items())):
+        ks = sorted(per)
+        artists += ax.plot(ks, [100.0 * np.mean(per[k]) for k in ks], "os^vD<>p*h"[i % 10] + "-", label=g,
+                           alpha=0.8, ms=7 - 3 * (i % 2))  # markers of two sizes: coinciding lines stay visible
+    ax.set_xscale("log")
+    ks = sorted({k for per in by.values() for k in per})
+    if ks:
+        ax.set_xticks(ks, [str(k) for k in ks])
+        ax.minorticks_off()
+    ax.set_xlabel("links")
+    ax.set_ylabel("cases solved, fit clear in every frame (%)")
+    ax.set_ylim(-5, 105)
+    if artists:
+        ax.legend(fontsize=7, ncol=2)
+    ax.grid(alpha=0.3)
+    return artists
+
+
+def plot_sweep_times(rows, ax=None):
+    """A sweep: the time of every case (sorted), solved ones and failures apart."""
+    ax = _axes(ax, (7, 4))
+    rs = sorted((r for r in rows if r.get("seconds") is not None), key=lambda r: r["seconds"])
+    t = np.array([r["seconds"] for r in rs])
+    ok = np.array([bool(r.get("success")) for r in rs], dtype=bool)
+    k = np.arange(len(rs))
+    artists = [ax.scatter(k[ok], t[ok], s=8, label="solved"), ax.scatter(k[~ok], t[~ok], s=8, c="C3", label="failed")]
+    ax.set_yscale("log")
+    ax.set_xlabel("case (sorted by time)")
+    ax.set_ylabel("seconds per case")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    return artists
+
+
+def plot_sweep_fits(rows, ax=None):
+    """A sweep: the largest G (eq 32) of the nonlinear fit against the linearized fit's (eq 33), per case."""
+    ax = _axes(ax, (5.5, 5.5))
+    pts = np.array([(r["max_G_linear"], r["max_G_nonlinear"]) for r in rows if r.get("success")
+                    and r.get("max_G_linear") is not None and r.get("max_G_nonlinear") is not None], dtype=float)
+    if not len(pts):
+        ax.text(0.5, 0.5, "no case with both fits", ha="center", transform=ax.transAxes)
+        return []
+    pts = np.maximum(pts, 1e-300)
+    artists = [ax.scatter(pts[:, 0], pts[:, 1], s=10)]
+    lo, hi = float(pts.min()), float(pts.max())
+    artists += ax.plot([lo, hi], [lo, hi], "k--", lw=0.8, label="equal")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("largest G, linearized fit (eq 33)")
+    ax.set_ylabel("largest G, nonlinear fit (eq 32)")
+    ax.legend()
+    ax.grid(alpha=0.3)
     return artists

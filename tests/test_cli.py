@@ -233,3 +233,104 @@ def test_synthesize_refuses_an_unwritable_output_before_the_synthesis(tmp_path, 
         assert main(["synthesize", "field_two", "-o", out]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
+
+
+# -- snakeopt sweep ---------------------------------------------------------------------------------
+
+def _sweep_file(tmp_path, steps=4, links=(5, 9)):
+    (tmp_path / "bad.toml").write_text("name = 3\n")
+    f = tmp_path / "study.toml"
+    f.write_text(f'name = "study"\nproblems = ["paper_fig5", "bad.toml"]\n[grid]\nlinks = {list(links)}\n'
+                 f'steps = [{steps}]\n')
+    return f
+
+
+def test_sweep_on_two_local_workers_writes_its_table_and_report_and_resumes(tmp_path):
+    f = _sweep_file(tmp_path)
+    out = tmp_path / "out"
+    r = run(["sweep", str(f), "--out", str(out), "--workers", "2", "--json"])
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert (d["cases"], d["done"], d["ran"], d["solved"], d["complete"], d["workers"]) == (4, 4, 4, 2, True, 2)
+    assert sorted(os.listdir(out)) == ["fit_G.png", "results.csv", "success_vs_links.png", "summary.md", "sweep.json",
+                                       "time_per_case.png"]
+    with open(out / "results.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 4 and {r["problem"] for r in rows} == {"paper_fig5", "bad.toml"}
+    assert all(r["success"] == "false" and r["stage"] == "load" for r in rows if r["problem"] == "bad.toml")
+    meta = json.loads((out / "sweep.json").read_text())
+    assert meta["complete"] is True and meta["done"] == 4 and meta["solved"] == 2
+    md = (out / "summary.md").read_text()
+    assert "- 4 of 4 cases (complete); 2 solved and certified (50 %)" in md and "## Failures (2)" in md
+    r = run(["sweep", str(f), "--out", str(out), "--workers", "2", "--json"])
+    d = json.loads(r.stdout)
+    assert r.returncode == 0 and (d["ran"], d["skipped"], d["done"]) == (0, 4, 4)
+    # a grid grown by one link count runs only the new cases
+    f.write_text(f.read_text().replace("links = [5, 9]", "links = [5, 9, 12]"))
+    d = json.loads(run(["sweep", str(f), "--out", str(out), "--workers", "0", "--json"]).stdout)
+    assert (d["ran"], d["skipped"], d["cases"], d["complete"]) == (2, 4, 6, True)
+    # the table compares equal to itself and differs from a changed copy
+    assert run(["compare", str(out), str(out / "results.csv")]).returncode == 0
+    changed = tmp_path / "changed.csv"
+    changed.write_text((out / "results.csv").read_text().replace(",true,done,", ",false,done,", 1))
+    r = run(["compare", str(out / "results.csv"), str(changed)])
+    assert r.returncode == 1 and "success: True against False" in r.stdout
+
+
+@pytest.mark.parametrize("content, words", [
+    ('problems = ["nothing_here"]\n', "problems[0]: expected a library name"),
+    ('problems = ["paper_fig5"]\n[grid]\nlinks = [1000000]\n', "grid.links[0]: expected an integer in"),
+])
+def test_a_bad_sweep_file_exits_2_with_one_line(tmp_path, content, words):
+    f = tmp_path / "s.toml"
+    f.write_text(content)
+    r = run(["sweep", str(f), "--out", str(tmp_path / "out"), "--workers", "0"])
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and words in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_sweep_refuses_a_folder_it_did_not_write(tmp_path):
+    f = _sweep_file(tmp_path)
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep")
+    r = run(["sweep", str(f), "--out", str(out), "--workers", "0"])
+    assert r.returncode == 2 and "not a sweep's ('notes.txt')" in r.stderr
+    assert sorted(os.listdir(out)) == ["notes.txt"]
+
+
+def test_ctrl_c_stops_a_sweep_with_its_rows_kept_and_a_second_run_resumes(tmp_path):
+    import signal
+    import time
+
+    f = _sweep_file(tmp_path, steps=40, links=(5, 6, 7, 8, 9, 10))
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "snakeopt", "sweep", str(f), "--out", str(out), "--workers", "2",
+                          "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+    table = out / "results.csv"
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 120:  # the bad file's rows come first, then a solved case
+        if table.exists() and "true" in table.read_text():
+            break
+        time.sleep(0.1)
+    os.killpg(p.pid, signal.SIGINT)  # as a terminal does: the whole process group, workers too
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    with open(table) as fh:
+        rows = list(csv.DictReader(fh))
+    assert 1 <= len(rows) < 12 and all(r["key"] and r["stage"] for r in rows)
+    meta = json.loads((out / "sweep.json").read_text())
+    assert meta["complete"] is False
+    d = json.loads(run(["sweep", str(f), "--out", str(out), "--workers", "0", "--json"]).stdout)
+    assert d["skipped"] == len(rows) and d["ran"] == 12 - len(rows) and d["complete"] is True
+
+
+def test_sweep_study_min_links(tmp_path):
+    out = tmp_path / "ml"
+    r = run(["sweep", "--study", "min-links", "paper_fig5", "--out", str(out), "--workers", "0", "--json"])
+    assert r.returncode == 0, r.stderr
+    with open(out / "min_links.csv") as fh:
+        (row,) = list(csv.DictReader(fh))
+    assert row["problem"] == "paper_fig5" and row["success"] == "true" and int(row["min_links"]) >= 2
+    assert f"| paper_fig5 | nonlinear | {row['min_links']} |" in (out / "summary.md").read_text()

@@ -1,0 +1,313 @@
+"""Running a sweep's cases on Dask, each row written to a CSV table as its case finishes.
+
+:func:`run_cases` submits cases to a ``dask.distributed`` cluster, a :class:`~distributed.LocalCluster`
+of ``workers`` processes on the loopback address by default, or an existing cluster at
+``scheduler`` (``tcp://host:port``; its workers need snakeopt installed, the cases carry their
+problem text, so no shared file system is needed). At most a few cases per worker thread are in
+flight, so a sweep of millions of cases holds only their keys in memory, and every finished row is
+appended to :class:`ResultsTable` (one ``write`` and ``flush`` per row) before the next case is
+submitted. A case whose worker dies (killed, out of memory) becomes a row with that message; the
+sweep goes on. A Ctrl-C stops it within a poll (50 ms): the rows written stay, and running the
+sweep again resumes (cases whose key is in the table are skipped).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import logging
+import math
+import os
+import time
+
+from . import interrupt
+from .errors import ProblemError
+
+__all__ = ["ResultsTable", "run_cases", "local_cluster"]
+
+#: Dask settings for the local workers. Dask starts them with ``MALLOC_TRIM_THRESHOLD_=65536`` (glibc
+#: returns freed memory at once): a case, which allocates and frees many small arrays, then runs
+#: 12-15 % slower (measured: s_bend, 20 steps, 0.83 s in a plain process, 0.92-0.99 s with it);
+#: the BLAS thread counts stay at one per worker, and the statistical profiler (a sample of every
+#: task's stack every 10 ms) is off; a case whose worker dies is tried once more on another (Dask's
+#: default tries it four times, restarting a worker each time).
+WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ": {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1,
+                                                         "OPENBLAS_NUM_THREADS": 1},
+                 "distributed.worker.profile.enabled": False,
+                 "distributed.worker.preload": ["snakeopt.cluster"],  # dask_setup below
+                 "distributed.scheduler.allowed-failures": 1}  # a case that kills its worker twice is a row
+
+#: How long to wait for an existing scheduler (``--scheduler``) to answer.
+CONNECT_TIMEOUT = "10s"
+
+#: The largest sweep table read back (a million cases make about 700 MB).
+MAX_TABLE_BYTES = 4 * 1024**3
+
+#: Cases in flight per worker thread (enough to keep every worker busy between polls).
+IN_FLIGHT_PER_THREAD = 2
+
+
+class ResultsTable:
+    """A CSV table of rows with fixed ``columns``, appended one row at a time.
+
+    Parameters
+    ----------
+    path : str
+        The CSV file; created with its header when missing. A last line cut off by a killed run
+        (no newline) is removed when the table is opened.
+    columns : tuple of str
+        The header; an existing file with another header is refused (it is another kind of table).
+    """
+
+    def __init__(self, path, columns):
+        self.path = os.fspath(path)
+        self.columns = tuple(columns)
+        self._fh = None
+
+    def open(self):
+        """Open for appending (writing the header of a new file); returns the keys already there."""
+        keys = set()
+        if os.path.lexists(self.path):
+            if os.path.islink(self.path) or not os.path.isfile(self.path):
+                raise ProblemError("expected a regular file for the results table, found a device, FIFO, "
+                                   "folder or link", path=self.path)
+            with open(self.path, "rb+") as fh:
+                data = fh.read()
+                if data and not data.endswith(b"\n"):  # a row cut off by a killed run
+                    cut = data.rfind(b"\n") + 1
+                    fh.truncate(cut)
+                    data = data[:cut]
+            text = data.decode("utf-8", "replace")
+            reader = csv.reader(io.StringIO(text))
+            header = next(reader, None)
+            if header is not None and tuple(header) != self.columns:
+                raise ProblemError(f"expected a results table with the columns {', '.join(self.columns[:4])}, ..., "
+                                   f"found other columns ({', '.join(header[:4])}, ...): another kind of table "
+                                   "or another snakeopt version; choose another --out", path=self.path)
+            keys = {r[0] for r in reader if r}
+            if header is None:
+                os.unlink(self.path)
+        new = not os.path.exists(self.path)
+        self._fh = open(self.path, "a", encoding="utf-8", newline="")
+        self._writer = csv.writer(self._fh, lineterminator="\n")
+        if new:
+            self._writer.writerow(self.columns)
+            self._fh.flush()
+        return keys
+
+    def append(self, row: dict):
+        """Write one row (missing columns empty) and flush it to the file."""
+        self._writer.writerow([_cell(row.get(c)) for c in self.columns])
+        self._fh.flush()
+
+    def close(self):
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    @staticmethod
+    def read(path, headers=None):
+        """The rows of a table as dicts of typed values (numbers, booleans, None for empty cells).
+
+        ``headers``: the column tuples accepted (default any). Raises ProblemError for a file that
+        is not a regular file, larger than :data:`MAX_TABLE_BYTES`, or has another header.
+        """
+        p = os.fspath(path)
+        if not os.path.isfile(p):
+            raise ProblemError("expected a sweep table (a results.csv file), found no such regular file", path=p)
+        if os.path.getsize(p) > MAX_TABLE_BYTES:
+            raise ProblemError(f"expected a sweep table of at most {MAX_TABLE_BYTES} bytes, found "
+                               f"{os.path.getsize(p)}", path=p)
+        try:
+            with open(p, encoding="utf-8", newline="") as fh:
+                reader = csv.DictReader(fh)
+                if headers is not None and tuple(reader.fieldnames or ()) not in tuple(map(tuple, headers)):
+                    raise ProblemError("expected the header of a snakeopt sweep table (key, problem, ...), found "
+                                       f"{', '.join((reader.fieldnames or ['nothing'])[:3])}", path=p)
+                return [{k: _typed(v) for k, v in r.items()} for r in reader if r.get("key")]
+        except (UnicodeDecodeError, csv.Error) as exc:
+            raise ProblemError(f"not a CSV table ({type(exc).__name__}: {exc})", path=p) from None
+
+
+def _cell(v):
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf" if v < 0 else "nan")
+    return v
+
+
+def _typed(v):
+    if v is None or v == "":
+        return None
+    if v in ("true", "false"):
+        return v == "true"
+    try:
+        return int(v)
+    except ValueError:
+        pass
+    try:
+        return float(v)
+    except ValueError:
+        return v
+
+
+def dask_setup(worker):
+    """Run by every local worker process as it starts (a Dask preload): ignore SIGINT.
+
+    A Ctrl-C on a terminal reaches the whole process group, the workers too; the sweep's own
+    process stops them (and writes what it has), so a worker must neither die with a traceback
+    nor stop a case half-way on its own. A worker restarted later (after a case killed its
+    process) runs this again.
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def local_cluster(workers):
+    """A LocalCluster of ``workers`` single-threaded processes on 127.0.0.1, no dashboard, quiet."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    with dask.config.set(WORKER_CONFIG):  # the workers' processes are given the config of this moment
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                            dashboard_address=None, silence_logs=logging.ERROR)
+
+
+def run_cases(cases, func, sink, blank, *, workers=None, scheduler=None, skip=(), progress=None):
+    """Run ``func(case)`` for every case not in ``skip`` on Dask; ``sink(row)`` as each finishes.
+
+    Parameters
+    ----------
+    cases : iterable of Case
+        Consumed lazily.
+    func : callable
+        ``func(case) -> dict``, importable by the workers (``snakeopt.sweep.run_case``).
+    sink : callable
+        Called with every row, in the order the cases finish.
+    blank : callable
+        ``blank(case) -> dict``: the row of a case whose worker failed (its message is filled in).
+    workers : int, optional
+        Processes of the local cluster (default: the CPU count). ``0`` runs the cases in this
+        process, one after the other, without Dask.
+    scheduler : str, optional
+        The address of an existing ``dask.distributed`` scheduler; ``workers`` is then ignored.
+    skip : set of str
+        Case keys already done (their rows are in the table).
+    progress : callable, optional
+        ``progress(row)`` after every row.
+
+    Returns
+    -------
+    dict
+        ``ran`` (cases run now), ``skipped``, ``workers`` (threads that ran them), ``seconds`` (wall).
+    """
+    t0 = time.perf_counter()
+    count = {"skipped": 0}
+    todo = _unique(cases, set(skip), count)
+    ran = 0
+
+    def done(row):
+        nonlocal ran
+        ran += 1
+        sink(row)
+        if progress is not None:
+            progress(row)
+
+    if workers == 0 and scheduler is None:
+        for case in todo:
+            interrupt.check()
+            done(func(case))
+            interrupt.check()
+        return {"ran": ran, "skipped": count["skipped"], "workers": 1, "seconds": time.perf_counter() - t0}
+    first = next(todo, None)
+    if first is None:  # every case is done already: no cluster to start
+        return {"ran": 0, "skipped": count["skipped"], "workers": 0, "seconds": time.perf_counter() - t0}
+    todo = itertools.chain([first], todo)
+    try:
+        from dask.distributed import Client
+    except ImportError:  # pragma: no cover - the sweep extra is not installed
+        raise ProblemError("snakeopt sweep needs dask.distributed: pip install 'snakeopt[sweep]'") from None
+    cluster = None
+    if scheduler is None:
+        cluster = local_cluster(workers or os.cpu_count() or 1)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ProblemError(f"cannot connect to the Dask scheduler ({type(exc).__name__}: {exc})",
+                               key="--scheduler") from None
+    try:
+        threads = max(1, sum(client.nthreads().values()))
+        _drain(client, todo, func, done, blank, IN_FLIGHT_PER_THREAD * threads + 1)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return {"ran": ran, "skipped": count["skipped"], "workers": threads, "seconds": time.perf_counter() - t0}
+
+
+def _unique(cases, done, count):
+    """The cases whose key is neither in ``done`` nor met before (counting those in ``done``)."""
+    met = set()
+    for case in cases:
+        k = case.key
+        if k in met:
+            continue
+        met.add(k)
+        if k in done:
+            count["skipped"] += 1
+            continue
+        yield case
+
+
+def _drain(client, todo, func, done, blank, window):
+    from dask.distributed import as_completed
+
+    ac = as_completed()
+    pending = {}
+
+    def submit():
+        case = next(todo, None)
+        if case is None:
+            return False
+        fut = client.submit(func, case, key=f"snakeopt-case-{case.key}", pure=False, retries=0)
+        pending[fut.key] = (case, fut)
+        ac.add(fut)
+        return True
+
+    for _ in range(window):
+        if not submit():
+            break
+    while pending:
+        batch = ac.next_batch(block=False) if ac.has_ready() else []
+        if not batch:
+            interrupt.check()  # a Ctrl-C is taken within a poll, not after the running cases
+            time.sleep(0.05)
+            continue
+        for fut in batch:
+            case, _ = pending.pop(fut.key)
+            try:
+                row = fut.result()
+            except Exception as exc:  # the worker died (killed, out of memory) or the task was lost
+                row = blank(case)
+                row["message"] = " ".join(f"worker failed: {type(exc).__name__}: {exc}".split())[:500]
+                row["stage"] = "worker"
+            fut.release()
+            done(row)
+            submit()
+        interrupt.check()

@@ -1,0 +1,607 @@
+"""Sweeps: a study's cases (problems x random fields x a grid of overrides) and the row of one case.
+
+A sweep file (TOML) names what to run; :func:`load_sweep` reads it (and nothing more: no problem is
+solved or validated while loading, a problem's own errors become its rows) and
+:meth:`Sweep.cases` yields the cases, the product of every problem with every combination of the
+grid. :func:`run_case` loads, plans, certifies and fits one case and returns its row, a dict of
+:data:`COLUMNS`; it never raises for a failing case (the row says what failed, ``stage`` where).
+Running many cases on Dask is :mod:`snakeopt.cluster`; the tables and pictures of a finished sweep
+are :mod:`snakeopt.report`.
+
+The sweep file
+--------------
+::
+
+    name = "links-study"                       # optional, for the report
+    problems = ["paper_fig5", "problems/bind_*.toml", "my/field.toml"]
+                                               # library names, paths and globs (relative to this file)
+
+    [random]                                   # optional: seeded random obstacle fields
+    count = 20                                 # fields per obstacle count
+    obstacles = [10, 25]                       # an integer or a list
+    seed = 0                                   # field i of each count has seed seed + i
+    width = 0.04                               # tunnel width the synthesis makes (default 0.04)
+    steps = 80                                 # frames per field (default 80)
+
+    [grid]                                     # optional: every key a list of values (or one value)
+    links = [5, 8, 10, 20]                     # manipulator.links
+    modes = ["fourier"]                        # exterior.modes
+    count = [6]                                # exterior.count
+    solver = ["ipopt", "sqpmethod"]            # exterior.solver
+    fit = ["all"]                              # the fits made: "all" or one of linear, iterated,
+                                               # nonlinear, constrained
+    width_scale = [1.0, 0.8]                   # every tunnel's width (and synthesis.width) times this
+    steps = [40]                               # schedule.steps
+
+A case is keyed by the SHA-256 of its problem text, its overrides and the snakeopt version
+(:attr:`Case.key`): a sweep that is run again skips the cases whose rows are already written, and
+a changed problem file or a new snakeopt version runs them again.
+
+The row
+-------
+``success`` is true when the plan is solved and every frame certified (the fits may still collide:
+``collisions_<method>`` counts those frames). Follow-the-leader figures, as the field reports them:
+``tip_error`` is the largest distance, over the frames, between the tip of the fitted arm (the
+case's fit: ``nonlinear`` unless ``fit`` picks another) and the planned backbone's tip;
+``ftl_deviation_pct`` is the mean distance of the inserted arm's joints (those whose arc length lies
+on the tip's path, past the first entrance) from that path, over all frames, as a percentage of the
+manipulator length (the shape deviation of the 2026 sampling-based follow-the-leader planner).
+``peak_rss_mb`` is the case's peak resident memory (the process's high-water mark, reset at the
+case's start where Linux allows it).
+"""
+
+from __future__ import annotations
+
+import copy
+import glob
+import hashlib
+import itertools
+import json
+import math
+import os
+import time
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+
+import numpy as np
+
+from .errors import ProblemError
+
+__all__ = ["Sweep", "Case", "load_sweep", "parse_sweep", "run_case", "min_links", "COLUMNS", "GRID_KEYS",
+           "RANDOM_DEFAULTS", "MAX_CASES", "version"]
+
+#: Grid keys and the type of their values.
+GRID_KEYS = {"links": int, "modes": str, "count": int, "solver": str, "fit": str, "width_scale": float,
+             "steps": int}
+#: The random fields' defaults (the library's field_random_* problems).
+RANDOM_DEFAULTS = {"seed": 0, "width": 0.04, "margin": 0.003, "steps": 80, "links": 16, "max_curvature": 50.0}
+#: The most cases one sweep may hold (the product of the problems and the grid).
+MAX_CASES = 10_000_000
+#: The most problem entries (after globs) and values per grid key.
+MAX_ENTRIES = 100_000
+_FIT_CHOICES = ("all", "linear", "iterated", "nonlinear", "constrained")
+_MODES = ("fourier", "legendre", "chebyshev", "paper", "paper-pair")
+
+#: The columns of a row, in the order of ``results.csv``.
+COLUMNS = ("key", "problem", "seed", "obstacles", "links", "modes", "count", "solver", "fit", "width_scale",
+           "steps", "success", "stage", "message", "seconds", "plan_seconds", "fit_seconds", "frames",
+           "max_residual", "min_clearance", "steps_active", "tip_error", "ftl_deviation_pct", "peak_rss_mb") + \
+    tuple(f"{k}_{m}" for m in ("linear", "iterated", "nonlinear", "constrained")
+          for k in ("max_G", "collisions", "collision_frames"))
+
+
+def version() -> str:
+    """The installed snakeopt version (part of every case key)."""
+    try:
+        from importlib.metadata import version as v
+
+        return v("snakeopt")
+    except Exception:  # pragma: no cover - a source tree
+        from . import __version__
+
+        return __version__
+
+
+@dataclass(frozen=True)
+class Case:
+    """One case of a sweep: a problem's text and the overrides applied to it.
+
+    Attributes
+    ----------
+    problem : str
+        The label of the problem in the rows (a library name, a path, ``random-25-7``).
+    text : str
+        The problem file's TOML text (a case carries its problem: a remote worker needs no files).
+    overrides : tuple of (str, object)
+        Sorted (grid key, value) pairs.
+    seed, obstacles : int or None
+        For a random field, its seed and obstacle count.
+    """
+
+    problem: str
+    text: str
+    overrides: tuple = ()
+    seed: int | None = None
+    obstacles: int | None = None
+
+    @property
+    def key(self) -> str:
+        """16 hex digits of the SHA-256 of the problem text, the overrides and the snakeopt version."""
+        h = hashlib.sha256()
+        h.update(self.text.encode("utf-8", "surrogatepass"))
+        h.update(b"\0" + json.dumps(list(self.overrides), sort_keys=True).encode())
+        h.update(b"\0" + version().encode())
+        return h.hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A parsed sweep file: problems (label, text), random fields and the override grid.
+
+    Attributes
+    ----------
+    problems : tuple of (str, str)
+        (label, TOML text) of every named problem, in the file's order.
+    random : dict or None
+        The ``[random]`` table with defaults filled in.
+    grid : dict
+        Grid key -> tuple of values (keys in :data:`GRID_KEYS` order).
+    """
+
+    name: str
+    source: str
+    problems: tuple
+    random: dict | None
+    grid: dict
+    text: str = field(default="", repr=False)
+
+    def _fields(self):
+        r = self.random
+        if not r:
+            return 0
+        return r["count"] * len(r["obstacles"])
+
+    def __len__(self) -> int:
+        combos = math.prod(len(v) for v in self.grid.values())
+        return (len(self.problems) + self._fields()) * combos
+
+    def combos(self):
+        """Every combination of the grid, as sorted (key, value) tuples."""
+        keys = list(self.grid)
+        for values in itertools.product(*(self.grid[k] for k in keys)):
+            yield tuple(sorted(zip(keys, values)))
+
+    def cases(self):
+        """Yield every :class:`Case` (problems first, then the random fields), lazily."""
+        for label, text in self.problems:
+            for combo in self.combos():
+                yield Case(label, text, combo)
+        r = self.random
+        if r:
+            for n in r["obstacles"]:
+                for i in range(r["count"]):
+                    seed = r["seed"] + i
+                    text = random_field_text(n, seed, r)
+                    for combo in self.combos():
+                        yield Case(f"random-{n}-{seed}", text, combo, seed=seed, obstacles=n)
+
+
+# -- reading a sweep file ----------------------------------------------------------------------
+
+def load_sweep(path) -> Sweep:
+    """Read a sweep file (see the module docstring); problems are read, not validated.
+
+    Raises
+    ------
+    ProblemError
+        One line naming the file, the key, what was expected and what was found: a key not known,
+        a problem that is not found, a glob matching nothing, more than :data:`MAX_CASES` cases.
+    """
+    from .problem import _label, _read_file
+
+    p = os.fspath(path)
+    label = _label(p)
+    return parse_sweep(_read_file(p, label), source=label, folder=os.path.dirname(os.path.abspath(p)))
+
+
+def parse_sweep(text: str, source: str = "<string>", folder: str = ".") -> Sweep:
+    """Parse sweep-file text; relative problem paths and globs are taken from ``folder``."""
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemError(f"malformed TOML: {exc}", path=source) from None
+    except (RecursionError, ValueError) as exc:
+        raise ProblemError(f"malformed TOML: {type(exc).__name__}", path=source) from None
+
+    def fail(key, msg):
+        raise ProblemError(msg, path=source, key=key)
+
+    unknown = sorted(set(d) - {"name", "description", "problems", "random", "grid"})
+    if unknown:
+        fail(unknown[0], "unknown key, expected one of name, description, problems, random, grid")
+    name = d.get("name", os.path.splitext(os.path.basename(source))[0] or "sweep")
+    if not isinstance(name, str) or not name.strip() or len(name) > 200:
+        fail("name", f"expected a non-empty string of at most 200 characters, found {_short(name)}")
+    entries = d.get("problems", [])
+    if isinstance(entries, str):
+        entries = [entries]
+    if not isinstance(entries, list) or not all(isinstance(e, str) and e for e in entries):
+        fail("problems", f"expected an array of non-empty strings (library names, paths, globs), found {_short(entries)}")
+    if len(entries) > MAX_ENTRIES:
+        fail("problems", f"expected at most {MAX_ENTRIES} entries, found {len(entries)}")
+    problems = []
+    for i, e in enumerate(entries):
+        problems += _resolve(e, folder, f"problems[{i}]", fail)
+        if len(problems) > MAX_ENTRIES:
+            fail("problems", f"expected at most {MAX_ENTRIES} problems after the globs, found more")
+    random = _random_table(d.get("random"), fail) if "random" in d else None
+    grid = _grid_table(d.get("grid", {}), fail)
+    sw = Sweep(name=name, source=source, problems=tuple(problems), random=random, grid=grid, text=text)
+    if len(sw) == 0:
+        fail("problems", "expected at least one problem or a [random] table, found none")
+    if len(sw) > MAX_CASES:
+        fail("grid", f"expected at most {MAX_CASES} cases (problems x grid), found {len(sw)}")
+    return sw
+
+
+def _resolve(entry, folder, key, fail):
+    """(label, text) of the problems an entry names: a library name, a path or a glob."""
+    from .problem import _read_file
+
+    def read(path, shown):
+        try:
+            return (shown, _read_file(path, shown))
+        except ProblemError as exc:
+            fail(key, f"{exc}")
+
+    if any(c in entry for c in "*?["):
+        pattern = entry if os.path.isabs(entry) else os.path.join(folder, entry)
+        hits = sorted(p for p in glob.glob(pattern, recursive=True) if os.path.isfile(p))
+        if not hits:
+            fail(key, f"expected a glob matching problem files, found none for {entry!r}")
+        return [read(p, os.path.relpath(p, folder) if not os.path.isabs(entry) else p) for p in hits]
+    path = entry if os.path.isabs(entry) else os.path.join(folder, entry)
+    if os.path.lexists(path):
+        return [read(path, entry)]
+    name = entry[:-5] if entry.endswith(".toml") else entry
+    if os.sep not in entry and name.replace("_", "").replace("-", "").isalnum():
+        candidate = resources.files("snakeopt") / "data" / f"{name}.toml"
+        if candidate.is_file():
+            return [(name, candidate.read_text())]
+    fail(key, f"expected a library name, a problem file or a glob, found {entry!r} (no such file or "
+              f"library problem)")
+
+
+def _random_table(r, fail):
+    if not isinstance(r, dict):
+        fail("random", f"expected a table, found {_short(r)}")
+    allowed = ("count", "obstacles", "seed") + tuple(k for k in RANDOM_DEFAULTS if k != "seed")
+    unknown = sorted(set(r) - set(allowed))
+    if unknown:
+        fail(f"random.{unknown[0]}", f"unknown key, expected one of {', '.join(allowed)}")
+    for k in ("count", "obstacles"):
+        if k not in r:
+            fail(f"random.{k}", "missing")
+    out = dict(RANDOM_DEFAULTS)
+    out.update(r)
+    out["count"] = _int(out["count"], "random.count", fail, 1, MAX_ENTRIES)
+    obs = out["obstacles"] if isinstance(out["obstacles"], list) else [out["obstacles"]]
+    if not obs:
+        fail("random.obstacles", "expected an integer or a non-empty array of integers, found []")
+    out["obstacles"] = tuple(_int(v, f"random.obstacles[{i}]", fail, 0, 50) for i, v in enumerate(obs))
+    out["seed"] = _int(out["seed"], "random.seed", fail, 0, 2**62)
+    out["steps"] = _int(out["steps"], "random.steps", fail, 2, 1000)
+    out["links"] = _int(out["links"], "random.links", fail, 1, 10_000)
+    for k in ("width", "margin", "max_curvature"):
+        v = out[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or \
+                (v == 0 and k != "margin"):
+            fail(f"random.{k}", f"expected a {'non-negative' if k == 'margin' else 'positive'} number, found {_short(v)}")
+        out[k] = float(v)
+    return out
+
+
+def _grid_table(g, fail):
+    if not isinstance(g, dict):
+        fail("grid", f"expected a table, found {_short(g)}")
+    unknown = sorted(set(g) - set(GRID_KEYS))
+    if unknown:
+        fail(f"grid.{unknown[0]}", f"unknown key, expected one of {', '.join(GRID_KEYS)}")
+    out = {}
+    for k, typ in GRID_KEYS.items():
+        if k not in g:
+            continue
+        values = g[k] if isinstance(g[k], list) else [g[k]]
+        if not values or len(values) > MAX_ENTRIES:
+            fail(f"grid.{k}", f"expected a value or a non-empty array of at most {MAX_ENTRIES}, found {_short(g[k])}")
+        checked = []
+        for i, v in enumerate(values):
+            where = f"grid.{k}[{i}]"
+            if typ is int:
+                from .problem import LIMITS
+
+                cap = LIMITS["links"] if k == "links" else LIMITS["steps"] if k == "steps" else LIMITS["count"]
+                v = _int(v, where, fail, 2 if k == "steps" else 1, cap)
+            elif typ is float:
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                    fail(where, f"expected a positive number, found {_short(v)}")
+                v = float(v)
+            else:
+                choices = _FIT_CHOICES if k == "fit" else ("ipopt", "sqpmethod") if k == "solver" else _MODES
+                if v not in choices:
+                    fail(where, f"expected one of {', '.join(choices)}, found {_short(v)}")
+            checked.append(v)
+        if len(set(checked)) != len(checked):
+            fail(f"grid.{k}", f"expected distinct values, found {_short(values)}")
+        out[k] = tuple(checked)
+    return out
+
+
+def _int(v, key, fail, lo, hi):
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        fail(key, f"expected an integer in [{lo}, {hi}], found {_short(v)}")
+    return v
+
+
+def _short(v):
+    s = repr(v)
+    return s if len(s) <= 60 else s[:57] + "..."
+
+
+# -- random fields ----------------------------------------------------------------------------
+
+def random_field_text(obstacles, seed, options=None) -> str:
+    """The field file (TOML) of the seeded random field with ``obstacles`` obstacles.
+
+    The layout of the library's ``field_random_*`` problems: base at the origin heading up, goal at
+    (0, 0.8), obstacles from :func:`snakeopt.synthesis.random_field` in the box between, none
+    within 0.15 of the base or 0.08 of the goal; the tunnels are synthesized when the case loads.
+    """
+    from .export import _toml_value
+    from .synthesis import random_field
+
+    o = dict(RANDOM_DEFAULTS, **(options or {}))
+    obs = random_field(seed, obstacles, keep_clear=[((0.0, 0.0), 0.15), ((0.0, 0.8), 0.08)])
+    lines = [f'name = "random-{obstacles}-{seed}"',
+             f'description = "snakeopt.synthesis.random_field(seed={seed}, count={obstacles})"', "",
+             "[manipulator]", "length = 1.0", f"links = {o['links']}", f"max_curvature = {_toml_value(o['max_curvature'])}", "",
+             "[base]", "position = [0.0, 0.0]", "heading = 0.0", "",
+             "[synthesis]", f"width = {_toml_value(o['width'])}", f"margin = {_toml_value(o['margin'])}", ""]
+    for ob in obs:
+        lines += ["[[obstacles]]"] + [f"{k} = {_toml_value(v)}" for k, v in ob.items()] + [""]
+    lines += ["[goal]", "position = [0.0, 0.8]", "", "[schedule]", f"steps = {o['steps']}", ""]
+    return "\n".join(lines)
+
+
+# -- one case ---------------------------------------------------------------------------------
+
+def apply_overrides(data: dict, overrides) -> dict:
+    """A copy of a parsed problem table with the grid's overrides applied (``fit`` is not a file key)."""
+    d = copy.deepcopy(data)
+    for k, v in overrides:
+        if k == "links":
+            d.setdefault("manipulator", {})["links"] = v
+        elif k in ("modes", "count", "solver"):
+            d.setdefault("exterior", {})[k] = v
+        elif k == "steps":
+            d.setdefault("schedule", {})["steps"] = v
+        elif k == "width_scale":
+            for t in d.get("tunnels", []) if isinstance(d.get("tunnels"), list) else []:
+                if isinstance(t, dict) and isinstance(t.get("width"), (int, float)) and not isinstance(t["width"], bool):
+                    t["width"] = t["width"] * v
+            sy = d.get("synthesis")
+            if isinstance(sy, dict) and isinstance(sy.get("width"), (int, float)) and not isinstance(sy["width"], bool):
+                sy["width"] = sy["width"] * v
+    return d
+
+
+def _reset_peak_memory():
+    try:  # Linux >= 4.0: "5" resets the peak resident set size (VmHWM) to the current one
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+    except OSError:
+        pass
+
+
+def _peak_memory_mb():
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _blank_row(case):
+    row = dict.fromkeys(COLUMNS)
+    row.update(key=case.key, problem=case.problem, seed=case.seed, obstacles=case.obstacles, success=False,
+               stage="", message="")
+    row.update(dict(case.overrides))
+    return row
+
+
+def run_case(case: Case) -> dict:
+    """Load, plan, certify and fit one case; its row (a dict of :data:`COLUMNS`). Never raises for
+    the case's own failure: ``stage`` is where it stopped: ``load``, ``plan``, ``fit`` or ``done`` and ``message``
+    its one-line message (a KeyboardInterrupt still propagates)."""
+    from .errors import PlanningError, SnakeoptError
+
+    row = _blank_row(case)
+    _reset_peak_memory()
+    t0 = time.perf_counter()
+    row["stage"] = "load"
+    try:
+        pb = _load_case(case)
+        row.update(links=pb.links, modes=pb.exterior.modes, count=pb.exterior.count, solver=pb.exterior.solver,
+                   steps=pb.schedule.steps)
+        _plan_and_fit(pb, case, row)  # sets the stage to plan, then fit
+        row["stage"] = "done"
+        row["success"] = True
+    except (ProblemError, PlanningError, SnakeoptError) as exc:
+        row["message"] = _one_line(exc)
+    except MemoryError:
+        row["message"] = "out of memory"
+    except Exception as exc:  # a case's failure is a row, never a crashed sweep (the type says: a bug)
+        row["message"] = _one_line(f"internal error {type(exc).__name__}: {exc}")
+    row["seconds"] = time.perf_counter() - t0
+    row["peak_rss_mb"] = _peak_memory_mb()
+    return row
+
+
+def _one_line(exc):
+    s = " ".join(str(exc).split())
+    return s if len(s) <= 500 else s[:497] + "..."
+
+
+def _load_case(case):
+    from .problem import problem_from_dict
+
+    try:
+        data = tomllib.loads(case.text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProblemError(f"malformed TOML: {exc}", path=case.problem) from None
+    return problem_from_dict(apply_overrides(data, case.overrides), source=case.problem)
+
+
+def _plan_and_fit(pb, case, row):
+    from .errors import PlanningError
+    from .fitting import METHODS, fit_solution
+    from .planner import Planner
+
+    fit = dict(case.overrides).get("fit", "all")
+    methods = METHODS if fit == "all" else (fit,)
+    row["stage"] = "plan"
+    t = time.perf_counter()
+    planner = Planner(pb)
+    sol = planner.plan()
+    row["plan_seconds"] = time.perf_counter() - t
+    row["frames"] = len(sol.frames)
+    done = [f for f in sol.frames if f.certificate and not f.certificate.get("violations")]
+    if done:
+        row["max_residual"] = max(f.residual for f in done)
+        row["min_clearance"] = min(f.clearance for f in done)
+        row["steps_active"] = sum(1 for f in done if any(a["obstacles"] + a["curvature"] for a in f.active))
+    if not sol.success:
+        raise PlanningError(sol.message)
+    row["stage"] = "fit"
+    t = time.perf_counter()
+    sol, _ = fit_solution(pb, sol, links=pb.links, methods=methods)
+    row["fit_seconds"] = time.perf_counter() - t
+    for m in methods:
+        bad = [f.index for f in sol.frames if f.fits[m].collides]
+        row[f"max_G_{m}"] = max(f.fits[m].G for f in sol.frames)
+        row[f"collisions_{m}"] = len(bad)
+        row[f"collision_frames_{m}"] = " ".join(map(str, bad[:20])) + (" ..." if len(bad) > 20 else "")
+    primary = "nonlinear" if "nonlinear" in methods else methods[0]
+    row["tip_error"], row["ftl_deviation_pct"] = follow_the_leader(pb, planner, sol, primary)
+
+
+def follow_the_leader(problem, planner, solution, method="nonlinear"):
+    """(tip error, mean deviation of the inserted arm from the tip's path in % of the length).
+
+    The tip's path is the chain of tunnels and connectors (the planner's legs) from the first
+    entrance; a joint of the fitted arm at arc length u is inserted when L - d <= u <= L - d + P
+    (d the frame's depth, P the path's length). Distances are exact point-to-polyline distances to
+    the path sampled finely enough that its chords' sagitta is below 1e-8 L.
+    """
+    import shapely
+
+    from .curve import Curve
+
+    L = problem.length
+    legs = planner.legs
+    pieces = tuple(p for leg in legs for p in leg.pieces)
+    P = legs[-1].start + legs[-1].length
+    curve = Curve(pieces, origin=legs[0].entry[0], heading=legs[0].entry[1])
+    # chords of the path no longer than 1e-3 L and short enough that their sagitta kappa h^2 / 8 is
+    # at most 1e-8 L: the distances are exact to that
+    kmax = float(np.max(np.abs(curve.kappa(np.linspace(0.0, P, 2001))))) * 1.1
+    h = min(1e-3 * L, math.sqrt(8e-8 * L / kmax) if kmax > 0 else math.inf)
+    path = shapely.LineString(curve.position(np.linspace(0.0, P, max(2, int(math.ceil(P / h)) + 1))))
+    tip_error, dev = 0.0, []
+    for f in solution.frames:
+        r = f.fits[method]
+        J = np.asarray(r.joints)
+        tip_error = max(tip_error, float(np.hypot(*(J[-1] - np.array([f.x1[-1], f.x2[-1]])))))
+        u = np.linspace(0.0, L, len(J))
+        sb = L - f.depth
+        inside = (u >= sb - 1e-12 * L) & (u <= sb + P + 1e-12 * L)
+        if inside.any():
+            dev.append(shapely.distance(shapely.points(J[inside]), path))
+    mean = float(np.mean(np.concatenate(dev))) if dev else 0.0
+    return tip_error, 100.0 * mean / L
+
+
+# -- the min-links study ----------------------------------------------------------------------
+
+#: Columns of a min-links row.
+MIN_LINKS_COLUMNS = ("key", "problem", "fit", "success", "message", "min_links", "checked", "seconds",
+                     "plan_seconds", "frames", "peak_rss_mb")
+
+
+def min_links(case: Case, cap: int = 200) -> dict:
+    """The fewest links whose fit (the case's ``fit``, default nonlinear) keeps every frame clear.
+
+    The plan does not depend on the links, so it is made once; the fit is tried at 1, 2,
+    4, 8, ... links until one keeps every frame clear (at most ``cap``), then the count is bisected between
+    the last that collided and the first that did not. ``checked`` lists every count tried, with
+    ``+`` (clear) or ``-`` (collides), so the result can be read as what it is: the fewest clear
+    count under the assumption that more links never collide where fewer do, with the count below
+    it seen to collide.
+    """
+    from .errors import PlanningError, SnakeoptError
+    from .fitting import fit_solution
+    from .planner import Planner
+
+    row = dict.fromkeys(MIN_LINKS_COLUMNS)
+    fit = dict(case.overrides).get("fit", "nonlinear")
+    fit = "nonlinear" if fit == "all" else fit
+    row.update(key=case.key, problem=case.problem, fit=fit, success=False, message="")
+    _reset_peak_memory()
+    t0 = time.perf_counter()
+    try:
+        pb = _load_case(case)
+        t = time.perf_counter()
+        sol = Planner(pb).plan()
+        row["plan_seconds"] = time.perf_counter() - t
+        row["frames"] = len(sol.frames)
+        if not sol.success:
+            raise PlanningError(sol.message)
+        seen = {}
+
+        def clear(n):
+            if n not in seen:
+                s, _ = fit_solution(pb, sol, links=n, methods=(fit,))
+                seen[n] = not any(f.fits[fit].collides for f in s.frames)
+            return seen[n]
+
+        lo, hi = 0, 1  # lo: seen to collide (0: none yet), hi: the count tried next, then the first clear one
+        while not clear(hi):
+            lo = hi
+            if hi >= cap:
+                break
+            hi = min(2 * hi, cap)
+        if seen[hi]:
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if clear(mid):
+                    hi = mid
+                else:
+                    lo = mid
+            row["min_links"] = hi
+            row["success"] = True
+        else:
+            row["message"] = f"every fit up to {cap} links collides"
+        row["checked"] = " ".join(f"{n}{'+' if ok else '-'}" for n, ok in sorted(seen.items()))
+    except (ProblemError, PlanningError, SnakeoptError) as exc:
+        row["message"] = _one_line(exc)
+    except Exception as exc:
+        row["message"] = _one_line(f"{type(exc).__name__}: {exc}")
+    row["seconds"] = time.perf_counter() - t0
+    row["peak_rss_mb"] = _peak_memory_mb()
+    return row

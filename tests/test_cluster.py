@@ -1,0 +1,130 @@
+"""snakeopt.cluster: the results table (streamed, resumable) and cases run on a 2-worker Dask
+LocalCluster on the loopback address, against the same cases run in this process."""
+
+import os
+from importlib import resources
+
+import pytest
+
+from snakeopt import cluster, sweep
+from snakeopt.cluster import ResultsTable, run_cases
+from snakeopt.compare import TABLE_SKIPPED, compare_tables
+from snakeopt.errors import ProblemError
+from snakeopt.sweep import COLUMNS, Case, run_case
+
+
+def _text(name):
+    return (resources.files("snakeopt") / "data" / f"{name}.toml").read_text()
+
+
+def _row(key, **kw):
+    r = dict.fromkeys(COLUMNS)
+    r.update(key=key, problem="p", success=True, seconds=1.5, links=5, max_G_linear=1e-3, message="a, \"quoted\"\nline")
+    r.update(kw)
+    return r
+
+
+def test_rows_are_flushed_one_by_one_and_read_back_typed(tmp_path):
+    path = tmp_path / "results.csv"
+    t = ResultsTable(path, COLUMNS)
+    assert t.open() == set()
+    t.append(_row("k1"))
+    # another reader sees the row before the table is closed (streamed, not held in memory)
+    back = ResultsTable.read(path)
+    assert [r["key"] for r in back] == ["k1"]
+    r = back[0]
+    assert r["success"] is True and r["links"] == 5 and r["seconds"] == 1.5 and r["max_G_linear"] == 1e-3
+    assert r["message"] == "a, \"quoted\"\nline" and r["stage"] is None
+    t.append(_row("k2", success=False, min_clearance=float("inf")))
+    t.close()
+    assert ResultsTable.read(path)[1]["min_clearance"] == float("inf")
+    assert ResultsTable(path, COLUMNS).open() == {"k1", "k2"}
+
+
+def test_a_row_cut_off_by_a_killed_run_is_dropped_on_resume(tmp_path):
+    path = tmp_path / "results.csv"
+    with ResultsTable(path, COLUMNS) as t:
+        t.open()
+        t.append(_row("k1"))
+    with open(path, "a") as fh:
+        fh.write("k2,p,,,5,fou")  # a row half written, no newline
+    t = ResultsTable(path, COLUMNS)
+    assert t.open() == {"k1"}
+    t.append(_row("k3"))
+    t.close()
+    assert [r["key"] for r in ResultsTable.read(path)] == ["k1", "k3"]
+
+
+def test_a_table_of_another_kind_is_refused(tmp_path):
+    path = tmp_path / "results.csv"
+    path.write_text("a,b,c\n1,2,3\n")
+    with pytest.raises(ProblemError, match="another kind of table"):
+        ResultsTable(path, COLUMNS).open()
+    with pytest.raises(ProblemError, match="header of a snakeopt sweep table"):
+        ResultsTable.read(path, (COLUMNS,))
+    os.mkfifo(tmp_path / "fifo.csv")
+    with pytest.raises(ProblemError, match="regular file"):
+        ResultsTable(tmp_path / "fifo.csv", COLUMNS).open()
+
+
+def test_the_table_size_cap_trips(tmp_path, monkeypatch):
+    path = tmp_path / "results.csv"
+    with ResultsTable(path, COLUMNS) as t:
+        t.open()
+        t.append(_row("k1"))
+    size = os.path.getsize(path)
+    monkeypatch.setattr(cluster, "MAX_TABLE_BYTES", size)
+    assert len(ResultsTable.read(path)) == 1
+    monkeypatch.setattr(cluster, "MAX_TABLE_BYTES", size - 1)
+    with pytest.raises(ProblemError, match=f"at most {size - 1} bytes"):
+        ResultsTable.read(path)
+
+
+def _cases():
+    return [Case("paper_fig5", _text("paper_fig5"), (("links", n), ("steps", 4))) for n in (5, 9)] + \
+        [Case("broken", "name = 3\n"), Case("s_bend", _text("s_bend"), (("steps", 4),))]
+
+
+def _explode(case):
+    if case.problem == "broken":
+        os._exit(3)  # the worker process dies
+    return run_case(case)
+
+
+@pytest.fixture(scope="module")
+def serial_rows():
+    rows = []
+    info = run_cases(_cases(), run_case, rows.append, sweep._blank_row, workers=0)
+    assert info["ran"] == 4 and info["skipped"] == 0
+    return rows
+
+
+def test_a_two_worker_local_cluster_gives_the_rows_of_this_process_and_resumes(serial_rows, tmp_path):
+    rows = []
+    info = run_cases(_cases() + _cases()[:1], run_case, rows.append, sweep._blank_row, workers=2)
+    assert info["ran"] == 4 and info["workers"] == 2  # the repeated case ran once
+    assert sorted(r["key"] for r in rows) == sorted(r["key"] for r in serial_rows)
+    assert not compare_tables(rows, serial_rows, rtol=1e-9, atol=1e-12)  # every column but timings
+    assert all(r["peak_rss_mb"] > 0 for r in rows)
+    broken = next(r for r in rows if r["problem"] == "broken")
+    assert not broken["success"] and broken["stage"] == "load" and "missing required key" in broken["message"]
+    # a second run with the keys done runs nothing and starts no cluster
+    again = []
+    info = run_cases(_cases(), run_case, again.append, sweep._blank_row, workers=2, skip={r["key"] for r in rows})
+    assert info == {"ran": 0, "skipped": 4, "workers": 0, "seconds": info["seconds"]} and again == []
+    assert TABLE_SKIPPED <= set(COLUMNS)
+
+
+def test_a_worker_that_dies_is_a_row_and_the_sweep_goes_on():
+    rows = []
+    info = run_cases(_cases(), _explode, rows.append, sweep._blank_row, workers=2)
+    assert info["ran"] == 4
+    dead = next(r for r in rows if r["problem"] == "broken")
+    assert dead["stage"] == "worker" and not dead["success"] and dead["message"].startswith("worker failed: ")
+    assert sum(r["success"] for r in rows) == 3
+
+
+def test_a_scheduler_that_is_not_there_is_one_line(monkeypatch):
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", "1s")
+    with pytest.raises(ProblemError, match="--scheduler: cannot connect to the Dask scheduler"):
+        run_cases(_cases()[:1], run_case, lambda r: None, sweep._blank_row, scheduler="tcp://127.0.0.1:9")
