@@ -166,6 +166,9 @@ def build_parser():
     s.add_argument("--links", help="with --baselines: comma-separated link counts (default 5,10,20,50)")
     s.add_argument("--cap", type=float, default=10.0, help="with --baselines: OMPL time cap per run, s (default 10)")
     s.add_argument("--seeds", type=int, default=3, help="with --baselines: OMPL seeds (default 3)")
+    s.add_argument("--sweep", action="store_true",
+                   help="the sweep speed-up: 40 library cases in a plain loop and on a Dask LocalCluster (minutes)")
+    s.add_argument("--workers", type=int, help="with --sweep: Dask worker processes (default 2)")
     s.add_argument("--json", action="store_true", help="print the table as JSON")
     return p
 
@@ -284,23 +287,36 @@ def _cmd_compare(args):
         except ValueError as exc:
             raise ProblemError(str(exc)) from None
     tables = [_is_table(p) for p in (args.a, args.b)]
-    if all(tables):
-        return _compare_tables(args)
-    if any(tables):
+    if any(tables) and not all(tables):
         raise ProblemError(f"expected two solution.json files or two sweep tables, found one of each "
                            f"({args.a}, {args.b})")
-    sols = []
+    if all(tables):
+        from .cluster import ResultsTable
+        from .compare import compare_tables
+        from .sweep import COLUMNS, MIN_LINKS_COLUMNS
+
+        def read(path):
+            p = pathlib.Path(path)
+            return ResultsTable.read(p / "results.csv" if p.is_dir() else p, (COLUMNS, MIN_LINKS_COLUMNS))
+
+        compare, count, what = compare_tables, len, "cases"
+    else:
+        def read(path):  # a Path, not a str: an argument starting with '{' names a file, it is not JSON text
+            return Solution.from_json(pathlib.Path(path))
+
+        compare, count, what = compare_solutions, (lambda sol: len(sol.frames)), "frames"
+    both = []
     for path in (args.a, args.b):
         try:
-            # a Path, not a str: an argument starting with '{' names a file, it is not JSON text
-            sols.append(Solution.from_json(pathlib.Path(path)))
+            both.append(read(path))
         except ValueError as exc:
             raise ProblemError(str(exc)) from None
-    diffs = compare_solutions(*sols, rtol=args.rtol, atol=args.atol)
+    diffs = compare(*both, rtol=args.rtol, atol=args.atol)
     if diffs:
         print(f"{args.a} and {args.b} differ: " + report(diffs))
         return 1
-    print(f"{args.a} and {args.b} agree ({len(sols[0].frames)} frames within atol {args.atol:g}, rtol {args.rtol:g})")
+    print(f"{args.a} and {args.b} agree ({count(both[0])} {what} within atol {args.atol:g}, rtol {args.rtol:g}"
+          + ("; timings and memory not compared)" if all(tables) else ")"))
     return 0
 
 
@@ -308,28 +324,6 @@ def _is_table(path):
     """Whether ``path`` names a sweep table (a .csv file, or a sweep folder holding results.csv)."""
     p = pathlib.Path(path)
     return p.suffix.lower() == ".csv" or (p.is_dir() and (p / "results.csv").is_file())
-
-
-def _compare_tables(args):
-    from .cluster import ResultsTable
-    from .compare import compare_tables, report
-    from .sweep import COLUMNS, MIN_LINKS_COLUMNS
-
-    tables = []
-    for path in (args.a, args.b):
-        p = pathlib.Path(path)
-        p = p / "results.csv" if p.is_dir() else p
-        try:
-            tables.append(ResultsTable.read(p, (COLUMNS, MIN_LINKS_COLUMNS)))
-        except ValueError as exc:
-            raise ProblemError(str(exc)) from None
-    diffs = compare_tables(*tables, rtol=args.rtol, atol=args.atol)
-    if diffs:
-        print(f"{args.a} and {args.b} differ: " + report(diffs))
-        return 1
-    print(f"{args.a} and {args.b} agree ({len(tables[0])} cases within atol {args.atol:g}, rtol {args.rtol:g}; "
-          "timings and memory not compared)")
-    return 0
 
 
 def _cmd_sweep(args):

@@ -44,8 +44,10 @@ CONNECT_TIMEOUT = "10s"
 #: The largest sweep table read back (a million cases make about 700 MB).
 MAX_TABLE_BYTES = 4 * 1024**3
 
-#: Cases in flight per worker thread (enough to keep every worker busy between polls).
+#: Cases in flight per worker thread (one running, one waiting: no worker idles between polls).
 IN_FLIGHT_PER_THREAD = 2
+#: Cases read ahead of the submitted ones, from which each worker picks its own groups' cases.
+LOOKAHEAD = 256
 
 
 class ResultsTable:
@@ -253,7 +255,7 @@ def run_cases(cases, func, sink, blank, *, workers=None, scheduler=None, skip=()
                                key="--scheduler") from None
     try:
         threads = max(1, sum(client.nthreads().values()))
-        _drain(client, todo, func, done, blank, IN_FLIGHT_PER_THREAD * threads + 1)
+        _drain(client, todo, func, done, blank)
     finally:
         client.close()
         if cluster is not None:
@@ -275,39 +277,94 @@ def _unique(cases, done, count):
         yield case
 
 
-def _drain(client, todo, func, done, blank, window):
+def _drain(client, todo, func, done, blank):
+    """Submit cases as workers free up, each worker preferring the cases of its own groups.
+
+    Building a case's NLPs costs about a second per structure and is paid once per worker process
+    (:data:`snakeopt.planner._NLP_CACHE`), so the cases of one group (:attr:`Case.group`: the same
+    problem text, modes, count and solver) are sent to the same worker ("home") while it has some,
+    a worker with nothing of its own takes a group without a home, and only then another's case
+    (so no worker idles). At most :data:`IN_FLIGHT_PER_THREAD` cases per thread are on a worker.
+    """
+    import collections
+
     from dask.distributed import as_completed
 
     ac = as_completed()
     pending = {}
+    buffer = collections.deque()
+    home, load = {}, collections.Counter()
+    slots = {}
+    refreshed = [0.0]
+    exhausted = [False]
 
-    def submit():
-        case = next(todo, None)
-        if case is None:
-            return False
-        fut = client.submit(func, case, key=f"snakeopt-case-{case.key}", pure=False, retries=0)
-        pending[fut.key] = (case, fut)
-        ac.add(fut)
-        return True
+    def refresh():
+        info = client.scheduler_info(n_workers=-1)["workers"] if _takes_n_workers(client) else \
+            client.scheduler_info()["workers"]
+        slots.clear()
+        slots.update({w: IN_FLIGHT_PER_THREAD * max(1, int(v.get("nthreads", 1))) for w, v in info.items()})
+        refreshed[0] = time.monotonic()
 
-    for _ in range(window):
-        if not submit():
-            break
-    while pending:
+    def fill_buffer():
+        while not exhausted[0] and len(buffer) < LOOKAHEAD:
+            case = next(todo, None)
+            if case is None:
+                exhausted[0] = True
+            else:
+                buffer.append(case)
+
+    def pick(w):
+        own = next((c for c in buffer if home.get(c.group) == w), None)
+        if own is None:
+            own = next((c for c in buffer if c.group not in home or home[c.group] not in slots), None)
+            if own is not None:
+                home[own.group] = w
+        if own is None and buffer:
+            own = buffer[0]  # another worker's group: better than idling
+        if own is not None:
+            buffer.remove(own)
+        return own
+
+    def submit_all():
+        fill_buffer()
+        for w, n in slots.items():
+            while load[w] < n and buffer:
+                case = pick(w)
+                fut = client.submit(func, case, key=f"snakeopt-case-{case.key}", pure=False, retries=0,
+                                    workers=[w], allow_other_workers=True)
+                pending[fut.key] = (case, w)
+                load[w] += 1
+                ac.add(fut)
+                fill_buffer()
+
+    refresh()
+    submit_all()
+    while pending or buffer:
         batch = ac.next_batch(block=False) if ac.has_ready() else []
         if not batch:
             interrupt.check()  # a Ctrl-C is taken within a poll, not after the running cases
+            if time.monotonic() - refreshed[0] > 5.0:  # workers that joined or left the cluster
+                refresh()
+                submit_all()
             time.sleep(0.05)
             continue
         for fut in batch:
-            case, _ = pending.pop(fut.key)
+            case, w = pending.pop(fut.key)
+            load[w] -= 1
             try:
                 row = fut.result()
             except Exception as exc:  # the worker died (killed, out of memory) or the task was lost
                 row = blank(case)
                 row["message"] = " ".join(f"worker failed: {type(exc).__name__}: {exc}".split())[:500]
                 row["stage"] = "worker"
+                refresh()
             fut.release()
             done(row)
-            submit()
+        submit_all()
         interrupt.check()
+
+
+def _takes_n_workers(client):
+    import inspect
+
+    return "n_workers" in inspect.signature(client.scheduler_info).parameters

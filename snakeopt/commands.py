@@ -355,24 +355,21 @@ def sweep_command(args):
     from .outdir import SweepFolder, slug
     from .solution import write_atomic
 
-    if args.workers is not None and not 0 <= args.workers <= 1024:
-        raise ProblemError(f"--workers: expected an integer in [0, 1024], found {args.workers}")
+    most = 4 * (os.cpu_count() or 1)  # each local worker holds its own NLPs (a few hundred MB)
+    if args.workers is not None and not 0 <= args.workers <= most:
+        raise ProblemError(f"--workers: expected an integer in [0, {most}] (local processes, at most 4 per core; "
+                           f"--scheduler for more), found {args.workers}")
     if args.study is None:
         if len(args.files) != 1:
             raise ProblemError(f"expected one sweep file, found {len(args.files)} arguments (--study min-links takes "
                                "problem files)")
         sw = sweep.load_sweep(args.files[0])
-        func, blank, columns, table = sweep.run_case, sweep._blank_row, sweep.COLUMNS, "results.csv"
+        func, blank, columns, table = sweep.run_case, sweep.blank_row, sweep.COLUMNS, "results.csv"
     else:
-        text = "problems = [" + ", ".join(json.dumps(os.path.abspath(f) if os.path.exists(f) else f)
-                                          for f in args.files) + "]\n"
-        if args.fit != "nonlinear":
-            text += f'[grid]\nfit = ["{args.fit}"]\n'
-        sw = sweep.parse_sweep(text, source="--study min-links", folder=os.getcwd())
-        sw = type(sw)(name="min-links", source="--study min-links", problems=tuple(
-            (os.path.relpath(lab) if os.path.isabs(lab) else lab, t) for lab, t in sw.problems),
-            random=None, grid=sw.grid, text=text)
-        func, blank, columns, table = sweep.min_links, _min_links_blank, sweep.MIN_LINKS_COLUMNS, "min_links.csv"
+        sw = sweep.problem_sweep(args.files, name="min-links", grid={"fit": [args.fit]}, folder=os.getcwd(),
+                                 source="--study min-links")
+        func, blank, columns = sweep.min_links, sweep.blank_min_links_row, sweep.MIN_LINKS_COLUMNS
+        table = "min_links.csv"
     out = args.out if args.out is not None else os.path.join("snakeopt-out", "sweep-" + slug(sw.name))
     total = len(sw)
     quiet = args.quiet or args.json
@@ -438,14 +435,6 @@ def sweep_command(args):
               f"{info['workers']} workers\n  files in {out}/: {table}, summary.md, sweep.json"
               + ("" if args.study else ", success_vs_links.png, time_per_case.png, fit_G.png"))
     return 0
-
-
-def _min_links_blank(case):
-    from .sweep import MIN_LINKS_COLUMNS
-
-    row = dict.fromkeys(MIN_LINKS_COLUMNS)
-    row.update(key=case.key, problem=case.problem, success=False)
-    return row
 
 
 def _sweep_report(folder, sw, study, rows, total, info):

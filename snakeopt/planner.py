@@ -19,6 +19,7 @@ motion is continuous.
 
 from __future__ import annotations
 
+import collections
 import math
 import time
 from dataclasses import dataclass, replace
@@ -39,8 +40,10 @@ from .tunnel import Tunnel, circle_obstacle, polygon_obstacle
 __all__ = ["Planner", "solve", "Leg"]
 
 #: Exterior NLPs by structure (family, free end, objective, solver, panels, bound, weight), built
-#: once per process: building one costs far more than a solve.
-_NLP_CACHE = {}
+#: once per process: building one costs far more than a solve. At most :data:`NLP_CACHE_SIZE` are
+#: kept (each holds 20-60 MB of CasADi functions; a sweep over many structures evicts the oldest).
+_NLP_CACHE = collections.OrderedDict()
+NLP_CACHE_SIZE = 16
 
 
 @dataclass(frozen=True)
@@ -104,13 +107,17 @@ class Planner:
         fam = self.family if role in ("base", "tip") else self.link_family
         ext = self.problem.exterior
         key = (fam, free, ext.objective, self.solver, ext.samples, math.isfinite(self.kmax), ext.smooth_weight)
-        if key not in _NLP_CACHE:
-            t0 = time.perf_counter()
-            _NLP_CACHE[key] = ExteriorNLP(fam, free_end=free, objective=ext.objective, solver=self.solver,
-                                          panels=ext.samples, kappa_bound=math.isfinite(self.kmax),
-                                          smooth_weight=ext.smooth_weight)
-            self.build_times[f"{fam.name}{'/free' if free else ''}"] = time.perf_counter() - t0
-        return _NLP_CACHE[key]
+        if key in _NLP_CACHE:
+            _NLP_CACHE.move_to_end(key)
+            return _NLP_CACHE[key]
+        t0 = time.perf_counter()
+        nlp = ExteriorNLP(fam, free_end=free, objective=ext.objective, solver=self.solver, panels=ext.samples,
+                          kappa_bound=math.isfinite(self.kmax), smooth_weight=ext.smooth_weight)
+        self.build_times[f"{fam.name}{'/free' if free else ''}"] = time.perf_counter() - t0
+        _NLP_CACHE[key] = nlp
+        while len(_NLP_CACHE) > NLP_CACHE_SIZE:
+            _NLP_CACHE.popitem(last=False)
+        return nlp
 
     def solve_segment(self, role, length, start, end=None, x0=None, warm=None, prev=None, goal=None,
                       step=None, label=None, fallback=True, rescue=True):

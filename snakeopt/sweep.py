@@ -62,13 +62,15 @@ import os
 import time
 import tomllib
 from dataclasses import dataclass, field
+from functools import cached_property
 from importlib import resources
 
 import numpy as np
 
 from .errors import ProblemError
 
-__all__ = ["Sweep", "Case", "load_sweep", "parse_sweep", "run_case", "min_links", "COLUMNS", "GRID_KEYS",
+__all__ = ["Sweep", "Case", "load_sweep", "parse_sweep", "problem_sweep", "run_case", "min_links", "blank_row",
+           "blank_min_links_row", "MIN_LINKS_COLUMNS", "COLUMNS", "GRID_KEYS",
            "RANDOM_DEFAULTS", "MAX_CASES", "version"]
 
 #: Grid keys and the type of their values.
@@ -80,6 +82,8 @@ RANDOM_DEFAULTS = {"seed": 0, "width": 0.04, "margin": 0.003, "steps": 80, "link
 MAX_CASES = 10_000_000
 #: The most problem entries (after globs) and values per grid key.
 MAX_ENTRIES = 100_000
+#: The most bytes of problem text one sweep reads (every named problem is held in memory).
+MAX_TEXT_BYTES = 256 * 1024 * 1024
 _FIT_CHOICES = ("all", "linear", "iterated", "nonlinear", "constrained")
 _MODES = ("fourier", "legendre", "chebyshev", "paper", "paper-pair")
 
@@ -125,7 +129,14 @@ class Case:
     seed: int | None = None
     obstacles: int | None = None
 
-    @property
+    @cached_property
+    def group(self) -> str:
+        """Cases of one group build the same NLPs (the problem text, modes, count and solver): the
+        sweep's driver sends them to one worker, where the NLPs are built once."""
+        o = {k: v for k, v in self.overrides if k in ("modes", "count", "solver")}
+        return hashlib.sha256((self.text + json.dumps(o, sort_keys=True)).encode("utf-8", "surrogatepass")).hexdigest()[:16]
+
+    @cached_property
     def key(self) -> str:
         """16 hex digits of the SHA-256 of the problem text, the overrides and the snakeopt version."""
         h = hashlib.sha256()
@@ -213,7 +224,16 @@ def parse_sweep(text: str, source: str = "<string>", folder: str = ".") -> Sweep
         raise ProblemError(f"malformed TOML: {exc}", path=source) from None
     except (RecursionError, ValueError) as exc:
         raise ProblemError(f"malformed TOML: {type(exc).__name__}", path=source) from None
+    return _sweep(d, source, folder, text)
 
+
+def problem_sweep(entries, name="sweep", grid=None, folder=".", source="<arguments>") -> Sweep:
+    """A sweep of the named problems (library names, paths, globs taken from ``folder``) and a grid
+    (``{"fit": ["linear"]}``), checked as a sweep file's ``problems`` and ``[grid]`` are."""
+    return _sweep({"name": name, "problems": list(entries), "grid": dict(grid or {})}, source, folder, "")
+
+
+def _sweep(d, source, folder, text):
     def fail(key, msg):
         raise ProblemError(msg, path=source, key=key)
 
@@ -230,11 +250,16 @@ def parse_sweep(text: str, source: str = "<string>", folder: str = ".") -> Sweep
         fail("problems", f"expected an array of non-empty strings (library names, paths, globs), found {_short(entries)}")
     if len(entries) > MAX_ENTRIES:
         fail("problems", f"expected at most {MAX_ENTRIES} entries, found {len(entries)}")
-    problems = []
+    problems, size = [], 0
     for i, e in enumerate(entries):
-        problems += _resolve(e, folder, f"problems[{i}]", fail)
-        if len(problems) > MAX_ENTRIES:
-            fail("problems", f"expected at most {MAX_ENTRIES} problems after the globs, found more")
+        for lab, body in _resolve(e, folder, f"problems[{i}]", fail):
+            problems.append((lab, body))
+            size += len(body)
+            if len(problems) > MAX_ENTRIES:
+                fail("problems", f"expected at most {MAX_ENTRIES} problems after the globs, found more")
+            if size > MAX_TEXT_BYTES:
+                fail(f"problems[{i}]", f"expected at most {MAX_TEXT_BYTES} bytes of problem files in all, found more")
+    problems = _short_labels(problems)
     random = _random_table(d.get("random"), fail) if "random" in d else None
     grid = _grid_table(d.get("grid", {}), fail)
     sw = Sweep(name=name, source=source, problems=tuple(problems), random=random, grid=grid, text=text)
@@ -243,6 +268,15 @@ def parse_sweep(text: str, source: str = "<string>", folder: str = ".") -> Sweep
     if len(sw) > MAX_CASES:
         fail("grid", f"expected at most {MAX_CASES} cases (problems x grid), found {len(sw)}")
     return sw
+
+
+def _short_labels(problems):
+    """Label each problem by its file name without ``.toml`` where no other file has that name."""
+    stem = lambda lab: os.path.basename(lab)[:-5] if lab.endswith(".toml") else os.path.basename(lab)
+    paths = {}
+    for lab, _ in problems:
+        paths.setdefault(stem(lab), set()).add(os.path.normpath(lab))
+    return [(stem(lab) if len(paths[stem(lab)]) == 1 else lab, text) for lab, text in problems]
 
 
 def _resolve(entry, folder, key, fail):
@@ -256,8 +290,15 @@ def _resolve(entry, folder, key, fail):
             fail(key, f"{exc}")
 
     if any(c in entry for c in "*?["):
+        # not recursive ("**" is "*"): a pattern cannot walk a whole file system
         pattern = entry if os.path.isabs(entry) else os.path.join(folder, entry)
-        hits = sorted(p for p in glob.glob(pattern, recursive=True) if os.path.isfile(p))
+        hits = []
+        for p in glob.iglob(pattern):
+            if os.path.isfile(p):
+                hits.append(p)
+                if len(hits) > MAX_ENTRIES:
+                    fail(key, f"expected a glob matching at most {MAX_ENTRIES} files, found more")
+        hits.sort()
         if not hits:
             fail(key, f"expected a glob matching problem files, found none for {entry!r}")
         return [read(p, os.path.relpath(p, folder) if not os.path.isabs(entry) else p) for p in hits]
@@ -417,7 +458,8 @@ def _peak_memory_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _blank_row(case):
+def blank_row(case):
+    """The row of a case before it runs (its key, label and overrides; every figure empty)."""
     row = dict.fromkeys(COLUMNS)
     row.update(key=case.key, problem=case.problem, seed=case.seed, obstacles=case.obstacles, success=False,
                stage="", message="")
@@ -431,7 +473,7 @@ def run_case(case: Case) -> dict:
     its one-line message (a KeyboardInterrupt still propagates)."""
     from .errors import PlanningError, SnakeoptError
 
-    row = _blank_row(case)
+    row = blank_row(case)
     _reset_peak_memory()
     t0 = time.perf_counter()
     row["stage"] = "load"
@@ -544,6 +586,15 @@ MIN_LINKS_COLUMNS = ("key", "problem", "fit", "success", "message", "min_links",
                      "plan_seconds", "frames", "peak_rss_mb")
 
 
+def blank_min_links_row(case):
+    """The min-links row of a case before it runs."""
+    fit = dict(case.overrides).get("fit", "nonlinear")
+    row = dict.fromkeys(MIN_LINKS_COLUMNS)
+    row.update(key=case.key, problem=case.problem, fit="nonlinear" if fit == "all" else fit, success=False,
+               message="")
+    return row
+
+
 def min_links(case: Case, cap: int = 200) -> dict:
     """The fewest links whose fit (the case's ``fit``, default nonlinear) keeps every frame clear.
 
@@ -558,10 +609,8 @@ def min_links(case: Case, cap: int = 200) -> dict:
     from .fitting import fit_solution
     from .planner import Planner
 
-    row = dict.fromkeys(MIN_LINKS_COLUMNS)
-    fit = dict(case.overrides).get("fit", "nonlinear")
-    fit = "nonlinear" if fit == "all" else fit
-    row.update(key=case.key, problem=case.problem, fit=fit, success=False, message="")
+    row = blank_min_links_row(case)
+    fit = row["fit"]
     _reset_peak_memory()
     t0 = time.perf_counter()
     try:

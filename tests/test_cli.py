@@ -256,8 +256,8 @@ def test_sweep_on_two_local_workers_writes_its_table_and_report_and_resumes(tmp_
                                        "time_per_case.png"]
     with open(out / "results.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == 4 and {r["problem"] for r in rows} == {"paper_fig5", "bad.toml"}
-    assert all(r["success"] == "false" and r["stage"] == "load" for r in rows if r["problem"] == "bad.toml")
+    assert len(rows) == 4 and {r["problem"] for r in rows} == {"paper_fig5", "bad"}
+    assert all(r["success"] == "false" and r["stage"] == "load" for r in rows if r["problem"] == "bad")
     meta = json.loads((out / "sweep.json").read_text())
     assert meta["complete"] is True and meta["done"] == 4 and meta["solved"] == 2
     md = (out / "summary.md").read_text()
@@ -275,6 +275,14 @@ def test_sweep_on_two_local_workers_writes_its_table_and_report_and_resumes(tmp_
     changed.write_text((out / "results.csv").read_text().replace(",true,done,", ",false,done,", 1))
     r = run(["compare", str(out / "results.csv"), str(changed)])
     assert r.returncode == 1 and "success: True against False" in r.stdout
+
+
+def test_sweep_workers_are_capped_at_four_per_core(tmp_path):
+    f = _sweep_file(tmp_path)
+    most = 4 * os.cpu_count()
+    r = run(["sweep", str(f), "--out", str(tmp_path / "o"), "--workers", str(most + 1)])
+    assert r.returncode == 2 and f"--workers: expected an integer in [0, {most}]" in r.stderr
+    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.parametrize("content, words", [
@@ -334,3 +342,35 @@ def test_sweep_study_min_links(tmp_path):
         (row,) = list(csv.DictReader(fh))
     assert row["problem"] == "paper_fig5" and row["success"] == "true" and int(row["min_links"]) >= 2
     assert f"| paper_fig5 | nonlinear | {row['min_links']} |" in (out / "summary.md").read_text()
+
+
+def test_a_sweep_shows_a_progress_bar_on_a_terminal_and_none_in_a_pipe(tmp_path):
+    import pty
+
+    (tmp_path / "bad.toml").write_text("name = 3\n")
+    f = tmp_path / "s.toml"
+    f.write_text('name = "bar"\nproblems = ["bad.toml"]\n[grid]\nlinks = [5, 6, 7]\n')
+    import fcntl
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a terminal of 100 columns
+    p = subprocess.Popen([sys.executable, "-m", "snakeopt", "sweep", str(f), "--out", str(tmp_path / "o"),
+                          "--workers", "0"], stdin=slave, stdout=slave, stderr=slave, close_fds=True)
+    os.close(slave)
+    seen = b""
+    while True:
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:  # the child closed the terminal
+            break
+        if not chunk:
+            break
+        seen += chunk
+    p.wait(timeout=120)
+    os.close(master)
+    text = seen.decode("utf-8", "replace")
+    assert p.returncode == 0 and "sweep bar:" in text and "/3 [" in text and "case/s" in text
+    r = run(["sweep", str(f), "--out", str(tmp_path / "o2"), "--workers", "0"])
+    assert "sweep bar" not in r.stderr and r.stderr == ""

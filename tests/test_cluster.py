@@ -94,14 +94,14 @@ def _explode(case):
 @pytest.fixture(scope="module")
 def serial_rows():
     rows = []
-    info = run_cases(_cases(), run_case, rows.append, sweep._blank_row, workers=0)
+    info = run_cases(_cases(), run_case, rows.append, sweep.blank_row, workers=0)
     assert info["ran"] == 4 and info["skipped"] == 0
     return rows
 
 
 def test_a_two_worker_local_cluster_gives_the_rows_of_this_process_and_resumes(serial_rows, tmp_path):
     rows = []
-    info = run_cases(_cases() + _cases()[:1], run_case, rows.append, sweep._blank_row, workers=2)
+    info = run_cases(_cases() + _cases()[:1], run_case, rows.append, sweep.blank_row, workers=2)
     assert info["ran"] == 4 and info["workers"] == 2  # the repeated case ran once
     assert sorted(r["key"] for r in rows) == sorted(r["key"] for r in serial_rows)
     assert not compare_tables(rows, serial_rows, rtol=1e-9, atol=1e-12)  # every column but timings
@@ -110,14 +110,14 @@ def test_a_two_worker_local_cluster_gives_the_rows_of_this_process_and_resumes(s
     assert not broken["success"] and broken["stage"] == "load" and "missing required key" in broken["message"]
     # a second run with the keys done runs nothing and starts no cluster
     again = []
-    info = run_cases(_cases(), run_case, again.append, sweep._blank_row, workers=2, skip={r["key"] for r in rows})
+    info = run_cases(_cases(), run_case, again.append, sweep.blank_row, workers=2, skip={r["key"] for r in rows})
     assert info == {"ran": 0, "skipped": 4, "workers": 0, "seconds": info["seconds"]} and again == []
     assert TABLE_SKIPPED <= set(COLUMNS)
 
 
 def test_a_worker_that_dies_is_a_row_and_the_sweep_goes_on():
     rows = []
-    info = run_cases(_cases(), _explode, rows.append, sweep._blank_row, workers=2)
+    info = run_cases(_cases(), _explode, rows.append, sweep.blank_row, workers=2)
     assert info["ran"] == 4
     dead = next(r for r in rows if r["problem"] == "broken")
     assert dead["stage"] == "worker" and not dead["success"] and dead["message"].startswith("worker failed: ")
@@ -127,4 +127,4 @@ def test_a_worker_that_dies_is_a_row_and_the_sweep_goes_on():
 def test_a_scheduler_that_is_not_there_is_one_line(monkeypatch):
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", "1s")
     with pytest.raises(ProblemError, match="--scheduler: cannot connect to the Dask scheduler"):
-        run_cases(_cases()[:1], run_case, lambda r: None, sweep._blank_row, scheduler="tcp://127.0.0.1:9")
+        run_cases(_cases()[:1], run_case, lambda r: None, sweep.blank_row, scheduler="tcp://127.0.0.1:9")

@@ -267,3 +267,20 @@ def test_the_connector_scan_skips_the_slow_last_resorts_until_it_needs_them(monk
     monkeypatch.setattr(P, "solve_multistart", plain_starts_fail)
     assert Planner(mt).build_legs()[1].length == pytest.approx(want, rel=1e-9)
     assert False in seen and True in seen  # the scan ran again with the last resorts allowed
+
+
+def test_the_nlp_cache_keeps_at_most_its_size_evicting_the_oldest(monkeypatch):
+    import collections
+
+    import snakeopt.planner as P
+
+    monkeypatch.setattr(P, "_NLP_CACHE", collections.OrderedDict())
+    monkeypatch.setattr(P, "NLP_CACHE_SIZE", 2)
+    fig5 = Planner(load_problem("paper_fig5").with_options(steps=2))
+    assert fig5.plan().success
+    (first,) = list(P._NLP_CACHE)  # the paper's two-mode base
+    sb = Planner(load_problem("s_bend").with_options(steps=2))  # a base and a free tip: two more structures
+    assert sb.plan().success
+    assert len(P._NLP_CACHE) == 2 and first not in P._NLP_CACHE
+    again = Planner(load_problem("s_bend").with_options(steps=2))
+    assert again.plan().success and again.build_times == {}  # both still cached: nothing built

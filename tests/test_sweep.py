@@ -40,9 +40,8 @@ def test_a_case_key_changes_with_the_text_the_overrides_and_the_version(monkeypa
     assert Case("q", c.text, c.overrides).key == c.key  # the label is not part of it
     assert Case("p", c.text + "\n", c.overrides).key != c.key
     assert Case("p", c.text, (("links", 6),)).key != c.key
-    k = c.key
     monkeypatch.setattr(sweep, "version", lambda: "99.0")
-    assert c.key != k
+    assert Case("p", c.text, c.overrides).key != c.key
 
 
 def test_globs_and_paths_are_taken_from_the_sweep_files_folder(tmp_path):
@@ -52,7 +51,12 @@ def test_globs_and_paths_are_taken_from_the_sweep_files_folder(tmp_path):
     f = tmp_path / "s.toml"
     f.write_text('problems = ["sub/*.toml", "sub/a.toml"]\n')
     sw = sweep.load_sweep(f)
-    assert [lab for lab, _ in sw.problems] == ["sub/a.toml", "sub/b.toml", "sub/a.toml"]
+    assert [lab for lab, _ in sw.problems] == ["a", "b", "a"]  # file names, where they are unique
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "a.toml").write_text(_text("s_bend"))
+    f2 = tmp_path / "s2.toml"
+    f2.write_text('problems = ["sub/a.toml", "other/a.toml", "sub/b.toml"]\n')
+    assert [lab for lab, _ in sweep.load_sweep(f2).problems] == ["sub/a.toml", "other/a.toml", "b"]
     # the same case twice is run once (the driver drops repeated keys); the sweep counts entries
     assert len(sw) == 3 and len({c.key for c in sw.cases()}) == 1
 
@@ -101,6 +105,28 @@ def test_the_entry_cap_trips(monkeypatch):
         parse_sweep('problems = ["paper_fig5", "s_bend", "bind_pinch"]\n')
     with pytest.raises(ProblemError, match=r"grid.links: expected a value or a non-empty array of at most 2"):
         parse_sweep('problems = ["paper_fig5"]\n[grid]\nlinks = [5, 6, 7]\n')
+
+
+def test_the_problem_text_cap_trips(monkeypatch):
+    n = len(_text("paper_fig5")) + len(_text("s_bend"))
+    monkeypatch.setattr(sweep, "MAX_TEXT_BYTES", n)
+    parse_sweep('problems = ["paper_fig5", "s_bend"]\n')
+    monkeypatch.setattr(sweep, "MAX_TEXT_BYTES", n - 1)
+    with pytest.raises(ProblemError, match=rf"problems\[1\]: expected at most {n - 1} bytes of problem files"):
+        parse_sweep('problems = ["paper_fig5", "s_bend"]\n')
+
+
+def test_a_glob_is_not_recursive_and_its_hits_are_capped(tmp_path, monkeypatch):
+    (tmp_path / "a" / "b").mkdir(parents=True)
+    (tmp_path / "a" / "b" / "deep.toml").write_text(_text("paper_fig5"))
+    (tmp_path / "a" / "top.toml").write_text(_text("paper_fig5"))
+    (tmp_path / "a" / "two.toml").write_text(_text("s_bend"))
+    sw = parse_sweep('problems = ["a/**/*.toml"]\n', folder=str(tmp_path))
+    # "**" is "*": one folder level (a recursive glob would also find a/top.toml and a/two.toml)
+    assert [lab for lab, _ in sw.problems] == ["deep"]
+    monkeypatch.setattr(sweep, "MAX_ENTRIES", 1)
+    with pytest.raises(ProblemError, match=r"problems\[0\]: expected a glob matching at most 1 files"):
+        parse_sweep('problems = ["a/*.toml"]\n', folder=str(tmp_path))
 
 
 def test_overrides_change_exactly_their_keys():
