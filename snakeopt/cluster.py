@@ -180,13 +180,15 @@ def dask_setup(worker):
 
 
 def local_cluster(workers):
-    """A LocalCluster of ``workers`` single-threaded processes on 127.0.0.1, no dashboard, quiet."""
+    """A LocalCluster of ``workers`` single-threaded processes on 127.0.0.1, quiet; its HTTP server
+    (health and metrics, the dashboard where bokeh is installed) on a free loopback port, never on
+    another interface or the fixed port 8787."""
     import dask
     from dask.distributed import LocalCluster
 
     with dask.config.set(WORKER_CONFIG):  # the workers' processes are given the config of this moment
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                            dashboard_address=None, silence_logs=logging.ERROR)
+                            dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
 
 
 def run_cases(cases, func, sink, blank, *, workers=None, scheduler=None, skip=(), progress=None):

@@ -52,6 +52,7 @@ case's start where Linux allows it).
 
 from __future__ import annotations
 
+import collections
 import copy
 import glob
 import hashlib
@@ -89,7 +90,7 @@ _MODES = ("fourier", "legendre", "chebyshev", "paper", "paper-pair")
 
 #: The columns of a row, in the order of ``results.csv``.
 COLUMNS = ("key", "problem", "seed", "obstacles", "links", "modes", "count", "solver", "fit", "width_scale",
-           "steps", "success", "stage", "message", "seconds", "plan_seconds", "fit_seconds", "frames",
+           "steps", "success", "stage", "message", "seconds", "plan_seconds", "plan_reused", "fit_seconds", "frames",
            "max_residual", "min_clearance", "steps_active", "tip_error", "ftl_deviation_pct", "peak_rss_mb") + \
     tuple(f"{k}_{m}" for m in ("linear", "iterated", "nonlinear", "constrained")
           for k in ("max_G", "collisions", "collision_frames"))
@@ -132,7 +133,8 @@ class Case:
     @cached_property
     def group(self) -> str:
         """Cases of one group build the same NLPs (the problem text, modes, count and solver): the
-        sweep's driver sends them to one worker, where the NLPs are built once."""
+        sweep's driver sends them to one worker, where the NLPs are built once (and the cases that
+        differ only in links or fit share one plan)."""
         o = {k: v for k, v in self.overrides if k in ("modes", "count", "solver")}
         return hashlib.sha256((self.text + json.dumps(o, sort_keys=True)).encode("utf-8", "surrogatepass")).hexdigest()[:16]
 
@@ -513,15 +515,11 @@ def _load_case(case):
 def _plan_and_fit(pb, case, row):
     from .errors import PlanningError
     from .fitting import METHODS, fit_solution
-    from .planner import Planner
 
     fit = dict(case.overrides).get("fit", "all")
     methods = METHODS if fit == "all" else (fit,)
     row["stage"] = "plan"
-    t = time.perf_counter()
-    planner = Planner(pb)
-    sol = planner.plan()
-    row["plan_seconds"] = time.perf_counter() - t
+    planner, sol, row["plan_seconds"], row["plan_reused"] = _plan(pb, case)
     row["frames"] = len(sol.frames)
     done = [f for f in sol.frames if f.certificate and not f.certificate.get("violations")]
     if done:
@@ -541,6 +539,30 @@ def _plan_and_fit(pb, case, row):
         row[f"collision_frames_{m}"] = " ".join(map(str, bad[:20])) + (" ..." if len(bad) > 20 else "")
     primary = "nonlinear" if "nonlinear" in methods else methods[0]
     row["tip_error"], row["ftl_deviation_pct"] = follow_the_leader(pb, planner, sol, primary)
+
+
+#: Plans kept per process (the latest): the cases of a grid over ``links`` or ``fit`` share one plan,
+#: which does not depend on them, and the sweep's driver sends them to the same worker.
+PLAN_CACHE_SIZE = 4
+_PLANS = collections.OrderedDict()
+
+
+def _plan(pb, case):
+    """(planner, solution, seconds the plan took, whether it was reused) for a case's problem."""
+    from .planner import Planner
+
+    o = {k: v for k, v in case.overrides if k not in ("links", "fit")}
+    key = hashlib.sha256((case.text + json.dumps(o, sort_keys=True)).encode("utf-8", "surrogatepass")).hexdigest()
+    if key in _PLANS:
+        _PLANS.move_to_end(key)
+        return _PLANS[key] + (True,)
+    t = time.perf_counter()
+    planner = Planner(pb)
+    sol = planner.plan()
+    _PLANS[key] = (planner, sol, time.perf_counter() - t)
+    while len(_PLANS) > PLAN_CACHE_SIZE:
+        _PLANS.popitem(last=False)
+    return _PLANS[key] + (False,)
 
 
 def follow_the_leader(problem, planner, solution, method="nonlinear"):

@@ -374,3 +374,23 @@ def test_a_sweep_shows_a_progress_bar_on_a_terminal_and_none_in_a_pipe(tmp_path)
     assert p.returncode == 0 and "sweep bar:" in text and "/3 [" in text and "case/s" in text
     r = run(["sweep", str(f), "--out", str(tmp_path / "o2"), "--workers", "0"])
     assert "sweep bar" not in r.stderr and r.stderr == ""
+
+
+def test_sweep_on_an_existing_dask_cluster_given_by_its_address(tmp_path):
+    from dask.distributed import Client
+
+    from snakeopt.cluster import local_cluster
+
+    f = _sweep_file(tmp_path)
+    with local_cluster(2) as cluster, Client(cluster) as client:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        r = run(["sweep", str(f), "--out", str(tmp_path / "o"), "--scheduler", cluster.scheduler_address, "--json"])
+        assert r.returncode == 0, r.stderr
+        d = json.loads(r.stdout)
+        assert (d["ran"], d["solved"], d["workers"], d["complete"]) == (4, 2, 2, True)
+        # the cases ran on the cluster's workers: their NLPs are built there
+        built = client.run(lambda: len(__import__("snakeopt.planner").planner._NLP_CACHE))
+        assert sum(built.values()) >= 1
+    # the same rows as in one process
+    r = run(["sweep", str(f), "--out", str(tmp_path / "serial"), "--workers", "0", "--quiet"])
+    assert run(["compare", str(tmp_path / "o"), str(tmp_path / "serial")]).returncode == 0

@@ -192,11 +192,12 @@ def test_failing_cases_are_rows_with_their_stage_and_message(monkeypatch):
     bad = run_case(Case("broken", _text("paper_fig5").replace("[manipulator]", "[manipulator]\ncolour = 3")))
     assert not bad["success"] and bad["stage"] == "load" and "manipulator.colour" in bad["message"]
     assert bad["seconds"] is not None and bad["peak_rss_mb"] is not None
-    # too wide a tunnel for the field: a valid file the loader refuses at its geometry check
-    narrow = run_case(Case("p", _text("paper_fig5"), (("width_scale", 1e-9),)))
-    assert not narrow["success"] and narrow["stage"] in ("load", "plan") and narrow["message"]
+    # a tunnel 100 times as wide: its inner wall is degenerate, the loader's geometry check says so
+    wide = run_case(Case("p", _text("paper_fig5"), (("width_scale", 100.0),)))
+    assert not wide["success"] and wide["stage"] == "load" and "must exceed half the width 2.5" in wide["message"]
     from snakeopt import planner
 
+    monkeypatch.setattr(sweep, "_PLANS", type(sweep._PLANS)())  # no plan kept from an earlier test
     def boom(self, progress=None):
         raise RuntimeError("a bug")
 
@@ -268,3 +269,26 @@ def test_min_links_reports_a_cap_it_cannot_meet():
     row = sweep.min_links(Case("paper_fig5", _text("paper_fig5"), (("steps", 4),)), cap=2)
     assert not row["success"] and row["min_links"] is None and row["message"] == "every fit up to 2 links collides"
     assert row["checked"] == "1- 2-"
+
+
+def test_cases_differing_in_links_or_fit_share_one_plan_and_give_the_rows_of_fresh_plans(monkeypatch):
+    import collections
+
+    from snakeopt.compare import compare_tables
+
+    monkeypatch.setattr(sweep, "_PLANS", collections.OrderedDict())
+    text = _text("paper_fig5")
+    cases = [Case("p", text, (("links", 6), ("steps", 4))), Case("p", text, (("links", 9), ("steps", 4))),
+             Case("p", text, (("fit", "linear"), ("links", 9), ("steps", 4))), Case("p", text, (("links", 6), ("steps", 5)))]
+    rows = [run_case(c) for c in cases]
+    assert [r["plan_reused"] for r in rows] == [False, True, True, False]  # another steps: another plan
+    fresh = []
+    for c in cases:
+        sweep._PLANS.clear()
+        fresh.append(run_case(c))
+    assert not any(r["plan_reused"] for r in fresh)
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "plan_reused"} for r in rs]
+    assert not compare_tables(strip(rows), strip(fresh), rtol=0, atol=0)  # the same numbers, exactly
+    monkeypatch.setattr(sweep, "PLAN_CACHE_SIZE", 1)
+    sweep._PLANS.clear()
+    assert [run_case(c)["plan_reused"] for c in (cases[0], cases[3], cases[1])] == [False, False, False]
