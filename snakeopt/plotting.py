@@ -206,11 +206,14 @@ def plot_sweep_success(rows, ax=None):
     for r in rows:
         if r.get("links") is not None:
             by[group(r)][r["links"]].append(clear(r))
+    import matplotlib
+
+    colours = matplotlib.colormaps["tab20"]
     artists = []
     for i, (g, per) in enumerate(sorted(by.items())):
         ks = sorted(per)
         artists += ax.plot(ks, [100.0 * np.mean(per[k]) for k in ks], "os^vD<>p*h"[i % 10] + "-", label=g,
-                           alpha=0.8, ms=7 - 3 * (i % 2))  # markers of two sizes: coinciding lines stay visible
+                           color=colours(i % 20), alpha=0.85, ms=8 - 4 * (i % 2))  # coinciding lines stay visible
     ax.set_xscale("log")
     ks = sorted({k for per in by.values() for k in per})
     if ks:

@@ -134,7 +134,7 @@ def min_links_markdown(rows, total) -> str:
     lines = ["# Study: the fewest links whose fit keeps every frame clear", "",
              f"{len(rows)} of {total} problems done.", "",
              "| problem | fit | fewest links | counts tried (+ clear, - collides) | seconds |", "|---|---|---:|---|---:|"]
-    for r in rows:
+    for r in sorted(rows, key=lambda r: str(r["problem"])):
         best = r["min_links"] if r.get("min_links") is not None else f"none ({r.get('message')})"
         lines.append(f"| {r['problem']} | {r['fit']} | {best} | {r.get('checked') or ''} | {r['seconds']:.1f} |")
     return "\n".join(lines) + "\n"
