@@ -56,41 +56,40 @@ def _toml_value(v):
 
 
 def problem_toml(problem, note=None) -> str:
-    """A problem file (TOML text) for ``problem``, tunnels written out (for synthesized problems)."""
-    raw = problem.raw or {}
-    desc = problem.description
+    """A problem file (TOML text) of ``problem``'s own fields (tunnels written out, so a synthesized
+    problem becomes an ordinary one; a problem changed with ``with_options`` is written as changed).
+
+    The table is the one :func:`snakeopt.problem.validate_problem` checks: loading the text gives a
+    problem with the same fields.
+    """
+    from .problem import _Validator, _problem_table
+
+    d = _problem_table(problem, _Validator(problem.source or "<Problem>"))
+    desc = d["description"]
     if note:
         desc = (desc.rstrip() + "\n" + note) if desc else note
-    lines = [f"name = {_toml_value(problem.name)}", f"description = {_toml_value(desc)}", ""]
+    lines = [f"name = {_toml_value(d['name'])}", f"description = {_toml_value(desc)}", ""]
 
-    def table(name, d):
-        if not d:
-            return
+    def table(name, t):
         lines.append(f"[{name}]")
-        lines.extend(f"{k} = {_toml_value(v)}" for k, v in d.items())
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in t.items())
         lines.append("")
 
-    table("manipulator", raw.get("manipulator", {"length": problem.length, "links": problem.links}))
-    table("base", raw.get("base", {"position": problem.base_position.tolist(), "heading": problem.base_heading}))
-    for t in problem.tunnels:
+    table("manipulator", d["manipulator"])
+    table("base", d["base"])
+    for t in d["tunnels"]:
         lines.append("[[tunnels]]")
-        lines.append(f"entrance = {_toml_value(t.entrance.tolist())}")
-        lines.append(f"heading = {_toml_value(float(t.heading))}")
-        lines.append(f"width = {_toml_value(float(t.width))}")
-        pcs = [{"line": l} if k == 0 else {"arc": l, "curvature": k} for l, k in t.pieces]
-        lines.append("pieces = [ " + ",\n           ".join(_toml_value(p) for p in pcs) + " ]")
+        lines.extend(f"{k} = {_toml_value(t[k])}" for k in ("entrance", "heading", "width"))
+        lines.append("pieces = [ " + ",\n           ".join(_toml_value(p) for p in t["pieces"]) + " ]")
         lines.append("")
-    for ob in raw.get("obstacles", []):
+    for ob in d["obstacles"]:
         lines.append("[[obstacles]]")
         lines.extend(f"{k} = {_toml_value(v)}" for k, v in ob.items())
         lines.append("")
-    ext = dict(raw.get("exterior", {}))
-    if problem.synthesis is not None:
-        ext.setdefault("samples", problem.exterior.samples)
-    table("exterior", ext)
-    table("schedule", {"steps": problem.schedule.steps, "depth": [float(x) for x in problem.schedule.depth]})
-    if "goal" in raw:
-        table("goal", raw["goal"])
+    table("exterior", d["exterior"])
+    table("schedule", d["schedule"])
+    if "goal" in d:
+        table("goal", d["goal"])
     return "\n".join(lines)
 
 
