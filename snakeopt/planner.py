@@ -26,6 +26,7 @@ from dataclasses import dataclass, replace
 from types import SimpleNamespace
 
 import numpy as np
+from scipy.optimize import minimize_scalar
 
 from .avoidance import BlockedError, ExteriorSpec, solve_exterior, solve_multistart, starts
 from .clearance import Geometry
@@ -199,7 +200,7 @@ class Planner:
             return length * float(x @ fam.energy_matrix(length) @ x), x
 
         # the length minimizing the scale-free bending energy l * E(l): a coarse scan (warm-started
-        # from the short end, where the connector is nearly straight), then golden-section refinement
+        # from the short end, where the connector is nearly straight), then Brent's bounded method
         grid = chord * np.linspace(1.01, 1.8, 12)
         while True:
             vals, xs, x = [], [], None
@@ -214,29 +215,25 @@ class Planner:
             rescue[0] = True  # no length solved from the plain starts: again with the last resorts
         j = int(np.argmin(vals))
         if not math.isfinite(vals[j]):
-            fa = fb = math.inf
-        else:
-            lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, len(grid) - 1)]
-            gr = (math.sqrt(5) - 1) / 2
-            a, b = hi - gr * (hi - lo), lo + gr * (hi - lo)
-            fa, xa = energy(a, xs[j])
-            fb, xb = energy(b, xs[j])
-            for _ in range(40):
-                if hi - lo < 1e-6 * chord:
-                    break
-                if fa < fb:
-                    hi, b, fb, xb = b, a, fa, xa
-                    a = hi - gr * (hi - lo)
-                    fa, xa = energy(a, xb)
-                else:
-                    lo, a, fa, xa = a, b, fb, xb
-                    b = lo + gr * (hi - lo)
-                    fb, xb = energy(b, xa)
-        if not (math.isfinite(fa) or math.isfinite(fb)):
             raise PlanningError(f"step 0: connector between tunnels {index} and {index + 1}: no feasible "
                                 f"connector of length {1.01 * chord:.4g} to {1.8 * chord:.4g} "
                                 f"({best.get('error', 'solver failure')})")
-        length, x = (a, xa) if fa < fb else (b, xb)
+        # refined between the scan's neighbours of its best length by Brent's bounded method
+        # (scipy), each solve warm-started from the nearest length solved so far
+        solved = {float(grid[i]): xs[i] for i in range(len(grid)) if math.isfinite(vals[i])}
+
+        def refine(length):
+            near = min(solved, key=lambda l: abs(l - length))
+            f, xn = energy(length, solved[near])
+            if math.isfinite(f):
+                solved[float(length)] = xn
+            return f
+
+        lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, len(grid) - 1)]
+        opt = minimize_scalar(refine, bounds=(lo, hi), method="bounded",
+                              options={"xatol": 1e-6 * chord, "maxiter": 60})
+        length = float(opt.x) if math.isfinite(opt.fun) and opt.fun <= vals[j] else float(grid[j])
+        x = solved[min(solved, key=lambda l: abs(l - length))]
         # the final connector, solved once more at exactly this length
         res, _, _ = self.solve_segment("between", length, start, end, x0=x, label=f"connector {index}")
         piece = ModalPiece(self.link_family, tuple(res.coeffs), length)

@@ -250,8 +250,10 @@ def test_the_connector_scan_skips_the_slow_last_resorts_until_it_needs_them(monk
     calls = []
     grow = A._grow
     monkeypatch.setattr(A, "_grow", lambda *a: calls.append(1) or grow(*a))
-    Planner(pb).build_legs()
+    pl = Planner(pb)
+    pl.build_legs()
     assert calls == []  # the feasible lengths were found without the last resorts
+    _check_least_energy(pb, pl)
 
     real = P.solve_multistart
     seen = []
@@ -284,3 +286,27 @@ def test_the_nlp_cache_keeps_at_most_its_size_evicting_the_oldest(monkeypatch):
     assert len(P._NLP_CACHE) == 2 and first not in P._NLP_CACHE
     again = Planner(load_problem("s_bend").with_options(steps=2))
     assert again.plan().success and again.build_times == {}  # both still cached: nothing built
+
+
+def _check_least_energy(pb, pl):
+    """The connector's length minimizes l * int kappa^2 (a scan, then Brent's bounded method from
+    scipy): bind_between's connector, bent round the pillar (an active obstacle), has its minimum
+    inside the scanned range; the energies of the exterior optima at 0.1 % shorter and longer
+    lengths, solved here afresh, are higher. (Between parallel tunnels, multi_tunnel and field_two,
+    the energy falls toward the straight chord and the length is the scan's shortest, 1.01 chords.)"""
+    leg = next(l for l in pl.legs if l.kind == "connector")
+    fam = pl.link_family
+    start, end = pl.legs[0].exit, (pb.tunnels[1].entrance, pb.tunnels[1].heading)
+    chord = float(np.hypot(*(end[0] - start[0])))
+    assert 1.02 * chord < leg.length < 1.79 * chord  # not at an end of the scan
+    c = np.array(leg.pieces[0].coeffs)
+
+    def energy(length):
+        res, _, _ = pl.solve_segment("between", length, start, end, x0=c)
+        x = np.asarray(res.coeffs)
+        return length * float(x @ fam.energy_matrix(length) @ x)
+
+    e0 = energy(leg.length)
+    assert e0 == pytest.approx(leg.length * float(c @ fam.energy_matrix(leg.length) @ c), rel=1e-9)
+    for f in (0.999, 1.001):
+        assert energy(f * leg.length) > e0
