@@ -193,21 +193,60 @@ def _synthesis_rows(quick):
 
 
 def _extra_rows(quick):
-    """Rows contributed by the velocity and fitting modules."""
-    out = []
-    try:
-        from .velocity import bench_rows as vrows
-    except ImportError:  # pragma: no cover
-        vrows = None
-    if vrows is not None:
-        out += vrows(quick)
-    try:
-        from .fitting import bench_rows as frows
-    except ImportError:  # pragma: no cover
-        frows = None
-    if frows is not None:
-        out += frows(quick)
-    return out
+    """The predictor's saving (velocity.py's sensitivities) and fitting against the number of links."""
+    return _predictor_rows(quick) + _fitting_rows(quick)
+
+
+def _predictor_rows(quick=False):
+    """The predictor's saving: IPOPT iterations and time with a + (da/dd) dd versus a plain warm start."""
+    rows = []
+    pb = load_problem().with_options(modes="fourier", count=6, steps=200)
+    res = {}
+    for pred in (False, True):
+        pl = Planner(pb, certify=False, predictor=pred)
+        pl.nlp("base")
+        t0 = time.perf_counter()
+        sol = pl.plan()
+        res[pred] = (time.perf_counter() - t0, sum(f.iterations for f in sol.frames[1:]) / max(len(sol.frames) - 1, 1))
+    for pred, label in ((False, "plain warm start"), (True, "warm start + sensitivity predictor")):
+        t, it = res[pred]
+        rows.append({"what": f"paper_fig5 fourier, 200 steps, {label}: {it:.2f} IPOPT iterations/step",
+                     "median_ms": 1e3 * t, "max_ms": None, "target": "", "ratio": None})
+    return rows
+
+
+def _fitting_rows(quick=False):
+    """Nonlinear and linearized fit time against n: cold (first frame) and warm (consecutive frames
+    of the paper_fig5 maneuver at 200 steps, each warm-started from the previous frame's fit)."""
+    from .fitting import Fitter
+
+    pb = load_problem().with_options(steps=200)
+    sol = Planner(pb, certify=False).plan()
+    frames = [f.curve for f in sol.frames[100:106]]
+    rows = []
+    ns = (10, 100, 1000) if quick else (10, 100, 1000, 10000)
+    base = pb.base_position
+    for n in ns:
+        ft = Fitter(n)
+        t0 = time.perf_counter()
+        ft.fit(frames[0], "nonlinear", base, 0.0)
+        cold = time.perf_counter() - t0
+        warm, lin, its = [], [], []
+        for c in frames[1:]:
+            t0 = time.perf_counter()
+            r = ft.fit(c, "nonlinear", base, 0.0)
+            warm.append(time.perf_counter() - t0)
+            its.append(r.iterations)
+            t0 = time.perf_counter()
+            ft.fit(c, "linear", base, 0.0)
+            lin.append(time.perf_counter() - t0)
+        target = {1000: "<= 20 ms warm", 10000: "<= 300 ms warm"}.get(n, "")
+        rows.append({"what": f"nonlinear fit, n = {n}, warm, {np.mean(its):.1f} iterations (cold {1e3 * cold:.1f} ms)",
+                     "median_ms": 1e3 * float(np.median(warm)), "max_ms": 1e3 * max(warm), "target": target,
+                     "ratio": None})
+        rows.append({"what": f"linearized fit (eq 33), n = {n}", "median_ms": 1e3 * float(np.median(lin)),
+                     "max_ms": 1e3 * max(lin), "target": "", "ratio": None})
+    return rows
 
 
 def format_table(rows, mach):
@@ -256,16 +295,16 @@ def run_sweep_bench(workers=2, progress=None):
         {"what": f"sweep: {len(cases)} library cases in a plain loop, this process ({solved} solved)",
          "median_ms": 1e3 * t_loop, "max_ms": None, "ratio": None, "target": "one run"},
         {"what": f"sweep: the same {len(cases)} cases on a {workers}-worker Dask LocalCluster", "median_ms": 1e3 * t_dask,
-         "max_ms": None, "ratio": t_loop / t_dask, "target": f">= 1.7x faster on 2 cores (ratio = speed-up)"},
+         "max_ms": None, "ratio": t_loop / t_dask, "target": ">= 1.7x faster on 2 cores (ratio = speed-up)"},
         {"what": f"sweep: one case, median of {len(cases)} (largest in max ms)", "median_ms": 1e3 * float(np.median(per)),
          "max_ms": 1e3 * float(per.max()), "ratio": None, "target": ""},
     ], same
 
 
 def bench_command(args):
-    if args.sweep:
-        import sys
+    import sys
 
+    if args.sweep:
         say = None if args.json else (lambda m: print(m, file=sys.stderr))
         rows, same = run_sweep_bench(workers=args.workers if args.workers is not None else 2, progress=say)
         mach = machine()
@@ -277,8 +316,6 @@ def bench_command(args):
                   "the two tables DIFFER: the Dask rows are not the loop's")
         return 0 if same else 1
     if args.baselines:
-        import sys
-
         problems = tuple(args.problems.split(",")) if args.problems else ("paper_fig5", "multi_tunnel")
         ns = _link_counts(args.links) if args.links else (5, 10, 20, 50)
         if args.seeds < 1:

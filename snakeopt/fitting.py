@@ -44,7 +44,7 @@ from .clearance import Field
 from .solution import FitResult
 
 __all__ = ["fit", "fit_solution", "seed_angles", "joints_from_angles", "angles_from_joints", "fit_error",
-           "linearized_step", "fit_frame", "compare_table", "bench_rows", "METHODS", "Fitter"]
+           "linearized_step", "fit_frame", "compare_table", "METHODS", "Fitter"]
 
 METHODS = ("linear", "iterated", "nonlinear", "constrained")
 
@@ -506,38 +506,3 @@ def compare_table(table, problem=None):
     if fixed:
         lines.append(f"frames where the eq 32 optimum collides and the constrained fit does not: {fixed}")
     return "\n".join(lines)
-
-
-def bench_rows(quick=False):
-    """Nonlinear and linearized fit time against n: cold (first frame) and warm (consecutive frames
-    of the paper_fig5 maneuver at 200 steps, each warm-started from the previous frame's fit)."""
-    from .planner import Planner
-    from .problem import load_problem
-
-    pb = load_problem().with_options(steps=200)
-    sol = Planner(pb, certify=False).plan()
-    frames = [f.curve for f in sol.frames[100:106]]
-    rows = []
-    ns = (10, 100, 1000) if quick else (10, 100, 1000, 10000)
-    base = pb.base_position
-    for n in ns:
-        ft = Fitter(n)
-        t0 = time.perf_counter()
-        ft.fit(frames[0], "nonlinear", base, 0.0)
-        cold = time.perf_counter() - t0
-        warm, lin, its = [], [], []
-        for c in frames[1:]:
-            t0 = time.perf_counter()
-            r = ft.fit(c, "nonlinear", base, 0.0)
-            warm.append(time.perf_counter() - t0)
-            its.append(r.iterations)
-            t0 = time.perf_counter()
-            ft.fit(c, "linear", base, 0.0)
-            lin.append(time.perf_counter() - t0)
-        target = {1000: "<= 20 ms warm", 10000: "<= 300 ms warm"}.get(n, "")
-        rows.append({"what": f"nonlinear fit, n = {n}, warm, {np.mean(its):.1f} iterations (cold {1e3 * cold:.1f} ms)",
-                     "median_ms": 1e3 * float(np.median(warm)), "max_ms": 1e3 * max(warm), "target": target,
-                     "ratio": None})
-        rows.append({"what": f"linearized fit (eq 33), n = {n}", "median_ms": 1e3 * float(np.median(lin)),
-                     "max_ms": 1e3 * max(lin), "target": "", "ratio": None})
-    return rows

@@ -33,12 +33,12 @@ from .clearance import Geometry
 from .curve import ArcPiece, Curve, ModalPiece
 from .errors import PlanningError, ProblemError
 from .exterior import ExteriorNLP, coeff_scale, relative_pose
-from .modes import inverse_j0, J0_FIRST_ZERO, mode_family
+from .modes import mode_family
 from .solution import Frame, Segment, Solution
 from .certify import certify_frame
 from .tunnel import Tunnel, circle_obstacle, polygon_obstacle
 
-__all__ = ["Planner", "solve", "Leg"]
+__all__ = ["Planner", "solve", "Leg", "layout"]
 
 #: Exterior NLPs by structure (family, free end, objective, solver, panels, bound, weight), built
 #: once per process: building one costs far more than a solve. At most :data:`NLP_CACHE_SIZE` are
@@ -246,27 +246,8 @@ class Planner:
 
     # -- one frame -----------------------------------------------------------------------------
     def layout(self, depth):
-        """Segments at a depth: list of (role, kind, s0, s1, leg or None), zero-length ones left out."""
-        L = self.problem.length
-        eps = 1e-12 * L  # depths this close to a leg's start or end are at it (no sliver segments)
-        out = []
-        sb = L - depth
-        if sb > 0:
-            out.append(("base", "exterior", 0.0, sb, None))
-        for leg in self.legs:
-            if leg.start >= depth - eps:
-                break
-            occ = min(leg.length, depth - leg.start)
-            s0 = sb + leg.start
-            if leg.kind == "tunnel":
-                out.append(("tunnel", "interior", s0, s0 + occ, leg))
-            elif depth > leg.start + leg.length + eps:
-                out.append(("between", "exterior", s0, s0 + leg.length, leg))
-            else:
-                out.append(("connector", "interior", s0, s0 + occ, leg))
-        if depth > self.path_end + eps:
-            out.append(("tip", "exterior", sb + self.path_end, L, None))
-        return out
+        """Segments at a depth (:func:`layout` of this problem's length and legs)."""
+        return layout(self.problem.length, self.legs, depth)
 
     def plan(self, progress=None) -> Solution:
         """Solve every frame of the schedule; failures end the plan with ``success = False``."""
@@ -388,6 +369,38 @@ class Planner:
             rate = (res.coeffs - a_prev) / (depth - prev[1])
         state["base"] = (st, depth, rate)
         return res, p
+
+
+def layout(length, legs, depth):
+    """The segments of eq 10 at insertion depth ``depth``: a list of (role, kind, s0, s1, leg or None).
+
+    ``length`` is the manipulator's length L and ``legs`` the tip's path (:class:`Leg`, in order,
+    starting at path position 0 at the first entrance). Arc lengths s0 < s1 are physical, from the
+    base: the base segment is [0, L - d]; a leg occupied by the tip up to depth d is interior (a
+    tunnel, or a connector the tip is still on), a connector passed completely is the exterior
+    segment ``between`` its tunnels, and past the last leg the rest is the free ``tip``.
+    Zero-length segments are left out (depths within 1e-12 L of a leg's start or end are at it).
+    """
+    eps = 1e-12 * length
+    out = []
+    sb = length - depth
+    if sb > 0:
+        out.append(("base", "exterior", 0.0, sb, None))
+    for leg in legs:
+        if leg.start >= depth - eps:
+            break
+        occ = min(leg.length, depth - leg.start)
+        s0 = sb + leg.start
+        if leg.kind == "tunnel":
+            out.append(("tunnel", "interior", s0, s0 + occ, leg))
+        elif depth > leg.start + leg.length + eps:
+            out.append(("between", "exterior", s0, s0 + leg.length, leg))
+        else:
+            out.append(("connector", "interior", s0, s0 + occ, leg))
+    end = legs[-1].start + legs[-1].length if legs else 0.0
+    if depth > end + eps:
+        out.append(("tip", "exterior", sb + end, length, None))
+    return out
 
 
 def _in_problem_units(out, f, L):

@@ -118,8 +118,7 @@ def plot_field(problem, ax=None, tunnels=True, base=True):
             artists.append(ax.plot(cl[:, 0], cl[:, 1], ls="--", color="tab:green", lw=1)[0])
             for wall in t.walls(m):
                 artists.append(ax.plot(wall[:, 0], wall[:, 1], color="tab:green", lw=1.5)[0])
-            p, th = t.entrance, t.heading
-            artists.append(ax.annotate(f"T{k + 1}", p, xytext=(6, -10), textcoords="offset points", color="tab:green"))
+            artists.append(ax.annotate(f"T{k + 1}", t.entrance, xytext=(6, -10), textcoords="offset points", color="tab:green"))
     if base:
         p = problem.base_position
         artists.append(ax.plot(*p, "ks", ms=8)[0])

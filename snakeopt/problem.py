@@ -22,7 +22,6 @@ import numpy as np
 import shapely
 
 from .errors import GeometryError, ProblemError
-from .modes import FAMILIES
 from .tunnel import CHORD_RTOL, Obstacle, Tunnel, circle_obstacle, polygon_obstacle
 
 __all__ = [

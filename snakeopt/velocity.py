@@ -28,16 +28,15 @@ sequence (central differences), projected to the nearest rate that satisfies eqs
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import casadi as ca
 import numpy as np
 
-from .curve import ArcPiece, ModalPiece, _cumulative_quadrature
+from .curve import ArcPiece, _cumulative_quadrature
 from .exterior import coeff_scale
 
-__all__ = ["add_velocities", "frame_velocity", "theta_rate", "bench_rows", "exterior_rates"]
+__all__ = ["add_velocities", "frame_velocity", "theta_rate", "exterior_rates"]
 
 _FUNCS = {}
 
@@ -193,26 +192,3 @@ def add_velocities(problem, solution, solver=None, progress=None):
         if progress is not None:
             progress(k + 1, len(frames))
     return solution.with_frames(out)
-
-
-def bench_rows(quick=False):
-    """The predictor's saving: IPOPT iterations and time with a + (da/dd) dd versus a plain warm start."""
-    import time
-
-    from .planner import Planner
-    from .problem import load_problem
-
-    rows = []
-    pb = load_problem().with_options(modes="fourier", count=6, steps=200)
-    res = {}
-    for pred in (False, True):
-        pl = Planner(pb, certify=False, predictor=pred)
-        pl.nlp("base")
-        t0 = time.perf_counter()
-        sol = pl.plan()
-        res[pred] = (time.perf_counter() - t0, sum(f.iterations for f in sol.frames[1:]) / max(len(sol.frames) - 1, 1))
-    for pred, label in ((False, "plain warm start"), (True, "warm start + sensitivity predictor")):
-        t, it = res[pred]
-        rows.append({"what": f"paper_fig5 fourier, 200 steps, {label}: {it:.2f} IPOPT iterations/step",
-                     "median_ms": 1e3 * t, "max_ms": None, "target": "", "ratio": None})
-    return rows

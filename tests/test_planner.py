@@ -310,3 +310,28 @@ def _check_least_energy(pb, pl):
     assert e0 == pytest.approx(leg.length * float(c @ fam.energy_matrix(leg.length) @ c), rel=1e-9)
     for f in (0.999, 1.001):
         assert energy(f * leg.length) > e0
+
+
+def test_the_layout_of_eq_10_by_hand():
+    """Two tunnels of lengths 0.3 and 0.2 joined by a connector of 0.1, L = 1: the segments at
+    depths before, inside and past every leg, against arc lengths worked out by hand."""
+    from snakeopt.planner import Leg, layout
+
+    legs = [Leg("tunnel", 0, 0.0, 0.3, (), None, None), Leg("connector", 0, 0.3, 0.1, (), None, None),
+            Leg("tunnel", 1, 0.4, 0.2, (), None, None)]
+    row = lambda d: [(r, k, round(a, 12), round(b, 12)) for r, k, a, b, _ in layout(1.0, legs, d)]
+    assert row(0.0) == [("base", "exterior", 0.0, 1.0)]
+    assert row(0.2) == [("base", "exterior", 0.0, 0.8), ("tunnel", "interior", 0.8, 1.0)]
+    assert row(0.35) == [("base", "exterior", 0.0, 0.65), ("tunnel", "interior", 0.65, 0.95),
+                         ("connector", "interior", 0.95, 1.0)]
+    assert row(0.4) == [("base", "exterior", 0.0, 0.6), ("tunnel", "interior", 0.6, 0.9),
+                        ("connector", "interior", 0.9, 1.0)]  # at the connector's end: still on it
+    assert row(0.5) == [("base", "exterior", 0.0, 0.5), ("tunnel", "interior", 0.5, 0.8),
+                        ("between", "exterior", 0.8, 0.9), ("tunnel", "interior", 0.9, 1.0)]
+    assert row(0.75) == [("base", "exterior", 0.0, 0.25), ("tunnel", "interior", 0.25, 0.55),
+                         ("between", "exterior", 0.55, 0.65), ("tunnel", "interior", 0.65, 0.85),
+                         ("tip", "exterior", 0.85, 1.0)]
+    assert row(1.0) == [("tunnel", "interior", 0.0, 0.3), ("between", "exterior", 0.3, 0.4),
+                        ("tunnel", "interior", 0.4, 0.6), ("tip", "exterior", 0.6, 1.0)]
+    # within 1e-12 L of a leg's end the depth is at it: no sliver segment
+    assert row(0.3 + 1e-13) == row(0.3) == [("base", "exterior", 0.0, 0.7), ("tunnel", "interior", 0.7, 1.0)]
