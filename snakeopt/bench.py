@@ -17,9 +17,8 @@ import time
 
 import numpy as np
 
-from .curve import ArcPiece, Curve, ModalPiece
 from .errors import ProblemError
-from .modes import J0_FIRST_ZERO, inverse_j0, mode_family
+from .paper import closed_form_frames
 from .planner import Planner
 from .problem import load_problem
 
@@ -41,28 +40,6 @@ def machine() -> str:
 
     return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, "
             f"casadi {casadi.__version__}")
-
-
-def _closed_form_frames(pb, depths, samples):
-    """The paper's example from eqs 23, 24 and 27 alone: no solver, the same composition and samples."""
-    t = pb.tunnels[0]
-    h = float(np.hypot(*(t.entrance - pb.base_position)))
-    fam = mode_family("paper")
-    s = np.linspace(0.0, pb.length, samples)
-    out = []
-    for d in depths:
-        s1 = pb.length - d
-        a = 2 * math.pi / s1 * inverse_j0(h / s1, J0_FIRST_ZERO)  # eq 23
-        pieces = [ModalPiece(fam, (a,), s1)]  # eq 24
-        left = d
-        for l, k in t.pieces:  # eq 25
-            if left <= 0:
-                break
-            pieces.append(ArcPiece(min(l, left), k))
-            left -= l
-        c = Curve(tuple(pieces), origin=pb.base_position, heading=pb.base_heading)
-        out.append((c.position(s), c.theta(s)))  # eq 27 and eq 3
-    return out
 
 
 def _time(fn, repeat):
@@ -94,7 +71,7 @@ def run_bench(quick=False):
     rep = 1 if quick else 3
     base = load_problem().with_options(steps=200)
     depths = base.schedule.depths()
-    closed = _time(lambda: _closed_form_frames(base, depths, 201), rep)
+    closed = _time(lambda: closed_form_frames(base, depths, 201), rep)
     t_closed = float(np.median(closed))
     rows.append({"what": "paper_fig5, 200 frames from the closed form (eqs 23-27)", "median_ms": 1e3 * t_closed,
                  "max_ms": 1e3 * max(closed), "target": "lower limit", "ratio": 1.0})
