@@ -60,7 +60,8 @@ from scipy.optimize import minimize_scalar
 from .clearance import UNUSED_ROW
 from .curve import Curve, ModalPiece, kappa_peaks
 from .errors import PlanningError
-from .exterior import KAPPA_PER_PANEL, initial_guess, relative_pose
+from .exterior import KAPPA_PER_PANEL, initial_guess
+from .pose import relative_pose
 
 __all__ = ["ExteriorSpec", "ExteriorState", "solve_exterior", "solve_multistart", "starts", "CLEARANCE_TOL",
            "KAPPA_RTOL", "BlockedError"]

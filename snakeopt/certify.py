@@ -29,7 +29,7 @@ import shapely
 
 from .avoidance import CLEARANCE_TOL, KAPPA_RTOL
 from .curve import Curve, kappa_peaks
-from .exterior import wrap_angle
+from .pose import wrap_angle
 
 __all__ = ["certify_frame", "TOLERANCES"]
 

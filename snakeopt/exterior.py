@@ -30,15 +30,10 @@ import numpy as np
 from . import interrupt
 from .clearance import ROW_WIDTH, UNUSED_ROW
 from .errors import UnreachableError
+from .pose import frame_to_world
 from .modes import ModeFamily, ik_two_mode, inverse_j0, J0_FIRST_ZERO
 
-__all__ = ["ExteriorNLP", "ExteriorResult", "initial_guess", "relative_pose", "frame_to_world", "wrap_angle",
-           "coeff_scale"]
-
-
-def wrap_angle(a):
-    """Angle wrapped to (-pi, pi]."""
-    return math.pi - (math.pi - a) % (2 * math.pi)
+__all__ = ["ExteriorNLP", "ExteriorResult", "initial_guess", "coeff_scale"]
 
 
 def coeff_scale(family, unit):
@@ -49,25 +44,6 @@ def coeff_scale(family, unit):
     coefficients are dimensionless.
     """
     return 1.0 if family.name == "paper-pair" else 1.0 / unit
-
-
-def relative_pose(p0, th0, p1, th1):
-    """Pose 1 in the frame of pose 0: (lateral, axial) shape (2,) and dtheta wrapped to (-pi, pi].
-
-    The frame's axial axis is the tangent (sin th0, cos th0), its lateral axis the right-hand normal
-    (cos th0, -sin th0), so a curve with local orientation theta(u) starting there has local
-    displacement int (sin theta, cos theta), exactly eq 12.
-    """
-    d = np.asarray(p1, dtype=float) - np.asarray(p0, dtype=float)
-    lat = d[0] * math.cos(th0) - d[1] * math.sin(th0)
-    ax = d[0] * math.sin(th0) + d[1] * math.cos(th0)
-    return np.array([lat, ax]), wrap_angle(th1 - th0)
-
-
-def frame_to_world(p0, th0, local, xp=np):
-    """World coordinates of local (lateral, axial) displacements; works on CasADi expressions."""
-    c, s = xp.cos(th0), xp.sin(th0)
-    return p0[0] + local[0] * c + local[1] * s, p0[1] - local[0] * s + local[1] * c
 
 
 @dataclass(frozen=True)

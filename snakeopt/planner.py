@@ -32,7 +32,8 @@ from .avoidance import BlockedError, ExteriorSpec, solve_exterior, solve_multist
 from .clearance import Geometry
 from .curve import ArcPiece, Curve, ModalPiece
 from .errors import PlanningError, ProblemError
-from .exterior import ExteriorNLP, coeff_scale, relative_pose
+from .exterior import ExteriorNLP, coeff_scale
+from .pose import relative_pose
 from .modes import mode_family
 from .solution import Frame, Segment, Solution
 from .certify import certify_frame

@@ -22,6 +22,7 @@ import numpy as np
 import shapely
 
 from .errors import GeometryError, ProblemError
+from .pose import relative_pose
 from .tunnel import CHORD_RTOL, Obstacle, Tunnel, circle_obstacle, polygon_obstacle
 
 __all__ = [
@@ -931,21 +932,12 @@ class _Validator:
             self.fail("schedule.depth[1]", f"depth {d1:g} leaves a base segment of {pb.length - d1:.6g}, not longer "
                       f"than the distance {chord:.6g} from the base to the first entrance (expected depth < {room:.6g})")
         if pb.exterior.modes in ("paper", "paper-pair"):
-            rel = _relative(pb.base_position, pb.base_heading, first.entrance, first.heading)
-            turn = _wrap(rel[2])  # headings are directions: 2 pi is 0
-            if pb.exterior.modes == "paper" and (abs(rel[0]) > 1e-12 * pb.length or abs(turn) > 1e-12 or rel[1] <= 0):
+            (lat, ax), turn = relative_pose(pb.base_position, pb.base_heading, first.entrance, first.heading)
+            if pb.exterior.modes == "paper" and (abs(lat) > 1e-12 * pb.length or abs(turn) > 1e-12 or ax <= 0):
                 self.fail("exterior.modes", "modes = 'paper' (eq 24) needs the first entrance straight ahead "
                           "of the base with the same heading")
             if len(pb.tunnels) > 1:
                 self.fail("exterior.modes", f"modes = {pb.exterior.modes!r} supports one tunnel; use 'fourier' or 'legendre'")
-
-
-def _relative(p0, th0, p1, th1):
-    """(lateral, axial, dtheta) of pose 1 in the frame of pose 0."""
-    d = np.asarray(p1, dtype=float) - np.asarray(p0, dtype=float)
-    t = np.array([math.sin(th0), math.cos(th0)])
-    n = np.array([math.cos(th0), -math.sin(th0)])
-    return float(d @ n), float(d @ t), float(th1 - th0)
 
 
 #: A tunnel's band (Tunnel.region) may cover this much less than length x width (sampling) before
@@ -963,11 +955,6 @@ def _tunnel_samples(t):
         return math.inf
     n = t.length * (1 + t.width / 2 * t.max_curvature) / centre_h
     return int(max(n, 200.0)) + 2 if math.isfinite(n) else math.inf
-
-
-def _wrap(a):
-    """An angle difference wrapped to [-pi, pi)."""
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 _BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")

@@ -13,7 +13,8 @@ from snakeopt.avoidance import (CLEARANCE_TOL, KAPPA_RTOL, BlockedError, Exterio
 from snakeopt.certify import certify_frame
 from snakeopt.clearance import Geometry
 from snakeopt.curve import Curve, ModalPiece, kappa_peaks
-from snakeopt.exterior import ExteriorNLP, wrap_angle
+from snakeopt.exterior import ExteriorNLP
+from snakeopt.pose import wrap_angle
 from snakeopt.modes import mode_family
 from snakeopt.planner import Planner
 from snakeopt.problem import load_problem, parse_problem

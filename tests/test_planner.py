@@ -10,7 +10,7 @@ import pytest
 from snakeopt.certify import TOLERANCES, certify_frame
 from snakeopt.curve import ArcPiece, Curve, ModalPiece
 from snakeopt.errors import PlanningError
-from snakeopt.exterior import ExteriorNLP, relative_pose
+from snakeopt.exterior import ExteriorNLP
 from snakeopt.modes import J0_FIRST_ZERO, inverse_j0, mode_family
 from snakeopt.planner import Planner
 from snakeopt.problem import Schedule, load_problem, parse_problem
