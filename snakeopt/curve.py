@@ -19,7 +19,8 @@ import numpy as np
 
 from .modes import ModeFamily
 
-__all__ = ["ArcPiece", "ModalPiece", "FunctionPiece", "Curve", "arc_displacement", "kappa_peaks", "KappaReport"]
+__all__ = ["ArcPiece", "ModalPiece", "FunctionPiece", "Curve", "arc_displacement", "kappa_peaks", "KappaReport",
+           "clip_chain"]
 
 _XI, _W = np.polynomial.legendre.leggauss(12)
 #: Panels shorter than 1/256 of a piece need far fewer nodes for the same 1e-14 accuracy.
@@ -51,6 +52,18 @@ def arc_displacement(u, theta0, kappa):
     mid = theta0 + half
     chord = u * np.sinc(half / math.pi)
     return np.stack([chord * np.sin(mid), chord * np.cos(mid)], axis=-1)
+
+
+def clip_chain(pieces, a, b, tol=0.0):
+    """The part between arc lengths a < b of a chain of (length, curvature) pieces (a tunnel's
+    lines and arcs), as (length, curvature) pairs; parts of at most ``tol`` are left out."""
+    out, pos = [], 0.0
+    for length, k in pieces:
+        lo, hi = max(a, pos), min(b, pos + length)
+        if hi - lo > tol:
+            out.append((hi - lo, k))
+        pos += length
+    return tuple(out)
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .curve import ArcPiece, Curve, ModalPiece
+from .curve import ArcPiece, Curve, ModalPiece, clip_chain
 from .modes import J0_FIRST_ZERO, inverse_j0, mode_family
 
 __all__ = ["closed_form_curve", "closed_form_frames"]
@@ -30,12 +30,7 @@ def closed_form_curve(problem, depth) -> Curve:
     s1 = problem.length - depth
     a = 2 * math.pi / s1 * inverse_j0(h / s1, J0_FIRST_ZERO)  # eq 23
     pieces = [ModalPiece(mode_family("paper"), (a,), s1)]  # eq 24
-    left = depth
-    for l, k in t.pieces:  # eq 25: the occupied part of the tunnel
-        if left <= 0:
-            break
-        pieces.append(ArcPiece(min(l, left), k))
-        left -= l
+    pieces += [ArcPiece(l, k) for l, k in clip_chain(t.pieces, 0.0, depth)]  # eq 25: the occupied part
     return Curve(tuple(pieces), origin=problem.base_position, heading=problem.base_heading)
 
 

@@ -30,7 +30,7 @@ from scipy.optimize import minimize_scalar
 
 from .avoidance import BlockedError, ExteriorSpec, solve_exterior, solve_multistart, starts
 from .clearance import Geometry
-from .curve import ArcPiece, Curve, ModalPiece
+from .curve import ArcPiece, Curve, ModalPiece, clip_chain
 from .errors import PlanningError, ProblemError
 from .exterior import ExteriorNLP, coeff_scale
 from .pose import relative_pose
@@ -298,7 +298,8 @@ class Planner:
                 data.append((len(pieces), "base", self.nlp("base"), p, res.multipliers, -1.0, self.unit))
                 pieces.append(ModalPiece(self.family, tuple(res.coeffs), length))
             elif role == "tunnel":
-                pieces += _clip(leg.pieces, length)
+                pieces += [ArcPiece(l, k) for l, k in clip_chain([(p.length, p.curvature) for p in leg.pieces],
+                                                                 0.0, length)]
             elif role == "connector":
                 c = leg.pieces[0]
                 pieces.append(ModalPiece(c.family, c.coeffs, c.span, 0.0, length))
@@ -444,18 +445,6 @@ def _certificate_message(k, frame, solves):
     solved = f" (solves: {'; '.join(solves)})" if solves else ""
     return (f"step {k}: certification failed: {'; '.join(v)}{solved}; "
             f"try {' or '.join(dict.fromkeys(hints)) or 'more modes'}")
-
-
-def _clip(pieces, length):
-    """The leading ``length`` of a chain of ArcPieces (an interior segment's travelling wave)."""
-    out, left = [], length
-    for p in pieces:
-        if left <= 0:
-            break
-        l = min(p.length, left)
-        out.append(ArcPiece(l, p.curvature))
-        left -= l
-    return out
 
 
 def solve(problem, solver=None, samples=201, certify=True, progress=None) -> Solution:

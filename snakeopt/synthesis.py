@@ -36,7 +36,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from . import interrupt
-from .curve import ArcPiece, Curve
+from .curve import ArcPiece, Curve, clip_chain
 
 __all__ = ["SynthesisError", "Route", "shortest_polyline", "fillet_route", "dubins", "split_route", "synthesize_tunnels",
            "random_field"]
@@ -333,17 +333,6 @@ def fillet_route(corners, r_min, allowance, heading=None, clear=None, scale=1.0)
     return P[0], float(head[0]), tuple(pieces)
 
 
-def _clip_pieces(pieces, a, b, scale=1.0):
-    """The sub-chain of pieces between arclengths a < b (slivers below 1e-12 ``scale`` left out)."""
-    out, pos = [], 0.0
-    for l, k in pieces:
-        lo, hi = max(a, pos), min(b, pos + l)
-        if hi - lo > 1e-12 * scale:
-            out.append((hi - lo, k))
-        pos += l
-    return tuple(out)
-
-
 def split_route(route: Route, obstacles, width, margin, close, gap, lead, min_entry, scale=1.0):
     """Tunnel spans [a, b] (route arclength) where the route passes within ``close`` of obstacles.
 
@@ -424,7 +413,7 @@ def synthesize_tunnels(obstacles, base, goal, width, margin, max_curvature, leng
     tunnels = []
     for a, b in spans:
         p, th = curve.frame(a)
-        pcs = _clip_pieces(pieces, a, b, scale=length)
+        pcs = clip_chain(pieces, a, b, tol=1e-12 * length)
         tunnels.append({"entrance": [float(p[0]), float(p[1])], "heading": float(th), "width": float(width),
                         "pieces": [{"line": l} if k == 0 else {"arc": l, "curvature": k} for l, k in pcs]})
     report = {"route_length": route.length, "tunnels": len(tunnels), "spans": spans,

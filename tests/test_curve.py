@@ -76,3 +76,17 @@ def test_modal_window_is_a_shifted_copy():
     u = np.linspace(0, 0.3, 7)
     assert np.allclose(part.kappa(u), whole.kappa(u + 0.2), rtol=0, atol=1e-15)
     assert np.allclose(part.theta(u), whole.theta(u + 0.2) - whole.theta(np.array(0.2)), rtol=0, atol=1e-15)
+
+
+def test_clip_chain_by_hand():
+    from snakeopt.curve import clip_chain
+
+    chain = ((0.2, 0.0), (0.3, 5.0), (0.1, -2.0))
+    whole = clip_chain(chain, 0.0, 0.6)
+    assert np.allclose(whole, chain, rtol=0, atol=1e-15)
+    got = clip_chain(chain, 0.1, 0.55)
+    assert [k for _, k in got] == [0.0, 5.0, -2.0]
+    assert np.allclose([l for l, _ in got], [0.1, 0.3, 0.05], rtol=0, atol=1e-15)
+    assert clip_chain(chain, 0.0, 0.2 + 1e-13, tol=1e-12) == ((0.2, 0.0),)  # a sliver left out
+    assert len(clip_chain(chain, 0.0, 0.2 + 1e-13)) == 2  # kept with no tolerance
+    assert clip_chain(chain, 0.7, 0.9) == ()
