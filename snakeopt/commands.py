@@ -12,7 +12,7 @@ import numpy as np
 
 from . import interrupt
 from .errors import PlanningError, ProblemError
-from .outdir import OutputFolder, default_folder
+from .outdir import OutputFolder, check_regular_target, default_folder, write_atomic
 from .problem import check_limit, load_problem, validate_problem
 
 __all__ = ["figure2", "check_summary", "show", "solve_command", "fit_command", "sweep_command", "write_outputs"]
@@ -39,9 +39,7 @@ def _check_writable(path, picture=False):
         raise ProblemError("expected a file name for the output, found ''")
     if os.path.isdir(path):
         raise ProblemError("expected a file name for the output, found a folder", path=path)
-    if os.path.lexists(path) and not os.path.isfile(path):
-        raise ProblemError("expected a regular file for the output (it would be replaced), found a device, "
-                           "FIFO or link", path=path)
+    check_regular_target(path)
     if len(os.path.basename(path)) > 200:
         raise ProblemError(f"expected a file name of at most 200 characters, found {len(os.path.basename(path))}")
     if picture and os.path.splitext(path)[1].lower() not in PICTURE_FORMATS:
@@ -353,7 +351,6 @@ def sweep_command(args):
     """``snakeopt sweep``: run a sweep's cases (or the min-links study) on Dask, then write its report."""
     from . import cluster, sweep
     from .outdir import SweepFolder, slug
-    from .solution import write_atomic
 
     most = 4 * (os.cpu_count() or 1)  # each local worker holds its own NLPs (a few hundred MB)
     if args.workers is not None and not 0 <= args.workers <= most:
@@ -440,7 +437,6 @@ def sweep_command(args):
 def _sweep_report(folder, sw, study, rows, total, info):
     from .plotting import plot_sweep_fits, plot_sweep_success, plot_sweep_times, save_figure
     from .report import min_links_markdown, summary_markdown
-    from .solution import write_atomic
 
     if study == "min-links":
         write_atomic(folder.file("summary.md"), min_links_markdown(rows, total))

@@ -7,7 +7,7 @@ import io
 
 import numpy as np
 
-from .solution import write_atomic
+from .outdir import write_atomic
 
 __all__ = ["joints_csv", "write_joints_csv", "problem_toml", "write_problem"]
 

@@ -39,7 +39,8 @@ from .errors import ProblemError
 #: Longest output folder name (the staging, old and lock names beside it add about 30 characters).
 MAX_NAME = 200
 
-__all__ = ["slug", "default_folder", "OutputFolder", "SweepFolder", "MANIFEST", "KNOWN_FILES", "SWEEP_FILES"]
+__all__ = ["slug", "default_folder", "OutputFolder", "SweepFolder", "MANIFEST", "KNOWN_FILES", "SWEEP_FILES",
+           "check_regular_target", "replace_atomically", "write_atomic"]
 
 #: The file in every output folder listing the files snakeopt wrote there.
 MANIFEST = ".snakeopt-manifest"
@@ -112,6 +113,45 @@ def _nearest_existing(path):
             break
         p = parent
     return p
+
+
+def check_regular_target(path):
+    """Raise ProblemError when ``path`` exists and is not a regular file (a device, a FIFO, a folder,
+    a link): writing by rename would replace it (``/dev/null`` by a file)."""
+    path = os.fspath(path)
+    if os.path.lexists(path) and (os.path.islink(path) or not os.path.isfile(path)):
+        raise ProblemError("expected a regular file for the output (it would be replaced), "
+                           "found a device, FIFO, folder or link", path=path)
+
+
+def replace_atomically(path, write, suffix=""):
+    """Make the file ``path`` by ``write(tmp)`` into a temporary file beside it, then a rename: a
+    reader sees the old file or the whole new one. The new file gets the usual permissions (the
+    umask's), not the temporary file's 0600; on any failure the temporary file is removed."""
+    path = os.fspath(path)
+    check_regular_target(path)
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".tmp-",
+                               suffix=suffix or os.path.basename(path)[-40:])
+    os.close(fd)
+    try:
+        write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_atomic(path, text: str):
+    """Write ``text`` (UTF-8) to ``path`` by :func:`replace_atomically`."""
+
+    def write(tmp):
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+
+    replace_atomically(path, write)
 
 
 class OutputFolder:

@@ -33,31 +33,23 @@ def _axes(ax, figsize=(6, 6)):
 
 
 def save_figure(fig, path, dpi=110):
-    """Save ``fig`` to ``path`` atomically (a temporary file renamed) and close it."""
+    """Save ``fig`` to ``path`` atomically (a temporary file renamed: see
+    :func:`snakeopt.outdir.replace_atomically`) and close it."""
     import os
-    import tempfile
     import warnings
 
     import matplotlib.pyplot as plt
 
-    path = os.fspath(path)
-    if os.path.lexists(path) and not os.path.isfile(path):  # a device or FIFO would be replaced by the rename
-        plt.close(fig)
-        raise ValueError(f"{path}: expected a regular file for the picture, found a device, folder, FIFO or link")
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, suffix=os.path.splitext(path)[1])
-    os.close(fd)
-    try:
+    from .outdir import replace_atomically
+
+    def write(tmp):
         with warnings.catch_warnings():  # "Glyph ... missing from font": a name in another script
             warnings.filterwarnings("ignore", message=r".*[Gg]lyph.*missing", category=UserWarning)
             fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
+
+    try:
+        replace_atomically(os.fspath(path), write, suffix=os.path.splitext(os.fspath(path))[1])
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
         plt.close(fig)
 
 

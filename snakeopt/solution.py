@@ -16,10 +16,11 @@ import math
 import numbers
 import os
 import stat
-import tempfile
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+
+from .outdir import write_atomic
 
 __all__ = ["Segment", "Frame", "Solution", "FitResult", "write_atomic", "FORMAT", "SCHEMA", "MAX_BYTES",
            "check_solution_dict"]
@@ -726,30 +727,3 @@ def check_solution_dict(d) -> None:
         ``frames[3].x1[7]: expected a finite number, found 'abc'``.
     """
     _SOLUTION.walk(d, "")
-
-
-def write_atomic(path, text: str):
-    """Write text to ``path`` through a temporary file in the same folder, then rename.
-
-    Raises ProblemError when ``path`` exists and is not a regular file (a device, a FIFO, a folder,
-    a link): the rename would replace it (``/dev/null`` by a file).
-    """
-    path = os.fspath(path)
-    if os.path.lexists(path) and (os.path.islink(path) or not os.path.isfile(path)):
-        from .errors import ProblemError
-
-        raise ProblemError("expected a regular file for the output (it would be replaced), "
-                           "found a device, FIFO, folder or link", path=path)
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

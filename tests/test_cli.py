@@ -228,7 +228,7 @@ def test_synthesize_refuses_an_unwritable_output_before_the_synthesis(tmp_path, 
 
     monkeypatch.setattr(C, "load_problem", no_load)
     os.mkfifo(tmp_path / "fifo.toml")
-    for out, message in ((str(tmp_path), "found a folder"), (str(tmp_path / "fifo.toml"), "found a device, FIFO or link"),
+    for out, message in ((str(tmp_path), "found a folder"), (str(tmp_path / "fifo.toml"), "found a device, FIFO, folder or link"),
                          (str(tmp_path / "missing" / "p.toml"), "the output folder does not exist")):
         assert main(["synthesize", "field_two", "-o", out]) == 2
         err = capsys.readouterr().err.strip().splitlines()
