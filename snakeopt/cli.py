@@ -297,7 +297,9 @@ def _cmd_compare(args):
 
         def read(path):
             p = pathlib.Path(path)
-            return ResultsTable.read(p / "results.csv" if p.is_dir() else p, (COLUMNS, MIN_LINKS_COLUMNS))
+            if p.is_dir():
+                p = p / "results.csv" if (p / "results.csv").is_file() else p / "min_links.csv"
+            return ResultsTable.read(p, (COLUMNS, MIN_LINKS_COLUMNS))
 
         compare, count, what = compare_tables, len, "cases"
     else:
@@ -311,6 +313,9 @@ def _cmd_compare(args):
             both.append(read(path))
         except ValueError as exc:
             raise ProblemError(str(exc)) from None
+    if all(tables) and both[0] and both[1] and set(both[0][0]) != set(both[1][0]):
+        raise ProblemError(f"expected two sweep tables of one kind, found a results table and a min-links table "
+                           f"({args.a}, {args.b})")
     diffs = compare(*both, rtol=args.rtol, atol=args.atol)
     if diffs:
         print(f"{args.a} and {args.b} differ: " + report(diffs))
@@ -323,7 +328,7 @@ def _cmd_compare(args):
 def _is_table(path):
     """Whether ``path`` names a sweep table (a .csv file, or a sweep folder holding results.csv)."""
     p = pathlib.Path(path)
-    return p.suffix.lower() == ".csv" or (p.is_dir() and (p / "results.csv").is_file())
+    return p.suffix.lower() == ".csv" or (p.is_dir() and any((p / n).is_file() for n in ("results.csv", "min_links.csv")))
 
 
 def _cmd_sweep(args):

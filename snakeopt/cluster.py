@@ -14,7 +14,6 @@ sweep again resumes (cases whose key is in the table are skipped).
 from __future__ import annotations
 
 import csv
-import io
 import itertools
 import logging
 import math
@@ -43,6 +42,11 @@ CONNECT_TIMEOUT = "10s"
 
 #: The largest sweep table read back (a million cases make about 700 MB).
 MAX_TABLE_BYTES = 4 * 1024**3
+
+#: Columns read back as text, never as numbers: a key such as ``2006266227422180`` or ``12e4...``
+#: (about 1 in 700 keys) is not a number, nor is a problem named ``1`` or ``nan``.
+TEXT_COLUMNS = frozenset({"key", "problem", "modes", "solver", "fit", "stage", "message", "checked"} |
+                         {f"collision_frames_{m}" for m in ("linear", "iterated", "nonlinear", "constrained")})
 
 #: Cases in flight per worker thread (one running, one waiting: no worker idles between polls).
 IN_FLIGHT_PER_THREAD = 2
@@ -74,20 +78,39 @@ class ResultsTable:
             if os.path.islink(self.path) or not os.path.isfile(self.path):
                 raise ProblemError("expected a regular file for the results table, found a device, FIFO, "
                                    "folder or link", path=self.path)
-            with open(self.path, "rb+") as fh:
-                data = fh.read()
-                if data and not data.endswith(b"\n"):  # a row cut off by a killed run
-                    cut = data.rfind(b"\n") + 1
-                    fh.truncate(cut)
-                    data = data[:cut]
-            text = data.decode("utf-8", "replace")
-            reader = csv.reader(io.StringIO(text))
-            header = next(reader, None)
-            if header is not None and tuple(header) != self.columns:
-                raise ProblemError(f"expected a results table with the columns {', '.join(self.columns[:4])}, ..., "
-                                   f"found other columns ({', '.join(header[:4])}, ...): another kind of table "
-                                   "or another snakeopt version; choose another --out", path=self.path)
-            keys = {r[0] for r in reader if r}
+            size = os.path.getsize(self.path)
+            if size > MAX_TABLE_BYTES:
+                raise ProblemError(f"expected a results table of at most {MAX_TABLE_BYTES} bytes, found {size}",
+                                   path=self.path)
+            with open(self.path, "rb+") as fh:  # a row cut off by a killed run: back to the last newline
+                end = size
+                while end > 0:
+                    fh.seek(max(0, end - 65536))
+                    chunk = fh.read(end - max(0, end - 65536))
+                    i = chunk.rfind(b"\n")
+                    if i >= 0:
+                        end = max(0, end - 65536) + i + 1
+                        break
+                    end = max(0, end - 65536)
+                if end != size:
+                    fh.truncate(end)
+            try:
+                with open(self.path, encoding="utf-8", errors="strict", newline="") as fh:
+                    reader = csv.reader(fh)
+                    header = next(reader, None)
+                    if header is not None and tuple(header) != self.columns:
+                        raise ProblemError(f"expected a results table with the columns {', '.join(self.columns[:4])}, ..., "
+                                           f"found other columns ({', '.join(header[:4])}, ...): another kind of table "
+                                           "or another snakeopt version; choose another --out", path=self.path)
+                    for r in reader:
+                        if r and len(r) != len(self.columns):
+                            raise ProblemError(f"line {reader.line_num}: expected a row of {len(self.columns)} fields, "
+                                               f"found {len(r)} (a damaged table); remove the line or choose another --out",
+                                               path=self.path)
+                        if r:
+                            keys.add(r[0])
+            except (UnicodeDecodeError, csv.Error) as exc:
+                raise ProblemError(f"not a CSV table ({type(exc).__name__}: {exc})", path=self.path) from None
             if header is None:
                 os.unlink(self.path)
         new = not os.path.exists(self.path)
@@ -134,7 +157,8 @@ class ResultsTable:
                 if headers is not None and tuple(reader.fieldnames or ()) not in tuple(map(tuple, headers)):
                     raise ProblemError("expected the header of a snakeopt sweep table (key, problem, ...), found "
                                        f"{', '.join((reader.fieldnames or ['nothing'])[:3])}", path=p)
-                return [{k: _typed(v) for k, v in r.items()} for r in reader if r.get("key")]
+                return [{k: v if k in TEXT_COLUMNS and v != "" else _typed(v) for k, v in r.items()}
+                        for r in reader if r.get("key")]
         except (UnicodeDecodeError, csv.Error) as exc:
             raise ProblemError(f"not a CSV table ({type(exc).__name__}: {exc})", path=p) from None
 
@@ -252,7 +276,7 @@ def run_cases(cases, func, sink, blank, *, workers=None, scheduler=None, skip=()
     else:
         try:
             client = Client(scheduler, timeout=CONNECT_TIMEOUT)
-        except (OSError, TimeoutError, ValueError) as exc:
+        except Exception as exc:  # OSError, TimeoutError, ValueError; TypeError for tls:// without TLS, ucx://
             raise ProblemError(f"cannot connect to the Dask scheduler ({type(exc).__name__}: {exc})",
                                key="--scheduler") from None
     try:

@@ -350,7 +350,7 @@ def fit_command(args):
 def sweep_command(args):
     """``snakeopt sweep``: run a sweep's cases (or the min-links study) on Dask, then write its report."""
     from . import cluster, sweep
-    from .outdir import SweepFolder, slug
+    from .outdir import SweepFolder
 
     most = 4 * (os.cpu_count() or 1)  # each local worker holds its own NLPs (a few hundred MB)
     if args.workers is not None and not 0 <= args.workers <= most:
@@ -367,7 +367,9 @@ def sweep_command(args):
                                  source="--study min-links")
         func, blank, columns = sweep.min_links, sweep.blank_min_links_row, sweep.MIN_LINKS_COLUMNS
         table = "min_links.csv"
-    out = args.out if args.out is not None else os.path.join("snakeopt-out", "sweep-" + slug(sw.name))
+    if args.out == "":
+        raise ProblemError("--out: expected a folder name, found ''")
+    out = args.out if args.out is not None else default_folder("sweep-" + sw.name)  # "a/b", "a b": two folders
     total = len(sw)
     quiet = args.quiet or args.json
     with SweepFolder(out) as folder:
@@ -383,10 +385,13 @@ def sweep_command(args):
             if isinstance(old, dict) and old.get("study", "cases") != meta["study"]:
                 raise ProblemError(f"the output folder holds a sweep of another kind ({old.get('study')!r}); "
                                    "choose another --out", path=out)
-        write_atomic(meta_path, json.dumps(meta, indent=1) + "\n")
         keys = set()
         with cluster.ResultsTable(folder.file(table), columns) as results:
-            done = results.open()
+            done = results.open()  # a damaged or foreign table is refused before anything is changed
+            write_atomic(meta_path, json.dumps(meta, indent=1) + "\n")
+            for name in ("summary.md", "success_vs_links.png", "time_per_case.png", "fit_G.png"):
+                if os.path.isfile(folder.file(name)):  # an earlier run's report must not outlive this run's start
+                    os.unlink(folder.file(name))
             bar = None
             if not quiet:
                 from tqdm import tqdm
@@ -414,9 +419,12 @@ def sweep_command(args):
             finally:
                 if bar is not None:
                     bar.close()
-        rows = [r for r in cluster.ResultsTable.read(folder.file(table)) if r["key"] in keys]
-        complete = len(rows) >= len(keys)
-        info.update(source=sw.source, version=meta["version"])
+        everything = cluster.ResultsTable.read(folder.file(table))
+        rows = list({r["key"]: r for r in everything if r["key"] in keys}.values())
+        complete = {r["key"] for r in rows} >= keys
+        info.update(source=sw.source, version=meta["version"],
+                    other_rows=len({r["key"] for r in everything} - keys))
+        del everything
         _sweep_report(folder, sw, args.study, rows, len(keys), info)
         meta.update(complete=complete, cases=len(keys), done=len(rows),
                     solved=sum(bool(r.get("success")) for r in rows), last_run=info)

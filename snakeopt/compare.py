@@ -176,7 +176,7 @@ def compare_solutions(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=Non
 
 
 #: Columns of a sweep table that are not compared: timings and memory are not results.
-TABLE_SKIPPED = frozenset({"seconds", "plan_seconds", "fit_seconds", "peak_rss_mb"})
+TABLE_SKIPPED = frozenset({"seconds", "plan_seconds", "fit_seconds", "peak_rss_mb", "plan_reused"})
 
 
 def compare_tables(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=None):
@@ -190,8 +190,13 @@ def compare_tables(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=None):
     """
     tolerances = tolerances or {}
     out = []
-    ia = {r["key"]: r for r in a}
-    ib = {r["key"]: r for r in b}
+    ia, ib = {}, {}
+    for which, rows, index in (("first", a, ia), ("second", b, ib)):
+        for r in rows:
+            if r["key"] in index:
+                out.append(Difference(None, "key", math.nan, f"more than one row in the {which} table",
+                                      case=f"{r['key']} ({r.get('problem')}, links {r.get('links')})"))
+            index[r["key"]] = r
 
     def label(r):
         return f"{r['key']} ({r.get('problem')}, links {r.get('links')})"

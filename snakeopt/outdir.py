@@ -154,6 +154,42 @@ def write_atomic(path, text: str):
     replace_atomically(path, write)
 
 
+def _lock(lock, shown):
+    """(fd, path) of the lock file ``lock``, held with ``flock`` (freed by the kernel if the process
+    dies); a second holder is refused at once with a ProblemError."""
+    for _ in range(10):
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise ProblemError(f"cannot lock the output folder ({exc.strerror})", path=shown) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno in (errno.EAGAIN, errno.EACCES):
+                raise ProblemError("another snakeopt run is writing this output folder; wait for it or "
+                                   "choose another --out", path=shown) from None
+            raise
+        # the file may have been removed by the run that held it just before: lock the live one
+        try:
+            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd, lock
+        os.close(fd)
+    raise ProblemError("could not lock the output folder", path=shown)
+
+
+def _unlock(held):
+    fd, lock = held
+    try:
+        os.unlink(lock)
+    except OSError:
+        pass
+    os.close(fd)
+
+
 class OutputFolder:
     """Write a set of files into ``path`` as a unit (see the module docstring).
 
@@ -262,41 +298,12 @@ class OutputFolder:
                 break
 
     def _acquire(self):
-        lock = os.path.join(self.parent, f".{self.base}.snakeopt-lock")
-        for _ in range(10):
-            try:
-                fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
-            except OSError as exc:
-                raise ProblemError(f"cannot lock the output folder ({exc.strerror})", path=self.shown) from None
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError as exc:
-                os.close(fd)
-                if exc.errno in (errno.EAGAIN, errno.EACCES):
-                    raise ProblemError("another snakeopt run is writing this output folder; wait for it or "
-                                       "choose another --out", path=self.shown) from None
-                raise
-            # the file may have been removed by the run that held it just before: lock the live one
-            try:
-                same = os.stat(lock).st_ino == os.fstat(fd).st_ino
-            except FileNotFoundError:
-                same = False
-            if same:
-                self._lock = (fd, lock)
-                return
-            os.close(fd)
-        raise ProblemError("could not lock the output folder", path=self.shown)
+        self._lock = _lock(os.path.join(self.parent, f".{self.base}.snakeopt-lock"), self.shown)
 
     def _release(self):
-        if self._lock is None:
-            return
-        fd, lock = self._lock
-        self._lock = None
-        try:
-            os.unlink(lock)
-        except OSError:
-            pass
-        os.close(fd)
+        if self._lock is not None:
+            _unlock(self._lock)
+            self._lock = None
 
     def _recover(self):
         """Under the lock: put back an old folder whose swap was cut off, remove stale staging."""
@@ -342,11 +349,26 @@ SWEEP_FILES = frozenset({"sweep.json", "results.csv", "min_links.csv", "summary.
                          "time_per_case.png", "fit_G.png"})
 
 
+def _is_sweep_json(path):
+    """Whether ``path`` is a sweep.json snakeopt wrote (not another tool's file of that name)."""
+    import json
+
+    try:
+        if os.path.islink(path) or not os.path.isfile(path) or os.path.getsize(path) > 1 << 20:
+            return False
+        with open(path, encoding="utf-8") as fh:
+            d = json.load(fh)
+    except (OSError, ValueError):
+        return False
+    return isinstance(d, dict) and d.get("format") == "snakeopt-sweep-1"
+
+
 class SweepFolder:
     """The folder of a sweep: its rows grow case by case, so it is not replaced as a unit.
 
-    A new or empty folder, or one a sweep wrote (``sweep.json`` in it), is taken; anything else is
-    refused. One writer at a time (the lock of :class:`OutputFolder`). ``sweep.json`` says whether
+    A new or empty folder, or one a sweep wrote (its ``sweep.json``), is taken; anything else is
+    refused. One writer at a time: a lock file inside the folder (``.snakeopt-lock``, ``flock``),
+    so nothing is written beside it. ``sweep.json`` says whether
     the sweep is complete; it is written when the sweep starts (``complete: false``) and again
     when it ends, so a folder whose run was cut off never looks complete. Use as::
 
@@ -354,18 +376,22 @@ class SweepFolder:
             folder.file("results.csv") ...
     """
 
+    #: The lock file inside the folder.
+    LOCK = ".snakeopt-lock"
+
     def __init__(self, path):
         self.path = os.path.abspath(path)
         self.shown = path
-        self._guard = OutputFolder(path)
+        self._guard = OutputFolder(path)  # its checks of a new folder's name and parents
+        self._held = None
 
     def preflight(self):
         """Refuse, before any work, a folder that is not a sweep's or cannot be written. Creates nothing."""
         if not os.path.isdir(self.path) or os.path.islink(self.path):
             self._guard.preflight()  # a new folder: its name and the nearest existing folder
         else:
-            entries = os.listdir(self.path)
-            if entries and "sweep.json" not in entries:
+            entries = [e for e in os.listdir(self.path) if e != self.LOCK]
+            if entries and not _is_sweep_json(os.path.join(self.path, "sweep.json")):
                 shown = ", ".join(repr(f) for f in sorted(entries)[:3]) + (" ..." if len(entries) > 3 else "")
                 raise ProblemError(f"the output folder holds files that are not a sweep's ({shown}); choose an "
                                    "empty or new --out, or the folder of an earlier run of a sweep", path=self.shown)
@@ -382,17 +408,25 @@ class SweepFolder:
             os.makedirs(self.path, exist_ok=True)
         except OSError as exc:
             raise ProblemError(f"cannot create the output folder ({exc.strerror})", path=self.shown) from None
-        self._guard._acquire()
+        lock = os.path.join(self.path, self.LOCK)
+        if os.path.islink(lock) or os.path.lexists(lock) and not os.path.isfile(lock):
+            raise ProblemError(f"the output folder holds {self.LOCK!r}, which is not a regular file", path=self.shown)
+        self._held = _lock(lock, self.shown)
         try:
             self.preflight()  # again, under the lock
         except BaseException:
-            self._guard._release()
+            self._release()
             raise
         return self
 
     def __exit__(self, *exc):
-        self._guard._release()
+        self._release()
         return False
+
+    def _release(self):
+        if self._held is not None:
+            _unlock(self._held)
+            self._held = None
 
     def file(self, name):
         """The path of one of :data:`SWEEP_FILES` in the folder."""

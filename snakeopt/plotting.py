@@ -227,7 +227,8 @@ def plot_sweep_times(rows, ax=None):
     ok = np.array([bool(r.get("success")) for r in rs], dtype=bool)
     k = np.arange(len(rs))
     artists = [ax.scatter(k[ok], t[ok], s=8, label="solved"), ax.scatter(k[~ok], t[~ok], s=8, c="C3", label="failed")]
-    ax.set_yscale("log")
+    if len(rs):  # a log axis of no data cannot be drawn
+        ax.set_yscale("log")
     ax.set_xlabel("case (sorted by time)")
     ax.set_ylabel("seconds per case")
     ax.legend()

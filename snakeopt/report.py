@@ -63,6 +63,9 @@ def summary_markdown(name, rows, total, info=None) -> str:
               f"{sum(clear(r) for r in rows)} with a fit clear in every frame ({_pct(sum(clear(r) for r in rows), n)})"]
     if info.get("source"):
         lines.append(f"- sweep file `{info['source']}`, snakeopt {info.get('version', '?')}")
+    if info.get("other_rows"):
+        lines.append(f"- results.csv also holds {info['other_rows']} cases that are not in this sweep (an earlier "
+                     "version of the sweep file, or another snakeopt version): kept, not counted here")
     secs = np.array([r["seconds"] for r in rows if r.get("seconds") is not None], dtype=float)
     if secs.size:
         lines.append(f"- time per case: median {np.median(secs):.2f} s, 90th percentile {np.percentile(secs, 90):.2f} s, "

@@ -295,7 +295,7 @@ def _resolve(entry, folder, key, fail):
         # not recursive ("**" is "*"): a pattern cannot walk a whole file system
         pattern = entry if os.path.isabs(entry) else os.path.join(folder, entry)
         hits = []
-        for p in glob.iglob(pattern):
+        for p in _bounded_glob(pattern, key, fail):
             if os.path.isfile(p):
                 hits.append(p)
                 if len(hits) > MAX_ENTRIES:
@@ -316,6 +316,31 @@ def _resolve(entry, folder, key, fail):
               f"library problem)")
 
 
+#: The most paths a glob may look at (over all its levels) before it is refused.
+MAX_GLOB_VISITS = 1_000_000
+
+
+def _bounded_glob(pattern, key, fail):
+    """glob.glob one path component at a time: a Ctrl-C is taken between directories and a pattern
+    such as ``/*/*/*/*/*/*/*/x`` is refused after :data:`MAX_GLOB_VISITS` paths, not walked for hours."""
+    from . import interrupt
+
+    paths, seen = [os.sep if os.path.isabs(pattern) else ""], 0
+    for part in [p for p in pattern.split(os.sep) if p]:
+        nxt = []
+        for base in paths:
+            interrupt.check()
+            here = os.path.join(base, part) if base else part
+            found = glob.glob(os.path.join(glob.escape(base), part) if base else part) if glob.has_magic(part) \
+                else [here] if os.path.lexists(here) else []
+            seen += len(found)
+            if seen > MAX_GLOB_VISITS:
+                fail(key, f"expected a glob that looks at most {MAX_GLOB_VISITS} paths, found more")
+            nxt += found
+        paths = nxt
+    return paths
+
+
 def _random_table(r, fail):
     if not isinstance(r, dict):
         fail("random", f"expected a table, found {_short(r)}")
@@ -332,7 +357,9 @@ def _random_table(r, fail):
     obs = out["obstacles"] if isinstance(out["obstacles"], list) else [out["obstacles"]]
     if not obs:
         fail("random.obstacles", "expected an integer or a non-empty array of integers, found []")
-    out["obstacles"] = tuple(_int(v, f"random.obstacles[{i}]", fail, 0, 50) for i, v in enumerate(obs))
+    out["obstacles"] = tuple(_int(v, f"random.obstacles[{i}]", fail, 0, 50) for i, v in enumerate(obs[:52]))
+    if len(obs) > 51 or len(set(out["obstacles"])) != len(out["obstacles"]):
+        fail("random.obstacles", f"expected distinct integers in [0, 50], found {_short(obs)}")
     out["seed"] = _int(out["seed"], "random.seed", fail, 0, 2**62)
     out["steps"] = _int(out["steps"], "random.steps", fail, 2, 1000)
     out["links"] = _int(out["links"], "random.links", fail, 1, 10_000)

@@ -297,6 +297,32 @@ def test_a_bad_sweep_file_exits_2_with_one_line(tmp_path, content, words):
     assert not (tmp_path / "out").exists()
 
 
+def test_a_damaged_table_is_refused_before_the_folder_changes(tmp_path):
+    f = _sweep_file(tmp_path)
+    out = tmp_path / "out"
+    assert run(["sweep", str(f), "--out", str(out), "--workers", "0", "--quiet"]).returncode == 0
+    before = {n: (out / n).read_bytes() for n in os.listdir(out)}
+    with open(out / "results.csv", "a") as fh:
+        fh.write("deadbeef,only,three\n")
+    r = run(["sweep", str(f), "--out", str(out), "--workers", "0"])
+    assert r.returncode == 2 and "expected a row of" in r.stderr and r.stderr.count("\n") == 1
+    after = {n: (out / n).read_bytes() for n in os.listdir(out)}
+    assert after.keys() == before.keys() and after["sweep.json"] == before["sweep.json"]
+    assert after["summary.md"] == before["summary.md"]
+    # the two kinds of table are not compared with each other; an empty --out is refused
+    ml = tmp_path / "ml"
+    assert run(["sweep", "--study", "min-links", "paper_fig5", "--out", str(ml), "--workers", "0", "--quiet"]).returncode == 0
+    with open(ml / "min_links.csv") as fh:
+        (row,) = list(csv.DictReader(fh))
+    assert row["problem"] == "paper_fig5" and row["success"] == "true" and int(row["min_links"]) >= 2
+    assert f"| paper_fig5 | nonlinear | {row['min_links']} |" in (ml / "summary.md").read_text()
+    r = run(["compare", str(ml), str(tmp_path / "out" / "results.csv")])
+    assert r.returncode == 2 and "expected two sweep tables of one kind" in r.stderr
+    assert run(["compare", str(ml), str(ml / "min_links.csv")]).returncode == 0
+    r = run(["sweep", str(f), "--out", "", "--workers", "0"])
+    assert r.returncode == 2 and "--out: expected a folder name, found ''" in r.stderr
+
+
 def test_a_sweep_refuses_a_folder_it_did_not_write(tmp_path):
     f = _sweep_file(tmp_path)
     out = tmp_path / "mine"
@@ -329,19 +355,9 @@ def test_ctrl_c_stops_a_sweep_with_its_rows_kept_and_a_second_run_resumes(tmp_pa
         rows = list(csv.DictReader(fh))
     assert 1 <= len(rows) < 12 and all(r["key"] and r["stage"] for r in rows)
     meta = json.loads((out / "sweep.json").read_text())
-    assert meta["complete"] is False
+    assert meta["complete"] is False and not (out / "summary.md").exists()  # no report of a cut-off run
     d = json.loads(run(["sweep", str(f), "--out", str(out), "--workers", "0", "--json"]).stdout)
     assert d["skipped"] == len(rows) and d["ran"] == 12 - len(rows) and d["complete"] is True
-
-
-def test_sweep_study_min_links(tmp_path):
-    out = tmp_path / "ml"
-    r = run(["sweep", "--study", "min-links", "paper_fig5", "--out", str(out), "--workers", "0", "--json"])
-    assert r.returncode == 0, r.stderr
-    with open(out / "min_links.csv") as fh:
-        (row,) = list(csv.DictReader(fh))
-    assert row["problem"] == "paper_fig5" and row["success"] == "true" and int(row["min_links"]) >= 2
-    assert f"| paper_fig5 | nonlinear | {row['min_links']} |" in (out / "summary.md").read_text()
 
 
 def test_a_sweep_shows_a_progress_bar_on_a_terminal_and_none_in_a_pipe(tmp_path):

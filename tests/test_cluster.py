@@ -128,3 +128,63 @@ def test_a_scheduler_that_is_not_there_is_one_line(monkeypatch):
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", "1s")
     with pytest.raises(ProblemError, match="--scheduler: cannot connect to the Dask scheduler"):
         run_cases(_cases()[:1], run_case, lambda r: None, sweep.blank_row, scheduler="tcp://127.0.0.1:9")
+
+
+def test_keys_and_labels_that_look_like_numbers_stay_text(tmp_path):
+    path = tmp_path / "results.csv"
+    with ResultsTable(path, COLUMNS) as t:
+        t.open()
+        t.append(_row("2006266227422180", problem="1", modes="fourier", collision_frames_linear="3"))
+        t.append(_row("12e4567890abcdef".replace("abcdef", "123456"), problem="nan"))
+    rows = ResultsTable.read(path)
+    assert [r["key"] for r in rows] == ["2006266227422180", "12e4567890123456"]
+    assert rows[0]["problem"] == "1" and rows[1]["problem"] == "nan" and rows[0]["collision_frames_linear"] == "3"
+    assert ResultsTable(path, COLUMNS).open() == {"2006266227422180", "12e4567890123456"}
+
+
+@pytest.mark.parametrize("damage, words", [
+    (lambda text: text.replace("\n", '\ndeadbeef,"oops\n', 1), "expected a row of 37 fields"),
+    (lambda text: text + "k9,p\n", "line 4: expected a row of"),  # k1's message spans lines 2-3
+    (lambda text: text + "k9," + "x" * 200_000 + "\n", "not a CSV table"),
+])
+def test_a_damaged_table_is_refused_before_anything_runs(tmp_path, damage, words):
+    path = tmp_path / "results.csv"
+    with ResultsTable(path, COLUMNS) as t:
+        t.open()
+        t.append(_row("k1"))
+    path.write_text(damage(path.read_text()))
+    with pytest.raises(ProblemError, match=words):
+        ResultsTable(path, COLUMNS).open()
+
+
+def test_a_table_that_is_not_utf8_is_refused(tmp_path):
+    path = tmp_path / "results.csv"
+    path.write_bytes(",".join(COLUMNS).encode() + b"\n\xff\xfe\n")
+    with pytest.raises(ProblemError, match="not a CSV table"):
+        ResultsTable(path, COLUMNS).open()
+
+
+def test_the_table_size_cap_trips_on_resume_too(tmp_path, monkeypatch):
+    path = tmp_path / "results.csv"
+    with ResultsTable(path, COLUMNS) as t:
+        t.open()
+        t.append(_row("k1"))
+    monkeypatch.setattr(cluster, "MAX_TABLE_BYTES", os.path.getsize(path))
+    assert ResultsTable(path, COLUMNS).open() == {"k1"}
+    monkeypatch.setattr(cluster, "MAX_TABLE_BYTES", os.path.getsize(path) - 1)
+    with pytest.raises(ProblemError, match="at most"):
+        ResultsTable(path, COLUMNS).open()
+
+
+def test_duplicated_keys_are_a_difference():
+    a = [_row("k1"), _row("k1")]
+    d = compare_tables(a, [_row("k1")])
+    assert [x.detail for x in d] == ["more than one row in the first table"]
+    # the scheduling columns are not results
+    assert not compare_tables([_row("k1", plan_reused=True, seconds=9.0)], [_row("k1", plan_reused=False)])
+
+
+def test_a_tls_scheduler_without_certificates_is_one_line(monkeypatch):
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", "1s")
+    with pytest.raises(ProblemError, match="--scheduler: cannot connect to the Dask scheduler"):
+        run_cases(_cases()[:1], run_case, lambda r: None, sweep.blank_row, scheduler="tls://127.0.0.1:1")

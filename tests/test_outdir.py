@@ -342,3 +342,23 @@ def test_a_ctrl_c_after_the_last_word_is_reported_not_silent(monkeypatch, capsys
         interrupt.note_committed(None)
     assert rc == 130 and ignored and not interrupt.pending()  # delivered: nothing left for a later command
     assert capsys.readouterr().err.splitlines() == ["snakeopt: interrupted after snakeopt-out/x was written completely"]
+
+
+def test_a_sweep_folder_is_one_with_snakeopts_sweep_json_and_its_lock_is_inside(tmp_path):
+    from snakeopt.outdir import SweepFolder
+
+    other = tmp_path / "wandb"
+    other.mkdir()
+    (other / "sweep.json").write_text('{"method": "bayes"}')  # another tool's file of that name
+    with pytest.raises(ProblemError, match="holds files that are not a sweep's"):
+        SweepFolder(str(other)).preflight()
+    ours = tmp_path / "ours"
+    with SweepFolder(str(ours)) as f:
+        # the lock is inside the folder: nothing is written beside it
+        assert os.listdir(ours) == [".snakeopt-lock"] and sorted(os.listdir(tmp_path)) == ["ours", "wandb"]
+        with pytest.raises(ProblemError, match="another snakeopt run is writing"):
+            SweepFolder(str(ours)).__enter__()
+        (ours / "sweep.json").write_text('{"format": "snakeopt-sweep-1"}')
+        assert f.file("sweep.json") == str(ours / "sweep.json")
+    assert os.listdir(ours) == ["sweep.json"] and sorted(os.listdir(tmp_path)) == ["ours", "wandb"]
+    SweepFolder(str(ours)).preflight()  # a sweep's folder: taken

@@ -64,3 +64,9 @@ def test_the_pictures_draw_what_the_rows_hold():
     art = plot_sweep_fits(ROWS, ax=ax)
     assert art[0].get_offsets().tolist() == [[2e-3, 1e-3]] * 4
     plt.close("all")
+
+
+def test_rows_of_cases_no_longer_in_the_sweep_are_mentioned():
+    md = summary_markdown("s", ROWS, total=6, info={"other_rows": 3})
+    assert "results.csv also holds 3 cases that are not in this sweep" in md
+    assert "not in this sweep" not in summary_markdown("s", ROWS, total=6, info={"other_rows": 0})

@@ -76,6 +76,7 @@ def test_globs_and_paths_are_taken_from_the_sweep_files_folder(tmp_path):
     ('[random]\ncount = 2\n', "random.obstacles", "missing"),
     ('[random]\ncount = 2\nobstacles = 51\n', "random.obstacles[0]", "[0, 50]"),
     ('[random]\ncount = 2\nobstacles = 5\nwidth = 0\n', "random.width", "positive"),
+    ('[random]\ncount = 2\nobstacles = [5, 5]\n', "random.obstacles", "distinct integers"),
     ('problems = "paper_fig5"\nname = ""\n', "name", "non-empty"),
     ('problems = [\n', "", "malformed TOML"),
 ])
@@ -292,3 +293,13 @@ def test_cases_differing_in_links_or_fit_share_one_plan_and_give_the_rows_of_fre
     monkeypatch.setattr(sweep, "PLAN_CACHE_SIZE", 1)
     sweep._PLANS.clear()
     assert [run_case(c)["plan_reused"] for c in (cases[0], cases[3], cases[1])] == [False, False, False]
+
+
+def test_a_glob_that_looks_at_too_many_paths_is_refused(tmp_path, monkeypatch):
+    for i in range(5):
+        (tmp_path / f"d{i}").mkdir()
+        (tmp_path / f"d{i}" / "p.toml").write_text(_text("paper_fig5"))
+    assert len(parse_sweep('problems = ["*/p.toml"]\n', folder=str(tmp_path)).problems) == 5
+    monkeypatch.setattr(sweep, "MAX_GLOB_VISITS", 9)  # 5 folders, then 5 files: 10 paths looked at
+    with pytest.raises(ProblemError, match=r"problems\[0\]: expected a glob that looks at most 9 paths"):
+        parse_sweep('problems = ["*/p.toml"]\n', folder=str(tmp_path))
