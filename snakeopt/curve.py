@@ -60,8 +60,9 @@ def clip_chain(pieces, a, b, tol=0.0):
     out, pos = [], 0.0
     for length, k in pieces:
         lo, hi = max(a, pos), min(b, pos + length)
-        if hi - lo > tol:
-            out.append((hi - lo, k))
+        part = length if lo <= pos and hi >= pos + length else hi - lo  # a whole piece keeps its own length
+        if part > tol:
+            out.append((part, k))
         pos += length
     return tuple(out)
 

@@ -82,8 +82,8 @@ def test_clip_chain_by_hand():
     from snakeopt.curve import clip_chain
 
     chain = ((0.2, 0.0), (0.3, 5.0), (0.1, -2.0))
-    whole = clip_chain(chain, 0.0, 0.6)
-    assert np.allclose(whole, chain, rtol=0, atol=1e-15)
+    assert clip_chain(chain, 0.0, 0.6) == chain  # whole pieces keep their lengths exactly
+    assert clip_chain(chain, 0.0, 0.6 + 1e-9) == chain
     got = clip_chain(chain, 0.1, 0.55)
     assert [k for _, k in got] == [0.0, 5.0, -2.0]
     assert np.allclose([l for l, _ in got], [0.1, 0.3, 0.05], rtol=0, atol=1e-15)
