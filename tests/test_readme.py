@@ -23,7 +23,7 @@ def test_exactly_two_setup_commands_and_ci_runs_the_test_one():
     main = _block_after("<!-- main-command -->").strip()
     test = _block_after("<!-- test-command -->").strip()
     assert main.endswith("snakeopt solve") and "pip install" in main
-    assert test.endswith("-m pytest") and "'.[test,bench]'" in test  # the OMPL test runs in CI too
+    assert test.endswith("-m pytest -n 2") and "'.[test,bench]'" in test  # the OMPL test runs in CI too
     assert "test-command" in (ROOT / ".ci" / "run").read_text()
 
 
