@@ -232,50 +232,56 @@ def format_table(rows, mach):
              "-" * (w + 48)]
     for r in rows:
         mx = "" if r.get("max_ms") is None else f"{r['max_ms']:.3f}"
-        ratio = "" if r.get("ratio") is None else f"{r['ratio']:.1f}"
+        ratio = "" if r.get("ratio") is None else f"{r['ratio']:.2f}" if r["ratio"] < 10 else f"{r['ratio']:.1f}"
         lines.append(f"{r['what']:<{w}}  {r['median_ms']:>10.3f}  {mx:>9}  {ratio:>7}  {r.get('target', '')}")
     return "\n".join(lines)
 
 
-#: The sweep of ``bench --sweep``: ten library problems (every one that is not a synthesized field)
-#: at their own steps, each fitted with 5, 8, 10 and 20 links: 40 cases of 1.6-7.5 s.
+#: The problems of ``bench --sweep``: ten library problems (every one that is not a synthesized field).
 SWEEP_BENCH = ("paper_fig5", "s_bend", "goal_reach", "bind_pinch", "long_bend", "bind_goal", "bind_kappa",
                "multi_tunnel", "field_gap", "bind_tip_kappa")
 
 
 def run_sweep_bench(workers=2, progress=None):
-    """The 40 cases of :data:`SWEEP_BENCH` run one after the other in this process (a plain loop of
-    :func:`snakeopt.sweep.run_case`, the simplest way to the same rows) and on a Dask LocalCluster of
-    ``workers`` processes; returns the bench rows (one run each: minutes) and whether the two
-    tables agree (every column but timings and memory, 1e-9)."""
-    from . import cluster, sweep
+    """Two sweeps of 40 cases (:data:`SWEEP_BENCH` x four step counts: 40 independent plans; x four
+    link counts: ten plans, each shared by its four cases) run one after the other in this process
+    (a plain loop of :func:`snakeopt.sweep.run_case`, the simplest way to the same rows, its NLP and
+    plan caches emptied first) and on a fresh Dask LocalCluster of ``workers`` processes. Returns
+    the bench rows (one run of each: minutes) and whether every pair of tables agrees (every column
+    but timings and memory, 1e-9)."""
+    from . import cluster, planner, sweep
     from .compare import compare_tables
 
-    text = "problems = [" + ", ".join(f'"{p}"' for p in SWEEP_BENCH) + "]\n[grid]\nlinks = [5, 8, 10, 20]\n"
-    cases = list(sweep.parse_sweep(text, source="bench").cases())
-    rows_dask, rows_loop = [], []
-    t0 = time.perf_counter()
-    cluster.run_cases(cases, sweep.run_case, rows_dask.append, sweep.blank_row, workers=workers)
-    t_dask = time.perf_counter() - t0
-    if progress:
-        progress(f"{len(cases)} cases on {workers} Dask workers: {t_dask:.1f} s")
-    t0 = time.perf_counter()
-    for c in cases:
-        rows_loop.append(sweep.run_case(c))
-    t_loop = time.perf_counter() - t0
-    if progress:
-        progress(f"{len(cases)} cases in a loop in this process: {t_loop:.1f} s")
-    same = not compare_tables(rows_dask, rows_loop, rtol=1e-9, atol=1e-9)
-    per = np.array([r["seconds"] for r in rows_loop])
-    solved = sum(bool(r["success"]) for r in rows_loop)
-    return [
-        {"what": f"sweep: {len(cases)} library cases in a plain loop, this process ({solved} solved)",
-         "median_ms": 1e3 * t_loop, "max_ms": None, "ratio": None, "target": "one run"},
-        {"what": f"sweep: the same {len(cases)} cases on a {workers}-worker Dask LocalCluster", "median_ms": 1e3 * t_dask,
-         "max_ms": None, "ratio": t_loop / t_dask, "target": ">= 1.7x faster on 2 cores (ratio = speed-up)"},
-        {"what": f"sweep: one case, median of {len(cases)} (largest in max ms)", "median_ms": 1e3 * float(np.median(per)),
-         "max_ms": 1e3 * float(per.max()), "ratio": None, "target": ""},
-    ], same
+    rows, same = [], True
+    for key, values, what in (("steps", (40, 50, 60, 80), "independent"), ("links", (5, 8, 10, 20), "plans shared")):
+        text = ("problems = [" + ", ".join(f'"{p}"' for p in SWEEP_BENCH) + f"]\n[grid]\n{key} = "
+                f"{list(values)}\n")
+        cases = list(sweep.parse_sweep(text, source="bench").cases())
+        rows_dask, rows_loop = [], []
+        t0 = time.perf_counter()
+        cluster.run_cases(cases, sweep.run_case, rows_dask.append, sweep.blank_row, workers=workers)
+        t_dask = time.perf_counter() - t0
+        planner._NLP_CACHE.clear()
+        sweep._PLANS.clear()
+        t0 = time.perf_counter()
+        for c in cases:
+            rows_loop.append(sweep.run_case(c))
+        t_loop = time.perf_counter() - t0
+        if progress:
+            progress(f"{len(cases)} cases ({key} grid): {t_dask:.1f} s on {workers} Dask workers, {t_loop:.1f} s in a loop")
+        same = same and not compare_tables(rows_dask, rows_loop, rtol=1e-9, atol=1e-9)
+        per = np.array([r["seconds"] for r in rows_loop])
+        solved = sum(bool(r["success"]) for r in rows_loop)
+        rows += [
+            {"what": f"sweep: 40 cases ({what}: {key} {', '.join(map(str, values))}), a plain loop ({solved} solved)",
+             "median_ms": 1e3 * t_loop, "max_ms": None, "ratio": None, "target": "one run"},
+            {"what": f"sweep: the same 40 cases on a {workers}-worker Dask LocalCluster", "median_ms": 1e3 * t_dask,
+             "max_ms": None, "ratio": t_loop / t_dask,
+             "target": ">= 1.7x faster on 2 cores (ratio = speed-up)" if key == "steps" else "(ratio = speed-up)"},
+            {"what": "sweep: one case in the loop, median of 40 (largest in max ms)",
+             "median_ms": 1e3 * float(np.median(per)), "max_ms": 1e3 * float(per.max()), "ratio": None, "target": ""},
+        ]
+    return rows, same
 
 
 def bench_command(args):

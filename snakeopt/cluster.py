@@ -83,15 +83,15 @@ class ResultsTable:
                 raise ProblemError(f"expected a results table of at most {MAX_TABLE_BYTES} bytes, found {size}",
                                    path=self.path)
             with open(self.path, "rb+") as fh:  # a row cut off by a killed run: back to the last newline
-                end = size
+                end = size  # read backwards in blocks: a table of gigabytes is not read into memory
                 while end > 0:
-                    fh.seek(max(0, end - 65536))
-                    chunk = fh.read(end - max(0, end - 65536))
-                    i = chunk.rfind(b"\n")
+                    start = max(0, end - 65536)
+                    fh.seek(start)
+                    i = fh.read(end - start).rfind(b"\n")
                     if i >= 0:
-                        end = max(0, end - 65536) + i + 1
+                        end = start + i + 1
                         break
-                    end = max(0, end - 65536)
+                    end = start
                 if end != size:
                     fh.truncate(end)
             try:

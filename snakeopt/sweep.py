@@ -536,6 +536,11 @@ def _load_case(case):
         data = tomllib.loads(case.text)
     except tomllib.TOMLDecodeError as exc:
         raise ProblemError(f"malformed TOML: {exc}", path=case.problem) from None
+    except (RecursionError, ValueError) as exc:  # nesting too deep, an integer of thousands of digits
+        from .problem import parse_problem
+
+        parse_problem(case.text, source=case.problem)  # its one-line message of what is wrong
+        raise ProblemError(f"malformed TOML ({type(exc).__name__})", path=case.problem) from None
     return problem_from_dict(apply_overrides(data, case.overrides), source=case.problem)
 
 

@@ -303,3 +303,8 @@ def test_a_glob_that_looks_at_too_many_paths_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(sweep, "MAX_GLOB_VISITS", 9)  # 5 folders, then 5 files: 10 paths looked at
     with pytest.raises(ProblemError, match=r"problems\[0\]: expected a glob that looks at most 9 paths"):
         parse_sweep('problems = ["*/p.toml"]\n', folder=str(tmp_path))
+
+
+def test_a_problem_text_too_deep_for_the_toml_parser_is_a_load_row():
+    row = run_case(Case("deep", "a = " + "[" * 5000 + "]" * 5000 + "\n"))
+    assert not row["success"] and row["stage"] == "load" and "nested too deeply" in row["message"]
