@@ -188,3 +188,24 @@ def test_a_tls_scheduler_without_certificates_is_one_line(monkeypatch):
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", "1s")
     with pytest.raises(ProblemError, match="--scheduler: cannot connect to the Dask scheduler"):
         run_cases(_cases()[:1], run_case, lambda r: None, sweep.blank_row, scheduler="tls://127.0.0.1:1")
+
+
+def test_only_a_few_cases_are_read_ahead_or_in_flight(monkeypatch):
+    """A sweep of many cases holds only LOOKAHEAD read-ahead cases and IN_FLIGHT_PER_THREAD per
+    worker thread at a time: counted as the cases are drawn from the (lazy) iterable."""
+    monkeypatch.setattr(cluster, "LOOKAHEAD", 2)
+    monkeypatch.setattr(cluster, "IN_FLIGHT_PER_THREAD", 1)
+    drawn, done, most = [0], [0], [0]
+
+    def cases():
+        for i in range(12):
+            drawn[0] += 1
+            yield Case(f"bad{i}", f"name = {i}\n")  # fails at once: a load row
+
+    def sink(row):
+        done[0] += 1
+        most[0] = max(most[0], drawn[0] - done[0])
+
+    info = run_cases(cases(), run_case, sink, sweep.blank_row, workers=2)
+    assert info["ran"] == 12 and done[0] == 12
+    assert most[0] <= 2 + 2 * 1  # read ahead + in flight on two single-threaded workers

@@ -308,3 +308,9 @@ def test_a_glob_that_looks_at_too_many_paths_is_refused(tmp_path, monkeypatch):
 def test_a_problem_text_too_deep_for_the_toml_parser_is_a_load_row():
     row = run_case(Case("deep", "a = " + "[" * 5000 + "]" * 5000 + "\n"))
     assert not row["success"] and row["stage"] == "load" and "nested too deeply" in row["message"]
+
+
+def test_a_message_is_one_line_of_at_most_500_characters():
+    long = sweep._one_line("x " * 2000 + "\nand more")
+    assert len(long) == 500 and long.endswith("...") and "\n" not in long
+    assert sweep._one_line("a\n  b") == "a b"
