@@ -37,6 +37,10 @@ WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ": {"OMP_NUM_THREADS": 1, "
                  "distributed.worker.preload": ["snakeopt.cluster"],  # dask_setup below
                  "distributed.scheduler.allowed-failures": 1}  # a case that kills its worker twice is a row
 
+#: What is said when dask.distributed is not installed.
+NO_DASK = ("snakeopt sweep needs dask.distributed: pip install '.[sweep]' in the checkout (or 'dask[distributed]'), "
+           "or run the cases in this process with --workers 0")
+
 #: How long to wait for an existing scheduler (``--scheduler``) to answer.
 CONNECT_TIMEOUT = "10s"
 
@@ -268,7 +272,7 @@ def run_cases(cases, func, sink, blank, *, workers=None, scheduler=None, skip=()
     try:
         from dask.distributed import Client
     except ImportError:  # pragma: no cover - the sweep extra is not installed
-        raise ProblemError("snakeopt sweep needs dask.distributed: pip install 'snakeopt[sweep]'") from None
+        raise ProblemError(NO_DASK) from None
     cluster = None
     if scheduler is None:
         cluster = local_cluster(workers or os.cpu_count() or 1)

@@ -369,6 +369,11 @@ def sweep_command(args):
         table = "min_links.csv"
     if args.out == "":
         raise ProblemError("--out: expected a folder name, found ''")
+    if args.workers != 0 or args.scheduler is not None:
+        try:  # before the output folder is made
+            import dask.distributed  # noqa: F401
+        except ImportError:
+            raise ProblemError(cluster.NO_DASK) from None
     out = args.out if args.out is not None else default_folder("sweep-" + sw.name)  # "a/b", "a b": two folders
     total = len(sw)
     quiet = args.quiet or args.json

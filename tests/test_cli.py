@@ -410,3 +410,14 @@ def test_sweep_on_an_existing_dask_cluster_given_by_its_address(tmp_path):
     # the same rows as in one process
     r = run(["sweep", str(f), "--out", str(tmp_path / "serial"), "--workers", "0", "--quiet"])
     assert run(["compare", str(tmp_path / "o"), str(tmp_path / "serial")]).returncode == 0
+
+
+def test_a_sweep_without_dask_says_how_to_get_it_and_makes_no_folder(tmp_path, monkeypatch, capsys):
+    from snakeopt.cli import main
+
+    f = _sweep_file(tmp_path)
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # as if not installed: its import fails
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--workers", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "needs dask.distributed: pip install '.[sweep]'" in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
