@@ -219,6 +219,20 @@ def local_cluster(workers):
                             dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
 
 
+def connect(scheduler):
+    """A ``dask.distributed`` Client of the scheduler at ``scheduler`` (``tcp://host:port``), or a
+    one-line ProblemError naming ``--scheduler`` (waits at most :data:`CONNECT_TIMEOUT`)."""
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise ProblemError(NO_DASK) from None
+    try:
+        return Client(scheduler, timeout=CONNECT_TIMEOUT)
+    except Exception as exc:  # OSError, TimeoutError, ValueError; TypeError for tls:// without TLS, ucx://
+        raise ProblemError(f"cannot connect to the Dask scheduler ({type(exc).__name__}: {exc})",
+                           key="--scheduler") from None
+
+
 def run_cases(cases, func, sink, blank, *, workers=None, scheduler=None, skip=(), progress=None):
     """Run ``func(case)`` for every case not in ``skip`` on Dask; ``sink(row)`` as each finishes.
 
@@ -278,11 +292,7 @@ def run_cases(cases, func, sink, blank, *, workers=None, scheduler=None, skip=()
         cluster = local_cluster(workers or os.cpu_count() or 1)
         client = Client(cluster)
     else:
-        try:
-            client = Client(scheduler, timeout=CONNECT_TIMEOUT)
-        except Exception as exc:  # OSError, TimeoutError, ValueError; TypeError for tls:// without TLS, ucx://
-            raise ProblemError(f"cannot connect to the Dask scheduler ({type(exc).__name__}: {exc})",
-                               key="--scheduler") from None
+        client = connect(scheduler)
     try:
         threads = max(1, sum(client.nthreads().values()))
         _drain(client, todo, func, done, blank)

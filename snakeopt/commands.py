@@ -369,8 +369,10 @@ def sweep_command(args):
         table = "min_links.csv"
     if args.out == "":
         raise ProblemError("--out: expected a folder name, found ''")
-    if args.workers != 0 or args.scheduler is not None:
-        try:  # before the output folder is made
+    if args.scheduler is not None:  # before the output folder is made: a bad address leaves nothing
+        cluster.connect(args.scheduler).close()
+    elif args.workers != 0:
+        try:
             import dask.distributed  # noqa: F401
         except ImportError:
             raise ProblemError(cluster.NO_DASK) from None

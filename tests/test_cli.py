@@ -421,3 +421,15 @@ def test_a_sweep_without_dask_says_how_to_get_it_and_makes_no_folder(tmp_path, m
     err = capsys.readouterr().err
     assert "needs dask.distributed: pip install '.[sweep]'" in err and err.count("\n") == 1
     assert not (tmp_path / "o").exists()
+
+
+def test_a_scheduler_that_does_not_answer_makes_no_folder(tmp_path, monkeypatch, capsys):
+    from snakeopt import cluster
+    from snakeopt.cli import main
+
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", "1s")
+    f = _sweep_file(tmp_path)
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err
+    assert "--scheduler: cannot connect to the Dask scheduler" in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
