@@ -4,7 +4,8 @@
 of ``workers`` processes on the loopback address by default, or an existing cluster at
 ``scheduler`` (``tcp://host:port``; its workers need snakeopt installed, the cases carry their
 problem text, so no shared file system is needed). At most a few cases per worker thread are in
-flight, so a sweep of millions of cases holds only their keys in memory, and every finished row is
+flight, so while it runs a sweep of millions of cases holds only their keys in memory (the report at
+its end reads the table back, about 1.5 KB per row), and every finished row is
 appended to :class:`ResultsTable` (one ``write`` and ``flush`` per row) before the next case is
 submitted. A case whose worker dies (killed, out of memory) becomes a row with that message; the
 sweep goes on. A Ctrl-C stops it within a poll (50 ms): the rows written stay, and running the
@@ -161,8 +162,14 @@ class ResultsTable:
                 if headers is not None and tuple(reader.fieldnames or ()) not in tuple(map(tuple, headers)):
                     raise ProblemError("expected the header of a snakeopt sweep table (key, problem, ...), found "
                                        f"{', '.join((reader.fieldnames or ['nothing'])[:3])}", path=p)
-                return [{k: v if k in TEXT_COLUMNS and v != "" else _typed(v) for k, v in r.items()}
-                        for r in reader if r.get("key")]
+                rows = []
+                for r in reader:
+                    if None in r or None in r.values():  # a row longer or shorter than the header
+                        raise ProblemError(f"line {reader.line_num}: expected a row of {len(reader.fieldnames)} "
+                                           "fields (a damaged table)", path=p)
+                    if r.get("key"):
+                        rows.append({k: v if k in TEXT_COLUMNS and v != "" else _typed(v) for k, v in r.items()})
+                return rows
         except (UnicodeDecodeError, csv.Error) as exc:
             raise ProblemError(f"not a CSV table ({type(exc).__name__}: {exc})", path=p) from None
 
@@ -321,7 +328,7 @@ def _drain(client, todo, func, done, blank):
     """Submit cases as workers free up, each worker preferring the cases of its own groups.
 
     Building a case's NLPs costs about a second per structure and is paid once per worker process
-    (:data:`snakeopt.planner._NLP_CACHE`), so the cases of one group (:attr:`Case.group`: the same
+    (:data:`snakeopt.planner._NLP_CACHE`), so the cases of one group (:attr:`Case.nlp_group`: the same
     problem text, modes, count and solver) are sent to the same worker ("home") while it has some,
     a worker with nothing of its own takes a group without a home, and only then another's case
     (so no worker idles). At most :data:`IN_FLIGHT_PER_THREAD` cases per thread are on a worker.
@@ -354,11 +361,11 @@ def _drain(client, todo, func, done, blank):
                 buffer.append(case)
 
     def pick(w):
-        own = next((c for c in buffer if home.get(c.group) == w), None)
+        own = next((c for c in buffer if home.get(c.nlp_group) == w), None)
         if own is None:
-            own = next((c for c in buffer if c.group not in home or home[c.group] not in slots), None)
+            own = next((c for c in buffer if c.nlp_group not in home or home[c.nlp_group] not in slots), None)
             if own is not None:
-                home[own.group] = w
+                home[own.nlp_group] = w
         if own is None and buffer:
             own = buffer[0]  # another worker's group: better than idling
         if own is not None:

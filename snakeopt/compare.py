@@ -201,9 +201,9 @@ def compare_tables(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=None):
     def label(r):
         return f"{r['key']} ({r.get('problem')}, links {r.get('links')})"
 
-    for k in ia.keys() - ib.keys():
+    for k in sorted(ia.keys() - ib.keys()):
         out.append(Difference(None, "key", math.nan, "only in the first table", case=label(ia[k])))
-    for k in ib.keys() - ia.keys():
+    for k in sorted(ib.keys() - ia.keys()):
         out.append(Difference(None, "key", math.nan, "only in the second table", case=label(ib[k])))
     for k in [k for k in ia if k in ib]:
         ra, rb = ia[k], ib[k]

@@ -169,7 +169,7 @@ def _lock(lock, shown):
             if exc.errno in (errno.EAGAIN, errno.EACCES):
                 raise ProblemError("another snakeopt run is writing this output folder; wait for it or "
                                    "choose another --out", path=shown) from None
-            raise
+            raise ProblemError(f"cannot lock the output folder ({exc.strerror or exc})", path=shown) from None
         # the file may have been removed by the run that held it just before: lock the live one
         try:
             same = os.stat(lock).st_ino == os.fstat(fd).st_ino

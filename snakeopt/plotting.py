@@ -190,13 +190,13 @@ def plot_sweep_success(rows, ax=None):
     """
     from collections import defaultdict
 
-    from .report import clear, group
+    from .report import clear, table_label
 
     ax = _axes(ax, (7, 4.5))
     by = defaultdict(lambda: defaultdict(list))
     for r in rows:
         if r.get("links") is not None:
-            by[group(r)][r["links"]].append(clear(r))
+            by[table_label(r)][r["links"]].append(clear(r))
     import matplotlib
 
     colours = matplotlib.colormaps["tab20"]

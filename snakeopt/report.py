@@ -13,10 +13,10 @@ from collections import defaultdict
 
 import numpy as np
 
-__all__ = ["group", "summary_markdown", "min_links_markdown", "clear"]
+__all__ = ["table_label", "summary_markdown", "min_links_markdown", "clear"]
 
 
-def group(row) -> str:
+def table_label(row) -> str:
     """The problem a row counts for in the tables: its name, or ``random (N obstacles)`` for a random field."""
     return f"random ({row['obstacles']} obstacles)" if row.get("obstacles") is not None else str(row["problem"])
 
@@ -83,14 +83,15 @@ def summary_markdown(name, rows, total, info=None) -> str:
               "|---|---:|---:|---:|---:|---:|---:|---:|"]
     by = defaultdict(list)
     for r in rows:
-        by[group(r)].append(r)
+        by[table_label(r)].append(r)
     for g, rs in by.items():
         sol = [r for r in rs if r.get("success")]
         res = max((r["max_residual"] for r in sol if r.get("max_residual") is not None), default=None)
         cl = min((r["min_clearance"] for r in sol if r.get("min_clearance") is not None), default=None)
         act = sum(r.get("steps_active") or 0 for r in sol)
+        t = [r["seconds"] for r in rs if r.get("seconds") is not None]  # none for a case whose worker died
         lines.append(f"| {g} | {len(rs)} | {_pct(len(sol), len(rs))} | {_pct(sum(clear(r) for r in rs), len(rs))} | "
-                     f"{np.median([r['seconds'] for r in rs]):.2f} | {_f(res, '.1e')} | {_f(cl, '.4f')} | {act} |")
+                     f"{_f(float(np.median(t)) if t else None, '.2f')} | {_f(res, '.1e')} | {_f(cl, '.4f')} | {act} |")
     links = sorted({r["links"] for r in rows if r.get("links") is not None})
     if len(links) > 1:
         lines += ["", "## Fit clear in every frame, by links", "",
@@ -104,10 +105,10 @@ def summary_markdown(name, rows, total, info=None) -> str:
             lines.append(f"| {g} | " + " | ".join(cells) + " |")
     pairs = [(r["max_G_linear"], r["max_G_nonlinear"]) for r in ok
              if r.get("max_G_linear") is not None and r.get("max_G_nonlinear") is not None]
-    if pairs:
-        ratio = np.array([b / a for a, b in pairs if a > 0])
+    ratio = np.array([b / a for a, b in pairs if a > 0])
+    if ratio.size:
         lines += ["", "## Linear against nonlinear fitting", "",
-                  f"Over {len(pairs)} solved cases the nonlinear fit's largest G (eq 32) is a median "
+                  f"Over {ratio.size} solved cases the nonlinear fit's largest G (eq 32) is a median "
                   f"{np.median(ratio):.3f} of the linearized fit's (eq 33) (smaller is better; range "
                   f"{ratio.min():.3f} to {ratio.max():.3f}); frames where links collide: linear "
                   f"{sum(r.get('collisions_linear') or 0 for r in ok)}, nonlinear "
@@ -139,5 +140,5 @@ def min_links_markdown(rows, total) -> str:
              "| problem | fit | fewest links | counts tried (+ clear, - collides) | seconds |", "|---|---|---:|---|---:|"]
     for r in sorted(rows, key=lambda r: str(r["problem"])):
         best = r["min_links"] if r.get("min_links") is not None else f"none ({r.get('message')})"
-        lines.append(f"| {r['problem']} | {r['fit']} | {best} | {r.get('checked') or ''} | {r['seconds']:.1f} |")
+        lines.append(f"| {r['problem']} | {r['fit']} | {best} | {r.get('checked') or ''} | {_f(r.get('seconds'), '.1f')} |")
     return "\n".join(lines) + "\n"

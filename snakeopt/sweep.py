@@ -22,6 +22,7 @@ The sweep file
     seed = 0                                   # field i of each count has seed seed + i
     width = 0.04                               # tunnel width the synthesis makes (default 0.04)
     steps = 80                                 # frames per field (default 80)
+                                               # also margin (0.003), links (16), max_curvature (50)
 
     [grid]                                     # optional: every key a list of values (or one value)
     links = [5, 8, 10, 20]                     # manipulator.links
@@ -69,6 +70,7 @@ from importlib import resources
 import numpy as np
 
 from .errors import ProblemError
+from .problem import _short
 
 __all__ = ["Sweep", "Case", "load_sweep", "parse_sweep", "problem_sweep", "run_case", "min_links", "blank_row",
            "blank_min_links_row", "MIN_LINKS_COLUMNS", "COLUMNS", "GRID_KEYS",
@@ -131,7 +133,7 @@ class Case:
     obstacles: int | None = None
 
     @cached_property
-    def group(self) -> str:
+    def nlp_group(self) -> str:
         """Cases of one group build the same NLPs (the problem text, modes, count and solver): the
         sweep's driver sends them to one worker, where the NLPs are built once (and the cases that
         differ only in links or fit share one plan)."""
@@ -181,7 +183,8 @@ class Sweep:
 
     def combos(self):
         """Every combination of the grid, as sorted (key, value) tuples."""
-        keys = list(self.grid)
+        # links and fit change fastest: the cases that share a plan (sweep._plan) come one after another
+        keys = [k for k in self.grid if k not in ("links", "fit")] + [k for k in ("links", "fit") if k in self.grid]
         for values in itertools.product(*(self.grid[k] for k in keys)):
             yield tuple(sorted(zip(keys, values)))
 
@@ -414,11 +417,6 @@ def _int(v, key, fail, lo, hi):
     return v
 
 
-def _short(v):
-    s = repr(v)
-    return s if len(s) <= 60 else s[:57] + "..."
-
-
 # -- random fields ----------------------------------------------------------------------------
 
 def random_field_text(obstacles, seed, options=None) -> str:
@@ -603,7 +601,7 @@ def follow_the_leader(problem, planner, solution, method="nonlinear"):
     The tip's path is the chain of tunnels and connectors (the planner's legs) from the first
     entrance; a joint of the fitted arm at arc length u is inserted when L - d <= u <= L - d + P
     (d the frame's depth, P the path's length). Distances are exact point-to-polyline distances to
-    the path sampled finely enough that its chords' sagitta is below 1e-8 L.
+    the path sampled finely enough that its chords' sagitta is below about 1e-8 L.
     """
     import shapely
 
@@ -612,10 +610,11 @@ def follow_the_leader(problem, planner, solution, method="nonlinear"):
     L = problem.length
     legs = planner.legs
     pieces = tuple(p for leg in legs for p in leg.pieces)
-    P = legs[-1].start + legs[-1].length
+    P = planner.path_end
     curve = Curve(pieces, origin=legs[0].entry[0], heading=legs[0].entry[1])
     # chords of the path no longer than 1e-3 L and short enough that their sagitta kappa h^2 / 8 is
-    # at most 1e-8 L: the distances are exact to that
+    # at most 1e-8 L, kappa the largest of 2001 samples of the path's curvature times 1.1 (an
+    # estimate, not a bound, for the connectors' modal curvature; exact for lines and arcs)
     kmax = float(np.max(np.abs(curve.kappa(np.linspace(0.0, P, 2001))))) * 1.1
     h = min(1e-3 * L, math.sqrt(8e-8 * L / kmax) if kmax > 0 else math.inf)
     path = shapely.LineString(curve.position(np.linspace(0.0, P, max(2, int(math.ceil(P / h)) + 1))))
@@ -629,8 +628,9 @@ def follow_the_leader(problem, planner, solution, method="nonlinear"):
         inside = (u >= sb - 1e-12 * L) & (u <= sb + P + 1e-12 * L)
         if inside.any():
             dev.append(shapely.distance(shapely.points(J[inside]), path))
-    mean = float(np.mean(np.concatenate(dev))) if dev else 0.0
-    return tip_error, 100.0 * mean / L
+    if not dev:  # no joint on the path in any frame: no deviation to speak of
+        return tip_error, None
+    return tip_error, 100.0 * float(np.mean(np.concatenate(dev))) / L
 
 
 # -- the min-links study ----------------------------------------------------------------------
@@ -703,8 +703,10 @@ def min_links(case: Case, cap: int = 200) -> dict:
         row["checked"] = " ".join(f"{n}{'+' if ok else '-'}" for n, ok in sorted(seen.items()))
     except (ProblemError, PlanningError, SnakeoptError) as exc:
         row["message"] = _one_line(exc)
-    except Exception as exc:
-        row["message"] = _one_line(f"{type(exc).__name__}: {exc}")
+    except MemoryError:
+        row["message"] = "out of memory"
+    except Exception as exc:  # as in run_case: a row, the type saying it is a bug
+        row["message"] = _one_line(f"internal error {type(exc).__name__}: {exc}")
     row["seconds"] = time.perf_counter() - t0
     row["peak_rss_mb"] = _peak_memory_mb()
     return row

@@ -37,6 +37,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from . import interrupt
 from .curve import ArcPiece, Curve, clip_chain
+from .pose import wrap_angle
 
 __all__ = ["SynthesisError", "Route", "shortest_polyline", "fillet_route", "dubins", "split_route", "synthesize_tunnels",
            "random_field"]
@@ -260,7 +261,7 @@ def dubins(p0, th0, p1, th1, r, scale=1.0):
             continue
         c = Curve(tuple(ArcPiece(l, kk) for l, kk in pieces), origin=p0, heading=th0)
         end, th = c.end_frame()
-        if np.hypot(*(end - p1)) < 1e-9 * scale and abs(math.pi - (math.pi - (th - th1)) % (2 * math.pi)) < 1e-9:
+        if np.hypot(*(end - p1)) < 1e-9 * scale and abs(wrap_angle(th - th1)) < 1e-9:
             best = tuple(pieces)
             break
     return best
@@ -290,7 +291,7 @@ def fillet_route(corners, r_min, allowance, heading=None, clear=None, scale=1.0)
     used_end = np.zeros(len(L))
     arcs = []
     for c in range(1, len(P) - 1):
-        turn = math.pi - (math.pi - (head[c] - head[c - 1])) % (2 * math.pi)  # wrapped, + = clockwise
+        turn = wrap_angle(head[c] - head[c - 1])  # + = clockwise
         if abs(turn) < 1e-12:
             arcs.append(None)
             continue

@@ -209,3 +209,13 @@ def test_only_a_few_cases_are_read_ahead_or_in_flight(monkeypatch):
     info = run_cases(cases(), run_case, sink, sweep.blank_row, workers=2)
     assert info["ran"] == 12 and done[0] == 12
     assert most[0] <= 2 + 2 * 1  # read ahead + in flight on two single-threaded workers
+
+
+def test_reading_a_damaged_table_is_one_line_not_a_traceback(tmp_path):
+    path = tmp_path / "results.csv"
+    path.write_text(",".join(COLUMNS) + "\n" + ",".join(["k1"] + ["x"] * (len(COLUMNS) + 2)) + "\n")
+    with pytest.raises(ProblemError, match="line 2: expected a row of"):
+        ResultsTable.read(path)
+    path.write_text(",".join(COLUMNS) + "\nk1,p\n")
+    with pytest.raises(ProblemError, match="line 2: expected a row of"):
+        ResultsTable.read(path)

@@ -3,7 +3,7 @@
 import matplotlib.pyplot as plt
 
 from snakeopt.plotting import plot_sweep_fits, plot_sweep_success, plot_sweep_times
-from snakeopt.report import clear, group, min_links_markdown, summary_markdown
+from snakeopt.report import clear, min_links_markdown, summary_markdown, table_label
 from snakeopt.sweep import COLUMNS
 
 
@@ -24,7 +24,7 @@ ROWS = [_row(0, "a", 5, True, 2), _row(1, "a", 10, True, 0), _row(2, "b", 5, Fal
 
 def test_clear_and_group():
     assert [clear(r) for r in ROWS] == [False, True, False, True, True, False]
-    assert group(ROWS[4]) == group(ROWS[5]) == "random (25 obstacles)" and group(ROWS[0]) == "a"
+    assert table_label(ROWS[4]) == table_label(ROWS[5]) == "random (25 obstacles)" and table_label(ROWS[0]) == "a"
     only_linear = dict(ROWS[1], collisions_nonlinear=None, collisions_iterated=None, collisions_constrained=None)
     assert clear(only_linear) is False  # its one fit (linear) collides in one frame
     assert clear(dict(only_linear, collisions_linear=0)) is True
@@ -70,3 +70,15 @@ def test_rows_of_cases_no_longer_in_the_sweep_are_mentioned():
     md = summary_markdown("s", ROWS, total=6, info={"other_rows": 3})
     assert "results.csv also holds 3 cases that are not in this sweep" in md
     assert "not in this sweep" not in summary_markdown("s", ROWS, total=6, info={"other_rows": 0})
+
+
+def test_rows_of_dead_workers_and_zero_fits_still_make_a_report():
+    dead = dict.fromkeys(ROWS[0])
+    dead.update(key="kd", problem="a", links=5, success=False, stage="worker", message="worker failed: killed")
+    md = summary_markdown("s", ROWS + [dead], total=7)
+    assert "| a | 3 | 67 % | 33 % |" in md and "| a | 5 | worker | worker failed: killed |" in md
+    flat = [dict(r, max_G_linear=0.0) for r in ROWS]  # no ratio to take: the paragraph is left out
+    assert "Linear against nonlinear" not in summary_markdown("s", flat, total=6)
+    ml = min_links_markdown([{"problem": "p", "fit": "nonlinear", "min_links": None, "message": "worker failed",
+                              "checked": None, "seconds": None}], 1)
+    assert "| p | nonlinear | none (worker failed) |  | - |" in ml

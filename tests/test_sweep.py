@@ -314,3 +314,10 @@ def test_a_message_is_one_line_of_at_most_500_characters():
     long = sweep._one_line("x " * 2000 + "\nand more")
     assert len(long) == 500 and long.endswith("...") and "\n" not in long
     assert sweep._one_line("a\n  b") == "a b"
+
+
+def test_cases_sharing_a_plan_come_one_after_another():
+    sw = parse_sweep('problems = ["paper_fig5"]\n[grid]\nlinks = [5, 8]\ncount = [4, 6]\nsolver = ["ipopt", "sqpmethod"]\n'
+                     'fit = ["linear", "nonlinear"]\n')
+    plan = [tuple((k, v) for k, v in c.overrides if k not in ("links", "fit")) for c in sw.cases()]
+    assert len(plan) == 16 and all(plan[i] == plan[i - i % 4] for i in range(16))  # in runs of 4 (links x fit)
