@@ -4,7 +4,7 @@
 of ``workers`` processes on the loopback address by default, or an existing cluster at
 ``scheduler`` (``tcp://host:port``; its workers need snakeopt installed, the cases carry their
 problem text, so no shared file system is needed). At most a few cases per worker thread are in
-flight, so while it runs a sweep of millions of cases holds only their keys in memory (the report at
+flight (two per thread), so while it runs a sweep of millions of cases holds only their keys in memory (the report at
 its end reads the table back, about 1.5 KB per row), and every finished row is
 appended to :class:`ResultsTable` (one ``write`` and ``flush`` per row) before the next case is
 submitted. A case whose worker dies (killed, out of memory) becomes a row with that message; the
@@ -38,6 +38,11 @@ WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ": {"OMP_NUM_THREADS": 1, "
                  "distributed.worker.preload": ["snakeopt.cluster"],  # dask_setup below
                  "distributed.scheduler.allowed-failures": 1}  # a case that kills its worker twice is a row
 
+#: Times a case whose worker died is submitted again before it becomes a row. Dask itself counts a
+#: death against every case on the dying worker (the one running and the one waiting), so an
+#: innocent case beside a killer could otherwise be lost; a killer dies every time and is a row.
+CASE_RETRIES = 2
+
 #: What is said when dask.distributed is not installed.
 NO_DASK = ("snakeopt sweep needs dask.distributed: pip install '.[sweep]' in the checkout (or 'dask[distributed]'), "
            "or run the cases in this process with --workers 0")
@@ -53,7 +58,9 @@ MAX_TABLE_BYTES = 4 * 1024**3
 TEXT_COLUMNS = frozenset({"key", "problem", "modes", "solver", "fit", "stage", "message", "checked"} |
                          {f"collision_frames_{m}" for m in ("linear", "iterated", "nonlinear", "constrained")})
 
-#: Cases in flight per worker thread (one running, one waiting: no worker idles between polls).
+#: Cases in flight per worker thread: the one running and one waiting, so a worker never waits for
+#: the client (which wakes the moment a case ends, dask.distributed.wait). One in flight was
+#: measured too: 1.63x instead of 1.72x on bench --sweep's independent cases.
 IN_FLIGHT_PER_THREAD = 2
 #: Cases read ahead of the submitted ones, from which each worker picks its own groups' cases.
 LOOKAHEAD = 256
@@ -331,16 +338,16 @@ def _drain(client, todo, func, done, blank):
     (:data:`snakeopt.planner._NLP_CACHE`), so the cases of one group (:attr:`Case.nlp_group`: the same
     problem text, modes, count and solver) are sent to the same worker ("home") while it has some,
     a worker with nothing of its own takes a group without a home, and only then another's case
-    (so no worker idles). At most :data:`IN_FLIGHT_PER_THREAD` cases per thread are on a worker.
+    (so no worker idles). At most :data:`IN_FLIGHT_PER_THREAD` cases per thread are on a worker. A
+    case whose worker died is submitted again (:data:`CASE_RETRIES`) before it becomes a row.
     """
     import collections
 
-    from dask.distributed import as_completed
+    from dask.distributed import wait
 
-    ac = as_completed()
     pending = {}
     buffer = collections.deque()
-    home, load = {}, collections.Counter()
+    home, load, tries = {}, collections.Counter(), collections.Counter()
     slots = {}
     refreshed = [0.0]
     exhausted = [False]
@@ -377,35 +384,46 @@ def _drain(client, todo, func, done, blank):
         for w, n in slots.items():
             while load[w] < n and buffer:
                 case = pick(w)
-                fut = client.submit(func, case, key=f"snakeopt-case-{case.key}", pure=False, retries=0,
-                                    workers=[w], allow_other_workers=True)
-                pending[fut.key] = (case, w)
+                fut = client.submit(func, case, key=f"snakeopt-case-{case.key}-{tries[case.key]}", pure=False,
+                                    retries=0, workers=[w], allow_other_workers=True)
+                pending[fut.key] = (case, w, fut)
                 load[w] += 1
-                ac.add(fut)
                 fill_buffer()
 
     refresh()
     submit_all()
     while pending or buffer:
-        batch = ac.next_batch(block=False) if ac.has_ready() else []
+        batch = []
+        if pending:  # wakes at the first case to finish, or after 50 ms
+            try:
+                batch, _ = wait([f for _, _, f in pending.values()], timeout=0.05, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                pass
+        else:
+            time.sleep(0.05)  # no worker to submit to yet
         if not batch:
             interrupt.check()  # a Ctrl-C is taken within a poll, not after the running cases
             if time.monotonic() - refreshed[0] > 5.0:  # workers that joined or left the cluster
                 refresh()
                 submit_all()
-            time.sleep(0.05)
             continue
         for fut in batch:
-            case, w = pending.pop(fut.key)
+            case, w, _ = pending.pop(fut.key)
             load[w] -= 1
             try:
                 row = fut.result()
             except Exception as exc:  # the worker died (killed, out of memory) or the task was lost
+                fut.release()
+                refresh()
+                if tries[case.key] < CASE_RETRIES:  # perhaps it only waited on a worker another case killed
+                    tries[case.key] += 1
+                    buffer.appendleft(case)
+                    continue
                 row = blank(case)
                 row["message"] = " ".join(f"worker failed: {type(exc).__name__}: {exc}".split())[:500]
                 row["stage"] = "worker"
-                refresh()
-            fut.release()
+            else:
+                fut.release()
             done(row)
         submit_all()
         interrupt.check()

@@ -309,6 +309,9 @@ def test_a_damaged_table_is_refused_before_the_folder_changes(tmp_path):
     after = {n: (out / n).read_bytes() for n in os.listdir(out)}
     assert after.keys() == before.keys() and after["sweep.json"] == before["sweep.json"]
     assert after["summary.md"] == before["summary.md"]
+    (out / "results.csv").write_bytes(before["results.csv"])
+    r = run(["compare", str(out), str(out / "results.csv")])
+    assert r.returncode == 0, r.stdout + r.stderr
     # the two kinds of table are not compared with each other; an empty --out is refused
     ml = tmp_path / "ml"
     assert run(["sweep", "--study", "min-links", "paper_fig5", "--out", str(ml), "--workers", "0", "--quiet"]).returncode == 0
