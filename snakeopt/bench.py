@@ -243,8 +243,8 @@ SWEEP_BENCH = ("paper_fig5", "s_bend", "goal_reach", "bind_pinch", "long_bend", 
 
 
 def run_sweep_bench(workers=2, progress=None):
-    """Two sweeps of 40 cases (:data:`SWEEP_BENCH` x four step counts: 40 independent plans; x four
-    link counts: ten plans, each shared by its four cases) run one after the other in this process
+    """Two sweeps of 40 cases (:data:`SWEEP_BENCH` at their own steps x four tunnel width scales: 40
+    independent plans; x four link counts: ten plans, each shared by its four cases) run one after the other in this process
     (a plain loop of :func:`snakeopt.sweep.run_case`, the simplest way to the same rows, its NLP and
     plan caches emptied first) and on a fresh Dask LocalCluster of ``workers`` processes. Returns
     the bench rows (one run of each: minutes) and whether every pair of tables agrees (every column
@@ -253,7 +253,8 @@ def run_sweep_bench(workers=2, progress=None):
     from .compare import compare_tables
 
     rows, same = [], True
-    for key, values, what in (("steps", (40, 50, 60, 80), "independent"), ("links", (5, 8, 10, 20), "plans shared")):
+    for key, values, what in (("width_scale", (1.0, 0.95, 0.9, 0.85), "independent"),
+                              ("links", (5, 8, 10, 20), "plans shared")):
         text = ("problems = [" + ", ".join(f'"{p}"' for p in SWEEP_BENCH) + f"]\n[grid]\n{key} = "
                 f"{list(values)}\n")
         cases = list(sweep.parse_sweep(text, source="bench").cases())
@@ -277,7 +278,7 @@ def run_sweep_bench(workers=2, progress=None):
              "median_ms": 1e3 * t_loop, "max_ms": None, "ratio": None, "target": "one run"},
             {"what": f"sweep: the same 40 cases on a {workers}-worker Dask LocalCluster", "median_ms": 1e3 * t_dask,
              "max_ms": None, "ratio": t_loop / t_dask,
-             "target": ">= 1.7x faster on 2 cores (ratio = speed-up)" if key == "steps" else "(ratio = speed-up)"},
+             "target": ">= 1.7x faster on 2 cores (ratio = speed-up)" if key != "links" else "(ratio = speed-up)"},
             {"what": "sweep: one case in the loop, median of 40 (largest in max ms)",
              "median_ms": 1e3 * float(np.median(per)), "max_ms": 1e3 * float(per.max()), "ratio": None, "target": ""},
         ]
