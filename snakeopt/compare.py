@@ -22,7 +22,7 @@ margin it is tight to 1e-9. Give it a tolerance of its own (``tolerances={"certi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -209,14 +209,12 @@ def compare_tables(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=None):
         ra, rb = ia[k], ib[k]
         for col in sorted((set(ra) | set(rb)) - TABLE_SKIPPED - {"key"}):
             va, vb = ra.get(col), rb.get(col)
-            nums = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (va, vb))
-            if nums:
-                rt, at = tolerances.get(col, (rtol, atol))
-                found = []
-                _numbers(found, None, col, va, vb, rt, at)
-                out += [Difference(None, d.key, d.size, d.detail, case=label(ra)) for d in found]
-            elif va != vb:
-                out.append(Difference(None, col, math.nan, f"{va!r} against {vb!r}", case=label(ra)))
+            found = []
+            if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (va, vb)):
+                _numbers(found, None, col, va, vb, *tolerances.get(col, (rtol, atol)))
+            else:
+                _exact(found, None, col, va, vb)
+            out += [replace(d, case=label(ra)) for d in found]
     return out
 
 

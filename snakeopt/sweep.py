@@ -137,8 +137,12 @@ class Case:
         """Cases of one group build the same NLPs (the problem text, modes, count and solver): the
         sweep's driver sends them to one worker, where the NLPs are built once (and the cases that
         differ only in links or fit share one plan)."""
-        o = {k: v for k, v in self.overrides if k in ("modes", "count", "solver")}
-        return hashlib.sha256((self.text + json.dumps(o, sort_keys=True)).encode("utf-8", "surrogatepass")).hexdigest()[:16]
+        return self.digest(("modes", "count", "solver"))[:16]
+
+    def digest(self, names) -> str:
+        """SHA-256 (hex) of the problem text and the overrides named in ``names`` (a set of grid keys)."""
+        o = {k: v for k, v in self.overrides if k in names}
+        return hashlib.sha256((self.text + json.dumps(o, sort_keys=True)).encode("utf-8", "surrogatepass")).hexdigest()
 
     @cached_property
     def key(self) -> str:
@@ -581,8 +585,7 @@ def _plan(pb, case):
     """(planner, solution, seconds the plan took, whether it was reused) for a case's problem."""
     from .planner import Planner
 
-    o = {k: v for k, v in case.overrides if k not in ("links", "fit")}
-    key = hashlib.sha256((case.text + json.dumps(o, sort_keys=True)).encode("utf-8", "surrogatepass")).hexdigest()
+    key = case.digest(set(GRID_KEYS) - {"links", "fit"})  # the plan depends on everything but these
     if key in _PLANS:
         _PLANS.move_to_end(key)
         return _PLANS[key] + (True,)
