@@ -59,7 +59,7 @@ TEXT_COLUMNS = frozenset({"key", "problem", "modes", "solver", "fit", "stage", "
                          {f"collision_frames_{m}" for m in ("linear", "iterated", "nonlinear", "constrained")})
 
 #: Cases in flight per worker thread: the one running and one waiting, so a worker never waits for
-#: the client (which wakes the moment a case ends, dask.distributed.wait). One in flight was
+#: the client (which polls every 50 ms). One in flight was
 #: measured too: 1.63x instead of 1.72x on bench --sweep's independent cases.
 IN_FLIGHT_PER_THREAD = 2
 #: Cases read ahead of the submitted ones, from which each worker picks its own groups' cases.
@@ -343,8 +343,9 @@ def _drain(client, todo, func, done, blank):
     """
     import collections
 
-    from dask.distributed import wait
+    from dask.distributed import as_completed
 
+    ac = as_completed()
     pending = {}
     buffer = collections.deque()
     home, load, tries = {}, collections.Counter(), collections.Counter()
@@ -388,24 +389,21 @@ def _drain(client, todo, func, done, blank):
                                     retries=0, workers=[w], allow_other_workers=True)
                 pending[fut.key] = (case, w, fut)
                 load[w] += 1
+                ac.add(fut)
                 fill_buffer()
 
     refresh()
     submit_all()
     while pending or buffer:
-        batch = []
-        if pending:  # wakes at the first case to finish, or after 50 ms
-            try:
-                batch, _ = wait([f for _, _, f in pending.values()], timeout=0.05, return_when="FIRST_COMPLETED")
-            except TimeoutError:
-                pass
-        else:
-            time.sleep(0.05)  # no worker to submit to yet
+        # finished futures only (as_completed never yields one that a dead worker's rescheduling
+        # made "lost": dask.distributed.wait did, and its result() then waited for ever)
+        batch = ac.next_batch(block=False) if ac.has_ready() else []
         if not batch:
             interrupt.check()  # a Ctrl-C is taken within a poll, not after the running cases
             if time.monotonic() - refreshed[0] > 5.0:  # workers that joined or left the cluster
                 refresh()
                 submit_all()
+            time.sleep(0.05)
             continue
         for fut in batch:
             case, w, _ = pending.pop(fut.key)
