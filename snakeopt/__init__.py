@@ -49,8 +49,10 @@ _HOMES = {
     'Schedule': 'problem',
     'load_problem': 'problem',
     'parse_problem': 'problem',
+    'Certificate': 'solution',
     'FitResult': 'solution',
     'Frame': 'solution',
+    'SegmentRate': 'solution',
     'Segment': 'solution',
     'Solution': 'solution',
     'Obstacle': 'tunnel',
@@ -82,7 +84,7 @@ __all__ = [
     "Planner", "solve", "fit", "fit_solution", "add_velocities", "joints_csv", "write_joints_csv",
     "plot_field", "plot_maneuver", "plot_arm", "plot_fit_errors", "plot_two_mode_examples",
     "Problem", "ExteriorOptions", "Goal", "Schedule", "load_problem", "parse_problem",
-    "Solution", "Frame", "Segment", "FitResult",
+    "Solution", "Frame", "Segment", "FitResult", "Certificate", "SegmentRate",
     "Tunnel", "Obstacle", "circle_obstacle", "polygon_obstacle",
 ]
 __version__ = "0.1.0"

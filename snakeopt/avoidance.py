@@ -507,8 +507,7 @@ def solve_exterior(nlp, geometry, spec: ExteriorSpec, x0, warm: ExteriorState | 
         if not res.success:
             # the elastic phase: the least violation reachable under the end constraints
             f0 = nlp.objective_value(x, p)
-            pe = p.copy()
-            pe[nlp.layout["wf"]] = 1e-6 / max(1.0, abs(f0)) if math.isfinite(f0) else 1e-9
+            pe = replace(p, wf=1e-6 / max(1.0, abs(f0)) if math.isfinite(f0) else 1e-9)
             xe, t, st_e, it_e, g = nlp.solve_elastic(pe, x)
             iters += max(it_e, 0)
             elastic_rounds += 1

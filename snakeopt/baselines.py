@@ -51,7 +51,7 @@ class ArmChecker:
     def __init__(self, problem, n, field=None):
         self.problem, self.n = problem, n
         self.field = field or Field(problem)
-        geoms = [ob.geometry for ob in self.field.obstacles] + [w for _, w, _ in self.field.walls]
+        geoms = self.field.geometries
         self.tree = shapely.STRtree(geoms) if geoms else None
         self.geoms = geoms
         for g in geoms:
@@ -69,8 +69,7 @@ class ArmChecker:
         return not line.is_simple
 
     def clearance(self, q) -> float:
-        P = self.joints(q)
-        return min(self.field.obstacle_distance(P), self.field.wall_distance(P))
+        return self.field.polyline_clearance(self.joints(q))
 
 
 def ompl_available() -> bool:
@@ -185,8 +184,7 @@ def pseudo_inverse_plan(planner, checker, start, depths, damping=1e-2, repulsion
             for k in range(1, n + 1):
                 p = P[k]
                 best = None
-                for feat, kind, _ in checker.field.features:
-                    geom = feat.geometry if kind == "obstacle" else feat
+                for geom in checker.field.geometries:
                     dist = float(shapely.distance(geom, shapely.Point(p)))
                     if dist < influence and (best is None or dist < best[0]):
                         q_near = shapely.get_coordinates(shapely.shortest_line(geom, shapely.Point(p)))[0]

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from .errors import ProblemError
-from .paper import closed_form_frames
+from .paper import closed_form_frames, closed_form_samples
 from .planner import Planner
 from .problem import load_problem
 
@@ -71,10 +71,15 @@ def run_bench(quick=False):
     rep = 1 if quick else 3
     base = load_problem().with_options(steps=200)
     depths = base.schedule.depths()
-    closed = _time(lambda: closed_form_frames(base, depths, 201), rep)
+    closed = _time(lambda: [closed_form_samples(base, d, 201) for d in depths], rep)
     t_closed = float(np.median(closed))
-    rows.append({"what": "paper_fig5, 200 frames from the closed form (eqs 23-27)", "median_ms": 1e3 * t_closed,
-                 "max_ms": 1e3 * max(closed), "target": "lower limit", "ratio": 1.0})
+    rows.append({"what": "paper_fig5, 200 frames of eq 27 evaluated directly in numpy (eqs 23-27)",
+                 "median_ms": 1e3 * t_closed, "max_ms": 1e3 * max(closed), "target": "lower limit", "ratio": 1.0})
+    curves = _time(lambda: closed_form_frames(base, depths, 201), rep)
+    rows.append({"what": "paper_fig5, the same 200 frames through snakeopt's curve objects",
+                 "median_ms": 1e3 * float(np.median(curves)), "max_ms": 1e3 * max(curves), "target": "",
+                 "ratio": float(np.median(curves)) / t_closed})
+    rows += _floor_rows(rep)
     for solver, targets in (("ipopt", (1.0, 0.3, 30)), ("sqpmethod", (0.15, None, 5))):
         for modes, count in (("paper", 1), ("fourier", 6)):
             pb = base.with_options(modes=modes, count=count)
@@ -108,14 +113,86 @@ def run_bench(quick=False):
                          "target": (f"<= {targets[1] * 1e3:g} ms, ratio <= {targets[2]}" if targets[1] else
                                     f"ratio <= {targets[2]}") if modes == "paper" else "",
                          "ratio": t_plan / t_closed})
-    certified = _time(lambda: Planner(base, certify=True).plan(), rep)
-    rows.append({"what": "paper_fig5, 200 steps, ipopt, plan + certification",
-                 "median_ms": 1e3 * float(np.median(certified)), "max_ms": 1e3 * max(certified), "target": "",
-                 "ratio": float(np.median(certified)) / t_closed})
+    for solver, target in (("ipopt", 12), ("sqpmethod", 5)):
+        certified = _time(lambda: Planner(base, solver=solver, certify=True).plan(), rep)
+        rows.append({"what": f"paper_fig5, 200 steps, {solver}, plan + certification",
+                     "median_ms": 1e3 * float(np.median(certified)), "max_ms": 1e3 * max(certified),
+                     "target": f"ratio <= {target}", "ratio": float(np.median(certified)) / t_closed})
+    rows += _certification_rows(base, rep)
+    rows += _field_rows(rep)
     rows += _binding_rows(rep)
     rows += _extra_rows(quick)
     rows += _synthesis_rows(quick)
     return rows, machine()
+
+
+def _floor_rows(rep):
+    """IPOPT's own floor: one call of a trivial one-variable NLP (min (x - p)^2), warm, as the
+    planner calls its NLPs (the same options: no output, tolerance 1e-12)."""
+    import casadi as ca
+
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-12}
+    solver = ca.nlpsol("floor", "ipopt", {"x": x, "p": p, "f": (x - p) ** 2}, opts)
+    solver(x0=0.0, p=1.0)
+    calls = _time(lambda: [solver(x0=0.5, p=1.0 + 1e-3 * k) for k in range(200)], rep)
+    t = float(np.median(calls)) / 200
+    return [{"what": "IPOPT's floor: one call of a one-variable NLP (x200 = a plan's solves)", "median_ms": 200e3 * t,
+             "max_ms": 1e3 * max(calls), "target": "", "ratio": None}]
+
+
+def _certification_rows(base, rep):
+    """Certification alone: certify_frame over the 200 frames of paper_fig5 (planned once, uncertified)."""
+    from .certify import certify_frame
+
+    pl = Planner(base, certify=False)
+    sol = pl.plan()
+    frames = sol.frames
+
+    def certify_all():
+        prev = None
+        for f in frames:
+            certify_frame(pl, f, prev)
+            prev = f
+
+    ts = _time(certify_all, rep)
+    per = float(np.median(ts)) / len(frames)
+    return [{"what": f"certification of one frame, paper_fig5 (median of {len(frames)}-frame runs / {len(frames)})",
+             "median_ms": 1e3 * per, "max_ms": 1e3 * max(ts) / len(frames), "target": "<= 0.2 ms", "ratio": None}]
+
+
+def _field_rows(rep):
+    """field_random_50 loaded, planned and certified (in this process, and from a fresh interpreter
+    with its imports); a frame of a two-tunnel problem against a paper frame, plan + certification."""
+    import subprocess
+    import sys
+
+    def field():
+        sol = Planner(load_problem("field_random_50")).plan()
+        assert sol.success, sol.message
+
+    field()  # the process-wide NLP cache holds this structure from here on
+    inproc = _time(field, rep)
+    code = "import snakeopt; s = snakeopt.solve(snakeopt.load_problem('field_random_50')); assert s.success"
+    fresh = []
+    for _ in range(rep):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+        fresh.append(time.perf_counter() - t0)
+    rows = [{"what": "field_random_50: load, plan and certify, in this process", "median_ms": 1e3 * float(np.median(inproc)),
+             "max_ms": 1e3 * max(inproc), "target": "<= 500 ms", "ratio": None},
+            {"what": "field_random_50: the same from a fresh python -c (imports, NLP builds)",
+             "median_ms": 1e3 * float(np.median(fresh)), "max_ms": 1e3 * max(fresh), "target": "<= 1500 ms", "ratio": None}]
+    per = {}
+    for name in ("paper_fig5", "multi_tunnel"):
+        pb = load_problem(name)
+        Planner(pb).plan()
+        ts = _time(lambda: Planner(pb).plan(), rep)
+        per[name] = float(np.median(ts)) / pb.schedule.steps
+    rows.append({"what": "a frame of multi_tunnel (two tunnels), plan + certification, against a paper_fig5 frame",
+                 "median_ms": 1e3 * per["multi_tunnel"], "max_ms": None, "target": "ratio <= 2",
+                 "ratio": per["multi_tunnel"] / per["paper_fig5"]})
+    return rows
 
 
 def _binding_rows(rep):
@@ -217,10 +294,10 @@ def _fitting_rows(quick=False):
             t0 = time.perf_counter()
             ft.fit(c, "linear", base, 0.0)
             lin.append(time.perf_counter() - t0)
-        target = {1000: "<= 20 ms warm", 10000: "<= 300 ms warm"}.get(n, "")
+        target = {1000: "<= 20 ms warm", 10000: "<= 300 ms warm, ratio <= 1.5"}.get(n, "")
         rows.append({"what": f"nonlinear fit, n = {n}, warm, {np.mean(its):.1f} iterations (cold {1e3 * cold:.1f} ms)",
                      "median_ms": 1e3 * float(np.median(warm)), "max_ms": 1e3 * max(warm), "target": target,
-                     "ratio": None})
+                     "ratio": float(np.median(warm)) / float(np.median(lin))})  # against the linearized step
         rows.append({"what": f"linearized fit (eq 33), n = {n}", "median_ms": 1e3 * float(np.median(lin)),
                      "max_ms": 1e3 * max(lin), "target": "", "ratio": None})
     return rows

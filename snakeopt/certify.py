@@ -30,6 +30,7 @@ import shapely
 from .avoidance import CLEARANCE_TOL, KAPPA_RTOL
 from .curve import Curve, kappa_peaks
 from .pose import wrap_angle
+from .solution import Certificate
 
 __all__ = ["certify_frame", "TOLERANCES"]
 
@@ -45,7 +46,7 @@ def _leg_curve(leg):
 
 
 def certify_frame(planner, frame, prev=None, spacing=1e-3):
-    """Return ``frame`` with its ``certificate`` filled in (see the module docstring).
+    """Return ``frame`` with its :class:`~snakeopt.solution.Certificate` filled in (see the module docstring).
 
     ``spacing`` (a fraction of the manipulator length) is the sampling of the interior deviation
     and self-intersection checks; clearance and curvature refine their own samples.
@@ -129,5 +130,5 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
         v.append("the backbone crosses itself")
     if math.isfinite(kmax) and k_upper > kmax * (1 + KAPPA_RTOL):
         v.append(f"|kappa| {max(kmax_seen, k_upper):.10g} exceeds max_curvature {kmax:g} ({roles['kappa']} segment)")
-    cert["violations"] = v
-    return replace(frame, certificate=cert)
+    cert["violations"] = tuple(v)
+    return replace(frame, certificate=Certificate(cert))

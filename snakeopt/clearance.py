@@ -59,6 +59,50 @@ class Field:
         # every feature as (geometry, kind, tunnel index or -1); circles are handled analytically
         self.features = [(ob, "obstacle", -1) for ob in self.obstacles] + [(w, "wall", i) for i, w, _ in self.walls]
         self._bounds = [f.geometry.bounds if k == "obstacle" else f.bounds for f, k, _ in self.features]
+        #: every feature's shapely geometry, in the order of :attr:`features`
+        self.geometries = [f.geometry if k == "obstacle" else f for f, k, _ in self.features]
+
+    def polyline_clearance(self, xy) -> float:
+        """Certified clearance of a polyline (shape (m, 2): an arm's joints, its links the segments)
+        from obstacles and walls: exact to obstacles, the sampled walls minus their sagitta."""
+        return min(self.obstacle_distance(xy), self.wall_distance(xy))
+
+    def nearest_planes(self, pieces, k, margin, mids=None):
+        """Half-planes (n, k, 3) keeping each of n pieces on the free side of its ``k`` nearest features.
+
+        ``pieces`` is one polyline per piece (a backbone stretch, or an arm's link) used to pick the
+        nearest features; ``mids`` (shape (n, 2)), if given, are reference points on them, else each
+        polyline's own nearest point to the feature is. Each plane (n1, n2, c: n . x >= c) passes
+        through the feature's point nearest to the reference, normal toward it, offset by ``margin``;
+        a piece whose whole polyline is on that side is clear of the feature, since the feature lies on
+        the other side of the line through its nearest point (for a convex feature). Unused slots are
+        (0, 0, -1), which every point meets. Features farther than twice the longest piece's chord
+        (+ 0.05) are not used.
+        """
+        n = len(pieces)
+        out = np.zeros((n, k, 3))
+        out[:, :, 2] = -1.0
+        feats = self.geometries
+        if not feats or not n:
+            return out
+        lines = shapely.linestrings([np.asarray(p) for p in pieces])
+        pts = lines if mids is None else shapely.points(np.asarray(mids))
+        D = np.array([shapely.distance(g, lines) for g in feats])  # (features, n)
+        order = np.argsort(D, axis=0)[:k]
+        radius = 2 * max(np.hypot(*(np.asarray(p)[-1] - np.asarray(p)[0])) for p in pieces) + 0.05
+        for r in range(order.shape[0]):
+            for j in range(n):
+                fi = order[r, j]
+                if D[fi, j] > radius:
+                    continue
+                (qx, qy), (px, py) = shapely.get_coordinates(shapely.shortest_line(feats[fi], pts[j]))
+                v = np.array([px - qx, py - qy])
+                nv = np.hypot(*v)
+                if nv <= 1e-12:
+                    continue
+                nrm = v / nv
+                out[j, r] = (nrm[0], nrm[1], nrm @ np.array([qx, qy]) + margin)
+        return out
 
     # -- clearance of polylines ---------------------------------------------------------------
     def obstacle_distance(self, xy) -> float:

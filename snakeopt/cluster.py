@@ -22,7 +22,7 @@ import os
 import time
 
 from . import interrupt
-from .errors import ProblemError
+from .errors import PlanningError, ProblemError
 
 __all__ = ["ResultsTable", "run_cases", "local_cluster"]
 
@@ -36,12 +36,20 @@ WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ": {"OMP_NUM_THREADS": 1, "
                                                          "OPENBLAS_NUM_THREADS": 1},
                  "distributed.worker.profile.enabled": False,
                  "distributed.worker.preload": ["snakeopt.cluster"],  # dask_setup below
-                 "distributed.scheduler.allowed-failures": 1}  # a case that kills its worker twice is a row
+                 # a case on a worker that dies errs at once (Dask never reruns it beside other cases);
+                 # run_cases sends it again, alone on a worker, up to CASE_RETRIES times
+                 "distributed.scheduler.allowed-failures": 0}
 
-#: Times a case whose worker died is submitted again before it becomes a row. Dask itself counts a
-#: death against every case on the dying worker (the one running and the one waiting), so an
-#: innocent case beside a killer could otherwise be lost; a killer dies every time and is a row.
+#: Times a case whose worker died is submitted again before it becomes a row. Dask counts a death
+#: against every case on the dying worker (the one running and the one waiting), so the innocent
+#: case beside a killer errs too; sent again *alone* on a worker it runs, while a killer dies every
+#: time and is a row after CASE_RETRIES + 1 deaths, taking no other case with it.
 CASE_RETRIES = 2
+
+#: Seconds a sweep waits with cases to run and no worker in the cluster before it stops (one line,
+#: exit 3; the rows written so far stay and the next run resumes): the workers of a local cluster
+#: died and were not restarted, or an existing scheduler has none.
+NO_WORKERS_SECONDS = 60.0
 
 #: What is said when dask.distributed is not installed.
 NO_DASK = ("snakeopt sweep needs dask.distributed: pip install '.[sweep]' in the checkout (or 'dask[distributed]'), "
@@ -339,7 +347,9 @@ def _drain(client, todo, func, done, blank):
     problem text, modes, count and solver) are sent to the same worker ("home") while it has some,
     a worker with nothing of its own takes a group without a home, and only then another's case
     (so no worker idles). At most :data:`IN_FLIGHT_PER_THREAD` cases per thread are on a worker. A
-    case whose worker died is submitted again (:data:`CASE_RETRIES`) before it becomes a row.
+    case whose worker died is submitted again (:data:`CASE_RETRIES`), alone on an idle worker, before
+    it becomes a row; a case sent to a worker that has died since is taken back and sent again. With
+    no worker in the cluster for :data:`NO_WORKERS_SECONDS` the sweep stops (PlanningError).
     """
     import collections
 
@@ -352,6 +362,9 @@ def _drain(client, todo, func, done, blank):
     slots = {}
     refreshed = [0.0]
     exhausted = [False]
+    serial = itertools.count()  # every submission its own key (a case sent again is a new task)
+    alone = {}  # worker -> the key of the case sent again that runs there with no other case
+    no_workers_since = [None]
 
     def refresh():
         info = client.scheduler_info(n_workers=-1)["workers"] if _takes_n_workers(client) else \
@@ -359,6 +372,31 @@ def _drain(client, todo, func, done, blank):
         slots.clear()
         slots.update({w: IN_FLIGHT_PER_THREAD * max(1, int(v.get("nthreads", 1))) for w, v in info.items()})
         refreshed[0] = time.monotonic()
+        if slots:
+            no_workers_since[0] = None
+        elif no_workers_since[0] is None:
+            no_workers_since[0] = refreshed[0]
+        for w in [w for w in alone if w not in slots]:
+            del alone[w]
+        # a case sent to a worker that has since died: the scheduler can leave it in "no-worker",
+        # restricted to the dead address, for ever (seen in CI); it is taken back and sent again
+        for key in [k for k, (_, w, _) in pending.items() if w not in slots]:
+            case, w, fut = pending.pop(key)
+            load[w] -= 1
+            fut.cancel()
+            fut.release()
+            failed(case, "its worker died")
+
+    def failed(case, why):
+        """A case whose worker died: sent again (alone) or, after CASE_RETRIES, a row."""
+        if tries[case.key] < CASE_RETRIES:  # perhaps it only ran beside the case that killed the worker
+            tries[case.key] += 1
+            buffer.appendleft(case)
+            return
+        row = blank(case)
+        row["message"] = " ".join(f"worker failed: {why}".split())[:500]
+        row["stage"] = "worker"
+        done(row)
 
     def fill_buffer():
         while not exhausted[0] and len(buffer) < LOOKAHEAD:
@@ -369,27 +407,44 @@ def _drain(client, todo, func, done, blank):
                 buffer.append(case)
 
     def pick(w):
-        own = next((c for c in buffer if home.get(c.nlp_group) == w), None)
+        fresh = [c for c in buffer if not tries[c.key]]
+        own = next((c for c in fresh if home.get(c.nlp_group) == w), None)
         if own is None:
-            own = next((c for c in buffer if c.nlp_group not in home or home[c.nlp_group] not in slots), None)
+            own = next((c for c in fresh if c.nlp_group not in home or home[c.nlp_group] not in slots), None)
             if own is not None:
                 home[own.nlp_group] = w
-        if own is None and buffer:
-            own = buffer[0]  # another worker's group: better than idling
+        if own is None and fresh:
+            own = fresh[0]  # another worker's group: better than idling
         if own is not None:
             buffer.remove(own)
         return own
 
+    def send(case, w):
+        fut = client.submit(func, case, key=f"snakeopt-case-{case.key}-{next(serial)}", pure=False,
+                            retries=0, workers=[w], allow_other_workers=not tries[case.key])
+        pending[fut.key] = (case, w, fut)
+        load[w] += 1
+        ac.add(fut)
+
     def submit_all():
         fill_buffer()
-        for w, n in slots.items():
-            while load[w] < n and buffer:
+        # cases sent again first, each alone on an idle worker (a killer takes no other case along)
+        for case in [c for c in buffer if tries[c.key]]:
+            w = next((w for w in slots if load[w] == 0 and w not in alone), None)
+            if w is None:
+                break
+            buffer.remove(case)
+            alone[w] = case.key
+            send(case, w)
+        waiting = any(tries[c.key] for c in buffer)
+        for i, w in enumerate(slots):
+            if waiting and i == 0:
+                continue  # left to run empty, for the case waiting to run alone
+            while w not in alone and load[w] < slots[w]:
                 case = pick(w)
-                fut = client.submit(func, case, key=f"snakeopt-case-{case.key}-{tries[case.key]}", pure=False,
-                                    retries=0, workers=[w], allow_other_workers=True)
-                pending[fut.key] = (case, w, fut)
-                load[w] += 1
-                ac.add(fut)
+                if case is None:
+                    break
+                send(case, w)
                 fill_buffer()
 
     refresh()
@@ -400,31 +455,56 @@ def _drain(client, todo, func, done, blank):
         batch = ac.next_batch(block=False) if ac.has_ready() else []
         if not batch:
             interrupt.check()  # a Ctrl-C is taken within a poll, not after the running cases
-            if time.monotonic() - refreshed[0] > 5.0:  # workers that joined or left the cluster
+            if time.monotonic() - refreshed[0] > REFRESH_SECONDS:  # workers that joined or left the cluster
                 refresh()
                 submit_all()
+                if no_workers_since[0] is not None and time.monotonic() - no_workers_since[0] > NO_WORKERS_SECONDS:
+                    raise PlanningError(f"sweep: no worker in the cluster for {NO_WORKERS_SECONDS:g} s with "
+                                        f"{len(pending) + len(buffer)} cases to run (the workers died and were not "
+                                        f"restarted, or the scheduler has none); the rows so far are kept: run the "
+                                        f"sweep again to resume, with fewer --workers or more memory per worker")
             time.sleep(0.05)
             continue
         for fut in batch:
+            if fut.key not in pending:  # taken back from a dead worker by refresh (and cancelled)
+                continue
             case, w, _ = pending.pop(fut.key)
             load[w] -= 1
+            if alone.get(w) == case.key:
+                del alone[w]
             try:
-                row = fut.result()
-            except Exception as exc:  # the worker died (killed, out of memory) or the task was lost
+                row = _result(fut)
+            except Exception as exc:  # the worker died (killed, out of memory) or the result was lost
                 fut.release()
+                failed(case, f"{type(exc).__name__}: {exc}")
                 refresh()
-                if tries[case.key] < CASE_RETRIES:  # perhaps it only waited on a worker another case killed
-                    tries[case.key] += 1
-                    buffer.appendleft(case)
-                    continue
-                row = blank(case)
-                row["message"] = " ".join(f"worker failed: {type(exc).__name__}: {exc}".split())[:500]
-                row["stage"] = "worker"
-            else:
-                fut.release()
+                continue
+            fut.release()
             done(row)
         submit_all()
         interrupt.check()
+
+
+#: Seconds between looks at the cluster's workers while no case finishes (joined, left, died).
+REFRESH_SECONDS = 2.0
+
+#: Seconds to wait for the result of a future reported finished (its data is on a live worker).
+RESULT_TIMEOUT = 10.0
+
+
+def _result(fut):
+    """The row of a future ``as_completed`` yielded, never waiting on a result that is gone.
+
+    A finished future's result is fetched (within :data:`RESULT_TIMEOUT`); an erred one raises its
+    exception; any other state -- "lost" when the worker holding a finished result died before it
+    was fetched, "cancelled" -- raises at once: ``result()`` would wait for a recomputation that
+    nothing asks for (a CI run hung there), and the case is submitted again or becomes a row.
+    """
+    if fut.status == "finished":
+        return fut.result(timeout=RESULT_TIMEOUT)
+    if fut.status == "error":
+        raise fut.exception(timeout=RESULT_TIMEOUT)
+    raise RuntimeError(f"the case's result was {fut.status} (its worker died)")
 
 
 def _takes_n_workers(client):

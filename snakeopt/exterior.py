@@ -20,9 +20,10 @@ certifies the result with exact geometry (see :mod:`snakeopt.clearance`).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -33,7 +34,7 @@ from .errors import UnreachableError
 from .pose import frame_to_world
 from .modes import ModeFamily, ik_two_mode, inverse_j0, J0_FIRST_ZERO
 
-__all__ = ["ExteriorNLP", "ExteriorResult", "initial_guess", "coeff_scale"]
+__all__ = ["ExteriorNLP", "ExteriorParams", "ExteriorResult", "initial_guess", "coeff_scale"]
 
 
 def coeff_scale(family, unit):
@@ -71,6 +72,62 @@ class ExteriorResult:
     point_multipliers: np.ndarray | None = None
 
 
+@dataclass(frozen=True)
+class ExteriorParams:
+    """The parameters of one exterior solve, by name (:meth:`ExteriorNLP.pack` builds them).
+
+    Attributes
+    ----------
+    length : float
+        The segment's length l.
+    target : ndarray, shape (3,)
+        The end frame relative to the start: dtheta, lateral, axial (eqs 11-12).
+    start : ndarray, shape (3,)
+        The start frame: p0 (2) and theta0.
+    prev : ndarray, shape (count,)
+        The previous shape's coefficients (the smooth objective).
+    goal : ndarray, shape (5,)
+        The free tip's goal: position (2), weight, heading, heading weight.
+    rows : ndarray, shape ((panels + exchange) * planes, ROW_WIDTH)
+        Obstacle constraint rows (:meth:`snakeopt.clearance.Geometry.rows`), per clearance point.
+    xpts : ndarray, shape (exchange, panels + 2)
+        Per clearance exchange point: the panel it lies in (one-hot), then the fractions of the
+        length where that panel starts and where the point is.
+    kpts : ndarray, shape (kappa_exchange, 2)
+        Per curvature exchange point: its fraction of the length and a weight (0: unused).
+    kmax : float
+        The curvature bound (1e300 for none).
+    wf : float
+        The objective's weight in the elastic phase.
+    xw : ndarray, shape (exchange, planes)
+        Per clearance exchange point one weight per row: a point with a weight is held at the
+        extremum of its weighted row (see :class:`ExteriorNLP`).
+    vector : ndarray
+        The NLP's parameter vector p: the fields in this order, flattened (``ExteriorNLP.layout``).
+    """
+
+    length: float
+    target: np.ndarray
+    start: np.ndarray
+    prev: np.ndarray
+    goal: np.ndarray
+    rows: np.ndarray
+    xpts: np.ndarray
+    kpts: np.ndarray
+    kmax: float
+    wf: float
+    xw: np.ndarray
+    vector: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        parts = [np.atleast_1d(np.asarray(getattr(self, name), dtype=float)).reshape(-1) for name in _PARAMS]
+        object.__setattr__(self, "vector", np.concatenate(parts))
+
+
+#: The fields of ExteriorParams in the order of the NLP's parameter vector.
+_PARAMS = ("length", "target", "start", "prev", "goal", "rows", "xpts", "kpts", "kmax", "wf", "xw")
+
+
 #: Fixed curvature-bound points per panel (the bound is linear in the coefficients, so they are cheap).
 KAPPA_PER_PANEL = 8
 
@@ -102,20 +159,13 @@ class ExteriorNLP:
 
     Notes
     -----
-    The parameter vector is laid out as :attr:`layout` says (name -> slice): ``length``;
-    ``target`` (dtheta, lateral, axial); ``start`` (p0, theta0); ``prev`` (the previous shape);
-    ``goal`` (position, weight, heading, heading weight); ``rows`` ((panels + exchange) * planes
-    constraint rows of :data:`snakeopt.clearance.ROW_WIDTH` numbers, see
-    :meth:`snakeopt.clearance.Geometry.rows`); ``xpts`` (per exchange point the panel it lies in,
-    one-hot, then the fractions of the length where that panel and the point are); ``kpts``
-    (per curvature exchange point its fraction of the length and a weight, 0 for unused);
-    ``kmax``; ``wf`` (the objective weight of the elastic phase); ``xw`` (per clearance exchange
-    point one weight per row, shape (exchange, planes): a point with a weight is *held*, its
-    fraction of the length a variable of the main solve constrained to the extremum of the
-    weighted row, d g / d tau = 0 -- the local reduction of the semi-infinite constraint; a point
-    without is fixed at its ``xpts`` fraction). Everywhere but the main solve (the elastic phase,
-    the constraint values, the KKT sensitivity) the point is where ``xpts`` puts it, so a
-    parameter vector repacked with the solved points describes the solution.
+    The parameters of a solve are an :class:`ExteriorParams` (:meth:`pack`); the NLP's parameter
+    vector is its ``vector``, laid out as :attr:`layout` says (name -> slice). A clearance exchange
+    point with a weight in ``xw`` is *held*: its fraction of the length is a variable of the main
+    solve, constrained to the extremum of the weighted row, d g / d tau = 0 -- the local reduction
+    of the semi-infinite constraint; a point without is fixed at its ``xpts`` fraction. Everywhere
+    but the main solve (the elastic phase, the constraint values, the KKT sensitivity) the point is
+    where ``xpts`` puts it, so parameters repacked with the solved points describe the solution.
 
     Constraint order: eqs 11-12 (``n_eq``), curvature at the fixed points and then the exchange
     points (``n_kappa``), then the obstacle rows (``n_rows``).
@@ -248,7 +298,6 @@ class ExteriorNLP:
         else:
             raise ValueError(f"unknown solver {solver!r}; expected 'ipopt' or 'sqpmethod'")
         self._solver = ca.nlpsol("exterior", solver, nlp, opts)
-        self._tb = ca.Function("tb", [P_all], [tbs])
         # the same NLP with only the equality constraints (eqs 11-12): when every inequality is
         # inactive at its optimum, that optimum is also a KKT point of the full NLP (zero multipliers
         # for the inequalities), and it is found in fewer, cheaper iterations
@@ -265,10 +314,8 @@ class ExteriorNLP:
                                 + [0.0] * self.n_rows)
         self._ubg_el = np.array([0.0] * self.n_eq + [math.inf] * self.n_kappa + [1.0] * self.n_kappa
                                 + [math.inf] * self.n_rows)
-        el_opts = {"print_time": False, "show_eval_warnings": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-11,
-                   "ipopt.constr_viol_tol": 1e-11, "ipopt.max_iter": 500}
-        self._solver_el = ca.nlpsol("exterior_elastic", "ipopt",
-                                    {"x": ca.vertcat(a, t), "p": P_all, "f": t + wf * f, "g": g_el}, el_opts)
+        # built on first use (most segments never need it; building costs a sixth of the NLP's)
+        self._elastic_nlp = {"x": ca.vertcat(a, t), "p": P_all, "f": t + wf * f, "g": g_el}
         self._objective = ca.Function("objective", [a, P_all], [f])
         self._ineq = ca.Function("ineq", [a, P_all], [g_all[self.n_eq:]])
         # KKT derivatives for the sensitivity of the optimum to the parameters (implicit function
@@ -305,24 +352,25 @@ class ExteriorNLP:
 
     # -- parameters ----------------------------------------------------------------------------
     def pack(self, length, target=(0.0, 0.0, 0.0), start=(0.0, 0.0, 0.0), prev=None, goal=None,
-             rows=None, xpts=None, kpts=None, kmax=math.inf, wf=0.0, xw=None):
-        """The parameter vector for one solve (see the class notes for the meaning of each part)."""
-        n = self.family.count
-        prev = np.zeros(n) if prev is None else np.asarray(prev, dtype=float)
-        if goal is None:
-            goal = (0.0, 0.0, 0.0, 0.0, 0.0)
-        if rows is None:
-            rows = self.unused_rows()
-        if xpts is None:
-            xpts = self.unused_exchange()
-        if kpts is None:
-            kpts = np.zeros((self.kappa_exchange, 2))
-        if xw is None:
-            xw = np.zeros((self.exchange, self.planes))
-        kmax = float(kmax) if math.isfinite(kmax) else 1e300
-        return np.concatenate([[length], target, start, prev, goal, np.asarray(rows, dtype=float).reshape(-1),
-                               np.asarray(xpts, dtype=float).reshape(-1), np.asarray(kpts, dtype=float).reshape(-1),
-                               [kmax, wf], np.asarray(xw, dtype=float).reshape(-1)])
+             rows=None, xpts=None, kpts=None, kmax=math.inf, wf=0.0, xw=None) -> ExteriorParams:
+        """The parameters of one solve, unused parts filled in (see :class:`ExteriorParams`)."""
+        n, P, E, F = self.family.count, self.panels, self.exchange, self.planes
+        prev = np.zeros(n) if prev is None else prev
+        goal = (0.0, 0.0, 0.0, 0.0, 0.0) if goal is None else goal
+        rows = self.unused_rows() if rows is None else rows
+        xpts = self.unused_exchange() if xpts is None else xpts
+        kpts = np.zeros((self.kappa_exchange, 2)) if kpts is None else kpts
+        xw = np.zeros((E, F)) if xw is None else xw
+        f = lambda v, shape: np.asarray(v, dtype=float).reshape(shape)  # noqa: E731
+        return ExteriorParams(float(length), f(target, 3), f(start, 3), f(prev, n), f(goal, 5),
+                              f(rows, ((P + E) * F, ROW_WIDTH)), f(xpts, (E, P + 2)), f(kpts, (self.kappa_exchange, 2)),
+                              float(kmax) if math.isfinite(kmax) else 1e300, float(wf), f(xw, (E, F)))
+
+    def _direction(self, dlength):
+        """The parameter-vector direction of a change ``dlength`` of the length alone."""
+        dp = np.zeros(self.layout["xw"].stop)
+        dp[self.layout["length"]] = dlength
+        return dp
 
     def unused_rows(self):
         """Constraint rows that never bind (g = 1), shape ((panels + exchange) * planes, ROW_WIDTH)."""
@@ -346,22 +394,22 @@ class ExteriorNLP:
 
     def sample_points(self, coeffs, p):
         """World positions of the fixed clearance sample points (panel ends), shape (panels, 2)."""
-        return np.array(self._points(coeffs, p))
+        return np.array(self._points(coeffs, p.vector))
 
     def end_pose(self, coeffs, p):
         """(dtheta, lateral, axial) at u = l by this NLP's own quadrature."""
-        return np.array(self._end(coeffs, p)).ravel()
+        return np.array(self._end(coeffs, p.vector)).ravel()
 
     def objective_value(self, coeffs, p) -> float:
         """The objective at ``coeffs``."""
-        return float(self._objective(coeffs, p))
+        return float(self._objective(coeffs, p.vector))
 
     def inequalities(self, coeffs, p):
         """Curvature then obstacle-row constraint values, shape (n_kappa + n_rows,)."""
-        return np.array(self._ineq(coeffs, p)).ravel()
+        return np.array(self._ineq(coeffs, p.vector)).ravel()
 
-    def sensitivity(self, coeffs, lam, p, dp, active_tol=1e-8):
-        """da*/dd: the derivative of the optimum along a parameter direction ``dp`` (shape like p).
+    def sensitivity(self, coeffs, lam, p, dlength, active_tol=1e-8):
+        """da*/dd: the derivative of the optimum when the length changes by ``dlength`` per unit depth.
 
         Differentiates the KKT conditions of the active set (eqs 11-12 and any active inequality):
         [H J^T; J 0] [da; dlam] = -[dgradL/dp . dp; dg/dp . dp]. For the bending objective the
@@ -374,9 +422,9 @@ class ExteriorNLP:
         (u absolute), where the NLP's point, a fixed fraction tau of the length, has g_aa and
         g_al + tau g_au. Those differences, times the multiplier, are added for every active
         constraint at an interior extremum (found from the NLP's point by Newton steps on g_u = 0).
-        Only the length component ``dp[0]`` moves an extremum; the other parameters enter as they are.
+        Every other parameter is held (the segment's ends are fixed in its own frame).
         """
-        H, J, Lp, Gp = (np.array(m) for m in self._kkt(coeffs, lam, p, dp))
+        H, J, Lp, Gp = (np.array(m) for m in self._kkt(coeffs, lam, p.vector, self._direction(dlength)))
         Lp = Lp.ravel().copy()
         lam = np.asarray(lam, dtype=float)
         active = np.zeros(J.shape[0], dtype=bool)
@@ -386,10 +434,9 @@ class ExteriorNLP:
             corr = self._extremum_terms(coeffs, p, i)
             if corr is not None:
                 gau, guu, gul, u = corr
-                l = float(p[self.layout["length"]][0])
                 H -= lam[self.n_eq + i] * np.outer(gau, gau) / guu
                 # the NLP's point moves with the length (u = tau l), the extremum by du*/dl = -g_ul / g_uu
-                Lp -= lam[self.n_eq + i] * gau * (gul / guu + u / l) * dp[0]
+                Lp -= lam[self.n_eq + i] * gau * (gul / guu + u / p.length) * dlength
         JA = J[active]
         n, m = H.shape[0], JA.shape[0]
         K = np.zeros((n + m, n + m))
@@ -401,9 +448,7 @@ class ExteriorNLP:
     def extremum(self, coeffs, p, u, row, kappa=False, steps=8):
         """The extremum of an obstacle row's g (or of kappa, with ``kappa``) in the arc length near
         ``u``: Newton steps on g_u = 0 with exact derivatives; None if g_uu vanishes."""
-        L = self.layout
-        l = float(p[L["length"]][0])
-        start, kmax = p[L["start"]], float(p[L["kmax"]][0])
+        l, start, kmax = p.length, p.start, p.kmax
         for _ in range(steps):
             out = self._sip(coeffs, u, row, l, start, kmax)
             gu, guu = (float(np.array(v).item()) for v in (out[4:6] if kappa else out[:2]))
@@ -418,9 +463,7 @@ class ExteriorNLP:
     def _extremum_terms(self, coeffs, p, i):
         """(g_au, g_uu, g_ul, u*) of inequality ``i`` (curvature, then rows) at its extremum, or None
         where it holds at a fixed point (a segment end) rather than at an interior extremum."""
-        L = self.layout
-        l = float(p[L["length"]][0])
-        start, kmax = p[L["start"]], float(p[L["kmax"]][0])
+        l, start, kmax = p.length, p.start, p.kmax
         P, F = self.panels, self.planes
         if i < self.n_kappa:
             kappa, row = True, np.zeros(ROW_WIDTH)
@@ -430,15 +473,15 @@ class ExteriorNLP:
                 u = i * l / (KAPPA_PER_PANEL * P)
             else:
                 e = i - self.n_kappa_fixed
-                u = float(p[L["kpts"]][2 * e]) * l
+                u = float(p.kpts[e, 0]) * l
         else:
             kappa, r = False, i - self.n_kappa
             q = r // F
-            row = p[L["rows"]][ROW_WIDTH * r: ROW_WIDTH * (r + 1)]
+            row = p.rows[r]
             if q < P:
                 u = (q + 1) * l / P
             else:
-                u = float(p[L["xpts"]][(q - P) * (P + 2) + P + 1]) * l
+                u = float(p.xpts[q - P, P + 1]) * l
         u0 = u
         u = self.extremum(coeffs, p, u, row, kappa)
         if u is None:
@@ -449,15 +492,15 @@ class ExteriorNLP:
         gu, guu, gau, gul = out[4:] if kappa else out[:4]
         return gau.ravel(), guu.item(), gul.item(), u
 
-    def end_jacobians(self, coeffs, p, dp):
+    def end_jacobians(self, coeffs, p, dlength):
         """Derivatives of (dtheta, lateral, axial) at u = l: the Jacobian w.r.t. the coefficients
-        (shape (3, count)) and the directional derivative along the parameter direction ``dp`` (3,)."""
-        Ja, Jp = self._end_jac(coeffs, p, dp)
+        (shape (3, count)) and the derivative when the length changes by ``dlength`` (shape (3,))."""
+        Ja, Jp = self._end_jac(coeffs, p.vector, self._direction(dlength))
         return np.array(Ja), np.array(Jp).ravel()
 
-    def end_rate(self, coeffs, rate, p, dp):
+    def end_rate(self, coeffs, rate, p, dlength):
         """d/dd of (dtheta, lateral, axial) at u = l for coefficient rate ``rate`` (eqs 13-14)."""
-        Ja, Jp = self.end_jacobians(coeffs, p, dp)
+        Ja, Jp = self.end_jacobians(coeffs, p, dlength)
         return Ja @ rate + Jp
 
     # -- solve ---------------------------------------------------------------------------------
@@ -481,11 +524,11 @@ class ExteriorNLP:
                 return ExteriorResult(x, True, res[1], res[3], res[5], time.perf_counter() - t0, lam,
                                       self.objective_value(x, p))
         n, E, P = self.family.count, self.exchange, self.panels
-        tb = np.array(self._tb(p)).ravel()
+        tb = p.xpts[:, P + 1] if E else np.zeros(0)
         # the exchange points' variables: fixed (tau = tb) unless held stationary, then within a
         # panel either side of the panel their quadrature starts from
-        xp = np.asarray(p[self.layout["xpts"]]).reshape(E, P + 2)
-        held = np.asarray(p[self.layout["xw"]]).reshape(E, self.planes).sum(axis=1) > 0
+        xp = p.xpts
+        held = p.xw.sum(axis=1) > 0
         lbx = np.concatenate([np.full(n, -np.inf), np.where(held, np.maximum(0.0, xp[:, P] - 1.0 / P), -1.0)])
         ubx = np.concatenate([np.full(n, np.inf), np.where(held, np.minimum(1.0, xp[:, P] + 2.0 / P), 2.0)])
         lam0 = None if lam_g0 is None else np.concatenate([np.asarray(lam_g0, dtype=float)[: self._lbg.size],
@@ -499,6 +542,12 @@ class ExteriorNLP:
                               self.objective_value(x, p) if np.all(np.isfinite(x)) else math.nan, points=z[n:],
                               point_multipliers=mu)
 
+    @functools.cached_property
+    def _solver_el(self):
+        opts = {"print_time": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                "ipopt.tol": 1e-11, "ipopt.constr_viol_tol": 1e-11, "ipopt.max_iter": 500}
+        return ca.nlpsol("exterior_elastic", "ipopt", self._elastic_nlp, opts)
+
     def solve_elastic(self, p, x0):
         """The elastic phase from ``x0``: returns (coeffs, t, status, iterations, constraint values).
 
@@ -506,7 +555,7 @@ class ExteriorNLP:
         end constraints, with ``p``'s ``wf`` times the objective as a tie-break. The constraint
         values are those of the ordinary NLP at the result (curvature, then rows).
         """
-        out = self._solver_el(x0=np.append(np.asarray(x0, dtype=float), 1.0), p=p, lbg=self._lbg_el,
+        out = self._solver_el(x0=np.append(np.asarray(x0, dtype=float), 1.0), p=p.vector, lbg=self._lbg_el,
                               ubg=self._ubg_el, lbx=np.append(np.full(self.family.count, -np.inf), 0.0))
         interrupt.check()
         st = self._solver_el.stats()
@@ -517,7 +566,7 @@ class ExteriorNLP:
             self.inequalities(x, p)
 
     def _run(self, solver, p, x0, lam_g0, lbg, ubg, lbx=None, ubx=None):
-        args = {"x0": x0, "p": p}
+        args = {"x0": x0, "p": p.vector}
         if lbx is not None:
             args.update(lbx=lbx, ubx=ubx)
         if lbg.size:

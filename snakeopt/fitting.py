@@ -344,47 +344,16 @@ class Fitter:
         return best[0], best[1], True, "no collision-free arm found", total
 
     def link_planes(self, pieces, mids=None):
-        """Half-planes (n, k, 3) keeping each link on the free side of its nearest features.
-
-        ``pieces`` is one polyline per link (a backbone stretch, or the link itself) used to pick the
-        ``k`` nearest features; ``mids`` (shape (n, 2)), if given, are reference points on them, else
-        each polyline's own nearest point to the feature is. Each plane passes through the feature's
-        point nearest to the reference, with its normal toward it, offset by the margin; both end
-        joints of the link are kept on that side (so the whole link is). For a convex feature such as
-        an arc's inner wall, the plane at the middle of a backbone stretch is the tangent that leaves
-        the most room for a chord; for a clear link, its own nearest point gives a plane it satisfies.
-        """
-        import shapely
-
-        n, k = self.n, self.k_planes
-        out = np.zeros((n, k, 3))
-        out[:, :, 2] = -1.0
-        feats = [feat.geometry if kind == "obstacle" else feat for feat, kind, _ in self.field.features]
-        if not feats:
-            return out
-        lines = shapely.linestrings([np.asarray(p) for p in pieces])
-        pts = lines if mids is None else shapely.points(np.asarray(mids))
-        D = np.array([shapely.distance(g, lines) for g in feats])  # (features, n)
-        order = np.argsort(D, axis=0)[:k]
-        radius = 2 * max(np.hypot(*(np.asarray(p)[-1] - np.asarray(p)[0])) for p in pieces) + 0.05
-        for r in range(order.shape[0]):
-            for j in range(n):
-                fi = order[r, j]
-                if D[fi, j] > radius:
-                    continue
-                (qx, qy), (px, py) = shapely.get_coordinates(shapely.shortest_line(feats[fi], pts[j]))
-                v = np.array([px - qx, py - qy])
-                nv = np.hypot(*v)
-                if nv <= 1e-12:
-                    continue
-                nrm = v / nv
-                out[j, r] = (nrm[0], nrm[1], nrm @ np.array([qx, qy]) + self.margin)
-        return out
+        """Half-planes (n, k, 3) keeping each link on the free side of its nearest features
+        (:meth:`snakeopt.clearance.Field.nearest_planes`, offset by this fit's margin); both end
+        joints of a link kept on a plane keep the whole link there. For a convex feature such as an
+        arc's inner wall, the plane at the middle of a backbone stretch is the tangent that leaves the
+        most room for a chord; for a clear link, its own nearest point gives a plane it satisfies."""
+        return self.field.nearest_planes(pieces, self.k_planes, self.margin, mids)
 
     def link_clearance(self, P):
         """Certified clearance of the links (segments between joints) from obstacles and walls."""
-        d = self.field.obstacle_distance(P)
-        return min(d, self.field.wall_distance(P))
+        return self.field.polyline_clearance(P)
 
 
 def fit_frame(frame, n, methods=METHODS, field=None, fitter=None, base=None, heading=None):

@@ -32,6 +32,7 @@ import os
 import re
 import secrets
 import shutil
+import stat
 import tempfile
 
 from .errors import ProblemError
@@ -122,6 +123,57 @@ def check_regular_target(path):
     if os.path.lexists(path) and (os.path.islink(path) or not os.path.isfile(path)):
         raise ProblemError("expected a regular file for the output (it would be replaced), "
                            "found a device, FIFO, folder or link", path=path)
+
+
+_SPECIAL = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+            (stat.S_ISSOCK, "a socket"))
+
+
+def read_regular(path, limit, refuse):
+    """At most ``limit`` bytes of the regular file ``path``, read as hostile input: never opening a
+    FIFO, a device or a folder, nor reading more than ``limit + 1`` bytes.
+
+    The file is looked at, opened non-blocking (a FIFO put in its place after the look cannot hang
+    the open) and its descriptor looked at again before anything is read. ``refuse(reason, detail)``
+    raises the caller's one-line error: ``reason`` is ``"missing"``, ``"unreadable"`` (detail: the
+    OSError), ``"directory"``, ``"special"`` (detail: what it is, "a FIFO"), ``"large"``
+    (detail: its size in bytes) or ``"grown"`` (more than ``limit`` bytes read: the file grew).
+    """
+
+    def look(st):
+        if stat.S_ISDIR(st.st_mode):
+            refuse("directory", None)
+        if not stat.S_ISREG(st.st_mode):
+            refuse("special", next((k for f, k in _SPECIAL if f(st.st_mode)), "not a regular file"))
+        if st.st_size > limit:
+            refuse("large", st.st_size)
+
+    def system(call, *args):
+        try:
+            return call(*args), None
+        except FileNotFoundError:
+            return None, ("missing", None)
+        except ValueError:  # an embedded NUL: no file has that name
+            return None, ("missing", None)
+        except OSError as exc:
+            return None, ("unreadable", exc)
+
+    st, why = system(os.stat, path)
+    if why:
+        refuse(*why)
+    look(st)
+    fd, why = system(os.open, path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+                     | getattr(os, "O_BINARY", 0))
+    if why:
+        refuse(*why)
+    with os.fdopen(fd, "rb") as fh:
+        look(os.fstat(fh.fileno()))  # the file opened, not the one looked at
+        data, why = system(fh.read, limit + 1)
+    if why:
+        refuse(*why)
+    if len(data) > limit:
+        refuse("grown", len(data))
+    return data
 
 
 def replace_atomically(path, write, suffix=""):

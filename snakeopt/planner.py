@@ -35,7 +35,7 @@ from .errors import PlanningError, ProblemError
 from .exterior import ExteriorNLP, coeff_scale
 from .pose import relative_pose
 from .modes import mode_family
-from .solution import Frame, Segment, Solution
+from .solution import Frame, Segment, SegmentRate, Solution
 from .certify import certify_frame
 from .tunnel import Tunnel, circle_obstacle, polygon_obstacle
 
@@ -81,7 +81,8 @@ class Planner:
     solver's and the exchange's tolerances (:data:`snakeopt.avoidance.CLEARANCE_TOL`, ...) are
     relative to it and a problem scaled by any factor is planned exactly like the original, scaled.
     :meth:`solve_segment` takes and returns coefficients in problem units; the warm-start states,
-    the parameter vectors and the multipliers (``Frame.solver_data``) are in units of ``unit``.
+    the parameter vectors and the multipliers are in units of ``unit``; the rates each frame keeps
+    (``Frame.rates``) are in problem units.
     """
 
     def __init__(self, problem, solver=None, samples=201, certify=True, predictor=True):
@@ -266,7 +267,7 @@ class Planner:
                 frame = self.frame(k, float(d), state, depths)
                 if self.certify:
                     frame = certify_frame(self, frame, prev_frame)
-                    if frame.certificate["violations"]:
+                    if not frame.certificate.ok:
                         raise PlanningError(_certificate_message(k, frame, state.get("solves", ())), frame)
                 frames.append(frame)
                 prev_frame = frame
@@ -280,13 +281,13 @@ class Planner:
         return Solution(problem=pb.name, success=success, message=message, frames=tuple(frames),
                         seconds=time.perf_counter() - t_start, solver=self.solver,
                         legs=tuple((l.kind, l.index, l.start, l.length) for l in self.legs),
-                        length=pb.length)
+                        length=pb.length, definition=pb)
 
     def frame(self, k, depth, state, depths=None) -> Frame:
         """Solve and compose the frame at one depth. ``state`` carries warm starts between steps."""
         pb = self.problem
         t0 = time.perf_counter()
-        pieces, segs, data, active, solves = [], [], [], [], []
+        pieces, segs, rates, active, solves = [], [], [], [], []
         iters = 0
         state["solves"] = solves  # read by plan() for the message when the certificate fails
         for role, kind, s0, s1, leg in self.layout(depth):
@@ -294,8 +295,8 @@ class Planner:
             coeffs = ()
             res = None
             if role == "base":
-                res, p = self._base(k, depth, length, state)
-                data.append((len(pieces), "base", self.nlp("base"), p, res.multipliers, -1.0, self.unit))
+                res, p, rate = self._base(k, depth, length, state)
+                rates.append(self._rate("base", len(pieces), res, p, -1.0, 0.0, rate))
                 pieces.append(ModalPiece(self.family, tuple(res.coeffs), length))
             elif role == "tunnel":
                 pieces += [ArcPiece(l, k) for l, k in clip_chain([(p.length, p.curvature) for p in leg.pieces],
@@ -311,7 +312,7 @@ class Planner:
                                                 warm=warm, step=k,
                                                 label=f"between tunnels {leg.index} and {leg.index + 1}")
                 state[key] = st
-                data.append((len(pieces), "between", self.nlp("between"), p, res.multipliers, 0.0, self.unit))
+                rates.append(self._rate("between", len(pieces), res, p, 0.0, -1.0))
                 pieces.append(ModalPiece(self.link_family, tuple(res.coeffs), leg.length))
             elif role == "tip":
                 start = self.legs[-1].exit
@@ -320,7 +321,7 @@ class Planner:
                                                 prev=self.state_coeffs("tip", warm) if warm is not None else None,
                                                 goal=pb.goal, step=k, label="tip (free end)")
                 state["tip"] = st
-                data.append((len(pieces), "tip", self.nlp("tip"), p, res.multipliers, 1.0, self.unit))
+                rates.append(self._rate("tip", len(pieces), res, p, 1.0, -1.0))
                 pieces.append(ModalPiece(self.family, tuple(res.coeffs), length))
             if res is not None:
                 coeffs = res.coeffs
@@ -336,7 +337,30 @@ class Planner:
         xy = curve.position(s)
         return Frame(index=k, depth=depth, segments=tuple(segs), s=s / pb.length, x1=xy[:, 0], x2=xy[:, 1],
                      theta=curve.theta(s), kappa=curve.kappa(s), curve=curve, seconds=time.perf_counter() - t0,
-                     iterations=iters, solver_data=tuple(data), active=tuple(active))
+                     iterations=iters, rates=tuple(rates), active=tuple(active))
+
+    def _rate(self, role, piece, res, p, dl, ds0, rate=None) -> SegmentRate:
+        """The rates of a segment just solved (eqs 13-16), in problem units.
+
+        ``res`` is the solve in problem units, ``p`` its NLP's parameters (units of :attr:`unit`);
+        ``dl`` and ``ds0`` are dl/dd and ds_start/dd. For the bending objective (and every between
+        segment, whose ends and length are fixed) da/dd is the KKT sensitivity of the optimum, or
+        ``rate`` where the caller has it already; for the smooth objective the shape depends on the
+        previous step too, and the end constraints' Jacobians are kept for
+        :func:`snakeopt.velocity.exterior_rates` to project the frames' own coefficient rate.
+        """
+        nlp = self.nlp(role)
+        f = coeff_scale(nlp.family, self.unit)
+        a = np.asarray(res.coeffs, dtype=float) / f
+        if self.problem.exterior.objective == "bending" or role == "between":
+            if rate is None:
+                rate = nlp.sensitivity(a, res.multipliers, p, dl / self.unit) * f
+            return SegmentRate(piece, role, np.asarray(rate, dtype=float), dl, ds0)
+        if not nlp.n_eq:
+            return SegmentRate(piece, role, None, dl, ds0)
+        Ja, Jp = nlp.end_jacobians(a, p, dl / self.unit)
+        rows = slice(2, 3) if nlp.family.name == "paper" else slice(0, 3)  # the rows of eqs 11-12 imposed
+        return SegmentRate(piece, role, None, dl, ds0, Ja[rows] / f, Jp[rows])
 
     def _base(self, k, depth, length, state):
         pb = self.problem
@@ -364,13 +388,11 @@ class Planner:
             # the optimum is a function of depth alone: its rate is the KKT sensitivity (l = L - d),
             # of the NLP in units of the manipulator length (dl/dd = -1 / unit there)
             nlp = self.nlp("base")
-            dp = np.zeros(p.size)
-            dp[0] = -1.0 / self.unit
-            rate = nlp.sensitivity(st.coeffs, res.multipliers, p, dp) * coeff_scale(nlp.family, self.unit)
+            rate = nlp.sensitivity(st.coeffs, res.multipliers, p, -1.0 / self.unit) * coeff_scale(nlp.family, self.unit)
         elif prev is not None and depth != prev[1]:
             rate = (res.coeffs - a_prev) / (depth - prev[1])
         state["base"] = (st, depth, rate)
-        return res, p
+        return res, p, rate
 
 
 def layout(length, legs, depth):
@@ -431,7 +453,7 @@ def _scaled(problem, c):
 def _certificate_message(k, frame, solves):
     """One line for a frame whose solves converged but whose certificate fails: the step, the
     violations with their segments, each exterior solve's status and residual, and what would help."""
-    v = frame.certificate["violations"]
+    v = frame.certificate.violations
     hints = []
     text = " ".join(v)
     if "kappa" in text:

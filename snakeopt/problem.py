@@ -12,7 +12,6 @@ import json
 import math
 import os
 import re
-import stat
 import tomllib
 import unicodedata
 from dataclasses import dataclass, field
@@ -257,38 +256,21 @@ def _load_builtin(path):
     return parse_problem(path.read_text(), source=f"{path.name} (built in)")
 
 
-_KINDS = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-          (stat.S_ISSOCK, "a socket"))
-
-
 def _read_file(p, label):
     """The UTF-8 text of a regular file of at most MAX_FILE_BYTES, or a ProblemError."""
+    from .outdir import read_regular
 
-    def check(st):
-        if stat.S_ISDIR(st.st_mode):
-            raise ProblemError("is a directory, expected a TOML problem file", path=label)
-        if not stat.S_ISREG(st.st_mode):
-            kind = next((k for f, k in _KINDS if f(st.st_mode)), "not a regular file")
-            raise ProblemError(f"is {kind}, expected a regular TOML problem file", path=label)
-        if st.st_size > MAX_FILE_BYTES:
-            raise ProblemError(f"is {st.st_size} bytes, expected a problem file of at most {MAX_FILE_BYTES} "
-                               f"bytes (4 MB)", path=label)
+    def refuse(reason, detail):
+        raise ProblemError({
+            "missing": "no such file",
+            "unreadable": f"cannot read ({getattr(detail, 'strerror', None) or detail})",
+            "directory": "is a directory, expected a TOML problem file",
+            "special": f"is {detail}, expected a regular TOML problem file",
+            "large": f"is {detail} bytes, expected a problem file of at most {MAX_FILE_BYTES} bytes (4 MB)",
+            "grown": f"is larger than {MAX_FILE_BYTES} bytes (4 MB), expected a smaller problem file",
+        }[reason], path=label)
 
-    try:
-        check(os.stat(p))
-        # O_NONBLOCK: a FIFO put in the file's place after the stat cannot block the open; the
-        # descriptor is checked again before anything is read
-        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
-        with os.fdopen(fd, "rb") as fh:
-            check(os.fstat(fh.fileno()))
-            data = fh.read(MAX_FILE_BYTES + 1)
-    except FileNotFoundError:
-        raise ProblemError("no such file", path=label) from None
-    except OSError as exc:
-        raise ProblemError(f"cannot read ({exc.strerror or exc})", path=label) from None
-    if len(data) > MAX_FILE_BYTES:
-        raise ProblemError(f"is larger than {MAX_FILE_BYTES} bytes (4 MB), expected a smaller problem file",
-                           path=label)
+    data = read_regular(p, MAX_FILE_BYTES, refuse)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:

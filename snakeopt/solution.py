@@ -15,15 +15,15 @@ import json
 import math
 import numbers
 import os
-import stat
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .outdir import write_atomic
 
-__all__ = ["Segment", "Frame", "Solution", "FitResult", "write_atomic", "FORMAT", "SCHEMA", "MAX_BYTES",
-           "check_solution_dict"]
+__all__ = ["Segment", "Frame", "Solution", "FitResult", "SegmentRate", "Certificate", "write_atomic", "FORMAT", "SCHEMA",
+           "MAX_BYTES", "check_solution_dict"]
 
 FORMAT = "snakeopt.solution/1"
 
@@ -60,6 +60,132 @@ class FitResult:
     reconstruction: float = 0.0
 
 
+class Certificate(Mapping):
+    """A frame's certificate (:func:`snakeopt.certify.certify_frame`): its figures and violations.
+
+    Read-only. A mapping of figure name -> value, as written to ``solution.json``: residual,
+    c1_jump, interior_deviation, clearance, margin, self_intersects, max_kappa, kappa_bound, motion
+    and violations (plus any scalar a file adds). ``ok`` is true when the frame was certified and
+    nothing was violated; ``violations`` is the tuple of one-line reasons.
+    """
+
+    __slots__ = ("_values",)
+
+    def __init__(self, values=(), **more):
+        d = dict(values, **more)
+        if "violations" in d:
+            d["violations"] = tuple(d["violations"])
+        object.__setattr__(self, "_values", d)
+
+    def __setattr__(self, name, value):
+        raise AttributeError("a Certificate is read-only")
+
+    def __getitem__(self, key):
+        return self._values[key]
+
+    def __iter__(self):
+        return iter(self._values)
+
+    def __len__(self):
+        return len(self._values)
+
+    def __repr__(self):
+        return f"Certificate({self._values!r})"
+
+    @property
+    def ok(self) -> bool:
+        """True when the frame was certified (the certificate has figures) and nothing is violated."""
+        return bool(self._values) and "violations" in self._values and not self._values["violations"]
+
+    @property
+    def violations(self) -> tuple:
+        """One line per violated check (empty when ``ok``)."""
+        return tuple(self._values.get("violations", ()))
+
+    def to_dict(self) -> dict:
+        """The JSON form: non-finite numbers as null, violations as a list."""
+        return {k: (_num(v) if isinstance(v, float) else list(v) if isinstance(v, tuple) else v)
+                for k, v in self._values.items()}
+
+
+@dataclass(frozen=True)
+class SegmentRate:
+    """How one solved exterior segment of a frame moves per unit insertion depth (eqs 13-16).
+
+    Stored by the planner at the step it solves the segment, so velocities can be computed later,
+    from this frame or from its ``solution.json``, without the solver.
+
+    Attributes
+    ----------
+    piece : int
+        The segment's piece in the frame's curve.
+    role : {"base", "between", "tip"}
+    coeffs : ndarray, shape (count,), or None
+        da/dd in problem units: the KKT sensitivity of the optimum (bending objective, and the
+        between segments of every objective). None where the shape also depends on the previous
+        step (the smooth objective's base and tip): :mod:`snakeopt.velocity` then differentiates the
+        frames' coefficients and projects the result with ``end_jacobian``.
+    length, start : float
+        dl/dd of the segment's length and ds/dd of its start (problem units per unit depth).
+    end_jacobian : ndarray, shape (k, count), or None
+        The rows of eqs 11-12 the segment is held to (k = 3, or 1 for the ``paper`` family), as
+        derivatives of the end pose with respect to the problem-unit coefficients; None when the
+        end is free.
+    end_offset : ndarray, shape (k,), or None
+        The same rows' derivative with respect to depth at fixed coefficients.
+    """
+
+    piece: int
+    role: str
+    coeffs: np.ndarray | None
+    length: float
+    start: float
+    end_jacobian: np.ndarray | None = None
+    end_offset: np.ndarray | None = None
+
+    def to_dict(self) -> dict:
+        d = {"piece": self.piece, "role": self.role, "coeffs": None if self.coeffs is None else self.coeffs.tolist(),
+             "length": self.length, "start": self.start}
+        if self.end_jacobian is not None:
+            d["end_jacobian"] = self.end_jacobian.tolist()
+            d["end_offset"] = self.end_offset.tolist()
+        return d
+
+    @classmethod
+    def from_dict(cls, d) -> "SegmentRate":
+        arr = lambda v: None if v is None else np.asarray(v, dtype=float)
+        return cls(d["piece"], d["role"], arr(d["coeffs"]), float(d["length"]), float(d["start"]),
+                   arr(d.get("end_jacobian")), arr(d.get("end_offset")))
+
+
+def _piece_dict(piece) -> dict:
+    from .curve import ArcPiece
+
+    if isinstance(piece, ArcPiece):
+        return {"type": "arc", "length": float(piece.length), "curvature": float(piece.curvature)}
+    return {"type": "modal", "family": piece.family.name, "coeffs": list(piece.coeffs), "span": float(piece.span),
+            "start": float(piece.start), "length": float(piece.length)}
+
+
+def _curve_dict(curve) -> dict:
+    return {"origin": curve.origin.tolist(), "heading": float(curve.heading),
+            "pieces": [_piece_dict(p) for p in curve.pieces]}
+
+
+def _curve_from_dict(d):
+    from .curve import ArcPiece, Curve, ModalPiece
+    from .modes import mode_family
+
+    pieces = []
+    for p in d["pieces"]:
+        if p["type"] == "arc":
+            pieces.append(ArcPiece(float(p["length"]), float(p["curvature"])))
+        else:
+            pieces.append(ModalPiece(mode_family(p["family"], len(p["coeffs"])), tuple(p["coeffs"]), float(p["span"]),
+                                     float(p["start"]), float(p["length"])))
+    return Curve(tuple(pieces), origin=np.asarray(d["origin"], dtype=float), heading=float(d["heading"]))
+
+
 @dataclass(frozen=True)
 class Frame:
     """One time step of a maneuver.
@@ -70,14 +196,18 @@ class Frame:
         Sampled arc length, normalized to [0, 1].
     x1, x2, theta, kappa : ndarray, shape (m,)
         Backbone position (problem units), orientation and curvature (1 / problem length unit).
-    certificate : dict
+    certificate : Certificate
         residual, c1_jump, interior_deviation, clearance, margin, self_intersects, max_kappa,
-        kappa_bound, motion, violations.
+        kappa_bound, motion, violations; ``.ok`` and ``.violations`` (a mapping given here becomes one).
     active : tuple of dict
         Per exterior segment solved at this step: segment (index), role, obstacles and curvature
         (active constraints), max_multiplier, rounds (exchange rounds), clearance, max_kappa,
         contacts (tuple of arc lengths s where the margin is touched) and, after a cold start,
         starts (first shapes tried).
+    curve : Curve
+        The backbone as pieces (written to ``solution.json`` and read back exactly).
+    rates : tuple of SegmentRate
+        Per solved exterior segment, its rates (eqs 13-16), for :func:`snakeopt.velocity.add_velocities`.
     """
 
     index: int
@@ -91,13 +221,17 @@ class Frame:
     curve: object = field(default=None, repr=False, compare=False)
     seconds: float = 0.0
     iterations: int = 0
-    certificate: dict = field(default_factory=dict)
+    certificate: Certificate = field(default_factory=Certificate)
     vx1: np.ndarray | None = None
     vx2: np.ndarray | None = None
     boundary_rates: np.ndarray | None = None
     fits: dict = field(default_factory=dict)
-    solver_data: tuple = field(default=(), repr=False, compare=False)
+    rates: tuple = field(default=(), compare=False)
     active: tuple = ()
+
+    def __post_init__(self):
+        if not isinstance(self.certificate, Certificate):
+            object.__setattr__(self, "certificate", Certificate(self.certificate))
 
     @property
     def bounds(self) -> np.ndarray:
@@ -133,6 +267,7 @@ class Frame:
             "bounds": self.bounds.tolist(),
             "kinds": self.kinds,
             "roles": [g.role for g in self.segments],
+            "indices": [g.index for g in self.segments],
             "coefficients": [list(g.coeffs) if g.kind == "exterior" else [] for g in self.segments],
             "s": self.s.tolist(),
             "x1": self.x1.tolist(),
@@ -143,10 +278,13 @@ class Frame:
             "clearance": _num(self.certificate.get("clearance")),
             "seconds": self.seconds,
             "iterations": self.iterations,
-            "certificate": {k: (_num(v) if isinstance(v, float) else v) for k, v in self.certificate.items()},
+            "certificate": self.certificate.to_dict(),
             "active": [{k: (_num(v) if isinstance(v, float) else list(v) if isinstance(v, tuple) else v)
                         for k, v in a.items()} for a in self.active],
         }
+        if self.curve is not None:
+            d["curve"] = _curve_dict(self.curve)
+            d["rates"] = [r.to_dict() for r in self.rates]
         if self.vx1 is not None:
             d["vx1"] = self.vx1.tolist()
             d["vx2"] = self.vx2.tolist()
@@ -154,6 +292,13 @@ class Frame:
         if self.fits:
             d["fits"] = {name: _fit_dict(f) for name, f in self.fits.items()}
         return d
+
+
+def _definition_table(problem) -> dict:
+    """The problem table of ``problem`` (:func:`snakeopt.problem.problem_from_dict` reads it back)."""
+    from .problem import _problem_table, _Validator
+
+    return _problem_table(problem, _Validator(problem.source or "<Problem>"))
 
 
 def _fit_dict(f: FitResult) -> dict:
@@ -174,7 +319,21 @@ def _num(v):
 
 @dataclass(frozen=True)
 class Solution:
-    """A planned maneuver: one :class:`Frame` per step, ``success`` and a message."""
+    """A planned maneuver: one :class:`Frame` per step, ``success`` and a message.
+
+    Attributes
+    ----------
+    problem : str
+        The problem's name.
+    definition : Problem or None
+        The problem planned (written to ``solution.json`` as its problem table, tunnels spelled
+        out, and validated like a problem file when read back), so a file alone is enough to
+        compute velocities and fits again.
+    legs : tuple of (kind, index, start, length)
+        The tip's path: tunnels and connectors in order, where each starts along it.
+    length : float
+        The manipulator's length L (problem units).
+    """
 
     problem: str
     success: bool
@@ -184,6 +343,7 @@ class Solution:
     solver: str = "ipopt"
     legs: tuple = ()
     length: float = 1.0
+    definition: object = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
         return {
@@ -196,7 +356,7 @@ class Solution:
             "length": self.length,
             "legs": [{"kind": k, "index": i, "start": s, "length": l} for k, i, s, l in self.legs],
             "frames": [f.to_dict() for f in self.frames],
-        }
+        } | ({} if self.definition is None else {"definition": _definition_table(self.definition)})
 
     def to_json(self, path):
         """Write ``solution.json`` atomically (a temporary file renamed into place)."""
@@ -204,7 +364,7 @@ class Solution:
 
     @classmethod
     def from_dict(cls, d) -> "Solution":
-        """Rebuild a solution from its ``solution.json`` dict (frames carry no curve objects).
+        """Rebuild a solution from its ``solution.json`` dict (curves and rates too, where written).
 
         Parameters
         ----------
@@ -230,8 +390,9 @@ class Solution:
         for fr in d["frames"]:
             b = arr(fr["bounds"]) * L
             roles = fr.get("roles", [""] * len(fr["kinds"]))
-            segs = tuple(Segment(k, r, float(b[i]), float(b[i + 1]), -1, tuple(c))
-                         for i, (k, r, c) in enumerate(zip(fr["kinds"], roles, fr["coefficients"])))
+            indices = fr.get("indices", [-1] * len(fr["kinds"]))
+            segs = tuple(Segment(k, r, float(b[i]), float(b[i + 1]), j, tuple(c))
+                         for i, (k, r, j, c) in enumerate(zip(fr["kinds"], roles, indices, fr["coefficients"])))
             fits = {}
             for name, f in fr.get("fits", {}).items():
                 fits[name] = FitResult(q=arr(f["q"]), joints=arr(f.get("joints", [])), G=f["G"],
@@ -240,7 +401,7 @@ class Solution:
                                        seconds=f.get("seconds", 0.0), iterations=f.get("iterations", 1),
                                        max_eps=f.get("max_eps", 0.0), collides=f.get("collides", False),
                                        qdot=None if "qdot" not in f else arr(f["qdot"]))
-            cert = dict(fr.get("certificate", {}))
+            cert = Certificate(fr.get("certificate", {}))
             frames.append(Frame(index=fr["index"], depth=fr["depth"], segments=segs, s=arr(fr["s"]),
                                 x1=arr(fr["x1"]), x2=arr(fr["x2"]), theta=arr(fr["theta"]),
                                 kappa=arr(fr["kappa"]), seconds=fr["seconds"],
@@ -248,11 +409,25 @@ class Solution:
                                 vx1=None if "vx1" not in fr else arr(fr["vx1"]),
                                 vx2=None if "vx2" not in fr else arr(fr["vx2"]),
                                 boundary_rates=None if "boundary_rates" not in fr else arr(fr["boundary_rates"]),
-                                fits=fits, active=tuple({k: tuple(v) if isinstance(v, list) else v for k, v in a.items()}
+                                fits=fits, curve=_curve_from_dict(fr["curve"]) if "curve" in fr else None,
+                                rates=tuple(SegmentRate.from_dict(r) for r in fr.get("rates", ())),
+                                active=tuple({k: tuple(v) if isinstance(v, list) else v for k, v in a.items()}
                                                         for a in fr.get("active", []))))
         legs = tuple((g["kind"], g["index"], g["start"], g["length"]) for g in d.get("legs", []))
+        definition = None
+        if "definition" in d:
+            from .problem import problem_from_dict
+
+            if "synthesis" in d["definition"]:  # never synthesized (nor any NLP solved) while reading
+                _fail("definition.synthesis", "no [synthesis] (a definition spells its tunnels out)", "a table")
+            definition = problem_from_dict(d["definition"], source="definition")
+            if definition.name != d["problem"]:
+                _fail("problem", f"the definition's name {_show(definition.name)}", _show(d["problem"]))
+            if definition.length != L:
+                _fail("length", f"the definition's manipulator.length {_show(definition.length)}", _show(L))
         return cls(problem=d["problem"], success=d["success"], message=d["message"], frames=tuple(frames),
-                   seconds=d.get("seconds", 0.0), solver=d.get("solver", "ipopt"), legs=legs, length=L)
+                   seconds=d.get("seconds", 0.0), solver=d.get("solver", "ipopt"), legs=legs, length=L,
+                   definition=definition)
 
     @classmethod
     def from_json(cls, source) -> "Solution":
@@ -336,32 +511,23 @@ def _label(path) -> str:
 
 def _read_file(path) -> bytes:
     """At most :data:`MAX_BYTES` of a regular file; never opens a FIFO, a device or a folder."""
+    from .outdir import read_regular
+
     where = _label(path)
-    try:
-        st = os.stat(path)
-    except (OSError, ValueError) as exc:  # ValueError: an embedded NUL
-        if isinstance(exc, OSError) and exc.errno not in (errno.ENOENT, errno.ENAMETOOLONG, errno.ENOTDIR):
-            raise ValueError(f"{where}: cannot read the file ({exc.strerror or exc})") from None
-        raise ValueError(f"{where}: no such file (and not JSON text, which starts with '{{')") from None
-    _check_regular(st, where)
-    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
-    try:
-        # non-blocking: a FIFO swapped in after the stat cannot hang the open
-        with os.fdopen(os.open(path, flags), "rb") as fh:
-            _check_regular(os.fstat(fh.fileno()), where)  # the file opened, not the one looked at
-            data = fh.read(MAX_BYTES + 1)
-    except OSError as exc:
-        raise ValueError(f"{where}: cannot read the file ({exc.strerror or exc})") from None
-    if len(data) > MAX_BYTES:
-        raise ValueError(f"{where}: more than the {MAX_BYTES} bytes a solution file may have")
-    return data
 
+    def refuse(reason, detail):
+        if reason == "unreadable" and detail.errno in (errno.ENAMETOOLONG, errno.ENOTDIR):
+            reason = "missing"
+        raise ValueError(where + ": " + {
+            "missing": "no such file (and not JSON text, which starts with '{')",
+            "unreadable": f"cannot read the file ({getattr(detail, 'strerror', None) or detail})",
+            "directory": "not a regular file",
+            "special": "not a regular file",
+            "large": f"{detail} bytes, more than the {MAX_BYTES} a solution file may have",
+            "grown": f"more than the {MAX_BYTES} bytes a solution file may have",
+        }[reason])
 
-def _check_regular(st, where):
-    if not stat.S_ISREG(st.st_mode):
-        raise ValueError(f"{where}: not a regular file")
-    if st.st_size > MAX_BYTES:
-        raise ValueError(f"{where}: {st.st_size} bytes, more than the {MAX_BYTES} a solution file may have")
+    return read_regular(path, MAX_BYTES, refuse)
 
 
 def _show(v) -> str:
@@ -506,6 +672,18 @@ class _List:
             self.item.walk(x, _at(path, i))
 
 
+class _Nullable:
+    """null, or a value following ``spec``."""
+
+    def __init__(self, spec):
+        self.spec = spec
+        self.pytype = (spec.pytype, type(None))
+
+    def walk(self, v, path):
+        if v is not None:
+            self.spec.walk(v, path)
+
+
 class _Obj:
     """An object with ``required`` and ``optional`` keys (key -> spec); other keys are ignored, or
     checked against ``extra`` when given; ``rules(obj, path)`` then checks relations between keys."""
@@ -560,6 +738,37 @@ def _fit_rules(f, path):
         _fail(_at(path, "qdot"), f"{len(f['q'])} joint velocities (as many as the angles of q)", _show(f["qdot"]))
 
 
+def _piece_rules(p, path):
+    from .modes import FAMILIES
+    from .problem import LIMITS
+
+    need = ("curvature",) if p["type"] == "arc" else ("family", "coeffs", "span", "start")
+    for key in need:
+        if key not in p:
+            raise ValueError(f"{path}: missing key {key!r} (a{'n' if p['type'] == 'arc' else ''} {p['type']} piece)")
+    if p["type"] == "modal":
+        if p["family"] not in FAMILIES:
+            _fail(_at(path, "family"), "one of " + ", ".join(repr(f) for f in FAMILIES), _show(p["family"]))
+        size = {"paper": 1, "paper-pair": 2}.get(p["family"])
+        if (size is not None and len(p["coeffs"]) != size) or len(p["coeffs"]) > LIMITS["count"]:
+            want = f"{size} coefficients (the {p['family']} family)" if size else f"at most {LIMITS['count']} coefficients"
+            _fail(_at(path, "coeffs"), want, _show(p["coeffs"]))
+        if p["start"] + p["length"] > p["span"] * (1 + 1e-9) + 1e-300:
+            _fail(_at(path, "length"), f"a window inside the span {_show(p['span'])} (start + length <= span)",
+                  _show(p["length"]))
+
+
+def _rate_rules(r, path):
+    if ("end_jacobian" in r) != ("end_offset" in r):
+        raise ValueError(f"{path}: missing key {'end_offset' if 'end_jacobian' in r else 'end_jacobian'!r} "
+                         f"(end_jacobian and end_offset go together)")
+    if "end_jacobian" in r:
+        k = len(r["end_jacobian"])
+        if not 1 <= k <= 3 or len(r["end_offset"]) != k:
+            _fail(_at(path, "end_offset"), f"as many values as end_jacobian has rows ({k}, 1 to 3)",
+                  _show(r["end_offset"]))
+
+
 _KIND_OF_ROLE = {"base": "exterior", "between": "exterior", "tip": "exterior", "tunnel": "interior",
                  "connector": "interior"}
 _VELOCITY = ("vx1", "vx2", "boundary_rates")
@@ -578,7 +787,7 @@ def _frame_rules(fr, path):
             _fail(_at(path, key), f"{m} values (as many as s)", _show(fr[key]))
     _increasing(fr["s"], _at(path, "s"))
     n = len(fr["kinds"])
-    for key, size in (("bounds", n + 1), ("coefficients", n), ("roles", n), ("boundary_rates", n + 1)):
+    for key, size in (("bounds", n + 1), ("coefficients", n), ("roles", n), ("indices", n), ("boundary_rates", n + 1)):
         if key in fr and len(fr[key]) != size:
             _fail(_at(path, key), f"{size} values ({n} segments in kinds)", _show(fr[key]))
     b = fr["bounds"]  # normalized s_0 .. s_n (Frame.bounds): 0 to 1
@@ -597,6 +806,20 @@ def _frame_rules(fr, path):
     if present and len(present) < len(_VELOCITY):
         missing = next(k for k in _VELOCITY if k not in fr)
         raise ValueError(f"{path}: missing key {missing!r} (vx1, vx2 and boundary_rates go together)")
+    if "rates" in fr and "curve" not in fr:
+        raise ValueError(f"{path}: missing key 'curve' (rates refer to its pieces)")
+    pieces = fr["curve"]["pieces"] if "curve" in fr else ()
+    for j, r in enumerate(fr.get("rates", ())):
+        where = _at(_at(path, "rates"), j)
+        if r["piece"] >= len(pieces) or pieces[r["piece"]]["type"] != "modal":
+            _fail(_at(where, "piece"), f"the index of a modal piece of curve.pieces ({len(pieces)} pieces)",
+                  _show(r["piece"]))
+        count = len(pieces[r["piece"]]["coeffs"])
+        if r["coeffs"] is not None and len(r["coeffs"]) != count:
+            _fail(_at(where, "coeffs"), f"{count} rates (the piece's coefficients)", _show(r["coeffs"]))
+        for i, row in enumerate(r.get("end_jacobian", ())):
+            if len(row) != count:
+                _fail(_at(_at(where, "end_jacobian"), i), f"{count} values (the piece's coefficients)", _show(row))
     cert = fr.get("certificate", {})
     for key in ("residual", "clearance"):  # copies of the certificate's values (Frame.to_dict)
         if fr[key] != cert.get(key):
@@ -644,6 +867,13 @@ def _solution_rules(d, path):
         if frames[i]["index"] <= frames[i - 1]["index"]:
             _fail(f"frames[{i}].index", f"an index > {frames[i - 1]['index']} (indices increase)",
                   _show(frames[i]["index"]))
+    L = d.get("length", 1.0)
+    for i, fr in enumerate(frames):
+        if "curve" in fr:
+            total = math.fsum(p["length"] for p in fr["curve"]["pieces"])
+            if abs(total - L) > 1e-9 * L:
+                _fail(f"frames[{i}].curve.pieces", f"pieces as long as the manipulator ({_show(float(L))})",
+                      f"{total!r} in all")
     links = None  # the number of links: the length of the first fit's q, the same in every fit
     for i, fr in enumerate(frames):
         for name, f in fr.get("fits", {}).items():
@@ -678,11 +908,22 @@ _FIT = _Obj({"q": _List(_NUMBER, least=1), "G": _NONNEG, "max_error": _NONNEG, "
             {"joints": _List(_List(_NUMBER, size=2)), "seconds": _NONNEG, "iterations": _Int(),
              "max_eps": _NONNEG, "collides": _Bool(), "qdot": _ARRAY}, rules=_fit_rules)
 
+_PIECE = _Obj({"type": _Str(("arc", "modal")), "length": _Num(lo=0)},
+               {"curvature": _NUMBER, "family": _Str(), "coeffs": _List(_NUMBER, least=1),
+                "span": _Num(lo=0, open=True), "start": _Num(lo=0)}, rules=_piece_rules)
+
+_CURVE = _Obj({"origin": _List(_NUMBER, size=2), "heading": _NUMBER, "pieces": _List(_PIECE, least=1)})
+
+_RATE = _Obj({"piece": _Int(), "role": _Str(("base", "between", "tip")), "coeffs": _Nullable(_ARRAY),
+              "length": _NUMBER, "start": _NUMBER},
+             {"end_jacobian": _List(_ARRAY), "end_offset": _ARRAY}, rules=_rate_rules)
+
 _FRAME = _Obj({"index": _Int(), "depth": _NUMBER, "bounds": _List(_NUMBER, least=2),
                "kinds": _List(_Str(("exterior", "interior")), least=1), "coefficients": _List(_ARRAY),
                "s": _List(_Num(0, 1), least=1), "x1": _ARRAY, "x2": _ARRAY, "theta": _ARRAY, "kappa": _ARRAY,
                "residual": _NUMBER_OR_NULL, "clearance": _NUMBER_OR_NULL, "seconds": _NONNEG},
-              {"roles": _List(_Str(tuple(_KIND_OF_ROLE) + ("",))), "iterations": _Int(),
+              {"roles": _List(_Str(tuple(_KIND_OF_ROLE) + ("",))), "indices": _List(_Int(lo=-1)), "iterations": _Int(),
+               "curve": _CURVE, "rates": _List(_RATE),
                "certificate": _CERTIFICATE, "active": _List(_ACTIVE),
                "vx1": _ARRAY, "vx2": _ARRAY, "boundary_rates": _ARRAY, "fits": _Map(_FIT)}, rules=_frame_rules)
 
@@ -690,7 +931,8 @@ _LEG = _Obj({"kind": _Str(("tunnel", "connector")), "index": _Int(), "start": _N
 
 _SOLUTION = _Obj({"format": _Str((FORMAT,)), "problem": _Str(), "success": _Bool(), "message": _Str(),
                   "frames": _List(_FRAME)},
-                 {"solver": _Str(), "seconds": _NONNEG, "length": _Num(lo=0, open=True), "legs": _List(_LEG)},
+                 {"solver": _Str(), "seconds": _NONNEG, "length": _Num(lo=0, open=True), "legs": _List(_LEG),
+                  "definition": _Obj({})},
                  rules=_solution_rules)
 
 #: The documented keys of solution.json: key -> type (frames: per-frame keys; fits: per-method keys).

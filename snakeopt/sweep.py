@@ -555,7 +555,7 @@ def _plan_and_fit(pb, case, row):
     row["stage"] = "plan"
     planner, sol, row["plan_seconds"], row["plan_reused"] = _plan(pb, case)
     row["frames"] = len(sol.frames)
-    done = [f for f in sol.frames if f.certificate and not f.certificate.get("violations")]
+    done = [f for f in sol.frames if f.certificate.ok]
     if done:
         row["max_residual"] = max(f.residual for f in done)
         row["min_clearance"] = min(f.clearance for f in done)

@@ -34,7 +34,6 @@ import casadi as ca
 import numpy as np
 
 from .curve import ArcPiece, _cumulative_quadrature
-from .exterior import coeff_scale
 
 __all__ = ["add_velocities", "frame_velocity", "theta_rate", "exterior_rates"]
 
@@ -55,35 +54,29 @@ def _family_functions(family):
 def exterior_rates(frame, objective="bending", neighbours=None):
     """da/dd for every exterior segment of a frame: dict piece index -> (rate, dl/dd, ds_start/dd).
 
-    ``neighbours`` = (previous frame, next frame), used for the smooth objective. The NLP data of
-    ``frame.solver_data`` (parameters, multipliers) are in units of the length ``unit`` the planner
-    posed the segment in (its 7th entry, the manipulator length); rates are in problem units.
+    The planner stores each solved segment's rates in ``frame.rates`` (:class:`SegmentRate`, problem
+    units): the KKT sensitivity where the optimum is a function of depth alone. Where it is not
+    (the smooth objective's base and tip: ``coeffs`` None), the rate is that of the frames' own
+    coefficients, central differences over ``neighbours`` = (previous frame, next frame), projected
+    to the nearest rate that keeps eqs 15-16 (the end frame fixed).
     """
     out = {}
-    for j, role, nlp, p, lam, dl, *rest in frame.solver_data:
-        unit = float(rest[0]) if rest else 1.0
-        f = coeff_scale(nlp.family, unit)
-        piece = frame.curve.pieces[j]
-        a = np.array(piece.coeffs)
-        dp = np.zeros(p.size)
-        dp[0] = dl / unit
-        if objective == "bending" or role == "between":
-            rate = nlp.sensitivity(a / f, lam, p, dp) * f
-        else:
-            rate = _smooth_rate(frame, j, a, nlp, p, dp, neighbours, f)
-        out[j] = (rate, dl, 0.0 if role == "base" else -1.0)
+    for r in frame.rates:
+        rate = r.coeffs if r.coeffs is not None else _smooth_rate(frame, r, neighbours)
+        out[r.piece] = (rate, r.length, r.start)
     return out
 
 
-def _smooth_rate(frame, j, a, nlp, p, dp, neighbours, f=1.0):
-    """The rate of the planner's coefficients (central differences), projected onto eqs 15-16 in
-    the NLP's units (coefficients there are the problem's divided by ``f``)."""
+def _smooth_rate(frame, r, neighbours):
+    """The rate of the planner's coefficients of piece ``r.piece`` (central differences over the
+    neighbouring frames that have the same segment), projected onto eqs 15-16 with ``r``'s Jacobians."""
+    a = np.array(frame.curve.pieces[r.piece].coeffs)
     prev, nxt = neighbours if neighbours is not None else (None, None)
 
     def coeffs(f):
-        for jj, role, *_ in f.solver_data:
-            if jj == j and len(f.curve.pieces[jj].coeffs) == a.size:
-                return np.array(f.curve.pieces[jj].coeffs), f.depth
+        for q in f.rates:
+            if q.piece == r.piece and q.role == r.role and len(f.curve.pieces[q.piece].coeffs) == a.size:
+                return np.array(f.curve.pieces[q.piece].coeffs), f.depth
         return None
 
     pts = [c for c in (coeffs(prev) if prev else None, (a, frame.depth), coeffs(nxt) if nxt else None) if c]
@@ -92,11 +85,9 @@ def _smooth_rate(frame, j, a, nlp, p, dp, neighbours, f=1.0):
     else:
         (a0, d0), (a1, d1) = pts[0], pts[-1]
         rate = (a1 - a0) / (d1 - d0)
-    if nlp.n_eq:  # nearest rate keeping eqs 15-16 (the end frame fixed)
-        Ja, Jp = nlp.end_jacobians(a / f, p, dp)
-        rows = slice(2, 3) if nlp.family.name == "paper" else slice(0, 3)
-        Ja, r = Ja[rows], (Ja @ (rate / f) + Jp)[rows]
-        rate = (rate / f - np.linalg.lstsq(Ja, r, rcond=None)[0]) * f
+    if r.end_jacobian is not None:  # the nearest rate keeping eqs 15-16
+        resid = r.end_jacobian @ rate + r.end_offset
+        rate = rate - np.linalg.lstsq(r.end_jacobian, resid, rcond=None)[0]
     return rate
 
 

@@ -196,7 +196,7 @@ def paper_frame():
 
 def test_certifier_rejects_a_frame_that_crosses_an_obstacle(paper_frame):
     pb, pl, f = paper_frame
-    assert certify_frame(pl, f).certificate["violations"] == []
+    assert certify_frame(pl, f).certificate.violations == ()
     # the same frame (eqs 11-12 still met) against a field with a circle on the base segment
     p = f.curve.position(np.array([0.3]))[0]
     pb2 = replace(pb, obstacles=pb.obstacles + (circle_obstacle(p + (0.01, 0.0), 0.02),))
@@ -216,7 +216,7 @@ def test_certifier_does_not_trust_the_contacts_it_is_given(solved):
     honest = certify_frame(pl, f).certificate
     moved = tuple(dict(a, contacts=(0.013, 0.5 * pb.length)) for a in f.active)
     lying = certify_frame(pl, replace(f, active=moved)).certificate
-    assert honest["violations"] == lying["violations"] == []
+    assert honest.ok and lying.ok and honest["violations"] == lying["violations"] == ()
     assert np.allclose(lying["clearance"], honest["clearance"], rtol=0, atol=1e-9 * pb.length)
     s = f.active[0]["contacts"][0]
     p = f.curve.position(np.array([s]))[0]
@@ -468,9 +468,9 @@ def test_a_held_point_ends_on_its_contact_and_only_within_its_window(monkeypatch
     args = ("base", pb.length, (pb.base_position, pb.base_heading), (t.entrance, t.heading))
     res, st, p = pl.solve_segment(*args)
     nlp = pl.nlp("base")
-    L, l, P = nlp.layout, pb.length, nlp.panels
+    l, P = pb.length, nlp.panels
     (u_star,) = res.active["contacts"]
-    assert np.asarray(p[L["xw"]]).reshape(nlp.exchange, nlp.planes)[0, 0] == 1.0  # held
+    assert p.xw[0, 0] == 1.0  # held
     # the exact distance along the backbone, minimized densely (an independent location of the contact)
     curve = Curve((ModalPiece(nlp.family, tuple(res.coeffs), l),), origin=pb.base_position, heading=pb.base_heading)
     dist = lambda u: float(np.min(pl.geometry.point_distances(curve.position(np.atleast_1d(u)))))  # noqa: E731
@@ -479,14 +479,13 @@ def test_a_held_point_ends_on_its_contact_and_only_within_its_window(monkeypatch
     u_scan = minimize_scalar(dist, bounds=(u_star - 0.05, u_star + 0.05), method="bounded",
                              options={"xatol": 1e-10}).x
     assert abs(u_scan - u_star) <= 1e-6
-    q = p.copy()
-    q[L["xpts"]] = nlp.exchange_params((u_star + 0.01,), l).ravel()
+    q = replace(p, xpts=nlp.exchange_params((u_star + 0.01,), l))
     r = nlp.solve(q, st.coeffs, st.multipliers, screen=False)
     assert r.success and abs(r.points[0] * l - u_star) <= 1e-9
     assert np.allclose(r.coeffs, res.coeffs, rtol=0, atol=1e-8)
     lam_max = float(np.max(np.abs(r.multipliers)))
     assert abs(r.point_multipliers[0]) <= A.HELD_MULTIPLIER_RTOL * lam_max
-    q[L["xpts"]] = nlp.exchange_params((u_star + 3 * l / P,), l).ravel()
+    q = replace(q, xpts=nlp.exchange_params((u_star + 3 * l / P,), l))
     far = nlp.solve(q, st.coeffs, st.multipliers, screen=False)
     assert abs(far.points[0] - (9 + 2) / P) <= 1e-9  # the end of its window, not the contact
     assert abs(far.point_multipliers[0]) > 1e3 * A.HELD_MULTIPLIER_RTOL * float(np.max(np.abs(far.multipliers)))
@@ -496,7 +495,7 @@ def test_a_held_point_ends_on_its_contact_and_only_within_its_window(monkeypatch
     failed = []
 
     def fail_held(self, p, *a, **k):
-        if np.any(np.asarray(p[L["xw"]]) != 0) and not failed:
+        if np.any(p.xw != 0) and not failed:
             failed.append(1)
             return replace(solve(self, p, *a, **k), success=False)
         return solve(self, p, *a, **k)

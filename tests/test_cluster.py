@@ -9,7 +9,7 @@ import pytest
 from snakeopt import cluster, sweep
 from snakeopt.cluster import ResultsTable, run_cases
 from snakeopt.compare import TABLE_SKIPPED, compare_tables
-from snakeopt.errors import ProblemError
+from snakeopt.errors import PlanningError, ProblemError
 from snakeopt.sweep import COLUMNS, Case, run_case
 
 
@@ -124,6 +124,20 @@ def test_a_worker_that_dies_is_a_row_and_the_sweep_goes_on():
     assert sum(r["success"] for r in rows) == 3
 
 
+def test_a_scheduler_without_workers_stops_the_sweep_with_one_line(monkeypatch):
+    """Cases to run and no worker to run them (the workers died, or a scheduler has none): the sweep
+    stops after NO_WORKERS_SECONDS with one line instead of polling for ever."""
+    from dask.distributed import LocalCluster
+
+    monkeypatch.setattr(cluster, "NO_WORKERS_SECONDS", 1.0)
+    monkeypatch.setattr(cluster, "REFRESH_SECONDS", 0.2)
+    rows = []
+    with LocalCluster(n_workers=0, processes=True, host="127.0.0.1", dashboard_address=None) as empty:
+        with pytest.raises(PlanningError, match=r"sweep: no worker in the cluster for 1 s with 4 cases to run"):
+            run_cases(_cases(), run_case, rows.append, sweep.blank_row, scheduler=empty.scheduler_address)
+    assert rows == []
+
+
 def test_a_scheduler_that_is_not_there_is_one_line(monkeypatch):
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", "1s")
     with pytest.raises(ProblemError, match="--scheduler: cannot connect to the Dask scheduler"):
@@ -219,3 +233,26 @@ def test_reading_a_damaged_table_is_one_line_not_a_traceback(tmp_path):
     path.write_text(",".join(COLUMNS) + "\nk1,p\n")
     with pytest.raises(ProblemError, match="line 2: expected a row of"):
         ResultsTable.read(path)
+
+
+def test_a_lost_result_is_not_waited_for():
+    """A future as_completed yields whose data died with its worker ("lost") raises at once, so the
+    case is submitted again (run_cases) instead of result() waiting for ever (a CI run hung there)."""
+
+    class Lost:
+        status = "lost"
+
+        def result(self, timeout=None):  # what dask's would do: wait for a recomputation
+            raise AssertionError("waited on a lost result")
+
+    with pytest.raises(RuntimeError, match="the case's result was lost"):
+        cluster._result(Lost())
+
+    class Finished:
+        status = "finished"
+
+        def result(self, timeout=None):
+            assert timeout == cluster.RESULT_TIMEOUT  # even a finished one is fetched within a bound
+            return {"key": "k"}
+
+    assert cluster._result(Finished()) == {"key": "k"}

@@ -129,7 +129,7 @@ def _frame(name="paper_fig5", depth=0.3):
 def test_certification_catches_a_lagging_wave():
     pb, pl, f = _frame()
     good = certify_frame(pl, f)
-    assert good.certificate["violations"] == []
+    assert good.certificate.ok and good.certificate.violations == () and good.certificate["violations"] == ()
     pcs = list(f.curve.pieces)
     s1 = f.segments[0].s1
     # the same interior curvature shifted by 1e-3 in s: the wave lags the entry point
@@ -139,6 +139,11 @@ def test_certification_catches_a_lagging_wave():
     cert = certify_frame(pl, bad).certificate
     assert cert["interior_deviation"] > 1e-6
     assert any("interior_deviation" in v for v in cert["violations"])
+    assert not cert.ok and cert.violations == cert["violations"]
+    with pytest.raises(AttributeError):
+        cert.ok = True  # read-only
+    with pytest.raises(TypeError):
+        cert["violations"] = ()
 
 
 def test_certification_catches_a_dropped_constraint():

@@ -7,6 +7,7 @@ import math
 import os
 import re
 import signal
+import stat
 from pathlib import Path
 
 import pytest
@@ -175,6 +176,43 @@ BAD = [
     ("roles count", edit(*F1, "roles", lambda r: r[:1]), "frames[1].roles: expected 2 values"),
     ("role unknown", put(*F1, "roles", 0, "arm"), "frames[1].roles[0]: expected one of 'base'"),
     ("role of another kind", put(*F1, "roles", 0, "tunnel"), "frames[1].roles[0]: expected a role of an exterior segment"),
+    # the curve and the rates the planner stored (velocities and fits are re-derived from them)
+    ("indices count", edit(*F1, "indices", lambda r: r[:1]), "frames[1].indices: expected 2 values (2 segments in kinds)"),
+    ("index below -1", put(*F1, "indices", 0, -2), "frames[1].indices[0]: expected an integer in [-1, 2^53], found -2"),
+    ("curve missing with rates", drop(*F1, "curve"), "frames[1]: missing key 'curve' (rates refer to its pieces)"),
+    ("origin short", put(*F1, "curve", "origin", [0.0]), "frames[1].curve.origin: expected a list of 2, found a list of 1"),
+    ("no pieces", put(*F1, "curve", "pieces", []), "frames[1].curve.pieces: expected a list of at least 1, found a list of 0"),
+    ("piece type", put(*F1, "curve", "pieces", 0, "type", "spline"),
+     "frames[1].curve.pieces[0].type: expected one of 'arc', 'modal', found 'spline'"),
+    ("arc without curvature", drop(*F1, "curve", "pieces", 1, "curvature"),
+     "frames[1].curve.pieces[1]: missing key 'curvature' (an arc piece)"),
+    ("modal without span", drop(*F1, "curve", "pieces", 0, "span"), "frames[1].curve.pieces[0]: missing key 'span' (a modal piece)"),
+    ("modal family", put(*F1, "curve", "pieces", 0, "family", "bessel"),
+     "frames[1].curve.pieces[0].family: expected one of 'paper', 'paper-pair', 'fourier', 'legendre', found 'bessel'"),
+    ("paper family of two", edit(*F1, "curve", "pieces", 0, "coeffs", lambda c: c + [1.0]),
+     "frames[1].curve.pieces[0].coeffs: expected 1 coefficients (the paper family), found a list of 2"),
+    ("modes beyond the limit", both(put(*F1, "curve", "pieces", 0, "family", "fourier"),
+                                    put(*F1, "curve", "pieces", 0, "coeffs", [0.0] * 41)),
+     "frames[1].curve.pieces[0].coeffs: expected at most 40 coefficients, found a list of 41"),
+    ("window beyond its span", put(*F1, "curve", "pieces", 0, "start", 0.5),
+     "frames[1].curve.pieces[0].length: expected a window inside the span 0.8133333333333334"),
+    ("pieces too long", edit(*F1, "curve", "pieces", 1, "length", lambda l: 2 * l),
+     "frames[1].curve.pieces: expected pieces as long as the manipulator (1.0), found 1.18666666666666"),
+    ("negative piece", put(*F1, "curve", "pieces", 1, "length", -0.1),
+     "frames[1].curve.pieces[1].length: expected a finite number >= 0, found -0.1"),
+    ("rate on no piece", put(*F1, "rates", 0, "piece", 7),
+     "frames[1].rates[0].piece: expected the index of a modal piece of curve.pieces (2 pieces), found 7"),
+    ("rate on an arc", put(*F1, "rates", 0, "piece", 1), "frames[1].rates[0].piece: expected the index of a modal piece"),
+    ("rate role", put(*F1, "rates", 0, "role", "tunnel"), "frames[1].rates[0].role: expected one of 'base', 'between', 'tip'"),
+    ("rates of another count", edit(*F1, "rates", 0, "coeffs", lambda c: c + [0.0]),
+     "frames[1].rates[0].coeffs: expected 1 rates (the piece's coefficients), found a list of 2"),
+    ("rate string", put(*F1, "rates", 0, "length", "fast"), "frames[1].rates[0].length: expected a finite number, found 'fast'"),
+    ("jacobian alone", put(*F1, "rates", 0, "end_jacobian", [[1.0]]),
+     "frames[1].rates[0]: missing key 'end_offset' (end_jacobian and end_offset go together)"),
+    ("jacobian row", both(put(*F1, "rates", 0, "end_jacobian", [[1.0, 2.0]]), put(*F1, "rates", 0, "end_offset", [0.0])),
+     "frames[1].rates[0].end_jacobian[0]: expected 1 values (the piece's coefficients), found a list of 2"),
+    ("offset of another size", both(put(*F1, "rates", 0, "end_jacobian", [[1.0]]), put(*F1, "rates", 0, "end_offset", [0.0, 1.0])),
+     "frames[1].rates[0].end_offset: expected as many values as end_jacobian has rows (1, 1 to 3), found a list of 2"),
     # the frame's copies of the certificate
     ("residual copy", put(*F1, "residual", 0.5), "frames[1].residual: expected the certificate's residual"),
     ("clearance copy", put(*F1, "clearance", -0.5), "frames[1].clearance: expected the certificate's clearance"),
@@ -566,6 +604,71 @@ def test_writing_over_a_fifo_folder_or_link_is_refused(real, tmp_path, kind):
     for write in (lambda: sol.to_json(target), lambda: write_joints_csv(target, sol)):
         with pytest.raises(ProblemError, match="expected a regular file for the output"):
             write()
-    assert (kind != "fifo" or S.stat.S_ISFIFO(os.lstat(target).st_mode)) and (kind != "folder" or target.is_dir())
+    assert (kind != "fifo" or stat.S_ISFIFO(os.lstat(target).st_mode)) and (kind != "folder" or target.is_dir())
     assert kind != "link" or (target.is_symlink() and (tmp_path / "elsewhere").read_text() == "theirs")
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["out"] + (["elsewhere"] if kind == "link" else []))
+
+
+@pytest.mark.parametrize("name", ["bind_pinch", "bind_between", "bind_goal", "multi_tunnel", "smooth"])
+def test_velocities_and_fits_are_rederived_from_a_reloaded_file(solved, tmp_path, name):
+    """solution.json is lossless: the curves and the rates the planner stored give, read back from the
+    file, the same velocities and fits as the plan in memory (active obstacles, between segments, a
+    free tip, connectors, and the smooth objective's rates from neighbouring frames)."""
+    import numpy as np
+
+    from snakeopt.fitting import Field, fit_frame
+    from snakeopt.planner import Planner
+    from snakeopt.problem import load_problem
+    from snakeopt.velocity import add_velocities
+
+    if name == "smooth":
+        pb = load_problem().with_options(modes="fourier", count=6, objective="smooth", steps=12)
+        sol = Planner(pb).plan()
+    else:
+        pb, _, sol = solved[name]
+    assert sol.success
+    sol.to_json(tmp_path / "solution.json")
+    back = Solution.from_json(tmp_path / "solution.json")
+    assert all(f.curve is not None and f.rates for f in back.frames)
+    assert [g.index for g in back.frames[-1].segments] == [g.index for g in sol.frames[-1].segments]
+    v_mem, v_file = add_velocities(pb, sol), add_velocities(pb, back)
+    for a, b in zip(v_mem.frames, v_file.frames):
+        # the same numbers up to rounding (a curve's cached quadrature grids differ by a last bit or so)
+        assert np.allclose(a.vx1, b.vx1, rtol=0, atol=1e-13) and np.allclose(a.vx2, b.vx2, rtol=0, atol=1e-13)
+        assert np.max(np.abs(a.vx1)) > 0  # a maneuver moves
+    field = Field(pb)
+    for k in (1, len(sol.frames) // 2, len(sol.frames) - 1):
+        fa, fb = fit_frame(sol.frames[k], pb.links, field=field), fit_frame(back.frames[k], pb.links, field=field)
+        for method in fa:
+            assert np.allclose(fa[method].q, fb[method].q, rtol=0, atol=1e-12), (name, k, method)
+
+
+def test_the_problem_planned_comes_back_from_the_file(real):
+    """solution.json carries the problem planned (its table, tunnels spelled out): read back, it is the
+    same problem, and velocities and fits can be computed from the file alone."""
+    from snakeopt.export import problem_toml
+    from snakeopt.problem import load_problem
+
+    back = Solution.from_dict(copy.deepcopy(real[1]))
+    want = load_problem().with_options(steps=4, links=6)
+    assert problem_toml(back.definition) == problem_toml(want)
+    assert back.definition.name == back.problem and back.definition.length == back.length
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (put("definition", "manipulator", "length", -1.0),
+     "definition: manipulator.length: expected a positive number, found -1"),
+    (put("definition", 3), "definition: expected an object, found 3"),
+    (drop("definition", "tunnels"), "definition: tunnels: missing required key"),
+    (put("definition", "synthesis", {"width": 0.1}),
+     "definition.synthesis: expected no [synthesis] (a definition spells its tunnels out), found a table"),
+    (put("definition", "name", "other"), "problem: expected the definition's name 'other', found 'paper-fig5'"),
+    (put("definition", "manipulator", "length", 2.0),
+     "length: expected the definition's manipulator.length 2.0, found 1.0"),
+], ids=["negative length", "not an object", "no tunnels", "synthesis", "another name", "another length"])
+def test_a_tampered_definition_is_refused_with_its_key_path(real, mutate, message):
+    d = copy.deepcopy(real[1])
+    mutate(d)
+    with pytest.raises(ValueError) as exc:
+        Solution.from_dict(d)
+    assert message in str(exc.value) and "\n" not in str(exc.value)

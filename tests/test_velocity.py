@@ -125,12 +125,16 @@ def test_rates_satisfy_eqs_15_16(name, modes):
         float(fam.kappa(np.array(s), l + eps, a)) - float(fam.kappa(np.array(s), l - eps, a))) / (2 * eps)
     eq15 = quad(dk, 0, l, epsabs=1e-13, limit=200)[0] + float(fam.kappa(np.array(l), l, a)) * dl
     assert abs(eq15) <= 1e-7  # the l-derivative above is a central difference (error ~1e-8)
-    # eqs 15-16 exactly as the NLP states them (analytic theta, its quadrature, CasADi derivatives)
-    nlp, p = f.solver_data[0][2], f.solver_data[0][3]
-    dp = np.zeros(p.size)
-    dp[0] = dl
-    end = nlp.end_rate(a, rate, p, dp)
-    assert np.max(np.abs(end if modes != "paper" else end[2:])) <= 1e-10
+    # eq 11 and eq 16 (the end heading and position stay put: l(d) = L - d moves the end, a(d) keeps
+    # it), again by adaptive quadrature with the l-derivative of theta by central differences
+    th = lambda u, ll=l: float(fam.theta(np.array(u), ll, a))
+    dth = lambda u: float(sum(r * b for r, b in zip(rate, fam.basis_integral(np.array(u), l)))) + dl * (
+        th(u, l + eps) - th(u, l - eps)) / (2 * eps)
+    eq11 = dth(l) + float(fam.kappa(np.array(l), l, a)) * dl
+    eq16 = [quad(lambda u: dth(u) * np.cos(th(u)), 0, l, epsabs=1e-13, limit=200)[0] + np.sin(th(l)) * dl,
+            quad(lambda u: -dth(u) * np.sin(th(u)), 0, l, epsabs=1e-13, limit=200)[0] + np.cos(th(l)) * dl]
+    assert max(abs(eq11), *map(abs, eq16)) <= 1e-7
+    assert f.rates[0].role == "base" and f.rates[0].piece == 0 and f.rates[0].length == dl == -1.0
 
 
 def test_smooth_objective_velocities_keep_the_entrance_fixed():
