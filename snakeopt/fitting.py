@@ -386,6 +386,12 @@ def fit_solution(problem, solution, links=None, methods=METHODS, progress=None):
         if isinstance(links, bool) or not isinstance(links, (int, np.integer)) or not 1 <= links <= LIMITS["links"]:
             raise ProblemError(f"links: expected an integer in [1, {LIMITS['links']}], found {links!r}")
     n = int(links) if links is not None else problem.links
+    from .errors import ProblemError
+    from .velocity import _need_curves
+
+    if not solution.frames:
+        raise ProblemError("fit: the solution has no frames to fit")
+    _need_curves("fit", solution.frames)
     field = Field(problem)
     fitter = Fitter(n, field)
     per = {m: [] for m in ("seed",) + tuple(methods)}

@@ -80,6 +80,9 @@ class Certificate(Mapping):
     def __setattr__(self, name, value):
         raise AttributeError("a Certificate is read-only")
 
+    def __delattr__(self, name):
+        raise AttributeError("a Certificate is read-only")
+
     def __getitem__(self, key):
         return self._values[key]
 
@@ -294,6 +297,45 @@ class Frame:
         return d
 
 
+#: The largest ``definition`` (characters of its JSON): a problem file's largest
+#: (:data:`snakeopt.problem.MAX_FILE_BYTES`).
+MAX_DEFINITION = 4 * 1024 * 1024
+
+
+def _check_definition(pb, d, frames, L):
+    """The frames against the problem they say they plan: its name, length, steps and base; every
+    curve through the frame's own samples; a passing certificate's margin and curvature bound."""
+    if pb.name != d["problem"]:
+        _fail("problem", f"the definition's name {_show(pb.name)}", _show(d["problem"]))
+    if pb.length != L:
+        _fail("length", f"the definition's manipulator.length {_show(pb.length)}", _show(L))
+    if len(frames) > pb.schedule.steps:
+        _fail("frames", f"at most the definition's {pb.schedule.steps} steps", _show(d["frames"]))
+    for k, f in enumerate(frames):
+        c = f.curve
+        if np.max(np.abs(c.origin - pb.base_position)) > 1e-12 * L or abs(c.heading - pb.base_heading) > 1e-12:
+            pt = lambda v: "[" + ", ".join(_show(float(x)) for x in v) + "]"  # noqa: E731
+            _fail(f"frames[{k}].curve.origin", f"the definition's base {pt(pb.base_position)} heading "
+                  f"{_show(pb.base_heading)}", f"{pt(c.origin)} heading {_show(c.heading)}")
+        xy = c.position(f.s * L)
+        err = float(np.max(np.hypot(xy[:, 0] - f.x1, xy[:, 1] - f.x2)))
+        if not err <= 1e-9 * L:
+            _fail(f"frames[{k}].curve", "a curve through the frame's samples x1, x2 (to 1e-9 of the length)",
+                  f"one {err:.3g} away")
+        if d["success"]:
+            cert, margin = f.certificate, pb.clearance_margin
+            if abs(cert["margin"] - margin) > 1e-12 * max(margin, L):
+                _fail(f"frames[{k}].certificate.margin", f"the definition's clearance margin {_show(margin)}",
+                      _show(cert["margin"]))
+            from .avoidance import KAPPA_RTOL
+
+            bound = cert["kappa_bound"]
+            if math.isfinite(pb.max_curvature) and bound is not None and bound > pb.max_curvature * (1 + KAPPA_RTOL):
+                _fail(f"frames[{k}].certificate.kappa_bound",
+                      f"at most the definition's max_curvature {_show(pb.max_curvature)} (success is true)",
+                      _show(cert["kappa_bound"]))
+
+
 def _definition_table(problem) -> dict:
     """The problem table of ``problem`` (:func:`snakeopt.problem.problem_from_dict` reads it back)."""
     from .problem import _problem_table, _Validator
@@ -420,11 +462,12 @@ class Solution:
 
             if "synthesis" in d["definition"]:  # never synthesized (nor any NLP solved) while reading
                 _fail("definition.synthesis", "no [synthesis] (a definition spells its tunnels out)", "a table")
+            size = len(json.dumps(d["definition"]))
+            if size > MAX_DEFINITION:
+                _fail("definition", f"a problem table of at most {MAX_DEFINITION} characters (a problem file's "
+                      f"most)", f"{size} characters")
             definition = problem_from_dict(d["definition"], source="definition")
-            if definition.name != d["problem"]:
-                _fail("problem", f"the definition's name {_show(definition.name)}", _show(d["problem"]))
-            if definition.length != L:
-                _fail("length", f"the definition's manipulator.length {_show(definition.length)}", _show(L))
+            _check_definition(definition, d, frames, L)
         return cls(problem=d["problem"], success=d["success"], message=d["message"], frames=tuple(frames),
                    seconds=d.get("seconds", 0.0), solver=d.get("solver", "ipopt"), legs=legs, length=L,
                    definition=definition)
@@ -755,7 +798,7 @@ def _piece_rules(p, path):
             _fail(_at(path, "coeffs"), want, _show(p["coeffs"]))
         if p["start"] + p["length"] > p["span"] * (1 + 1e-9) + 1e-300:
             _fail(_at(path, "length"), f"a window inside the span {_show(p['span'])} (start + length <= span)",
-                  _show(p["length"]))
+                  f"start + length = {_show(p['start'] + p['length'])}")
 
 
 def _rate_rules(r, path):
@@ -809,11 +852,20 @@ def _frame_rules(fr, path):
     if "rates" in fr and "curve" not in fr:
         raise ValueError(f"{path}: missing key 'curve' (rates refer to its pieces)")
     pieces = fr["curve"]["pieces"] if "curve" in fr else ()
+    if len(pieces) > MAX_PIECES:
+        _fail(_at(_at(path, "curve"), "pieces"), f"at most {MAX_PIECES} pieces", _show(pieces))
+    seen = set()
     for j, r in enumerate(fr.get("rates", ())):
         where = _at(_at(path, "rates"), j)
         if r["piece"] >= len(pieces) or pieces[r["piece"]]["type"] != "modal":
             _fail(_at(where, "piece"), f"the index of a modal piece of curve.pieces ({len(pieces)} pieces)",
                   _show(r["piece"]))
+        if r["piece"] in seen:
+            _fail(_at(where, "piece"), "a piece no other rate is for (one rate per solved segment)", _show(r["piece"]))
+        seen.add(r["piece"])
+        if roles is not None and r["role"] not in roles:
+            _fail(_at(where, "role"), f"the role of a segment of the frame ({', '.join(map(repr, roles))})",
+                  _show(r["role"]))
         count = len(pieces[r["piece"]]["coeffs"])
         if r["coeffs"] is not None and len(r["coeffs"]) != count:
             _fail(_at(where, "coeffs"), f"{count} rates (the piece's coefficients)", _show(r["coeffs"]))
@@ -867,13 +919,31 @@ def _solution_rules(d, path):
         if frames[i]["index"] <= frames[i - 1]["index"]:
             _fail(f"frames[{i}].index", f"an index > {frames[i - 1]['index']} (indices increase)",
                   _show(frames[i]["index"]))
+    if len(frames) > MAX_FRAMES:
+        _fail("frames", f"at most {MAX_FRAMES} frames", _show(frames))
+    for i in range(1, len(frames)):
+        if not frames[i]["depth"] > frames[i - 1]["depth"]:
+            _fail(f"frames[{i}].depth", f"a depth > {_show(frames[i - 1]['depth'])} (depths increase)",
+                  _show(frames[i]["depth"]))
     L = d.get("length", 1.0)
-    for i, fr in enumerate(frames):
-        if "curve" in fr:
-            total = math.fsum(p["length"] for p in fr["curve"]["pieces"])
-            if abs(total - L) > 1e-9 * L:
-                _fail(f"frames[{i}].curve.pieces", f"pieces as long as the manipulator ({_show(float(L))})",
-                      f"{total!r} in all")
+    with_curve = [i for i, fr in enumerate(frames) if "curve" in fr]
+    if with_curve and len(with_curve) < len(frames) or "definition" in d and len(with_curve) < len(frames):
+        i = next(i for i, fr in enumerate(frames) if "curve" not in fr)
+        raise ValueError(f"frames[{i}]: missing key 'curve' (every frame has one "
+                         f"{'when the file has a definition' if 'definition' in d else 'when one has'})")
+    for i in with_curve:
+        pieces = frames[i]["curve"]["pieces"]
+        try:
+            total = math.fsum(p["length"] for p in pieces)
+        except OverflowError:
+            total = math.inf
+        if abs(total - L) > 1e-9 * L:
+            _fail(f"frames[{i}].curve.pieces", f"pieces as long as the manipulator ({_show(float(L))})",
+                  f"{total!r} in all")
+        for j, p in enumerate(pieces):
+            if p["type"] == "modal" and p["span"] < 1e-9 * L:
+                _fail(f"frames[{i}].curve.pieces[{j}].span", f"a span >= {1e-9 * L:g} (1e-9 of the length)",
+                      _show(p["span"]))
     links = None  # the number of links: the length of the first fit's q, the same in every fit
     for i, fr in enumerate(frames):
         for name, f in fr.get("fits", {}).items():
@@ -908,15 +978,29 @@ _FIT = _Obj({"q": _List(_NUMBER, least=1), "G": _NONNEG, "max_error": _NONNEG, "
             {"joints": _List(_List(_NUMBER, size=2)), "seconds": _NONNEG, "iterations": _Int(),
              "max_eps": _NONNEG, "collides": _Bool(), "qdot": _ARRAY}, rules=_fit_rules)
 
-_PIECE = _Obj({"type": _Str(("arc", "modal")), "length": _Num(lo=0)},
-               {"curvature": _NUMBER, "family": _Str(), "coeffs": _List(_NUMBER, least=1),
-                "span": _Num(lo=0, open=True), "start": _Num(lo=0)}, rules=_piece_rules)
+#: The largest magnitude of a number of a curve or a rate in solution.json: far beyond any plan (a
+#: problem file's lengths are at most 1e6), small enough that velocities and fits stay finite.
+MAX_MAGNITUDE = 1e12
 
-_CURVE = _Obj({"origin": _List(_NUMBER, size=2), "heading": _NUMBER, "pieces": _List(_PIECE, least=1)})
+#: The most pieces a frame's curve may have: a base, every piece of the most tunnels a problem may
+#: have (:data:`snakeopt.problem.LIMITS`), a connector or between segment per tunnel, a tip.
+MAX_PIECES = 64 * (256 + 1) + 2
 
-_RATE = _Obj({"piece": _Int(), "role": _Str(("base", "between", "tip")), "coeffs": _Nullable(_ARRAY),
-              "length": _NUMBER, "start": _NUMBER},
-             {"end_jacobian": _List(_ARRAY), "end_offset": _ARRAY}, rules=_rate_rules)
+#: The most frames a solution may have (a problem's most steps, :data:`snakeopt.problem.LIMITS`).
+MAX_FRAMES = 5000
+
+_BIG = _Num(-MAX_MAGNITUDE, MAX_MAGNITUDE)
+_BIG_ARRAY = _List(_BIG)
+
+_PIECE = _Obj({"type": _Str(("arc", "modal")), "length": _Num(0, MAX_MAGNITUDE)},
+               {"curvature": _BIG, "family": _Str(), "coeffs": _List(_BIG, least=1),
+                "span": _Num(0, MAX_MAGNITUDE, open=True), "start": _Num(0, MAX_MAGNITUDE)}, rules=_piece_rules)
+
+_CURVE = _Obj({"origin": _List(_BIG, size=2), "heading": _BIG, "pieces": _List(_PIECE, least=1)})
+
+_RATE = _Obj({"piece": _Int(), "role": _Str(("base", "between", "tip")), "coeffs": _Nullable(_BIG_ARRAY),
+              "length": _BIG, "start": _BIG},
+             {"end_jacobian": _List(_BIG_ARRAY), "end_offset": _BIG_ARRAY}, rules=_rate_rules)
 
 _FRAME = _Obj({"index": _Int(), "depth": _NUMBER, "bounds": _List(_NUMBER, least=2),
                "kinds": _List(_Str(("exterior", "interior")), least=1), "coefficients": _List(_ARRAY),

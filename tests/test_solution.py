@@ -199,20 +199,36 @@ BAD = [
     ("pieces too long", edit(*F1, "curve", "pieces", 1, "length", lambda l: 2 * l),
      "frames[1].curve.pieces: expected pieces as long as the manipulator (1.0), found 1.18666666666666"),
     ("negative piece", put(*F1, "curve", "pieces", 1, "length", -0.1),
-     "frames[1].curve.pieces[1].length: expected a finite number >= 0, found -0.1"),
+     "frames[1].curve.pieces[1].length: expected a finite number in [0, 1e+12], found -0.1"),
     ("rate on no piece", put(*F1, "rates", 0, "piece", 7),
      "frames[1].rates[0].piece: expected the index of a modal piece of curve.pieces (2 pieces), found 7"),
     ("rate on an arc", put(*F1, "rates", 0, "piece", 1), "frames[1].rates[0].piece: expected the index of a modal piece"),
     ("rate role", put(*F1, "rates", 0, "role", "tunnel"), "frames[1].rates[0].role: expected one of 'base', 'between', 'tip'"),
     ("rates of another count", edit(*F1, "rates", 0, "coeffs", lambda c: c + [0.0]),
      "frames[1].rates[0].coeffs: expected 1 rates (the piece's coefficients), found a list of 2"),
-    ("rate string", put(*F1, "rates", 0, "length", "fast"), "frames[1].rates[0].length: expected a finite number, found 'fast'"),
+    ("rate string", put(*F1, "rates", 0, "length", "fast"), "frames[1].rates[0].length: expected a finite number in [-1e+12, 1e+12], found 'fast'"),
     ("jacobian alone", put(*F1, "rates", 0, "end_jacobian", [[1.0]]),
      "frames[1].rates[0]: missing key 'end_offset' (end_jacobian and end_offset go together)"),
     ("jacobian row", both(put(*F1, "rates", 0, "end_jacobian", [[1.0, 2.0]]), put(*F1, "rates", 0, "end_offset", [0.0])),
      "frames[1].rates[0].end_jacobian[0]: expected 1 values (the piece's coefficients), found a list of 2"),
     ("offset of another size", both(put(*F1, "rates", 0, "end_jacobian", [[1.0]]), put(*F1, "rates", 0, "end_offset", [0.0, 1.0])),
      "frames[1].rates[0].end_offset: expected as many values as end_jacobian has rows (1, 1 to 3), found a list of 2"),
+    ("huge coefficient", put(*F1, "curve", "pieces", 0, "coeffs", 0, 1e300),
+     "frames[1].curve.pieces[0].coeffs[0]: expected a finite number in [-1e+12, 1e+12], found 1e+300"),
+    ("huge piece", put(*F1, "curve", "pieces", 1, "length", 1e308),
+     "frames[1].curve.pieces[1].length: expected a finite number in [0, 1e+12], found 1e+308"),
+    ("huge rate", put(*F1, "rates", 0, "start", -1e13), "frames[1].rates[0].start: expected a finite number in [-1e+12, 1e+12]"),
+    ("two rates for a piece", edit(*F1, "rates", lambda r: r + r),
+     "frames[1].rates[1].piece: expected a piece no other rate is for (one rate per solved segment), found 0"),
+    ("a rate of no segment", put(*F1, "rates", 0, "role", "tip"),
+     "frames[1].rates[0].role: expected the role of a segment of the frame ('base', 'tunnel'), found 'tip'"),
+    ("a tiny span", edit(*F1, "curve", "pieces", lambda p: p + [{"type": "modal", "family": "paper", "coeffs": [1.0],
+                                                                 "span": 1e-12, "start": 0.0, "length": 1e-12}]),
+     "frames[1].curve.pieces[2].span: expected a span >= 1e-09 (1e-9 of the length), found 1e-12"),
+    ("one frame without a curve", both(drop("frames", 2, "curve"), drop("frames", 2, "rates")),
+     "frames[2]: missing key 'curve' (every frame has one when the file has a definition)"),
+    ("the same depth twice", edit("frames", lambda f: [f[0], dict(f[1], depth=f[0]["depth"])] + f[2:]),
+     "frames[1].depth: expected a depth > 0.0 (depths increase), found 0.0"),
     # the frame's copies of the certificate
     ("residual copy", put(*F1, "residual", 0.5), "frames[1].residual: expected the certificate's residual"),
     ("clearance copy", put(*F1, "clearance", -0.5), "frames[1].clearance: expected the certificate's clearance"),
@@ -665,10 +681,53 @@ def test_the_problem_planned_comes_back_from_the_file(real):
     (put("definition", "name", "other"), "problem: expected the definition's name 'other', found 'paper-fig5'"),
     (put("definition", "manipulator", "length", 2.0),
      "length: expected the definition's manipulator.length 2.0, found 1.0"),
-], ids=["negative length", "not an object", "no tunnels", "synthesis", "another name", "another length"])
+    (put("definition", "schedule", "steps", 2), "frames: expected at most the definition's 2 steps, found a list of 4"),
+    (put("definition", "base", "position", [0.0, 0.01]), "frames[0].curve.origin: expected the definition's base [0.0, 0.01]"),
+    (edit("frames", 1, "curve", "pieces", 0, "coeffs", lambda c: [1.01 * c[0]]),
+     "frames[1].curve: expected a curve through the frame's samples x1, x2 (to 1e-9 of the length), found one"),
+    (put("definition", "exterior", "clearance", 0.005),
+     "frames[0].certificate.margin: expected the definition's clearance margin 0.005, found 0.01"),
+    (put("frames", 1, "certificate", "kappa_bound", 61.0),
+     "frames[1].certificate.kappa_bound: expected at most the definition's max_curvature 60.0 (success is true), found 61.0"),
+], ids=["negative length", "not an object", "no tunnels", "synthesis", "another name", "another length", "more frames than steps",
+        "another base", "a curve off its samples", "another margin", "a curvature beyond the bound"])
 def test_a_tampered_definition_is_refused_with_its_key_path(real, mutate, message):
     d = copy.deepcopy(real[1])
     mutate(d)
     with pytest.raises(ValueError) as exc:
         Solution.from_dict(d)
     assert message in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_the_size_limits_of_curves_frames_and_definitions_trip(real, monkeypatch):
+    d = real[1]
+    for name, value, message in (("MAX_PIECES", 1, "frames[1].curve.pieces: expected at most 1 pieces, found a list of 2"),
+                                 ("MAX_FRAMES", 3, "frames: expected at most 3 frames, found a list of 4"),
+                                 ("MAX_DEFINITION", 100, "definition: expected a problem table of at most 100 characters")):
+        with monkeypatch.context() as m:
+            m.setattr(S, name, value)
+            with pytest.raises(ValueError) as exc:
+                Solution.from_dict(copy.deepcopy(d))
+            assert message in str(exc.value), name
+
+
+def test_velocities_and_fits_of_a_file_without_curves_are_one_line(real):
+    """A solution.json written before curves were kept loads, but its velocities and fits cannot be
+    computed from it: one line each, not an AttributeError deep inside."""
+    from snakeopt.errors import ProblemError
+    from snakeopt.fitting import fit_solution
+    from snakeopt.problem import load_problem
+    from snakeopt.velocity import add_velocities
+
+    d = copy.deepcopy(real[1])
+    del d["definition"]
+    for fr in d["frames"]:
+        del fr["curve"], fr["rates"]
+    old = Solution.from_dict(d)
+    pb = load_problem().with_options(steps=4, links=6)
+    with pytest.raises(ProblemError, match=r"^add_velocities: frame 0 has no curve .*: plan the problem again$"):
+        add_velocities(pb, old)
+    with pytest.raises(ProblemError, match=r"^fit: frame 0 has no curve"):
+        fit_solution(pb, old)
+    with pytest.raises(ProblemError, match=r"^fit: the solution has no frames to fit$"):
+        fit_solution(pb, old.with_frames([]))
