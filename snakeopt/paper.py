@@ -22,6 +22,7 @@ __all__ = ["closed_form_curve", "closed_form_frames", "closed_form_samples"]
 #: most L / (samples - 1) long, where theta turns by at most a few hundredths of a radian: 6 nodes
 #: integrate sin and cos of it to machine precision).
 _NODES = 6
+_XI, _W = np.polynomial.legendre.leggauss(_NODES)
 
 
 def closed_form_curve(problem, depth) -> Curve:
@@ -68,7 +69,7 @@ def closed_form_samples(problem, depth, samples=201):
     theta[base] = th0 + c * np.sin(2 * math.pi * sb / s1)
     # the base: quadrature over each interval between consecutive samples (the last one up to s1)
     ends = np.append(sb, s1) if sb[-1] < s1 else sb
-    xi, w = np.polynomial.legendre.leggauss(_NODES)
+    xi, w = _XI, _W
     lo, hi = ends[:-1], ends[1:]
     u = lo[:, None] + (hi - lo)[:, None] * (xi + 1) / 2
     th = th0 + c * np.sin(2 * math.pi * u / s1)
