@@ -322,11 +322,11 @@ SWEEP_BENCH = ("paper_fig5", "s_bend", "goal_reach", "bind_pinch", "long_bend", 
 def run_sweep_bench(workers=2, progress=None):
     """Two sweeps of 40 cases (:data:`SWEEP_BENCH` at their own steps x four tunnel width scales: 40
     independent plans; x four link counts: ten plans, each shared by its four cases) run one after the other in this process
-    (a plain loop of :func:`snakeopt.sweep.run_case`, the simplest way to the same rows, its NLP and
+    (a plain loop of :func:`snakeopt.study.run_case`, the simplest way to the same rows, its NLP and
     plan caches emptied first) and on a fresh Dask LocalCluster of ``workers`` processes. Returns
     the bench rows (one run of each: minutes) and whether every pair of tables agrees (every column
     but timings and memory, 1e-9)."""
-    from . import cluster, planner, sweep
+    from . import cluster, planner, study, sweep
     from .compare import compare_tables
 
     rows, same = [], True
@@ -337,13 +337,13 @@ def run_sweep_bench(workers=2, progress=None):
         cases = list(sweep.parse_sweep(text, source="bench").cases())
         rows_dask, rows_loop = [], []
         t0 = time.perf_counter()
-        cluster.run_cases(cases, sweep.run_case, rows_dask.append, sweep.blank_row, workers=workers)
+        cluster.run_cases(cases, study.run_case, rows_dask.append, study.blank_row, workers=workers)
         t_dask = time.perf_counter() - t0
         planner._NLP_CACHE.clear()
-        sweep._PLANS.clear()
+        study._PLANS.clear()
         t0 = time.perf_counter()
         for c in cases:
-            rows_loop.append(sweep.run_case(c))
+            rows_loop.append(study.run_case(c))
         t_loop = time.perf_counter() - t0
         if progress:
             progress(f"{len(cases)} cases ({key} grid): {t_dask:.1f} s on {workers} Dask workers, {t_loop:.1f} s in a loop")

@@ -293,7 +293,7 @@ def _cmd_compare(args):
     if all(tables):
         from .cluster import ResultsTable
         from .compare import compare_tables
-        from .sweep import COLUMNS, MIN_LINKS_COLUMNS
+        from .study import COLUMNS, MIN_LINKS_COLUMNS
 
         def read(path):
             p = pathlib.Path(path)

@@ -251,8 +251,13 @@ def connect(scheduler):
     try:
         return Client(scheduler, timeout=CONNECT_TIMEOUT)
     except Exception as exc:  # OSError, TimeoutError, ValueError; TypeError for tls:// without TLS, ucx://
-        raise ProblemError(f"cannot connect to the Dask scheduler ({type(exc).__name__}: {exc})",
-                           key="--scheduler") from None
+        message = f"cannot connect to the Dask scheduler ({type(exc).__name__}: {exc})"
+    # the half-made Client is collected here and now: collected later, inside the start of another
+    # cluster's event loop, its __del__ (which stops its own loop) deadlocked a test run
+    import gc
+
+    gc.collect()
+    raise ProblemError(message, key="--scheduler")
 
 
 def run_cases(cases, func, sink, blank, *, workers=None, scheduler=None, skip=(), progress=None):
@@ -263,7 +268,7 @@ def run_cases(cases, func, sink, blank, *, workers=None, scheduler=None, skip=()
     cases : iterable of Case
         Consumed lazily.
     func : callable
-        ``func(case) -> dict``, importable by the workers (``snakeopt.sweep.run_case``).
+        ``func(case) -> dict``, importable by the workers (``snakeopt.study.run_case``).
     sink : callable
         Called with every row, in the order the cases finish.
     blank : callable

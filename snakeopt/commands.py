@@ -349,7 +349,7 @@ def fit_command(args):
 
 def sweep_command(args):
     """``snakeopt sweep``: run a sweep's cases (or the min-links study) on Dask, then write its report."""
-    from . import cluster, sweep
+    from . import cluster, study, sweep
     from .outdir import SweepFolder
 
     most = 4 * (os.cpu_count() or 1)  # each local worker holds its own NLPs (a few hundred MB)
@@ -361,11 +361,11 @@ def sweep_command(args):
             raise ProblemError(f"expected one sweep file, found {len(args.files)} arguments (--study min-links takes "
                                "problem files)")
         sw = sweep.load_sweep(args.files[0])
-        func, blank, columns, table = sweep.run_case, sweep.blank_row, sweep.COLUMNS, "results.csv"
+        func, blank, columns, table = study.run_case, study.blank_row, study.COLUMNS, "results.csv"
     else:
         sw = sweep.problem_sweep(args.files, name="min-links", grid={"fit": [args.fit]}, folder=os.getcwd(),
                                  source="--study min-links")
-        func, blank, columns = sweep.min_links, sweep.blank_min_links_row, sweep.MIN_LINKS_COLUMNS
+        func, blank, columns = study.min_links, study.blank_min_links_row, study.MIN_LINKS_COLUMNS
         table = "min_links.csv"
     if args.out == "":
         raise ProblemError("--out: expected a folder name, found ''")

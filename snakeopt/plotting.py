@@ -186,7 +186,7 @@ def plot_fit_errors(table, ax=None):
 def plot_sweep_success(rows, ax=None):
     """A sweep: the share of cases solved with a fit clear in every frame, against links, per problem.
 
-    ``rows`` are sweep rows (:data:`snakeopt.sweep.COLUMNS`); random fields are grouped by obstacle count.
+    ``rows`` are sweep rows (:data:`snakeopt.study.COLUMNS`); random fields are grouped by obstacle count.
     """
     from collections import defaultdict
 

@@ -2,7 +2,7 @@
 :func:`snakeopt.plotting.plot_sweep_success`, :func:`~snakeopt.plotting.plot_sweep_times` and
 :func:`~snakeopt.plotting.plot_sweep_fits`.
 
-Everything here reads rows (dicts of :data:`snakeopt.sweep.COLUMNS`, as
+Everything here reads rows (dicts of :data:`snakeopt.study.COLUMNS`, as
 :meth:`snakeopt.cluster.ResultsTable.read` gives them) and returns text: no solving, no files.
 """
 

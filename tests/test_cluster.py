@@ -6,11 +6,12 @@ from importlib import resources
 
 import pytest
 
-from snakeopt import cluster, sweep
+from snakeopt import cluster, study
 from snakeopt.cluster import ResultsTable, run_cases
 from snakeopt.compare import TABLE_SKIPPED, compare_tables
 from snakeopt.errors import PlanningError, ProblemError
-from snakeopt.sweep import COLUMNS, Case, run_case
+from snakeopt.study import COLUMNS, run_case
+from snakeopt.sweep import Case
 
 
 def _text(name):
@@ -94,14 +95,14 @@ def _explode(case):
 @pytest.fixture(scope="module")
 def serial_rows():
     rows = []
-    info = run_cases(_cases(), run_case, rows.append, sweep.blank_row, workers=0)
+    info = run_cases(_cases(), run_case, rows.append, study.blank_row, workers=0)
     assert info["ran"] == 4 and info["skipped"] == 0
     return rows
 
 
 def test_a_two_worker_local_cluster_gives_the_rows_of_this_process_and_resumes(serial_rows, tmp_path):
     rows = []
-    info = run_cases(_cases() + _cases()[:1], run_case, rows.append, sweep.blank_row, workers=2)
+    info = run_cases(_cases() + _cases()[:1], run_case, rows.append, study.blank_row, workers=2)
     assert info["ran"] == 4 and info["workers"] == 2  # the repeated case ran once
     assert sorted(r["key"] for r in rows) == sorted(r["key"] for r in serial_rows)
     assert not compare_tables(rows, serial_rows, rtol=1e-9, atol=1e-12)  # every column but timings
@@ -110,14 +111,14 @@ def test_a_two_worker_local_cluster_gives_the_rows_of_this_process_and_resumes(s
     assert not broken["success"] and broken["stage"] == "load" and "missing required key" in broken["message"]
     # a second run with the keys done runs nothing and starts no cluster
     again = []
-    info = run_cases(_cases(), run_case, again.append, sweep.blank_row, workers=2, skip={r["key"] for r in rows})
+    info = run_cases(_cases(), run_case, again.append, study.blank_row, workers=2, skip={r["key"] for r in rows})
     assert info == {"ran": 0, "skipped": 4, "workers": 0, "seconds": info["seconds"]} and again == []
     assert TABLE_SKIPPED <= set(COLUMNS)
 
 
 def test_a_worker_that_dies_is_a_row_and_the_sweep_goes_on():
     rows = []
-    info = run_cases(_cases(), _explode, rows.append, sweep.blank_row, workers=2)
+    info = run_cases(_cases(), _explode, rows.append, study.blank_row, workers=2)
     assert info["ran"] == 4
     dead = next(r for r in rows if r["problem"] == "broken")
     assert dead["stage"] == "worker" and not dead["success"] and dead["message"].startswith("worker failed: ")
@@ -134,14 +135,14 @@ def test_a_scheduler_without_workers_stops_the_sweep_with_one_line(monkeypatch):
     rows = []
     with LocalCluster(n_workers=0, processes=True, host="127.0.0.1", dashboard_address=None) as empty:
         with pytest.raises(PlanningError, match=r"sweep: no worker in the cluster for 1 s with 4 cases to run"):
-            run_cases(_cases(), run_case, rows.append, sweep.blank_row, scheduler=empty.scheduler_address)
+            run_cases(_cases(), run_case, rows.append, study.blank_row, scheduler=empty.scheduler_address)
     assert rows == []
 
 
 def test_a_scheduler_that_is_not_there_is_one_line(monkeypatch):
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", "1s")
     with pytest.raises(ProblemError, match="--scheduler: cannot connect to the Dask scheduler"):
-        run_cases(_cases()[:1], run_case, lambda r: None, sweep.blank_row, scheduler="tcp://127.0.0.1:9")
+        run_cases(_cases()[:1], run_case, lambda r: None, study.blank_row, scheduler="tcp://127.0.0.1:9")
 
 
 def test_keys_and_labels_that_look_like_numbers_stay_text(tmp_path):
@@ -201,7 +202,7 @@ def test_duplicated_keys_are_a_difference():
 def test_a_tls_scheduler_without_certificates_is_one_line(monkeypatch):
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", "1s")
     with pytest.raises(ProblemError, match="--scheduler: cannot connect to the Dask scheduler"):
-        run_cases(_cases()[:1], run_case, lambda r: None, sweep.blank_row, scheduler="tls://127.0.0.1:1")
+        run_cases(_cases()[:1], run_case, lambda r: None, study.blank_row, scheduler="tls://127.0.0.1:1")
 
 
 def test_only_a_few_cases_are_read_ahead_or_in_flight(monkeypatch):
@@ -220,7 +221,7 @@ def test_only_a_few_cases_are_read_ahead_or_in_flight(monkeypatch):
         done[0] += 1
         most[0] = max(most[0], drawn[0] - done[0])
 
-    info = run_cases(cases(), run_case, sink, sweep.blank_row, workers=2)
+    info = run_cases(cases(), run_case, sink, study.blank_row, workers=2)
     assert info["ran"] == 12 and done[0] == 12
     assert most[0] <= 2 + 2 * 1  # read ahead + in flight on two single-threaded workers
 

@@ -4,7 +4,7 @@ import matplotlib.pyplot as plt
 
 from snakeopt.plotting import plot_sweep_fits, plot_sweep_success, plot_sweep_times
 from snakeopt.report import clear, min_links_markdown, summary_markdown, table_label
-from snakeopt.sweep import COLUMNS
+from snakeopt.study import COLUMNS
 
 
 def _row(i, problem, links, success, collisions, obstacles=None):

@@ -9,10 +9,11 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from snakeopt import sweep
+from snakeopt import study, sweep
 from snakeopt.errors import ProblemError
 from snakeopt.problem import load_problem, problem_from_dict
-from snakeopt.sweep import Case, parse_sweep, run_case
+from snakeopt.study import run_case
+from snakeopt.sweep import Case, parse_sweep
 
 from conftest import ROOT
 
@@ -178,7 +179,7 @@ def test_a_case_row_matches_the_plan_and_the_fits_made_directly(fig5_row):
         bad = [f.index for f in sol.frames if f.fits[m].collides]
         assert row[f"collisions_{m}"] == len(bad)
         assert row[f"collision_frames_{m}"] == " ".join(map(str, bad))
-    assert set(row) == set(sweep.COLUMNS)
+    assert set(row) == set(study.COLUMNS)
     assert 50 < row["peak_rss_mb"] < 4000 and row["seconds"] >= row["plan_seconds"] > 0
 
 
@@ -198,7 +199,7 @@ def test_failing_cases_are_rows_with_their_stage_and_message(monkeypatch):
     assert not wide["success"] and wide["stage"] == "load" and "must exceed half the width 2.5" in wide["message"]
     from snakeopt import planner
 
-    monkeypatch.setattr(sweep, "_PLANS", type(sweep._PLANS)())  # no plan kept from an earlier test
+    monkeypatch.setattr(study, "_PLANS", type(study._PLANS)())  # no plan kept from an earlier test
     def boom(self, progress=None):
         raise RuntimeError("a bug")
 
@@ -239,10 +240,10 @@ def test_follow_the_leader_figures_against_closed_forms(fig5_row):
         fit = lambda J: FitResult(q=np.zeros(n), joints=J, G=0.0, max_error=0.0, clearance=1.0, seconds=0.0)
         on.append(replace(f, fits={"nonlinear": fit(P)}))
         off.append(replace(f, fits={"nonlinear": fit(Q)}))
-    tip, dev = sweep.follow_the_leader(pb, pl, sol.with_frames(on))
+    tip, dev = study.follow_the_leader(pb, pl, sol.with_frames(on))
     assert tip == pytest.approx(0.0, abs=1e-12) and dev == pytest.approx(0.0, abs=1e-8 * 100)
     # every inserted joint is on a tunnel (paper_fig5 has one tunnel, the tip stays in it)
-    _, dev = sweep.follow_the_leader(pb, pl, sol.with_frames(off))
+    _, dev = study.follow_the_leader(pb, pl, sol.with_frames(off))
     assert dev == pytest.approx(100.0 * delta / L, rel=1e-3)
 
 
@@ -251,7 +252,7 @@ def test_min_links_is_the_fewest_clear_count_with_the_one_below_colliding():
     from snakeopt.planner import Planner
 
     case = Case("paper_fig5", _text("paper_fig5"), (("steps", 6),))
-    row = sweep.min_links(case)
+    row = study.min_links(case)
     assert row["success"], row["message"]
     n = row["min_links"]
     pb = load_problem("paper_fig5").with_options(steps=6)
@@ -267,7 +268,7 @@ def test_min_links_is_the_fewest_clear_count_with_the_one_below_colliding():
 
 
 def test_min_links_reports_a_cap_it_cannot_meet():
-    row = sweep.min_links(Case("paper_fig5", _text("paper_fig5"), (("steps", 4),)), cap=2)
+    row = study.min_links(Case("paper_fig5", _text("paper_fig5"), (("steps", 4),)), cap=2)
     assert not row["success"] and row["min_links"] is None and row["message"] == "every fit up to 2 links collides"
     assert row["checked"] == "1- 2-"
 
@@ -277,7 +278,7 @@ def test_cases_differing_in_links_or_fit_share_one_plan_and_give_the_rows_of_fre
 
     from snakeopt.compare import compare_tables
 
-    monkeypatch.setattr(sweep, "_PLANS", collections.OrderedDict())
+    monkeypatch.setattr(study, "_PLANS", collections.OrderedDict())
     text = _text("paper_fig5")
     cases = [Case("p", text, (("links", 6), ("steps", 4))), Case("p", text, (("links", 9), ("steps", 4))),
              Case("p", text, (("fit", "linear"), ("links", 9), ("steps", 4))), Case("p", text, (("links", 6), ("steps", 5)))]
@@ -285,13 +286,13 @@ def test_cases_differing_in_links_or_fit_share_one_plan_and_give_the_rows_of_fre
     assert [r["plan_reused"] for r in rows] == [False, True, True, False]  # another steps: another plan
     fresh = []
     for c in cases:
-        sweep._PLANS.clear()
+        study._PLANS.clear()
         fresh.append(run_case(c))
     assert not any(r["plan_reused"] for r in fresh)
     strip = lambda rs: [{k: v for k, v in r.items() if k != "plan_reused"} for r in rs]
     assert not compare_tables(strip(rows), strip(fresh), rtol=0, atol=0)  # the same numbers, exactly
-    monkeypatch.setattr(sweep, "PLAN_CACHE_SIZE", 1)
-    sweep._PLANS.clear()
+    monkeypatch.setattr(study, "PLAN_CACHE_SIZE", 1)
+    study._PLANS.clear()
     assert [run_case(c)["plan_reused"] for c in (cases[0], cases[3], cases[1])] == [False, False, False]
 
 
@@ -311,9 +312,9 @@ def test_a_problem_text_too_deep_for_the_toml_parser_is_a_load_row():
 
 
 def test_a_message_is_one_line_of_at_most_500_characters():
-    long = sweep._one_line("x " * 2000 + "\nand more")
+    long = study._one_line("x " * 2000 + "\nand more")
     assert len(long) == 500 and long.endswith("...") and "\n" not in long
-    assert sweep._one_line("a\n  b") == "a b"
+    assert study._one_line("a\n  b") == "a b"
 
 
 def test_cases_sharing_a_plan_come_one_after_another():
