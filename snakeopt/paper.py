@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .curve import ArcPiece, Curve, ModalPiece, clip_chain
+from .curve import ArcPiece, Curve, ModalPiece, arc_displacement, clip_chain
 from .modes import J0_FIRST_ZERO, inverse_j0, mode_family
 
 __all__ = ["closed_form_curve", "closed_form_frames", "closed_form_samples"]
@@ -87,17 +87,10 @@ def closed_form_samples(problem, depth, samples=201):
         head = t.heading + np.concatenate([[0.0], np.cumsum(kap * lengths)[:-1]])
         pos = [np.asarray(t.entrance, dtype=float)]
         for l, k, h0 in zip(lengths[:-1], kap[:-1], head[:-1]):
-            pos.append(pos[-1] + _arc(l, h0, k))
+            pos.append(pos[-1] + arc_displacement(l, h0, k))
         j = np.clip(np.searchsorted(starts, u, side="right") - 1, 0, len(lengths) - 1)
         v = u - starts[j]
         theta[rest] = head[j] + kap[j] * v
-        xy[rest] = np.asarray(pos)[j] + _arc(v, head[j], kap[j])
+        xy[rest] = np.asarray(pos)[j] + arc_displacement(v, head[j], kap[j])
     return xy, theta
 
-
-def _arc(u, theta0, kappa):
-    """Displacement along arcs (vectorized eq 3 for constant curvature; a line where kappa = 0)."""
-    u, theta0, kappa = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (u, theta0, kappa)))
-    half = 0.5 * kappa * u
-    chord = u * np.sinc(half / math.pi)
-    return np.stack([chord * np.sin(theta0 + half), chord * np.cos(theta0 + half)], axis=-1)

@@ -264,7 +264,7 @@ class Planner:
             state = {}
             prev_frame = None
             for k, d in enumerate(depths):
-                frame = self.frame(k, float(d), state, depths)
+                frame = self.frame(k, float(d), state)
                 if self.certify:
                     frame = certify_frame(self, frame, prev_frame)
                     if not frame.certificate.ok:
@@ -283,7 +283,7 @@ class Planner:
                         legs=tuple((l.kind, l.index, l.start, l.length) for l in self.legs),
                         length=pb.length, definition=pb)
 
-    def frame(self, k, depth, state, depths=None) -> Frame:
+    def frame(self, k, depth, state) -> Frame:
         """Solve and compose the frame at one depth. ``state`` carries warm starts between steps."""
         pb = self.problem
         t0 = time.perf_counter()
@@ -352,7 +352,9 @@ class Planner:
         nlp = self.nlp(role)
         f = coeff_scale(nlp.family, self.unit)
         a = np.asarray(res.coeffs, dtype=float) / f
-        if self.problem.exterior.objective == "bending" or role == "between":
+        if role == "between":  # fixed ends and length: the optimum does not move (the sensitivity is 0)
+            return SegmentRate(piece, role, np.zeros(a.size), dl, ds0)
+        if self.problem.exterior.objective == "bending":
             if rate is None:
                 rate = nlp.sensitivity(a, res.multipliers, p, dl / self.unit) * f
             return SegmentRate(piece, role, np.asarray(rate, dtype=float), dl, ds0)

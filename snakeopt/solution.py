@@ -305,6 +305,8 @@ MAX_DEFINITION = 4 * 1024 * 1024
 def _check_definition(pb, d, frames, L):
     """The frames against the problem they say they plan: its name, length, steps and base; every
     curve through the frame's own samples; a passing certificate's margin and curvature bound."""
+    from .avoidance import KAPPA_RTOL
+
     if pb.name != d["problem"]:
         _fail("problem", f"the definition's name {_show(pb.name)}", _show(d["problem"]))
     if pb.length != L:
@@ -327,8 +329,6 @@ def _check_definition(pb, d, frames, L):
             if abs(cert["margin"] - margin) > 1e-12 * max(margin, L):
                 _fail(f"frames[{k}].certificate.margin", f"the definition's clearance margin {_show(margin)}",
                       _show(cert["margin"]))
-            from .avoidance import KAPPA_RTOL
-
             bound = cert["kappa_bound"]
             if math.isfinite(pb.max_curvature) and bound is not None and bound > pb.max_curvature * (1 + KAPPA_RTOL):
                 _fail(f"frames[{k}].certificate.kappa_bound",

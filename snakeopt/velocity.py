@@ -51,7 +51,7 @@ def _family_functions(family):
     return _FUNCS[family]
 
 
-def exterior_rates(frame, objective="bending", neighbours=None):
+def exterior_rates(frame, neighbours=None):
     """da/dd for every exterior segment of a frame: dict piece index -> (rate, dl/dd, ds_start/dd).
 
     The planner stores each solved segment's rates in ``frame.rates`` (:class:`SegmentRate`, problem
@@ -177,7 +177,7 @@ def add_velocities(problem, solution, solver=None, progress=None):
     L = problem.length
     for k, f in enumerate(frames):
         nb = (frames[k - 1] if k > 0 else None, frames[k + 1] if k + 1 < len(frames) else None)
-        rates = exterior_rates(f, problem.exterior.objective, nb)
+        rates = exterior_rates(f, nb)
         vx1, vx2 = frame_velocity(f, rates)
         br = np.array([0.0] + [-1.0 / L] * (len(f.segments) - 1) + [0.0])  # normalized ds_i/dd
         out.append(replace(f, vx1=vx1, vx2=vx2, boundary_rates=br))

@@ -143,7 +143,7 @@ def test_smooth_objective_velocities_keep_the_entrance_fixed():
     assert sol.success
     for f in sol.frames:
         s1 = f.segments[0].s1
-        vx1, vx2 = frame_velocity(f, exterior_rates(f, "smooth"), s=np.array([s1]))
+        vx1, vx2 = frame_velocity(f, exterior_rates(f), s=np.array([s1]))
         # the entrance is fixed: d/dd x(s1(d), d) = v(s1) + x'(s1) ds1/dd = 0 with ds1/dd = -1
         th = f.curve.theta(np.array([s1]))[0]
         assert abs(vx1[0] - np.sin(th)) < 1e-9 and abs(vx2[0] - np.cos(th)) < 1e-9
