@@ -58,7 +58,6 @@ class Field:
             shapely.prepare(ob.geometry)
         # every feature as (geometry, kind, tunnel index or -1); circles are handled analytically
         self.features = [(ob, "obstacle", -1) for ob in self.obstacles] + [(w, "wall", i) for i, w, _ in self.walls]
-        self._bounds = [f.geometry.bounds if k == "obstacle" else f.bounds for f, k, _ in self.features]
         #: every feature's shapely geometry, in the order of :attr:`features`
         self.geometries = [f.geometry if k == "obstacle" else f for f, k, _ in self.features]
 

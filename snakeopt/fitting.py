@@ -41,7 +41,8 @@ import scipy.sparse.linalg as spla
 
 from . import interrupt
 from .clearance import Field
-from .solution import FitResult
+from .errors import ProblemError
+from .solution import FitResult, require_curves
 
 __all__ = ["fit", "fit_solution", "seed_angles", "joints_from_angles", "angles_from_joints", "fit_error",
            "linearized_step", "fit_frame", "compare_table", "METHODS", "Fitter"]
@@ -380,18 +381,14 @@ def fit_solution(problem, solution, links=None, methods=METHODS, progress=None):
 
     expect_arguments("fit", problem, solution)
     if links is not None:
-        from .errors import ProblemError
         from .problem import LIMITS
 
         if isinstance(links, bool) or not isinstance(links, (int, np.integer)) or not 1 <= links <= LIMITS["links"]:
             raise ProblemError(f"links: expected an integer in [1, {LIMITS['links']}], found {links!r}")
     n = int(links) if links is not None else problem.links
-    from .errors import ProblemError
-    from .velocity import _need_curves
-
     if not solution.frames:
         raise ProblemError("fit: the solution has no frames to fit")
-    _need_curves("fit", solution.frames)
+    require_curves("fit", solution.frames)
     field = Field(problem)
     fitter = Fitter(n, field)
     per = {m: [] for m in ("seed",) + tuple(methods)}

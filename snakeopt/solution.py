@@ -23,7 +23,7 @@ import numpy as np
 from .outdir import write_atomic
 
 __all__ = ["Segment", "Frame", "Solution", "FitResult", "SegmentRate", "Certificate", "write_atomic", "FORMAT", "SCHEMA",
-           "MAX_BYTES", "check_solution_dict"]
+           "MAX_BYTES", "check_solution_dict", "require_curves"]
 
 FORMAT = "snakeopt.solution/1"
 
@@ -334,6 +334,17 @@ def _check_definition(pb, d, frames, L):
                 _fail(f"frames[{k}].certificate.kappa_bound",
                       f"at most the definition's max_curvature {_show(pb.max_curvature)} (success is true)",
                       _show(cert["kappa_bound"]))
+
+
+def require_curves(func, frames):
+    """Raise a one-line ProblemError unless every frame has its curve (velocities and fits need it; a
+    solution.json written before curves were kept has none). ``func`` names the caller."""
+    from .errors import ProblemError
+
+    k = next((k for k, f in enumerate(frames) if f.curve is None), None)
+    if k is not None:
+        raise ProblemError(f"{func}: frame {k} has no curve (a solution.json written by an older snakeopt keeps "
+                           f"none): plan the problem again")
 
 
 def _definition_table(problem) -> dict:

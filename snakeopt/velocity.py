@@ -34,6 +34,7 @@ import casadi as ca
 import numpy as np
 
 from .curve import ArcPiece, _cumulative_quadrature
+from .solution import require_curves
 
 __all__ = ["add_velocities", "frame_velocity", "theta_rate", "exterior_rates"]
 
@@ -172,7 +173,7 @@ def add_velocities(problem, solution, solver=None, progress=None):
 
     expect_arguments("add_velocities", problem, solution)
     frames = list(solution.frames)
-    _need_curves("add_velocities", frames)
+    require_curves("add_velocities", frames)
     out = []
     L = problem.length
     for k, f in enumerate(frames):
@@ -185,12 +186,3 @@ def add_velocities(problem, solution, solver=None, progress=None):
             progress(k + 1, len(frames))
     return solution.with_frames(out)
 
-
-def _need_curves(func, frames):
-    """One line unless every frame has its curve (a solution.json written before curves were kept has none)."""
-    from .errors import ProblemError
-
-    k = next((k for k, f in enumerate(frames) if f.curve is None), None)
-    if k is not None:
-        raise ProblemError(f"{func}: frame {k} has no curve (a solution.json written by an older snakeopt keeps "
-                           f"none): plan the problem again")
