@@ -50,6 +50,7 @@ optimum led round the obstacles it cuts on their other sides (:func:`_side_start
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, replace
@@ -680,39 +681,59 @@ def solve_multistart(nlp, geometry, spec, candidates, near=None, rescue=True):
     Every start is first screened (:func:`_screen`: one NLP solve); the full solve (exchange
     rounds) runs from the best-screened start first, then from every other start whose screened
     objective is below the best certified one (a start that screens higher cannot end lower, up to
-    the exchange's small corrections), and from the starts that failed screening only while none is
-    certified. Returns (result, state, p) of the lowest objective, with ``active["starts"]`` the
-    number of starts tried. Optima that tie (mirror images, equal to 1e-9) are decided by ``near``
-    (the previous step's coefficients: the one closest to it, so the motion stays continuous), else
-    by the order of ``candidates``. Raises the first start's BlockedError when none succeeds.
+    the exchange's small corrections) and whose screened shape is not one solved already, and from
+    the starts that failed screening only while none is certified. Where the full solve from a
+    screened shape fails or ends more than :data:`SCREEN_SLACK` above the screened objective, the
+    start itself is solved too. Returns (result, state, p) of the lowest objective, with
+    ``active["starts"]`` the number of starts tried. Optima that tie (mirror images, equal to
+    1e-9) are decided by ``near`` (the previous step's coefficients: the one closest to it, so the
+    motion stays continuous), else by :func:`_precedence` of their coefficients: a rule of the
+    shapes alone, so the choice does not depend on which start rounding lets reach which image.
+    Raises the first start's BlockedError when none succeeds.
     With ``rescue`` False the last resorts (:func:`_continuation`, :func:`_grow`, seconds each) are
     skipped: for a search that tries many lengths and only needs the feasible ones.
     """
     candidates = [np.asarray(x, dtype=float) for x in candidates]
     screened = [_screen(nlp, geometry, spec, x0) for x0 in candidates] if len(candidates) > 1 else \
         [(0.0, x) for x in candidates]
-    # starts whose screened optima tie (mirror images, to rounding) are ordered by ``near``, else kept
+    # starts whose screened optima tie (mirror images, to rounding) are ordered by ``near``, else by
+    # the shapes themselves (_precedence), never by the order rounding happens to give
     fmin = min((f for f, _ in screened if math.isfinite(f)), default=math.inf)
     tied = [math.isfinite(f) and f <= fmin + 1e-9 * abs(fmin) for f, _ in screened]
     dist = [0.0 if near is None else float(np.linalg.norm(x - near)) for _, x in screened]
-    order = sorted(range(len(candidates)), key=lambda i: (not tied[i], dist[i] if tied[i] else screened[i][0], i))
-    done, first_err, solved = [], None, []
+    rank = _precedence([x for _, x in screened])
+    order = sorted(range(len(candidates)),
+                   key=lambda i: (not tied[i], (dist[i], rank[i]) if tied[i] else (screened[i][0], rank[i]), i))
+    done, first_err, tried = [], None, []
     for i in order:
         f_i, x_i = screened[i]
         if done and not f_i < min(o[0].objective for o in done) * (1 - 1e-6):
             continue
-        if near is None and math.isfinite(f_i) and any(abs(f_i - f) <= 1e-9 * abs(f) for f in solved):
-            continue  # its screened optimum ties one solved (a mirror image): the tie goes to the first anyway
-        solved.append(f_i)
+        if any(np.allclose(x_i, y, rtol=1e-9, atol=0) for y in tried):
+            continue  # screened to a shape solved already (the same start, for the full solve)
+        tried.append(x_i)
+        out = None
         try:
-            done.append(solve_exterior(nlp, geometry, spec, x_i if math.isfinite(f_i) else candidates[i]))
+            out = solve_exterior(nlp, geometry, spec, x_i if math.isfinite(f_i) else candidates[i])
+            done.append(out)
         except BlockedError as exc:
             first_err = first_err or exc
+        if math.isfinite(f_i) and (out is None or out[0].objective > f_i * (1 + SCREEN_SLACK)):
+            # the screened shape led the exchange astray (its optimum was a near relaxation): the
+            # start itself may not (bind_pinch at 0.99 max_curvature: 114.8 from the screened
+            # shape, 68.76 from the start, as at 1.0 and 1.01)
+            try:
+                done.append(solve_exterior(nlp, geometry, spec, candidates[i]))
+            except BlockedError as exc:
+                first_err = first_err or exc
     best = None
     if done:
         e = min(o[0].objective for o in done)
         ties = [o for o in done if o[0].objective <= e + 1e-9 * max(1.0, abs(e))]
-        best = ties[0] if near is None else min(ties, key=lambda o: float(np.linalg.norm(o[0].coeffs - near)))
+        if near is None:
+            best = ties[int(np.argmin(_precedence([o[0].coeffs for o in ties])))]
+        else:
+            best = min(ties, key=lambda o: float(np.linalg.norm(o[0].coeffs - near)))
     if best is None and rescue and math.isfinite(spec.kmax):
         best = _continuation(nlp, geometry, spec, candidates)
     if best is None and rescue:
@@ -722,6 +743,35 @@ def solve_multistart(nlp, geometry, spec, candidates, near=None, rescue=True):
         raise BlockedError(msg, first_err.blockers)
     res, state, p = best
     return replace(res, active=dict(res.active, starts=len(candidates))), state, p
+
+
+#: A full solve from a screened shape ending more than this fraction above the screened objective
+#: (or failing) is followed by one from the start itself (see solve_multistart).
+SCREEN_SLACK = 0.1
+
+#: Shapes closer than this (relative to the larger norm) count as one in :func:`_precedence`.
+PRECEDENCE_RTOL = 1e-6
+
+
+def _precedence(shapes):
+    """The rank of each shape (shape (count,)) in a fixed order that depends on the shapes alone:
+    the first coefficient in which two differ by more than PRECEDENCE_RTOL of the larger norm
+    decides, the smaller first (mirror images differ in sign there). Ties between optima are
+    decided by it, so which of two mirror images a multistart returns does not depend on the order
+    in which rounding lets it find them."""
+    shapes = [np.asarray(x, dtype=float) for x in shapes]
+
+    def before(i, j):
+        a, b = shapes[i], shapes[j]
+        tol = PRECEDENCE_RTOL * max(1.0, float(np.linalg.norm(a)), float(np.linalg.norm(b)))
+        d = np.flatnonzero(np.abs(a - b) > tol)
+        return -1 if d.size and a[d[0]] < b[d[0]] else (1 if d.size else 0)
+
+    order = sorted(range(len(shapes)), key=functools.cmp_to_key(before))
+    rank = [0] * len(shapes)
+    for r, i in enumerate(order):
+        rank[i] = r
+    return rank
 
 
 #: The curvature bounds, as multiples of max_curvature, of the continuation (see _continuation).

@@ -132,6 +132,118 @@ _PARAMS = ("length", "target", "start", "prev", "goal", "rows", "xpts", "kpts", 
 KAPPA_PER_PANEL = 8
 
 
+#: Solver options of the main and equality-only NLPs, per solver: tolerances at the certificate's
+#: 1e-12, warm starts that keep the previous step's multipliers.
+SOLVER_OPTIONS = {
+    "ipopt": {"print_time": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+              "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.acceptable_iter": 0,
+              "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+              "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6, "ipopt.max_iter": 200},
+    "sqpmethod": {"print_time": False, "show_eval_warnings": False, "print_header": False, "print_iteration": False,
+                  "print_status": False, "qpsol": "qrqp",
+                  "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                                    "error_on_fail": False, "max_iter": 50},
+                  "tol_pr": 1e-13, "tol_du": 1e-11, "max_iter": 100, "error_on_fail": False},
+}
+
+
+def _parameters(n, P, E, F, K):
+    """The NLP's parameter symbols in the order of :data:`_PARAMS`: name -> (symbol, slice of p)."""
+    sizes = {"length": 1, "target": 3, "start": 3, "prev": n, "goal": 5, "rows": ROW_WIDTH * (P + E) * F,
+             "xpts": E * (P + 2), "kpts": 2 * K, "kmax": 1, "wf": 1, "xw": E * F}
+    out, k0 = {}, 0
+    for name in _PARAMS:
+        out[name] = (ca.SX.sym(name, sizes[name]), slice(k0, k0 + sizes[name]))
+        k0 += sizes[name]
+    return out
+
+
+def obstacle_rows(rows, x1, x2, xp=ca):
+    """Obstacle constraint values g >= 0 of rows at points (the formula of
+    :meth:`snakeopt.clearance.Geometry.rows`): wc sig (|x - c| - rho) + n . x - c0.
+
+    ``rows`` has shape (ROW_WIDTH, m), one row a column; ``x1``, ``x2`` shape (m,) or (m, 1).
+    """
+    wc, sig, c1, c2, rho, n1, n2, c0 = (rows[i, :].T for i in range(ROW_WIDTH))
+    dist = xp.sqrt((x1 - c1) ** 2 + (x2 - c2) ** 2 + 1e-24)
+    return wc * sig * (dist - rho) + n1 * x1 + n2 * x2 - c0
+
+
+class _Quadrature:
+    """Eq 12 by a composite Gauss-Legendre rule of ``panels`` panels of ``nodes`` nodes (symbolic).
+
+    The running sums of the rule give the local displacement (lateral, axial) at every panel end
+    (``lat_ends``, ``ax_ends``, shape (panels, 1)) and at u = l (``lat_end``, ``ax_end``); the
+    nodes ``u`` and weights ``weights`` (shape (panels * nodes, 1)) serve the objective too.
+    """
+
+    def __init__(self, family, a, length, panels, nodes):
+        self.family, self.a, self.length, self.panels, self.nodes = family, a, length, panels, nodes
+        self.xi, self.w = np.polynomial.legendre.leggauss(nodes)
+        P = panels
+        frac = np.array([k + (1 + x) / 2 for k in range(P) for x in self.xi])
+        self.u = length * ca.DM(frac) / P
+        self.weights = length * ca.DM(np.tile(self.w, P)) / (2 * P)
+        th = family.theta(self.u, length, a, ca)
+        lat, ax = ca.cumsum(self.weights * ca.sin(th)), ca.cumsum(self.weights * ca.cos(th))
+        ends = list(range(nodes - 1, P * nodes, nodes))
+        self.lat_ends, self.ax_ends = lat[ends], ax[ends]
+        self.lat_end, self.ax_end = lat[-1], ax[-1]
+
+    def kappa(self, coeffs):
+        """Curvature of ``coeffs`` at the nodes, shape (panels * nodes, 1)."""
+        return self.family.kappa(self.u, self.length, coeffs, ca)
+
+    def kappa_at(self, coeffs, per_panel=None):
+        """Curvature at u = 0 and ``per_panel`` evenly spaced points a panel (KAPPA_PER_PANEL)."""
+        q = KAPPA_PER_PANEL if per_panel is None else per_panel
+        frac = np.array([0.0] + [k + (j + 1) / q for k in range(self.panels) for j in range(q)])
+        return self.family.kappa(self.length * ca.DM(frac) / self.panels, self.length, coeffs, ca)
+
+    def exchange(self, sel, start, tau):
+        """Local displacements of the panel ends and of exchange points, shape (panels + E, 1) each.
+
+        Exchange point e lies at the fraction ``tau[e]`` of the length in the panel ``sel[:, e]``
+        (one-hot, shape (panels, E)) that starts at the fraction ``start[e]``: the running sum up
+        to that panel's start plus the rule over the rest of the way.
+        """
+        E = int(tau.numel())
+        if not E:
+            return self.lat_ends, self.ax_ends
+        l, xi, w = self.length, self.xi, self.w
+        ua, ub = start * l, tau * l
+        span = (ub - ua).T  # (1, E)
+        U = ca.repmat(ua.T, self.nodes, 1) + ca.mtimes(ca.DM(1 + xi), span) / 2  # (nodes, E)
+        th = self.family.theta(U, l, self.a, ca)
+        Wt = ca.mtimes(ca.DM(w), span) / 2
+        zero = ca.SX.zeros(1, 1)
+        lat0 = ca.mtimes(ca.vertcat(zero, self.lat_ends[:-1]).T, sel)
+        ax0 = ca.mtimes(ca.vertcat(zero, self.ax_ends[:-1]).T, sel)
+        lat = ca.sum1(ca.vertcat(lat0, Wt * ca.sin(th)))
+        ax = ca.sum1(ca.vertcat(ax0, Wt * ca.cos(th)))
+        return ca.vertcat(self.lat_ends, lat.T), ca.vertcat(self.ax_ends, ax.T)
+
+
+def _sip_function(family, panels, nodes):
+    """The constraints at a free arc length u with their derivatives in u (see ``sensitivity``):
+    ``sip(a, u, row, length, start, kmax)`` -> g_u, g_uu, g_ua, g_ul of an obstacle row, then of kappa."""
+    a, u = ca.SX.sym("a", family.count), ca.SX.sym("u")
+    row, length, start, kmax = ca.SX.sym("row", ROW_WIDTH), ca.SX.sym("length"), ca.SX.sym("start", 3), ca.SX.sym("kmax")
+    xi, w = np.polynomial.legendre.leggauss(nodes)
+    frac = np.array([k + (1 + x) / 2 for k in range(panels) for x in xi])
+    th = family.theta(u * ca.DM(frac) / panels, length, a, ca)
+    wt = u * ca.DM(np.tile(w, panels)) / (2 * panels)
+    lu, axu = ca.sum1(wt * ca.sin(th)), ca.sum1(wt * ca.cos(th))
+    x1, x2 = frame_to_world(start[:2], start[2], (lu, axu), ca)
+    g_obs = obstacle_rows(row, x1, x2)
+    g_kap = family.kappa(u, length, a, ca) / kmax
+    outs = []
+    for g in (g_obs, g_kap):
+        gu = ca.jacobian(g, u)
+        outs += [gu, ca.jacobian(gu, u), ca.jacobian(gu, a), ca.jacobian(gu, length)]
+    return ca.Function("sip", [a, u, row, length, start, kmax], outs)
+
+
 class ExteriorNLP:
     """An exterior-segment NLP, built once, solved many times (eqs 11-12).
 
@@ -174,130 +286,76 @@ class ExteriorNLP:
     def __init__(self, family: ModeFamily, free_end=False, objective="bending", solver="ipopt",
                  panels=8, nodes=6, planes=2, kappa_bound=True, smooth_weight=1.0, exchange=12,
                  kappa_exchange=24):
+        if solver not in SOLVER_OPTIONS:
+            raise ValueError(f"unknown solver {solver!r}; expected 'ipopt' or 'sqpmethod'")
         self.family, self.free_end, self.objective, self.solver = family, free_end, objective, solver
         self.panels, self.nodes, self.planes, self.kappa_bound = panels, nodes, planes, kappa_bound
         self.exchange, self.kappa_exchange = exchange, kappa_exchange
         n, P, E, F = family.count, panels, exchange, planes
-        a = ca.SX.sym("a", n)
-        length = ca.SX.sym("length")
-        target = ca.SX.sym("target", 3)  # dtheta, lateral, axial
-        start = ca.SX.sym("start", 3)  # p0 (2), theta0
-        prev = ca.SX.sym("prev", n)
-        goal = ca.SX.sym("goal", 5)  # position (2), weight, heading, heading weight
-        rows = ca.SX.sym("rows", ROW_WIDTH * (P + E) * F)
-        xpts = ca.SX.sym("xpts", E * (P + 2))
-        kpts = ca.SX.sym("kpts", 2 * kappa_exchange)
-        kmax = ca.SX.sym("kmax")
-        wf = ca.SX.sym("wf")
-        xw = ca.SX.sym("xw", E * F)
-        params = [("length", length), ("target", target), ("start", start), ("prev", prev), ("goal", goal),
-                  ("rows", rows), ("xpts", xpts), ("kpts", kpts), ("kmax", kmax), ("wf", wf), ("xw", xw)]
-        self.layout, k0 = {}, 0
-        for name, sym in params:
-            self.layout[name] = slice(k0, k0 + int(sym.numel()))
-            k0 += int(sym.numel())
-        P_all = ca.vertcat(*[sym for _, sym in params])
+        sym = _parameters(n, P, E, F, kappa_exchange)
+        self.layout = {name: sl for name, (_, sl) in sym.items()}
+        P_all = ca.vertcat(*[s for s, _ in sym.values()])
+        a, length, target, start = ca.SX.sym("a", n), sym["length"][0], sym["target"][0], sym["start"][0]
+        kmax, xpts = sym["kmax"][0], sym["xpts"][0]
+        quad = _Quadrature(family, a, length, P, nodes)
 
-        xi, w = np.polynomial.legendre.leggauss(nodes)
-
-        def tangent(u):
-            th = family.theta(u, length, a, ca)
-            return ca.sin(th), ca.cos(th)
-
-        lat = ax = 0
-        energy = change = 0
-        pts = []  # local displacement at the end of every panel (eq 12 up to u_k)
-        kap_pts = [family.kappa(0 * length, length, a, ca)]
-        for k in range(P):
-            for j in range(nodes):
-                u = length * (k + (1 + xi[j]) / 2) / P
-                wt = length * w[j] / (2 * P)
-                sn, cs = tangent(u)
-                lat += wt * sn
-                ax += wt * cs
-                kap = family.kappa(u, length, a, ca)
-                energy += wt * kap**2
-                if objective == "smooth":
-                    change += wt * (kap - family.kappa(u, length, prev, ca)) ** 2
-            pts.append((lat, ax))
-            kap_pts += [family.kappa(length * (k + (q + 1) / KAPPA_PER_PANEL) / P, length, a, ca)
-                        for q in range(KAPPA_PER_PANEL)]
-        self.n_kappa_fixed = len(kap_pts)
-        # exchange points: the end of the panel they lie in plus a Gauss-Legendre rule over the rest,
-        # up to tau (a variable of the main solve, the parameter tb everywhere else)
+        # objective: int kappa^2 du (plus the smooth term), by the composite rule
+        kap = quad.kappa(a)
+        f = ca.sum1(quad.weights * kap**2)
+        if objective == "smooth":
+            f += smooth_weight * ca.sum1(quad.weights * (kap - quad.kappa(sym["prev"][0])) ** 2)
+        # clearance points: the panel ends (fixed) and the exchange points, at tau (a variable of the
+        # main solve, the parameter tbs everywhere else)
         tau = ca.SX.sym("tau", E)
-        tbs = ca.vertcat(*[xpts[e * (P + 2) + P + 1] for e in range(E)]) if E else ca.SX(0, 1)
-        starts = [(0.0, 0.0)] + pts[:-1]
-        for e in range(E):
-            sel = xpts[e * (P + 2): e * (P + 2) + P]
-            ta = xpts[e * (P + 2) + P]
-            ua, ub = ta * length, tau[e] * length
-            px = sum(sel[k] * starts[k][0] for k in range(P))
-            py = sum(sel[k] * starts[k][1] for k in range(P))
-            for j in range(nodes):
-                sn, cs = tangent(ua + (ub - ua) * (1 + xi[j]) / 2)
-                px += (ub - ua) * w[j] / 2 * sn
-                py += (ub - ua) * w[j] / 2 * cs
-            pts.append((px, py))
-        for e in range(kappa_exchange):
-            kap_pts.append(kpts[2 * e + 1] * family.kappa(kpts[2 * e] * length, length, a, ca))
+        X = ca.reshape(xpts, P + 2, E)  # column e: panel one-hot (P), panel start, point (fractions)
+        tbs = X[P + 1, :].T
+        lat, ax = quad.exchange(X[:P, :], X[P, :].T, tau)
         th_end = family.theta(length, length, a, ca)
-        f = energy + (smooth_weight * change if objective == "smooth" else 0)
         eq = []
         if not free_end:
             if family.name == "paper":
                 # eq 24's single mode keeps eq 11 and the lateral part of eq 12 by symmetry; only the
                 # axial distance (eq 21) is a constraint (the others would be zero rows, breaking LICQ)
-                eq = [ax - target[2]]
+                eq = [quad.ax_end - target[2]]
             else:
-                eq = [th_end - target[0], lat - target[1], ax - target[2]]  # eqs 11, 12
+                eq = [th_end - target[0], quad.lat_end - target[1], quad.ax_end - target[2]]  # eqs 11, 12
         else:
-            gx, gy = frame_to_world(start[:2], start[2], (lat, ax), ca)
+            goal = sym["goal"][0]
+            gx, gy = frame_to_world(start[:2], start[2], (quad.lat_end, quad.ax_end), ca)
             f += goal[2] * ((gx - goal[0]) ** 2 + (gy - goal[1]) ** 2)
             f += goal[4] * (start[2] + th_end - goal[3]) ** 2
         self.n_eq = len(eq)
-        kap_g = [kp / kmax for kp in kap_pts] if kappa_bound else []
-        self.n_kappa = len(kap_g)
-        world = [frame_to_world(start[:2], start[2], p, ca) for p in pts]
-        obs_g = []
-        for q, (x1, x2) in enumerate(world):
-            for r in range(F):
-                o = ROW_WIDTH * (q * F + r)
-                wc, sig, c1, c2, rho, n1, n2, c0 = (rows[o + i] for i in range(ROW_WIDTH))
-                dist = ca.sqrt((x1 - c1) ** 2 + (x2 - c2) ** 2 + 1e-24)
-                obs_g.append(wc * sig * (dist - rho) + n1 * x1 + n2 * x2 - c0)
-        self.n_rows = len(obs_g)
+        # curvature at 0, KAPPA_PER_PANEL points a panel, then the weighted exchange points
+        kp = ca.reshape(sym["kpts"][0], 2, kappa_exchange)
+        kap_pts = ca.vertcat(quad.kappa_at(a), kp[1, :].T * family.kappa(kp[0, :].T * length, length, a, ca))
+        self.n_kappa_fixed = 1 + P * KAPPA_PER_PANEL
+        kap_g = kap_pts / kmax if kappa_bound else ca.SX(0, 1)
+        self.n_kappa = int(kap_g.numel())
+        x1, x2 = frame_to_world(start[:2], start[2], (lat, ax), ca)
+        obs_tau = obstacle_rows(ca.reshape(sym["rows"][0], ROW_WIDTH, (P + E) * F), ca.vec(ca.repmat(x1.T, F, 1)),
+                                ca.vec(ca.repmat(x2.T, F, 1)))
+        self.n_rows = int(obs_tau.numel())
         # local reduction of the semi-infinite constraint: an exchange point that tracks a contact
         # (weights xw on its rows, summing to 1) is a variable held at the extremum of its row,
         # d g / d tau = 0, so the solve ends with the point on the contact; the others are fixed,
         # tau = tb. At the optimum the multipliers of these equalities vanish (lambda g_tau = 0
         # there), so the NLP's multipliers are those of the semi-infinite problem.
-        stat = []
-        for e in range(E):
-            w_e = [xw[e * F + r] for r in range(F)]
-            d = sum(w_e[r] * ca.jacobian(obs_g[(P + e) * F + r], tau[e]) for r in range(F))
-            stat.append(d + (1 - sum(w_e)) * (tau[e] - tbs[e]))
-        self.n_stat = len(stat)
-        g_tau = ca.vertcat(*(eq + kap_g + obs_g))
+        # (each exchange row depends on its own point's tau alone: one forward sweep gives them all)
+        xw = ca.reshape(sym["xw"][0], F, E)
+        d_tau = ca.reshape(ca.jtimes(obs_tau[P * F:], tau, ca.DM.ones(E)), F, E) if E else ca.SX(F, 0)
+        d = wsum = 0
+        for r in range(F):
+            d, wsum = d + xw[r, :] * d_tau[r, :], wsum + xw[r, :]
+        stat = (d + (1 - wsum) * (tau - tbs).T).T if E else ca.SX(0, 1)
+        self.n_stat = E
+        g_tau = ca.vertcat(*eq, kap_g, obs_tau)
         g_all = ca.substitute(g_tau, tau, tbs) if E else g_tau
-        obs_g = [ca.substitute(g, tau, tbs) for g in obs_g] if E else obs_g
+        obs_g = g_all[self.n_eq + self.n_kappa:]
         self._lbg = np.array([0.0] * self.n_eq + [-1.0] * self.n_kappa + [0.0] * self.n_rows)
         self._ubg = np.array([0.0] * self.n_eq + [1.0] * self.n_kappa + [math.inf] * self.n_rows)
-        nlp = {"x": ca.vertcat(a, tau), "p": P_all, "f": f, "g": ca.vertcat(g_tau, *stat)}
-        if solver == "ipopt":
-            opts = {"print_time": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
-                    "ipopt.constr_viol_tol": 1e-12, "ipopt.acceptable_iter": 0,
-                    "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
-                    "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6,
-                    "ipopt.max_iter": 200}
-        elif solver == "sqpmethod":
-            opts = {"print_time": False, "show_eval_warnings": False, "print_header": False, "print_iteration": False, "print_status": False,
-                    "qpsol": "qrqp", "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
-                                                       "error_on_fail": False, "max_iter": 50},
-                    "tol_pr": 1e-13, "tol_du": 1e-11, "max_iter": 100, "error_on_fail": False}
-        else:
-            raise ValueError(f"unknown solver {solver!r}; expected 'ipopt' or 'sqpmethod'")
-        self._solver = ca.nlpsol("exterior", solver, nlp, opts)
+        opts = SOLVER_OPTIONS[solver]
+        self._solver = ca.nlpsol("exterior", solver, {"x": ca.vertcat(a, tau), "p": P_all, "f": f,
+                                                      "g": ca.vertcat(g_tau, stat)}, opts)
         # the same NLP with only the equality constraints (eqs 11-12): when every inequality is
         # inactive at its optimum, that optimum is also a KKT point of the full NLP (zero multipliers
         # for the inequalities), and it is found in fewer, cheaper iterations
@@ -307,15 +365,14 @@ class ExteriorNLP:
         # the objective as a small tie-break); feasible from any start, t = 0 exactly when the
         # constraints as linearized can all be met (the way out of a penetrating start)
         t = ca.SX.sym("t")
-        kg = ca.vertcat(*kap_g) if kap_g else ca.SX(0, 1)
-        og = ca.vertcat(*obs_g) if obs_g else ca.SX(0, 1)
-        g_el = ca.vertcat(*(eq + [kg + t, kg - t, og + t]))
+        kg = g_all[self.n_eq: self.n_eq + self.n_kappa]
+        g_el = ca.vertcat(*eq, kg + t, kg - t, obs_g + t)
         self._lbg_el = np.array([0.0] * self.n_eq + [-1.0] * self.n_kappa + [-math.inf] * self.n_kappa
                                 + [0.0] * self.n_rows)
         self._ubg_el = np.array([0.0] * self.n_eq + [math.inf] * self.n_kappa + [1.0] * self.n_kappa
                                 + [math.inf] * self.n_rows)
         # built on first use (most segments never need it; building costs a sixth of the NLP's)
-        self._elastic_nlp = {"x": ca.vertcat(a, t), "p": P_all, "f": t + wf * f, "g": g_el}
+        self._elastic_nlp = {"x": ca.vertcat(a, t), "p": P_all, "f": t + sym["wf"][0] * f, "g": g_el}
         self._objective = ca.Function("objective", [a, P_all], [f])
         self._ineq = ca.Function("ineq", [a, P_all], [g_all[self.n_eq:]])
         # KKT derivatives for the sensitivity of the optimum to the parameters (implicit function
@@ -325,30 +382,12 @@ class ExteriorNLP:
         grad_l = ca.gradient(f + ca.dot(lam, g_all), a)
         self._kkt = ca.Function("kkt", [a, lam, P_all, dP], [ca.jacobian(grad_l, a), ca.jacobian(g_all, a),
                                                              ca.jtimes(grad_l, P_all, dP), ca.jtimes(g_all, P_all, dP)])
-        end = ca.vertcat(th_end, lat, ax)
+        end = ca.vertcat(th_end, quad.lat_end, quad.ax_end)
         self._end_jac = ca.Function("end_jac", [a, P_all, dP], [ca.jacobian(end, a), ca.jtimes(end, P_all, dP)])
         # the same formulas, as functions for the planner: panel-end world positions, end pose
-        self._points = ca.Function("points", [a, P_all], [ca.horzcat(*[ca.vertcat(*p) for p in world[:P]]).T])
+        self._points = ca.Function("points", [a, P_all], [ca.horzcat(x1[:P], x2[:P])])
         self._end = ca.Function("end", [a, P_all], [end])
-        # the same constraints at a free arc length u, with their derivatives in u: an active
-        # constraint of the semi-infinite problem sits at a moving extremum u*(a, d) (see sensitivity)
-        u = ca.SX.sym("u")
-        row = ca.SX.sym("row", ROW_WIDTH)
-        lu = axu = 0
-        for k in range(P):
-            for j in range(nodes):
-                sn, cs = tangent(u * (k + (1 + xi[j]) / 2) / P)
-                lu += u * w[j] / (2 * P) * sn
-                axu += u * w[j] / (2 * P) * cs
-        x1, x2 = frame_to_world(start[:2], start[2], (lu, axu), ca)
-        wc, sig, c1, c2, rho, n1, n2, c0 = (row[i] for i in range(ROW_WIDTH))
-        g_obs = wc * sig * (ca.sqrt((x1 - c1) ** 2 + (x2 - c2) ** 2 + 1e-24) - rho) + n1 * x1 + n2 * x2 - c0
-        g_kap = family.kappa(u, length, a, ca) / kmax
-        outs = []
-        for g in (g_obs, g_kap):
-            gu = ca.jacobian(g, u)
-            outs += [gu, ca.jacobian(gu, u), ca.jacobian(gu, a), ca.jacobian(gu, length)]
-        self._sip = ca.Function("sip", [a, u, row, length, start, kmax], outs)
+        self._sip = _sip_function(family, P, nodes)
 
     # -- parameters ----------------------------------------------------------------------------
     def pack(self, length, target=(0.0, 0.0, 0.0), start=(0.0, 0.0, 0.0), prev=None, goal=None,

@@ -459,7 +459,7 @@ def test_a_held_point_ends_on_its_contact_and_only_within_its_window(monkeypatch
     started three panels away (outside the window of one panel before and two after) IPOPT holds it
     at the window's end by bending the shape: that multiplier is large, which solve_exterior refuses
     (HELD_MULTIPLIER_RTOL); a held solve refused or failed is solved again with fixed points: the
-    same optimum."""
+    same optimum (or its mirror image: see test_mirror_images_are_decided_by_the_shapes)."""
     import snakeopt.avoidance as A
 
     pb = load_problem(ROOT / "problems" / "bind_pinch.toml")
@@ -503,7 +503,10 @@ def test_a_held_point_ends_on_its_contact_and_only_within_its_window(monkeypatch
     monkeypatch.setattr(type(nlp), "solve", fail_held)
     res2, _, _ = pl.solve_segment(*args)
     assert failed and abs(res2.objective - res.objective) <= 1e-9 * res.objective
-    assert np.allclose(res2.active["contacts"], res.active["contacts"], rtol=0, atol=1e-9)
+    # bind_pinch is symmetric under the reflection y -> 0.4 - y with s -> l - s (ends and obstacles
+    # level with the middle): the same optimum, or its mirror image with the contact at l - u
+    c, c2 = np.asarray(res.active["contacts"]), np.asarray(res2.active["contacts"])
+    assert np.allclose(c2, c, rtol=0, atol=1e-9) or np.allclose(c2, (l - c)[::-1], rtol=0, atol=1e-9)
 
 
 def test_active_steps_take_one_solve(monkeypatch):
@@ -616,3 +619,74 @@ def test_side_starts_pass_an_obstacle_on_its_other_side():
     rep = geo.curve_clearance(Curve((ModalPiece(FAM, tuple(res.coeffs), 1.0),)).position, 0.0, 1.0, kbound=60.0,
                               floor=0.01, tol=CLEARANCE_TOL, n0=160)
     assert rep.lower >= 0.01 - 2 * CLEARANCE_TOL
+
+
+def _pinch_spec(pb, pl, kmax_scale=1.0):
+    from snakeopt.avoidance import ExteriorSpec
+
+    t, L = pb.tunnels[0], pl.unit
+    return ExteriorSpec(length=pb.length / L, start=(np.asarray(pb.base_position) / L, pb.base_heading),
+                        end=(np.asarray(t.entrance) / L, t.heading), margin=pl.margin / L,
+                        kmax=kmax_scale * pb.max_curvature * L, goal=None, prev=None, label="base", step=None)
+
+
+def test_mirror_images_are_decided_by_the_shapes_not_the_order_of_the_starts():
+    """bind_pinch's base segment at depth 0 is symmetric under y -> 0.4 - y with s -> l - s, which
+    maps kappa(u) to kappa(l - u): a Fourier coefficient of cos(k pi u / l) gets (-1)^k, one of
+    sin(k pi u / l) gets (-1)^(k+1). Started from an optimum and from its mirror image, the solves
+    end at contacts u and l - u with equal energy; given both starts, in either order, a cold
+    multistart returns the same one (the tie is decided by _precedence, not by the order)."""
+    import snakeopt.avoidance as A
+
+    pb = load_problem(ROOT / "problems" / "bind_pinch.toml")
+    pl = Planner(pb)
+    spec = _pinch_spec(pb, pl)
+    nlp = pl.nlp("base")
+    assert pl.unit == 1.0 and nlp.family.name == "fourier"
+    a = pl.solve_segment("base", pb.length, (pb.base_position, pb.base_heading),
+                         (pb.tunnels[0].entrance, pb.tunnels[0].heading))[0].coeffs
+    k = (np.arange(nlp.family.count) + 1) // 2
+    sign = np.where(np.arange(nlp.family.count) % 2 == 1, (-1.0) ** k, (-1.0) ** (k + 1))
+    sign[0] = 1.0
+    m = sign * a
+    one = A.solve_exterior(nlp, pl.unit_geometry, spec, a)[0]
+    two = A.solve_exterior(nlp, pl.unit_geometry, spec, m)[0]
+    assert abs(one.objective - two.objective) <= 1e-9 * one.objective
+    (u1,), (u2,) = one.active["contacts"], two.active["contacts"]
+    assert abs(u1 + u2 - spec.length) <= 1e-9 and abs(u1 - u2) > 0.1
+    picks = [A.solve_multistart(nlp, pl.unit_geometry, spec, starts)[0] for starts in ([a, m], [m, a])]
+    assert np.allclose(picks[0].coeffs, picks[1].coeffs, rtol=0, atol=1e-9)
+    first = one if A._precedence([one.coeffs, two.coeffs])[0] == 0 else two
+    assert np.allclose(picks[0].coeffs, first.coeffs, rtol=0, atol=1e-8)
+    # the rule itself: a fixed order of the shapes, whatever order they are listed in
+    assert A._precedence([a, m]) == A._precedence([m, a])[::-1]
+
+
+def test_a_start_is_solved_itself_when_its_screened_shape_leads_astray(monkeypatch):
+    """The screen ranks starts by a near relaxation; a full solve from the screened shape that ends
+    far above it (SCREEN_SLACK) is followed by one from the start itself. Fed a screen that sends
+    every start to another local optimum of bind_pinch's base segment (114.8 against 68.76), the
+    multistart still returns the 68.76 optimum; with the fallback off (SCREEN_SLACK = inf) it
+    returns the one the screen led to."""
+    import snakeopt.avoidance as A
+
+    pb = load_problem(ROOT / "problems" / "bind_pinch.toml")
+    pl = Planner(pb)
+    spec = _pinch_spec(pb, pl)
+    nlp = pl.nlp("base")
+    cands = A.starts(nlp.family, spec)
+    good = A.solve_multistart(nlp, pl.unit_geometry, spec, cands)[0]
+    found = []
+    for x in cands:
+        try:
+            found.append(A.solve_exterior(nlp, pl.unit_geometry, spec, x)[0])
+        except A.BlockedError:
+            pass
+    bad = max(found, key=lambda r: r.objective)
+    assert bad.objective > 1.5 * good.objective  # a second local optimum exists (measured 114.8 / 68.76)
+    monkeypatch.setattr(A, "_screen", lambda nlp, g, spec, x0: (0.5 * good.objective, np.asarray(bad.coeffs)))
+    res = A.solve_multistart(nlp, pl.unit_geometry, spec, cands)[0]
+    assert abs(res.objective - good.objective) <= 1e-9 * good.objective
+    monkeypatch.setattr(A, "SCREEN_SLACK", math.inf)
+    res = A.solve_multistart(nlp, pl.unit_geometry, spec, cands)[0]
+    assert abs(res.objective - bad.objective) <= 1e-6 * bad.objective
