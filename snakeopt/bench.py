@@ -412,11 +412,11 @@ def run_baselines(problems=("paper_fig5", "multi_tunnel"), ns=(5, 10, 20, 50), c
     have_ompl = ompl_available()
     for name in problems:
         pb = load_problem(name)
-        depths = pb.schedule.depths()
         for n in ns:
             t0 = time.perf_counter()
             pl = Planner(pb)
             sol = pl.plan()
+            depths = pl.depths()
             sol, table = fit_solution(pb, sol, links=n, methods=("nonlinear",))
             t_snake = time.perf_counter() - t0
             coll = table["methods"]["nonlinear"]["collisions"]

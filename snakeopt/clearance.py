@@ -17,6 +17,7 @@ serve the discrete arm's link checks and baselines.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -376,58 +377,84 @@ class Geometry:
             D[:, f] = np.inf
         inside = D < 0
         order = np.argsort(D, axis=1)[:, :per_point]
+        k_slots = order.shape[1]
+        J = np.repeat(np.arange(m)[:, None], k_slots, axis=1)
+        Ds = D[J, order]
+        valid = np.isfinite(Ds) & (Ds <= radius)
+        feats[:, :k_slots] = np.where(valid, order, -1)
+        circ_of, seg_groups, arc_groups = self._primitives
+        # the nearest straight and arc primitive of every (point, feature): index and distance
         dseg, tseg, qseg = _point_segment(P, self.seg_a, self.seg_b)
+        seg_k, seg_d = np.full((m, self.n_features), -1), np.full((m, self.n_features), np.inf)
+        for f, idx in seg_groups:
+            k = idx[np.argmin(dseg[:, idx], axis=1)]
+            seg_k[:, f], seg_d[:, f] = k, dseg[np.arange(m), k]
+        arc_k, arc_d = np.full((m, self.n_features), -1), np.full((m, self.n_features), np.inf)
         if self.arc_own.size:
             darc, iarc = _point_arc(P, self.arc_c, self.arc_r, self.arc_a0, self.arc_sweep)
-        for j in range(m):
-            for r, f in enumerate(order[j]):
-                if not np.isfinite(D[j, f]) or D[j, f] > radius:
-                    continue
-                feats[j, r] = f
-                p = P[j]
-                ci = np.flatnonzero(self.circ_own == f)
-                if ci.size:
-                    c = self.circ_c[ci[0]]
-                    rows[j, r] = (1.0, 1.0, c[0], c[1], self.circ_r[ci[0]] + margin, 0.0, 0.0, 0.0)
-                    continue
-                best, kind, k = math.inf, None, -1
-                si = np.flatnonzero(self.seg_own == f)
-                if si.size:
-                    k = si[np.argmin(dseg[j, si])]
-                    best, kind = dseg[j, k], "seg"
-                ai = np.flatnonzero(self.arc_own == f)
-                if ai.size:
-                    ka = ai[np.argmin(darc[j, ai])]
-                    if darc[j, ka] < best:
-                        best, kind, k = darc[j, ka], "arc", ka
-                if kind == "arc" and iarc[j, k]:
-                    c, R = self.arc_c[k], self.arc_r[k]
-                    sig = 1.0 if np.hypot(*(p - c)) >= R else -1.0
-                    rows[j, r] = (1.0, sig, c[0], c[1], R + sig * margin, 0.0, 0.0, 0.0)
-                    continue
-                if kind == "arc":  # nearest is an end of the arc
-                    e0, e1 = _arc_ends(self.arc_c[k:k + 1], self.arc_r[k:k + 1], self.arc_a0[k:k + 1],
-                                       self.arc_sweep[k:k + 1])
-                    q = e0[0] if np.hypot(*(p - e0[0])) <= np.hypot(*(p - e1[0])) else e1[0]
-                    vertex = True
-                else:
-                    q = qseg[j, k]
-                    vertex = tseg[j, k] <= 0.0 or tseg[j, k] >= 1.0
-                if vertex and not inside[j, f]:
-                    rows[j, r] = (1.0, 1.0, q[0], q[1], margin, 0.0, 0.0, 0.0)
-                    continue
-                v = p - q
-                nv = math.hypot(*v)
-                if nv < 1e-14:  # on the boundary: the edge's own normal, facing out of a solid
-                    e = self.seg_b[k] - self.seg_a[k] if kind == "seg" else np.array([1.0, 0.0])
-                    v = np.array([e[1], -e[0]])
-                    probe = q + 1e-9 * v / max(math.hypot(*v), 1e-300)
-                    if self.point_distances(probe[None])[0, f] < 0:
-                        v = -v
-                    nv = math.hypot(*v)
-                n = (-v if inside[j, f] else v) / nv
-                rows[j, r] = (0.0, 0.0, 0.0, 0.0, 0.0, n[0], n[1], float(n @ q) + margin)
+            for f, idx in arc_groups:
+                k = idx[np.argmin(darc[:, idx], axis=1)]
+                arc_k[:, f], arc_d[:, f] = k, darc[np.arange(m), k]
+        ci = circ_of[order]
+        circle = valid & (ci >= 0)
+        if np.any(circle):
+            k = ci[circle]
+            rows[:, :k_slots][circle] = np.column_stack([np.ones((k.size, 2)), self.circ_c[k], self.circ_r[k] + margin,
+                                                         np.zeros((k.size, 3))])
+        sk, ak = seg_k[J, order], arc_k[J, order]
+        use_arc = valid & ~circle & (arc_d[J, order] < seg_d[J, order])
+        use_seg = valid & ~circle & ~use_arc
+        # an arc's interior: its exact distance from the side the point is on
+        on_arc = use_arc & (iarc[J, np.maximum(ak, 0)] if self.arc_own.size else False)
+        if np.any(on_arc):
+            k = ak[on_arc]
+            cc, R, p = self.arc_c[k], self.arc_r[k], P[J[on_arc]]
+            sig = np.where(np.hypot(*(p - cc).T) >= R, 1.0, -1.0)
+            rows[:, :k_slots][on_arc] = np.column_stack([np.ones(k.size), sig, cc, R + sig * margin, np.zeros((k.size, 3))])
+        # the nearest point q otherwise: an end of the arc, or the nearest point of the segment
+        q = np.zeros((m, k_slots, 2))
+        vertex = np.zeros((m, k_slots), dtype=bool)
+        q[use_seg] = qseg[J[use_seg], sk[use_seg]]
+        t = tseg[J[use_seg], sk[use_seg]]
+        vertex[use_seg] = (t <= 0.0) | (t >= 1.0)
+        at_end = use_arc & ~on_arc
+        if np.any(at_end):
+            k = ak[at_end]
+            e0, e1 = _arc_ends(self.arc_c[k], self.arc_r[k], self.arc_a0[k], self.arc_sweep[k])
+            p = P[J[at_end]]
+            q[at_end] = np.where((np.hypot(*(p - e0).T) <= np.hypot(*(p - e1).T))[:, None], e0, e1)
+            vertex[at_end] = True
+        ins = inside[J, order]
+        point = (use_seg | at_end) & vertex & ~ins
+        if np.any(point):
+            n_pt = int(point.sum())
+            rows[:, :k_slots][point] = np.column_stack([np.ones((n_pt, 2)), q[point], np.full(n_pt, margin),
+                                                        np.zeros((n_pt, 3))])
+        # a polygon edge or straight wall, or an end seen from inside a solid: the plane through q
+        # normal to the separating direction (the outward normal from inside)
+        jj, rr = np.nonzero((use_seg | at_end) & ~point)
+        Q = q[jj, rr]
+        V = P[jj] - Q
+        NV = np.array([math.hypot(*v) for v in V])
+        for i in np.flatnonzero(NV < 1e-14):  # on the boundary: the edge's own normal, facing out of a solid
+            j, r = jj[i], rr[i]
+            e = self.seg_b[sk[j, r]] - self.seg_a[sk[j, r]] if use_seg[j, r] else np.array([1.0, 0.0])
+            v = np.array([e[1], -e[0]])
+            probe = Q[i] + 1e-9 * v / max(math.hypot(*v), 1e-300)
+            V[i] = -v if self.point_distances(probe[None])[0, order[j, r]] < 0 else v
+            NV[i] = math.hypot(*V[i])
+        N = np.where(ins[jj, rr][:, None], -V, V) / NV[:, None] if jj.size else np.zeros((0, 2))
+        rows[jj, rr] = np.column_stack([np.zeros((jj.size, 5)), N, N[:, 0] * Q[:, 0] + N[:, 1] * Q[:, 1] + margin])
         return rows, feats
+
+    @functools.cached_property
+    def _primitives(self):
+        """Per feature: its circle's index (-1 if none), and the indices of its segments and arcs."""
+        circ_of = np.full(self.n_features, -1, dtype=int)
+        circ_of[self.circ_own] = np.arange(self.circ_own.size)
+        seg = [(f, np.flatnonzero(self.seg_own == f)) for f in np.unique(self.seg_own)]
+        arc = [(f, np.flatnonzero(self.arc_own == f)) for f in np.unique(self.arc_own)]
+        return circ_of, seg, arc
 
     # -- certified clearance of a curve --------------------------------------------------------
     def curve_clearance(self, position, s0, s1, kbound, floor=0.0, skip=(), tol=1e-9, n0=None,

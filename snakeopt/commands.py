@@ -106,10 +106,16 @@ def check_summary(path):
         lines.append(f"  {r['index']:>6} {r['length']:>8.4f} {r['width']:>7.4f} {r['pieces']:>6} "
                      f"{r['max_curvature']:>8.3f} {c:>10}  ({r['exit'][0]:.4f}, {r['exit'][1]:.4f}) "
                      f"heading {r['exit_heading']:.4f}")
-    lines.append(f"  {len(pb.obstacles)} obstacles; depth {pb.schedule.depth[0]:g} -> {pb.schedule.depth[1]:g} "
+    lines.append(f"  {len(pb.obstacles)} obstacles; depth {pb.schedule.depth[0]:g} -> {_end(pb, 'g')} "
                  f"(max {pb.length - chord:.4f}) in {pb.schedule.steps} steps; exterior {pb.exterior.modes} "
                  f"x{pb.exterior.count}, {pb.exterior.objective}, {pb.exterior.solver}")
     return summary, "\n".join(lines)
+
+
+def _end(pb, fmt):
+    """The schedule's last depth as text: a number, or the end of the path (found when planning)."""
+    d1 = pb.schedule.depth[1]
+    return "the end of the path (found when planning)" if d1 is None else format(d1, fmt)
 
 
 def show(path, output):
@@ -130,7 +136,7 @@ def synthesize_command(args):
     """``snakeopt synthesize``: tunnels for an obstacle field, written as an ordinary problem file."""
     from .export import write_problem
 
-    _check_writable(args.output)  # before the synthesis (loading a field synthesizes it: seconds)
+    _check_writable(args.output)  # before the synthesis (loading a field synthesizes it)
     pb = load_problem(args.file)
     if pb.synthesis is None:
         raise ProblemError("has [[tunnels]] already; synthesize takes a field file with [synthesis] and [goal]",
@@ -144,7 +150,7 @@ def synthesize_command(args):
     else:
         print(f"{args.file}: route of length {rep['route_length']:.4f} in {1e3 * rep['seconds']:.1f} ms, "
               f"{len(pb.tunnels)} tunnel(s) of length {', '.join(f'{t.length:.4f}' for t in pb.tunnels)}; "
-              f"depth {pb.schedule.depth[0]:.4f} -> {pb.schedule.depth[1]:.4f}")
+              f"depth {pb.schedule.depth[0]:.4f} -> {_end(pb, '.4f')}")
         print(f"wrote {args.output}")
     return 0
 

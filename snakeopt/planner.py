@@ -20,21 +20,21 @@ motion is continuous.
 from __future__ import annotations
 
 import collections
+import functools
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from .avoidance import BlockedError, ExteriorSpec, solve_exterior, solve_multistart, starts
 from .clearance import Geometry
 from .curve import ArcPiece, Curve, ModalPiece, clip_chain
 from .errors import PlanningError, ProblemError
 from .exterior import ExteriorNLP, coeff_scale
-from .pose import relative_pose
 from .modes import mode_family
+from .path import Leg, build_path, layout, path_end
 from .solution import Frame, Segment, SegmentRate, Solution
 from .certify import certify_frame
 from .tunnel import Tunnel, circle_obstacle, polygon_obstacle
@@ -46,19 +46,6 @@ __all__ = ["Planner", "solve", "Leg", "layout"]
 #: kept (each holds 20-60 MB of CasADi functions; a sweep over many structures evicts the oldest).
 _NLP_CACHE = collections.OrderedDict()
 NLP_CACHE_SIZE = 16
-
-
-@dataclass(frozen=True)
-class Leg:
-    """A stretch of the tip's path: a tunnel or a connector, starting at path position ``start``."""
-
-    kind: str  # "tunnel" or "connector"
-    index: int
-    start: float
-    length: float
-    pieces: tuple  # ArcPiece... for tunnels, one ModalPiece for connectors
-    entry: tuple  # (point (2,), heading)
-    exit: tuple
 
 
 class Planner:
@@ -170,81 +157,27 @@ class Planner:
 
     # -- the path of the tip -------------------------------------------------------------------
     def build_legs(self):
-        """Tunnels and connectors in path order; connectors are solved here (once)."""
+        """The tip's path (:func:`snakeopt.path.build_path`): tunnels and connectors in order, the
+        connectors solved here, once; the path is checked against the schedule."""
+        self.legs = list(build_path(self.problem, functools.partial(self.solve_segment, "between"), self.link_family))
+        return self.legs
+
+    def depths(self):
+        """The insertion depth of every frame, shape (steps,): the schedule, run to the end of the
+        tip's path where it says ``"end"`` (the legs are built first, once)."""
+        if not self.legs:
+            self.build_legs()
+        return self.problem.schedule.depths(self.path_end)
+
+    def resolved_problem(self):
+        """The problem with its schedule's end resolved to a depth (what ``solution.json`` records)."""
         pb = self.problem
-        legs, pos = [], 0.0
-        for i, t in enumerate(pb.tunnels):
-            if i > 0:
-                legs.append(self._connector(i - 1, legs[-1].exit, (t.entrance, t.heading), pos))
-                pos += legs[-1].length
-            pcs = tuple(ArcPiece(l, k) for l, k in t.pieces)
-            legs.append(Leg("tunnel", i, pos, t.length, pcs, (t.entrance.copy(), t.heading), t.exit()))
-            pos += t.length
-        self.legs = legs
-        return legs
-
-    def _connector(self, index, start, end, pos):
-        z, _ = relative_pose(start[0], start[1], end[0], end[1])
-        chord = float(np.hypot(*z))
-
-        best = {}
-        rescue = [False]  # the scan first without the multistart's last resorts (seconds per infeasible length)
-
-        def energy(length, x0):
-            try:
-                res, _, _ = self.solve_segment("between", length, start, end, x0=x0, label=f"connector {index}",
-                                               fallback=x0 is None, rescue=rescue[0])
-            except PlanningError as exc:
-                best.setdefault("error", str(exc))
-                return math.inf, x0
-            x = res.coeffs
-            fam = self.link_family
-            return length * float(x @ fam.energy_matrix(length) @ x), x
-
-        # the length minimizing the scale-free bending energy l * E(l): a coarse scan (warm-started
-        # from the short end, where the connector is nearly straight), then Brent's bounded method
-        grid = chord * np.linspace(1.01, 1.8, 12)
-        while True:
-            vals, xs, x = [], [], None
-            for length in grid:
-                f, xn = energy(length, x)
-                vals.append(f)
-                xs.append(xn)
-                if math.isfinite(f):
-                    x = xn
-            if any(math.isfinite(v) for v in vals) or rescue[0]:
-                break
-            rescue[0] = True  # no length solved from the plain starts: again with the last resorts
-        j = int(np.argmin(vals))
-        if not math.isfinite(vals[j]):
-            raise PlanningError(f"step 0: connector between tunnels {index} and {index + 1}: no feasible "
-                                f"connector of length {1.01 * chord:.4g} to {1.8 * chord:.4g} "
-                                f"({best.get('error', 'solver failure')})")
-        # refined between the scan's neighbours of its best length by Brent's bounded method
-        # (scipy), each solve warm-started from the nearest length solved so far
-        solved = {float(grid[i]): xs[i] for i in range(len(grid)) if math.isfinite(vals[i])}
-
-        def refine(length):
-            near = min(solved, key=lambda l: abs(l - length))
-            f, xn = energy(length, solved[near])
-            if math.isfinite(f):
-                solved[float(length)] = xn
-            return f
-
-        lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, len(grid) - 1)]
-        opt = minimize_scalar(refine, bounds=(lo, hi), method="bounded",
-                              options={"xatol": 1e-6 * chord, "maxiter": 60})
-        length = float(opt.x) if math.isfinite(opt.fun) and opt.fun <= vals[j] else float(grid[j])
-        x = solved[min(solved, key=lambda l: abs(l - length))]
-        # the final connector, solved once more at exactly this length
-        res, _, _ = self.solve_segment("between", length, start, end, x0=x, label=f"connector {index}")
-        piece = ModalPiece(self.link_family, tuple(res.coeffs), length)
-        return Leg("connector", index, pos, length, (piece,), (np.asarray(start[0]), start[1]),
-                   (np.asarray(end[0]), end[1]))
+        return pb if pb.schedule.depth[1] is not None else replace(pb, schedule=pb.schedule.resolved(self.path_end))
 
     @property
     def path_end(self):
-        return self.legs[-1].start + self.legs[-1].length
+        """The path position where the last leg ends."""
+        return path_end(self.legs)
 
     # -- one frame -----------------------------------------------------------------------------
     def layout(self, depth):
@@ -260,7 +193,7 @@ class Planner:
         success = True
         try:
             self.build_legs()
-            depths = pb.schedule.depths()
+            depths = self.depths()
             state = {}
             prev_frame = None
             for k, d in enumerate(depths):
@@ -281,7 +214,7 @@ class Planner:
         return Solution(problem=pb.name, success=success, message=message, frames=tuple(frames),
                         seconds=time.perf_counter() - t_start, solver=self.solver,
                         legs=tuple((l.kind, l.index, l.start, l.length) for l in self.legs),
-                        length=pb.length, definition=pb)
+                        length=pb.length, definition=self.resolved_problem() if self.legs else pb)
 
     def frame(self, k, depth, state) -> Frame:
         """Solve and compose the frame at one depth. ``state`` carries warm starts between steps."""
@@ -395,38 +328,6 @@ class Planner:
             rate = (res.coeffs - a_prev) / (depth - prev[1])
         state["base"] = (st, depth, rate)
         return res, p, rate
-
-
-def layout(length, legs, depth):
-    """The segments of eq 10 at insertion depth ``depth``: a list of (role, kind, s0, s1, leg or None).
-
-    ``length`` is the manipulator's length L and ``legs`` the tip's path (:class:`Leg`, in order,
-    starting at path position 0 at the first entrance). Arc lengths s0 < s1 are physical, from the
-    base: the base segment is [0, L - d]; a leg occupied by the tip up to depth d is interior (a
-    tunnel, or a connector the tip is still on), a connector passed completely is the exterior
-    segment ``between`` its tunnels, and past the last leg the rest is the free ``tip``.
-    Zero-length segments are left out (depths within 1e-12 L of a leg's start or end are at it).
-    """
-    eps = 1e-12 * length
-    out = []
-    sb = length - depth
-    if sb > 0:
-        out.append(("base", "exterior", 0.0, sb, None))
-    for leg in legs:
-        if leg.start >= depth - eps:
-            break
-        occ = min(leg.length, depth - leg.start)
-        s0 = sb + leg.start
-        if leg.kind == "tunnel":
-            out.append(("tunnel", "interior", s0, s0 + occ, leg))
-        elif depth > leg.start + leg.length + eps:
-            out.append(("between", "exterior", s0, s0 + leg.length, leg))
-        else:
-            out.append(("connector", "interior", s0, s0 + occ, leg))
-    end = legs[-1].start + legs[-1].length if legs else 0.0
-    if depth > end + eps:
-        out.append(("tip", "exterior", sb + end, length, None))
-    return out
 
 
 def _in_problem_units(out, f, L):

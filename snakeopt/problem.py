@@ -1,6 +1,9 @@
 """Problem files (TOML): loading, validation and the frozen :class:`Problem`.
 
-Every rule is checked when the file loads. A failure raises :class:`~snakeopt.errors.ProblemError`
+Every rule is checked when the file loads, but for the two that need the lengths of the connectors
+between tunnels, which only the planner solves (a schedule to the path's ``"end"`` against the
+manipulator's length, a field's coiling base: :func:`snakeopt.path.check_path`, raised as the same
+kind of error when planning starts); loading solves no NLP. A failure raises :class:`~snakeopt.errors.ProblemError`
 whose one-line message names the file, the TOML key path (``tunnels[1].pieces[2].arc``, indices
 from 0), what was expected and what was found. The format is documented in the README.
 """
@@ -147,14 +150,29 @@ class ExteriorOptions:
 
 @dataclass(frozen=True)
 class Schedule:
-    """Insertion-depth schedule: ``steps`` frames equally spaced over ``depth`` = (start, end)."""
+    """Insertion-depth schedule: ``steps`` frames equally spaced over ``depth`` = (start, end).
+
+    ``end`` is None where the schedule runs to the end of the tip's path (the last tunnel's exit;
+    ``depth = [start, "end"]`` in a file, and every field file): that depth needs the connectors'
+    lengths, which the planner finds (:meth:`snakeopt.planner.Planner.depths`), so loading never
+    solves an NLP.
+    """
 
     steps: int
     depth: tuple
 
-    def depths(self) -> np.ndarray:
-        """The insertion depth of every frame, shape (steps,)."""
-        return np.linspace(self.depth[0], self.depth[1], self.steps)
+    def depths(self, path_end=None) -> np.ndarray:
+        """The insertion depth of every frame, shape (steps,); ``path_end`` resolves an end of None."""
+        return np.linspace(*self.resolved(path_end).depth, self.steps)
+
+    def resolved(self, path_end) -> "Schedule":
+        """This schedule with an end of None replaced by ``path_end`` (itself when the end is set)."""
+        if self.depth[1] is not None:
+            return self
+        if path_end is None:
+            raise ValueError("this schedule runs to the end of the tip's path: give path_end "
+                             "(Planner.depths() resolves it)")
+        return Schedule(self.steps, (self.depth[0], float(path_end)))
 
 
 @dataclass(frozen=True)
@@ -380,7 +398,9 @@ def _problem_table(pb, v):
     d = {"name": pb.name, "description": pb.description, "manipulator": man,
          "base": {"position": _plain(pb.base_position), "heading": _plain(pb.base_heading)},
          "tunnels": tunnels, "obstacles": obstacles, "exterior": ext,
-         "schedule": {"steps": _plain(pb.schedule.steps), "depth": _plain(pb.schedule.depth)}}
+         "schedule": {"steps": _plain(pb.schedule.steps),
+                      "depth": _plain(pb.schedule.depth) if pb.schedule.depth[1] is not None
+                      else [_plain(pb.schedule.depth[0]), "end"]}}
     if pb.goal is not None:
         g = pb.goal
         d["goal"] = {"position": _plain(g.position), "weight": _plain(g.weight)}
@@ -647,12 +667,18 @@ class _Validator:
         if not isinstance(dv, list) or len(dv) != 2:
             self.fail("schedule.depth", f"expected an array [start, end], found {_short(dv)}")
         d0 = self.number(dv[0], "schedule.depth[0]", nonneg=True)
-        d1 = self.number(dv[1], "schedule.depth[1]", nonneg=True)
-        if d1 < d0:
+        # "end": to the end of the tip's path, a depth the planner finds (it needs the connectors)
+        if isinstance(dv[1], str) and dv[1] != "end":
+            self.fail("schedule.depth[1]", f'expected a number or "end", found str {_short(dv[1])}')
+        d1 = None if dv[1] == "end" else self.number(dv[1], "schedule.depth[1]", nonneg=True)
+        if d1 is None:
+            if steps < 2:
+                self.fail("schedule.steps", 'expected at least 2 steps for a depth range to "end"')
+        elif d1 < d0:
             self.fail("schedule.depth", f"expected start <= end, found [{d0:g}, {d1:g}]")
-        if steps == 1 and d1 != d0:
+        elif steps == 1 and d1 != d0:
             self.fail("schedule.steps", "expected at least 2 steps for a depth range with start != end")
-        if steps > 1 and d1 == d0:
+        elif steps > 1 and d1 == d0:
             # every frame would be the same and the joint rates (per unit depth) 0/0
             self.fail("schedule.depth", f"expected start < end for {steps} steps, found a flat range "
                       f"[{d0:g}, {d1:g}] (for a single frame at one depth use steps = 1)")
@@ -758,33 +784,17 @@ class _Validator:
         d2["tunnels"] = tunnels
         # denser clearance samples for the exterior segments of a cluttered field
         d2.setdefault("exterior", {}).setdefault("samples", 32)
-        d2["schedule"] = {"steps": 1, "depth": [0.0, 0.0]}  # the depth range is found below
+        # a base segment much longer than its chord coils (and sweeps a wide area, or crosses itself):
+        # start with the tip inside the first tunnel, at most 2.5 chords of base (the paper's 1/0.4);
+        # the frames run to the end of the path, whose depth the planner finds with the connectors
+        # (and checks: snakeopt.path.check_path)
+        chord = float(np.hypot(*(np.asarray(tunnels[0]["entrance"], dtype=float) - base)))
+        d2["schedule"] = {"steps": steps, "depth": [max(0.0, length - 2.5 * chord), "end"]}
         try:
             pb = self.problem(d2)
         except ProblemError as exc:
             self.fail("synthesis", f"the synthesized tunnels are invalid ({exc})")
-        from .planner import Planner
-
-        pl = Planner(pb, certify=False)
-        try:
-            pl.build_legs()
-        except Exception as exc:  # a connector the planner cannot build
-            self.fail("synthesis", f"the planner cannot connect the synthesized tunnels ({exc})")
-        depth = float(pl.path_end)
-        chord = float(np.hypot(*(pb.tunnels[0].entrance - base)))
-        if depth + chord >= length:
-            self.fail("synthesis", f"the route is too long: it needs length {depth + chord:.4g} (base to first "
-                      f"entrance {chord:.4g}, then {depth:.4g} along the tunnels), the manipulator has {length:g}")
-        # a base segment much longer than its chord coils (and sweeps a wide area, or crosses itself):
-        # start with the tip inside the first tunnel, at most 2.5 chords of base (the paper's 1/0.4)
-        start = max(0.0, length - 2.5 * chord)
-        if start >= 0.9 * depth:
-            self.fail("synthesis", f"the first entrance is {chord:.4g} from the base: the manipulator ({length:g}) "
-                      f"would coil before reaching it (the route needs a base segment of at most 2.5 times its "
-                      f"chord at the start)")
-        d2["schedule"] = {"steps": steps, "depth": [start, depth]}
-        pb = self.problem(d2)
-        report = dict(report, depth=depth, route=[list(map(float, p)) for p in route.corners])
+        report = dict(report, route=[list(map(float, p)) for p in route.corners])
         return replace(pb, raw=d, synthesis=report)
 
     def tunnels(self, v, kmax, length):
@@ -910,8 +920,10 @@ class _Validator:
                       f"the manipulator has {pb.length:g}")
         d1 = pb.schedule.depth[1]
         room = pb.length - chord
+        # to "end": the start is checked here, the path's end by the planner (it needs the connectors)
+        key, d1 = ("schedule.depth[1]", d1) if d1 is not None else ("schedule.depth[0]", pb.schedule.depth[0])
         if d1 >= room:
-            self.fail("schedule.depth[1]", f"depth {d1:g} leaves a base segment of {pb.length - d1:.6g}, not longer "
+            self.fail(key, f"depth {d1:g} leaves a base segment of {pb.length - d1:.6g}, not longer "
                       f"than the distance {chord:.6g} from the base to the first entrance (expected depth < {room:.6g})")
         if pb.exterior.modes in ("paper", "paper-pair"):
             (lat, ax), turn = relative_pose(pb.base_position, pb.base_heading, first.entrance, first.heading)

@@ -49,7 +49,7 @@ def scale_problem_dict(d: dict, c: float) -> dict:
         e["clearance"] = float(e["clearance"]) * c
     s = d.get("schedule", {})
     if "depth" in s:
-        s["depth"] = [float(x) * c for x in s["depth"]]
+        s["depth"] = [x if x == "end" else float(x) * c for x in s["depth"]]
     g = d.get("goal")
     if g is not None and "position" in g:
         g["position"] = _pt(g["position"], c)

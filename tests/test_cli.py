@@ -436,3 +436,19 @@ def test_a_scheduler_that_does_not_answer_makes_no_folder(tmp_path, monkeypatch,
     err = capsys.readouterr().err
     assert "--scheduler: cannot connect to the Dask scheduler" in err and err.count("\n") == 1
     assert not (tmp_path / "o").exists()
+
+
+def test_a_field_refused_when_planned_is_one_line_and_leaves_no_folder(tmp_path):
+    """A field whose base would coil loads (``check`` passes: the rule needs the connectors' path),
+    and ``solve`` refuses it with exit 2 in one line naming the file and the key, leaving no output
+    folder behind."""
+    from test_synthesis import FIELD
+
+    f = tmp_path / "coil.toml"
+    f.write_text(FIELD.replace("position = [0.0, 0.7]", "position = [0.0, 0.4]"))
+    r = run(["check", str(f)])
+    assert r.returncode == 0 and "the end of the path (found when planning)" in r.stdout, r.stderr
+    out = tmp_path / "out"
+    r = run(["solve", str(f), "--out", str(out), "--quiet"])
+    _one_line_error(r, 2, "coil.toml: synthesis: the first entrance is 0.35 from the base")
+    assert not out.exists()

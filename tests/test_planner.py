@@ -9,7 +9,7 @@ import pytest
 
 from snakeopt.certify import TOLERANCES, certify_frame
 from snakeopt.curve import ArcPiece, Curve, ModalPiece
-from snakeopt.errors import PlanningError
+from snakeopt.errors import PlanningError, ProblemError
 from snakeopt.exterior import ExteriorNLP
 from snakeopt.modes import J0_FIRST_ZERO, inverse_j0, mode_family
 from snakeopt.planner import Planner
@@ -36,7 +36,7 @@ def test_every_problem_solved_and_certified(solved, name):
         # no material point moves more than 3x the depth increment; where a contact with an
         # obstacle releases the optimum moves faster (bind_pinch: 6.3x), within the certificate's 10x
         assert c["motion"] <= (3.0 if not name.startswith("bind_") else TOLERANCES["motion"])
-    assert np.allclose([f.depth for f in sol.frames], pb.schedule.depths())
+    assert np.allclose([f.depth for f in sol.frames], pl.depths())  # a field runs to the path's end
 
 
 def test_multi_tunnel_goes_through_every_phase(solved):
@@ -340,3 +340,50 @@ def test_the_layout_of_eq_10_by_hand():
                         ("tunnel", "interior", 0.4, 0.6), ("tip", "exterior", 0.6, 1.0)]
     # within 1e-12 L of a leg's end the depth is at it: no sliver segment
     assert row(0.3 + 1e-13) == row(0.3) == [("base", "exterior", 0.0, 0.7), ("tunnel", "interior", 0.7, 1.0)]
+
+
+def _to_end(text, length=None):
+    import re
+
+    text = re.sub(r"depth = \[[^\]]*\]", 'depth = [0.0, "end"]', text)
+    return text if length is None else text.replace("length = 1.0", f"length = {float(length)!r}", 1)
+
+
+def test_a_schedule_that_runs_to_the_end_of_the_path():
+    """``depth = [0.0, "end"]``: the last frame is where the tip leaves the last tunnel (the path's
+    end, found with the connector), solution.json records that depth and reads back."""
+    from snakeopt.solution import Solution
+
+    text = (ROOT / "problems" / "multi_tunnel.toml").read_text()
+    pb = parse_problem(_to_end(text), "end.toml").with_options(steps=4)
+    assert pb.schedule.depth == (0.0, None)
+    sol = Planner(pb).plan()
+    assert sol.success, sol.message
+    end = sol.legs[-1][2] + sol.legs[-1][3]
+    assert [f.depth for f in sol.frames] == pytest.approx(np.linspace(0.0, end, 4).tolist(), rel=0, abs=1e-15)
+    # the tip of the last frame is at the second tunnel's exit
+    f = sol.frames[-1]
+    assert np.allclose([f.x1[-1], f.x2[-1]], pb.tunnels[1].exit()[0], rtol=0, atol=1e-9)
+    back = Solution.from_dict(json.loads(json.dumps(sol.to_dict())))
+    assert back.definition.schedule.depth == (0.0, end)
+    with pytest.raises(ProblemError, match=r'^bad.toml: schedule.depth\[1\]: expected a number or "end", found str'):
+        parse_problem(_to_end(text).replace('"end"]', '"later"]'), "bad.toml")
+
+
+def test_a_path_too_long_for_the_arm_is_refused_when_planned():
+    """The loader checks a path by its chords (connectors are at least their chord); the planner
+    checks it with the connectors solved. A manipulator halfway between the two lengths loads and is
+    refused by the planner in one line naming the key."""
+    text = (ROOT / "problems" / "multi_tunnel.toml").read_text()
+    pb = parse_problem(_to_end(text))
+    pl = Planner(pb)
+    end = pl.depths()[-1]
+    t0, t1 = pb.tunnels
+    chord = float(np.hypot(*(t0.entrance - pb.base_position)))
+    need = chord + t0.length + float(np.hypot(*(t1.entrance - t0.exit()[0]))) + t1.length
+    assert need < end + chord - 1e-3
+    length = (need + end + chord) / 2
+    short = parse_problem(_to_end(text, length), "short.toml")  # loads: the chords fit
+    with pytest.raises(ProblemError, match=r'^short.toml: schedule.depth\[1\]: "end" is depth 0.6\d+ \(the end of '
+                                           r"the tip's path\), which leaves a base segment"):
+        Planner(short).plan()

@@ -45,7 +45,7 @@ def _plan(path, c):
     key = (path.stem, c)
     if key not in _PLANS:
         pb = problem_from_dict(scale_problem_dict(_table(path), c), source=f"{path.stem} x{c:g}")
-        d0, d1 = pb.schedule.depth
+        d0, d1 = Planner(pb).depths()[[0, -1]]  # a field runs to the path's end, found with the connectors
         step = (d1 - d0) / (pb.schedule.steps - 1)
         pb = pb.with_options(steps=STEPS, depth=(d1 - (STEPS - 1) * step, d1))
         pl = Planner(pb)

@@ -202,3 +202,45 @@ def test_ctrl_c_inside_the_visibility_graph_is_acted_on_within_a_block():
         elapsed = time.monotonic() - t0
     assert traceback.extract_tb(info.tb)[-1].name == "check"
     assert elapsed <= 2.5, elapsed
+
+
+def test_loading_a_field_solves_no_nlp_and_the_planner_finds_its_end(monkeypatch):
+    """A field loads without building or solving an NLP (its frames run to the end of the path,
+    ``depth = [start, "end"]``); the planner solves the connector once and resolves that end: the
+    path's curve (first tunnel, connector, second tunnel) from the first entrance, integrated to
+    that depth, ends at the last tunnel's exit."""
+    import snakeopt.exterior as X
+    from snakeopt.curve import Curve
+
+    def refuse(*a, **k):
+        raise AssertionError("an NLP was built while loading")
+
+    monkeypatch.setattr(X.ExteriorNLP, "__init__", refuse)
+    pb = load_problem(ROOT / "problems" / "field_two.toml")
+    assert len(pb.tunnels) == 2 and pb.schedule.depth[1] is None
+    with pytest.raises(ValueError, match="end of the tip's path"):
+        pb.schedule.depths()
+    monkeypatch.undo()
+    pl = Planner(pb)
+    d = pl.depths()
+    assert len(d) == pb.schedule.steps and d[0] == pb.schedule.depth[0]
+    path = Curve(tuple(p for leg in pl.legs for p in leg.pieces), origin=pb.tunnels[0].entrance,
+                 heading=pb.tunnels[0].heading)
+    end, heading = path.end_frame()
+    assert path.length == pytest.approx(d[-1], rel=1e-12)
+    assert np.allclose(end, pb.tunnels[1].exit()[0], rtol=0, atol=1e-9)
+
+
+def test_a_field_whose_base_would_coil_is_refused_when_planned():
+    """The rule needs the path's end, so the planner applies it. In an empty field the one tunnel is
+    the last 0.05 before the goal: a goal 0.4 straight ahead puts the entrance 0.35 from the base,
+    the start at 1 - 2.5 x 0.35 = 0.125 and the path's end at 0.05 (the start at least 0.9 of it:
+    refused, one line); a goal at 0.45 (start 0) passes."""
+    pb = parse_problem(FIELD.replace("position = [0.0, 0.7]", "position = [0.0, 0.4]"), "coil.toml")
+    assert pb.schedule.depth == (pytest.approx(0.125, abs=1e-9), None)
+    with pytest.raises(ProblemError, match=r"^coil.toml: synthesis: the first entrance is 0.35 from the base: the "
+                                           r"manipulator \(1\) would coil before reaching it") as exc:
+        Planner(pb).plan()
+    assert "\n" not in str(exc.value)
+    ok = Planner(parse_problem(FIELD.replace("position = [0.0, 0.7]", "position = [0.0, 0.45]"), "ok.toml"))
+    assert ok.depths()[-1] == pytest.approx(0.05, abs=1e-9) and ok.problem.schedule.depth[0] == 0.0

@@ -48,7 +48,7 @@ def _fd4_velocity(pl, f, st, delta=1e-5):
 def _depths(pb):
     """Three depths between the schedule's samples, off the grid where a boundary sits on a sampled s
     (half a sample spacing away), and one on it."""
-    d0, d1 = pb.schedule.depth
+    d0, d1 = Planner(pb).depths()[[0, -1]]  # a field runs to the path's end, found with the connectors
     L = pb.length
     ds = [d + 0.5 * L / 200 for d in np.linspace(d0, d1, 5)[1:-1]]
     # a depth where a boundary sits exactly on a sampled s (samples at multiples of L/200)
