@@ -194,9 +194,9 @@ class _Quadrature:
         """Curvature of ``coeffs`` at the nodes, shape (panels * nodes, 1)."""
         return self.family.kappa(self.u, self.length, coeffs, ca)
 
-    def kappa_at(self, coeffs, per_panel=None):
-        """Curvature at u = 0 and ``per_panel`` evenly spaced points a panel (KAPPA_PER_PANEL)."""
-        q = KAPPA_PER_PANEL if per_panel is None else per_panel
+    def kappa_at(self, coeffs):
+        """Curvature at u = 0 and at KAPPA_PER_PANEL evenly spaced points a panel."""
+        q = KAPPA_PER_PANEL
         frac = np.array([0.0] + [k + (j + 1) / q for k in range(self.panels) for j in range(q)])
         return self.family.kappa(self.length * ca.DM(frac) / self.panels, self.length, coeffs, ca)
 

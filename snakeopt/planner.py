@@ -192,8 +192,7 @@ class Planner:
         message = "all frames solved and certified"
         success = True
         try:
-            self.build_legs()
-            depths = self.depths()
+            depths = self.depths()  # the legs built first, unless built already
             state = {}
             prev_frame = None
             for k, d in enumerate(depths):
