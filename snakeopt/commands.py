@@ -315,7 +315,8 @@ def _summary_text(d):
 
 def fit_command(args):
     """``snakeopt fit``: fit every frame with every method and print the comparison table."""
-    from .fitting import compare_table, fit_solution
+    from .fitting import fit_solution
+    from .report import compare_table
     from .planner import Planner
 
     pb = load_problem(args.file)

@@ -45,7 +45,7 @@ from .errors import ProblemError
 from .solution import FitResult, require_curves
 
 __all__ = ["fit", "fit_solution", "seed_angles", "joints_from_angles", "angles_from_joints", "fit_error",
-           "linearized_step", "fit_frame", "compare_table", "METHODS", "Fitter"]
+           "linearized_step", "fit_frame", "METHODS", "Fitter"]
 
 METHODS = ("linear", "iterated", "nonlinear", "constrained")
 
@@ -458,23 +458,9 @@ def _table(per, n, depths):
             "nonlinear_collides_constrained_clear": collide_fixed}
 
 
-def compare_table(table, problem=None):
-    """The fitting comparison as text (``snakeopt fit --compare``)."""
-    name = f"{problem.name}: " if problem is not None else ""
-    lines = [f"{name}{table['links']} links, {table['frames']} frames",
-             f"{'method':<12} {'max G':>10} {'median G':>10} {'G/G_nl':>7} {'max err':>9} {'max |eps|':>9} "
-             f"{'min clear':>10} {'collide':>7} {'worse':>6} {'iters':>6} {'time ms':>8}"]
-    for m, r in table["methods"].items():
-        ratio = r.get("max_ratio_to_nonlinear")
-        ratio = "" if ratio is None else f"{ratio:.2f}"
-        lines.append(f"{m:<12} {r['max_G']:>10.3e} {r['median_G']:>10.3e} {ratio:>7} {r['max_error']:>9.2e} "
-                     f"{r['max_eps']:>9.3f} {r['min_clearance']:>+10.4f} {r['collisions']:>7d} "
-                     f"{r['worse_than_seed']:>6d} {r['iterations']:>6.1f} {1e3 * r['seconds']:>8.1f}")
-    lines.append("G/G_nl = largest ratio over the frames of the method's G to the nonlinear optimum's;")
-    lines.append("max |eps| = largest correction to the seed (eq 31) in radians; min clear < 0: a link crosses;")
-    lines.append("worse = frames where the method's G exceeds the seed's (a linearized step that hurts);")
-    lines.append("collide = frames where a link touches an obstacle or a tunnel wall.")
-    fixed = table.get("nonlinear_collides_constrained_clear", [])
-    if fixed:
-        lines.append(f"frames where the eq 32 optimum collides and the constrained fit does not: {fixed}")
-    return "\n".join(lines)
+def __getattr__(name):
+    if name == "compare_table":  # moved to snakeopt.report (text, not numerics); the old name stays
+        from .report import compare_table
+
+        return compare_table
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,4 +1,5 @@
-"""The report of a sweep: ``summary.md`` (tables in Markdown) from its rows; pictures are drawn by
+"""Reports as text: the fitting comparison (``snakeopt fit --compare``, :func:`compare_table`) and the
+report of a sweep, ``summary.md`` (tables in Markdown) from its rows; pictures are drawn by
 :func:`snakeopt.plotting.plot_sweep_success`, :func:`~snakeopt.plotting.plot_sweep_times` and
 :func:`~snakeopt.plotting.plot_sweep_fits`.
 
@@ -13,7 +14,7 @@ from collections import defaultdict
 
 import numpy as np
 
-__all__ = ["table_label", "summary_markdown", "min_links_markdown", "clear"]
+__all__ = ["table_label", "summary_markdown", "min_links_markdown", "clear", "compare_table"]
 
 
 def table_label(row) -> str:
@@ -142,3 +143,26 @@ def min_links_markdown(rows, total) -> str:
         best = r["min_links"] if r.get("min_links") is not None else f"none ({r.get('message')})"
         lines.append(f"| {r['problem']} | {r['fit']} | {best} | {r.get('checked') or ''} | {_f(r.get('seconds'), '.1f')} |")
     return "\n".join(lines) + "\n"
+
+
+def compare_table(table, problem=None):
+    """The fitting comparison of :func:`snakeopt.fitting.fit_solution` (its table) as text
+    (``snakeopt fit --compare``)."""
+    name = f"{problem.name}: " if problem is not None else ""
+    lines = [f"{name}{table['links']} links, {table['frames']} frames",
+             f"{'method':<12} {'max G':>10} {'median G':>10} {'G/G_nl':>7} {'max err':>9} {'max |eps|':>9} "
+             f"{'min clear':>10} {'collide':>7} {'worse':>6} {'iters':>6} {'time ms':>8}"]
+    for m, r in table["methods"].items():
+        ratio = r.get("max_ratio_to_nonlinear")
+        ratio = "" if ratio is None else f"{ratio:.2f}"
+        lines.append(f"{m:<12} {r['max_G']:>10.3e} {r['median_G']:>10.3e} {ratio:>7} {r['max_error']:>9.2e} "
+                     f"{r['max_eps']:>9.3f} {r['min_clearance']:>+10.4f} {r['collisions']:>7d} "
+                     f"{r['worse_than_seed']:>6d} {r['iterations']:>6.1f} {1e3 * r['seconds']:>8.1f}")
+    lines.append("G/G_nl = largest ratio over the frames of the method's G to the nonlinear optimum's;")
+    lines.append("max |eps| = largest correction to the seed (eq 31) in radians; min clear < 0: a link crosses;")
+    lines.append("worse = frames where the method's G exceeds the seed's (a linearized step that hurts);")
+    lines.append("collide = frames where a link touches an obstacle or a tunnel wall.")
+    fixed = table.get("nonlinear_collides_constrained_clear", [])
+    if fixed:
+        lines.append(f"frames where the eq 32 optimum collides and the constrained fit does not: {fixed}")
+    return "\n".join(lines)

@@ -1,6 +1,7 @@
 """snakeopt.report and the sweep pictures: the summary's counts against counts made here."""
 
 import matplotlib.pyplot as plt
+import pytest
 
 from snakeopt.plotting import plot_sweep_fits, plot_sweep_success, plot_sweep_times
 from snakeopt.report import clear, min_links_markdown, summary_markdown, table_label
@@ -82,3 +83,24 @@ def test_rows_of_dead_workers_and_zero_fits_still_make_a_report():
     ml = min_links_markdown([{"problem": "p", "fit": "nonlinear", "min_links": None, "message": "worker failed",
                               "checked": None, "seconds": None}], 1)
     assert "| p | nonlinear | none (worker failed) |  | - |" in ml
+
+
+def test_the_fit_comparison_table_prints_every_method_of_the_fits():
+    """``snakeopt fit --compare``'s text: one row per method with its largest G (eq 32) as the fits
+    computed it, the nonlinear optimum's ratio to itself 1.00, and the column legend."""
+    from snakeopt.fitting import fit_solution
+    from snakeopt.planner import Planner
+    from snakeopt.problem import load_problem
+    from snakeopt.report import compare_table
+
+    pb = load_problem().with_options(steps=4)
+    sol, table = fit_solution(pb, Planner(pb).plan(), links=6)
+    text = compare_table(table, pb).splitlines()
+    assert text[0] == f"{pb.name}: 6 links, 4 frames"
+    methods = [m for m in table["methods"] if m != "seed"]  # the seed is not kept in the frames
+    assert methods
+    for m in methods:
+        row = next(l for l in text if l.split()[:1] == [m])
+        assert float(row.split()[1]) == pytest.approx(max(f.fits[m].G for f in sol.frames), rel=1e-3)  # printed .3e
+    assert next(l for l in text if l.startswith("nonlinear")).split()[3] == "1.00"
+    assert any(l.startswith("G/G_nl = largest ratio") for l in text)
