@@ -690,3 +690,18 @@ def test_a_start_is_solved_itself_when_its_screened_shape_leads_astray(monkeypat
     monkeypatch.setattr(A, "SCREEN_SLACK", math.inf)
     res = A.solve_multistart(nlp, pl.unit_geometry, spec, cands)[0]
     assert abs(res.objective - bad.objective) <= 1e-6 * bad.objective
+
+
+def test_precedence_ignores_differences_within_its_tolerance():
+    """_precedence orders shapes by the first coefficient in which they differ by more than
+    PRECEDENCE_RTOL of the larger norm (at least 1): a difference of half that in the first
+    coefficient is no difference, so the second decides; twice that, and the first decides."""
+    import snakeopt.avoidance as A
+
+    tol = A.PRECEDENCE_RTOL * 10.0  # the norms are about 10
+    base = np.array([10.0, 1.0, 0.0])
+    near = base + np.array([-0.5 * tol, 0.5, 0.0])  # first coefficient lower by half the tolerance
+    assert A._precedence([base, near]) == [0, 1]  # decided by the second coefficient (1.0 < 1.5)
+    far = base + np.array([-2.0 * tol, 0.5, 0.0])
+    assert A._precedence([base, far]) == [1, 0]  # the first coefficient decides
+    assert A._precedence([far, base]) == [0, 1] and A._precedence([base, base.copy()]) == [0, 1]
