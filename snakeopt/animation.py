@@ -60,7 +60,8 @@ def animate(problem, solution, path, fit="nonlinear", fps=20, max_frames=80, mp4
             j = f.fits[fit].joints
             arm.set_data(j[:, 0], j[:, 1])
             ax.draw_artist(arm)
-        caption.set_text(f"depth {f.depth:.3f}   frame {k + 1}/{len(frames)}")
+        phase = "" if f.phase == "insert" else f"{f.phase}   "
+        caption.set_text(f"{phase}depth {f.depth:.3f}   frame {k + 1}/{len(frames)}")
         ax.draw_artist(caption)
         images.append(np.asarray(canvas.buffer_rgba())[:, :, :3].copy())
     plt.close(fig)

@@ -114,6 +114,9 @@ class ExteriorSpec:
         The segment's name in messages.
     step : int or None
         The time step, for messages.
+    turn : float or None
+        The end heading's total turn from the start (eq 11) where it is not the wrapped difference
+        of the two headings (the approach phase's turn may pass pi).
     """
 
     length: float
@@ -125,6 +128,7 @@ class ExteriorSpec:
     prev: np.ndarray | None = None
     label: str = "exterior"
     step: int | None = None
+    turn: float | None = None
 
 
 @dataclass(frozen=True)
@@ -153,7 +157,7 @@ def _target(spec):
     if spec.end is None:
         return (0.0, 0.0, 0.0)
     z, dth = relative_pose(spec.start[0], spec.start[1], spec.end[0], spec.end[1])
-    return (dth, z[0], z[1])
+    return (dth if spec.turn is None else spec.turn, z[0], z[1])
 
 
 #: A two-ended segment whose end heading differs from its start's by more than this (radians) is

@@ -72,10 +72,14 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
         xy = curve.position(s)
         polyline.append(xy)
         skip = ()
-        if g.role in ("base", "between"):
-            target = pb.tunnels[0] if g.role == "base" else pb.tunnels[g.index + 1]
+        if g.role in ("base", "between", "approach"):
+            if g.role == "approach":  # the tip on its route to the first entrance (snakeopt.approach)
+                goal = planner.route.pose(frame.depth, planner.family)[:2]
+            else:
+                target = pb.tunnels[0] if g.role == "base" else pb.tunnels[g.index + 1]
+                goal = (target.entrance, target.heading)
             p, th = curve.frame(g.s1)
-            r = max(float(np.hypot(*(p - target.entrance))) / L, abs(wrap_angle(th - target.heading)))
+            r = max(float(np.hypot(*(p - goal[0]))) / L, abs(wrap_angle(th - goal[1])))
             if r > residual:
                 residual, roles["residual"] = r, g.role
         if g.role in ("tunnel", "connector"):

@@ -103,6 +103,8 @@ def build_parser():
     s.add_argument("--solver", choices=("ipopt", "sqpmethod"), help="NLP solver (default: the file's, else ipopt)")
     s.add_argument("--steps", type=int, help="override schedule.steps")
     s.add_argument("--no-gif", action="store_true", help="skip the animation")
+    s.add_argument("--out-and-back", action="store_true",
+                   help="append the way back out: the maneuver reversed in time (as [schedule] return = true)")
     s.add_argument("--force", action="store_true",
                    help="write into a folder that holds files snakeopt did not write (they are kept)")
     s.add_argument("--quiet", action="store_true", help="no progress bar or table")

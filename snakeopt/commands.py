@@ -96,7 +96,10 @@ def check_summary(path):
                "exterior": {"modes": pb.exterior.modes, "count": pb.exterior.count,
                             "objective": pb.exterior.objective, "solver": pb.exterior.solver,
                             "clearance": pb.clearance_margin},
-               "goal": None if pb.goal is None else pb.goal.position.tolist()}
+               "goal": None if pb.goal is None else pb.goal.position.tolist(),
+               "start": None if pb.start is None else {"shape": pb.start.kind, "values": list(pb.start.values),
+                                                       "steps": pb.start.steps},
+               "return": pb.schedule.returns}
     lines = [f"{pb.source}: valid problem {pb.name!r}",
              f"  manipulator length {pb.length:g}, {pb.links} links, max |kappa| {pb.max_curvature:g}",
              f"  base at {pb.base_position.tolist()}, heading {pb.base_heading:g}; first entrance {chord:.4f} away",
@@ -109,6 +112,10 @@ def check_summary(path):
     lines.append(f"  {len(pb.obstacles)} obstacles; depth {pb.schedule.depth[0]:g} -> {_end(pb, 'g')} "
                  f"(max {pb.length - chord:.4f}) in {pb.schedule.steps} steps; exterior {pb.exterior.modes} "
                  f"x{pb.exterior.count}, {pb.exterior.objective}, {pb.exterior.solver}")
+    if pb.start is not None or pb.schedule.returns:
+        st = "" if pb.start is None else f"an approach from the {pb.start.kind} start shape (checked when planning)"
+        back = "the way back out" if pb.schedule.returns else ""
+        lines.append(f"  phases: {' and '.join(x for x in (st, back) if x)}")
     return summary, "\n".join(lines)
 
 
@@ -165,6 +172,9 @@ def _progress(quiet, total, desc):
     bar = tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, leave=False, dynamic_ncols=True, disable=None)
 
     def step(k, n):
+        if bar.total != n:  # phases before and after the schedule's frames
+            bar.total = n
+            bar.refresh()
         bar.update(1)
         interrupt.check()
 
@@ -181,10 +191,15 @@ def solve_command(args):
         if args.links < 1:
             raise ProblemError(f"--links: expected an integer >= 1, found {args.links}")
         changes["links"] = check_limit("links", args.links, "--links")
+        if pb.start is not None and pb.start.kind == "joints" and args.links != len(pb.start.values):
+            raise ProblemError(f"--links: expected {len(pb.start.values)} links, one per angle of the [start] joints "
+                               f"of {pb.source}, found {args.links}")
     if args.steps is not None:
         if args.steps < 1:  # 1 only for a point depth range: the file's rule, checked below
             raise ProblemError(f"--steps: expected an integer >= 1, found {args.steps}")
         changes["steps"] = check_limit("steps", args.steps, "--steps")
+    if getattr(args, "out_and_back", False):
+        changes["returns"] = True
     if changes:  # the products of the limits (links x steps) and the rules for the new values
         pb = validate_problem(pb.with_options(**changes))
     folder = OutputFolder(args.out if args.out is not None else default_folder(pb.name),
@@ -193,7 +208,8 @@ def solve_command(args):
     # a folder that may not be written is refused before minutes of work
     with folder:
         t0 = time.perf_counter()
-        step, close = _progress(args.quiet or args.json, pb.schedule.steps, f"planning {pb.name}")
+        step, close = _progress(args.quiet or args.json, None if pb.start or pb.schedule.returns else pb.schedule.steps,
+                                f"planning {pb.name}")
         sol = Planner(pb, solver=args.solver).plan(progress=step)
         close()
         if not sol.success:
@@ -286,7 +302,8 @@ def _summary(pb, sol, files, out, seconds, fit):
          "max_interior_deviation": max(f.certificate["interior_deviation"] for f in frames),
          "steps_with_active_constraints": sum(1 for f in frames if any(a["obstacles"] + a["curvature"] for a in f.active)),
          "seconds_per_step": float(np.mean([f.seconds for f in frames])), "seconds_total": seconds,
-         "out": out, "files": files}
+         "out": out, "files": files,
+         "phases": {p: sum(1 for f in frames if f.phase == p) for p in ("approach", "insert", "return")}}
     if frames and frames[0].fits:
         d["fits"] = {name: {"max_G": max(f.fits[name].G for f in frames),
                             "max_error": max(f.fits[name].max_error for f in frames),
@@ -298,7 +315,9 @@ def _summary(pb, sol, files, out, seconds, fit):
 
 
 def _summary_text(d):
-    lines = [f"{d['problem']}: {d['steps']} steps solved and certified",
+    ph = d.get("phases", {})
+    parts = ", ".join(f"{ph[p]} {p}" for p in ("approach", "insert", "return") if ph.get(p))
+    lines = [f"{d['problem']}: {d['steps']} steps solved and certified" + (f" ({parts})" if ph.get("approach") or ph.get("return") else ""),
              f"  largest residual (eqs 11-12)  {d['max_residual']:.2e}",
              f"  smallest clearance            {d['min_clearance']:.4f}",
              f"  steps with active constraints {d['steps_with_active_constraints']} of {d['steps']}",

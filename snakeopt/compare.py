@@ -137,6 +137,7 @@ def compare_solutions(a, b, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=Non
     for fa, fb in zip(a.frames, b.frames):
         k = fa.index
         _exact(out, k, "index", fa.index, fb.index)
+        _exact(out, k, "phase", fa.phase, fb.phase)
         num(k, "depth", fa.depth, fb.depth)
         for key in ("s", "x1", "x2", "theta", "kappa"):
             num(k, key, getattr(fa, key), getattr(fb, key))

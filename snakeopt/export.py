@@ -1,4 +1,5 @@
-"""Exports: ``joints.csv`` (one row per frame: depth, joint angles, joint velocities of one fit) and
+"""Exports: ``joints.csv`` (one row per frame: depth, joint angles, joint velocities of one fit, progress,
+phase) and
 problem files written back as TOML (a synthesized problem with its tunnels spelled out)."""
 
 from __future__ import annotations
@@ -13,21 +14,26 @@ __all__ = ["joints_csv", "write_joints_csv", "problem_toml", "write_problem"]
 
 
 def joints_csv(solution, fit="nonlinear") -> str:
-    """The ``joints.csv`` text: header ``depth,q1..qn,qdot1..qdotn``, one row per frame.
+    """The ``joints.csv`` text: header ``depth,q1..qn,qdot1..qdotn,progress,phase``, one row per frame.
 
     ``q`` are the relative joint angles theta_1..theta_n of eqs 28-30 (radians); ``qdot`` their rates
-    per unit insertion depth (radians per length unit).
+    per unit of the maneuver's ``progress`` (radians per length unit): the insertion depth, which
+    grows on through the way back out while the depth falls (:func:`snakeopt.approach.progress`);
+    ``phase`` is ``approach``, ``insert`` or ``return``.
     """
+    from .approach import progress
+
     frames = solution.frames
     if not frames or fit not in frames[0].fits:
         raise ValueError(f"the solution has no {fit!r} fit; run snakeopt.fit first")
     n = frames[0].fits[fit].q.size
     out = io.StringIO()
-    out.write(",".join(["depth"] + [f"q{i}" for i in range(1, n + 1)] + [f"qdot{i}" for i in range(1, n + 1)]) + "\n")
-    for f in frames:
+    out.write(",".join(["depth"] + [f"q{i}" for i in range(1, n + 1)] + [f"qdot{i}" for i in range(1, n + 1)]
+                       + ["progress", "phase"]) + "\n")
+    for f, t in zip(frames, progress(frames)):
         r = f.fits[fit]
         qdot = r.qdot if r.qdot is not None else np.full(n, np.nan)
-        out.write(",".join(f"{v:.17g}" for v in np.concatenate([[f.depth], r.q, qdot])) + "\n")
+        out.write(",".join(f"{v:.17g}" for v in np.concatenate([[f.depth], r.q, qdot, [t]])) + f",{f.phase}\n")
     return out.getvalue()
 
 
@@ -90,6 +96,8 @@ def problem_toml(problem, note=None) -> str:
     table("schedule", d["schedule"])
     if "goal" in d:
         table("goal", d["goal"])
+    if "start" in d:
+        table("start", d["start"])
     return "\n".join(lines)
 
 

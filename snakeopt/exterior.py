@@ -405,10 +405,16 @@ class ExteriorNLP:
                               f(rows, ((P + E) * F, ROW_WIDTH)), f(xpts, (E, P + 2)), f(kpts, (self.kappa_exchange, 2)),
                               float(kmax) if math.isfinite(kmax) else 1e300, float(wf), f(xw, (E, F)))
 
-    def _direction(self, dlength):
-        """The parameter-vector direction of a change ``dlength`` of the length alone."""
+    def _direction(self, dlength, dtarget=None, dprev=None):
+        """The parameter-vector direction of a change ``dlength`` of the length (and ``dtarget``,
+        shape (3,), of the end frame relative to the start, ``dprev``, shape (count,), of the smooth
+        objective's reference shape: the approach phase's moving end and reference)."""
         dp = np.zeros(self.layout["xw"].stop)
         dp[self.layout["length"]] = dlength
+        if dtarget is not None:
+            dp[self.layout["target"]] = dtarget
+        if dprev is not None:
+            dp[self.layout["prev"]] = dprev
         return dp
 
     def unused_rows(self):
@@ -447,8 +453,10 @@ class ExteriorNLP:
         """Curvature then obstacle-row constraint values, shape (n_kappa + n_rows,)."""
         return np.array(self._ineq(coeffs, p.vector)).ravel()
 
-    def sensitivity(self, coeffs, lam, p, dlength, active_tol=1e-8):
-        """da*/dd: the derivative of the optimum when the length changes by ``dlength`` per unit depth.
+    def sensitivity(self, coeffs, lam, p, dlength, active_tol=1e-8, dtarget=None, dprev=None):
+        """da*/dd: the derivative of the optimum when the length changes by ``dlength`` per unit depth
+        (and the end frame relative to the start by ``dtarget``, shape (3,): dtheta, lateral, axial;
+        the smooth objective's reference by ``dprev``, shape (count,)).
 
         Differentiates the KKT conditions of the active set (eqs 11-12 and any active inequality):
         [H J^T; J 0] [da; dlam] = -[dgradL/dp . dp; dg/dp . dp]. For the bending objective the
@@ -461,9 +469,12 @@ class ExteriorNLP:
         (u absolute), where the NLP's point, a fixed fraction tau of the length, has g_aa and
         g_al + tau g_au. Those differences, times the multiplier, are added for every active
         constraint at an interior extremum (found from the NLP's point by Newton steps on g_u = 0).
-        Every other parameter is held (the segment's ends are fixed in its own frame).
+        Every other parameter is held (without ``dtarget`` the segment's ends are fixed in its own
+        frame); the obstacle rows depend on neither the end frame nor the reference, so ``dtarget``
+        enters through eqs 11-12 alone and ``dprev`` through the objective alone.
         """
-        H, J, Lp, Gp = (np.array(m) for m in self._kkt(coeffs, lam, p.vector, self._direction(dlength)))
+        H, J, Lp, Gp = (np.array(m) for m in self._kkt(coeffs, lam, p.vector,
+                                                          self._direction(dlength, dtarget, dprev)))
         Lp = Lp.ravel().copy()
         lam = np.asarray(lam, dtype=float)
         active = np.zeros(J.shape[0], dtype=bool)

@@ -375,7 +375,8 @@ def fit_solution(problem, solution, links=None, methods=METHODS, progress=None):
     """Fit every frame of a solution (section 3); returns (solution with ``fits``, comparison table).
 
     Joint velocities ``qdot`` (per unit depth) are central differences of the fitted angles along
-    the frames (one-sided at the ends). ``progress(k, n)`` is called after every frame.
+    the frames (one-sided at the ends); the frames of the way back out (phase ``return``) are the way
+    in's, fitted once, with the rates negated (per unit of the maneuver's progress). ``progress(k, n)`` is called after every frame.
     """
     from .errors import expect_arguments
 
@@ -393,22 +394,30 @@ def fit_solution(problem, solution, links=None, methods=METHODS, progress=None):
     fitter = Fitter(n, field)
     per = {m: [] for m in ("seed",) + tuple(methods)}
     frames = []
-    for f in solution.frames:
+    # the way back out (phase "return") is the way in reversed: the same shapes, the same fits, the
+    # joint rates negated (per unit of the maneuver's progress, snakeopt.approach)
+    way_in = [f for f in solution.frames if f.phase != "return"]
+    for f in way_in:
         res = fit_frame(f, n, methods, field, fitter, problem.base_position, problem.base_heading)
         for m, r in res.items():
             per[m].append(r)
         frames.append(res)
         if progress is not None:
             progress(len(frames), len(solution.frames))
-    depths = np.array([f.depth for f in solution.frames])
+    depths = np.array([f.depth for f in way_in])
     out = []
-    for k, f in enumerate(solution.frames):
+    for k, f in enumerate(way_in):
         fits = {}
         for m in methods:
             qs = np.array([per[m][j].q for j in range(len(frames))])
             qdot = np.gradient(qs, depths, axis=0)[k] if len(depths) > 1 else np.zeros(n)
             fits[m] = replace(per[m][k], qdot=qdot)
         out.append(replace(f, fits=fits))
+    for j, f in enumerate(solution.frames[len(way_in):]):
+        src = out[len(way_in) - 2 - j]
+        out.append(replace(f, fits={m: replace(r, qdot=-r.qdot) for m, r in src.fits.items()}))
+        if progress is not None:
+            progress(len(out), len(solution.frames))
     table = _table(per, n, depths)
     return solution.with_frames(out), table
 

@@ -9,7 +9,9 @@ tunnels and the connectors between them) the manipulator s in [0, L] is split in
   entrance (a travelling wave of the connector's modal curvature);
 * ``between``: once the tip is in the next tunnel, the part between two tunnels is a two-ended
   exterior segment under eqs 11-12 (Figure 3);
-* ``tip``: past the last tunnel, a free-ended exterior segment, pulled toward ``[goal]``.
+* ``tip``: past the last tunnel, a free-ended exterior segment, pulled toward ``[goal]``;
+* ``approach``: before the first frame, with a ``[start]`` shape, the whole arm is one exterior
+  segment kept near a path of shapes from the start shape to the first frame (:mod:`snakeopt.approach`).
 
 The connector between two tunnels is itself the optimum of the exterior NLP between the two
 frames, with the length that minimizes the scale-free bending energy l * int kappa^2; so when the
@@ -28,6 +30,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from .approach import APPROACH_SUBSTEP, APPROACH_WEIGHT, REACH_RTOL, ShapeChecker, ShapePath, check_start, reversed_frames, shape_path
 from .avoidance import BlockedError, ExteriorSpec, solve_exterior, solve_multistart, starts
 from .clearance import Geometry
 from .curve import ArcPiece, Curve, ModalPiece, clip_chain
@@ -89,20 +92,30 @@ class Planner:
         self.kmax = problem.max_curvature
         self.legs = []
         self.build_times = {}
+        #: the approach's path of shapes (:class:`snakeopt.approach.ShapePath`), set by :meth:`plan`
+        self.route = None
+        #: (``[start] joints``) the start curve's largest distance to the arm's joints
+        self.start_fit_error = 0.0
+        #: the approach's end against the first frame: largest coefficient difference (problem units)
+        self.approach_gap = math.nan
 
     # -- NLPs ----------------------------------------------------------------------------------
     def nlp(self, role):
-        """The NLP for a segment role, built on first use and kept (process-wide, per structure)."""
+        """The NLP for a segment role, built on first use and kept (process-wide, per structure).
+
+        ``approach`` is the base's family under the smooth objective of weight
+        :data:`snakeopt.approach.APPROACH_WEIGHT` (its reference a shape on the approach's path)."""
         free = role == "tip"
-        fam = self.family if role in ("base", "tip") else self.link_family
+        fam = self.family if role in ("base", "tip", "approach") else self.link_family
         ext = self.problem.exterior
-        key = (fam, free, ext.objective, self.solver, ext.samples, math.isfinite(self.kmax), ext.smooth_weight)
+        objective, weight = (ext.objective, ext.smooth_weight) if role != "approach" else ("smooth", APPROACH_WEIGHT)
+        key = (fam, free, objective, self.solver, ext.samples, math.isfinite(self.kmax), weight)
         if key in _NLP_CACHE:
             _NLP_CACHE.move_to_end(key)
             return _NLP_CACHE[key]
         t0 = time.perf_counter()
-        nlp = ExteriorNLP(fam, free_end=free, objective=ext.objective, solver=self.solver, panels=ext.samples,
-                          kappa_bound=math.isfinite(self.kmax), smooth_weight=ext.smooth_weight)
+        nlp = ExteriorNLP(fam, free_end=free, objective=objective, solver=self.solver, panels=ext.samples,
+                          kappa_bound=math.isfinite(self.kmax), smooth_weight=weight)
         self.build_times[f"{fam.name}{'/free' if free else ''}"] = time.perf_counter() - t0
         _NLP_CACHE[key] = nlp
         while len(_NLP_CACHE) > NLP_CACHE_SIZE:
@@ -110,7 +123,7 @@ class Planner:
         return nlp
 
     def solve_segment(self, role, length, start, end=None, x0=None, warm=None, prev=None, goal=None,
-                      step=None, label=None, fallback=True, rescue=True):
+                      step=None, label=None, fallback=True, rescue=True, turn=None):
         """Solve one exterior segment with the clearance margin and curvature bound held everywhere.
 
         Without ``x0`` and ``warm`` (a cold start) every first shape of
@@ -119,10 +132,11 @@ class Planner:
         slow last resorts). Returns (ExteriorResult, ExteriorState, p).
         Raises BlockedError (a PlanningError) on failure.
 
-        Lengths, frames, ``x0`` and ``prev`` are in problem units, and so are the result's
-        coefficients and its ``active`` clearance and max_kappa; the segment is solved in units of
-        the manipulator length (:attr:`unit`), and the result's objective and multipliers, the
-        state and ``p`` are those of that NLP (the same numbers at unit 1).
+        ``turn`` is the end heading's total turn from the start where it is not the wrapped
+        difference of the headings. Lengths, frames, ``x0`` and ``prev`` are in problem units, and
+        so are the result's coefficients and its ``active`` clearance and max_kappa; the segment is
+        solved in units of the manipulator length (:attr:`unit`), and the result's objective and
+        multipliers, the state and ``p`` are those of that NLP (the same numbers at unit 1).
         """
         nlp = self.nlp(role)
         L = self.unit
@@ -136,7 +150,7 @@ class Planner:
         unit = lambda fr: None if fr is None else (np.asarray(fr[0], dtype=float) / L, fr[1])
         spec = ExteriorSpec(length=length / L, start=unit(start), end=unit(end), margin=self.margin / L,
                             kmax=self.kmax * L, goal=gvec, prev=None if prev is None else np.asarray(prev, dtype=float) / f,
-                            label=label or role, step=step)
+                            label=label or role, step=step, turn=turn)
         x0 = None if x0 is None else np.asarray(x0, dtype=float) / f
         if x0 is not None or warm is not None:
             try:
@@ -185,7 +199,11 @@ class Planner:
         return layout(self.problem.length, self.legs, depth)
 
     def plan(self, progress=None) -> Solution:
-        """Solve every frame of the schedule; failures end the plan with ``success = False``."""
+        """Solve every frame of the schedule; failures end the plan with ``success = False``.
+
+        With ``[start]`` an approach phase comes first (:mod:`snakeopt.approach`), with
+        ``[schedule] return`` the way back out last; ``progress(k, n)`` counts the frames of all phases.
+        """
         pb = self.problem
         t_start = time.perf_counter()
         frames = []
@@ -193,18 +211,34 @@ class Planner:
         success = True
         try:
             depths = self.depths()  # the legs built first, unless built already
+            jobs = [(float(d), "insert") for d in depths]
             state = {}
+            ready = {}  # frames solved ahead of their turn (the approach's goal)
+            if pb.start is not None:
+                jobs = self._prepare_approach(jobs, state, ready)
+            total = len(jobs) * (2 if pb.schedule.returns else 1) - (1 if pb.schedule.returns else 0)
             prev_frame = None
-            for k, d in enumerate(depths):
-                frame = self.frame(k, float(d), state)
-                if self.certify:
-                    frame = certify_frame(self, frame, prev_frame)
-                    if not frame.certificate.ok:
-                        raise PlanningError(_certificate_message(k, frame, state.get("solves", ())), frame)
+            for k, (d, phase) in enumerate(jobs):
+                if k in ready:
+                    frame = replace(ready.pop(k), index=k, phase=phase)
+                elif d < 0:
+                    frame = self.approach_frame(k, d, state)
+                else:
+                    frame = replace(self.frame(k, d, state), phase=phase)
+                frame = self._certified(k, frame, prev_frame, state)
                 frames.append(frame)
                 prev_frame = frame
                 if progress is not None:
-                    progress(k, len(depths))
+                    progress(k, total)
+                if d < 0 and k + 1 < len(jobs) and jobs[k + 1][0] >= 0:
+                    self._check_reached(k, state)
+            if pb.schedule.returns:
+                for frame in reversed_frames(frames, len(frames)):
+                    frame = self._certified(frame.index, frame, prev_frame, {})
+                    frames.append(frame)
+                    prev_frame = frame
+                    if progress is not None:
+                        progress(frame.index, total)
         except PlanningError as exc:
             success = False
             message = str(exc.args[0]) if exc.args else str(exc)
@@ -214,6 +248,132 @@ class Planner:
                         seconds=time.perf_counter() - t_start, solver=self.solver,
                         legs=tuple((l.kind, l.index, l.start, l.length) for l in self.legs),
                         length=pb.length, definition=self.resolved_problem() if self.legs else pb)
+
+    def _certified(self, k, frame, prev_frame, state):
+        """``frame`` certified (against ``prev_frame`` for the motion); a failing certificate ends the
+        plan with the step's solves from ``state``."""
+        if not self.certify:
+            return frame
+        frame = certify_frame(self, frame, prev_frame)
+        if not frame.certificate.ok:
+            raise PlanningError(_certificate_message(k, frame, state.get("solves", ())), frame)
+        return frame
+
+    # -- the approach phase --------------------------------------------------------------------
+    def _prepare_approach(self, jobs, state, ready):
+        """The approach's frames ahead of the schedule's (``jobs``: (depth, phase) in order): the
+        start shape checked, the first frame at depth 0 solved (the approach's goal, kept in
+        ``ready``), the path of shapes between them found; returns the jobs with the approach's in
+        front (:mod:`snakeopt.approach`)."""
+        pb = self.problem
+        start, self.start_fit_error = check_start(self)  # ProblemError (exit 2) before any NLP
+        d0 = jobs[0][0]
+        # the first frame at depth 0 (the schedule's first, or the first of those that bring the tip
+        # from the entrance to the schedule's start): solved as the plan without a start solves it
+        try:
+            goal_frame = self.frame(0, 0.0, state)
+        except PlanningError as exc:
+            raise PlanningError(f"the approach's goal, the first frame at depth 0: {exc.args[0] if exc.args else exc}") \
+                from None
+        if self.certify:
+            goal_frame = certify_frame(self, goal_frame)
+            if not goal_frame.certificate.ok:
+                raise PlanningError("the approach's goal, the first frame at depth 0: "
+                                    + _certificate_message(0, goal_frame, state.get("solves", ())), goal_frame)
+        f = coeff_scale(self.family, self.unit)
+        goal = np.asarray(goal_frame.segments[0].coeffs, dtype=float)
+        checker = ShapeChecker(self)
+        spacing = float(jobs[1][0] - jobs[0][0]) if len(jobs) > 1 else 0.01 * pb.length
+        corners = shape_path(checker, start / f, goal / f)
+        self.route = ShapePath(checker, corners, self.unit)
+        R = self.route.length
+        m = pb.start.steps or int(min(max(math.ceil(R / spacing), 2), pb.schedule.steps))
+        ahead = [(-R + R * j / m, "approach") for j in range(m)]
+        if d0 > 0:
+            k = int(min(max(math.ceil(d0 / spacing), 1), pb.schedule.steps))
+            ahead += [(d0 * j / k, "approach") for j in range(k)]
+        ready[m] = goal_frame
+        state["approach"] = {"start": start, "goal": goal, "depth": None}
+        return ahead + jobs
+
+    def approach_frame(self, k, depth, state) -> Frame:
+        """One frame of the approach's path (depth < 0): the whole arm from the base to the tip pose
+        of the path's reference shape at ``depth``, kept near that shape (the start shape itself at
+        the path's start, not solved)."""
+        pb = self.problem
+        L = pb.length
+        t0 = time.perf_counter()
+        info = state["approach"]
+        active = ()
+        iters = 0
+        state["solves"] = solves = []
+        if info["depth"] is None:  # the start shape
+            nlp = self.nlp("approach")
+            f = coeff_scale(nlp.family, self.unit)
+            unit_p = nlp.pack(L / self.unit)
+            # the end pose of the path's shape moves with the path (the start frame is the path's start)
+            dtarget = nlp.end_jacobians(self.route.reference(depth), unit_p, 0.0)[0] @ self.route.reference_rate(depth)
+            coeffs = np.asarray(info["start"], dtype=float)
+            Ja, _ = nlp.end_jacobians(coeffs / f, unit_p, 0.0)
+            # the start shape is no optimum: its rate is the frames' own (velocity.exterior_rates)
+            rate = SegmentRate(0, "approach", None, 0.0, 0.0, Ja / f, -dtarget)
+            info.update(warm=None, depth=depth, rate=None, coeffs=coeffs)
+        else:
+            res = self._approach_solve(k, depth, info)
+            coeffs = res.coeffs
+            iters = res.iterations
+            rate = SegmentRate(0, "approach", np.asarray(info["rate"], dtype=float), 0.0, 0.0)
+            active = (dict({"segment": 0, "role": "approach"}, **res.active),)
+            solves.append(f"approach {self.solver} status {res.status}, residual {res.residual:.3g}")
+        segs = (Segment("exterior", "approach", 0.0, L, -1, tuple(float(c) for c in coeffs)),)
+        curve = Curve((ModalPiece(self.family, tuple(coeffs), L),), origin=pb.base_position, heading=pb.base_heading)
+        s = np.linspace(0.0, L, self.samples)
+        xy = curve.position(s)
+        return Frame(index=k, depth=depth, segments=segs, s=s / L, x1=xy[:, 0], x2=xy[:, 1], theta=curve.theta(s),
+                     kappa=curve.kappa(s), curve=curve, seconds=time.perf_counter() - t0, iterations=iters,
+                     rates=(rate,), active=active, phase="approach")
+
+    def _approach_solve(self, k, depth, info, prev=None, label=None, fallback=True):
+        """The approach's NLP at ``depth`` from the last solved one in ``info`` (updated): through
+        intermediate solves where the path between them is longer than
+        :data:`snakeopt.approach.APPROACH_SUBSTEP` (a coarse schedule keeps a fine continuation)."""
+        pb = self.problem
+        L = pb.length
+        nlp = self.nlp("approach")
+        f = coeff_scale(nlp.family, self.unit)
+        base = (pb.base_position, pb.base_heading)
+        unit_p = nlp.pack(L / self.unit)
+        n = max(1, int(math.ceil((depth - info["depth"]) / (APPROACH_SUBSTEP * self.unit))))
+        for d in np.linspace(info["depth"], depth, n + 1)[1:]:
+            d = float(depth) if d == np.float64(depth) else float(d)
+            ref = self.route.reference(d)
+            tip, heading, turn = self.route.pose(d, self.family)
+            if d == 0.0:  # the path's end: the entrance itself
+                tip, heading = pb.tunnels[0].entrance, pb.tunnels[0].heading
+            dprev = self.route.reference_rate(d)
+            dtarget = nlp.end_jacobians(ref, unit_p, 0.0)[0] @ dprev  # the reference's end pose, moving
+            x0 = info["coeffs"] if info["rate"] is None else info["coeffs"] + info["rate"] * (d - info["depth"])
+            res, st, p = self.solve_segment(
+                "approach", L, base, (tip, heading), x0=x0 if info["warm"] is None else None, warm=info["warm"],
+                prev=ref * f if prev is None else prev, step=k, turn=turn, fallback=fallback,
+                label=label or f"approach ({-d:.4g} of its path ahead, the tip at {np.round(tip, 4).tolist()})")
+            da = nlp.sensitivity(st.coeffs, res.multipliers, p, 0.0, dtarget=dtarget, dprev=dprev) * f
+            info.update(warm=st, depth=d, rate=da, coeffs=res.coeffs)
+        return res
+
+    def _check_reached(self, k, state):
+        """After the approach's last path frame: its NLP at the path's end (depth 0, the reference
+        the first frame itself), solved from there, must give the first frame (its coefficients
+        within :data:`snakeopt.approach.REACH_RTOL`); else the approach ends elsewhere."""
+        info = dict(state["approach"])
+        res = self._approach_solve(k + 1, 0.0, info, prev=info["goal"], label="approach (at the first entrance)",
+                                   fallback=False)
+        gap = float(np.max(np.abs(res.coeffs - info["goal"])))
+        self.approach_gap = gap
+        if not gap <= REACH_RTOL * max(1.0, float(np.max(np.abs(info["goal"])))):
+            raise PlanningError(f"step {k + 1}: the approach reaches the first entrance in another shape than the "
+                                f"first frame (coefficients {gap:.3g} apart, status {res.status}, residual "
+                                f"{res.residual:.3g}); try more approach frames ([start] steps) or another start shape")
 
     def frame(self, k, depth, state) -> Frame:
         """Solve and compose the frame at one depth. ``state`` carries warm starts between steps."""

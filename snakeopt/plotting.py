@@ -124,7 +124,8 @@ def plot_field(problem, ax=None, tunnels=True, base=True):
 
 
 def plot_maneuver(problem, solution, ax=None, frames=8, field=True):
-    """Figure 5 style: backbone configurations over the obstacle field, coloured by depth."""
+    """Figure 5 style: backbone configurations over the obstacle field, coloured by depth (the
+    approach's dashed; the way back out, the way in reversed, is not drawn again)."""
     import matplotlib.cm as cm
 
     from .errors import expect_arguments
@@ -132,17 +133,23 @@ def plot_maneuver(problem, solution, ax=None, frames=8, field=True):
     expect_arguments("plot_maneuver", problem, solution)
     ax = _axes(ax)
     artists = plot_field(problem, ax=ax) if field else []
-    n = len(solution.frames)
+    # the way back out repeats the way in: only the way in is drawn (approach frames dashed)
+    way_in = [f for f in solution.frames if f.phase != "return"]
+    n = len(way_in)
     if n == 0:
         return artists
     picks = np.unique(np.linspace(0, n - 1, min(frames, n)).round().astype(int))
     cmap = cm.viridis
     for k in picks:
-        f = solution.frames[k]
-        artists.append(ax.plot(f.x1, f.x2, color=cmap(k / max(n - 1, 1)), lw=2, label=f"{f.depth:.3f}")[0])
+        f = way_in[k]
+        approach = f.phase == "approach"
+        artists.append(ax.plot(f.x1, f.x2, color=cmap(k / max(n - 1, 1)), lw=1.5 if approach else 2,
+                               ls="--" if approach else "-",
+                               label=f"{f.depth:.3f}" + (" approach" if approach else ""))[0])
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, title="depth",
               title_fontsize=7)
-    ax.set_title(f"{problem.name}: tunneling maneuver", parse_math=False)  # names are plain text
+    back = " (and back out)" if len(way_in) < len(solution.frames) else ""
+    ax.set_title(f"{problem.name}: tunneling maneuver{back}", parse_math=False)  # names are plain text
     return artists
 
 

@@ -2,8 +2,9 @@
 
 Every rule is checked when the file loads, but for the two that need the lengths of the connectors
 between tunnels, which only the planner solves (a schedule to the path's ``"end"`` against the
-manipulator's length, a field's coiling base: :func:`snakeopt.path.check_path`, raised as the same
-kind of error when planning starts); loading solves no NLP. A failure raises :class:`~snakeopt.errors.ProblemError`
+manipulator's length, a field's coiling base: :func:`snakeopt.path.check_path`), and the geometry of
+a ``[start]`` shape (:func:`snakeopt.approach.check_start`), raised as the same kind of error when
+planning starts; loading solves no NLP. A failure raises :class:`~snakeopt.errors.ProblemError`
 whose one-line message names the file, the TOML key path (``tunnels[1].pieces[2].arc``, indices
 from 0), what was expected and what was found. The format is documented in the README.
 """
@@ -32,6 +33,7 @@ __all__ = [
     "Goal",
     "ExteriorOptions",
     "Schedule",
+    "Start",
     "load_problem",
     "parse_problem",
     "problem_from_dict",
@@ -160,6 +162,8 @@ class Schedule:
 
     steps: int
     depth: tuple
+    #: ``[schedule] return``: the maneuver is followed by itself reversed in time (the way back out)
+    returns: bool = False
 
     def depths(self, path_end=None) -> np.ndarray:
         """The insertion depth of every frame, shape (steps,); ``path_end`` resolves an end of None."""
@@ -172,7 +176,33 @@ class Schedule:
         if path_end is None:
             raise ValueError("this schedule runs to the end of the tip's path: give path_end "
                              "(Planner.depths() resolves it)")
-        return Schedule(self.steps, (self.depth[0], float(path_end)))
+        return Schedule(self.steps, (self.depth[0], float(path_end)), self.returns)
+
+
+#: The start shapes of ``[start]`` (``shape = "straight"``, ``joints = [...]``, ``curvature = [...]``).
+START_KINDS = ("straight", "joints", "curvature")
+
+
+@dataclass(frozen=True)
+class Start:
+    """``[start]``: the shape the arm rests in; an approach phase plans from it to the first frame.
+
+    Attributes
+    ----------
+    kind : {"straight", "joints", "curvature"}
+        ``straight``: along the base heading; ``joints``: the discrete arm's relative joint angles
+        (``values``, shape (links,), radians, the convention of :mod:`snakeopt.fitting`);
+        ``curvature``: modal coefficients of the ``[exterior]`` family over the whole length
+        (``values``, shape (count,), problem units).
+    values : tuple of float
+    steps : int or None
+        Frames of the approach (the start shape included); None: as many as the schedule's spacing
+        of depths gives over the tip's route, at most ``[schedule] steps``.
+    """
+
+    kind: str
+    values: tuple = ()
+    steps: int | None = None
 
 
 @dataclass(frozen=True)
@@ -201,6 +231,7 @@ class Problem:
     source: str | None = None
     raw: dict = field(default_factory=dict, repr=False, compare=False)
     synthesis: dict | None = field(default=None, compare=False)
+    start: Start | None = None
 
     @property
     def clearance_margin(self) -> float:
@@ -210,11 +241,11 @@ class Problem:
         return 0.2 * min(t.width for t in self.tunnels)
 
     def with_options(self, **changes) -> "Problem":
-        """A copy with fields of :class:`ExteriorOptions` (or ``steps``/``depth``/``links``) replaced."""
+        """A copy with fields of :class:`ExteriorOptions` (or ``steps``/``depth``/``returns``/``links``) replaced."""
         from dataclasses import replace
 
         ext = {k: changes.pop(k) for k in list(changes) if k in ExteriorOptions.__dataclass_fields__}
-        sched = {k: changes.pop(k) for k in list(changes) if k in ("steps", "depth")}
+        sched = {k: changes.pop(k) for k in list(changes) if k in ("steps", "depth", "returns")}
         out = replace(self, exterior=replace(self.exterior, **ext), **changes)
         if sched:
             out = replace(out, schedule=replace(out.schedule, **sched))
@@ -362,6 +393,8 @@ def _problem_table(pb, v):
             v.fail(name, f"expected {cls.__name__}, found {_typename(getattr(pb, name))}")
     if pb.goal is not None and not isinstance(pb.goal, Goal):
         v.fail("goal", f"expected a Goal or None, found {_typename(pb.goal)}")
+    if pb.start is not None and not isinstance(pb.start, Start):
+        v.fail("start", f"expected a Start or None, found {_typename(pb.start)}")
     man = {"length": _plain(pb.length), "links": _plain(pb.links)}
     kmax = _plain(pb.max_curvature)
     if not (isinstance(kmax, float) and kmax == math.inf):
@@ -401,6 +434,17 @@ def _problem_table(pb, v):
          "schedule": {"steps": _plain(pb.schedule.steps),
                       "depth": _plain(pb.schedule.depth) if pb.schedule.depth[1] is not None
                       else [_plain(pb.schedule.depth[0]), "end"]}}
+    if pb.schedule.returns is not False:
+        d["schedule"]["return"] = _plain(pb.schedule.returns)
+    if pb.start is not None:
+        st = pb.start
+        if st.kind not in START_KINDS:
+            v.fail("start", f"expected a Start of kind {', '.join(map(repr, START_KINDS))}, found kind {_short(st.kind)}")
+        if st.kind == "straight" and len(st.values):
+            v.fail("start", f"expected no values for a straight start, found {_short(st.values)}")
+        d["start"] = {"shape": st.kind} if st.kind == "straight" else {st.kind: _plain(st.values)}
+        if st.steps is not None:
+            d["start"]["steps"] = _plain(st.steps)
     if pb.goal is not None:
         g = pb.goal
         d["goal"] = {"position": _plain(g.position), "weight": _plain(g.weight)}
@@ -644,7 +688,8 @@ class _Validator:
     def problem(self, d):
         if isinstance(d, dict) and "synthesis" in d:
             return self.synthesized(d)
-        top = ("name", "description", "manipulator", "base", "tunnels", "obstacles", "exterior", "schedule", "goal")
+        top = ("name", "description", "manipulator", "base", "tunnels", "obstacles", "exterior", "schedule", "goal",
+               "start")
         self.table(d, "", top, required=("name", "manipulator", "base", "tunnels", "schedule"), path="")
         name = self.name(d["name"])
         desc = self.string(d.get("description", ""), "description")
@@ -660,9 +705,12 @@ class _Validator:
             self.fail("exterior.clearance", f"expected less than half the narrowest tunnel width "
                       f"({min(t.width for t in tunnels) / 2:g}), found {ext.clearance:g}")
 
-        s = self.table(d["schedule"], "schedule", ("steps", "depth"), required=("steps", "depth"))
+        s = self.table(d["schedule"], "schedule", ("steps", "depth", "return"), required=("steps", "depth"))
         steps = self.integer(s["steps"], "schedule.steps", minimum=1, limit="steps")
         self.product("links*steps", links, steps, "schedule.steps")
+        returns = self.boolean(s.get("return", False), "schedule.return")
+        start = self.start(d["start"], links, ext) if "start" in d else None
+        self.frames_limit(links, steps, start, returns)
         dv = s["depth"]
         if not isinstance(dv, list) or len(dv) != 2:
             self.fail("schedule.depth", f"expected an array [start, end], found {_short(dv)}")
@@ -691,9 +739,62 @@ class _Validator:
                         self.number(g.get("weight", 100.0), "goal.weight", positive=True))
 
         problem = Problem(name, desc, length, links, kmax, base, base_heading, tunnels, obstacles, ext,
-                          Schedule(steps, (d0, d1)), goal, self.source, d)
+                          Schedule(steps, (d0, d1), returns), goal, self.source, d, start=start)
         self.geometry(problem)
         return problem
+
+    def frames_limit(self, links, steps, start, returns):
+        """LIMITS["links*steps"] on every planned frame: the approach has at most [start] steps
+        (default: the schedule's) frames on its path of shapes and as many as the schedule from depth 0
+        to its start; the way back out as many as the way in."""
+        if start is None and not returns:
+            return
+        way_in = steps if start is None else 2 * steps + (start.steps or steps)
+        frames = way_in * (2 if returns else 1)
+        if links * frames > LIMITS["links*steps"]:
+            parts = f"{steps} steps" + ("" if start is None else f" + up to {start.steps or steps} on the approach's "
+                                        f"path + up to {steps} from depth 0 to the schedule's start")
+            self.fail("start" if start is not None else "schedule.return",
+                      f"expected manipulator.links × planned frames at most {LIMITS['links*steps']}, found "
+                      f"{links} × {frames} = {links * frames} (the way in: {parts}"
+                      f"{'; the way back as many' if returns else ''})")
+
+    def boolean(self, v, key):
+        if not isinstance(v, bool):
+            self.fail(key, f"expected true or false, found {_typename(v)} {_short(v)}")
+        return v
+
+    def start(self, t, links, ext):
+        """[start] -> Start (its shape's clearance and reach are checked when planning starts:
+        :func:`snakeopt.approach.check_start`)."""
+        t = self.table(t, "start", ("shape", "joints", "curvature", "steps"))
+        given = [k for k in ("shape", "joints", "curvature") if k in t]
+        if len(given) != 1:
+            self.fail("start", "expected exactly one of 'shape = \"straight\"', 'joints = [q1, ...]' or "
+                      f"'curvature = [a1, ...]', found {len(given)}" + (f" ({', '.join(given)})" if given else ""))
+        if ext.modes in ("paper", "paper-pair"):
+            # the approach moves the tip off the base's axis: eq 24's single mode holds it there
+            self.fail("start", f"an approach phase needs a general family of modes ([exterior] modes = 'fourier' "
+                      f"or 'legendre'), found modes = {ext.modes!r}")
+        steps = self.integer(t["steps"], "start.steps", minimum=2, limit="steps") if "steps" in t else None
+        kind = given[0]
+        if kind == "shape":
+            self.string(t["shape"], "start.shape", ("straight",))
+            return Start("straight", (), steps)
+        want, what = (links, "joint angles (manipulator.links)") if kind == "joints" else (ext.count, "coefficients (exterior.count)")
+        v = t[kind]
+        if not isinstance(v, list) or len(v) != want:
+            self.fail(f"start.{kind}", f"expected an array of {want} {what}, found {_short(v)}")
+        if kind == "joints":
+            vals = [self.number(q, f"start.joints[{i}]") for i, q in enumerate(v)]
+            for i, q in enumerate(vals):
+                if abs(q) > math.pi:  # a relative angle beyond pi folds a link back over the last
+                    looks = f": looks like degrees ({q:g}° = {math.radians(q):.5g})" if 2 * math.pi < abs(q) <= 360 else ""
+                    self.fail(f"start.joints[{i}]", f"expected a relative joint angle in radians, |q| <= π, found "
+                              f"{q:g}{looks}")
+        else:
+            vals = [self.number(a, f"start.curvature[{i}]") for i, a in enumerate(v)]
+        return Start(kind, tuple(vals), steps)
 
     def exterior(self, e, samples=16):
         """[exterior] -> ExteriorOptions (the clearance is compared with the tunnels by the caller)."""
@@ -736,7 +837,8 @@ class _Validator:
 
         from .synthesis import SynthesisError, _inflate, synthesize_tunnels
 
-        top = ("name", "description", "manipulator", "base", "synthesis", "obstacles", "exterior", "schedule", "goal")
+        top = ("name", "description", "manipulator", "base", "synthesis", "obstacles", "exterior", "schedule", "goal",
+               "start")
         if "tunnels" in d:
             self.fail("tunnels", "give either [[tunnels]] or [synthesis], not both")
         self.table(d, "", top, required=("name", "manipulator", "base", "synthesis", "goal", "schedule"), path="")
@@ -744,7 +846,7 @@ class _Validator:
         # reported as errors of the synthesized tunnels
         self.name(d["name"])
         self.string(d.get("description", ""), "description")
-        self.exterior(d.get("exterior", {}), samples=32)
+        ext = self.exterior(d.get("exterior", {}), samples=32)
         length, links, kmax = self.manipulator(d["manipulator"])
         base, _ = self.base(d["base"])
         sy = self.table(d["synthesis"], "synthesis", ("width", "margin", "max_curvature", "waypoints", "gap"),
@@ -767,9 +869,12 @@ class _Validator:
             # the last tunnel ends at the goal: closer than half its width to the base it passes over it
             self.fail("goal.position", f"the goal is {far:.6g} from the base, expected at least half the width "
                       f"({width / 2:g}) away")
-        s = self.table(d["schedule"], "schedule", ("steps",), required=("steps",))
+        s = self.table(d["schedule"], "schedule", ("steps", "return"), required=("steps",))
         steps = self.integer(s["steps"], "schedule.steps", minimum=2, limit="steps")
         self.product("links*steps", links, steps, "schedule.steps")
+        # the frames of an approach and a way back are counted before the synthesis runs
+        self.frames_limit(links, steps, self.start(d["start"], links, ext) if "start" in d else None,
+                          self.boolean(s.get("return", False), "schedule.return"))
         obstacles = self.obstacles(d.get("obstacles", []))
         # the route search's visibility graph pairs every corner of the inflated obstacles: its
         # memory grows with the square of their number
@@ -789,7 +894,8 @@ class _Validator:
         # the frames run to the end of the path, whose depth the planner finds with the connectors
         # (and checks: snakeopt.path.check_path)
         chord = float(np.hypot(*(np.asarray(tunnels[0]["entrance"], dtype=float) - base)))
-        d2["schedule"] = {"steps": steps, "depth": [max(0.0, length - 2.5 * chord), "end"]}
+        d2["schedule"] = {"steps": steps, "depth": [max(0.0, length - 2.5 * chord), "end"]} | (
+            {"return": s["return"]} if "return" in s else {})
         try:
             pb = self.problem(d2)
         except ProblemError as exc:

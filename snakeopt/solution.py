@@ -211,6 +211,9 @@ class Frame:
         The backbone as pieces (written to ``solution.json`` and read back exactly).
     rates : tuple of SegmentRate
         Per solved exterior segment, its rates (eqs 13-16), for :func:`snakeopt.velocity.add_velocities`.
+    phase : {"approach", "insert", "return"}
+        The part of the maneuver (:mod:`snakeopt.approach`): from the start shape to the first
+        frame, the insertion of the schedule, the way back out.
     """
 
     index: int
@@ -231,6 +234,7 @@ class Frame:
     fits: dict = field(default_factory=dict)
     rates: tuple = field(default=(), compare=False)
     active: tuple = ()
+    phase: str = "insert"
 
     def __post_init__(self):
         if not isinstance(self.certificate, Certificate):
@@ -267,6 +271,7 @@ class Frame:
         d = {
             "index": self.index,
             "depth": self.depth,
+            "phase": self.phase,
             "bounds": self.bounds.tolist(),
             "kinds": self.kinds,
             "roles": [g.role for g in self.segments],
@@ -311,8 +316,19 @@ def _check_definition(pb, d, frames, L):
         _fail("problem", f"the definition's name {_show(pb.name)}", _show(d["problem"]))
     if pb.length != L:
         _fail("length", f"the definition's manipulator.length {_show(pb.length)}", _show(L))
-    if len(frames) > pb.schedule.steps:
-        _fail("frames", f"at most the definition's {pb.schedule.steps} steps", _show(d["frames"]))
+    count = {p: sum(1 for f in frames if f.phase == p) for p in _PHASES}
+    if count["insert"] > pb.schedule.steps:
+        _fail("frames", f"at most the definition's {pb.schedule.steps} steps"
+              + (" of insertion" if count["insert"] < len(frames) else ""), _show(d["frames"]))
+    if count["approach"] and pb.start is None:
+        _fail("frames", "no approach frames (the definition has no [start])", f"{count['approach']} of them")
+    if count["return"] and not pb.schedule.returns:
+        _fail("frames", "no return frames (the definition's schedule has no return)", f"{count['return']} of them")
+    if count["return"] and count["return"] > count["approach"] + count["insert"] - 1:
+        _fail("frames", f"at most {max(count['approach'] + count['insert'] - 1, 0)} return frames (the way in "
+              f"reversed)", f"{count['return']}")
+    if d["success"]:
+        _check_complete(pb, frames, count, L)
     for k, f in enumerate(frames):
         c = f.curve
         if np.max(np.abs(c.origin - pb.base_position)) > 1e-12 * L or abs(c.heading - pb.base_heading) > 1e-12:
@@ -334,6 +350,42 @@ def _check_definition(pb, d, frames, L):
                 _fail(f"frames[{k}].certificate.kappa_bound",
                       f"at most the definition's max_curvature {_show(pb.max_curvature)} (success is true)",
                       _show(cert["kappa_bound"]))
+
+
+def _check_complete(pb, frames, count, L):
+    """A successful plan against its definition: every step of the schedule at its depth, an approach
+    from the start shape where there is a [start], the whole way back where there is a return."""
+    if count["insert"] != pb.schedule.steps:
+        _fail("frames", f"the definition's {pb.schedule.steps} steps of insertion (success is true)",
+              f"{count['insert']}")
+    if pb.schedule.depth[1] is not None:
+        want = pb.schedule.depths()
+        got = np.array([f.depth for f in frames if f.phase == "insert"])
+        k = int(np.argmax(np.abs(got - want))) if got.size else 0
+        if got.size and not abs(got[k] - want[k]) <= 1e-12 * L:
+            i = [j for j, f in enumerate(frames) if f.phase == "insert"][k]
+            _fail(f"frames[{i}].depth", f"the schedule's depth {_show(float(want[k]))} (success is true)",
+                  _show(float(got[k])))
+    way_in = count["approach"] + count["insert"]
+    if pb.schedule.returns and count["return"] != way_in - 1:
+        _fail("frames", f"{way_in - 1} return frames, the way in reversed (success is true)", f"{count['return']}")
+    if pb.start is not None:
+        from .approach import start_coefficients
+        from .curve import ModalPiece
+
+        first = frames[0]
+        piece = first.curve.pieces[0] if len(first.curve.pieces) == 1 else None
+        if count["approach"] < 2 or first.phase != "approach" or not isinstance(piece, ModalPiece):
+            _fail("frames[0]", "the start shape, the first of at least 2 approach frames (the definition has a "
+                  "[start]; success is true)", f"a {first.phase} frame of {len(first.curve.pieces)} pieces")
+        fam = piece.family
+        if fam.name != pb.exterior.modes or fam.count != pb.exterior.count:
+            _fail("frames[0].curve.pieces[0].family", f"the definition's modes {pb.exterior.modes!r} x"
+                  f"{pb.exterior.count}", f"{fam.name!r} x{fam.count}")
+        a, _ = start_coefficients(pb, fam)
+        err = float(np.max(np.abs(np.asarray(piece.coeffs) - a)))
+        if not err <= 1e-9 * max(1.0, float(np.max(np.abs(a)))):
+            _fail("frames[0].curve.pieces[0].coeffs", "the definition's start shape", f"coefficients {err:.3g} from it")
 
 
 def require_curves(func, frames):
@@ -465,7 +517,8 @@ class Solution:
                                 fits=fits, curve=_curve_from_dict(fr["curve"]) if "curve" in fr else None,
                                 rates=tuple(SegmentRate.from_dict(r) for r in fr.get("rates", ())),
                                 active=tuple({k: tuple(v) if isinstance(v, list) else v for k, v in a.items()}
-                                                        for a in fr.get("active", []))))
+                                                        for a in fr.get("active", [])),
+                                phase=fr.get("phase", "insert")))
         legs = tuple((g["kind"], g["index"], g["start"], g["length"]) for g in d.get("legs", []))
         definition = None
         if "definition" in d:
@@ -824,7 +877,8 @@ def _rate_rules(r, path):
 
 
 _KIND_OF_ROLE = {"base": "exterior", "between": "exterior", "tip": "exterior", "tunnel": "interior",
-                 "connector": "interior"}
+                 "connector": "interior", "approach": "exterior"}
+_PHASES = ("approach", "insert", "return")
 _VELOCITY = ("vx1", "vx2", "boundary_rates")
 
 
@@ -932,10 +986,39 @@ def _solution_rules(d, path):
                   _show(frames[i]["index"]))
     if len(frames) > MAX_FRAMES:
         _fail("frames", f"at most {MAX_FRAMES} frames", _show(frames))
+    phases = [_PHASES.index(fr.get("phase", "insert")) for fr in frames]
     for i in range(1, len(frames)):
-        if not frames[i]["depth"] > frames[i - 1]["depth"]:
+        if phases[i] < phases[i - 1]:
+            _fail(f"frames[{i}].phase", f"a phase no earlier than {_PHASES[phases[i - 1]]!r} (approach, insert, "
+                  f"return in this order)", _show(_PHASES[phases[i]]))
+        if phases[i] == 2 and phases[i - 1] == 2:
+            if not frames[i]["depth"] < frames[i - 1]["depth"]:
+                _fail(f"frames[{i}].depth", f"a depth < {_show(frames[i - 1]['depth'])} (on the way back depths "
+                      f"decrease)", _show(frames[i]["depth"]))
+        elif phases[i] != 2 and not frames[i]["depth"] > frames[i - 1]["depth"]:
             _fail(f"frames[{i}].depth", f"a depth > {_show(frames[i - 1]['depth'])} (depths increase)",
                   _show(frames[i]["depth"]))
+
+    way_in = sum(1 for p in phases if p != 2)
+    for i in range(way_in):
+        if frames[i]["depth"] < 0 and phases[i] != 0:
+            _fail(f"frames[{i}].depth", "a depth >= 0 (only approach frames come before the entrance)",
+                  _show(frames[i]["depth"]))
+    for i in range(way_in, len(frames)):  # the way back is the way in reversed, the turning frame once
+        src = 2 * way_in - 2 - i
+        if src < 0 or frames[i]["depth"] != frames[src]["depth"]:
+            _fail(f"frames[{i}].depth", f"the depth of frames[{src}] (the way back is the way in reversed)"
+                  if src >= 0 else "no such frame (the way back is at most the way in reversed)",
+                  _show(frames[i]["depth"]))
+        a, b = frames[i], frames[src]
+        for key in ("x1", "x2"):
+            if a[key] != b[key]:
+                _fail(f"frames[{i}].{key}", f"the samples of frames[{src}] (the way back is the way in reversed)",
+                      "others")
+        for key in ("vx1", "vx2"):
+            if key in a and key in b and (len(a[key]) != len(b[key]) or any(u != -w for u, w in zip(a[key], b[key]))):
+                _fail(f"frames[{i}].{key}", f"the velocities of frames[{src}] negated (on the way back the "
+                      f"progress grows as the depth falls)", "others")
     L = d.get("length", 1.0)
     with_curve = [i for i, fr in enumerate(frames) if "curve" in fr]
     if with_curve and len(with_curve) < len(frames) or "definition" in d and len(with_curve) < len(frames):
@@ -997,8 +1080,9 @@ MAX_MAGNITUDE = 1e12
 #: have (:data:`snakeopt.problem.LIMITS`), a connector or between segment per tunnel, a tip.
 MAX_PIECES = 64 * (256 + 1) + 2
 
-#: The most frames a solution may have (a problem's most steps, :data:`snakeopt.problem.LIMITS`).
-MAX_FRAMES = 5000
+#: The most frames a solution may have: a problem's most steps (:data:`snakeopt.problem.LIMITS`), an
+#: approach of at most twice as many, and the way back out as many again.
+MAX_FRAMES = 6 * 5000
 
 _BIG = _Num(-MAX_MAGNITUDE, MAX_MAGNITUDE)
 _BIG_ARRAY = _List(_BIG)
@@ -1009,7 +1093,7 @@ _PIECE = _Obj({"type": _Str(("arc", "modal")), "length": _Num(0, MAX_MAGNITUDE)}
 
 _CURVE = _Obj({"origin": _List(_BIG, size=2), "heading": _BIG, "pieces": _List(_PIECE, least=1)})
 
-_RATE = _Obj({"piece": _Int(), "role": _Str(("base", "between", "tip")), "coeffs": _Nullable(_BIG_ARRAY),
+_RATE = _Obj({"piece": _Int(), "role": _Str(("base", "between", "tip", "approach")), "coeffs": _Nullable(_BIG_ARRAY),
               "length": _BIG, "start": _BIG},
              {"end_jacobian": _List(_BIG_ARRAY), "end_offset": _BIG_ARRAY}, rules=_rate_rules)
 
@@ -1020,7 +1104,8 @@ _FRAME = _Obj({"index": _Int(), "depth": _NUMBER, "bounds": _List(_NUMBER, least
               {"roles": _List(_Str(tuple(_KIND_OF_ROLE) + ("",))), "indices": _List(_Int(lo=-1)), "iterations": _Int(),
                "curve": _CURVE, "rates": _List(_RATE),
                "certificate": _CERTIFICATE, "active": _List(_ACTIVE),
-               "vx1": _ARRAY, "vx2": _ARRAY, "boundary_rates": _ARRAY, "fits": _Map(_FIT)}, rules=_frame_rules)
+               "vx1": _ARRAY, "vx2": _ARRAY, "boundary_rates": _ARRAY, "fits": _Map(_FIT),
+               "phase": _Str(_PHASES)}, rules=_frame_rules)
 
 _LEG = _Obj({"kind": _Str(("tunnel", "connector")), "index": _Int(), "start": _NONNEG, "length": _NONNEG})
 

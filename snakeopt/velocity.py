@@ -1,6 +1,8 @@
 """Velocity kinematics of the moving manipulator (section 2.2, eqs 13-18).
 
-Velocities are per unit of insertion depth d (the schedule fixes time). Every curvature
+Velocities are per unit of insertion depth d (the schedule fixes time); on the way back out (phase
+``return``, :mod:`snakeopt.approach`) per unit of the maneuver's progress, which grows while the depth
+falls, so they are the way in's negated. Every curvature
 discontinuity s_i -- segment boundaries and the arc/line junctions inside tunnels, which travel with
 the wave -- moves with the material, s_i = L - d + const, so ds_i/dd = -1, except s_0 = 0 (the base)
 and the tip s_n = L.
@@ -176,13 +178,21 @@ def add_velocities(problem, solution, solver=None, progress=None):
     require_curves("add_velocities", frames)
     out = []
     L = problem.length
-    for k, f in enumerate(frames):
-        nb = (frames[k - 1] if k > 0 else None, frames[k + 1] if k + 1 < len(frames) else None)
+    # the way back out (phase "return") is the way in reversed: its velocities are the way in's,
+    # negated (per unit of the maneuver's progress; snakeopt.approach)
+    way_in = [f for f in frames if f.phase != "return"]
+    for k, f in enumerate(way_in):
+        nb = (way_in[k - 1] if k > 0 else None, way_in[k + 1] if k + 1 < len(way_in) else None)
         rates = exterior_rates(f, nb)
         vx1, vx2 = frame_velocity(f, rates)
         br = np.array([0.0] + [-1.0 / L] * (len(f.segments) - 1) + [0.0])  # normalized ds_i/dd
         out.append(replace(f, vx1=vx1, vx2=vx2, boundary_rates=br))
         if progress is not None:
             progress(k + 1, len(frames))
+    for j, f in enumerate(frames[len(way_in):]):
+        src = out[len(way_in) - 2 - j]
+        out.append(replace(f, vx1=-src.vx1, vx2=-src.vx2, boundary_rates=-src.boundary_rates))
+        if progress is not None:
+            progress(len(out), len(frames))
     return solution.with_frames(out)
 

@@ -38,8 +38,11 @@ def _check_outputs(out, steps, links):
         assert set(fr["fits"]) == {"linear", "iterated", "nonlinear", "constrained"}
         assert len(fr["fits"]["nonlinear"]["q"]) == links
     rows = list(csv.reader((out / "joints.csv").open()))
-    assert rows[0] == ["depth"] + [f"q{i}" for i in range(1, links + 1)] + [f"qdot{i}" for i in range(1, links + 1)]
+    # the columns of earlier versions keep their places; progress and phase are appended
+    assert rows[0] == (["depth"] + [f"q{i}" for i in range(1, links + 1)] + [f"qdot{i}" for i in range(1, links + 1)]
+                       + ["progress", "phase"])
     assert len(rows) == steps + 1
+    assert all(r[-1] == "insert" and float(r[-2]) == float(r[0]) for r in rows[1:])
     # the manifest is the one hidden file; no staging or lock leftovers beside the folder
     assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".snakeopt-manifest"]
     assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.snakeopt-")]

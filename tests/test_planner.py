@@ -24,7 +24,7 @@ H, L = 0.4, 0.2
 def test_every_problem_solved_and_certified(solved, name):
     pb, pl, sol = solved[name]
     assert sol.success, sol.message
-    assert len(sol.frames) == pb.schedule.steps
+    assert sum(f.phase == "insert" for f in sol.frames) == pb.schedule.steps
     for f in sol.frames:
         c = f.certificate
         assert c["residual"] <= 1e-9
@@ -36,7 +36,8 @@ def test_every_problem_solved_and_certified(solved, name):
         # no material point moves more than 3x the depth increment; where a contact with an
         # obstacle releases the optimum moves faster (bind_pinch: 6.3x), within the certificate's 10x
         assert c["motion"] <= (3.0 if not name.startswith("bind_") else TOLERANCES["motion"])
-    assert np.allclose([f.depth for f in sol.frames], pl.depths())  # a field runs to the path's end
+    # a field runs to the path's end
+    assert np.allclose([f.depth for f in sol.frames if f.phase == "insert"], pl.depths())
 
 
 def test_multi_tunnel_goes_through_every_phase(solved):

@@ -87,6 +87,18 @@ BAD = [
     ("position-shape", lambda t: _edit(t, "position = [0.0, 0.0]", "position = [0.0, 0.0, 1.0]"), r"base\.position: expected an array of 2 numbers"),
     ("clearance-too-big", lambda t: _edit(t, 'objective = "bending"', 'objective = "bending"\nclearance = 0.03'), r"exterior\.clearance: expected less than half the narrowest tunnel width"),
     ("huge-number", lambda t: _edit(t, "length = 1.0", "length = 1e300"), r"manipulator\.length: expected a number of magnitude at most 1e6"),
+    # [start] and [schedule] return (snakeopt.approach)
+    ("start-two-shapes", lambda t: t + '[start]\nshape = "straight"\ncurvature = [0, 0, 0, 0, 0, 0]\n', r"start: expected exactly one of .*found 2 \(shape, curvature\)"),
+    ("start-no-shape", lambda t: t + "[start]\nsteps = 10\n", r"start: expected exactly one of .*found 0$"),
+    ("start-shape-unknown", lambda t: t + '[start]\nshape = "curled"\n', r"start\.shape: expected one of 'straight', found 'curled'"),
+    ("start-joints-count", lambda t: t + "[start]\njoints = [0.1, 0.2]\n", r"start\.joints: expected an array of 8 joint angles \(manipulator\.links\), found \[0\.1, 0\.2\]"),
+    ("start-joints-degrees", lambda t: t + "[start]\njoints = [0, 0, 0, 30, 0, 0, 0, 0]\n", r"start\.joints\[3\]: expected a relative joint angle in radians, \|q\| <= π, found 30: looks like degrees"),
+    ("start-joints-nan", lambda t: t + "[start]\njoints = [0, 0, 0, nan, 0, 0, 0, 0]\n", r"start\.joints\[3\]: expected a finite number"),
+    ("start-curvature-count", lambda t: t + "[start]\ncurvature = [1.0]\n", r"start\.curvature: expected an array of 6 coefficients \(exterior\.count\)"),
+    ("start-steps", lambda t: t + '[start]\nshape = "straight"\nsteps = 1\n', r"start\.steps: expected an integer >= 2, found 1"),
+    ("start-paper-modes", lambda t: _edit(_edit(t, 'modes = "fourier"', 'modes = "paper"'), "count = 6\n", "") + '[start]\nshape = "straight"\n', r"start: an approach phase needs a general family of modes .*found modes = 'paper'"),
+    ("start-unknown-key", lambda t: t + '[start]\nshape = "straight"\nspeed = 2\n', r"start\.speed: unknown key"),
+    ("return-not-bool", lambda t: _edit(t, "steps = 10", "steps = 10\nreturn = 1"), r"schedule\.return: expected true or false, found an integer 1"),
 ]
 
 

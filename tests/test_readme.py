@@ -42,3 +42,18 @@ def test_tutorial_claims():
         parse_problem(text.replace("circle = [0.15, 0.45, 0.04]", "circle = [0.15, 0.45, 0.075]"))
     with pytest.raises(ProblemError, match=r"schedule\.depth\[1\]: depth 0\.7 leaves a base segment"):
         parse_problem(text.replace("depth = [0.05, 0.55]", "depth = [0.05, 0.7]"))
+
+
+def test_tutorial_start_shape_plans_and_its_claims():
+    text = _block_after("<!-- tutorial-problem -->")
+    start = _block_after("<!-- tutorial-start -->")
+    full = text.replace("[schedule]\nsteps = 60", start + "\n[schedule]\nsteps = 60\nreturn = true")
+    pb = parse_problem(full, "my_first.toml")
+    sol = Planner(pb).plan()
+    assert sol.success, sol.message
+    count = {p: sum(f.phase == p for f in sol.frames) for p in ("approach", "insert", "return")}
+    assert f"{len(sol.frames)} steps solved and certified ({count['approach']} approach, {count['insert']} insert, " \
+           f"{count['return']} return)" in README
+    straight = full.replace(start, '[start]\nshape = "straight"\n')
+    with pytest.raises(ProblemError, match=r"start: the straight start runs into an obstacle or a tunnel wall"):
+        Planner(parse_problem(straight, "my_first.toml")).plan()

@@ -100,7 +100,8 @@ def test_scaled_problem_solves_like_the_original(path, c):
     pb, pl, sol = _plan(path, c)
     assert ref.success, ref.message
     assert sol.success == ref.success, sol.message
-    assert len(sol.frames) == len(ref.frames) == STEPS
+    assert len(sol.frames) == len(ref.frames)  # an approach and a way back add frames: the same ones
+    assert sum(f.phase == "insert" for f in sol.frames) == STEPS
     L = pb0.length
     assert [(l[0], l[1]) for l in sol.legs] == [(l[0], l[1]) for l in ref.legs]
     assert np.allclose([l[2:] for l in sol.legs], c * np.array([l[2:] for l in ref.legs]), rtol=0, atol=1e-9 * c * L)

@@ -44,7 +44,8 @@ def test_field_route_is_certified_and_solved(path):
     sol = Planner(pb).plan()
     assert sol.success, sol.message
     assert sol.max_residual <= 1e-9 and sol.min_clearance > 0
-    tip = np.array([sol.frames[-1].x1[-1], sol.frames[-1].x2[-1]])
+    last = [f for f in sol.frames if f.phase == "insert"][-1]  # (before a way back out)
+    tip = np.array([last.x1[-1], last.x2[-1]])
     assert np.hypot(*(tip - pb.goal.position)) < 1e-8  # the tip ends at the goal
 
 
