@@ -376,7 +376,8 @@ def fit_solution(problem, solution, links=None, methods=METHODS, progress=None):
 
     Joint velocities ``qdot`` (per unit depth) are central differences of the fitted angles along
     the frames (one-sided at the ends); the frames of the way back out (phase ``return``) are the way
-    in's, fitted once, with the rates negated (per unit of the maneuver's progress). ``progress(k, n)`` is called after every frame.
+    in's, fitted once, with the rates negated (per unit of the maneuver's progress).
+    ``progress(k, n)`` is called after every frame.
     """
     from .errors import expect_arguments
 

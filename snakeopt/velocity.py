@@ -2,10 +2,9 @@
 
 Velocities are per unit of insertion depth d (the schedule fixes time); on the way back out (phase
 ``return``, :mod:`snakeopt.approach`) per unit of the maneuver's progress, which grows while the depth
-falls, so they are the way in's negated. Every curvature
-discontinuity s_i -- segment boundaries and the arc/line junctions inside tunnels, which travel with
-the wave -- moves with the material, s_i = L - d + const, so ds_i/dd = -1, except s_0 = 0 (the base)
-and the tip s_n = L.
+falls, so they are the way in's negated. Every curvature discontinuity s_i -- segment boundaries and
+the arc/line junctions inside tunnels, which travel with the wave -- moves with the material,
+s_i = L - d + const, so ds_i/dd = -1, except s_0 = 0 (the base) and the tip s_n = L.
 
 Truncated eq 18. Writing theta(s) = sum_i int_{s_{i-1}}^{min(s, s_i)} kappa_i and differentiating
 with Leibniz's rule, the boundary terms of consecutive segments pair up into jumps, and the segment
