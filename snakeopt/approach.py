@@ -144,7 +144,7 @@ class ShapeChecker:
     def __init__(self, planner, samples=257):
         pb = planner.problem
         L = pb.length
-        fam = planner.family
+        fam = self.family = planner.family
         self.geometry = planner.unit_geometry
         self.unit = float(L)
         self.origin = np.asarray(pb.base_position, dtype=float) / L
@@ -188,10 +188,6 @@ class ShapeChecker:
             c_room = -math.inf
         return c_room, k_room
 
-    def ok(self, a):
-        c, k = self.room(a)
-        return c > 0 and k > 0
-
     def displacement(self, a, b):
         """The largest distance between the same material point of shapes a and b."""
         P = self.points(np.vstack([a, b]))
@@ -215,7 +211,7 @@ class ShapeChecker:
                         for r in (rx, ry))
             if cover >= 1.0:
                 continue
-            if move < 1e-9:  # a point that stays too close (cannot happen with both ends clear)
+            if move < 1e-9:  # too short to split further, and still not covered
                 return False
             m = 0.5 * (x + y)
             rm = self.room(m)
@@ -316,6 +312,7 @@ class ShapePath:
     Parameters
     ----------
     checker : ShapeChecker
+        Its family, base frame and unit (the manipulator length).
     corners : ndarray, shape (k, n)
         The path (units of the length), from the start shape to the first frame.
     fine : float
@@ -328,9 +325,9 @@ class ShapePath:
     between consecutive samples.
     """
 
-    def __init__(self, checker, corners, unit, fine=1e-3):
+    def __init__(self, checker, corners, fine=1e-3):
         self.checker = checker
-        self.unit = float(unit)
+        self.unit = checker.unit
         pts, cum = [corners[0]], [0.0]
         for a, b in zip(corners[:-1], corners[1:]):
             k = max(1, int(math.ceil(checker.displacement(a, b) / fine)))
@@ -341,8 +338,6 @@ class ShapePath:
         self.samples = np.array(pts)
         self.cum = np.array(cum) * self.unit
         self.length = float(self.cum[-1])
-        P = checker.points(self.samples)
-        self.tips = P[:, -1] * self.unit  # the tip's route (problem units)
 
     def _where(self, depth):
         u = min(max(self.length + float(depth), 0.0), self.length)
@@ -360,17 +355,18 @@ class ShapePath:
         i, _ = self._where(depth)
         return (self.samples[i + 1] - self.samples[i]) / (self.cum[i + 1] - self.cum[i])
 
-    def pose(self, depth, family):
+    def pose(self, depth):
         """(tip position shape (2,), heading, total turn) of the reference at ``depth`` (problem units)."""
         a = self.reference(depth)
-        c = Curve((ModalPiece(family, tuple(a), 1.0),), origin=self.checker.origin, heading=self.checker.heading)
+        fam = self.checker.family
+        c = Curve((ModalPiece(fam, tuple(a), 1.0),), origin=self.checker.origin, heading=self.checker.heading)
         p, th = c.frame(1.0)
-        turn = float(family.theta(np.float64(1.0), 1.0, a))
+        turn = float(fam.theta(np.float64(1.0), 1.0, a))
         return p * self.unit, self.checker.heading + turn, turn
 
 
 def check_start(planner):
-    """The start shape and its route: checked when planning starts (geometry only, no NLP).
+    """The start shape: checked when planning starts (geometry only, no NLP).
 
     Returns
     -------

@@ -74,7 +74,7 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
         skip = ()
         if g.role in ("base", "between", "approach"):
             if g.role == "approach":  # the tip on its route to the first entrance (snakeopt.approach)
-                goal = planner.route.pose(frame.depth, planner.family)[:2]
+                goal = planner.route.pose(frame.depth)[:2]
             else:
                 target = pb.tunnels[0] if g.role == "base" else pb.tunnels[g.index + 1]
                 goal = (target.entrance, target.heading)

@@ -285,7 +285,7 @@ class Planner:
         checker = ShapeChecker(self)
         spacing = float(jobs[1][0] - jobs[0][0]) if len(jobs) > 1 else 0.01 * pb.length
         corners = shape_path(checker, start / f, goal / f)
-        self.route = ShapePath(checker, corners, self.unit)
+        self.route = ShapePath(checker, corners)
         R = self.route.length
         m = pb.start.steps or int(min(max(math.ceil(R / spacing), 2), pb.schedule.steps))
         ahead = [(-R + R * j / m, "approach") for j in range(m)]
@@ -336,7 +336,8 @@ class Planner:
     def _approach_solve(self, k, depth, info, prev=None, label=None, fallback=True):
         """The approach's NLP at ``depth`` from the last solved one in ``info`` (updated): through
         intermediate solves where the path between them is longer than
-        :data:`snakeopt.approach.APPROACH_SUBSTEP` (a coarse schedule keeps a fine continuation)."""
+        :data:`snakeopt.approach.APPROACH_SUBSTEP` (a coarse schedule keeps a fine continuation).
+        ``prev`` (problem units) replaces the path's reference at ``depth`` itself."""
         pb = self.problem
         L = pb.length
         nlp = self.nlp("approach")
@@ -344,10 +345,10 @@ class Planner:
         base = (pb.base_position, pb.base_heading)
         unit_p = nlp.pack(L / self.unit)
         n = max(1, int(math.ceil((depth - info["depth"]) / (APPROACH_SUBSTEP * self.unit))))
-        for d in np.linspace(info["depth"], depth, n + 1)[1:]:
-            d = float(depth) if d == np.float64(depth) else float(d)
+        for d in np.linspace(info["depth"], depth, n + 1)[1:]:  # the last one is ``depth`` itself
+            d = float(d)
             ref = self.route.reference(d)
-            tip, heading, turn = self.route.pose(d, self.family)
+            tip, heading, turn = self.route.pose(d)
             if d == 0.0:  # the path's end: the entrance itself
                 tip, heading = pb.tunnels[0].entrance, pb.tunnels[0].heading
             dprev = self.route.reference_rate(d)
@@ -355,7 +356,7 @@ class Planner:
             x0 = info["coeffs"] if info["rate"] is None else info["coeffs"] + info["rate"] * (d - info["depth"])
             res, st, p = self.solve_segment(
                 "approach", L, base, (tip, heading), x0=x0 if info["warm"] is None else None, warm=info["warm"],
-                prev=ref * f if prev is None else prev, step=k, turn=turn, fallback=fallback,
+                prev=prev if prev is not None and d == depth else ref * f, step=k, turn=turn, fallback=fallback,
                 label=label or f"approach ({-d:.4g} of its path ahead, the tip at {np.round(tip, 4).tolist()})")
             da = nlp.sensitivity(st.coeffs, res.multipliers, p, 0.0, dtarget=dtarget, dprev=dprev) * f
             info.update(warm=st, depth=d, rate=da, coeffs=res.coeffs)

@@ -75,7 +75,7 @@ def test_every_approach_frame_is_certified(straight):
         assert c["clearance"] >= pb.clearance_margin - 1e-9
         assert c["motion"] <= 10.0
         # the tip is where the path's reference puts it (exactly the certificate's residual, recomputed)
-        tip, heading, _ = pl.route.pose(f.depth, pl.family)
+        tip, heading, _ = pl.route.pose(f.depth)
         p, th = f.curve.frame(pb.length)
         assert np.hypot(*(p - tip)) <= 1e-9 and abs(math.remainder(th - heading, 2 * math.pi)) <= 1e-9
     # the approach moves smoothly: every material point moves at most 1.5 x the depth (measured 1.47)
