@@ -11,6 +11,7 @@ import time
 import numpy as np
 
 from . import interrupt
+from .approach import PHASES
 from .errors import PlanningError, ProblemError
 from .outdir import OutputFolder, check_regular_target, default_folder, write_atomic
 from .problem import check_limit, load_problem, validate_problem
@@ -303,7 +304,7 @@ def _summary(pb, sol, files, out, seconds, fit):
          "steps_with_active_constraints": sum(1 for f in frames if any(a["obstacles"] + a["curvature"] for a in f.active)),
          "seconds_per_step": float(np.mean([f.seconds for f in frames])), "seconds_total": seconds,
          "out": out, "files": files,
-         "phases": {p: sum(1 for f in frames if f.phase == p) for p in ("approach", "insert", "return")}}
+         "phases": {p: sum(1 for f in frames if f.phase == p) for p in PHASES}}
     if frames and frames[0].fits:
         d["fits"] = {name: {"max_G": max(f.fits[name].G for f in frames),
                             "max_error": max(f.fits[name].max_error for f in frames),
@@ -316,7 +317,7 @@ def _summary(pb, sol, files, out, seconds, fit):
 
 def _summary_text(d):
     ph = d.get("phases", {})
-    parts = ", ".join(f"{ph[p]} {p}" for p in ("approach", "insert", "return") if ph.get(p))
+    parts = ", ".join(f"{ph[p]} {p}" for p in PHASES if ph.get(p))
     lines = [f"{d['problem']}: {d['steps']} steps solved and certified" + (f" ({parts})" if ph.get("approach") or ph.get("return") else ""),
              f"  largest residual (eqs 11-12)  {d['max_residual']:.2e}",
              f"  smallest clearance            {d['min_clearance']:.4f}",

@@ -196,8 +196,8 @@ class Start:
         (``values``, shape (count,), problem units).
     values : tuple of float
     steps : int or None
-        Frames of the approach (the start shape included); None: as many as the schedule's spacing
-        of depths gives over the tip's route, at most ``[schedule] steps``.
+        Frames of the approach's path of shapes (the start shape included); None: as many as the
+        schedule's spacing of depths gives over the path's length, at most ``[schedule] steps``.
     """
 
     kind: str

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .approach import PHASES
 from .outdir import write_atomic
 
 __all__ = ["Segment", "Frame", "Solution", "FitResult", "SegmentRate", "Certificate", "write_atomic", "FORMAT", "SCHEMA",
@@ -878,7 +879,7 @@ def _rate_rules(r, path):
 
 _KIND_OF_ROLE = {"base": "exterior", "between": "exterior", "tip": "exterior", "tunnel": "interior",
                  "connector": "interior", "approach": "exterior"}
-_PHASES = ("approach", "insert", "return")
+_PHASES = PHASES  # the phases in their order (snakeopt.approach)
 _VELOCITY = ("vx1", "vx2", "boundary_rates")
 
 
