@@ -1,87 +1,126 @@
 """The maneuver as an animation: the continuous backbone and the fitted arm slithering through.
 
-The obstacle field is drawn once; every frame restores that background, draws the backbone, the arm
-and a caption (Agg blitting) and grabs the pixels, so an 80-frame GIF takes about a second.
+Two files from one rendering pass: ``maneuver.mp4`` holds **every** frame of the plan at
+:data:`MP4_FPS` frames per second (H.264 through the ffmpeg binary that the imageio-ffmpeg wheel
+carries, so no system ffmpeg is needed), and ``maneuver.gif`` holds at most :data:`GIF_FRAMES` of
+them, evenly spaced over the maneuver (first and last included) at :data:`GIF_FPS` frames per second,
+to keep a README-sized file. The obstacle field is drawn once; every frame restores that background,
+draws the backbone, the arm and a caption (Agg blitting) and grabs the pixels.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
-import subprocess
 
 import numpy as np
 
-__all__ = ["animate"]
+__all__ = ["animate", "render_frames", "gif_picks", "GIF_FRAMES", "GIF_FPS", "MP4_FPS"]
+
+#: At most this many frames go into ``maneuver.gif`` (evenly spaced; the MP4 has all of them).
+GIF_FRAMES = 80
+#: Frames per second of the GIF (its frames are thinned, so it plays the maneuver faster).
+GIF_FPS = 20
+#: Frames per second of ``maneuver.mp4``: one plan step per video frame.
+MP4_FPS = 30
 
 
-def animate(problem, solution, path, fit="nonlinear", fps=20, max_frames=80, mp4=True, dpi=80, colors=128):
-    """Write ``path`` (a GIF) and, when ffmpeg is on the machine, the same as MP4 beside it.
+def gif_picks(count, max_frames=GIF_FRAMES) -> np.ndarray:
+    """Indices of the frames the GIF shows: ``min(max_frames, count)`` evenly spaced, first and last
+    included. Returns an int array, increasing."""
+    return np.unique(np.linspace(0, count - 1, min(max_frames, count)).round().astype(int))
 
-    Returns the list of files written.
-    """
+
+def render_frames(problem, solution, fit="nonlinear", dpi=80):
+    """Yield ``(k, image)`` for every frame ``k`` of ``solution``: ``image`` an RGB uint8 array of
+    shape (h, w, 3) with even ``h`` and ``w`` (the codec's 4:2:0 chroma needs them)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from PIL import Image
 
     from .plotting import plot_field
 
     frames = solution.frames
     if not frames:
         raise ValueError("the solution has no frames to animate")
-    picks = np.unique(np.linspace(0, len(frames) - 1, min(max_frames, len(frames))).round().astype(int))
     fig, ax = plt.subplots(figsize=(5.5, 5.5), dpi=dpi)
-    plot_field(problem, ax=ax)
-    allx = np.concatenate([f.x1 for f in frames])
-    ally = np.concatenate([f.x2 for f in frames])
-    pad = 0.05 * problem.length
-    ax.set_xlim(min(ax.get_xlim()[0], allx.min() - pad), max(ax.get_xlim()[1], allx.max() + pad))
-    ax.set_ylim(min(ax.get_ylim()[0], ally.min() - pad), max(ax.get_ylim()[1], ally.max() + pad))
-    ax.set_title(f"{problem.name}: tunneling maneuver", parse_math=False)  # names are plain text
-    (curve,) = ax.plot([], [], color="tab:blue", lw=2.5, label="backbone", animated=True)
-    has_fit = bool(frames[0].fits) and fit in frames[0].fits
-    (arm,) = ax.plot([], [], "-o", color="tab:red", lw=1.2, ms=3, label=f"{fit} fit", animated=True)
-    caption = ax.text(0.98, 0.98, "", transform=ax.transAxes, ha="right", va="top", fontsize=9, animated=True,
-                      bbox={"fc": "white", "ec": "0.7", "alpha": 0.8})
-    ax.legend(handles=[curve, arm] if has_fit else [curve], loc="lower left", fontsize=8)
-    fig.tight_layout()
-    canvas = fig.canvas
-    canvas.draw()
-    background = canvas.copy_from_bbox(fig.bbox)
-    images = []
-    for k in picks:
-        f = frames[k]
-        canvas.restore_region(background)
-        curve.set_data(f.x1, f.x2)
-        ax.draw_artist(curve)
-        if has_fit:
-            j = f.fits[fit].joints
-            arm.set_data(j[:, 0], j[:, 1])
-            ax.draw_artist(arm)
-        phase = "" if f.phase == "insert" else f"{f.phase}   "
-        caption.set_text(f"{phase}depth {f.depth:.3f}   frame {k + 1}/{len(frames)}")
-        ax.draw_artist(caption)
-        images.append(np.asarray(canvas.buffer_rgba())[:, :, :3].copy())
-    plt.close(fig)
-    written = []
-    tmp = path + ".part.gif"
-    pil = [Image.fromarray(im).convert("P", palette=Image.Palette.ADAPTIVE, colors=colors) for im in images]
-    pil[0].save(tmp, save_all=True, append_images=pil[1:], duration=int(1000 / fps), loop=0, optimize=False)
-    os.replace(tmp, path)
-    written.append(path)
-    if mp4 and shutil.which("ffmpeg"):
-        mp = os.path.splitext(path)[0] + ".mp4"
-        tmp = mp + ".part.mp4"
-        h, w, _ = images[0].shape
-        cmd = ["ffmpeg", "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}",
-               "-r", str(fps), "-i", "-", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p",
-               "-f", "mp4", tmp]
-        proc = subprocess.run(cmd, input=b"".join(im.tobytes() for im in images), capture_output=True)
-        if proc.returncode == 0:
-            os.replace(tmp, mp)
+    try:
+        plot_field(problem, ax=ax)
+        allx = np.concatenate([f.x1 for f in frames])
+        ally = np.concatenate([f.x2 for f in frames])
+        pad = 0.05 * problem.length
+        ax.set_xlim(min(ax.get_xlim()[0], allx.min() - pad), max(ax.get_xlim()[1], allx.max() + pad))
+        ax.set_ylim(min(ax.get_ylim()[0], ally.min() - pad), max(ax.get_ylim()[1], ally.max() + pad))
+        ax.set_title(f"{problem.name}: tunneling maneuver", parse_math=False)  # names are plain text
+        (curve,) = ax.plot([], [], color="tab:blue", lw=2.5, label="backbone", animated=True)
+        has_fit = bool(frames[0].fits) and fit in frames[0].fits
+        (arm,) = ax.plot([], [], "-o", color="tab:red", lw=1.2, ms=3, label=f"{fit} fit", animated=True)
+        caption = ax.text(0.98, 0.98, "", transform=ax.transAxes, ha="right", va="top", fontsize=9,
+                          animated=True, bbox={"fc": "white", "ec": "0.7", "alpha": 0.8})
+        ax.legend(handles=[curve, arm] if has_fit else [curve], loc="lower left", fontsize=8)
+        fig.tight_layout()
+        canvas = fig.canvas
+        canvas.draw()
+        background = canvas.copy_from_bbox(fig.bbox)
+        for k, f in enumerate(frames):
+            canvas.restore_region(background)
+            curve.set_data(f.x1, f.x2)
+            ax.draw_artist(curve)
+            if has_fit:
+                j = f.fits[fit].joints
+                arm.set_data(j[:, 0], j[:, 1])
+                ax.draw_artist(arm)
+            phase = "" if f.phase == "insert" else f"{f.phase}   "
+            caption.set_text(f"{phase}depth {f.depth:.3f}   frame {k + 1}/{len(frames)}")
+            ax.draw_artist(caption)
+            im = np.asarray(canvas.buffer_rgba())[:, :, :3]
+            h, w = im.shape[0] // 2 * 2, im.shape[1] // 2 * 2
+            yield k, im[:h, :w].copy()
+    finally:
+        plt.close(fig)
+
+
+def animate(problem, solution, path, fit="nonlinear", fps=GIF_FPS, max_frames=GIF_FRAMES, mp4=True, dpi=80,
+            colors=128):
+    """Write ``path`` (a GIF of at most ``max_frames`` frames, see :func:`gif_picks`) and, with
+    ``mp4``, every frame as ``maneuver.mp4`` beside it (same stem, :data:`MP4_FPS`).
+
+    Both files are written under temporary names and renamed when complete. Returns the paths written.
+    """
+    from PIL import Image
+
+    picks = set(gif_picks(len(solution.frames), max_frames).tolist())
+    mp = os.path.splitext(path)[0] + ".mp4"
+    tmp_mp = mp + ".part.mp4"
+    writer = None
+    gif = []
+    try:
+        for k, im in render_frames(problem, solution, fit=fit, dpi=dpi):
+            if k in picks:
+                gif.append(Image.fromarray(im).convert("P", palette=Image.Palette.ADAPTIVE, colors=colors))
+            if mp4:
+                if writer is None:
+                    import imageio_ffmpeg
+
+                    writer = imageio_ffmpeg.write_frames(
+                        tmp_mp, (im.shape[1], im.shape[0]), fps=MP4_FPS, codec="libx264", pix_fmt_out="yuv420p",
+                        macro_block_size=2, ffmpeg_log_level="error", output_params=["-movflags", "+faststart"])
+                    writer.send(None)  # start the ffmpeg process
+                writer.send(im)
+        if writer is not None:
+            writer.close()
+            writer = None
+        tmp = path + ".part.gif"
+        gif[0].save(tmp, save_all=True, append_images=gif[1:], duration=int(1000 / fps), loop=0, optimize=False)
+        os.replace(tmp, path)
+        written = [path]
+        if mp4:
+            os.replace(tmp_mp, mp)
             written.append(mp)
-        elif os.path.exists(tmp):
-            os.unlink(tmp)
-    return written
+        return written
+    finally:
+        if writer is not None:
+            writer.close()
+        for t in (tmp_mp, path + ".part.gif"):
+            if os.path.exists(t):
+                os.unlink(t)

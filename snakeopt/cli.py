@@ -88,7 +88,8 @@ def build_parser():
                        description=textwrap.dedent("""\
                        Plan the whole maneuver, certify every frame, fit the discrete arm and write
                        solution.json, joints.csv, obstacles.png, maneuver.png, discrete.png,
-                       fitting.png and maneuver.gif into DIR (default ./snakeopt-out/<slug of the name>/),
+                       fitting.png, maneuver.gif, maneuver.mp4 and viewer.html into DIR
+                       (default ./snakeopt-out/<slug of the name>/),
                        replacing an earlier result there as a unit."""),
                        epilog=textwrap.dedent("""\
                        examples:
@@ -102,7 +103,7 @@ def build_parser():
                    help="fit written to joints.csv and drawn (default nonlinear)")
     s.add_argument("--solver", choices=("ipopt", "sqpmethod"), help="NLP solver (default: the file's, else ipopt)")
     s.add_argument("--steps", type=int, help="override schedule.steps")
-    s.add_argument("--no-gif", action="store_true", help="skip the animation")
+    s.add_argument("--no-gif", action="store_true", help="skip the animation (maneuver.gif and maneuver.mp4)")
     s.add_argument("--out-and-back", action="store_true",
                    help="append the way back out: the maneuver reversed in time (as [schedule] return = true)")
     s.add_argument("--force", action="store_true",
@@ -121,6 +122,20 @@ def build_parser():
     s.add_argument("--force", action="store_true",
                    help="with --plot: write into a folder that holds files snakeopt did not write")
     s.add_argument("--json", action="store_true", help="print the table as JSON")
+
+    s = sub.add_parser("view", help="write the browser viewer (viewer.html) of a solution.json",
+                       formatter_class=_fmt(),
+                       description="Write one self-contained HTML file (plotly, works offline) showing the "
+                                   "obstacles, tunnels, backbone and fitted arms of every frame, with a slider, "
+                                   "play/pause, a fit menu, a per-frame readout (depth, residual, clearance, "
+                                   "active constraints) and hover giving s, theta and kappa on the backbone. "
+                                   "snakeopt solve writes the same file.",
+                       epilog="examples:\n  snakeopt view snakeopt-out/paper-fig5/solution.json\n"
+                              "  snakeopt view out/solution.json -o paper.html --fit constrained")
+    s.add_argument("solution", help="a solution.json written by snakeopt solve (it holds the problem's definition)")
+    s.add_argument("-o", "--output", help="HTML file (default: viewer.html beside the solution.json)")
+    s.add_argument("--fit", default="nonlinear", choices=("linear", "iterated", "nonlinear", "constrained"),
+                   help="fit shown first (default nonlinear; the page's menu switches)")
 
     s = sub.add_parser("compare", help="compare two solution.json files frame by frame, or two sweep tables "
                                        "case by case (regression tests)",
@@ -261,6 +276,13 @@ def _cmd_show(args):
     return 0
 
 
+def _cmd_view(args):
+    from .commands import view
+
+    print(f"wrote {view(args.solution, args.output, fit=args.fit)}")
+    return 0
+
+
 def _cmd_synthesize(args):
     from .commands import synthesize_command
 
@@ -346,4 +368,5 @@ def _cmd_bench(args):
 
 
 _COMMANDS = {"synthesize": _cmd_synthesize, "ik": _cmd_ik, "figure2": _cmd_figure2, "check": _cmd_check, "show": _cmd_show,
-             "solve": _cmd_solve, "fit": _cmd_fit, "bench": _cmd_bench, "compare": _cmd_compare, "sweep": _cmd_sweep}
+             "solve": _cmd_solve, "fit": _cmd_fit, "bench": _cmd_bench, "compare": _cmd_compare, "sweep": _cmd_sweep,
+             "view": _cmd_view}

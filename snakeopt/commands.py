@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import pathlib
 import sys
 import time
 
@@ -16,7 +17,7 @@ from .errors import PlanningError, ProblemError
 from .outdir import OutputFolder, check_regular_target, default_folder, write_atomic
 from .problem import check_limit, load_problem, validate_problem
 
-__all__ = ["figure2", "check_summary", "show", "solve_command", "fit_command", "sweep_command", "write_outputs"]
+__all__ = ["figure2", "check_summary", "show", "view", "solve_command", "fit_command", "sweep_command", "write_outputs"]
 
 
 def _mpl():
@@ -137,6 +138,28 @@ def show(path, output):
     plot_field(pb, ax=ax)
     ax.set_title(f"{pb.name}: obstacles and tunnels", parse_math=False)  # names are plain text
     save_figure(fig, output)
+    return output
+
+
+def view(path, output=None, fit="nonlinear"):
+    """``snakeopt view``: write the browser viewer of a ``solution.json`` (default: ``viewer.html``
+    beside it). Returns the path written."""
+    from .solution import Solution
+    from .viewer import write_viewer
+
+    try:
+        sol = Solution.from_json(pathlib.Path(path))  # a Path: an argument starting with '{' names a file
+    except ValueError as exc:
+        raise ProblemError(str(exc)) from None
+    if sol.definition is None:
+        raise ProblemError("expected the problem's definition (written by snakeopt solve), found none",
+                           path=path, key="definition")
+    output = output or os.path.join(os.path.dirname(os.path.abspath(path)), "viewer.html")
+    if not output.endswith((".html", ".htm")):
+        raise ProblemError(f"expected an output file ending in .html, found {os.path.splitext(output)[1] or 'no extension'!r}",
+                           path=output)
+    _check_writable(output)
+    write_viewer(output, sol.definition, sol, fit=fit)
     return output
 
 
@@ -291,6 +314,10 @@ def _write_files(pb, sol, stage, fit, gif):
 
         made = animate(pb, sol, os.path.join(stage, "maneuver.gif"), fit=fit)
         files += [os.path.basename(m) for m in made]
+    from .viewer import write_viewer
+
+    write_viewer(os.path.join(stage, "viewer.html"), pb, sol, fit=fit)
+    files.append("viewer.html")
     sol.to_json(os.path.join(stage, "solution.json"))
     files.append("solution.json")
     return files

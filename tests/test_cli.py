@@ -22,8 +22,10 @@ def run(args, cwd=None):
 
 def _check_outputs(out, steps, links):
     for name in ("solution.json", "joints.csv", "obstacles.png", "maneuver.png", "discrete.png", "fitting.png",
-                 "maneuver.gif"):
+                 "maneuver.gif", "maneuver.mp4", "viewer.html"):
         assert (out / name).is_file(), name
+    page = (out / "viewer.html").read_text(encoding="utf-8")
+    assert page.count("Plotly.addFrames") == 1 and "<title>" in page
     for name in ("obstacles.png", "maneuver.png", "discrete.png", "fitting.png"):
         with Image.open(out / name) as im:
             assert im.format == "PNG" and 300 <= im.width <= 3000 and 200 <= im.height <= 3000
@@ -109,6 +111,7 @@ def test_solver_fit_quiet_and_a_bare_library_name(tmp_path):
     assert r.stdout == "" and r.stderr == ""  # --quiet: nothing but errors
     d = json.loads((out / "solution.json").read_text())
     assert d["solver"] == "sqpmethod" and len(d["frames"]) == 4 and not (out / "maneuver.gif").exists()
+    assert not (out / "maneuver.mp4").exists() and (out / "viewer.html").is_file()  # --no-gif: no animation
     rows = list(csv.reader((out / "joints.csv").open()))[1:]
     for row, fr in zip(rows, d["frames"]):  # joints.csv holds the fit chosen by --fit
         q = fr["fits"]["linear"]["q"]
@@ -116,7 +119,37 @@ def test_solver_fit_quiet_and_a_bare_library_name(tmp_path):
         assert q != pytest.approx(fr["fits"]["nonlinear"]["q"], rel=0, abs=1e-12)
 
 
-@pytest.mark.parametrize("cmd", ["ik", "figure2", "check", "show", "solve", "fit", "bench"])
+def test_view_writes_the_viewer_of_a_solution_and_refuses_bad_input(tmp_path):
+    out = tmp_path / "o"
+    r = run(["solve", "paper_fig5", "--quiet", "--steps", "3", "--no-gif", "--out", str(out)], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    (out / "viewer.html").unlink()
+    r = run(["view", str(out / "solution.json"), "--fit", "linear"])
+    assert r.returncode == 0 and r.stdout.strip() == f"wrote {out / 'viewer.html'}", r.stderr
+    page = (out / "viewer.html").read_text(encoding="utf-8")
+    # the traces as plotly.js receives them: the linear fit's is the one visible; three frames
+    rest = page.split("Plotly.newPlot(", 1)[1].split(",", 1)[1].lstrip()
+    traces, _ = json.JSONDecoder().raw_decode(rest)
+    assert {t["name"]: t["visible"] for t in traces if t["name"].endswith(" fit")} == {
+        "linear fit": True, "iterated fit": False, "nonlinear fit": False, "constrained fit": False}
+    frames, _ = json.JSONDecoder().raw_decode(page.split("Plotly.addFrames(", 1)[1].split(",", 1)[1].lstrip())
+    assert [f["name"] for f in frames] == ["0", "1", "2"]
+    r = run(["view", str(out / "solution.json"), "-o", str(tmp_path / "v.txt")])
+    _one_line_error(r, 2, "expected an output file ending in .html, found '.txt'")
+    d = json.loads((out / "solution.json").read_text())
+    del d["definition"]
+    (tmp_path / "bare.json").write_text(json.dumps(d))
+    r = run(["view", str(tmp_path / "bare.json")])
+    _one_line_error(r, 2, "definition: expected the problem's definition")
+    r = run(["view", str(tmp_path / "none.json")])
+    _one_line_error(r, 2, "no such file")
+    (tmp_path / "broken.json").write_text("{")
+    r = run(["view", str(tmp_path / "broken.json")])
+    _one_line_error(r, 2, "invalid JSON")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bare.json", "broken.json", "o"]
+
+
+@pytest.mark.parametrize("cmd", ["ik", "figure2", "check", "show", "solve", "fit", "bench", "view"])
 def test_every_command_has_help_with_examples(cmd):
     r = run([cmd, "--help"])
     assert r.returncode == 0
