@@ -149,7 +149,7 @@ class ShapeChecker:
         self.unit = float(L)
         self.origin = np.asarray(pb.base_position, dtype=float) / L
         self.heading = float(pb.base_heading)
-        self.margin = pb.clearance_margin / L * (1 - 1e-3)
+        self.margin = pb.backbone_clearance / L * (1 - 1e-3)
         self.kmax = pb.max_curvature * L * (1 + 1e-6)
         self.s = np.linspace(0.0, 1.0, samples)
         self.h = float(self.s[1])
@@ -392,7 +392,7 @@ def check_start(planner):
     coeffs, err = start_coefficients(pb, fam)
     curve = start_curve(pb, fam, coeffs)
     fail = lambda msg: ProblemError(msg, path=pb.source, key="start")  # noqa: E731
-    margin = pb.clearance_margin
+    margin = pb.backbone_clearance
     what = {"straight": "the straight start", "joints": "the start joints' curve",
             "curvature": "the start curve"}[pb.start.kind]
     if pb.start.kind == "joints":

@@ -61,11 +61,16 @@ class ArmChecker:
         return joints_from_angles(q, self.problem.base_position, self.problem.base_heading, self.problem.length)
 
     def collides(self, q) -> bool:
-        """True if any link touches an obstacle or a wall, or the arm crosses itself."""
+        """True if any link comes within the arm's radius (``[manipulator] radius``; touches, for a
+        line arm) of an obstacle or a wall, or the arm crosses itself."""
         P = self.joints(q)
         line = shapely.LineString(P)
-        if self.tree is not None and len(self.tree.query(line, predicate="intersects")):
-            return True
+        r = float(getattr(self.problem, "radius", 0.0))
+        if self.tree is not None:
+            near = (self.tree.query(line, predicate="dwithin", distance=r) if r > 0
+                    else self.tree.query(line, predicate="intersects"))
+            if len(near):
+                return True
         return not line.is_simple
 
     def clearance(self, q) -> float:

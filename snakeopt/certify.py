@@ -56,7 +56,7 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
     curve = frame.curve
     geometry = getattr(planner, "unit_geometry", planner.geometry) if L != 1.0 else planner.geometry
     unit_position = curve.position if L == 1.0 else (lambda s: curve.position(s * L) / L)
-    margin = pb.clearance_margin
+    margin = pb.backbone_clearance
     kmax = pb.max_curvature
     legs = {(l.kind, l.index): l for l in planner.legs}
     residual = c1 = deviation = 0.0

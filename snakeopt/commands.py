@@ -98,12 +98,16 @@ def check_summary(path):
                "exterior": {"modes": pb.exterior.modes, "count": pb.exterior.count,
                             "objective": pb.exterior.objective, "solver": pb.exterior.solver,
                             "clearance": pb.clearance_margin},
+               "radius": pb.radius, "joint_limit": pb.joint_limit,
                "goal": None if pb.goal is None else pb.goal.position.tolist(),
                "start": None if pb.start is None else {"shape": pb.start.kind, "values": list(pb.start.values),
                                                        "steps": pb.start.steps},
                "return": pb.schedule.returns}
     lines = [f"{pb.source}: valid problem {pb.name!r}",
-             f"  manipulator length {pb.length:g}, {pb.links} links, max |kappa| {pb.max_curvature:g}",
+             f"  manipulator length {pb.length:g}, {pb.links} links, max |kappa| {pb.max_curvature:g}"
+             + (f", radius {pb.radius:g}" if pb.radius else "")
+             + (f", joint limit {pb.joint_limit:g} rad" if pb.joint_limit is not None else "")
+             + f"; the backbone keeps {pb.backbone_clearance:.4g} clear",
              f"  base at {pb.base_position.tolist()}, heading {pb.base_heading:g}; first entrance {chord:.4f} away",
              f"  {'tunnel':>6} {'length':>8} {'width':>7} {'pieces':>6} {'max|k|':>8} {'clearance':>10}  exit"]
     for r in rows:
@@ -336,8 +340,12 @@ def _summary(pb, sol, files, out, seconds, fit):
         d["fits"] = {name: {"max_G": max(f.fits[name].G for f in frames),
                             "max_error": max(f.fits[name].max_error for f in frames),
                             "min_clearance": min(f.fits[name].clearance for f in frames),
-                            "collisions": sum(bool(f.fits[name].collides) for f in frames)}
+                            "collisions": sum(bool(f.fits[name].collides) for f in frames),
+                            "max_joint": max(f.fits[name].max_joint for f in frames),
+                            "over_joint_limit": 0 if pb.joint_limit is None else sum(
+                                f.fits[name].max_joint > pb.joint_limit * (1 + 1e-9) for f in frames)}
                      for name in frames[0].fits}
+        d["joint_limit"] = pb.joint_limit
         d["fit"] = fit
     return d
 
@@ -356,6 +364,9 @@ def _summary_text(d):
         for name, r in d["fits"].items():
             lines.append(f"  {name:<12} {r['max_G']:>10.3e} {r['max_error']:>10.3e} {r['min_clearance']:>10.4f} "
                          f"{r['collisions']:>10d}")
+        if d.get("joint_limit") is not None:
+            lines.append(f"  joint limit {d['joint_limit']:.4g} rad: " + ", ".join(
+                f"{name} max |q| {r['max_joint']:.4f} ({r['over_joint_limit']} over)" for name, r in d["fits"].items()))
     lines.append(f"  files in {d['out']}/: " + ", ".join(os.path.basename(f) for f in d["files"]))
     return "\n".join(lines)
 

@@ -153,10 +153,22 @@ class Fitter:
         Collision geometry for link clearances and the constrained fit.
     planes : int
         Half-planes per link in the constrained fit.
+    margin : float
+        What the constrained fit's links keep from obstacles and walls beyond ``radius``.
+    radius : float
+        The arm's radius: a fit whose links come within it of an obstacle or wall collides; the
+        constrained fit keeps its links ``radius + margin`` clear.
+    joint_limit : float, optional
+        The largest relative joint angle |q_i| (radians) the constrained fit may use.
     """
 
-    def __init__(self, n, field=None, planes=2, margin=1e-6):
-        self.n, self.field, self.k_planes, self.margin = n, field, planes, margin
+    def __init__(self, n, field=None, planes=2, margin=1e-6, radius=0.0, joint_limit=None):
+        self.n, self.field, self.k_planes = n, field, planes
+        # the planes are taken at the sampled walls, the clearance is certified against the true
+        # ones (the samples' sagitta subtracted): the margin covers that difference
+        self.margin = margin + max((sag for _, _, sag in field.walls), default=0.0) if field is not None else margin
+        self.radius = float(radius)
+        self.joint_limit = None if joint_limit is None or joint_limit >= math.pi else float(joint_limit)
         self._nlp = None
         self._cnlp = None
         self._warm = {}
@@ -175,6 +187,15 @@ class Fitter:
         f = 0.5 * ca.sumsqr(X - tgt)  # eq 32
         params = [tgt, base, h]
         lbg, ubg = [0.0] * n, [0.0] * n
+        if constrained and self.joint_limit is not None:
+            # |q_j| <= J between link j - 1 and link j (link 0: the base's heading, unit vector bdir):
+            # with |d_j| = h, d_{j-1} . d_j = h^2 cos q_j, and cos is decreasing on [0, pi]
+            bdir = ca.MX.sym("bdir", 2)
+            params.append(bdir)
+            before = ca.horzcat(h * bdir, d[:, : n - 1])
+            g.append(((before[0, :] * d[0, :] + before[1, :] * d[1, :]) / h**2).T)
+            lbg += [math.cos(self.joint_limit)] * n
+            ubg += [math.inf] * n
         if constrained:
             k = self.k_planes
             hp = ca.MX.sym("hp", 3, n * k)
@@ -207,6 +228,8 @@ class Fitter:
                 self._nlp = self._build(False)
             solver, lbg, ubg = self._nlp
         p = [tgt.reshape(-1), base, [h]]
+        if constrained and self.joint_limit is not None:
+            p.append(self._bdir)
         if constrained:
             # reorder (n, k, 3) -> columns link-major within each plane slot
             p.append(np.transpose(planes, (1, 0, 2)).reshape(-1, 3).T.reshape(-1, order="F"))
@@ -257,10 +280,12 @@ class Fitter:
                 if np.max(np.abs(eps)) < 1e-13:
                     break
         elif method in ("nonlinear", "constrained"):
+            self._bdir = np.array([math.sin(heading), math.cos(heading)])
             if method == "constrained" and start is not None and self.field is not None:
-                # the eq 32 optimum already clear of everything is also the constrained optimum
+                # the eq 32 optimum already clear of everything (and within the joint limit) is also
+                # the constrained optimum
                 P_start = joints_from_angles(start, base, heading, L)
-                if self.link_clearance(P_start) > 0:
+                if self.link_clearance(P_start) > self.radius and self.within_limit(start):
                     return self._result(start, tgt, q0, base, heading, L, time.perf_counter() - t0, 0, False,
                                         0.0)
             warm = self._warm.get(method)
@@ -306,7 +331,7 @@ class Fitter:
         clear = self.link_clearance(P) if self.field is not None else math.nan
         return FitResult(q=q, joints=P, G=fit_error(P, tgt), max_error=float(err.max()), clearance=clear,
                          seconds=seconds, iterations=iters, max_eps=float(np.max(np.abs(q - q0))),
-                         collides=bool(clear <= 0 or collides) if self.field is not None else False,
+                         collides=bool(clear <= self.radius or collides) if self.field is not None else False,
                          reconstruction=recon)
 
     def _constrained(self, curve, tgt, base, h, x0, lam0):
@@ -336,7 +361,7 @@ class Fitter:
                 x, lam = x_new, lam_new
                 best = (x, lam)
                 P = np.vstack([base, x.reshape(n, 2)])
-                if self.link_clearance(P) > 0:
+                if self.link_clearance(P) > self.radius:
                     self._clear_arm = P
                     return x, lam, True, status, total
                 fresh = self.link_planes([P[j:j + 2] for j in range(n)])
@@ -350,7 +375,11 @@ class Fitter:
         joints of a link kept on a plane keep the whole link there. For a convex feature such as an
         arc's inner wall, the plane at the middle of a backbone stretch is the tangent that leaves the
         most room for a chord; for a clear link, its own nearest point gives a plane it satisfies."""
-        return self.field.nearest_planes(pieces, self.k_planes, self.margin, mids)
+        return self.field.nearest_planes(pieces, self.k_planes, self.radius + self.margin, mids)
+
+    def within_limit(self, q, rtol=1e-9) -> bool:
+        """Whether every |q_i| is within the joint limit (always, without one)."""
+        return self.joint_limit is None or float(np.max(np.abs(q))) <= self.joint_limit * (1 + rtol)
 
     def link_clearance(self, P):
         """Certified clearance of the links (segments between joints) from obstacles and walls."""
@@ -392,7 +421,7 @@ def fit_solution(problem, solution, links=None, methods=METHODS, progress=None):
         raise ProblemError("fit: the solution has no frames to fit")
     require_curves("fit", solution.frames)
     field = Field(problem)
-    fitter = Fitter(n, field)
+    fitter = Fitter(n, field, radius=problem.radius, joint_limit=problem.joint_limit)
     per = {m: [] for m in ("seed",) + tuple(methods)}
     frames = []
     # the way back out (phase "return") is the way in reversed: the same shapes, the same fits, the
@@ -419,7 +448,7 @@ def fit_solution(problem, solution, links=None, methods=METHODS, progress=None):
         out.append(replace(f, fits={m: replace(r, qdot=-r.qdot) for m, r in src.fits.items()}))
         if progress is not None:
             progress(len(out), len(solution.frames))
-    table = _table(per, n, depths)
+    table = _table(per, n, depths, fitter.joint_limit)
     return solution.with_frames(out), table
 
 
@@ -446,7 +475,7 @@ def fit(problem, solution, links=None, methods=METHODS):
     return fit_solution(problem, solution, links, methods)[0]
 
 
-def _table(per, n, depths):
+def _table(per, n, depths, joint_limit=None):
     seed_G = np.array([r.G for r in per["seed"]])
     best_G = np.array([r.G for r in per["nonlinear"]]) if "nonlinear" in per else None
     rows = {}
@@ -456,6 +485,9 @@ def _table(per, n, depths):
                    "max_error": max(r.max_error for r in rs), "max_eps": max(r.max_eps for r in rs),
                    "min_clearance": min(r.clearance for r in rs),
                    "collisions": int(sum(r.collides for r in rs)),
+                   "max_joint": max(r.max_joint for r in rs),
+                   "over_joint_limit": 0 if joint_limit is None else int(sum(r.max_joint > joint_limit * (1 + 1e-9)
+                                                                            for r in rs)),
                    "seconds": float(sum(r.seconds for r in rs)),
                    "iterations": float(np.mean([r.iterations for r in rs])),
                    "worse_than_seed": int(np.sum(G > seed_G * (1 + 1e-12) + 1e-300)) if m != "seed" else 0,
@@ -463,7 +495,7 @@ def _table(per, n, depths):
     collide_fixed = [k for k in range(len(depths))
                      if "constrained" in per and "nonlinear" in per
                      and per["nonlinear"][k].collides and not per["constrained"][k].collides]
-    return {"links": n, "frames": len(depths), "methods": rows,
+    return {"links": n, "frames": len(depths), "methods": rows, "joint_limit": joint_limit,
             "per_frame": {f"{m}_G": [r.G for r in rs] for m, rs in per.items()},
             "nonlinear_collides_constrained_clear": collide_fixed}
 

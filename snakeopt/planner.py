@@ -88,7 +88,7 @@ class Planner:
         self.geometry = Geometry(problem)
         self.unit = float(problem.length)
         self.unit_geometry = self.geometry if self.unit == 1.0 else Geometry(_scaled(problem, 1.0 / self.unit))
-        self.margin = problem.clearance_margin
+        self.margin = problem.backbone_clearance
         self.kmax = problem.max_curvature
         self.legs = []
         self.build_times = {}
@@ -522,7 +522,7 @@ def _certificate_message(k, frame, solves):
     if "kappa" in text:
         hints.append("more modes ([exterior] count) or a larger max_curvature")
     if "clearance" in text:
-        hints.append("a smaller clearance_margin or a wider gap between the obstacles")
+        hints.append("a smaller [exterior] clearance or manipulator.radius, or a wider gap between the obstacles")
     if "residual" in text or "c1_jump" in text:
         hints.append("more modes ([exterior] count) or an entrance nearer the base")
     if "crosses itself" in text or "deviation" in text or "motion" in text:

@@ -232,13 +232,22 @@ class Problem:
     raw: dict = field(default_factory=dict, repr=False, compare=False)
     synthesis: dict | None = field(default=None, compare=False)
     start: Start | None = None
+    radius: float = 0.0
+    joint_limit: float | None = None
 
     @property
     def clearance_margin(self) -> float:
-        """Clearance the exterior NLP keeps from obstacles and walls (default 0.2 x narrowest width)."""
+        """The safety margin beyond the arm's radius (``[exterior] clearance``; by default 0.2 x the
+        narrowest tunnel's free width, ``width - 2 radius``)."""
         if self.exterior.clearance is not None:
             return self.exterior.clearance
-        return 0.2 * min(t.width for t in self.tunnels)
+        return 0.2 * min(t.width - 2 * self.radius for t in self.tunnels)
+
+    @property
+    def backbone_clearance(self) -> float:
+        """What the backbone keeps from obstacles and walls: ``radius + clearance_margin`` (the
+        exterior NLP, the certificate, the approach's shapes)."""
+        return self.radius + self.clearance_margin
 
     def with_options(self, **changes) -> "Problem":
         """A copy with fields of :class:`ExteriorOptions` (or ``steps``/``depth``/``returns``/``links``) replaced."""
@@ -399,6 +408,10 @@ def _problem_table(pb, v):
     kmax = _plain(pb.max_curvature)
     if not (isinstance(kmax, float) and kmax == math.inf):
         man["max_curvature"] = kmax
+    if not (isinstance(pb.radius, (int, float)) and not isinstance(pb.radius, bool) and pb.radius == 0):
+        man["radius"] = _plain(pb.radius)
+    if pb.joint_limit is not None:
+        man["joint_limit"] = _plain(pb.joint_limit)
     tunnels = []
     if not isinstance(pb.tunnels, (tuple, list)):
         v.fail("tunnels", f"expected a tuple of Tunnel, found {_typename(pb.tunnels)}")
@@ -694,16 +707,22 @@ class _Validator:
         name = self.name(d["name"])
         desc = self.string(d.get("description", ""), "description")
 
-        length, links, kmax = self.manipulator(d["manipulator"])
+        length, links, kmax, radius, jlim = self.manipulator(d["manipulator"])
         base, base_heading = self.base(d["base"])
 
         tunnels = self.tunnels(d["tunnels"], kmax, length)
         obstacles = self.obstacles(d.get("obstacles", []))
+        for i, t in enumerate(tunnels):
+            if not t.width > 2 * radius:
+                self.fail(f"tunnels[{i}].width", f"expected wider than the arm, 2 x manipulator.radius "
+                          f"({2 * radius:g}), found {t.width:g}")
 
         ext = self.exterior(d.get("exterior", {}))
-        if ext.clearance is not None and ext.clearance >= min(t.width for t in tunnels) / 2:
+        room = min(t.width for t in tunnels) / 2 - radius
+        if ext.clearance is not None and ext.clearance >= room:
             self.fail("exterior.clearance", f"expected less than half the narrowest tunnel width "
-                      f"({min(t.width for t in tunnels) / 2:g}), found {ext.clearance:g}")
+                      + (f"minus manipulator.radius ({room:g})" if radius else f"({room:g})")
+                      + f", found {ext.clearance:g}")
 
         s = self.table(d["schedule"], "schedule", ("steps", "depth", "return"), required=("steps", "depth"))
         steps = self.integer(s["steps"], "schedule.steps", minimum=1, limit="steps")
@@ -739,7 +758,8 @@ class _Validator:
                         self.number(g.get("weight", 100.0), "goal.weight", positive=True))
 
         problem = Problem(name, desc, length, links, kmax, base, base_heading, tunnels, obstacles, ext,
-                          Schedule(steps, (d0, d1), returns), goal, self.source, d, start=start)
+                          Schedule(steps, (d0, d1), returns), goal, self.source, d, start=start, radius=radius,
+                          joint_limit=jlim)
         self.geometry(problem)
         return problem
 
@@ -818,12 +838,33 @@ class _Validator:
         )
 
     def manipulator(self, m):
-        """[manipulator] -> (length, links, max_curvature)."""
-        self.table(m, "manipulator", ("length", "links", "max_curvature"), required=("links",))
+        """[manipulator] -> (length, links, max_curvature, radius, joint_limit or None).
+
+        A joint limit J needs the curvature bound: an arc of curvature K fitted by links of length
+        h = length / links has relative joint angles K h between links (chords of a circle) and
+        K h / 2 at the base, so the bound must keep K h <= J."""
+        self.table(m, "manipulator", ("length", "links", "max_curvature", "radius", "joint_limit"), required=("links",))
         length = self.number(m.get("length", 1.0), "manipulator.length", positive=True)
         links = self.integer(m["links"], "manipulator.links", minimum=1, limit="links")
         kmax = self.number(m["max_curvature"], "manipulator.max_curvature", positive=True) if "max_curvature" in m else math.inf
-        return length, links, kmax
+        radius = self.number(m.get("radius", 0.0), "manipulator.radius", nonneg=True)
+        if radius >= length / 2:
+            self.fail("manipulator.radius", f"expected less than half the length ({length / 2:g}), found {radius:g}")
+        jlim = None
+        if "joint_limit" in m:
+            jlim = self.number(m["joint_limit"], "manipulator.joint_limit", positive=True)
+            if jlim > math.pi:
+                self.fail("manipulator.joint_limit", f"expected radians in (0, pi], found {jlim:g}"
+                          + (" (it looks like degrees)" if jlim <= 360 else ""))
+            h = length / links
+            if not math.isfinite(kmax):
+                self.fail("manipulator.joint_limit", f"expected manipulator.max_curvature as well, at most joint_limit "
+                          f"x links / length = {jlim / h:.6g} (the backbone's bound the joints must follow)")
+            if kmax * h > jlim * (1 + 1e-12):
+                self.fail("manipulator.joint_limit", f"an arc at max_curvature {kmax:g} needs joints of {kmax * h:.6g} "
+                          f"rad with {links} links of {h:g}; expected a joint_limit at least that (or max_curvature "
+                          f"at most {jlim / h:.6g}), found {jlim:g}")
+        return length, links, kmax, radius, jlim
 
     def base(self, b):
         """[base] -> (position, heading)."""
@@ -847,11 +888,14 @@ class _Validator:
         self.name(d["name"])
         self.string(d.get("description", ""), "description")
         ext = self.exterior(d.get("exterior", {}), samples=32)
-        length, links, kmax = self.manipulator(d["manipulator"])
+        length, links, kmax, radius, _ = self.manipulator(d["manipulator"])
         base, _ = self.base(d["base"])
         sy = self.table(d["synthesis"], "synthesis", ("width", "margin", "max_curvature", "waypoints", "gap"),
                         required=("width",))
         width = self.number(sy["width"], "synthesis.width", positive=True)
+        if not width > 2 * radius:
+            self.fail("synthesis.width", f"expected wider than the arm, 2 x manipulator.radius ({2 * radius:g}), "
+                      f"found {width:g}")
         margin = self.number(sy.get("margin", 0.1 * width), "synthesis.margin", nonneg=True)
         skmax = self.number(sy["max_curvature"], "synthesis.max_curvature", positive=True) if "max_curvature" in sy else kmax
         if skmax > kmax:

@@ -161,7 +161,12 @@ def compare_table(table, problem=None):
     lines.append("G/G_nl = largest ratio over the frames of the method's G to the nonlinear optimum's;")
     lines.append("max |eps| = largest correction to the seed (eq 31) in radians; min clear < 0: a link crosses;")
     lines.append("worse = frames where the method's G exceeds the seed's (a linearized step that hurts);")
-    lines.append("collide = frames where a link touches an obstacle or a tunnel wall.")
+    lines.append("collide = frames where a link touches an obstacle or a tunnel wall"
+                 + (f" (comes within the arm's radius {problem.radius:g})." if problem is not None and problem.radius
+                    else "."))
+    if table.get("joint_limit") is not None:
+        lines.append(f"joint limit {table['joint_limit']:.4g} rad: " + ", ".join(
+            f"{m} max |q| {r['max_joint']:.4f} ({r['over_joint_limit']} frames over)" for m, r in table["methods"].items()))
     fixed = table.get("nonlinear_collides_constrained_clear", [])
     if fixed:
         lines.append(f"frames where the eq 32 optimum collides and the constrained fit does not: {fixed}")

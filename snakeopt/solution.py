@@ -60,6 +60,11 @@ class FitResult:
     qdot: np.ndarray | None = None
     reconstruction: float = 0.0
 
+    @property
+    def max_joint(self) -> float:
+        """The largest relative joint angle max |q_i| (radians), for ``[manipulator] joint_limit``."""
+        return float(np.max(np.abs(self.q))) if np.size(self.q) else 0.0
+
 
 class Certificate(Mapping):
     """A frame's certificate (:func:`snakeopt.certify.certify_frame`): its figures and violations.
@@ -342,7 +347,7 @@ def _check_definition(pb, d, frames, L):
             _fail(f"frames[{k}].curve", "a curve through the frame's samples x1, x2 (to 1e-9 of the length)",
                   f"one {err:.3g} away")
         if d["success"]:
-            cert, margin = f.certificate, pb.clearance_margin
+            cert, margin = f.certificate, pb.backbone_clearance
             if abs(cert["margin"] - margin) > 1e-12 * max(margin, L):
                 _fail(f"frames[{k}].certificate.margin", f"the definition's clearance margin {_show(margin)}",
                       _show(cert["margin"]))

@@ -100,3 +100,16 @@ def test_ompl_solves_an_easy_query(tiny):
     assert not ch.collides(start) and not ch.collides(goal)
     r = ompl_plan(ch, start, goal, "RRTConnect", cap=5.0, seed=1)
     assert r.success and r.seconds < 5.0
+
+
+def test_the_checker_counts_a_link_within_the_radius_as_a_collision():
+    """With [manipulator] radius r, an arm collides where a link comes within r of a feature: just
+    below and just above the clearance of a clear arm (the field's exact distance)."""
+    from dataclasses import replace
+
+    pb = load_problem("paper_fig5")
+    q = np.array([1.2, 0.0, 0.0, 0.0])
+    c = ArmChecker(pb, 4).clearance(q)
+    assert c > 0.01 and not ArmChecker(pb, 4).collides(q)
+    assert not ArmChecker(replace(pb, radius=c - 1e-6), 4).collides(q)
+    assert ArmChecker(replace(pb, radius=c + 1e-6), 4).collides(q)

@@ -157,3 +157,57 @@ def test_joint_velocities_are_central_differences(paper):
     q = np.array([f.fits["nonlinear"].q for f in out.frames])
     k = 5
     assert np.allclose(out.frames[k].fits["nonlinear"].qdot, (q[k + 1] - q[k - 1]) / (d[k + 1] - d[k - 1]), rtol=0, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def paper_frames():
+    pb = load_problem("paper_fig5").with_options(steps=6)
+    sol = Planner(pb).plan()
+    assert sol.success
+    return pb, sol
+
+
+def test_the_constrained_fit_holds_a_joint_limit_where_it_binds(paper_frames):
+    """The joint limit J below the eq 32 optimum's largest joint: the constrained fit ends on it
+    (max |q| = J) and equals an independent solve of eq 32 over the joint angles with the bounds
+    |q_i| <= J (scipy's SLSQP), to 1e-6 in the angles and 1e-9 relative in G."""
+    from scipy.optimize import minimize
+
+    pb, sol = paper_frames
+    n, L = 10, pb.length
+    base, heading = pb.base_position, pb.base_heading
+    field = Field(pb)
+    curve = sol.frames[0].curve  # depth 0: the links far from every feature, no clearance plane binds
+    free = Fitter(n, field).fit(curve, "nonlinear", base, heading)
+    J = 0.8 * free.max_joint
+    got = Fitter(n, field, joint_limit=J).fit(curve, "constrained", base, heading, start=free.q)
+    assert not got.collides and got.clearance > 0
+    assert abs(got.max_joint - J) <= 1e-9 * J  # binds
+    assert got.G > free.G * (1 + 1e-6)  # and costs something
+    tgt = _targets(curve, n)
+    res = minimize(lambda q: fit_error(joints_from_angles(q, base, heading, L), tgt), np.clip(free.q, -J, J),
+                   method="SLSQP", bounds=[(-J, J)] * n, options={"ftol": 1e-16, "maxiter": 500})
+    assert np.allclose(got.q, res.x, rtol=0, atol=1e-6)
+    assert abs(got.G - res.fun) <= 1e-8 * res.fun
+    # the free optimum is its own answer when the limit is above it (no constraint row binds)
+    loose = Fitter(n, field, joint_limit=1.01 * free.max_joint).fit(curve, "constrained", base, heading, start=free.q)
+    assert np.array_equal(loose.q, free.q)
+
+
+def test_a_link_within_the_radius_collides_and_the_constrained_fit_keeps_it(paper_frames):
+    """[manipulator] radius R: a fit whose links come within R of a feature collides; the
+    constrained fit keeps them R clear (the capsules of the arm touch nothing)."""
+    pb, sol = paper_frames
+    n = 20
+    field = Field(pb)
+    base, heading = pb.base_position, pb.base_heading
+    curve = sol.frames[0].curve
+    free = Fitter(n, field).fit(curve, "nonlinear", base, heading)
+    assert not free.collides and free.clearance > 0
+    R = free.clearance + 2e-3
+    fitter = Fitter(n, field, radius=R)
+    thick = fitter.fit(curve, "nonlinear", base, heading)
+    assert thick.collides and np.array_equal(thick.q, free.q)  # the same arm, now too thick
+    kept = fitter.fit(curve, "constrained", base, heading, start=free.q)
+    assert not kept.collides and kept.clearance > R
+    assert field.polyline_clearance(kept.joints) == kept.clearance

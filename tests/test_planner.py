@@ -13,7 +13,7 @@ from snakeopt.errors import PlanningError, ProblemError
 from snakeopt.exterior import ExteriorNLP
 from snakeopt.modes import J0_FIRST_ZERO, inverse_j0, mode_family
 from snakeopt.planner import Planner
-from snakeopt.problem import Schedule, load_problem, parse_problem
+from snakeopt.problem import Schedule, load_problem, parse_problem, validate_problem
 
 from conftest import PROBLEMS, ROOT, VALID
 
@@ -388,3 +388,42 @@ def test_a_path_too_long_for_the_arm_is_refused_when_planned():
     with pytest.raises(ProblemError, match=r'^short.toml: schedule.depth\[1\]: "end" is depth 0.6\d+ \(the end of '
                                            r"the tip's path\), which leaves a base segment"):
         Planner(short).plan()
+
+
+def test_the_arm_radius_is_the_obstacles_grown_by_it():
+    """[manipulator] radius r: the backbone keeps r + margin. A second formulation of the same
+    problem -- radius 0, the circle grown by r and the rectangle offset by r (its edges are what the
+    backbone meets) -- gives the same frames to 1e-9; the constraints bind (the clearance is r +
+    margin in the frames with active obstacle rows), and the radius-0 plan fails the radius
+    problem's certificate."""
+    import shapely
+
+    from snakeopt.tunnel import circle_obstacle, polygon_obstacle
+
+    base = load_problem("bind_pinch").with_options(steps=16, clearance=0.01)
+    r = 0.006
+    A = validate_problem(replace(base, radius=r))
+    assert A.backbone_clearance == pytest.approx(0.016, rel=0, abs=1e-15)
+    grown = []
+    for ob in base.obstacles:
+        if ob.kind == "circle":
+            grown.append(circle_obstacle(ob.center, ob.radius + r))
+        else:
+            g = shapely.Polygon(ob.vertices).buffer(r, join_style="mitre")
+            grown.append(polygon_obstacle(np.asarray(g.exterior.coords)[:-1]))
+    B = validate_problem(replace(base, obstacles=tuple(grown)))
+    pa, pb_ = Planner(A), Planner(B)
+    sa, sb = pa.plan(), pb_.plan()
+    assert sa.success and sb.success
+    for fa, fb in zip(sa.frames, sb.frames):
+        assert np.allclose(fa.x1, fb.x1, rtol=0, atol=1e-9) and np.allclose(fa.x2, fb.x2, rtol=0, atol=1e-9)
+        assert fa.certificate["margin"] == pytest.approx(0.016, rel=0, abs=1e-15)
+    active = [f for f in sa.frames if any(a["obstacles"] for a in f.active)]
+    assert len(active) >= len(sa.frames) // 2
+    for f in active:
+        assert f.certificate["clearance"] == pytest.approx(0.016, rel=0, abs=1e-6)
+    s0 = Planner(base).plan()
+    assert min(f.certificate["clearance"] for f in s0.frames) < 0.016 - 1e-3  # radius 0 comes closer
+    worst = min(s0.frames, key=lambda f: f.certificate["clearance"])
+    cert = certify_frame(pa, worst).certificate
+    assert not cert.ok and any("below the margin 0.016" in v for v in cert.violations)

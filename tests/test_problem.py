@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from snakeopt.errors import ProblemError
 from snakeopt.problem import (LIMITS, MAX_FILE_BYTES, Goal, check_limit, load_problem, parse_problem,
-                              problem_from_dict, validate_problem)
+                              _problem_table, _Validator, problem_from_dict, validate_problem)
 from snakeopt.tunnel import circle_obstacle
 
 from conftest import PROBLEMS, ROOT, VALID
@@ -99,6 +99,19 @@ BAD = [
     ("start-paper-modes", lambda t: _edit(_edit(t, 'modes = "fourier"', 'modes = "paper"'), "count = 6\n", "") + '[start]\nshape = "straight"\n', r"start: an approach phase needs a general family of modes .*found modes = 'paper'"),
     ("start-unknown-key", lambda t: t + '[start]\nshape = "straight"\nspeed = 2\n', r"start\.speed: unknown key"),
     ("return-not-bool", lambda t: _edit(t, "steps = 10", "steps = 10\nreturn = 1"), r"schedule\.return: expected true or false, found an integer 1"),
+    # [manipulator] radius and joint_limit (issue 17)
+    ("radius-negative", lambda t: _edit(t, "links = 8", "links = 8\nradius = -0.01"), r"manipulator\.radius: expected a number >= 0, found -0\.01"),
+    ("radius-bool", lambda t: _edit(t, "links = 8", "links = 8\nradius = true"), r"manipulator\.radius: expected a number, found a boolean"),
+    ("radius-half-length", lambda t: _edit(t, "links = 8", "links = 8\nradius = 0.5"), r"manipulator\.radius: expected less than half the length \(0\.5\), found 0\.5"),
+    ("radius-fills-tunnel", lambda t: _edit(t, "links = 8", "links = 8\nradius = 0.025"), r"tunnels\[0\]\.width: expected wider than the arm, 2 x manipulator\.radius \(0\.05\), found 0\.05"),
+    ("radius-and-clearance", lambda t: _edit(_edit(t, "links = 8", "links = 8\nradius = 0.02"), 'objective = "bending"', 'objective = "bending"\nclearance = 0.006'),
+     r"exterior\.clearance: expected less than half the narrowest tunnel width minus manipulator\.radius \(0\.005\), found 0\.006"),
+    ("joint-limit-degrees", lambda t: _edit(t, "links = 8", "links = 8\njoint_limit = 45"), r"manipulator\.joint_limit: expected radians in \(0, pi\], found 45 \(it looks like degrees\)"),
+    ("joint-limit-zero", lambda t: _edit(t, "links = 8", "links = 8\njoint_limit = 0"), r"manipulator\.joint_limit: expected a positive number"),
+    ("joint-limit-no-bound", lambda t: _edit(_edit(t, "max_curvature = 40.0\n", ""), "curvature = -10.0", "curvature = -5.0").replace("links = 8", "links = 8\njoint_limit = 1.0"),
+     r"manipulator\.joint_limit: expected manipulator\.max_curvature as well, at most joint_limit x links / length = 8"),
+    ("joint-limit-below-bound", lambda t: _edit(t, "links = 8", "links = 8\njoint_limit = 1.0"),
+     r"manipulator\.joint_limit: an arc at max_curvature 40 needs joints of 5 rad with 8 links of 0\.125; expected a joint_limit at least that \(or max_curvature at most 8\), found 1"),
 ]
 
 
@@ -538,3 +551,37 @@ def test_names_are_bounded_and_carry_no_format_characters():
         parse_problem(VALID.replace('name = "tiny"', f'name = "{"n" * (MAX_NAME + 1)}"'))
     with pytest.raises(ProblemError, match="name: expected a name without NUL or control characters"):
         parse_problem(VALID.replace('name = "tiny"', 'name = "abc\\u202edef"'))  # right-to-left override
+
+
+def test_the_joint_limit_and_the_radius_load_at_their_bounds_and_trip_beyond():
+    """joint_limit >= max_curvature x length / links (the joints of an arc at the bound), and a
+    tunnel wider than 2 radius: both pass at the bound itself and fail just beyond it."""
+    at = _edit(VALID, "links = 8", "links = 16\njoint_limit = 2.5")  # 40 x 1 / 16 = 2.5 exactly
+    pb = parse_problem(at)
+    assert pb.joint_limit == 2.5 and pb.radius == 0.0
+    with pytest.raises(ProblemError, match=r"needs joints of 2\.5 rad"):
+        parse_problem(_edit(VALID, "links = 8", "links = 16\njoint_limit = 2.49"))
+    # a finer arm needs smaller joints: 32 links of 1/32 at curvature 40 need 1.25 rad
+    assert parse_problem(_edit(VALID, "links = 8", "links = 32\njoint_limit = 1.25")).joint_limit == 1.25
+    pb = parse_problem(_edit(VALID, "links = 8", "links = 8\nradius = 0.0249"))
+    assert pb.radius == 0.0249
+    # the default margin is 0.2 of the free width, and the backbone keeps radius + margin
+    assert pb.clearance_margin == pytest.approx(0.2 * (0.05 - 2 * 0.0249), rel=0, abs=1e-15)
+    assert pb.backbone_clearance == pytest.approx(0.0249 + 0.2 * 0.0002, rel=0, abs=1e-15)
+    with pytest.raises(ProblemError, match=r"tunnels\[0\]\.width: expected wider than the arm"):
+        parse_problem(_edit(VALID, "links = 8", "links = 8\nradius = 0.025"))
+
+
+def test_radius_and_joint_limit_round_trip_and_meet_links_overrides():
+    pb = parse_problem(_edit(VALID, "links = 8", "links = 16\nradius = 0.01\njoint_limit = 2.5"))
+    back = problem_from_dict(_problem_table(pb, _Validator("<t>")))
+    assert (back.radius, back.joint_limit) == (0.01, 2.5)
+    assert validate_problem(pb.with_options(links=32)).links == 32  # finer: smaller joints suffice
+    with pytest.raises(ProblemError, match=r"manipulator\.joint_limit: an arc at max_curvature 40 needs joints of 5 rad"):
+        validate_problem(pb.with_options(links=8))  # coarser: 40 x 1/8 = 5 rad per joint
+
+
+def test_a_field_arm_must_fit_its_synthesized_width():
+    text = (ROOT / "problems" / "field_two.toml").read_text()
+    with pytest.raises(ProblemError, match=r"synthesis\.width: expected wider than the arm, 2 x manipulator\.radius \(0\.06\), found 0\.05"):
+        parse_problem(text.replace("links = 14", "links = 14\nradius = 0.03", 1))
