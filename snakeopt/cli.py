@@ -137,6 +137,36 @@ def build_parser():
     s.add_argument("--fit", default="nonlinear", choices=("linear", "iterated", "nonlinear", "constrained"),
                    help="fit shown first (default nonlinear; the page's menu switches)")
 
+    s = sub.add_parser("export", help="the arm as URDF, the scene as MJCF, the plan as a trajectory JSON",
+                       formatter_class=_fmt(),
+                       description="Write the n-link arm as URDF (revolute joints about -z with the joint limit, "
+                                   "cylinder-and-sphere collision geometry of the radius), the scene as MJCF (the arm, "
+                                   "obstacles as cylinders and convex mesh prisms, walls as thin capsules, a keyframe "
+                                   "per frame) and the plan as a trajectory JSON (joint names; per frame the time from "
+                                   "start, positions, velocities at the insertion speed).",
+                       epilog="examples:\n  snakeopt export snakeopt-out/paper-fig5 --urdf arm.urdf --mjcf scene.xml\n"
+                              "  snakeopt export out/solution.json --trajectory plan.json --speed 0.02 --fit constrained")
+    s.add_argument("solution", help="a folder written by snakeopt solve, or its solution.json")
+    s.add_argument("--urdf", metavar="FILE", help="write the arm as URDF (FILE ends in .urdf)")
+    s.add_argument("--mjcf", metavar="FILE", help="write the MuJoCo scene with the plan as keyframes (FILE ends in .xml)")
+    s.add_argument("--trajectory", metavar="FILE", help="write the joint trajectory (FILE ends in .json)")
+    s.add_argument("--fit", default="nonlinear", choices=("linear", "iterated", "nonlinear", "constrained"),
+                   help="the fit whose joint angles are exported (default nonlinear)")
+    s.add_argument("--speed", type=float, default=0.05,
+                   help="insertion speed, length units per second: time = progress / speed (default 0.05)")
+
+    s = sub.add_parser("verify", help="replay the plan in MuJoCo and compare kinematics, distances and contacts",
+                       formatter_class=_fmt(),
+                       description="Build the MJCF scene, set every frame's joint angles in MuJoCo and compare its "
+                                   "joint positions, its link-obstacle and link-wall distances (mj_geomDistance) and "
+                                   "its contacts with snakeopt's. Exit 0 when they agree, 1 with the report when not.",
+                       epilog="examples:\n  snakeopt verify snakeopt-out/paper-fig5\n"
+                              "  snakeopt verify out/solution.json --fit constrained --json")
+    s.add_argument("solution", help="a folder written by snakeopt solve, or its solution.json")
+    s.add_argument("--fit", default="nonlinear", choices=("linear", "iterated", "nonlinear", "constrained"),
+                   help="the fit replayed (default nonlinear)")
+    s.add_argument("--json", action="store_true", help="print the comparison as JSON")
+
     s = sub.add_parser("compare", help="compare two solution.json files frame by frame, or two sweep tables "
                                        "case by case (regression tests)",
                        formatter_class=_fmt(),
@@ -276,6 +306,22 @@ def _cmd_show(args):
     return 0
 
 
+def _cmd_export(args):
+    from .commands import export_command
+
+    for path in export_command(args):
+        print(f"wrote {path}")
+    return 0
+
+
+def _cmd_verify(args):
+    from .commands import verify_command
+
+    code, text = verify_command(args)
+    print(text)
+    return code
+
+
 def _cmd_view(args):
     from .commands import view
 
@@ -369,4 +415,4 @@ def _cmd_bench(args):
 
 _COMMANDS = {"synthesize": _cmd_synthesize, "ik": _cmd_ik, "figure2": _cmd_figure2, "check": _cmd_check, "show": _cmd_show,
              "solve": _cmd_solve, "fit": _cmd_fit, "bench": _cmd_bench, "compare": _cmd_compare, "sweep": _cmd_sweep,
-             "view": _cmd_view}
+             "view": _cmd_view, "export": _cmd_export, "verify": _cmd_verify}

@@ -17,7 +17,7 @@ from .errors import PlanningError, ProblemError
 from .outdir import OutputFolder, check_regular_target, default_folder, write_atomic
 from .problem import check_limit, load_problem, validate_problem
 
-__all__ = ["figure2", "check_summary", "show", "view", "solve_command", "fit_command", "sweep_command", "write_outputs"]
+__all__ = ["figure2", "check_summary", "show", "view", "export_command", "verify_command", "solve_command", "fit_command", "sweep_command", "write_outputs"]
 
 
 def _mpl():
@@ -145,25 +145,83 @@ def show(path, output):
     return output
 
 
-def view(path, output=None, fit="nonlinear"):
-    """``snakeopt view``: write the browser viewer of a ``solution.json`` (default: ``viewer.html``
-    beside it). Returns the path written."""
+def _fitted_solution(path):
+    """(problem, solution) of a ``solution.json`` or of the folder holding one, its definition the problem."""
     from .solution import Solution
-    from .viewer import write_viewer
 
+    p = pathlib.Path(path)
+    if p.is_dir():
+        p = p / "solution.json"
     try:
-        sol = Solution.from_json(pathlib.Path(path))  # a Path: an argument starting with '{' names a file
+        sol = Solution.from_json(p)  # a Path: an argument starting with '{' names a file
     except ValueError as exc:
         raise ProblemError(str(exc)) from None
     if sol.definition is None:
         raise ProblemError("expected the problem's definition (written by snakeopt solve), found none",
-                           path=path, key="definition")
-    output = output or os.path.join(os.path.dirname(os.path.abspath(path)), "viewer.html")
+                           path=str(p), key="definition")
+    return sol.definition, sol, str(p)
+
+
+def export_command(args):
+    """``snakeopt export``: the arm as URDF, the scene as MJCF, the plan as a trajectory JSON."""
+    from .arm import mjcf, trajectory, urdf
+
+    pb, sol, where = _fitted_solution(args.solution)
+    wanted = [(args.urdf, ".urdf"), (args.mjcf, ".xml"), (args.trajectory, ".json")]
+    if not any(w for w, _ in wanted):
+        raise ProblemError("expected at least one of --urdf FILE, --mjcf FILE, --trajectory FILE")
+    if not (math.isfinite(args.speed) and args.speed > 0):
+        raise ProblemError(f"--speed: expected a positive number (length units per second), found {args.speed:g}")
+    fitted = bool(sol.frames) and args.fit in sol.frames[0].fits
+    if (args.mjcf or args.trajectory) and not fitted:
+        raise ProblemError(f"expected frames with the {args.fit!r} fit (snakeopt solve writes them), found none",
+                           path=where, key="frames")
+    for out, ext in wanted:
+        if out:
+            if not out.endswith(ext):
+                raise ProblemError(f"expected a file ending in {ext}, found {os.path.splitext(out)[1] or 'no extension'!r}",
+                                   path=out)
+            _check_writable(out)
+    written = []
+    if args.urdf:
+        write_atomic(args.urdf, urdf(pb, solution=sol if fitted else None, fit=args.fit, speed=args.speed))
+        written.append(args.urdf)
+    if args.mjcf:
+        write_atomic(args.mjcf, mjcf(pb, solution=sol, fit=args.fit, speed=args.speed))
+        written.append(args.mjcf)
+    if args.trajectory:
+        write_atomic(args.trajectory, json.dumps(trajectory(sol, args.fit, args.speed), indent=1) + "\n")
+        written.append(args.trajectory)
+    return written
+
+
+def verify_command(args):
+    """``snakeopt verify``: replay the plan in MuJoCo; returns (exit code, lines or JSON text)."""
+    from .verify import verify
+
+    pb, sol, _ = _fitted_solution(args.solution)
+    v = verify(pb, sol, fit=args.fit)
+    if args.json:
+        d = {k: getattr(v, k) for k in ("frames", "links", "fit", "kinematics_error", "obstacle_error", "wall_error",
+                                        "kinematics_tol", "obstacle_tol", "wall_tol", "calls", "seconds")}
+        d = {k: (None if isinstance(x, float) and math.isnan(x) else x) for k, x in d.items()}
+        d |= {"contacts": list(v.contacts), "collides": list(v.collides), "missed": list(v.missed), "ok": v.ok}
+        return (0 if v.ok else 1), json.dumps(d, indent=1)
+    return (0 if v.ok else 1), "\n".join(v.lines() + ["agrees" if v.ok else "DISAGREES"])
+
+
+def view(path, output=None, fit="nonlinear"):
+    """``snakeopt view``: write the browser viewer of a ``solution.json`` (default: ``viewer.html``
+    beside it). Returns the path written."""
+    from .viewer import write_viewer
+
+    pb, sol, where = _fitted_solution(path)
+    output = output or os.path.join(os.path.dirname(os.path.abspath(where)), "viewer.html")
     if not output.endswith((".html", ".htm")):
         raise ProblemError(f"expected an output file ending in .html, found {os.path.splitext(output)[1] or 'no extension'!r}",
                            path=output)
     _check_writable(output)
-    write_viewer(output, sol.definition, sol, fit=fit)
+    write_viewer(output, pb, sol, fit=fit)
     return output
 
 

@@ -65,7 +65,8 @@ def _polyline_gap(x, y, keep):
 
 def readout(frame) -> str:
     """The per-frame text the page shows above the plot (``<br>`` between its two lines): frame,
-    phase, depth, residual, clearance, active constraints; then each fit's G (eq 32) and clearance."""
+    phase, depth, residual, clearance, active constraints; then each fit's G (eq 32), link clearance
+    and largest joint angle (radians, for ``[manipulator] joint_limit``)."""
     c = frame.certificate
     obst = sum(int(a["obstacles"]) for a in frame.active)
     curv = sum(int(a["curvature"]) for a in frame.active)
@@ -76,8 +77,9 @@ def readout(frame) -> str:
         parts.append("NOT CERTIFIED")
     line = "   ".join(parts)
     if frame.fits:
-        line += "<br>fits (G, clearance): " + "   ".join(
-            f"{m} {r.G:.1e}, {r.clearance:.4f}" + (" COLLIDES" if r.collides else "") for m, r in frame.fits.items())
+        line += "<br>fits (G, clearance, max |q|): " + "  ".join(
+            f"{m} {r.G:.1e} {r.clearance:.4f} {r.max_joint:.2f}" + (" COLLIDES" if r.collides else "")
+            for m, r in frame.fits.items())
     return line
 
 
@@ -177,7 +179,7 @@ def viewer_figure(problem, solution, fit="nonlinear", max_frames=VIEWER_FRAMES, 
 
     def annotation(text):
         return [{"text": text, "xref": "paper", "yref": "paper", "x": 0.0, "y": 1.0, "xanchor": "left",
-                 "yanchor": "bottom", "showarrow": False, "align": "left", "font": {"size": 12,
+                 "yanchor": "bottom", "showarrow": False, "align": "left", "font": {"size": 11,
                                                                                         "family": "monospace"}}]
 
     fig.frames = [go.Frame(name=str(k), data=_moving(frames[k], fits, points[k]), traces=ids,
@@ -195,7 +197,7 @@ def viewer_figure(problem, solution, fit="nonlinear", max_frames=VIEWER_FRAMES, 
                                              "transition": {"duration": 0}}]}]}]
     if fits:
         fit_ids = ids[1:]
-        menus.append({"type": "dropdown", "x": 1.0, "y": 1.0, "xanchor": "right", "yanchor": "bottom",
+        menus.append({"type": "dropdown", "x": 1.02, "y": 1.0, "xanchor": "left", "yanchor": "top",
                       "active": fits.index(shown) if shown else 0,
                       "buttons": [{"label": f"{m} fit", "method": "restyle",
                                    "args": [{"visible": [m == n for n in fits]}, fit_ids]} for m in fits]
@@ -209,7 +211,7 @@ def viewer_figure(problem, solution, fit="nonlinear", max_frames=VIEWER_FRAMES, 
                   "transition": {"duration": 0}}],
         xaxis={"title": {"text": "x1"}, "scaleanchor": "y", "scaleratio": 1, "zeroline": False},
         yaxis={"title": {"text": "x2"}, "zeroline": False},
-        margin={"t": 110, "b": 130, "l": 60, "r": 20}, height=820, template="plotly_white", hovermode="closest",
+        margin={"t": 110, "b": 130, "l": 60, "r": 170}, height=820, template="plotly_white", hovermode="closest",
         legend={"orientation": "v", "x": 1.02, "y": 0.0, "xanchor": "left", "yanchor": "bottom"})
     allx = np.concatenate([frames[k].x1 for k in picks] + [t.sample(200)[:, 0] for t in problem.tunnels])
     ally = np.concatenate([frames[k].x2 for k in picks] + [t.sample(200)[:, 1] for t in problem.tunnels])

@@ -149,7 +149,43 @@ def test_view_writes_the_viewer_of_a_solution_and_refuses_bad_input(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bare.json", "broken.json", "o"]
 
 
-@pytest.mark.parametrize("cmd", ["ik", "figure2", "check", "show", "solve", "fit", "bench", "view"])
+def test_export_and_verify_a_solved_folder_and_refuse_bad_input(tmp_path):
+    out = tmp_path / "o"
+    r = run(["solve", "paper_fig5", "--quiet", "--steps", "3", "--no-gif", "--out", str(out)], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    files = [tmp_path / "arm.urdf", tmp_path / "scene.xml", tmp_path / "plan.json"]
+    r = run(["export", str(out), "--urdf", str(files[0]), "--mjcf", str(files[1]), "--trajectory", str(files[2]),
+             "--speed", "0.1"])
+    assert r.returncode == 0 and r.stdout.splitlines() == [f"wrote {f}" for f in files], r.stderr
+    plan = json.loads(files[2].read_text())
+    assert plan["speed"] == 0.1 and len(plan["points"]) == 3 and plan["joint_names"][0] == "joint_1"
+    r = run(["verify", str(out / "solution.json"), "--json"])
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["ok"] and rep["frames"] == 3 and rep["missed"] == [] and rep["kinematics_error"] <= 1e-12
+    # a frame whose joints are not its angles: verify disagrees, exit 1
+    d = json.loads((out / "solution.json").read_text())
+    d["frames"][1]["fits"]["nonlinear"]["joints"][-1][0] += 1e-6
+    (tmp_path / "moved.json").write_text(json.dumps(d))
+    r = run(["verify", str(tmp_path / "moved.json")])
+    assert r.returncode == 1 and "DISAGREES" in r.stdout and "joint and tip positions" in r.stdout, r.stderr
+    # bad input: one line, exit 2, nothing written
+    before = sorted(p.name for p in tmp_path.iterdir())
+    _one_line_error(run(["export", str(out)]), 2, "expected at least one of --urdf FILE")
+    _one_line_error(run(["export", str(out), "--urdf", str(tmp_path / "a.txt")]), 2, "expected a file ending in .urdf")
+    _one_line_error(run(["export", str(out), "--urdf", str(tmp_path / "a.urdf"), "--speed", "0"]), 2,
+                    "--speed: expected a positive number")
+    _one_line_error(run(["export", str(tmp_path / "nowhere"), "--urdf", str(tmp_path / "a.urdf")]), 2, "no such file")
+    for fr in d["frames"]:
+        del fr["fits"]
+    (tmp_path / "bare.json").write_text(json.dumps(d))
+    _one_line_error(run(["verify", str(tmp_path / "bare.json")]), 2, "frames: expected frames with a 'nonlinear' fit")
+    _one_line_error(run(["export", str(tmp_path / "bare.json"), "--mjcf", str(tmp_path / "s.xml")]), 2,
+                    "frames: expected frames with the 'nonlinear' fit")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(before + ["bare.json"])
+
+
+@pytest.mark.parametrize("cmd", ["ik", "figure2", "check", "show", "solve", "fit", "bench", "view", "export", "verify"])
 def test_every_command_has_help_with_examples(cmd):
     r = run([cmd, "--help"])
     assert r.returncode == 0

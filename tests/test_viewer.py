@@ -56,7 +56,8 @@ def test_every_frame_is_in_the_viewer_as_planned(fitted):
         text = fr.layout.annotations[0].text
         assert text == readout(f)
         assert f"depth {f.depth:.4f}" in text and f"residual {f.certificate['residual']:.2e}" in text
-        assert f"nonlinear {f.fits['nonlinear'].G:.1e}" in text
+        r = f.fits["nonlinear"]
+        assert f"nonlinear {r.G:.1e} {r.clearance:.4f} {r.max_joint:.2f}" in text
     assert "all 24 frames" in fig.layout.title.text and "every sample" in fig.layout.title.text
 
 
