@@ -60,6 +60,12 @@ _HOMES = {
     'circle_obstacle': 'tunnel',
     'polygon_obstacle': 'tunnel',
     'add_velocities': 'velocity',
+    'viewer_html': 'viewer',
+    'write_viewer': 'viewer',
+    'urdf': 'arm',
+    'mjcf': 'arm',
+    'trajectory': 'arm',
+    'Verification': 'verify',
 }
 
 
@@ -86,5 +92,6 @@ __all__ = [
     "Problem", "ExteriorOptions", "Goal", "Schedule", "load_problem", "parse_problem",
     "Solution", "Frame", "Segment", "FitResult", "Certificate", "SegmentRate",
     "Tunnel", "Obstacle", "circle_obstacle", "polygon_obstacle",
+    "viewer_html", "write_viewer", "urdf", "mjcf", "trajectory", "Verification",
 ]
 __version__ = "0.1.0"

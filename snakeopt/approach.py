@@ -401,8 +401,9 @@ def check_start(planner):
 
         P = joints_from_angles(np.asarray(pb.start.values, dtype=float), pb.base_position, pb.base_heading, L)
         clear = Field(pb).polyline_clearance(P)
-        if clear <= 0:
-            raise fail(f"the start joints put a link into an obstacle or a tunnel wall (clearance {clear:.3g})")
+        if clear <= pb.radius:
+            raise fail(f"the start joints put a link into an obstacle or a tunnel wall (clearance {clear:.3g}"
+                       + (f", within the arm's radius {pb.radius:g})" if pb.radius else ")"))
         if err > margin:
             raise fail(f"no curve of the family ({fam.name}, {fam.count} modes) passes within the clearance margin "
                        f"{margin:g} of the start joints (the nearest is {err:.3g} away); give more modes or "

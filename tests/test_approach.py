@@ -403,3 +403,23 @@ def test_links_override_against_start_joints(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().endswith("--links: expected 14 links, one per angle of the [start] joints of "
                                      "field_two_joints.toml (built in), found 10")
+
+
+def test_start_joints_within_the_arm_radius_are_refused():
+    """[manipulator] radius: the start joints' links must keep the radius from every feature; the
+    rule trips just above the links' clearance and holds just below it."""
+    from snakeopt.approach import check_start
+    from snakeopt.clearance import Field
+    from snakeopt.fitting import joints_from_angles
+
+    pb = load_problem("field_two_joints")
+    P = joints_from_angles(np.asarray(pb.start.values), pb.base_position, pb.base_heading, pb.length)
+    c = Field(pb).polyline_clearance(P)
+    assert c > 0.005
+    with pytest.raises(ProblemError, match=r"start: the start joints put a link into an obstacle or a tunnel wall "
+                                           r"\(clearance [\d.]+, within the arm's radius"):
+        check_start(Planner(replace(pb, radius=c + 1e-6)))
+    try:
+        check_start(Planner(replace(pb, radius=c - 1e-6)))
+    except ProblemError as exc:  # a later rule (the backbone's margin) may refuse it; this one may not
+        assert "put a link into" not in str(exc)

@@ -182,3 +182,13 @@ def test_the_page_in_chromium_has_no_errors_and_the_slider_moves_the_arm(fitted,
     far = tree.query(new)[0]  # (all on the polylines)
     hit = np.abs(a - b).max(axis=2)[new[:, 1], new[:, 0]] > 40
     assert far.max() < 1 and hit.mean() > 0.3
+
+
+def test_a_plan_without_fits_shows_the_backbone_alone():
+    pb = load_problem("paper_fig5").with_options(steps=3)
+    sol = Planner(pb).plan()
+    fig = viewer_figure(pb, sol)
+    b, fits = _moving(fig)
+    assert fits == [] and len(fig.layout.updatemenus) == 1  # play and pause, no fit menu
+    assert all(list(fr.traces) == [b] for fr in fig.frames)
+    assert "fits" not in fig.frames[0].layout.annotations[0].text
