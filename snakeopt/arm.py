@@ -34,7 +34,7 @@ import numpy as np
 import shapely
 
 __all__ = ["urdf", "mjcf", "trajectory", "convex_parts", "wall_chords", "scene_geoms", "SceneGeom",
-           "HEIGHT", "WALL_RADIUS", "WALL_TOL", "LINE_RADIUS", "MJCF_MAX_LINKS"]
+           "HEIGHT", "WALL_RADIUS", "WALL_TOL", "LINE_RADIUS", "MJCF_MAX_LINKS", "SPEED_RANGE"]
 
 #: Obstacles and walls are extruded this many manipulator lengths above and below the plane.
 HEIGHT = 0.5
@@ -44,9 +44,18 @@ WALL_RADIUS = 1e-6
 WALL_TOL = 1e-5
 #: Capsule radius given to an arm of radius 0 in the MJCF scene (x the manipulator length).
 LINE_RADIUS = 1e-6
+#: The insertion speeds ``export`` accepts (length units per second): times and rates stay finite.
+SPEED_RANGE = (1e-6, 1e6)
 #: The most links an MJCF arm may have: its bodies nest, and the XML reader MuJoCo bundles
 #: (tinyxml2) refuses elements nested deeper than 500 (measured: 495 links load, 496 do not).
 MJCF_MAX_LINKS = 495
+
+
+def _check_speed(speed):
+    lo, hi = SPEED_RANGE
+    if not (isinstance(speed, (int, float)) and not isinstance(speed, bool) and math.isfinite(speed)
+            and lo <= speed <= hi):
+        raise ValueError(f"speed: expected a number in [{lo:g}, {hi:g}] (length units per second), found {speed!r}")
 
 
 def _f(x) -> str:
@@ -87,6 +96,8 @@ def urdf(problem, links=None, solution=None, fit="nonlinear", speed=None) -> str
         (snakeopt models no dynamics; ``effort`` is always 0).
     """
     n = _links(problem, solution, links)
+    if speed is not None:
+        _check_speed(speed)
     h = problem.length / n
     r = float(problem.radius)
     lim = _limit(problem)
@@ -241,6 +252,7 @@ def mjcf(problem, solution=None, fit="nonlinear", links=None, speed=1.0) -> str:
     radius), the obstacles and walls (:func:`scene_geoms`), and with a fitted ``solution`` a keyframe
     per frame (qpos = ``fit``'s joint angles, time = progress / ``speed``)."""
     n = _links(problem, solution, links)
+    _check_speed(speed)
     if n > MJCF_MAX_LINKS:
         from .errors import ProblemError
 
@@ -303,18 +315,20 @@ def trajectory(solution, fit="nonlinear", speed=1.0) -> dict:
     frame's depth and phase."""
     from .approach import progress
 
-    if not (isinstance(speed, (int, float)) and not isinstance(speed, bool) and math.isfinite(speed) and speed > 0):
-        raise ValueError(f"speed: expected a positive number, found {speed!r}")
+    _check_speed(speed)
     frames = solution.frames
     if not frames or fit not in frames[0].fits:
         raise ValueError(f"the solution has no {fit!r} fit; run snakeopt.fit first")
     t = progress(frames)
     n = frames[0].fits[fit].q.size
     points = []
-    for f, tk in zip(frames, t):
+    for k, (f, tk) in enumerate(zip(frames, t)):
         r = f.fits[fit]
-        qd = r.qdot if r.qdot is not None else np.full(n, np.nan)
+        if r.qdot is None:
+            raise ValueError(f"frames[{k}].fits.{fit}.qdot: expected the fit's joint rates, found none")
         points.append({"time_from_start": float((tk - t[0]) / speed), "positions": r.q.tolist(),
-                       "velocities": [float(v) * speed for v in qd], "depth": f.depth, "phase": f.phase})
+                       "velocities": [float(v) * speed for v in r.qdot], "depth": f.depth, "phase": f.phase})
+    if not all(math.isfinite(v) for p in points for v in [p["time_from_start"]] + p["velocities"]):
+        raise ValueError("the trajectory's times or velocities are not finite at this speed")
     return {"format": "snakeopt-trajectory-1", "fit": fit, "speed": float(speed),
             "joint_names": [f"joint_{i}" for i in range(1, n + 1)], "points": points}

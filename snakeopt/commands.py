@@ -145,61 +145,100 @@ def show(path, output):
     return output
 
 
-def _fitted_solution(path):
-    """(problem, solution) of a ``solution.json`` or of the folder holding one, its definition the problem."""
+def _fitted_solution(path, fit=None, rates=False, max_links=None):
+    """(problem, solution, file) of a ``solution.json`` or of the folder holding one (its definition
+    the problem), checked for what the command uses: with ``fit``, that fit in every frame with its
+    n + 1 joint positions (and, with ``rates``, its joint rates), at most ``max_links`` links."""
     from .solution import Solution
 
     p = pathlib.Path(path)
     if p.is_dir():
         p = p / "solution.json"
+    where = str(p)
     try:
         sol = Solution.from_json(p)  # a Path: an argument starting with '{' names a file
     except ValueError as exc:
         raise ProblemError(str(exc)) from None
     if sol.definition is None:
         raise ProblemError("expected the problem's definition (written by snakeopt solve), found none",
-                           path=str(p), key="definition")
-    return sol.definition, sol, str(p)
+                           path=where, key="definition")
+    names = [fit] if fit is not None else (list(sol.frames[0].fits) if sol.frames else [])
+    if fit is not None and not (sol.frames and fit in sol.frames[0].fits):
+        raise ProblemError(f"expected frames with the {fit!r} fit (snakeopt solve writes them), found none",
+                           path=where, key="frames")
+    if max_links is not None and fit is not None and sol.frames[0].fits[fit].q.size > max_links:
+        raise ProblemError(f"expected at most {max_links} links for an MJCF scene (its bodies nest, and MuJoCo's "
+                           f"XML reader refuses deeper nesting), found {sol.frames[0].fits[fit].q.size}",
+                           path=where, key=f"frames[0].fits.{fit}.q")
+    for k, f in enumerate(sol.frames):
+        for name in names:  # the reader has checked that every frame has the same fits
+            r = f.fits[name]
+            if np.shape(r.joints) != (r.q.size + 1, 2):
+                raise ProblemError(f"expected the {r.q.size + 1} joint positions of the fit, found "
+                                   f"{'none' if np.size(r.joints) == 0 else np.shape(r.joints)}",
+                                   path=where, key=f"frames[{k}].fits.{name}.joints")
+            if rates and r.qdot is None:
+                raise ProblemError("expected the fit's joint rates (snakeopt solve writes them), found none",
+                                   path=where, key=f"frames[{k}].fits.{name}.qdot")
+    return sol.definition, sol, where
+
+
+def _not_the_input(out, where):
+    if os.path.exists(out) and os.path.exists(where) and os.path.samefile(out, where):
+        raise ProblemError("expected a file other than the solution it reads, found the same file", path=out)
 
 
 def export_command(args):
-    """``snakeopt export``: the arm as URDF, the scene as MJCF, the plan as a trajectory JSON."""
-    from .arm import mjcf, trajectory, urdf
+    """``snakeopt export``: the arm as URDF, the scene as MJCF, the plan as a trajectory JSON.
 
-    pb, sol, where = _fitted_solution(args.solution)
+    Everything is checked and every text made before the first file is written."""
+    from .arm import MJCF_MAX_LINKS, SPEED_RANGE, mjcf, trajectory, urdf
+
     wanted = [(args.urdf, ".urdf"), (args.mjcf, ".xml"), (args.trajectory, ".json")]
     if not any(w for w, _ in wanted):
         raise ProblemError("expected at least one of --urdf FILE, --mjcf FILE, --trajectory FILE")
-    if not (math.isfinite(args.speed) and args.speed > 0):
-        raise ProblemError(f"--speed: expected a positive number (length units per second), found {args.speed:g}")
-    fitted = bool(sol.frames) and args.fit in sol.frames[0].fits
-    if (args.mjcf or args.trajectory) and not fitted:
-        raise ProblemError(f"expected frames with the {args.fit!r} fit (snakeopt solve writes them), found none",
-                           path=where, key="frames")
+    lo, hi = SPEED_RANGE
+    if not (math.isfinite(args.speed) and lo <= args.speed <= hi):
+        raise ProblemError(f"--speed: expected a number in [{lo:g}, {hi:g}] (length units per second), "
+                           f"found {args.speed:g}")
+    need_fit = bool(args.mjcf or args.trajectory)
+    pb, sol, where = _fitted_solution(args.solution, args.fit if need_fit else None, rates=bool(args.trajectory),
+                                      max_links=MJCF_MAX_LINKS if args.mjcf else None)
     for out, ext in wanted:
-        if out:
-            if not out.endswith(ext):
+        if out is not None:
+            if out and not out.endswith(ext):
                 raise ProblemError(f"expected a file ending in {ext}, found {os.path.splitext(out)[1] or 'no extension'!r}",
                                    path=out)
             _check_writable(out)
-    written = []
+            _not_the_input(out, where)
+    fitted = bool(sol.frames) and args.fit in sol.frames[0].fits
+    if fitted and need_fit:
+        # a robot's controller refuses angles beyond its joints' range: the fit must hold the limit
+        lim = math.pi if pb.joint_limit is None else pb.joint_limit
+        for k, f in enumerate(sol.frames):
+            q = f.fits[args.fit].q
+            if np.max(np.abs(q)) > lim * (1 + 1e-9):
+                hint = " (the constrained fit holds it: --fit constrained)" if pb.joint_limit is not None else ""
+                raise ProblemError(f"expected joint angles within the joint limit {lim:.6g}, found "
+                                   f"{float(np.max(np.abs(q))):.6g}{hint}", path=where, key=f"frames[{k}].fits.{args.fit}.q")
+    texts = []
     if args.urdf:
-        write_atomic(args.urdf, urdf(pb, solution=sol if fitted else None, fit=args.fit, speed=args.speed))
-        written.append(args.urdf)
+        texts.append((args.urdf, urdf(pb, solution=sol if fitted else None, fit=args.fit, speed=args.speed)))
     if args.mjcf:
-        write_atomic(args.mjcf, mjcf(pb, solution=sol, fit=args.fit, speed=args.speed))
-        written.append(args.mjcf)
+        texts.append((args.mjcf, mjcf(pb, solution=sol, fit=args.fit, speed=args.speed)))
     if args.trajectory:
-        write_atomic(args.trajectory, json.dumps(trajectory(sol, args.fit, args.speed), indent=1) + "\n")
-        written.append(args.trajectory)
-    return written
+        texts.append((args.trajectory, json.dumps(trajectory(sol, args.fit, args.speed), indent=1, allow_nan=False) + "\n"))
+    for out, text in texts:
+        write_atomic(out, text)
+    return [out for out, _ in texts]
 
 
 def verify_command(args):
     """``snakeopt verify``: replay the plan in MuJoCo; returns (exit code, lines or JSON text)."""
+    from .arm import MJCF_MAX_LINKS
     from .verify import verify
 
-    pb, sol, _ = _fitted_solution(args.solution)
+    pb, sol, _ = _fitted_solution(args.solution, args.fit, max_links=MJCF_MAX_LINKS)
     v = verify(pb, sol, fit=args.fit)
     if args.json:
         d = {k: getattr(v, k) for k in ("frames", "links", "fit", "kinematics_error", "obstacle_error", "wall_error",
@@ -216,8 +255,9 @@ def view(path, output=None, fit="nonlinear"):
     from .viewer import write_viewer
 
     pb, sol, where = _fitted_solution(path)
-    output = output or os.path.join(os.path.dirname(os.path.abspath(where)), "viewer.html")
-    if not output.endswith((".html", ".htm")):
+    if output is None:
+        output = os.path.join(os.path.dirname(os.path.abspath(where)), "viewer.html")
+    if output and not output.endswith((".html", ".htm")):
         raise ProblemError(f"expected an output file ending in .html, found {os.path.splitext(output)[1] or 'no extension'!r}",
                            path=output)
     _check_writable(output)
@@ -267,6 +307,17 @@ def _progress(quiet, total, desc):
     return step, bar.close
 
 
+def _with_overrides(pb, changes, args):
+    """``pb`` with the command line's overrides, validated by the file's rules; a rule the
+    overrides break says which options were given."""
+    try:
+        return validate_problem(pb.with_options(**changes))
+    except ProblemError as exc:
+        given = [f"--{k} {getattr(args, k)}" for k in ("links", "steps") if k in changes]
+        given += ["--out-and-back"] if "returns" in changes else []
+        raise ProblemError(f"{exc} (with {' '.join(given)})") from None
+
+
 def solve_command(args):
     """``snakeopt solve``: plan, certify, add velocities and fits, write every output file."""
     from .planner import Planner
@@ -287,7 +338,7 @@ def solve_command(args):
     if getattr(args, "out_and_back", False):
         changes["returns"] = True
     if changes:  # the products of the limits (links x steps) and the rules for the new values
-        pb = validate_problem(pb.with_options(**changes))
+        pb = _with_overrides(pb, changes, args)
     folder = OutputFolder(args.out if args.out is not None else default_folder(pb.name),
                           force=getattr(args, "force", False))
     # the folder is checked and locked before the plan: a second run into it fails at once, and
@@ -439,7 +490,7 @@ def fit_command(args):
     if args.links is not None:
         if args.links < 1:
             raise ProblemError(f"--links: expected an integer >= 1, found {args.links}")
-        pb = validate_problem(pb.with_options(links=check_limit("links", args.links, "--links")))
+        pb = _with_overrides(pb, {"links": check_limit("links", args.links, "--links")}, args)
     if args.plot:
         OutputFolder(args.plot, force=getattr(args, "force", False)).preflight()
     sol = Planner(pb).plan()

@@ -42,12 +42,12 @@ import scipy.sparse.linalg as spla
 from . import interrupt
 from .clearance import Field
 from .errors import ProblemError
-from .solution import FitResult, require_curves
+from .solution import FIT_METHODS, FitResult, require_curves
 
 __all__ = ["fit", "fit_solution", "seed_angles", "joints_from_angles", "angles_from_joints", "fit_error",
            "linearized_step", "fit_frame", "METHODS", "Fitter"]
 
-METHODS = ("linear", "iterated", "nonlinear", "constrained")
+METHODS = FIT_METHODS
 
 
 # -- eqs 28-32 --------------------------------------------------------------------------------

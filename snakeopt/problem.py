@@ -685,11 +685,17 @@ class _Validator:
             self.fail("name", "expected a non-empty string")
         if len(name) > MAX_NAME:  # it titles every picture: 300000 characters ran out of memory there
             self.fail("name", f"expected at most {MAX_NAME} characters, found {len(name)}")
-        # control characters, and the format ones (U+202E reverses the text that follows)
-        bad = next((c for c in name if unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp")), None)
+        # control characters, and the format ones (U+202E reverses the text that follows); lone
+        # surrogates and noncharacters, which no UTF-8 file and no XML document may hold
+        def unfit(c):
+            o = ord(c)
+            return (unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp", "Cs")
+                    or 0xFDD0 <= o <= 0xFDEF or (o & 0xFFFE) == 0xFFFE)
+
+        bad = next((c for c in name if unfit(c)), None)
         if bad is not None:
-            self.fail("name", f"expected a name without NUL or control characters, found {bad!r} at position "
-                      f"{name.index(bad)}")
+            self.fail("name", f"expected a name without NUL, control characters, surrogates or noncharacters, "
+                      f"found {bad!r} at position {name.index(bad)}")
         return name
 
     def point(self, v, key):
@@ -720,7 +726,7 @@ class _Validator:
         ext = self.exterior(d.get("exterior", {}))
         room = min(t.width for t in tunnels) / 2 - radius
         if ext.clearance is not None and ext.clearance >= room:
-            self.fail("exterior.clearance", f"expected less than half the narrowest tunnel width "
+            self.fail("exterior.clearance", "expected less than half the narrowest tunnel width "
                       + (f"minus manipulator.radius ({room:g})" if radius else f"({room:g})")
                       + f", found {ext.clearance:g}")
 
@@ -853,9 +859,10 @@ class _Validator:
         jlim = None
         if "joint_limit" in m:
             jlim = self.number(m["joint_limit"], "manipulator.joint_limit", positive=True)
-            if jlim > math.pi:
-                self.fail("manipulator.joint_limit", f"expected radians in (0, pi], found {jlim:g}"
-                          + (" (it looks like degrees)" if jlim <= 360 else ""))
+            if jlim > math.pi * (1 + 1e-12):
+                self.fail("manipulator.joint_limit", f"expected radians in (0, pi], found {jlim!r}"
+                          + (" (it looks like degrees)" if 2 * math.pi < jlim <= 360 else ""))
+            jlim = min(jlim, math.pi)  # pi written with a rounding above it
             h = length / links
             if not math.isfinite(kmax):
                 self.fail("manipulator.joint_limit", f"expected manipulator.max_curvature as well, at most joint_limit "

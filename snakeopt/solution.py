@@ -23,6 +23,9 @@ import numpy as np
 from .approach import PHASES
 from .outdir import write_atomic
 
+#: The fitting methods (:mod:`snakeopt.fitting`), the only names a frame's fits may have.
+FIT_METHODS = ("linear", "iterated", "nonlinear", "constrained")
+
 __all__ = ["Segment", "Frame", "Solution", "FitResult", "SegmentRate", "Certificate", "write_atomic", "FORMAT", "SCHEMA",
            "MAX_BYTES", "check_solution_dict", "require_curves"]
 
@@ -1045,7 +1048,14 @@ def _solution_rules(d, path):
                 _fail(f"frames[{i}].curve.pieces[{j}].span", f"a span >= {1e-9 * L:g} (1e-9 of the length)",
                       _show(p["span"]))
     links = None  # the number of links: the length of the first fit's q, the same in every fit
+    names = list(frames[0].get("fits", {})) if frames else []
     for i, fr in enumerate(frames):
+        got = list(fr.get("fits", {}))
+        for name in got:
+            if name not in FIT_METHODS:
+                _fail(f"frames[{i}].fits", "fits named " + ", ".join(FIT_METHODS), _show(name))
+        if sorted(got) != sorted(names):
+            _fail(f"frames[{i}].fits", f"the fits of frames[0] ({', '.join(names) or 'none'})", ", ".join(got) or "none")
         for name, f in fr.get("fits", {}).items():
             where = _at(_at(f"frames[{i}]", "fits"), name)
             if links is None:
@@ -1074,13 +1084,15 @@ _ACTIVE = _Obj({"segment": _Int(), "role": _Str(tuple(_KIND_OF_ROLE))},
                 "rounds": _Int(1), "clearance": _NUMBER_OR_NULL, "max_kappa": _Num(lo=0, null=True),
                 "starts": _Int(1), "contacts": _List(_NUMBER)}, extra=_Scalar())
 
-_FIT = _Obj({"q": _List(_NUMBER, least=1), "G": _NONNEG, "max_error": _NONNEG, "clearance": _NUMBER_OR_NULL},
-            {"joints": _List(_List(_NUMBER, size=2)), "seconds": _NONNEG, "iterations": _Int(),
-             "max_eps": _NONNEG, "collides": _Bool(), "qdot": _ARRAY}, rules=_fit_rules)
-
-#: The largest magnitude of a number of a curve or a rate in solution.json: far beyond any plan (a
-#: problem file's lengths are at most 1e6), small enough that velocities and fits stay finite.
+#: The largest magnitude of a number of a curve, a rate or a fit in solution.json: far beyond any plan
+#: (a problem file's lengths are at most 1e6), small enough that velocities and fits stay finite.
 MAX_MAGNITUDE = 1e12
+
+_FIT = _Obj({"q": _List(_Num(-MAX_MAGNITUDE, MAX_MAGNITUDE), least=1), "G": _NONNEG, "max_error": _NONNEG,
+             "clearance": _NUMBER_OR_NULL},
+            {"joints": _List(_List(_Num(-MAX_MAGNITUDE, MAX_MAGNITUDE), size=2)), "seconds": _NONNEG, "iterations": _Int(),
+             "max_eps": _NONNEG, "collides": _Bool(), "qdot": _List(_Num(-MAX_MAGNITUDE, MAX_MAGNITUDE))},
+            rules=_fit_rules)
 
 #: The most pieces a frame's curve may have: a base, every piece of the most tunnels a problem may
 #: have (:data:`snakeopt.problem.LIMITS`), a connector or between segment per tunnel, a tip.

@@ -32,6 +32,12 @@ VIEWER_POINTS = 300
 _COLORS = {"linear": "#9467bd", "iterated": "#ff7f0e", "nonlinear": "#d62728", "constrained": "#2ca02c"}
 
 
+def _text(s) -> str:
+    """Plain text for plotly's labels, which read ``<b>``-style markup and entities: ``<``, ``>`` and
+    ``&`` escaped (quotes are shown as they are)."""
+    return html.escape(str(s), quote=False)
+
+
 def frame_picks(count, max_frames=VIEWER_FRAMES) -> np.ndarray:
     """The frames shown: all ``count`` when ``count <= max_frames``, else ``max_frames`` evenly spaced
     (first and last kept). Returns an increasing int array."""
@@ -78,7 +84,7 @@ def readout(frame) -> str:
     line = "   ".join(parts)
     if frame.fits:
         line += "<br>fits (G, clearance, max |q|): " + "  ".join(
-            f"{m} {r.G:.1e} {r.clearance:.4f} {r.max_joint:.2f}" + (" COLLIDES" if r.collides else "")
+            f"{_text(m)} {r.G:.1e} {r.clearance:.4f} {r.max_joint:.2f}" + (" COLLIDES" if r.collides else "")
             for m, r in frame.fits.items())
     return line
 
@@ -167,12 +173,12 @@ def viewer_figure(problem, solution, fit="nonlinear", max_frames=VIEWER_FRAMES, 
                      hovertemplate="s %{customdata[0]:.4f}<br>θ %{customdata[1]:.4f} rad<br>"
                                    "κ %{customdata[2]:.4f}<br>x1 %{x:.4f}  x2 %{y:.4f}<extra>backbone</extra>")
     for name, tr in zip(fits, moving[1:]):
-        tr.update(mode="lines+markers", name=f"{name} fit", visible=name == shown,
+        tr.update(mode="lines+markers", name=f"{_text(name)} fit", visible=name == shown,
                   line={"color": _COLORS.get(name, "#d62728"), "width": 1.5}, marker={"size": 5},
-                  hovertemplate="joint (%{x:.4f}, %{y:.4f})<extra>" + name + " fit</extra>")
+                  hovertemplate="joint (%{x:.4f}, %{y:.4f})<extra>" + _text(name) + " fit</extra>")
     fig = go.Figure(data=field + moving)
     ids = list(range(len(field), len(field) + len(moving)))
-    name = html.escape(problem.name)
+    name = _text(problem.name)
     note = (f"{len(picks)} of {len(frames)} frames shown (evenly thinned)" if len(picks) < len(frames)
             else f"all {len(frames)} frames")
     note += f"; backbone within {gap:.1e} of its samples" if gap > 0 else "; backbone through every sample"
@@ -199,7 +205,7 @@ def viewer_figure(problem, solution, fit="nonlinear", max_frames=VIEWER_FRAMES, 
         fit_ids = ids[1:]
         menus.append({"type": "dropdown", "x": 1.02, "y": 1.0, "xanchor": "left", "yanchor": "top",
                       "active": fits.index(shown) if shown else 0,
-                      "buttons": [{"label": f"{m} fit", "method": "restyle",
+                      "buttons": [{"label": f"{_text(m)} fit", "method": "restyle",
                                    "args": [{"visible": [m == n for n in fits]}, fit_ids]} for m in fits]
                       + [{"label": "no fit", "method": "restyle", "args": [{"visible": False}, fit_ids]}]})
     fig.update_layout(

@@ -122,6 +122,8 @@ def test_the_wall_chords_stay_within_their_tolerance():
 
 
 def test_the_trajectory_times_positions_and_velocities(fitted, tmp_path):
+    from dataclasses import replace
+
     pb, sol = fitted
     tr = trajectory(sol, "nonlinear", speed=0.02)
     json.dumps(tr)  # plain JSON
@@ -137,8 +139,16 @@ def test_the_trajectory_times_positions_and_velocities(fitted, tmp_path):
     times = [p["time_from_start"] for p in tr["points"]]
     assert all(b > a for a, b in zip(times, times[1:]))
     assert [p["phase"] for p in tr["points"]] == ["insert"] * 8 + ["return"] * 7
-    with pytest.raises(ValueError, match="speed: expected a positive number"):
-        trajectory(sol, "nonlinear", speed=0.0)
+    # the speed range binds at its ends: times and rates stay finite
+    assert trajectory(sol, "nonlinear", speed=1e-6)["speed"] == 1e-6
+    assert trajectory(sol, "nonlinear", speed=1e6)["speed"] == 1e6
+    for bad in (0.0, 1e-7, 1e7, math.inf, math.nan, True):
+        with pytest.raises(ValueError, match=r"speed: expected a number in \[1e-06, 1e\+06\]"):
+            trajectory(sol, "nonlinear", speed=bad)
+    # a fit without joint rates has no trajectory (no NaN in the file)
+    frames = [replace(f, fits={"nonlinear": replace(f.fits["nonlinear"], qdot=None)}) for f in sol.frames]
+    with pytest.raises(ValueError, match=r"frames\[0\]\.fits\.nonlinear\.qdot: expected the fit's joint rates"):
+        trajectory(sol.with_frames(frames), "nonlinear")
 
 
 def test_the_mjcf_link_limit_is_where_mujoco_stops_reading():

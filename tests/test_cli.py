@@ -174,14 +174,19 @@ def test_export_and_verify_a_solved_folder_and_refuse_bad_input(tmp_path):
     _one_line_error(run(["export", str(out)]), 2, "expected at least one of --urdf FILE")
     _one_line_error(run(["export", str(out), "--urdf", str(tmp_path / "a.txt")]), 2, "expected a file ending in .urdf")
     _one_line_error(run(["export", str(out), "--urdf", str(tmp_path / "a.urdf"), "--speed", "0"]), 2,
-                    "--speed: expected a positive number")
+                    "--speed: expected a number in [1e-06, 1e+06] (length units per second), found 0")
+    _one_line_error(run(["export", str(out), "--urdf", str(tmp_path / "a.urdf"), "--speed", "1e308"]), 2,
+                    "--speed: expected a number in [1e-06, 1e+06]")
+    _one_line_error(run(["export", str(out), "--trajectory", str(out / "solution.json")]), 2,
+                    "expected a file other than the solution it reads")
+    _one_line_error(run(["view", str(out / "solution.json"), "-o", ""]), 2, "expected a file name for the output")
     _one_line_error(run(["export", str(tmp_path / "nowhere"), "--urdf", str(tmp_path / "a.urdf")]), 2, "no such file")
     for fr in d["frames"]:
         del fr["fits"]
     (tmp_path / "bare.json").write_text(json.dumps(d))
-    _one_line_error(run(["verify", str(tmp_path / "bare.json")]), 2, "frames: expected frames with a 'nonlinear' fit")
+    _one_line_error(run(["verify", str(tmp_path / "bare.json")]), 2, "bare.json: frames: expected frames with the 'nonlinear' fit")
     _one_line_error(run(["export", str(tmp_path / "bare.json"), "--mjcf", str(tmp_path / "s.xml")]), 2,
-                    "frames: expected frames with the 'nonlinear' fit")
+                    "bare.json: frames: expected frames with the 'nonlinear' fit")
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(before + ["bare.json"])
 
 
@@ -524,3 +529,67 @@ def test_a_field_refused_when_planned_is_one_line_and_leaves_no_folder(tmp_path)
     r = run(["solve", str(f), "--out", str(out), "--quiet"])
     _one_line_error(r, 2, "coil.toml: synthesis: the first entrance is 0.35 from the base")
     assert not out.exists()
+
+
+def test_view_export_and_verify_refuse_fits_they_cannot_use(tmp_path, capsys):
+    """In-process: a fit without joint positions, a fit beyond the joint limit, an arm too long for
+    MJCF: one line naming the file and the key, exit 2, and nothing written."""
+    from snakeopt.arm import MJCF_MAX_LINKS
+    from snakeopt.cli import main
+
+    out = tmp_path / "o"
+    assert main(["solve", "paper_fig5", "--quiet", "--steps", "3", "--no-gif", "--out", str(out)]) == 0
+    d = json.loads((out / "solution.json").read_text())
+
+    def variant(name, change):
+        e = json.loads(json.dumps(d))
+        change(e)
+        p = tmp_path / f"{name}.json"
+        p.write_text(json.dumps(e))
+        return str(p)
+
+    def no_joints(e):
+        e["frames"][2]["fits"]["nonlinear"]["joints"] = []
+
+    def limited(e):  # an angle beyond pi: no robot joint turns there (no joint_limit: the limit is pi)
+        e["frames"][1]["fits"]["nonlinear"]["q"][3] = 3.5
+
+    def long_arm(e):
+        for fr in e["frames"]:
+            f = fr["fits"]["nonlinear"]
+            f["q"] = [0.0] * (MJCF_MAX_LINKS + 1)
+            del f["joints"], f["qdot"]
+        for fr in e["frames"]:  # the same n in every fit
+            for m in ("linear", "iterated", "constrained"):
+                del fr["fits"][m]
+
+    cases = [
+        (["view", variant("nojoints", no_joints), "-o", str(tmp_path / "v.html")],
+         "nojoints.json: frames[2].fits.nonlinear.joints: expected the 11 joint positions of the fit, found none"),
+        (["verify", str(tmp_path / "nojoints.json")], "nojoints.json: frames[2].fits.nonlinear.joints: expected"),
+        (["export", variant("limited", limited), "--urdf", str(tmp_path / "a.urdf"), "--mjcf", str(tmp_path / "s.xml")],
+         "limited.json: frames[1].fits.nonlinear.q: expected joint angles within the joint limit 3.14159, found 3.5"),
+        (["export", variant("long", long_arm), "--urdf", str(tmp_path / "a.urdf"), "--mjcf", str(tmp_path / "s.xml")],
+         f"long.json: frames[0].fits.nonlinear.q: expected at most {MJCF_MAX_LINKS} links for an MJCF scene"),
+    ]
+    capsys.readouterr()
+    for argv, message in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], (argv, err)
+    assert not (tmp_path / "v.html").exists() and not (tmp_path / "a.urdf").exists()
+    assert not (tmp_path / "s.xml").exists()
+
+
+def test_an_override_that_breaks_the_joint_limit_says_so(tmp_path, capsys):
+    from snakeopt.cli import main
+
+    text = VALID.replace("links = 8", "links = 16\njoint_limit = 2.5")  # 40 x 1 / 16 = 2.5
+    (tmp_path / "p.toml").write_text(text)
+    for cmd in (["solve", str(tmp_path / "p.toml"), "--out", str(tmp_path / "o")], ["fit", str(tmp_path / "p.toml")]):
+        capsys.readouterr()
+        assert main(cmd + ["--links", "8"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "manipulator.joint_limit: an arc at max_curvature 40 needs joints of 5 rad" in err[0]
+        assert err[0].endswith("(with --links 8)")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.toml"]

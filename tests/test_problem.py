@@ -106,7 +106,9 @@ BAD = [
     ("radius-fills-tunnel", lambda t: _edit(t, "links = 8", "links = 8\nradius = 0.025"), r"tunnels\[0\]\.width: expected wider than the arm, 2 x manipulator\.radius \(0\.05\), found 0\.05"),
     ("radius-and-clearance", lambda t: _edit(_edit(t, "links = 8", "links = 8\nradius = 0.02"), 'objective = "bending"', 'objective = "bending"\nclearance = 0.006'),
      r"exterior\.clearance: expected less than half the narrowest tunnel width minus manipulator\.radius \(0\.005\), found 0\.006"),
-    ("joint-limit-degrees", lambda t: _edit(t, "links = 8", "links = 8\njoint_limit = 45"), r"manipulator\.joint_limit: expected radians in \(0, pi\], found 45 \(it looks like degrees\)"),
+    ("joint-limit-degrees", lambda t: _edit(t, "links = 8", "links = 8\njoint_limit = 45"), r"manipulator\.joint_limit: expected radians in \(0, pi\], found 45\.0 \(it looks like degrees\)"),
+    ("joint-limit-above-pi", lambda t: _edit(t, "links = 8", "links = 8\njoint_limit = 6.0"), r"manipulator\.joint_limit: expected radians in \(0, pi\], found 6\.0$"),
+    ("name-noncharacter", lambda t: _edit(t, 'name = "tiny"', 'name = "ti\\uFFFFny"'), r"name: expected a name without NUL, control characters, surrogates or noncharacters, found '\\uffff' at position 2"),
     ("joint-limit-zero", lambda t: _edit(t, "links = 8", "links = 8\njoint_limit = 0"), r"manipulator\.joint_limit: expected a positive number"),
     ("joint-limit-no-bound", lambda t: _edit(_edit(t, "max_curvature = 40.0\n", ""), "curvature = -10.0", "curvature = -5.0").replace("links = 8", "links = 8\njoint_limit = 1.0"),
      r"manipulator\.joint_limit: expected manipulator\.max_curvature as well, at most joint_limit x links / length = 8"),
@@ -212,9 +214,9 @@ def _deep(n):
 
 HOSTILE = [
     # (id, edit, expected message)
-    ("name-nul", lambda t: _edit(t, 'name = "tiny"', 'name = "ti\\u0000ny"'), r"name: expected a name without NUL or control characters, found '\\x00' at position 2"),
-    ("name-newline", lambda t: _edit(t, 'name = "tiny"', 'name = "ti\\nny"'), r"name: expected a name without NUL or control characters, found '\\n'"),
-    ("name-escape", lambda t: _edit(t, 'name = "tiny"', 'name = "\\u001b[2Jtiny"'), r"name: expected a name without NUL or control characters, found '\\x1b'"),
+    ("name-nul", lambda t: _edit(t, 'name = "tiny"', 'name = "ti\\u0000ny"'), r"name: expected a name without NUL, control characters, surrogates or noncharacters, found '\\x00' at position 2"),
+    ("name-newline", lambda t: _edit(t, 'name = "tiny"', 'name = "ti\\nny"'), r"name: expected a name without NUL, control characters, surrogates or noncharacters, found '\\n'"),
+    ("name-escape", lambda t: _edit(t, 'name = "tiny"', 'name = "\\u001b[2Jtiny"'), r"name: expected a name without NUL, control characters, surrogates or noncharacters, found '\\x1b'"),
     ("base-heading-degrees", lambda t: _edit(t, "position = [0.0, 0.0]\nheading = 0.0", "position = [0.0, 0.0]\nheading = 90"), r"base\.heading: expected an angle in radians, \|angle\| <= 2π, found 90: looks like degrees; angles are in radians \(90° = 1\.5708\)"),
     ("tunnel-heading-degrees", lambda t: _edit(t, "entrance = [0.0, 0.4]\nheading = 0.0", "entrance = [0.0, 0.4]\nheading = 180.0"), r"tunnels\[0\]\.heading: .*looks like degrees; angles are in radians \(180° = 3\.1416\)"),
     ("goal-heading-degrees", lambda t: t + "[goal]\nposition = [0.0, 0.9]\nheading = -90\n", r"goal\.heading: .*found -90: looks like degrees; angles are in radians \(-90° = -1\.5708\)"),
@@ -549,7 +551,7 @@ def test_names_are_bounded_and_carry_no_format_characters():
     parse_problem(VALID.replace('name = "tiny"', f'name = "{"n" * MAX_NAME}"'))  # the cap itself
     with pytest.raises(ProblemError, match=f"name: expected at most {MAX_NAME} characters, found {MAX_NAME + 1}"):
         parse_problem(VALID.replace('name = "tiny"', f'name = "{"n" * (MAX_NAME + 1)}"'))
-    with pytest.raises(ProblemError, match="name: expected a name without NUL or control characters"):
+    with pytest.raises(ProblemError, match="name: expected a name without NUL, control characters, surrogates or noncharacters"):
         parse_problem(VALID.replace('name = "tiny"', 'name = "abc\\u202edef"'))  # right-to-left override
 
 
@@ -585,3 +587,11 @@ def test_a_field_arm_must_fit_its_synthesized_width():
     text = (ROOT / "problems" / "field_two.toml").read_text()
     with pytest.raises(ProblemError, match=r"synthesis\.width: expected wider than the arm, 2 x manipulator\.radius \(0\.06\), found 0\.05"):
         parse_problem(text.replace("links = 14", "links = 14\nradius = 0.03", 1))
+
+
+def test_a_surrogate_in_a_name_from_the_api_is_refused_and_pi_rounded_up_is_pi():
+    pb = load_problem("paper_fig5")
+    with pytest.raises(ProblemError, match=r"name: .*surrogates or noncharacters, found '\\ud800' at position 1"):
+        validate_problem(replace(pb, name="a\ud800b"))
+    text = _edit(VALID, "links = 8", "links = 16\njoint_limit = 3.1415926535897936")
+    assert parse_problem(_edit(text, "max_curvature = 40.0", "max_curvature = 20.0")).joint_limit == math.pi
