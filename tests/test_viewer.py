@@ -41,6 +41,8 @@ def test_every_frame_is_in_the_viewer_as_planned(fitted):
     b, fits = _moving(fig)
     assert [fig.data[i].name for i in fits] == [f"{m} fit" for m in sol.frames[0].fits]
     assert [fig.data[i].visible for i in fits] == [m == "nonlinear" for m in sol.frames[0].fits]
+    hover = fig.data[b].hovertemplate  # hovering on the backbone: s, theta and kappa of the point
+    assert all(f"%{{customdata[{i}]" in hover for i in range(3)) and "θ" in hover and "κ" in hover
     tol = 1e-6 * pb.length  # float32 on the page
     for fr, f in zip(fig.frames, sol.frames):
         assert list(fr.traces) == [b] + fits
