@@ -25,6 +25,11 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_INPUT, f"snakeopt: error: {message} (see '{self.prog} --help')\n")
 
 
+#: snakeopt.solution.FIT_METHODS, spelt here so that the command line starts without numpy
+#: (tests/test_cli.py checks that the two agree).
+FITS = ("linear", "iterated", "nonlinear", "constrained")
+
+
 def _fmt():
     return lambda prog: argparse.RawDescriptionHelpFormatter(prog, max_help_position=32)
 
@@ -99,7 +104,7 @@ def build_parser():
     s.add_argument("file", nargs="?", help="problem file (default: the built-in paper example)")
     s.add_argument("--out", metavar="DIR", help="output folder (default ./snakeopt-out/<slug of the problem name>/)")
     s.add_argument("--links", type=int, help="links of the discrete arm (default: the file's manipulator.links)")
-    s.add_argument("--fit", default="nonlinear", choices=("linear", "iterated", "nonlinear", "constrained"),
+    s.add_argument("--fit", default="nonlinear", choices=FITS,
                    help="fit written to joints.csv and drawn (default nonlinear)")
     s.add_argument("--solver", choices=("ipopt", "sqpmethod"), help="NLP solver (default: the file's, else ipopt)")
     s.add_argument("--steps", type=int, help="override schedule.steps")
@@ -134,7 +139,7 @@ def build_parser():
                               "  snakeopt view out/solution.json -o paper.html --fit constrained")
     s.add_argument("solution", help="a solution.json written by snakeopt solve (it holds the problem's definition)")
     s.add_argument("-o", "--output", help="HTML file (default: viewer.html beside the solution.json)")
-    s.add_argument("--fit", default="nonlinear", choices=("linear", "iterated", "nonlinear", "constrained"),
+    s.add_argument("--fit", default="nonlinear", choices=FITS,
                    help="fit shown first (default nonlinear; the page's menu switches)")
 
     s = sub.add_parser("export", help="the arm as URDF, the scene as MJCF, the plan as a trajectory JSON",
@@ -150,7 +155,7 @@ def build_parser():
     s.add_argument("--urdf", metavar="FILE", help="write the arm as URDF (FILE ends in .urdf)")
     s.add_argument("--mjcf", metavar="FILE", help="write the MuJoCo scene with the plan as keyframes (FILE ends in .xml)")
     s.add_argument("--trajectory", metavar="FILE", help="write the joint trajectory (FILE ends in .json)")
-    s.add_argument("--fit", default="nonlinear", choices=("linear", "iterated", "nonlinear", "constrained"),
+    s.add_argument("--fit", default="nonlinear", choices=FITS,
                    help="the fit whose joint angles are exported (default nonlinear)")
     s.add_argument("--speed", type=float, default=0.05,
                    help="insertion speed, length units per second: time = progress / speed (default 0.05)")
@@ -163,7 +168,7 @@ def build_parser():
                        epilog="examples:\n  snakeopt verify snakeopt-out/paper-fig5\n"
                               "  snakeopt verify out/solution.json --fit constrained --json")
     s.add_argument("solution", help="a folder written by snakeopt solve, or its solution.json")
-    s.add_argument("--fit", default="nonlinear", choices=("linear", "iterated", "nonlinear", "constrained"),
+    s.add_argument("--fit", default="nonlinear", choices=FITS,
                    help="the fit replayed (default nonlinear)")
     s.add_argument("--json", action="store_true", help="print the comparison as JSON")
 
@@ -196,7 +201,7 @@ def build_parser():
     s.add_argument("--workers", type=int, help="local worker processes (default: the CPU count; 0: in this process, no Dask)")
     s.add_argument("--scheduler", metavar="ADDRESS", help="an existing dask.distributed scheduler, tcp://host:port")
     s.add_argument("--study", choices=("min-links",), help="a built-in study over the FILEs instead of a sweep file")
-    s.add_argument("--fit", default="nonlinear", choices=("linear", "iterated", "nonlinear", "constrained"),
+    s.add_argument("--fit", default="nonlinear", choices=FITS,
                    help="with --study min-links: the fit that must keep every frame clear (default nonlinear)")
     s.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     s.add_argument("--json", action="store_true", help="print a JSON summary on stdout")

@@ -593,3 +593,10 @@ def test_an_override_that_breaks_the_joint_limit_says_so(tmp_path, capsys):
         assert len(err) == 1 and "manipulator.joint_limit: an arc at max_curvature 40 needs joints of 5 rad" in err[0]
         assert err[0].endswith("(with --links 8)")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.toml"]
+
+
+def test_the_command_line_knows_the_fitting_methods():
+    from snakeopt.cli import FITS
+    from snakeopt.solution import FIT_METHODS
+
+    assert FITS == FIT_METHODS
