@@ -34,7 +34,8 @@ import numpy as np
 import shapely
 
 __all__ = ["urdf", "mjcf", "trajectory", "convex_parts", "wall_chords", "scene_geoms", "SceneGeom",
-           "HEIGHT", "WALL_RADIUS", "WALL_TOL", "LINE_RADIUS", "MJCF_MAX_LINKS", "SPEED_RANGE"]
+           "HEIGHT", "WALL_RADIUS", "WALL_TOL", "LINE_RADIUS", "MJCF_MAX_LINKS", "SPEED_RANGE", "joint_range",
+           "too_many_links"]
 
 #: Obstacles and walls are extruded this many manipulator lengths above and below the plane.
 HEIGHT = 0.5
@@ -75,8 +76,15 @@ def _links(problem, solution, links):
     return problem.links
 
 
-def _limit(problem):
+def joint_range(problem) -> float:
+    """The largest |q| a joint may turn: ``[manipulator] joint_limit``, pi without one."""
     return math.pi if problem.joint_limit is None else float(problem.joint_limit)
+
+
+def too_many_links(n) -> str:
+    """Why an arm of ``n`` links has no MJCF scene (above :data:`MJCF_MAX_LINKS`)."""
+    return (f"expected at most {MJCF_MAX_LINKS} links for an MJCF scene (its bodies nest, and MuJoCo's XML reader "
+            f"refuses deeper nesting), found {n}")
 
 
 # -- URDF -------------------------------------------------------------------------------------
@@ -100,7 +108,7 @@ def urdf(problem, links=None, solution=None, fit="nonlinear", speed=None) -> str
         _check_speed(speed)
     h = problem.length / n
     r = float(problem.radius)
-    lim = _limit(problem)
+    lim = joint_range(problem)
     vel = np.zeros(n)
     if solution is not None and speed is not None and solution.frames and fit in solution.frames[0].fits:
         rates = np.array([f.fits[fit].qdot for f in solution.frames if f.fits[fit].qdot is not None])
@@ -256,12 +264,11 @@ def mjcf(problem, solution=None, fit="nonlinear", links=None, speed=1.0) -> str:
     if n > MJCF_MAX_LINKS:
         from .errors import ProblemError
 
-        raise ProblemError(f"expected at most {MJCF_MAX_LINKS} links for an MJCF scene (its bodies nest, and MuJoCo's "
-                           f"XML reader refuses deeper nesting), found {n}", key="links")
+        raise ProblemError(too_many_links(n), key="links")
     h = problem.length / n
     L = problem.length
     r = float(problem.radius) if problem.radius > 0 else LINE_RADIUS * L
-    lim = _limit(problem)
+    lim = joint_range(problem)
     geoms = scene_geoms(problem)
     name = html.escape(problem.name, quote=True)
     out = [f'<mujoco model="snakeopt: {name}">',

@@ -167,9 +167,9 @@ def _fitted_solution(path, fit=None, rates=False, max_links=None):
         raise ProblemError(f"expected frames with the {fit!r} fit (snakeopt solve writes them), found none",
                            path=where, key="frames")
     if max_links is not None and fit is not None and sol.frames[0].fits[fit].q.size > max_links:
-        raise ProblemError(f"expected at most {max_links} links for an MJCF scene (its bodies nest, and MuJoCo's "
-                           f"XML reader refuses deeper nesting), found {sol.frames[0].fits[fit].q.size}",
-                           path=where, key=f"frames[0].fits.{fit}.q")
+        from .arm import too_many_links
+
+        raise ProblemError(too_many_links(sol.frames[0].fits[fit].q.size), path=where, key=f"frames[0].fits.{fit}.q")
     for k, f in enumerate(sol.frames):
         for name in names:  # the reader has checked that every frame has the same fits
             r = f.fits[name]
@@ -192,7 +192,8 @@ def export_command(args):
     """``snakeopt export``: the arm as URDF, the scene as MJCF, the plan as a trajectory JSON.
 
     Everything is checked and every text made before the first file is written."""
-    from .arm import MJCF_MAX_LINKS, SPEED_RANGE, mjcf, trajectory, urdf
+    from .arm import MJCF_MAX_LINKS, SPEED_RANGE, joint_range, mjcf, trajectory, urdf
+    from .fitting import beyond_limit
 
     wanted = [(args.urdf, ".urdf"), (args.mjcf, ".xml"), (args.trajectory, ".json")]
     if not any(w for w, _ in wanted):
@@ -214,13 +215,13 @@ def export_command(args):
     fitted = bool(sol.frames) and args.fit in sol.frames[0].fits
     if fitted and need_fit:
         # a robot's controller refuses angles beyond its joints' range: the fit must hold the limit
-        lim = math.pi if pb.joint_limit is None else pb.joint_limit
+        lim = joint_range(pb)
         for k, f in enumerate(sol.frames):
-            q = f.fits[args.fit].q
-            if np.max(np.abs(q)) > lim * (1 + 1e-9):
+            r = f.fits[args.fit]
+            if beyond_limit(r.max_joint, lim):
                 hint = " (the constrained fit holds it: --fit constrained)" if pb.joint_limit is not None else ""
-                raise ProblemError(f"expected joint angles within the joint limit {lim:.6g}, found "
-                                   f"{float(np.max(np.abs(q))):.6g}{hint}", path=where, key=f"frames[{k}].fits.{args.fit}.q")
+                raise ProblemError(f"expected joint angles within the joint limit {lim:.6g}, found {r.max_joint:.6g}"
+                                   f"{hint}", path=where, key=f"frames[{k}].fits.{args.fit}.q")
     texts = []
     if args.urdf:
         texts.append((args.urdf, urdf(pb, solution=sol if fitted else None, fit=args.fit, speed=args.speed)))
@@ -437,6 +438,8 @@ def _write_files(pb, sol, stage, fit, gif):
 
 
 def _summary(pb, sol, files, out, seconds, fit):
+    from .fitting import beyond_limit
+
     frames = sol.frames
     d = {"problem": pb.name, "success": sol.success, "steps": len(frames),
          "max_residual": sol.max_residual, "min_clearance": sol.min_clearance,
@@ -451,8 +454,8 @@ def _summary(pb, sol, files, out, seconds, fit):
                             "min_clearance": min(f.fits[name].clearance for f in frames),
                             "collisions": sum(bool(f.fits[name].collides) for f in frames),
                             "max_joint": max(f.fits[name].max_joint for f in frames),
-                            "over_joint_limit": 0 if pb.joint_limit is None else sum(
-                                f.fits[name].max_joint > pb.joint_limit * (1 + 1e-9) for f in frames)}
+                            "over_joint_limit": sum(beyond_limit(f.fits[name].max_joint, pb.joint_limit)
+                                                    for f in frames)}
                      for name in frames[0].fits}
         d["joint_limit"] = pb.joint_limit
         d["fit"] = fit

@@ -45,7 +45,7 @@ from .errors import ProblemError
 from .solution import FIT_METHODS, FitResult, require_curves
 
 __all__ = ["fit", "fit_solution", "seed_angles", "joints_from_angles", "angles_from_joints", "fit_error",
-           "linearized_step", "fit_frame", "METHODS", "Fitter"]
+           "linearized_step", "fit_frame", "METHODS", "Fitter", "beyond_limit", "JOINT_RTOL"]
 
 METHODS = FIT_METHODS
 
@@ -377,13 +377,22 @@ class Fitter:
         most room for a chord; for a clear link, its own nearest point gives a plane it satisfies."""
         return self.field.nearest_planes(pieces, self.k_planes, self.radius + self.margin, mids)
 
-    def within_limit(self, q, rtol=1e-9) -> bool:
+    def within_limit(self, q) -> bool:
         """Whether every |q_i| is within the joint limit (always, without one)."""
-        return self.joint_limit is None or float(np.max(np.abs(q))) <= self.joint_limit * (1 + rtol)
+        return not beyond_limit(float(np.max(np.abs(q))), self.joint_limit)
 
     def link_clearance(self, P):
         """Certified clearance of the links (segments between joints) from obstacles and walls."""
         return self.field.polyline_clearance(P)
+
+
+#: A joint angle counts as beyond the joint limit J when |q| > J (1 + JOINT_RTOL) (IPOPT's tolerance).
+JOINT_RTOL = 1e-9
+
+
+def beyond_limit(max_joint, joint_limit) -> bool:
+    """Whether a largest joint angle ``max_joint`` exceeds ``joint_limit`` (None: no limit)."""
+    return joint_limit is not None and max_joint > joint_limit * (1 + JOINT_RTOL)
 
 
 def fit_frame(frame, n, methods=METHODS, field=None, fitter=None, base=None, heading=None):
@@ -486,8 +495,7 @@ def _table(per, n, depths, joint_limit=None):
                    "min_clearance": min(r.clearance for r in rs),
                    "collisions": int(sum(r.collides for r in rs)),
                    "max_joint": max(r.max_joint for r in rs),
-                   "over_joint_limit": 0 if joint_limit is None else int(sum(r.max_joint > joint_limit * (1 + 1e-9)
-                                                                            for r in rs)),
+                   "over_joint_limit": int(sum(beyond_limit(r.max_joint, joint_limit) for r in rs)),
                    "seconds": float(sum(r.seconds for r in rs)),
                    "iterations": float(np.mean([r.iterations for r in rs])),
                    "worse_than_seed": int(np.sum(G > seed_G * (1 + 1e-12) + 1e-300)) if m != "seed" else 0,

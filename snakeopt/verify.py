@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -74,7 +74,6 @@ class Verification:
     missed: tuple
     calls: int
     seconds: float
-    min_distance: np.ndarray = field(default=None, repr=False, compare=False)
 
     @property
     def ok(self) -> bool:
@@ -161,7 +160,6 @@ def verify(problem, solution, fit="nonlinear") -> Verification:
     errs = {False: [], True: []}
     contacts, calls = [], 0
     ft = None
-    mins = np.full(len(frames), np.inf)
     for k, f in enumerate(frames):
         r = f.fits[fit]
         d.qpos[:] = r.q
@@ -193,7 +191,6 @@ def verify(problem, solution, fit="nonlinear") -> Verification:
                 ours = float(np.min(exact[i, cols])) if cols.size else math.inf
                 if ours > 0 and math.isfinite(best):
                     errs[wall].append(abs(best - ours))
-                mins[k] = min(mins[k], best - r_arm)
         deep = False
         for c in d.contact[: d.ncon]:
             g1, g2 = int(c.geom1), int(c.geom2)
@@ -210,4 +207,4 @@ def verify(problem, solution, fit="nonlinear") -> Verification:
                         obstacle_error=max(errs[False]) if errs[False] else math.nan,
                         wall_error=max(errs[True]) if errs[True] else math.nan,
                         obstacle_tol=obst_tol, wall_tol=wall_tol, kinematics_tol=KINEMATICS_TOL * L, contacts=tuple(contacts), collides=collides,
-                        missed=missed, calls=calls, seconds=time.perf_counter() - t0, min_distance=mins)
+                        missed=missed, calls=calls, seconds=time.perf_counter() - t0)
