@@ -129,7 +129,8 @@ def verify(problem, solution, fit="nonlinear") -> Verification:
     try:
         import mujoco
     except ImportError:
-        raise ProblemError("snakeopt verify needs MuJoCo: pip install mujoco (or '.[test]')") from None
+        raise ProblemError("snakeopt verify needs MuJoCo: pip install mujoco (the 'verify' extra: "
+                           "pip install '.[verify]' in a checkout)") from None
     frames = solution.frames
     if not frames or fit not in frames[0].fits:
         raise ProblemError(f"expected frames with a {fit!r} fit (snakeopt solve writes them), found none",
