@@ -211,3 +211,11 @@ def test_a_link_within_the_radius_collides_and_the_constrained_fit_keeps_it(pape
     kept = fitter.fit(curve, "constrained", base, heading, start=free.q)
     assert not kept.collides and kept.clearance > R
     assert field.polyline_clearance(kept.joints) == kept.clearance
+
+
+def test_beyond_the_joint_limit_is_past_its_tolerance():
+    from snakeopt.fitting import JOINT_RTOL, beyond_limit
+
+    J = 0.7
+    assert not beyond_limit(J * (1 + 0.5 * JOINT_RTOL), J) and beyond_limit(J * (1 + 2 * JOINT_RTOL), J)
+    assert not beyond_limit(1e6, None)  # no limit
