@@ -157,6 +157,9 @@ def verify(problem, solution, fit="nonlinear") -> Verification:
     obst_tol = OBSTACLE_TOL * L
     mujoco.mj_forward(m, d)
     centres, radii = _planar_bounds(m, d, ids)  # the scene does not move
+    # per kind (obstacles, walls): its scene geoms and its columns of the exact distances
+    kinds = [(wall, np.flatnonzero(is_wall == wall), np.arange(n_obs) if not wall else np.arange(n_obs, len(geometry.labels)))
+             for wall in (False, True)]
     kin = 0.0
     errs = {False: [], True: []}
     contacts, calls = [], 0
@@ -176,8 +179,7 @@ def verify(problem, solution, fit="nonlinear") -> Verification:
             ab = e - a
             t = np.clip((centres - a) @ ab / max(float(ab @ ab), 1e-300), 0.0, 1.0)
             lb = np.hypot(*(centres - a - t[:, None] * ab).T) - radii - r_arm
-            for wall in (False, True):
-                sel = np.flatnonzero(is_wall == wall)
+            for wall, sel, cols in kinds:
                 if not sel.size:
                     continue
                 order = sel[np.argsort(lb[sel])]
@@ -188,7 +190,6 @@ def verify(problem, solution, fit="nonlinear") -> Verification:
                     dist = mujoco.mj_geomDistance(m, d, g, int(ids[j]), 10.0 * L, ft) + r_arm + pad[j]
                     calls += 1
                     best = min(best, dist)
-                cols = (np.arange(n_obs) if not wall else np.arange(n_obs, exact.shape[1]))
                 ours = float(np.min(exact[i, cols])) if cols.size else math.inf
                 if ours > 0 and math.isfinite(best):
                     errs[wall].append(abs(best - ours))
