@@ -1,0 +1,289 @@
+"""Spatial backbone kinematics: the frame R(s) = [n1 n2 t] and x(s) of an untwisted backbone.
+
+The backbone is parallel-transported: R' = R [kappa1, kappa2, 0]^ (no rotation about the tangent)
+and x' = t, i.e. the frame g = (R, x) moves as g' = g xi^ with the body twist
+xi = (kappa1, kappa2, 0, 0, 0, 1) (:mod:`snakeopt.lie`). The tangent turns as
+t' = kappa2 n1 - kappa1 n2, so the curve bends toward the direction
+
+    d = cos(phi) n1 + sin(phi) n2   with   kappa1 = -kappa sin(phi),  kappa2 = kappa cos(phi),
+
+phi the *bending direction*, an angle about the tangent measured from n1 toward n2.
+
+Pieces
+------
+:class:`HelixPiece` has constant curvature kappa and torsion tau: its bending direction turns at
+the rate tau, phi(u) = phi0 + tau u (tau = 0: a circular arc, kappa = 0: a line). Its frame has a
+closed form. A frame h = g Rz(beta(u)), turned about the tangent, has the body twist
+(Rz(beta)^T omega + beta' e3, e3). With beta = phi(u) and omega = kappa (-sin phi, cos phi, 0),
+Rz(phi)^T omega = (0, kappa, 0), so h has the constant twist (0, kappa, tau, 0, 0, 1) and
+
+    g(u) = g(0) Rz(phi0) exp(u (0, kappa, tau, 0, 0, 1)^) Rz(-phi(u)).
+
+:class:`ModalPiece3` carries modal curvatures kappa1 = sum a_i phi_i, kappa2 = sum b_i phi_i
+(eq 5 in each direction, the families of :mod:`snakeopt.modes`), integrated by the sixth-order
+Magnus step of :func:`snakeopt.lie.magnus_step`, one step per panel; panels are short enough that
+|kappa| h <= :data:`PANEL_TURN` and at least :data:`MIN_PANELS` per piece.
+
+The planar backbone (:mod:`snakeopt.curve`) is the case kappa2 = 0 in the plane x3 = 0: heading
+theta, tangent (sin theta, cos theta, 0), n2 = (-cos theta, sin theta, 0), n1 = (0, 0, -1), so
+t' = -kappa1 n2 = kappa1 (cos theta, -sin theta, 0), the planar eq 4 with kappa1 = kappa
+(:func:`planar_frame`, :func:`embed_planar`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import lie
+from .curve import ArcPiece, Curve, ModalPiece
+from .modes import ModeFamily
+
+__all__ = ["HelixPiece", "ModalPiece3", "SpatialCurve", "planar_frame", "embed_planar", "rotation_about_tangent",
+           "PANEL_TURN", "MIN_PANELS"]
+
+#: Largest turn |kappa| h of one Magnus panel of a modal piece (error per panel below ~1e-14).
+PANEL_TURN = 0.05
+#: Fewest Magnus panels on a modal piece (more for oscillating modes: 4 per mode).
+MIN_PANELS = 16
+#: Most Magnus panels on one modal piece.
+MAX_PANELS = 20_000
+
+
+def rotation_about_tangent(phi):
+    """Rz(phi) as a numeric array, shape (..., 3, 3): the rotation by phi about the third axis."""
+    phi = np.asarray(phi, dtype=float)
+    c, s = np.cos(phi), np.sin(phi)
+    z, o = np.zeros_like(phi), np.ones_like(phi)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+
+
+def planar_frame(theta):
+    """The spatial frame [n1 n2 t] of a planar heading theta (see the module notes), shape (..., 3, 3)."""
+    theta = np.asarray(theta, dtype=float)
+    s, c = np.sin(theta), np.cos(theta)
+    z = np.zeros_like(theta)
+    n1 = np.stack([z, z, -np.ones_like(theta)], -1)
+    n2 = np.stack([-c, s, z], -1)
+    t = np.stack([s, c, z], -1)
+    return np.stack([n1, n2, t], -1)
+
+
+@dataclass(frozen=True)
+class HelixPiece:
+    """Constant curvature ``curvature`` and torsion ``torsion`` over ``length``, bending first
+    toward the direction ``direction`` (radians about the tangent from n1 toward n2).
+
+    A circular arc has torsion 0, a line curvature 0 (its direction is then immaterial).
+    """
+
+    length: float
+    curvature: float = 0.0
+    torsion: float = 0.0
+    direction: float = 0.0
+
+    def kappa(self, u):
+        """(kappa1, kappa2) at local arc lengths u, shape (*u.shape, 2)."""
+        phi = self.direction + self.torsion * np.asarray(u, dtype=float)
+        return np.stack([-self.curvature * np.sin(phi), self.curvature * np.cos(phi)], axis=-1)
+
+    def pose(self, u):
+        """The frame at local arc lengths u relative to the piece's start: (R shape (m, 3, 3), x (m, 3))."""
+        u = np.asarray(u, dtype=float).reshape(-1)
+        k, tau, phi0 = self.curvature, self.torsion, self.direction
+        if tau == 0.0:
+            # an arc: the constant twist kappa (-sin phi0, cos phi0, 0, 0, 0, 1), exactly
+            g = lie.exp_twist((-k * math.sin(phi0) * u, k * math.cos(phi0) * u, 0 * u, 0 * u, 0 * u, u))
+            return lie.rotation_matrix(g), np.stack(g[1], axis=-1)
+        g = lie.exp_twist((0 * u, k * u, tau * u, 0 * u, 0 * u, u))
+        R, x = lie.rotation_matrix(g), np.stack(g[1], axis=-1)
+        A = rotation_about_tangent(phi0)
+        return A @ R @ rotation_about_tangent(-(phi0 + tau * u)), x @ A.T
+
+
+@dataclass(frozen=True)
+class ModalPiece3:
+    """Modal curvatures (eq 5 in each bending direction) on a segment of length ``span``, used on
+    the window [start, start + length] (as :class:`snakeopt.curve.ModalPiece`).
+
+    Parameters
+    ----------
+    family : ModeFamily
+    coeffs1, coeffs2 : tuple of float, each of length family.count
+        kappa1 = sum_i coeffs1[i] phi_i, kappa2 = sum_i coeffs2[i] phi_i.
+    """
+
+    family: ModeFamily
+    coeffs1: tuple
+    coeffs2: tuple
+    span: float
+    start: float = 0.0
+    length: float | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "coeffs1", tuple(float(c) for c in self.coeffs1))
+        object.__setattr__(self, "coeffs2", tuple(float(c) for c in self.coeffs2))
+        if self.length is None:
+            object.__setattr__(self, "length", float(self.span - self.start))
+
+    def kappa(self, u):
+        """(kappa1, kappa2) at local arc lengths u, shape (*u.shape, 2)."""
+        s = self.start + np.asarray(u, dtype=float)
+        f = self.family
+        return np.stack([f.kappa(s, self.span, self.coeffs1), f.kappa(s, self.span, self.coeffs2)], axis=-1)
+
+    def panels(self) -> int:
+        """Magnus panels over the piece: |kappa| h <= PANEL_TURN, at least MIN_PANELS and 4 a mode."""
+        probe = np.linspace(0.0, self.length, 257)
+        kmax = float(np.max(np.hypot(*self.kappa(probe).T)))
+        need = max(MIN_PANELS, 4 * self.family.count * max(1.0, self.length / self.span),
+                   math.ceil(kmax * self.length / PANEL_TURN))
+        return int(min(MAX_PANELS, need))
+
+    def twists(self, a, h):
+        """Body twists at the three Gauss nodes of panels [a, a + h] (arrays shape (m,)): 3 twists."""
+        out = []
+        for c in lie.GAUSS3:
+            k = self.kappa(a + c * h)
+            z = np.zeros_like(a)
+            out.append((k[..., 0], k[..., 1], z, z, z, z + 1.0))
+        return out
+
+    def pose(self, u):
+        """The frame at local arc lengths u relative to the piece's start (Magnus panels)."""
+        u = np.asarray(u, dtype=float).reshape(-1)
+        grid = self._grid()
+        gu, gR, gx = grid
+        k = np.clip(np.searchsorted(gu, u, side="right") - 1, 0, gu.size - 1)
+        h = u - gu[k]
+        step = lie.exp_twist(lie.magnus_step(self.twists(gu[k], h), h))
+        R, x = lie.rotation_matrix(step), np.stack(step[1], axis=-1)
+        return gR[k] @ R, gx[k] + np.einsum("mij,mj->mi", gR[k], x)
+
+    def _grid(self):
+        cached = _GRIDS.get(self)
+        if cached is not None:
+            return cached
+        P = self.panels()
+        a = np.linspace(0.0, self.length, P + 1)
+        h = np.diff(a)
+        step = lie.exp_twist(lie.magnus_step(self.twists(a[:-1], h), h))
+        Rs, xs = lie.rotation_matrix(step), np.stack(step[1], axis=-1)
+        R, x = np.empty((P + 1, 3, 3)), np.empty((P + 1, 3))
+        R[0], x[0] = np.eye(3), 0.0
+        for i in range(P):
+            R[i + 1] = R[i] @ Rs[i]
+            x[i + 1] = x[i] + R[i] @ xs[i]
+        grid = (a, R, x)
+        if len(_GRIDS) > 256:
+            _GRIDS.clear()
+        _GRIDS[self] = grid
+        return grid
+
+
+_GRIDS: dict = {}
+
+
+@dataclass(frozen=True)
+class SpatialCurve:
+    """A spatial backbone: pieces on consecutive arc-length intervals from the frame (origin, frame).
+
+    Parameters
+    ----------
+    pieces : tuple of HelixPiece or ModalPiece3
+    origin : array_like, shape (3,)
+        x(0).
+    frame : array_like, shape (3, 3)
+        R(0) = [n1 n2 t] (columns), orthonormal and right-handed.
+
+    Attributes
+    ----------
+    breaks : ndarray, shape (n_pieces + 1,)
+        Arc length at the start of each piece and at the end.
+    """
+
+    pieces: tuple
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    frame: np.ndarray = field(default_factory=lambda: np.eye(3))
+    breaks: np.ndarray = field(init=False, repr=False)
+    _starts: tuple = field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "pieces", tuple(self.pieces))
+        object.__setattr__(self, "origin", np.asarray(self.origin, dtype=float).reshape(3))
+        R0 = np.asarray(self.frame, dtype=float).reshape(3, 3)
+        if not np.allclose(R0.T @ R0, np.eye(3), rtol=0, atol=1e-12) or np.linalg.det(R0) < 0:
+            raise ValueError("frame must be a rotation (orthonormal columns n1, n2, t; right-handed)")
+        object.__setattr__(self, "frame", R0)
+        lengths = np.array([p.length for p in self.pieces], dtype=float)
+        object.__setattr__(self, "breaks", np.concatenate(([0.0], np.cumsum(lengths))))
+        R, x = [R0], [self.origin]
+        for p in self.pieces:
+            dR, dx = p.pose(np.array([p.length]))
+            x.append(x[-1] + R[-1] @ dx[0])
+            R.append(R[-1] @ dR[0])
+        object.__setattr__(self, "_starts", (np.array(R), np.array(x)))
+
+    @property
+    def length(self) -> float:
+        """Total arc length."""
+        return float(self.breaks[-1])
+
+    def pose(self, s):
+        """R(s) shape (*s.shape, 3, 3) and x(s) shape (*s.shape, 3)."""
+        s = np.asarray(s, dtype=float)
+        flat = s.reshape(-1)
+        idx = np.clip(np.searchsorted(self.breaks, flat, side="right") - 1, 0, len(self.pieces) - 1)
+        R, x = np.empty((flat.size, 3, 3)), np.empty((flat.size, 3))
+        R0s, x0s = self._starts
+        for j in np.unique(idx):
+            m = idx == j
+            dR, dx = self.pieces[j].pose(flat[m] - self.breaks[j])
+            R[m] = R0s[j] @ dR
+            x[m] = x0s[j] + dx @ R0s[j].T
+        return R.reshape(s.shape + (3, 3)), x.reshape(s.shape + (3,))
+
+    def position(self, s):
+        """x(s), shape (*s.shape, 3)."""
+        return self.pose(s)[1]
+
+    def rotation(self, s):
+        """R(s) = [n1 n2 t], shape (*s.shape, 3, 3)."""
+        return self.pose(s)[0]
+
+    def tangent(self, s):
+        """t(s), shape (*s.shape, 3)."""
+        return self.pose(s)[0][..., :, 2]
+
+    def kappa(self, s):
+        """(kappa1, kappa2)(s), shape (*s.shape, 2); at a breakpoint, the piece that starts there."""
+        s = np.asarray(s, dtype=float)
+        flat = s.reshape(-1)
+        idx = np.clip(np.searchsorted(self.breaks, flat, side="right") - 1, 0, len(self.pieces) - 1)
+        out = np.empty((flat.size, 2))
+        for j in np.unique(idx):
+            m = idx == j
+            out[m] = self.pieces[j].kappa(flat[m] - self.breaks[j])
+        return out.reshape(s.shape + (2,))
+
+    def end_pose(self):
+        """(R shape (3, 3), x shape (3,)) at s = length."""
+        return self._starts[0][-1].copy(), self._starts[1][-1].copy()
+
+
+def embed_planar(curve: Curve) -> SpatialCurve:
+    """The planar curve as a spatial one in the plane x3 = 0 (kappa1 = kappa, kappa2 = 0)."""
+    pieces = []
+    for p in curve.pieces:
+        if isinstance(p, ArcPiece):
+            # kappa1 = kappa, kappa2 = 0: the bending direction phi = -pi/2 (toward -n2)
+            pieces.append(HelixPiece(p.length, abs(p.curvature), 0.0, -math.copysign(math.pi / 2, p.curvature)))
+        elif isinstance(p, ModalPiece):
+            zero = (0.0,) * p.family.count
+            pieces.append(ModalPiece3(p.family, p.coeffs, zero, p.span, p.start, p.length))
+        else:
+            raise TypeError(f"embed_planar needs ArcPiece or ModalPiece pieces, got {type(p).__name__}")
+    origin = np.array([curve.origin[0], curve.origin[1], 0.0])
+    return SpatialCurve(tuple(pieces), origin, planar_frame(curve.heading))

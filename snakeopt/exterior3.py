@@ -1,0 +1,453 @@
+"""The spatial exterior-segment solve: modal kappa1, kappa2 under symbolic end constraints.
+
+The spatial analogue of eqs 11-12. An exterior segment of length l leaves the start frame
+g0 = (R0, x0) with modal curvatures kappa1 = sum_i a_i phi_i, kappa2 = sum_i b_i phi_i (eq 5 in each
+bending direction) and is integrated by the sixth-order Magnus step of :mod:`snakeopt.lie`, one
+step per panel, written once and evaluated symbolically (here) and numerically
+(:class:`snakeopt.curve3.ModalPiece3`). A two-ended segment meets
+
+    x(l) = x_T                          (3 equations: the end position)
+    e1 . t(l) = 0,  e2 . t(l) = 0       (2 equations: the end tangent, e1, e2 normal to t_T)
+    t(l) . t_T >= 0                     (the tangent's sense, an inequality)
+
+and the roll about the tangent is free: an untwisted interior follows its tunnel at any constant
+roll offset (:mod:`snakeopt.tunnel3`), so the segment's end normal n1(l) is not constrained. Five
+equations against 2N unknowns; the objective is the bending energy int kappa1^2 + kappa2^2 (exactly,
+by the family's Gram matrix), plus ``smooth_weight`` int |kappa - kappa_prev|^2 with the smooth
+objective.
+
+A planar optimum can be a saddle in space: bent in its plane under end loads, a segment may lower
+its energy by buckling out of it (tests/test_exterior3.py has a base segment whose reduced Hessian
+of the Lagrangian has the eigenvalue -0.88 in its out-of-plane coefficients; IPOPT, regularizing
+the inertia there, crawls, and nudged out of the plane it finds a lower energy). A problem that is planar by construction is solved with
+kappa2 held at zero (``planar``), which gives the planar optimum exactly.
+
+Obstacles enter as rows g = wc (|x - c| - rho) + n . x - c0 >= 0 (:func:`snakeopt.obstacle3.row_value`)
+at the panel ends and at exchange points between them; a sphere's row is exact, every convex
+obstacle's is its supporting plane at the nearest point, offset by the margin, so a solution that
+meets its rows keeps the margin at those points. :func:`solve_exterior3` re-linearizes the rows at
+each solution and moves the exchange points onto the dense local minima of the exact clearance
+until the certified clearance (dense samples less the chord sagitta) holds.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from . import interrupt, lie
+from .curve3 import ModalPiece3, SpatialCurve
+from .errors import PlanningError
+from .modes import ModeFamily
+from .obstacle3 import ROW3_WIDTH, UNUSED_ROW3, row_value
+
+__all__ = ["SpatialExteriorNLP", "SpatialExteriorResult", "solve_exterior3", "end_normals", "segment_curve",
+           "SOLVER_OPTIONS3"]
+
+#: IPOPT options: tolerances at the certificate's 1e-12, warm starts that keep the multipliers.
+SOLVER_OPTIONS3 = {"print_time": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                   "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.acceptable_iter": 0,
+                   "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+                   "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6, "ipopt.max_iter": 300}
+
+#: Curvature-bound points per panel.
+KAPPA_PER_PANEL = 4
+
+
+def end_normals(tangent):
+    """Two unit vectors e1, e2 normal to ``tangent`` (shape (3,)) and to each other: shape (2, 3)."""
+    t = np.asarray(tangent, dtype=float).reshape(3)
+    t = t / np.linalg.norm(t)
+    k = int(np.argmin(np.abs(t)))
+    e = np.zeros(3)
+    e[k] = 1.0
+    e1 = e - (e @ t) * t
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(t, e1)])
+
+
+def segment_curve(family, coeffs1, coeffs2, length, origin, frame):
+    """The segment as a numeric :class:`SpatialCurve` (the certificate's and the planner's view)."""
+    return SpatialCurve((ModalPiece3(family, coeffs1, coeffs2, length),), origin, frame)
+
+
+@dataclass(frozen=True)
+class SpatialExteriorResult:
+    """One spatial exterior solve.
+
+    Attributes
+    ----------
+    coeffs1, coeffs2 : ndarray, shape (count,)
+        The modal coefficients of kappa1 and kappa2.
+    success : bool
+    status : str
+    iterations : int
+        IPOPT iterations, all rounds.
+    residual : float
+        Largest end-constraint error by the numeric integrator (position and tangent).
+    clearance : float
+        Certified clearance of the segment from the obstacles (inf without obstacles).
+    active : int
+        Obstacle rows active (multiplier above 1e-8) at the end.
+    rounds : int
+        Exchange rounds.
+    seconds : float
+    multipliers : ndarray
+        The NLP's constraint multipliers at the end (for warm starts).
+    """
+
+    coeffs1: np.ndarray
+    coeffs2: np.ndarray
+    success: bool
+    status: str
+    iterations: int
+    residual: float
+    clearance: float
+    active: int
+    rounds: int
+    seconds: float
+    multipliers: np.ndarray
+
+
+class SpatialExteriorNLP:
+    """A spatial exterior-segment NLP, built once, solved many times.
+
+    Parameters
+    ----------
+    family : ModeFamily
+        The modes of eq 5 (both bending directions).
+    free_end : bool
+        True for the tip (no end constraints; optional goal penalty on the tip's position).
+    objective : {"bending", "smooth"}
+    panels : int
+        Magnus panels; their ends are the fixed clearance points.
+    planes : int
+        Obstacle rows per clearance point.
+    exchange : int
+        Exchange-point slots between the panel ends.
+
+    Notes
+    -----
+    Parameter vector p (:attr:`layout`): length (1), start rotation (9, row-major), start point
+    (3), target point (3), target tangent (3), target normals e1, e2 (6), the tangent equations'
+    right-hand sides (2, zero but in the deferred correction), prev (2N), goal point (3),
+    goal weight (1), kmax (1), rows ((panels + exchange) * planes * ROW3_WIDTH), exchange fractions
+    (exchange). Constraint order: the 5 end equations (two-ended only), the tangent's sense, the
+    curvature bound ((kappa1^2 + kappa2^2) / kmax^2 <= 1 at ``KAPPA_PER_PANEL`` points a panel and
+    u = l), then the rows.
+    """
+
+    def __init__(self, family: ModeFamily, free_end=False, objective="bending", panels=64, planes=2,
+                 exchange=8, smooth_weight=100.0):
+        self.family, self.free_end, self.objective = family, free_end, objective
+        self.panels, self.planes, self.exchange = panels, planes, exchange
+        n, P, F, E = family.count, panels, planes, exchange
+        sizes = [("length", 1), ("R0", 9), ("x0", 3), ("xT", 3), ("tT", 3), ("eT", 6), ("eshift", 2), ("prev", 2 * n),
+                 ("goal", 3), ("wgoal", 1), ("kmax", 1), ("rows", (P + E) * F * ROW3_WIDTH), ("tau", E)]
+        self.layout, k0, syms = {}, 0, {}
+        for name, size in sizes:
+            syms[name] = ca.SX.sym(name, size)
+            self.layout[name] = slice(k0, k0 + size)
+            k0 += size
+        self.n_params = k0
+        p = ca.vertcat(*syms.values())
+        a, b = ca.SX.sym("a", n), ca.SX.sym("b", n)
+        L = syms["length"]
+        h = L / P
+        R0 = ca.reshape(syms["R0"], 3, 3).T  # row-major in p
+        g0 = (tuple(tuple(R0[i, j] for j in range(3)) for i in range(3)), tuple(syms["x0"][i] for i in range(3)))
+
+        def kap(u, coeffs):
+            return family.kappa(u, L, coeffs, ca)
+
+        # the panels: twists at the Gauss nodes, one Magnus step each
+        nodes = ca.vertcat(*[(i + c) * h for i in range(P) for c in lie.GAUSS3])
+        k1, k2 = kap(nodes, a), kap(nodes, b)
+        g, ends = g0, []
+        for i in range(P):
+            tw = [(k1[3 * i + j], k2[3 * i + j], 0, 0, 0, 1) for j in range(3)]
+            g = lie.compose(g, lie.exp_twist(lie.magnus_step(tw, h), ca))
+            ends.append(g)
+        # exchange points: from the start of their panel, one Magnus step of the rest of the way
+        tau = syms["tau"]
+        xs = [e[1] for e in ends]
+        for e in range(E):
+            ue = tau[e] * L
+            # the pose at the start of the panel the point lies in: indicator weights of the panel
+            # index, a function of the parameter tau alone (so exact, and constant for the solver)
+            idx = ca.fmin(ca.fmax(ca.floor(tau[e] * P), 0), P - 1)
+            Rsel, xsel = [[0] * 3 for _ in range(3)], [0, 0, 0]
+            for i in range(P):
+                gi = g0 if i == 0 else ends[i - 1]
+                w = ca.if_else(idx == i, 1, 0)
+                for r in range(3):
+                    xsel[r] = xsel[r] + w * gi[1][r]
+                    for c in range(3):
+                        Rsel[r][c] = Rsel[r][c] + w * gi[0][r][c]
+            start = (tuple(tuple(row) for row in Rsel), tuple(xsel))
+            ua = idx * h
+            he = ue - ua
+            nd = ca.vertcat(*[ua + c * he for c in lie.GAUSS3])
+            ke1, ke2 = kap(nd, a), kap(nd, b)
+            tw = [(ke1[j], ke2[j], 0, 0, 0, 1) for j in range(3)]
+            xs.append(lie.compose(start, lie.exp_twist(lie.magnus_step(tw, he), ca))[1])
+        # objective: int kappa1^2 + kappa2^2 = a^T M a + b^T M b exactly, with the family's Gram matrix
+        # M(l) = l M(1) (modes of u / l), or M(1) / l for paper-pair (its modes carry 1 / l)
+        M = ca.DM(family.energy_matrix(1.0)) * (1 / L if family.name == "paper-pair" else L)
+        f = ca.bilin(M, a, a) + ca.bilin(M, b, b)
+        if objective == "smooth":
+            prev = syms["prev"]
+            da, db = a - prev[:n], b - prev[n:]
+            f += smooth_weight * (ca.bilin(M, da, da) + ca.bilin(M, db, db))
+        R_end, x_end = g
+        t_end = [R_end[i][2] for i in range(3)]
+        eq, sense = [], []
+        if not free_end:
+            xT, tT, eT = syms["xT"], syms["tT"], syms["eT"]
+            eq = [x_end[i] - xT[i] for i in range(3)]
+            eq += [sum(eT[3 * k + i] * t_end[i] for i in range(3)) - syms["eshift"][k] for k in range(2)]
+            sense = [sum(tT[i] * t_end[i] for i in range(3))]
+        else:
+            goal = syms["goal"]
+            f += syms["wgoal"] * sum((x_end[i] - goal[i]) ** 2 for i in range(3))
+        kn = ca.vertcat(*[(i + (j + 1) / KAPPA_PER_PANEL) * h for i in range(P) for j in range(KAPPA_PER_PANEL)], 0)
+        kmax = syms["kmax"]
+        kb = (kap(kn, a) ** 2 + kap(kn, b) ** 2) / kmax**2
+        rows = ca.reshape(syms["rows"], ROW3_WIDTH, (P + E) * F)
+        X = [ca.vertcat(*[x[r] for x in xs for _ in range(F)]) for r in range(3)]
+        g_rows = row_value(rows, X, ca)
+        self.n_eq, self.n_sense, self.n_kappa, self.n_rows = len(eq), len(sense), int(kb.numel()), int(g_rows.numel())
+        G = ca.vertcat(*eq, *sense, kb, g_rows)
+        self._lbg = np.concatenate([np.zeros(self.n_eq), np.zeros(self.n_sense), np.full(self.n_kappa, -np.inf),
+                                    np.zeros(self.n_rows)])
+        self._ubg = np.concatenate([np.zeros(self.n_eq), np.full(self.n_sense, np.inf), np.ones(self.n_kappa),
+                                    np.full(self.n_rows, np.inf)])
+        z = ca.vertcat(a, b)
+        self._solver = ca.nlpsol("exterior3", "ipopt", {"x": z, "p": p, "f": f, "g": G}, SOLVER_OPTIONS3)
+        self._eq_solver = ca.nlpsol("exterior3_eq", "ipopt",
+                                    {"x": z, "p": p, "f": f, "g": ca.vertcat(*eq)} if eq else {"x": z, "p": p, "f": f},
+                                    SOLVER_OPTIONS3)
+        self._g = ca.Function("g", [z, p], [G])
+        self._points = ca.Function("points", [z, p], [ca.horzcat(*[ca.vertcat(*x) for x in xs]).T])
+        self._end = ca.Function("end", [z, p], [ca.vertcat(*x_end), ca.vertcat(*t_end)])
+
+    def pack(self, length, start_rotation, start_point, target_point=None, target_tangent=None, prev=None,
+             goal=None, goal_weight=0.0, kmax=math.inf, rows=None, tau=None):
+        """The parameter vector of one solve, shape (n_params,)."""
+        n, P, F, E = self.family.count, self.panels, self.planes, self.exchange
+        tT = np.array([0.0, 0.0, 1.0]) if target_tangent is None else np.asarray(target_tangent, dtype=float)
+        tT = tT / np.linalg.norm(tT)
+        parts = {
+            "length": [float(length)], "R0": np.asarray(start_rotation, dtype=float).reshape(9),
+            "x0": np.asarray(start_point, dtype=float).reshape(3),
+            "xT": np.zeros(3) if target_point is None else np.asarray(target_point, dtype=float).reshape(3),
+            "tT": tT, "eT": end_normals(tT).reshape(6), "eshift": np.zeros(2),
+            "prev": np.zeros(2 * n) if prev is None else np.asarray(prev, dtype=float).reshape(2 * n),
+            "goal": np.zeros(3) if goal is None else np.asarray(goal, dtype=float).reshape(3),
+            "wgoal": [float(goal_weight)], "kmax": [float(kmax) if math.isfinite(kmax) else 1e150],
+            "rows": (np.tile(UNUSED_ROW3, ((P + E) * F, 1)) if rows is None else np.asarray(rows, dtype=float)).reshape(-1),
+            "tau": np.zeros(E) if tau is None else np.asarray(tau, dtype=float).reshape(E),
+        }
+        return np.concatenate([np.asarray(parts[k], dtype=float).reshape(-1) for k in self.layout])
+
+    def with_rows(self, p, rows, tau):
+        """``p`` with new rows (shape ((panels + exchange) * planes, ROW3_WIDTH)) and exchange fractions."""
+        q = np.array(p, dtype=float)
+        q[self.layout["rows"]] = np.asarray(rows, dtype=float).reshape(-1)
+        q[self.layout["tau"]] = np.asarray(tau, dtype=float).reshape(-1)
+        return q
+
+    def points(self, z, p):
+        """World positions of the panel ends then the exchange points, shape (panels + exchange, 3)."""
+        return np.array(self._points(z, p))
+
+    def end(self, z, p):
+        """(x(l), t(l)) by this NLP's panels, each shape (3,)."""
+        x, t = self._end(z, p)
+        return np.array(x).ravel(), np.array(t).ravel()
+
+    def constraints(self, z, p):
+        """Every constraint value (order as in the class notes), shape (n_g,)."""
+        return np.array(self._g(z, p)).ravel()
+
+    def violation(self, z, p) -> float:
+        """The largest violation of any constraint at ``z``."""
+        g = self.constraints(z, p)
+        return float(max(0.0, np.max(np.concatenate([self._lbg - g, g - self._ubg]))))
+
+    def solve(self, p, z0, lam0=None, screen=True, planar=False):
+        """IPOPT from ``z0`` (shape (2 count,)): (z, status, success, iterations, multipliers).
+
+        With ``screen`` the NLP with only the end equations is tried first; its optimum, when it
+        meets every inequality, is a KKT point of the whole NLP with zero inequality multipliers.
+        With ``planar`` kappa2 is held at zero (the coefficients b fixed): the segment bends in the
+        plane of its start frame's n2 and t alone.
+        """
+        n = self.family.count
+        bounds = {}
+        if planar:
+            z0 = np.concatenate([np.asarray(z0, dtype=float)[:n], np.zeros(n)])
+            bounds = {"lbx": np.r_[np.full(n, -np.inf), np.zeros(n)], "ubx": np.r_[np.full(n, np.inf), np.zeros(n)]}
+        if screen:
+            out = self._eq_solver(x0=z0, p=p, lbg=0, ubg=0, **bounds) if self.n_eq else self._eq_solver(x0=z0, p=p, **bounds)
+            interrupt.check()
+            st = self._eq_solver.stats()
+            z = np.array(out["x"]).ravel()
+            g = self.constraints(z, p)
+            if st.get("success") and np.all(g >= self._lbg - 1e-12) and np.all(g <= self._ubg + 1e-12):
+                lam = np.zeros(g.size)
+                lam[: self.n_eq] = np.array(out["lam_g"]).ravel() if self.n_eq else []
+                return z, str(st.get("return_status")), True, int(st.get("iter_count", -1)), lam
+        args = {"x0": z0, "p": p, "lbg": self._lbg, "ubg": self._ubg, **bounds}
+        if lam0 is not None:
+            args["lam_g0"] = lam0
+        out = self._solver(**args)
+        interrupt.check()
+        st = self._solver.stats()
+        z = np.array(out["x"]).ravel()
+        ok = bool(st.get("success")) and bool(np.all(np.isfinite(z))) and self.violation(z, p) <= 1e-8
+        return z, str(st.get("return_status")), ok, int(st.get("iter_count", -1)), np.array(out["lam_g"]).ravel()
+
+
+def _dense_clearance(curve, obstacles, margin, kappa_bound):
+    """Certified clearance of a segment from obstacles: dense samples' signed distances less the
+    chord sagitta kappa_bound h^2 / 8; returns (clearance, sample arc lengths, per-sample clearance)."""
+    L = curve.length
+    n = max(64, int(math.ceil(L * math.sqrt(max(kappa_bound, 1e-12) / (8 * 1e-10)))) + 1)
+    n = min(n, 200_000)
+    s = np.linspace(0.0, L, n)
+    x = curve.position(s)
+    h = L / (n - 1)
+    sag = kappa_bound * h * h / 8
+    d = np.min(np.stack([o.signed_distance(x) for o in obstacles]), axis=0) - sag
+    return float(np.min(d)), s, d
+
+
+#: End-constraint error (problem units) the deferred correction works down to.
+CORRECTION_TOL = 1e-13
+#: Most deferred-correction re-solves a round.
+MAX_CORRECTIONS = 4
+
+
+def _correct(nlp, p, z, lam, curve, target_point, planar):
+    """Deferred correction of the panels' discretization error in the end constraints.
+
+    The NLP's panels meet the end constraints to their own accuracy (about 1e-9 for a segment that
+    turns a few radians on 32 panels); the numeric curve's adaptive panels are accurate to ~1e-13.
+    Each pass moves the NLP's targets by the difference of the two at the current coefficients and
+    re-solves from there (one or two IPOPT iterations), until the numeric curve meets the targets
+    within :data:`CORRECTION_TOL`. Returns (z, curve, iterations, multipliers).
+    """
+    n, iters = nlp.family.count, 0
+    xT = np.asarray(target_point, dtype=float)
+    eT = p[nlp.layout["eT"]].reshape(2, 3)
+    q = np.array(p, dtype=float)
+    for _ in range(MAX_CORRECTIONS):
+        R_end, x_end = curve.end_pose()
+        err = np.concatenate([x_end - xT, eT @ R_end[:, 2]])
+        if np.max(np.abs(err)) <= CORRECTION_TOL:
+            break
+        x_nlp, t_nlp = nlp.end(z, q)
+        q[nlp.layout["xT"]] = xT + (x_nlp - x_end)
+        q[nlp.layout["eshift"]] = eT @ (t_nlp - R_end[:, 2])
+        z, status, ok, it, lam = nlp.solve(q, z, lam, screen=False, planar=planar)
+        iters += it
+        if not ok:
+            raise PlanningError(f"exterior segment: IPOPT {status} in the deferred correction (end error "
+                                f"{np.max(np.abs(err)):.3e}); more panels may help")
+        curve = segment_curve(nlp.family, z[:n], z[n:], curve.length, curve.origin, curve.frame)
+    return z, curve, iters, lam
+
+
+#: Rows that bind are re-linearized at each solution until the coefficients move less than this
+#: (relative): a plane through the nearest point of a stale shape holds the segment off the obstacle.
+SETTLED_RTOL = 1e-9
+
+
+def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, start_point, target_point=None,
+                    target_tangent=None, z0=None, margin=0.0, kmax=math.inf, prev=None, goal=None, goal_weight=0.0,
+                    max_rounds=24, tol=1e-9, planar=False):
+    """Solve one spatial exterior segment with the clearance held between samples.
+
+    Each round linearizes every obstacle at every clearance point (the panel ends and the exchange
+    points; the ``planes`` nearest obstacles of each), solves, and certifies the result on dense
+    samples (exact distances less the chord sagitta). Where the certified clearance is below
+    ``margin - tol`` the exchange points move to the dense local minima of the clearance, and the
+    next round begins from the solution; where it holds but rows bind, the rows are linearized
+    again at the solution until the coefficients settle (:data:`SETTLED_RTOL`), so a contact ends
+    on the obstacle rather than on a plane through an earlier shape's nearest point. With ``planar`` kappa2 is held at zero
+    (:meth:`SpatialExteriorNLP.solve`).
+
+    Returns
+    -------
+    SpatialExteriorResult
+
+    Raises
+    ------
+    PlanningError
+        IPOPT fails, or the clearance cannot be certified in ``max_rounds`` rounds.
+    """
+    t0 = time.perf_counter()
+    n, P, E, F = nlp.family.count, nlp.panels, nlp.exchange, nlp.planes
+    obstacles = tuple(obstacles)
+    z = np.zeros(2 * n) if z0 is None else np.asarray(z0, dtype=float)
+    tau = np.zeros(E)
+    p = nlp.pack(length, start_rotation, start_point, target_point, target_tangent, prev, goal, goal_weight, kmax,
+                 tau=tau)
+    iters, lam, status, z_prev = 0, None, "not solved", None
+    for rnd in range(1, max_rounds + 1):
+        if obstacles:
+            pts = nlp.points(z, p)
+            rows = np.tile(UNUSED_ROW3, (P + E, F, 1))
+            for k, x in enumerate(pts):
+                if k >= P and tau[k - P] == 0.0:
+                    continue  # an unused exchange slot
+                near = np.argsort([float(o.signed_distance(x[None])[0]) for o in obstacles])[:F]
+                for j, oi in enumerate(near):
+                    rows[k, j] = obstacles[oi].row(x, margin)
+            p = nlp.with_rows(p, rows.reshape(-1, ROW3_WIDTH), tau)
+        z, status, ok, it, lam = nlp.solve(p, z, lam, screen=rnd == 1, planar=planar)
+        iters += it
+        if not ok:
+            raise PlanningError(f"exterior segment: IPOPT {status} in round {rnd} (constraint violation "
+                                f"{nlp.violation(z, p):.3e}); a finer schedule, another first guess or a "
+                                f"different mode family may help")
+        curve = segment_curve(nlp.family, z[:n], z[n:], length, start_point, start_rotation)
+        if target_point is not None:
+            z, curve, it, lam = _correct(nlp, p, z, lam, curve, target_point, planar)
+            iters += it
+        kb = float(np.max(np.hypot(*curve.kappa(np.linspace(0, length, 513)).T))) * 1.01 + 1e-9
+        if not obstacles:
+            clearance = math.inf
+            break
+        clearance, s, d = _dense_clearance(curve, obstacles, margin, kb)
+        bound = np.abs(lam[nlp.n_eq + nlp.n_sense + nlp.n_kappa:]) > 1e-8
+        settled = z_prev is not None and np.max(np.abs(z - z_prev)) <= SETTLED_RTOL * max(1.0, np.max(np.abs(z)))
+        if clearance >= margin - tol and (not np.any(bound) or settled):
+            break
+        z_prev = z
+        if clearance >= margin - tol:
+            continue  # certified, but rows bind: re-linearize at the solution until it settles
+        # exchange points at the deepest local minima of the dense clearance below the margin
+        lo = np.flatnonzero((d < margin - tol) & np.r_[True, d[1:] <= d[:-1]] & np.r_[d[:-1] <= d[1:], True])
+        pick = lo[np.argsort(d[lo])][:E]
+        keep = [t for t in tau if t > 0]
+        new = sorted(set(keep[: E - len(pick)]) | {float(s[i] / length) for i in pick})
+        tau = np.zeros(E)
+        tau[: len(new)] = np.clip(new, 1e-12, 1 - 1e-12)[:E]
+    else:
+        raise PlanningError(f"exterior segment: clearance {clearance:.3e} below the margin {margin:.3e} after "
+                            f"{max_rounds} rounds; more exchange points or panels may help")
+    R_end, x_end = curve.end_pose()
+    residual = 0.0
+    if target_point is not None:
+        tT = np.asarray(target_tangent, dtype=float) / np.linalg.norm(target_tangent)
+        residual = max(float(np.max(np.abs(x_end - np.asarray(target_point, dtype=float)))),
+                       float(np.max(np.abs(end_normals(tT) @ R_end[:, 2]))))
+    active = int(np.sum(np.abs(lam[nlp.n_eq + nlp.n_sense + nlp.n_kappa:]) > 1e-8)) if lam is not None else 0
+    return SpatialExteriorResult(z[:n].copy(), z[n:].copy(), True, status, iters, residual, clearance, active, rnd,
+                                 time.perf_counter() - t0, lam)

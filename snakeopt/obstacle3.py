@@ -1,0 +1,350 @@
+"""Spatial obstacles: spheres, boxes, capsules, cylinders, convex polyhedra and triangle meshes.
+
+Every obstacle gives the exact signed distance of points (negative inside) and the nearest point
+of its surface; spheres, boxes, capsules and cylinders by closed forms, polyhedra and meshes by
+trimesh's exact point-triangle distances (its ``closest_point``) with the sign from the hull's
+half-spaces (a polyhedron) or trimesh's ray-parity test (a closed mesh). Distances of a whole
+backbone use these at samples, less the chord sagitta bound, as the planar certificate does.
+
+For the exterior NLP an obstacle gives a *row* at a linearization point x0 (:meth:`row`): the
+constraint g(x) = wc (|x - c| - rho) + n . x - c0 >= 0 of :func:`row_value`. A sphere's row is
+exact (wc = 1, c its centre, rho its radius plus the margin); every other obstacle's is the plane
+through its nearest point to x0, normal to the separating direction, offset by the margin. For a
+convex obstacle that plane supports it, so the row is conservative: g(x) >= 0 implies the true
+clearance is at least the margin, at every x; and at x0 it is the true clearance less the margin.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import GeometryError
+
+__all__ = ["Sphere", "Box", "Capsule", "Cylinder", "Polyhedron", "Mesh", "ROW3_WIDTH", "UNUSED_ROW3",
+           "row_value", "load_mesh"]
+
+#: Columns of a spatial obstacle row: wc, c (3), rho, n (3), c0.
+ROW3_WIDTH = 9
+#: A row that never binds: g = 1 everywhere.
+UNUSED_ROW3 = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+
+
+def row_value(rows, x, xp=np):
+    """g of rows (shape (m, ROW3_WIDTH) numeric, or (ROW3_WIDTH, m) columns symbolic) at points x.
+
+    Numeric: ``x`` shape (m, 3), returns shape (m,). Symbolic (``xp=casadi``): ``rows`` columns
+    and ``x`` a tuple of 3 components each shape (m, 1).
+    """
+    if xp is np:
+        rows, x = np.asarray(rows, dtype=float), np.asarray(x, dtype=float)
+        dist = np.sqrt(np.sum((x - rows[:, 1:4]) ** 2, axis=1) + 1e-24)
+        return rows[:, 0] * (dist - rows[:, 4]) + np.sum(rows[:, 5:8] * x, axis=1) - rows[:, 8]
+    wc, c1, c2, c3, rho, n1, n2, n3, c0 = (rows[i, :].T for i in range(ROW3_WIDTH))
+    dist = xp.sqrt((x[0] - c1) ** 2 + (x[1] - c2) ** 2 + (x[2] - c3) ** 2 + 1e-24)
+    return wc * (dist - rho) + n1 * x[0] + n2 * x[1] + n3 * x[2] - c0
+
+
+def _points(points):
+    p = np.asarray(points, dtype=float)
+    if p.ndim == 1:
+        p = p.reshape(1, 3)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"points must have shape (m, 3), got {p.shape}")
+    return p
+
+
+def _rotation(R):
+    R = np.eye(3) if R is None else np.asarray(R, dtype=float).reshape(3, 3)
+    if not np.all(np.isfinite(R)) or not np.allclose(R.T @ R, np.eye(3), rtol=0, atol=1e-9) or np.linalg.det(R) <= 0:
+        raise GeometryError("rotation must be a proper rotation matrix (orthonormal, det +1)")
+    return R
+
+
+class _Obstacle:
+    """Shared queries: the plane row and the nearest surface point from signed distances."""
+
+    def row(self, x0, margin=0.0):
+        """The NLP row at x0 (see the module notes), shape (ROW3_WIDTH,)."""
+        x0 = np.asarray(x0, dtype=float).reshape(3)
+        q = self.nearest_points(x0[None])[0]
+        d = float(self.signed_distance(x0[None])[0])
+        sep = x0 - q
+        nl = float(np.linalg.norm(sep))
+        if nl == 0.0:
+            return np.concatenate([[0.0], np.zeros(4), [0.0, 0.0, 0.0], [1.0]])  # on the surface: g = -1
+        n = sep / nl * (1.0 if d >= 0 else -1.0)
+        return np.concatenate([[0.0], np.zeros(4), n, [float(n @ q) + margin]])
+
+
+@dataclass(frozen=True)
+class Sphere(_Obstacle):
+    """A ball of ``radius`` about ``center`` (shape (3,))."""
+
+    center: np.ndarray
+    radius: float
+
+    def __post_init__(self):
+        c = np.asarray(self.center, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(c)) and math.isfinite(self.radius) and self.radius > 0):
+            raise GeometryError(f"a sphere needs a finite centre and a positive radius, got {c.tolist()}, {self.radius}")
+        object.__setattr__(self, "center", c)
+        object.__setattr__(self, "radius", float(self.radius))
+
+    def signed_distance(self, points):
+        """Signed distance of points (m, 3) to the ball: negative inside; shape (m,)."""
+        return np.linalg.norm(_points(points) - self.center, axis=1) - self.radius
+
+    def nearest_points(self, points):
+        """Nearest surface points, shape (m, 3)."""
+        d = _points(points) - self.center
+        r = np.linalg.norm(d, axis=1)
+        r = np.where(r > 0, r, 1.0)
+        return self.center + d / r[:, None] * self.radius
+
+    def row(self, x0, margin=0.0):
+        """The exact row: |x - c| - (radius + margin) >= 0."""
+        return np.concatenate([[1.0], self.center, [self.radius + margin], [0.0, 0.0, 0.0], [0.0]])
+
+
+@dataclass(frozen=True)
+class Box(_Obstacle):
+    """A box of half-extents ``half`` (shape (3,)) about ``center``, its axes the columns of ``rotation``."""
+
+    center: np.ndarray
+    half: np.ndarray
+    rotation: np.ndarray | None = None
+
+    def __post_init__(self):
+        c = np.asarray(self.center, dtype=float).reshape(3)
+        h = np.asarray(self.half, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(c)) and np.all(np.isfinite(h)) and np.all(h > 0)):
+            raise GeometryError(f"a box needs a finite centre and positive half-extents, got {c.tolist()}, {h.tolist()}")
+        object.__setattr__(self, "center", c)
+        object.__setattr__(self, "half", h)
+        object.__setattr__(self, "rotation", _rotation(self.rotation))
+
+    def _local(self, points):
+        return (_points(points) - self.center) @ self.rotation
+
+    def signed_distance(self, points):
+        """Signed distance (negative inside), shape (m,)."""
+        q = np.abs(self._local(points)) - self.half
+        out = np.linalg.norm(np.maximum(q, 0.0), axis=1)
+        return out + np.minimum(np.max(q, axis=1), 0.0)
+
+    def nearest_points(self, points):
+        """Nearest surface points, shape (m, 3)."""
+        p = self._local(points)
+        q = np.clip(p, -self.half, self.half)
+        inside = np.all(np.abs(p) < self.half, axis=1)
+        if np.any(inside):
+            pi = p[inside]
+            gap = self.half - np.abs(pi)
+            k = np.argmin(gap, axis=1)
+            qi = pi.copy()
+            rows = np.arange(pi.shape[0])
+            qi[rows, k] = np.copysign(self.half[k], pi[rows, k])
+            q[inside] = qi
+        return self.center + q @ self.rotation.T
+
+
+@dataclass(frozen=True)
+class Capsule(_Obstacle):
+    """All points within ``radius`` of the segment from ``a`` to ``b`` (shape (3,) each)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    radius: float
+
+    def __post_init__(self):
+        a, b = (np.asarray(v, dtype=float).reshape(3) for v in (self.a, self.b))
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and math.isfinite(self.radius) and self.radius > 0):
+            raise GeometryError("a capsule needs finite ends and a positive radius")
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+        object.__setattr__(self, "radius", float(self.radius))
+
+    def _axis_points(self, points):
+        p = _points(points)
+        ab = self.b - self.a
+        L2 = float(ab @ ab)
+        t = np.zeros(p.shape[0]) if L2 == 0 else np.clip((p - self.a) @ ab / L2, 0.0, 1.0)
+        return p, self.a + t[:, None] * ab
+
+    def signed_distance(self, points):
+        """Signed distance (negative inside), shape (m,)."""
+        p, c = self._axis_points(points)
+        return np.linalg.norm(p - c, axis=1) - self.radius
+
+    def nearest_points(self, points):
+        """Nearest surface points, shape (m, 3) (on the axis, any direction: a point of the surface)."""
+        p, c = self._axis_points(points)
+        d = p - c
+        r = np.linalg.norm(d, axis=1)
+        ab = self.b - self.a
+        perp = np.cross(ab if ab @ ab > 0 else np.array([0.0, 0.0, 1.0]), [1.0, 0.0, 0.0])
+        if np.linalg.norm(perp) < 1e-8 * max(float(np.linalg.norm(ab)), 1.0):
+            perp = np.cross(ab if ab @ ab > 0 else np.array([0.0, 0.0, 1.0]), [0.0, 1.0, 0.0])
+        d = np.where(r[:, None] > 0, d, perp / np.linalg.norm(perp))
+        r = np.linalg.norm(d, axis=1)
+        return c + d / r[:, None] * self.radius
+
+
+@dataclass(frozen=True)
+class Cylinder(_Obstacle):
+    """A solid cylinder of ``radius`` with flat ends at ``a`` and ``b`` (shape (3,) each)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    radius: float
+
+    def __post_init__(self):
+        a, b = (np.asarray(v, dtype=float).reshape(3) for v in (self.a, self.b))
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and math.isfinite(self.radius) and self.radius > 0):
+            raise GeometryError("a cylinder needs finite ends and a positive radius")
+        if np.linalg.norm(b - a) == 0:
+            raise GeometryError("a cylinder's ends must differ")
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+        object.__setattr__(self, "radius", float(self.radius))
+
+    def _parts(self, points):
+        p = _points(points)
+        ab = self.b - self.a
+        L = float(np.linalg.norm(ab))
+        e = ab / L
+        mid = 0.5 * (self.a + self.b)
+        z = (p - mid) @ e
+        radial = (p - mid) - z[:, None] * e
+        r = np.linalg.norm(radial, axis=1)
+        return p, mid, e, L / 2, z, radial, r
+
+    def signed_distance(self, points):
+        """Signed distance (negative inside), shape (m,)."""
+        _, _, _, H, z, _, r = self._parts(points)
+        dr, dz = r - self.radius, np.abs(z) - H
+        return np.hypot(np.maximum(dr, 0), np.maximum(dz, 0)) + np.minimum(np.maximum(dr, dz), 0.0)
+
+    def nearest_points(self, points):
+        """Nearest surface points, shape (m, 3)."""
+        p, mid, e, H, z, radial, r = self._parts(points)
+        perp = np.cross(e, [1.0, 0.0, 0.0])
+        if np.linalg.norm(perp) < 1e-8:
+            perp = np.cross(e, [0.0, 1.0, 0.0])
+        u = np.where(r[:, None] > 0, radial / np.where(r > 0, r, 1.0)[:, None], perp / np.linalg.norm(perp))
+        dr, dz = r - self.radius, np.abs(z) - H
+        inside = (dr < 0) & (dz < 0)
+        rc = np.where(inside & (dr >= dz), self.radius, np.minimum(r, self.radius))
+        zc = np.where(inside & (dz > dr), np.copysign(H, z), np.clip(z, -H, H))
+        return mid + zc[:, None] * e + rc[:, None] * u
+
+
+def load_mesh(path):
+    """A trimesh mesh from an STL, OBJ or other file trimesh reads; GeometryError if it cannot."""
+    import trimesh
+
+    try:
+        mesh = trimesh.load(str(path), force="mesh")
+    except Exception as exc:  # trimesh raises many kinds for unreadable files
+        raise GeometryError(f"{path}: not a triangle mesh trimesh can read ({type(exc).__name__}: {exc})") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise GeometryError(f"{path}: no triangles in the file")
+    return mesh
+
+
+@dataclass(frozen=True)
+class Mesh(_Obstacle):
+    """A closed triangle mesh (trimesh): exact distances to its triangles, inside by ray parity.
+
+    Parameters
+    ----------
+    vertices : array_like, shape (v, 3)
+    faces : array_like of int, shape (f, 3)
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    mesh: object = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        import trimesh
+
+        v = np.asarray(self.vertices, dtype=float)
+        f = np.asarray(self.faces)
+        if v.ndim != 2 or v.shape[1] != 3 or not np.all(np.isfinite(v)):
+            raise GeometryError(f"mesh vertices must be finite, shape (v, 3), got shape {v.shape}")
+        if f.ndim != 2 or f.shape[1] != 3 or f.size == 0 or f.dtype.kind not in "iu" or f.min() < 0 or f.max() >= len(v):
+            raise GeometryError("mesh faces must be (f, 3) vertex indices within the vertices")
+        mesh = trimesh.Trimesh(v, f, process=False)
+        if not mesh.is_watertight:
+            raise GeometryError("a mesh obstacle must be closed (watertight), so that inside is defined")
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "faces", f)
+        object.__setattr__(self, "mesh", mesh)
+
+    def _closest(self, points):
+        import trimesh
+
+        p = _points(points)
+        q, d, _ = trimesh.proximity.closest_point(self.mesh, p)
+        return p, np.asarray(q), np.asarray(d)
+
+    def _inside(self, p):
+        return np.asarray(self.mesh.contains(p), dtype=bool)
+
+    def signed_distance(self, points):
+        """Signed distance (negative inside), shape (m,)."""
+        p, _, d = self._closest(points)
+        return np.where(self._inside(p), -d, d)
+
+    def nearest_points(self, points):
+        """Nearest surface points, shape (m, 3)."""
+        return self._closest(points)[1]
+
+
+@dataclass(frozen=True)
+class Polyhedron(_Obstacle):
+    """The convex hull of a point set (shape (m, 3), not all in one plane)."""
+
+    points: np.ndarray
+    mesh: object = field(init=False, repr=False, compare=False)
+    equations: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        from scipy.spatial import ConvexHull, QhullError
+        import trimesh
+
+        p = np.asarray(self.points, dtype=float)
+        if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 4 or not np.all(np.isfinite(p)):
+            raise GeometryError(f"a polyhedron needs at least 4 finite points [x1, x2, x3], got shape {p.shape}")
+        try:
+            hull = ConvexHull(p)
+        except QhullError:
+            raise GeometryError("the polyhedron's points lie in one plane (no volume)") from None
+        if hull.volume <= 0:
+            raise GeometryError("the polyhedron has no volume")
+        mesh = trimesh.Trimesh(p, hull.simplices, process=True)
+        mesh.fix_normals()
+        object.__setattr__(self, "points", p)
+        object.__setattr__(self, "mesh", mesh)
+        object.__setattr__(self, "equations", hull.equations)
+
+    def signed_distance(self, points):
+        """Signed distance (negative inside), shape (m,)."""
+        import trimesh
+
+        p = _points(points)
+        _, d, _ = trimesh.proximity.closest_point(self.mesh, p)
+        plane = p @ self.equations[:, :3].T + self.equations[:, 3]
+        inside = np.all(plane < 0, axis=1)
+        # inside a convex hull the distance to the surface is the nearest facet plane's
+        return np.where(inside, np.max(plane, axis=1), np.asarray(d))
+
+    def nearest_points(self, points):
+        """Nearest surface points, shape (m, 3)."""
+        import trimesh
+
+        return np.asarray(trimesh.proximity.closest_point(self.mesh, _points(points))[0])

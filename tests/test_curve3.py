@@ -1,0 +1,110 @@
+"""Spatial backbone kinematics against solve_ivp, helix geometry and the planar curves."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from snakeopt import lie
+from snakeopt.curve import ArcPiece, Curve, ModalPiece
+from snakeopt.curve3 import HelixPiece, ModalPiece3, SpatialCurve, embed_planar, planar_frame
+from snakeopt.modes import mode_family
+
+R0 = lie.rotation_matrix(lie.exp_twist((0.3, -0.2, 1.0, 0.0, 0.0, 0.0)))
+
+
+def _ivp(curve, s):
+    """R(s), x(s) by solve_ivp (DOP853, rtol 1e-13) of R' = R [k1, k2, 0]^, x' = t, piece by piece."""
+    y = np.concatenate([curve.frame.ravel(), curve.origin])
+    b, sols = curve.breaks, []
+    for j, piece in enumerate(curve.pieces):
+        def rhs(u, yy, piece=piece, start=b[j]):
+            R = yy[:9].reshape(3, 3)
+            k = piece.kappa(np.array([u - start]))[0]
+            W = np.array([[0, 0, k[1]], [0, 0, -k[0]], [-k[1], k[0], 0]])
+            return np.concatenate([(R @ W).ravel(), R[:, 2]])
+
+        sol = solve_ivp(rhs, (b[j], b[j + 1]), y, method="DOP853", rtol=1e-13, atol=1e-15, dense_output=True)
+        sols.append(sol.sol)
+        y = sol.y[:, -1]
+    idx = np.clip(np.searchsorted(b, s, side="right") - 1, 0, len(sols) - 1)
+    Y = np.array([sols[j](v) for j, v in zip(idx, s)])
+    return Y[:, :9].reshape(-1, 3, 3), Y[:, 9:]
+
+
+@pytest.mark.parametrize("pieces", [
+    (ModalPiece3(mode_family("fourier", 5), (1, 2, -3, 4, 1), (0.5, -1, 2, 3, -2), 0.6),),
+    (ModalPiece3(mode_family("legendre", 4), (8, -3, 5, 2), (-4, 6, 1, -2), 0.5),
+     HelixPiece(0.2, 6.0, 9.0, 0.4), HelixPiece(0.1, 0.0), HelixPiece(0.25, 5.0, 0.0, -2.0)),
+])
+def test_spatial_curve_against_solve_ivp(pieces):
+    c = SpatialCurve(pieces, origin=[0.1, 0.2, 0.3], frame=R0)
+    s = np.array([0.0, 0.05, 0.3, c.breaks[1], 0.93 * c.length, c.length])
+    R, x = c.pose(s)
+    Rr, xr = _ivp(c, s[1:])
+    assert np.allclose(R[1:], Rr, atol=1e-10, rtol=0)
+    assert np.allclose(x[1:], xr, atol=1e-10, rtol=0)
+    assert np.allclose(x[0], c.origin, atol=0, rtol=0) and np.allclose(R[0], R0, atol=1e-15, rtol=0)
+    # orthonormal frames, unit tangent = dx/ds (central differences)
+    assert np.max(np.abs(np.einsum("mji,mjk->mik", R, R) - np.eye(3))) < 1e-13
+    h = 1e-5
+    mid = np.array([0.13, 0.42])
+    fd = (c.position(mid + h) - c.position(mid - h)) / (2 * h)
+    assert np.allclose(fd, c.tangent(mid), atol=1e-7, rtol=0)  # h^2 |x'''| / 6 <= 3e-8
+
+
+def test_helix_has_its_radius_pitch_and_axis():
+    k, tau = 6.0, 9.0
+    c = SpatialCurve((HelixPiece(2.0, k, tau, 0.7),), origin=[0.0, 0.0, 0.0], frame=R0)
+    s = np.linspace(0.0, 2.0, 41)
+    R, x = c.pose(s)
+    # the axis is along the Darboux vector tau t + kappa b (constant in the world for a helix)
+    t, kap = R[:, :, 2], c.kappa(s)
+    n_dir = (kap[:, 1, None] * R[:, :, 0] - kap[:, 0, None] * R[:, :, 1]) / k  # t' / kappa
+    b = np.cross(t, n_dir)
+    axis = tau * t + k * b
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    assert np.allclose(axis, axis[0], atol=1e-12, rtol=0)
+    radius, climb = k / (k * k + tau * tau), tau / math.hypot(k, tau)
+    centre = x + n_dir * radius  # on the axis
+    along = (centre - centre[0]) @ axis[0]
+    assert np.allclose(np.linalg.norm(centre - centre[0] - np.outer(along, axis[0]), axis=1), 0, atol=1e-12, rtol=0)
+    assert np.allclose(along, climb * s, atol=1e-12, rtol=0)
+    assert np.allclose(np.linalg.norm(kap, axis=1), k, atol=1e-12, rtol=0)
+
+
+def test_a_helix_of_no_torsion_is_the_arc():
+    a = SpatialCurve((HelixPiece(0.4, 5.0, 0.0, 1.1),), frame=R0)
+    h = SpatialCurve((HelixPiece(0.4, 5.0, 1e-300, 1.1),), frame=R0)
+    s = np.linspace(0, 0.4, 9)
+    assert np.allclose(a.position(s), h.position(s), atol=1e-14, rtol=0)
+
+
+def test_frame_must_be_a_rotation():
+    with pytest.raises(ValueError, match="frame must be a rotation"):
+        SpatialCurve((HelixPiece(1.0),), frame=np.diag([1.0, 1.0, -1.0]))
+
+
+def test_planar_curves_embed_exactly():
+    fam = mode_family("fourier", 6)
+    c = Curve((ModalPiece(fam, (3.0, -8.0, 15.0, 16.0, -2.0, 0.3), 0.6), ArcPiece(0.2, -15.7), ArcPiece(0.1, 0.0),
+               ArcPiece(0.2, 15.7)), origin=(0.1, -0.2), heading=0.4)
+    e = embed_planar(c)
+    s = np.linspace(0.0, c.length, 301)
+    R, x = e.pose(s)
+    assert np.allclose(x[:, :2], c.position(s), atol=1e-12, rtol=0)
+    assert np.allclose(x[:, 2], 0.0, atol=1e-15, rtol=0)
+    assert np.allclose(R, planar_frame(c.theta(s)), atol=1e-12, rtol=0)
+    k = e.kappa(s)
+    assert np.allclose(k[:, 0], c.kappa(s), atol=1e-12, rtol=0) and np.allclose(k[:, 1], 0, atol=1e-14, rtol=0)
+
+
+def test_every_library_frame_embeds_to_1e10(solved):
+    worst = 0.0
+    for name, (_, _, sol) in solved.items():
+        for f in sol.frames:
+            s = np.linspace(0.0, f.curve.length, 101)
+            x = embed_planar(f.curve).position(s)
+            worst = max(worst, float(np.max(np.abs(x[:, :2] - f.curve.position(s)))), float(np.max(np.abs(x[:, 2]))))
+    assert worst < 1e-10, worst

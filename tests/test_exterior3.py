@@ -1,0 +1,170 @@
+"""The spatial exterior solve: the planar reduction, a second method (SLSQP), binding obstacles."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from snakeopt.curve import Curve, ModalPiece
+from snakeopt.curve3 import planar_frame
+from snakeopt.errors import PlanningError
+from snakeopt.exterior import ExteriorNLP, initial_guess
+from snakeopt.exterior3 import SpatialExteriorNLP, end_normals, segment_curve, solve_exterior3
+from snakeopt.modes import mode_family
+from snakeopt.obstacle3 import Box, Sphere
+
+FAM = mode_family("fourier", 6)
+L = 0.6
+START_R = planar_frame(0.0)
+#: A genuinely spatial end frame for a segment of length L from the origin.
+XT, TT = np.array([0.2, 0.35, 0.25]), np.array([0.3, 0.2, 0.9])
+
+
+@pytest.fixture(scope="module")
+def nlp():
+    return SpatialExteriorNLP(FAM)
+
+
+@pytest.fixture(scope="module")
+def planar():
+    """The planar optimum of a base segment (planar NLP on a finer rule than its default) and its end."""
+    target = (0.8, 0.15, 0.5)
+    pl = ExteriorNLP(FAM, panels=32, nodes=8)
+    r = pl.solve(pl.pack(L, target), initial_guess(FAM, L, target))
+    assert r.success
+    c = Curve((ModalPiece(FAM, tuple(r.coeffs), L),))
+    xe, the = c.end_frame()
+    return r.coeffs, c, np.array([xe[0], xe[1], 0.0]), planar_frame(the)[:, 2], initial_guess(FAM, L, target)
+
+
+def _energy(z):
+    M = FAM.energy_matrix(L)
+    return float(z[:6] @ M @ z[:6] + z[6:] @ M @ z[6:])
+
+
+def test_a_planar_segment_is_the_planar_optimum(nlp, planar):
+    coeffs, c, xT, tT, guess = planar
+    res = solve_exterior3(nlp, (), L, START_R, np.zeros(3), xT, tT, np.r_[guess, np.zeros(6)], planar=True)
+    assert res.residual <= 1e-12
+    assert np.all(res.coeffs2 == 0)
+    assert np.allclose(res.coeffs1, coeffs, atol=1e-6 * np.max(np.abs(coeffs)), rtol=0)
+    s = np.linspace(0.0, L, 201)
+    x = segment_curve(FAM, res.coeffs1, res.coeffs2, L, np.zeros(3), START_R).position(s)
+    assert np.allclose(x[:, :2], c.position(s), atol=1e-10, rtol=0)
+    assert np.allclose(x[:, 2], 0.0, atol=1e-15, rtol=0)
+
+
+def test_a_planar_optimum_can_be_a_saddle_in_space(nlp, planar):
+    coeffs, c, xT, tT, _ = planar
+    E = end_normals(tT)
+    z_star = np.r_[coeffs, np.zeros(6)]
+
+    def cons(z):
+        R, x = segment_curve(FAM, z[:6], z[6:], L, np.zeros(3), START_R).end_pose()
+        return np.concatenate([x - xT, E @ R[:, 2]])
+
+    # the Lagrangian's reduced Hessian in the out-of-plane coefficients, by central differences of the
+    # numeric curve: the multipliers from grad f + J^T lam = 0, the null space of the out-of-plane rows
+    h = 1e-6
+    J = np.array([(cons(z_star + h * e) - cons(z_star - h * e)) / (2 * h) for e in np.eye(12)]).T
+    M = FAM.energy_matrix(L)
+    grad = 2 * np.r_[M @ coeffs, np.zeros(6)]
+    lam = np.linalg.lstsq(J.T, -grad, rcond=None)[0]
+    assert np.max(np.abs(grad + J.T @ lam)) < 1e-5 * np.max(np.abs(grad))  # a KKT point
+
+    def lag(z):
+        return _energy(z) + lam @ cons(z)
+
+    hb, I = 1e-4, np.eye(12)
+    Hbb = np.array([[(lag(z_star + hb * (I[i] + I[j])) - lag(z_star + hb * (I[i] - I[j]))
+                      - lag(z_star - hb * (I[i] - I[j])) + lag(z_star - hb * (I[i] + I[j]))) / (4 * hb * hb)
+                     for j in range(6, 12)] for i in range(6, 12)])
+    out_of_plane = [k for k in range(5) if np.max(np.abs(J[k, 6:])) > 1e-8]
+    assert out_of_plane == [2, 3]
+    Z = np.linalg.svd(J[out_of_plane, 6:])[2][2:].T
+    assert np.min(np.linalg.eigvalsh(Z.T @ (0.5 * (Hbb + Hbb.T)) @ Z)) < -0.1
+    # and so, nudged out of its plane, the segment finds a lower energy through space
+    res = solve_exterior3(nlp, (), L, START_R, np.zeros(3), xT, tT, np.r_[coeffs, 1e-3 * np.ones(6)])
+    assert res.residual <= 1e-12
+    assert _energy(np.r_[res.coeffs1, res.coeffs2]) < 0.9 * _energy(z_star)
+
+
+def _slsqp(xT, tT, z0, obstacles=(), margin=0.0):
+    """The same NLP by scipy's SLSQP over the numeric curve (finite-difference derivatives)."""
+    M = FAM.energy_matrix(L)
+    E = end_normals(tT)
+
+    def end(z):
+        R, x = segment_curve(FAM, z[:6], z[6:], L, np.zeros(3), START_R).end_pose()
+        return np.concatenate([x - xT, E @ R[:, 2]])
+
+    cons = [{"type": "eq", "fun": end}]
+    if obstacles:
+        s = np.linspace(0, L, 601)
+
+        def clear(z):
+            x = segment_curve(FAM, z[:6], z[6:], L, np.zeros(3), START_R).position(s)
+            return np.min([o.signed_distance(x) for o in obstacles], axis=0) - margin
+
+        cons.append({"type": "ineq", "fun": clear})
+    r = minimize(lambda z: z[:6] @ M @ z[:6] + z[6:] @ M @ z[6:], z0, jac=lambda z: 2 * np.r_[M @ z[:6], M @ z[6:]],
+                 constraints=cons, method="SLSQP", options={"ftol": 1e-14, "maxiter": 500})
+    assert r.success, r.message
+    return r.x
+
+
+def test_a_spatial_segment_against_slsqp(nlp):
+    xT, tT = XT, TT
+    z0 = np.r_[np.ones(6), -np.ones(6)]
+    res = solve_exterior3(nlp, (), L, START_R, np.zeros(3), xT, tT, z0)
+    z = np.r_[res.coeffs1, res.coeffs2]
+    assert res.residual <= 1e-12
+    R_end, x_end = segment_curve(FAM, res.coeffs1, res.coeffs2, L, np.zeros(3), START_R).end_pose()
+    assert np.allclose(x_end, xT, atol=1e-12, rtol=0) and R_end[:, 2] @ tT / np.linalg.norm(tT) > 1 - 1e-12
+    ref = _slsqp(xT, tT, z)
+    assert math.isclose(_energy(z), _energy(ref), rel_tol=1e-7)
+    assert np.allclose(z, ref, atol=1e-4 * np.max(np.abs(z)), rtol=0)
+
+
+@pytest.fixture(scope="module")
+def spatial(nlp):
+    res = solve_exterior3(nlp, (), L, START_R, np.zeros(3), XT, TT, np.r_[np.ones(6), -np.ones(6)])
+    return np.r_[res.coeffs1, res.coeffs2]
+
+
+@pytest.mark.parametrize("kind", ["sphere", "box", "sphere in the plane"])
+def test_an_obstacle_binds_at_the_margin(nlp, planar, spatial, kind):
+    margin, in_plane = 0.005, kind == "sphere in the plane"
+    if in_plane:
+        coeffs, _, xT, tT, _ = planar
+        z0 = np.r_[coeffs, np.zeros(6)]
+    else:
+        xT, tT, z0 = XT, TT, spatial
+    free = segment_curve(FAM, z0[:6], z0[6:], L, np.zeros(3), START_R)
+    R, xm = free.pose(np.array([0.45 * L]))
+    side = R[0][:, 0] if not in_plane else R[0][:, 1]  # a normal of the backbone there (n2 lies in the plane)
+    if kind == "box":
+        obstacle = Box(xm[0] + 0.052 * side, [0.05, 0.05, 0.05], R[0])
+    else:
+        obstacle = Sphere(xm[0] + (0.052 if in_plane else 0.03) * side, 0.05)
+    assert obstacle.signed_distance(free.position(np.linspace(0, L, 401))).min() < margin
+    res = solve_exterior3(nlp, (obstacle,), L, START_R, np.zeros(3), xT, tT, z0, margin=margin, planar=in_plane)
+    z = np.r_[res.coeffs1, res.coeffs2]
+    assert res.residual <= 1e-12
+    assert res.active >= 1
+    assert margin - 1e-9 <= res.clearance <= margin + 1e-6
+    # the exact clearance of dense samples sits on the margin
+    s = np.linspace(0, L, 4001)
+    x = segment_curve(FAM, res.coeffs1, res.coeffs2, L, np.zeros(3), START_R).position(s)
+    assert abs(obstacle.signed_distance(x).min() - margin) < 1e-7
+    if not in_plane:
+        ref = _slsqp(xT, tT, z, (obstacle,), margin)
+        assert math.isclose(_energy(z), _energy(ref), rel_tol=1e-5)
+
+
+def test_an_unreachable_end_fails_in_one_line(nlp):
+    with pytest.raises(PlanningError, match=r"exterior segment: IPOPT \w+ in round 1") as e:
+        solve_exterior3(nlp, (), L, START_R, np.zeros(3), np.array([0.0, 0.9, 0.0]), np.array([0.0, 1.0, 0.0]),
+                        np.r_[np.ones(6), np.zeros(6)])
+    assert "\n" not in str(e.value)
