@@ -42,7 +42,7 @@ from .curve import ArcPiece, Curve, ModalPiece
 from .modes import ModeFamily
 
 __all__ = ["HelixPiece", "ModalPiece3", "SpatialCurve", "planar_frame", "embed_planar", "rotation_about_tangent",
-           "PANEL_TURN", "MIN_PANELS"]
+           "lipschitz_minimum", "PANEL_TURN", "MIN_PANELS"]
 
 #: Largest turn |kappa| h of one Magnus panel of a modal piece (error per panel below ~1e-14).
 PANEL_TURN = 0.05
@@ -287,3 +287,49 @@ def embed_planar(curve: Curve) -> SpatialCurve:
             raise TypeError(f"embed_planar needs ArcPiece or ModalPiece pieces, got {type(p).__name__}")
     origin = np.array([curve.origin[0], curve.origin[1], 0.0])
     return SpatialCurve(tuple(pieces), origin, planar_frame(curve.heading))
+
+
+def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60):
+    """A certified lower bound of min fn(x(s)) over s in [a, b] for a 1-Lipschitz fn of the point.
+
+    A distance to a set is 1-Lipschitz in space and |x'| = 1, so on [s0, s1] it is at least
+    (f(s0) + f(s1) - (s1 - s0)) / 2. Intervals are halved while that bound is below ``floor`` and
+    more than ``tol`` under the smallest value sampled. The bound is within ``tol`` of the true
+    minimum wherever the minimum is below ``floor``.
+
+    Parameters
+    ----------
+    curve : SpatialCurve
+    fn : callable
+        Points shape (m, 3) -> values shape (m,), 1-Lipschitz.
+
+    Returns
+    -------
+    bound : float
+    best : float
+        The smallest value sampled.
+    s : ndarray, shape (n0 + 1,), values : ndarray, shape (n0 + 1,)
+        The first, even samples and their values (where the local minima are).
+    """
+    s = np.linspace(a, b, n0 + 1)
+    f = fn(curve.position(s))
+    s0, f0 = s, f
+    best = float(np.min(f))
+    lo, hi, fa, fb = s[:-1], s[1:], f[:-1], f[1:]
+    bound = math.inf
+    for _ in range(max_depth):
+        lb = 0.5 * (fa + fb - (hi - lo))
+        done = (lb >= floor) | (lb >= best - tol)
+        if np.any(done):
+            bound = min(bound, float(np.min(lb[done])))
+        if np.all(done):
+            break
+        lo, hi, fa, fb = lo[~done], hi[~done], fa[~done], fb[~done]
+        mid = 0.5 * (lo + hi)
+        fm = fn(curve.position(mid))
+        best = min(best, float(np.min(fm)))
+        lo, hi = np.concatenate([lo, mid]), np.concatenate([mid, hi])
+        fa, fb = np.concatenate([fa, fm]), np.concatenate([fm, fb])
+    else:
+        bound = min(bound, float(np.min(0.5 * (fa + fb - (hi - lo)))))
+    return min(bound, best), best, s0, f0

@@ -27,7 +27,7 @@ at the panel ends and at exchange points between them; a sphere's row is exact, 
 obstacle's is its supporting plane at the nearest point, offset by the margin, so a solution that
 meets its rows keeps the margin at those points. :func:`solve_exterior3` re-linearizes the rows at
 each solution and moves the exchange points onto the dense local minima of the exact clearance
-until the certified clearance (dense samples less the chord sagitta) holds.
+until the certified clearance (:func:`snakeopt.curve3.lipschitz_minimum`) holds.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ import casadi as ca
 import numpy as np
 
 from . import interrupt, lie
-from .curve3 import ModalPiece3, SpatialCurve
+from .curve3 import ModalPiece3, SpatialCurve, lipschitz_minimum
 from .errors import PlanningError
 from .modes import ModeFamily
 from .obstacle3 import ROW3_WIDTH, UNUSED_ROW3, row_value
@@ -313,20 +313,6 @@ class SpatialExteriorNLP:
         return z, str(st.get("return_status")), ok, int(st.get("iter_count", -1)), np.array(out["lam_g"]).ravel()
 
 
-def _dense_clearance(curve, obstacles, margin, kappa_bound):
-    """Certified clearance of a segment from obstacles: dense samples' signed distances less the
-    chord sagitta kappa_bound h^2 / 8; returns (clearance, sample arc lengths, per-sample clearance)."""
-    L = curve.length
-    n = max(64, int(math.ceil(L * math.sqrt(max(kappa_bound, 1e-12) / (8 * 1e-10)))) + 1)
-    n = min(n, 200_000)
-    s = np.linspace(0.0, L, n)
-    x = curve.position(s)
-    h = L / (n - 1)
-    sag = kappa_bound * h * h / 8
-    d = np.min(np.stack([o.signed_distance(x) for o in obstacles]), axis=0) - sag
-    return float(np.min(d)), s, d
-
-
 #: End-constraint error (problem units) the deferred correction works down to.
 CORRECTION_TOL = 1e-13
 #: Most deferred-correction re-solves a round.
@@ -354,13 +340,24 @@ def _correct(nlp, p, z, lam, curve, target_point, planar):
         x_nlp, t_nlp = nlp.end(z, q)
         q[nlp.layout["xT"]] = xT + (x_nlp - x_end)
         q[nlp.layout["eshift"]] = eT @ (t_nlp - R_end[:, 2])
-        z, status, ok, it, lam = nlp.solve(q, z, lam, screen=False, planar=planar)
+        z, status, ok, it, lam = nlp.solve(q, z, lam, screen=True, planar=planar)
         iters += it
         if not ok:
             raise PlanningError(f"exterior segment: IPOPT {status} in the deferred correction (end error "
                                 f"{np.max(np.abs(err)):.3e}); more panels may help")
         curve = segment_curve(nlp.family, z[:n], z[n:], curve.length, curve.origin, curve.frame)
     return z, curve, iters, lam
+
+
+def _refine(curve, obstacles, s, i):
+    """The arc length of the clearance's local minimum bracketed by the samples either side of s[i]
+    (Brent's method to 1e-13 of the length): an exchange point on the contact itself."""
+    from scipy.optimize import minimize_scalar
+
+    lo, hi = s[max(i - 1, 0)], s[min(i + 1, s.size - 1)]
+    r = minimize_scalar(lambda u: float(np.min([o.signed_distance(curve.position(np.array([u])))[0] for o in obstacles])),
+                        bounds=(lo, hi), method="bounded", options={"xatol": 1e-13 * curve.length})
+    return float(r.x)
 
 
 #: Rows that bind are re-linearized at each solution until the coefficients move less than this
@@ -374,8 +371,8 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
     """Solve one spatial exterior segment with the clearance held between samples.
 
     Each round linearizes every obstacle at every clearance point (the panel ends and the exchange
-    points; the ``planes`` nearest obstacles of each), solves, and certifies the result on dense
-    samples (exact distances less the chord sagitta). Where the certified clearance is below
+    points; the ``planes`` nearest obstacles of each), solves, and certifies the result
+    (:func:`snakeopt.curve3.lipschitz_minimum` over exact distances). Where the certified clearance is below
     ``margin - tol`` the exchange points move to the dense local minima of the clearance, and the
     next round begins from the solution; where it holds but rows bind, the rows are linearized
     again at the solution until the coefficients settle (:data:`SETTLED_RTOL`), so a contact ends
@@ -402,13 +399,17 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
     for rnd in range(1, max_rounds + 1):
         if obstacles:
             pts = nlp.points(z, p)
+            used = np.r_[np.ones(P, dtype=bool), tau > 0]  # an exchange slot at 0 is unused
             rows = np.tile(UNUSED_ROW3, (P + E, F, 1))
-            for k, x in enumerate(pts):
-                if k >= P and tau[k - P] == 0.0:
-                    continue  # an unused exchange slot
-                near = np.argsort([float(o.signed_distance(x[None])[0]) for o in obstacles])[:F]
-                for j, oi in enumerate(near):
-                    rows[k, j] = obstacles[oi].row(x, margin)
+            dist = np.stack([o.signed_distance(pts[used]) for o in obstacles])  # (obstacles, points)
+            near = np.argsort(dist, axis=0)[:F]  # the F nearest obstacles of each point
+            idx = np.flatnonzero(used)
+            for oi, o in enumerate(obstacles):
+                hit = np.any(near == oi, axis=0)
+                if np.any(hit):
+                    r = o.rows(pts[idx[hit]], margin)
+                    slot = np.argmax(near[:, hit] == oi, axis=0)
+                    rows[idx[hit], slot] = r
             p = nlp.with_rows(p, rows.reshape(-1, ROW3_WIDTH), tau)
         z, status, ok, it, lam = nlp.solve(p, z, lam, screen=rnd == 1, planar=planar)
         iters += it
@@ -420,11 +421,12 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
         if target_point is not None:
             z, curve, it, lam = _correct(nlp, p, z, lam, curve, target_point, planar)
             iters += it
-        kb = float(np.max(np.hypot(*curve.kappa(np.linspace(0, length, 513)).T))) * 1.01 + 1e-9
         if not obstacles:
             clearance = math.inf
             break
-        clearance, s, d = _dense_clearance(curve, obstacles, margin, kb)
+        clearance, _, s, d = lipschitz_minimum(
+            curve, lambda X: np.min([o.signed_distance(X) for o in obstacles], axis=0), 0.0, length, margin + 1e-6,
+            tol / 10)  # resolved finer than the tolerance it is held to
         bound = np.abs(lam[nlp.n_eq + nlp.n_sense + nlp.n_kappa:]) > 1e-8
         settled = z_prev is not None and np.max(np.abs(z - z_prev)) <= SETTLED_RTOL * max(1.0, np.max(np.abs(z)))
         if clearance >= margin - tol and (not np.any(bound) or settled):
@@ -432,11 +434,12 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
         z_prev = z
         if clearance >= margin - tol:
             continue  # certified, but rows bind: re-linearize at the solution until it settles
-        # exchange points at the deepest local minima of the dense clearance below the margin
-        lo = np.flatnonzero((d < margin - tol) & np.r_[True, d[1:] <= d[:-1]] & np.r_[d[:-1] <= d[1:], True])
+        # exchange points at the deepest local minima of the even samples that may dip below the
+        # margin between samples (their Lipschitz slack is one sample spacing)
+        lo = np.flatnonzero((d < margin + (s[1] - s[0])) & np.r_[True, d[1:] <= d[:-1]] & np.r_[d[:-1] <= d[1:], True])
         pick = lo[np.argsort(d[lo])][:E]
         keep = [t for t in tau if t > 0]
-        new = sorted(set(keep[: E - len(pick)]) | {float(s[i] / length) for i in pick})
+        new = sorted(set(keep[: E - len(pick)]) | {_refine(curve, obstacles, s, i) / length for i in pick})
         tau = np.zeros(E)
         tau[: len(new)] = np.clip(new, 1e-12, 1 - 1e-12)[:E]
     else:

@@ -1,4 +1,4 @@
-"""Spatial obstacles: spheres, boxes, capsules, cylinders, convex polyhedra and triangle meshes.
+"""Spatial obstacles: spheres, boxes, capsules, cylinders, prisms, convex polyhedra, triangle meshes.
 
 Every obstacle gives the exact signed distance of points (negative inside) and the nearest point
 of its surface; spheres, boxes, capsules and cylinders by closed forms, polyhedra and meshes by
@@ -23,7 +23,7 @@ import numpy as np
 
 from .errors import GeometryError
 
-__all__ = ["Sphere", "Box", "Capsule", "Cylinder", "Polyhedron", "Mesh", "ROW3_WIDTH", "UNUSED_ROW3",
+__all__ = ["Sphere", "Box", "Capsule", "Cylinder", "Prism", "Polyhedron", "Mesh", "ROW3_WIDTH", "UNUSED_ROW3",
            "row_value", "load_mesh"]
 
 #: Columns of a spatial obstacle row: wc, c (3), rho, n (3), c0.
@@ -64,19 +64,26 @@ def _rotation(R):
 
 
 class _Obstacle:
-    """Shared queries: the plane row and the nearest surface point from signed distances."""
+    """Shared queries: the plane rows from the nearest surface points and signed distances."""
+
+    def rows(self, points, margin=0.0):
+        """The NLP rows at points x0 (shape (m, 3); see the module notes), shape (m, ROW3_WIDTH)."""
+        P = _points(points)
+        q = self.nearest_points(P)
+        d = self.signed_distance(P)
+        sep = P - q
+        nl = np.linalg.norm(sep, axis=1)
+        out = np.zeros((P.shape[0], ROW3_WIDTH))
+        on = nl == 0.0
+        n = sep / np.where(on, 1.0, nl)[:, None] * np.where(d >= 0, 1.0, -1.0)[:, None]
+        out[:, 5:8] = n
+        out[:, 8] = np.sum(n * q, axis=1) + margin
+        out[on, 8] = 1.0  # on the surface: no direction to separate along, g = -1 until moved
+        return out
 
     def row(self, x0, margin=0.0):
-        """The NLP row at x0 (see the module notes), shape (ROW3_WIDTH,)."""
-        x0 = np.asarray(x0, dtype=float).reshape(3)
-        q = self.nearest_points(x0[None])[0]
-        d = float(self.signed_distance(x0[None])[0])
-        sep = x0 - q
-        nl = float(np.linalg.norm(sep))
-        if nl == 0.0:
-            return np.concatenate([[0.0], np.zeros(4), [0.0, 0.0, 0.0], [1.0]])  # on the surface: g = -1
-        n = sep / nl * (1.0 if d >= 0 else -1.0)
-        return np.concatenate([[0.0], np.zeros(4), n, [float(n @ q) + margin]])
+        """The NLP row at one point x0, shape (ROW3_WIDTH,)."""
+        return self.rows(np.asarray(x0, dtype=float).reshape(1, 3), margin)[0]
 
 
 @dataclass(frozen=True)
@@ -104,9 +111,10 @@ class Sphere(_Obstacle):
         r = np.where(r > 0, r, 1.0)
         return self.center + d / r[:, None] * self.radius
 
-    def row(self, x0, margin=0.0):
-        """The exact row: |x - c| - (radius + margin) >= 0."""
-        return np.concatenate([[1.0], self.center, [self.radius + margin], [0.0, 0.0, 0.0], [0.0]])
+    def rows(self, points, margin=0.0):
+        """The exact row, whatever the point: |x - c| - (radius + margin) >= 0; shape (m, ROW3_WIDTH)."""
+        row = np.concatenate([[1.0], self.center, [self.radius + margin], [0.0, 0.0, 0.0], [0.0]])
+        return np.tile(row, (_points(points).shape[0], 1))
 
 
 @dataclass(frozen=True)
@@ -240,6 +248,61 @@ class Cylinder(_Obstacle):
         rc = np.where(inside & (dr >= dz), self.radius, np.minimum(r, self.radius))
         zc = np.where(inside & (dz > dr), np.copysign(H, z), np.clip(z, -H, H))
         return mid + zc[:, None] * e + rc[:, None] * u
+
+
+@dataclass(frozen=True)
+class Prism(_Obstacle):
+    """A polygon (shape (k, 2) in the x1-x2 plane, convex or not) extruded over x3 in [z0, z1]:
+    a planar obstacle in space. Distances are exact: shapely's in the plane, combined with the
+    extent in x3 as for a cylinder."""
+
+    vertices: np.ndarray
+    z0: float
+    z1: float
+    polygon: object = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        import shapely
+
+        v = np.asarray(self.vertices, dtype=float)
+        if v.ndim != 2 or v.shape[1] != 2 or v.shape[0] < 3 or not np.all(np.isfinite(v)):
+            raise GeometryError(f"a prism needs at least 3 finite points [x1, x2], got shape {v.shape}")
+        g = shapely.Polygon(v)
+        if not g.is_valid or g.area <= 0:
+            raise GeometryError(f"the prism's polygon is not simple or has no area ({shapely.is_valid_reason(g)})")
+        if not (math.isfinite(self.z0) and math.isfinite(self.z1) and self.z1 > self.z0):
+            raise GeometryError(f"a prism needs z0 < z1, got {self.z0}, {self.z1}")
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "polygon", g)
+
+    def _plane(self, P):
+        import shapely
+
+        pts = shapely.points(P[:, :2])
+        d = shapely.distance(self.polygon.exterior, pts)
+        inside = shapely.contains_xy(self.polygon, P[:, 0], P[:, 1])
+        q = shapely.get_coordinates(shapely.shortest_line(self.polygon.exterior, pts)).reshape(-1, 2, 2)[:, 0, :]
+        return np.where(inside, -d, d), q
+
+    def signed_distance(self, points):
+        """Signed distance (negative inside), shape (m,)."""
+        P = _points(points)
+        dr, _ = self._plane(P)
+        mid, H = 0.5 * (self.z0 + self.z1), 0.5 * (self.z1 - self.z0)
+        dz = np.abs(P[:, 2] - mid) - H
+        return np.hypot(np.maximum(dr, 0), np.maximum(dz, 0)) + np.minimum(np.maximum(dr, dz), 0.0)
+
+    def nearest_points(self, points):
+        """Nearest surface points, shape (m, 3)."""
+        P = _points(points)
+        dr, q = self._plane(P)
+        mid, H = 0.5 * (self.z0 + self.z1), 0.5 * (self.z1 - self.z0)
+        dz = np.abs(P[:, 2] - mid) - H
+        inside = (dr < 0) & (dz < 0)
+        # outside or on the side: the plane's nearest point (or the point itself inside the outline)
+        xy = np.where(((dr >= 0) | (inside & (dr >= dz)))[:, None], q, P[:, :2])
+        z = np.where(inside & (dz > dr), mid + np.copysign(H, P[:, 2] - mid), np.clip(P[:, 2], self.z0, self.z1))
+        return np.column_stack([xy, z])
 
 
 def load_mesh(path):

@@ -1,0 +1,302 @@
+"""Spatial insertion through one tunnel: the base segment and the interior, stepped in depth.
+
+At insertion depth d the backbone s in [0, L] is the ``base`` exterior segment of length L - d
+from the base frame to the tunnel's entrance (the spatial eqs 11-12 of :mod:`snakeopt.exterior3`:
+end position and tangent, roll free) and the ``tunnel`` interior of length d, the tunnel's
+curvature as a travelling wave turned by the roll the base segment arrives with
+(:meth:`snakeopt.tunnel3.SpatialTunnel.body_kappa`). The first step tries the planar planner's
+cold starts and keeps the lowest bending energy; each later step starts IPOPT from the previous
+step's coefficients; every frame is certified (:func:`certify3`).
+
+This is the spatial stepper for the base and tunnel phases; the connector, between and tip
+segments, several tunnels and the problem files are the planar planner's, still to be made
+dimension-generic (issue 15's notes say where this stands).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .curve3 import HelixPiece, ModalPiece3, SpatialCurve, lipschitz_minimum, planar_frame
+from .errors import PlanningError
+from .exterior import initial_guess
+from .exterior3 import SpatialExteriorNLP, solve_exterior3
+from .modes import ModeFamily, mode_family
+from .obstacle3 import Cylinder, Prism
+from .tunnel3 import SpatialTunnel, arc, line, nearest_on_curve
+
+__all__ = ["SpatialProblem", "SpatialFrame", "Certificate3", "plan3", "certify3", "embed_problem", "tube_wall_distance",
+           "RESIDUAL_TOL", "CLEARANCE_TOL3"]
+
+#: Largest end-constraint error of a certified frame (position and tangent).
+RESIDUAL_TOL = 1e-9
+#: Certified clearance may fall short of the margin by this much.
+CLEARANCE_TOL3 = 1e-9
+
+
+@dataclass(frozen=True)
+class SpatialProblem:
+    """A spatial insertion problem: an arm of ``length`` from the base frame into one tunnel.
+
+    Attributes
+    ----------
+    base_point : ndarray, shape (3,)
+    base_frame : ndarray, shape (3, 3)
+        [n1 n2 t] at s = 0.
+    tunnel : SpatialTunnel
+    obstacles : tuple
+        :mod:`snakeopt.obstacle3` obstacles.
+    family : ModeFamily
+        The base segment's modes (both bending directions).
+    margin : float
+        Clearance the backbone keeps from obstacles and the tube's wall.
+    depth : (float, float)
+        First and last insertion depth; ``steps`` frames evenly between.
+    planar : bool
+        The problem lies in the plane of the base frame's n2 and t (kappa2 held at zero).
+    """
+
+    length: float
+    max_curvature: float
+    base_point: np.ndarray
+    base_frame: np.ndarray
+    tunnel: SpatialTunnel
+    obstacles: tuple
+    family: ModeFamily
+    margin: float
+    steps: int
+    depth: tuple
+    planar: bool = False
+    name: str = "spatial"
+
+    def depths(self):
+        """The depth of every frame, shape (steps,)."""
+        return np.linspace(self.depth[0], self.depth[1], self.steps)
+
+
+@dataclass(frozen=True)
+class Certificate3:
+    """The checks of one spatial frame (each a number; ``failures`` names those beyond tolerance)."""
+
+    residual: float
+    interior_offset: float
+    clearance: float
+    wall_clearance: float
+    max_kappa: float
+    failures: tuple = ()
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+
+@dataclass(frozen=True)
+class SpatialFrame:
+    """One frame: the depth, the base segment's coefficients and roll, the whole backbone."""
+
+    depth: float
+    coeffs1: np.ndarray
+    coeffs2: np.ndarray
+    roll: float
+    curve: SpatialCurve = field(repr=False)
+    iterations: int = 0
+    active: int = 0
+    seconds: float = 0.0
+    certificate: Certificate3 | None = None
+
+
+def _roll(R_end, R_tunnel):
+    """The roll psi with R_end = R_tunnel Rz(psi) (the tangents agree)."""
+    M = R_tunnel.T @ R_end
+    return math.atan2(M[1, 0], M[0, 0])
+
+
+def _interior_pieces(tunnel, depth, roll):
+    """The tunnel's pieces over [0, depth], bending directions turned by -roll (body curvature)."""
+    out, b = [], tunnel.breaks
+    for j, p in enumerate(tunnel.pieces):
+        lo, hi = b[j], min(depth, b[j + 1])
+        if hi > lo:
+            out.append(HelixPiece(hi - lo, p.curvature, p.torsion, p.direction - roll))
+    return out
+
+
+def _first_guesses(problem, length, periods=(1, 2, 3)):
+    """Buckled first guesses (:func:`snakeopt.exterior.initial_guess`, both branches of eq 8 for
+    each number of periods, as the planar planner's cold starts) in the plane that holds the base
+    tangent and the entrance: the base frame turned about its tangent by psi so that the entrance
+    has no n1' component, each planar guess bending in (n2', t) as kappa1' (toward -n2'), then
+    turned back, kappa = Rz(psi) (kappa1', 0). A planar problem has psi = 0. Shape (k, 2 count)."""
+    R0 = problem.base_frame
+    d = R0.T @ (problem.tunnel.entrance - problem.base_point)
+    tT = R0.T @ problem.tunnel.direction
+    psi = 0.0 if problem.planar or math.hypot(d[0], d[1]) < 1e-12 else math.atan2(-d[0], d[1])
+    c, s = math.cos(psi), math.sin(psi)
+    dp = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
+    tp = np.array([c * tT[0] + s * tT[1], -s * tT[0] + c * tT[1], tT[2]])
+    target = (math.atan2(-tp[1], tp[2]), -dp[1], dp[2])
+    out = []
+    for k in periods:
+        for branch in (+1, -1):
+            a = initial_guess(problem.family, length, target, branch, periods=k)
+            z = np.concatenate([c * a, s * a])
+            if not any(np.allclose(z, y, rtol=0, atol=1e-12) for y in out):
+                out.append(z)
+    return np.array(out)
+
+
+def _energy(family, length, z):
+    n = family.count
+    M = family.energy_matrix(length)
+    return float(z[:n] @ M @ z[:n] + z[n:] @ M @ z[n:])
+
+
+def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certify=True):
+    """Plan the insertion: one certified :class:`SpatialFrame` per depth.
+
+    Raises
+    ------
+    PlanningError
+        An exterior solve fails (the message names the step and depth) or a frame fails its
+        certificate.
+    """
+    nlp = nlp or SpatialExteriorNLP(problem.family)
+    tunnel, L = problem.tunnel, problem.length
+    R_T0, _ = tunnel.pose(np.array(0.0))
+    frames, z = [], None
+    for k, d in enumerate(problem.depths()):
+        t0 = time.perf_counter()
+        l = L - d
+        solve = lambda z0: solve_exterior3(  # noqa: E731
+            nlp, problem.obstacles, l, problem.base_frame, problem.base_point, tunnel.entrance, tunnel.direction, z0,
+            margin=problem.margin, kmax=problem.max_curvature, planar=problem.planar)
+        try:
+            if z is None:
+                # a cold start: every first guess, the lowest bending energy kept
+                found, last = [], None
+                for z0 in _first_guesses(problem, l):
+                    try:
+                        found.append(solve(z0))
+                    except PlanningError as exc:
+                        last = exc
+                if not found:
+                    raise last
+                res = min(found, key=lambda r: _energy(problem.family, l, np.concatenate([r.coeffs1, r.coeffs2])))
+            else:
+                res = solve(z)
+        except PlanningError as exc:
+            raise PlanningError(f"step {k} (depth {d:.6g}), segment base: {exc}") from None
+        z = np.concatenate([res.coeffs1, res.coeffs2])
+        base = ModalPiece3(problem.family, res.coeffs1, res.coeffs2, l)
+        R_end = base.pose(np.array([l]))[0][0]
+        roll = _roll(problem.base_frame @ R_end, R_T0)
+        curve = SpatialCurve((base, *_interior_pieces(tunnel, d, roll)), problem.base_point, problem.base_frame)
+        frame = SpatialFrame(float(d), res.coeffs1, res.coeffs2, roll, curve, res.iterations, res.active,
+                             time.perf_counter() - t0)
+        if certify:
+            cert = certify3(problem, frame)
+            if not cert.ok:
+                raise PlanningError(f"step {k} (depth {d:.6g}): the frame fails its certificate: {'; '.join(cert.failures)}")
+            frame = SpatialFrame(**{**frame.__dict__, "certificate": cert})
+        frames.append(frame)
+    return tuple(frames)
+
+
+def tube_wall_distance(tunnel: SpatialTunnel, points, tol=1e-12):
+    """Distance of points (shape (m, 3)) from the tube's wall, a thin surface at width / 2 from the
+    centreline between its two end rims; shape (m,).
+
+    Where the nearest centreline point is inside the tunnel the distance is |d - width / 2|;
+    where it is an end, the distance to that end's rim circle.
+    """
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    d, u = nearest_on_curve(tunnel.centreline, P, tol, tunnel.max_curvature)
+    h = tunnel.width / 2
+    out = np.abs(d - h)
+    for end in (0.0, tunnel.length):
+        at = np.abs(u - end) <= 1e-12
+        if np.any(at):
+            R, c = tunnel.pose(np.array([end]))
+            t = R[0][:, 2]
+            rel = P[at] - c[0]
+            axial = rel @ t
+            radial = np.linalg.norm(rel - np.outer(axial, t), axis=1)
+            out[at] = np.hypot(axial, radial - h)
+    return out
+
+
+def certify3(problem: SpatialProblem, frame: SpatialFrame) -> Certificate3:
+    """Check one frame with exact geometry.
+
+    - residual: the base segment's end position and tangent against the entrance's (<= RESIDUAL_TOL);
+    - interior_offset: the largest distance of the interior's samples from the centreline (<= 1e-9);
+    - clearance: the backbone's distance from the obstacles, certified between samples by
+      :func:`lipschitz_minimum` (>= margin - CLEARANCE_TOL3);
+    - wall_clearance: the base segment's distance from the tube wall (the same way) and the
+      interior's (width / 2 less its offset) (>= margin - CLEARANCE_TOL3);
+    - max_kappa: the largest |kappa| sampled (<= max_curvature (1 + 1e-6)).
+    """
+    tunnel, L, c = problem.tunnel, problem.length, frame.curve
+    l = L - frame.depth
+    R, x = c.pose(np.array([l]))
+    residual = max(float(np.max(np.abs(x[0] - tunnel.entrance))),
+                   float(np.linalg.norm(np.cross(R[0][:, 2], tunnel.direction))))
+    interior_offset = 0.0
+    if frame.depth > 0:
+        si = np.linspace(l, L, 257)
+        interior_offset = float(np.max(nearest_on_curve(tunnel.centreline, c.position(si), 1e-13,
+                                                        tunnel.max_curvature)[0]))
+    floor = problem.margin + 1e-6
+    clearance = math.inf
+    if problem.obstacles:
+        def dist(X):
+            return np.min([o.signed_distance(X) for o in problem.obstacles], axis=0)
+
+        clearance = lipschitz_minimum(c, dist, 0.0, L, floor, CLEARANCE_TOL3 / 10)[0]
+    wall = (lipschitz_minimum(c, lambda X: tube_wall_distance(tunnel, X), 0.0, l, floor, CLEARANCE_TOL3 / 10)[0]
+            if l > 0 else math.inf)
+    if frame.depth > 0:
+        wall = min(wall, tunnel.width / 2 - interior_offset)
+    kap = float(np.max(np.linalg.norm(c.kappa(np.linspace(0.0, L, 4097)), axis=1)))
+    failures = []
+    if not residual <= RESIDUAL_TOL:
+        failures.append(f"end constraints off by {residual:.3e} (> {RESIDUAL_TOL:g})")
+    if not interior_offset <= 1e-9:
+        failures.append(f"interior {interior_offset:.3e} off the centreline")
+    if not clearance >= problem.margin - CLEARANCE_TOL3:
+        failures.append(f"clearance {clearance:.6g} below the margin {problem.margin:.6g}")
+    if not wall >= problem.margin - CLEARANCE_TOL3:
+        failures.append(f"clearance from the tube wall {wall:.6g} below the margin {problem.margin:.6g}")
+    if not kap <= problem.max_curvature * (1 + 1e-6):
+        failures.append(f"|kappa| {kap:.6g} above the bound {problem.max_curvature:.6g}")
+    return Certificate3(residual, interior_offset, clearance, wall, kap, tuple(failures))
+
+
+def embed_problem(problem, depth=None, steps=None) -> SpatialProblem:
+    """A planar :class:`snakeopt.problem.Problem` with one tunnel as a spatial one in the plane x3 = 0.
+
+    Circles become cylinders and polygons prisms, both 10 lengths tall about x3 = 0; the tunnel's arcs bend toward -n2 (planar kappa > 0) or +n2; the base frame is
+    :func:`snakeopt.curve3.planar_frame` of the base heading. The problem is ``planar``.
+    """
+    if len(problem.tunnels) != 1:
+        raise ValueError(f"embed_problem takes a problem with one tunnel, got {len(problem.tunnels)}")
+    T = problem.tunnels[0]
+    pieces = [line(l) if k == 0 else arc(l, abs(k), -math.copysign(math.pi / 2, k)) for l, k in T.pieces]
+    th = T.heading
+    tunnel = SpatialTunnel([*T.entrance, 0.0], [math.sin(th), math.cos(th), 0.0], [0.0, 0.0, -1.0], T.width, pieces)
+    H = 10 * problem.length
+    obstacles = []
+    for o in problem.obstacles:
+        if o.kind == "circle":
+            obstacles.append(Cylinder([*o.center, -H / 2], [*o.center, H / 2], o.radius))
+        else:
+            obstacles.append(Prism(o.vertices, -H / 2, H / 2))
+    d = problem.schedule.depth if depth is None else depth
+    return SpatialProblem(problem.length, problem.max_curvature, np.array([*problem.base_position, 0.0]),
+                          planar_frame(problem.base_heading), tunnel, tuple(obstacles),
+                          mode_family(problem.exterior.modes, problem.exterior.count),
+                          problem.backbone_clearance, steps or problem.schedule.steps, tuple(d), True, problem.name)

@@ -1,0 +1,125 @@
+"""The spatial insertion stepper: the planar reduction, a helical tunnel, the certificate's checks."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from snakeopt.curve3 import SpatialCurve
+from snakeopt.errors import PlanningError
+from snakeopt.exterior3 import SpatialExteriorNLP
+from snakeopt.modes import mode_family
+from snakeopt.obstacle3 import Sphere
+from snakeopt.planner import Planner
+from snakeopt.planner3 import SpatialProblem, certify3, embed_problem, plan3, tube_wall_distance
+from snakeopt.problem import load_problem
+from snakeopt.tunnel3 import SpatialTunnel, helix, line
+
+FAM = mode_family("fourier", 6)
+
+
+@pytest.fixture(scope="module")
+def nlp():
+    return SpatialExteriorNLP(FAM)
+
+
+def test_a_planar_problem_in_space_reproduces_the_planar_frames(nlp):
+    pb = load_problem("problems/s_bend.toml").with_options(steps=6, depth=(0.1, 0.55))
+    planar = Planner(pb).plan()
+    frames = plan3(embed_problem(pb), nlp)
+    assert len(frames) == len(planar.frames) == 6
+    s = np.linspace(0.0, pb.length, 401)
+    for f, g in zip(frames, planar.frames):
+        assert f.depth == g.depth and f.certificate.ok
+        x = f.curve.position(s)
+        assert np.allclose(x[:, :2], g.curve.position(s), atol=1e-10, rtol=0)
+        assert np.allclose(x[:, 2], 0.0, atol=1e-15, rtol=0)
+
+
+def _helical(obstacles=(), steps=6):
+    tunnel = SpatialTunnel([0.05, 0.1, 0.45], [0.2, 0.3, 1.0], [1.0, 0.0, 0.0], 0.05,
+                           (line(0.05), helix(0.35, 8.0, 6.0, 0.5), line(0.05)))
+    return SpatialProblem(1.0, 30.0, np.zeros(3), np.eye(3), tunnel, tuple(obstacles), FAM, 0.01, steps, (0.0, 0.4),
+                          name="helical")
+
+
+@pytest.fixture(scope="module")
+def helical(nlp):
+    free = plan3(_helical(), nlp)
+    # a sphere just inside the margin of the base segment's middle in the first frame
+    f = free[0]
+    R, x = f.curve.pose(np.array([0.5 * (1.0 - f.depth)]))
+    sphere = Sphere(x[0] + R[0][:, 0] * (0.04 + 0.01 - 0.004), 0.04)
+    pb = _helical((sphere,))
+    return free, pb, plan3(pb, nlp)
+
+
+def test_a_helical_tunnel_is_followed_and_certified(helical):
+    free, pb, frames = helical
+    for f in free + frames:
+        c = f.certificate
+        assert c.ok and c.residual <= 1e-9 and c.interior_offset <= 1e-9
+        assert c.wall_clearance >= 0.01 - 1e-9
+    # the interior carries the helix's curvature turned by the base segment's roll
+    f = frames[-1]
+    s = np.linspace(1.0 - f.depth + 1e-9, 1.0 - 1e-9, 50)
+    u = s - (1.0 - f.depth)
+    assert np.allclose(f.curve.kappa(s), pb.tunnel.body_kappa(u, f.roll), atol=1e-12, rtol=0)
+
+
+def test_the_sphere_binds_in_some_frames(helical):
+    _, pb, frames = helical
+    active = [f for f in frames if f.active]
+    assert active, "no frame has an active obstacle row"
+    for f in active:
+        assert abs(f.certificate.clearance - pb.margin) < 1e-6
+    assert all(f.certificate.clearance >= pb.margin - 1e-9 for f in frames)
+    # the free plan goes through the margin where the sphere now is
+    assert pb.obstacles[0].signed_distance(helical[0][0].curve.position(np.linspace(0, 1, 2001))).min() < pb.margin
+
+
+def _broken(frame, **changes):
+    return dataclasses.replace(frame, **changes)
+
+
+def test_the_certificate_finds_real_violations(helical):
+    free, pb, frames = helical
+    f = frames[2]
+    base = f.curve.pieces[0]
+    # the interior turned by a wrong roll leaves the centreline and meets the wall
+    interior = [dataclasses.replace(p, direction=p.direction + 1.0) for p in f.curve.pieces[1:]]
+    wrong = _broken(f, curve=SpatialCurve((base, *interior), f.curve.origin, f.curve.frame))
+    fails = "; ".join(certify3(pb, wrong).failures)
+    assert "off the centreline" in fails and "tube wall" in fails
+    # coefficients moved off the end constraints
+    moved = dataclasses.replace(base, coeffs1=tuple(np.array(base.coeffs1) * (1 + 1e-6)))
+    assert "end constraints off" in "; ".join(certify3(pb, _broken(f, curve=SpatialCurve(
+        (moved, *f.curve.pieces[1:]), f.curve.origin, f.curve.frame))).failures)
+    # an obstacle on the backbone, a curvature bound below the frame's
+    x = f.curve.position(np.array([0.3]))[0]
+    blocked = dataclasses.replace(pb, obstacles=(Sphere(x, 0.02),))
+    assert "clearance" in certify3(blocked, f).failures[0]
+    tight = dataclasses.replace(pb, max_curvature=0.9 * f.certificate.max_kappa)
+    assert any("above the bound" in m for m in certify3(tight, f).failures)
+    # a margin just above the certified clearance of the bound frame
+    bound = next(g for g in frames if g.active)
+    over = dataclasses.replace(pb, margin=bound.certificate.clearance + 1e-8)
+    assert any("below the margin" in m for m in certify3(over, bound).failures)
+
+
+def test_the_tube_wall_distance_is_exact():
+    tunnel = _helical().tunnel
+    R, c = tunnel.pose(np.array([0.2, 0.0]))
+    h = tunnel.width / 2
+    inside = c[0] + 0.3 * h * R[0][:, 0]
+    outside = c[0] + 2.0 * h * R[0][:, 1]
+    before = c[1] - 0.01 * R[1][:, 2] + 0.5 * h * R[1][:, 0]  # in front of the mouth: the rim
+    d = tube_wall_distance(tunnel, np.array([inside, outside, before]))
+    assert np.allclose(d, [0.7 * h, h, math.hypot(0.01, 0.5 * h)], atol=1e-12, rtol=0)
+
+
+def test_a_failed_step_names_the_step_and_segment(nlp):
+    pb = dataclasses.replace(_helical(steps=2), depth=(0.0, 0.0), length=0.3)  # the entrance is out of reach
+    with pytest.raises(PlanningError, match=r"^step 0 \(depth 0\), segment base: exterior segment: IPOPT"):
+        plan3(pb, nlp)
