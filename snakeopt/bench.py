@@ -121,6 +121,7 @@ def run_bench(quick=False):
     rows += _certification_rows(base, rep)
     rows += _field_rows(rep)
     rows += _binding_rows(rep)
+    rows += _spatial_rows(rep)
     rows += _extra_rows(quick)
     rows += _synthesis_rows(quick)
     return rows, machine()
@@ -218,6 +219,37 @@ def _binding_rows(rep):
                      "target": "ratio <= 3" if label == "with its obstacles" else "", "ratio": None})
     rows[0]["ratio"] = times["with its obstacles"] / times["obstacles removed"]
     return rows
+
+
+def _spatial_rows(rep):
+    """A spatial step against a planar step of the same structure: s_bend (base + tunnel) planned and
+    certified in the plane and, embedded in space, by the spatial stepper (median of the warm steps,
+    each a solve and its certificate), and a helical tunnel's spatial steps."""
+    from .exterior3 import SpatialExteriorNLP
+    from .planner3 import SpatialProblem, embed_problem, plan3
+    from .tunnel3 import SpatialTunnel, helix, line
+
+    pb = load_problem("s_bend").with_options(steps=40, depth=(0.1, 0.55))
+    sp = embed_problem(pb)
+    nlp = SpatialExteriorNLP(sp.family)  # untimed, as the planar planner's NLPs are built before its plan
+    Planner(pb).plan()
+    planar, spatial = [], []
+    for _ in range(rep):
+        planar.append(float(np.median([f.seconds for f in Planner(pb).plan().frames[1:]])))
+        spatial.append(float(np.median([f.seconds for f in plan3(sp, nlp)[1:]])))
+    tunnel = SpatialTunnel([0.05, 0.1, 0.45], [0.2, 0.3, 1.0], [1.0, 0.0, 0.0], 0.05,
+                           (line(0.05), helix(0.35, 8.0, 6.0, 0.5), line(0.05)))
+    hp = SpatialProblem(1.0, 30.0, np.zeros(3), np.eye(3), tunnel, (), sp.family, 0.01, 40, (0.0, 0.4))
+    helical = [float(np.median([f.seconds for f in plan3(hp, nlp)[1:]])) for _ in range(rep)]
+    p_ms, s_ms = 1e3 * float(np.median(planar)), 1e3 * float(np.median(spatial))
+    return [
+        {"what": "s_bend, a warm planar step (plan + certification), median of 39", "median_ms": p_ms,
+         "max_ms": 1e3 * max(planar), "target": "", "ratio": None},
+        {"what": "s_bend in space (kappa2 held at 0), a warm spatial step, median of 39", "median_ms": s_ms,
+         "max_ms": 1e3 * max(spatial), "target": "ratio <= 3", "ratio": s_ms / p_ms},
+        {"what": "a helical tunnel, a warm spatial step (plan + certification), median of 39",
+         "median_ms": 1e3 * float(np.median(helical)), "max_ms": 1e3 * max(helical), "target": "", "ratio": None},
+    ]
 
 
 def _synthesis_rows(quick):

@@ -145,3 +145,28 @@ def test_a_mesh_from_an_stl_file(tmp_path):
 def test_bad_obstacles(build, match):
     with pytest.raises(GeometryError, match=match):
         build()
+
+
+def test_a_prism_against_coal_on_its_extruded_mesh():
+    from snakeopt.obstacle3 import Prism
+
+    import shapely
+
+    poly = np.array([[0.0, 0.0], [0.4, 0.0], [0.4, 0.3], [0.2, 0.1], [0.0, 0.3]])  # not convex
+    prism = Prism(poly, -0.2, 0.5)
+    m = trimesh.creation.extrude_polygon(shapely.Polygon(poly), 0.7)
+    ref = _bvh(m.vertices, m.faces)
+    P = np.random.default_rng(1).normal(size=(400, 3)) * 0.4 + [0.2, 0.15, 0.15]
+    d = prism.signed_distance(P)
+    out = d > 1e-9
+    assert 50 < out.sum() < 390
+    assert np.allclose(d[out], _coal_distance(ref, np.eye(3), np.array([0.0, 0.0, -0.2]), P[out]), atol=1e-12, rtol=0)
+    inside = shapely.contains_xy(shapely.Polygon(poly), P[:, 0], P[:, 1]) & (P[:, 2] > -0.2) & (P[:, 2] < 0.5)
+    assert np.array_equal(d < 0, inside)
+    q = prism.nearest_points(P)
+    assert np.allclose(prism.signed_distance(q), 0.0, atol=1e-12, rtol=0)
+    assert np.allclose(np.linalg.norm(P - q, axis=1), np.abs(d), atol=1e-12, rtol=0)
+    with pytest.raises(GeometryError, match="z0 < z1"):
+        Prism(poly, 0.5, 0.5)
+    with pytest.raises(GeometryError, match="not simple"):
+        Prism([[0, 0], [1, 1], [1, 0], [0, 1]], 0.0, 1.0)

@@ -57,3 +57,15 @@ def test_tutorial_start_shape_plans_and_its_claims():
     straight = full.replace(start, '[start]\nshape = "straight"\n')
     with pytest.raises(ProblemError, match=r"start: the straight start runs into an obstacle or a tunnel wall"):
         Planner(parse_problem(straight, "my_first.toml")).plan()
+
+
+def test_the_spatial_example_plans_certified_and_the_sphere_binds():
+    import dataclasses
+
+    code = _block_after("<!-- spatial-example -->")
+    code = code.replace("frames = plan3(problem)", "frames = plan3(dataclasses.replace(problem, steps=8))")
+    scope = {"dataclasses": dataclasses}
+    exec(code, scope)
+    frames = scope["frames"]
+    assert len(frames) == 8 and all(f.certificate.ok for f in frames)
+    assert any(f.active for f in frames)
