@@ -225,6 +225,8 @@ def _spatial_rows(rep):
     """A spatial step against a planar step of the same structure: s_bend (base + tunnel) planned and
     certified in the plane and, embedded in space, by the spatial stepper (median of the warm steps,
     each a solve and its certificate), and a helical tunnel's spatial steps."""
+    from dataclasses import replace
+
     from .exterior3 import SpatialExteriorNLP
     from .planner3 import SpatialProblem, embed_problem, plan3
     from .tunnel3 import SpatialTunnel, helix, line
@@ -241,6 +243,13 @@ def _spatial_rows(rep):
                            (line(0.05), helix(0.35, 8.0, 6.0, 0.5), line(0.05)))
     hp = SpatialProblem(1.0, 30.0, np.zeros(3), np.eye(3), tunnel, (), sp.family, 0.01, 40, (0.0, 0.4))
     helical = [float(np.median([f.seconds for f in plan3(hp, nlp)[1:]])) for _ in range(rep)]
+    from .problem3 import load_spatial_problem
+
+    pipe = load_spatial_problem(_spatial_file("pipe_elbows"))
+    plan3(replace(pipe, steps=2), nlp)  # untimed: the first frame's cold starts are in the timed run too
+    t0 = time.perf_counter()
+    pf = plan3(pipe, nlp)
+    t_pipe = time.perf_counter() - t0
     p_ms, s_ms = 1e3 * float(np.median(planar)), 1e3 * float(np.median(spatial))
     return [
         {"what": "s_bend, a warm planar step (plan + certification), median of 39", "median_ms": p_ms,
@@ -249,7 +258,19 @@ def _spatial_rows(rep):
          "max_ms": 1e3 * max(spatial), "target": "ratio <= 3", "ratio": s_ms / p_ms},
         {"what": "a helical tunnel, a warm spatial step (plan + certification), median of 39",
          "median_ms": 1e3 * float(np.median(helical)), "max_ms": 1e3 * max(helical), "target": "", "ratio": None},
+        {"what": f"pipe_elbows, {len(pf)} steps, plan + certification ({sum(1 for f in pf if f.active)} steps active)",
+         "median_ms": 1e3 * t_pipe, "max_ms": None, "target": "<= 1000 ms", "ratio": None},
     ]
+
+
+def _spatial_file(name):
+    """A spatial library problem: problems/spatial/NAME.toml of the checkout (the package does not ship them yet)."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "problems" / "spatial" / f"{name}.toml"
+    if not path.is_file():
+        raise ProblemError(f"the spatial rows need problems/spatial/{name}.toml of a checkout", path=str(path))
+    return path
 
 
 def _synthesis_rows(quick):

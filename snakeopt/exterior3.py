@@ -98,6 +98,8 @@ class SpatialExteriorResult:
     seconds : float
     multipliers : ndarray
         The NLP's constraint multipliers at the end (for warm starts).
+    offset : ndarray, shape (5,)
+        The deferred correction's shift of the end targets (position 3, tangent equations 2).
     """
 
     coeffs1: np.ndarray
@@ -111,6 +113,7 @@ class SpatialExteriorResult:
     rounds: int
     seconds: float
     multipliers: np.ndarray
+    offset: np.ndarray
 
 
 class SpatialExteriorNLP:
@@ -326,7 +329,8 @@ def _correct(nlp, p, z, lam, curve, target_point, planar):
     turns a few radians on 32 panels); the numeric curve's adaptive panels are accurate to ~1e-13.
     Each pass moves the NLP's targets by the difference of the two at the current coefficients and
     re-solves from there (one or two IPOPT iterations), until the numeric curve meets the targets
-    within :data:`CORRECTION_TOL`. Returns (z, curve, iterations, multipliers).
+    within :data:`CORRECTION_TOL`. The re-solves skip the equality-only screen when obstacle rows
+    bind. Returns (z, curve, iterations, multipliers, the corrected parameters).
     """
     n, iters = nlp.family.count, 0
     xT = np.asarray(target_point, dtype=float)
@@ -340,13 +344,14 @@ def _correct(nlp, p, z, lam, curve, target_point, planar):
         x_nlp, t_nlp = nlp.end(z, q)
         q[nlp.layout["xT"]] = xT + (x_nlp - x_end)
         q[nlp.layout["eshift"]] = eT @ (t_nlp - R_end[:, 2])
-        z, status, ok, it, lam = nlp.solve(q, z, lam, screen=True, planar=planar)
+        binds = lam is not None and np.any(np.abs(lam[nlp.n_eq + nlp.n_sense + nlp.n_kappa:]) > 1e-8)
+        z, status, ok, it, lam = nlp.solve(q, z, lam, screen=not binds, planar=planar)
         iters += it
         if not ok:
             raise PlanningError(f"exterior segment: IPOPT {status} in the deferred correction (end error "
                                 f"{np.max(np.abs(err)):.3e}); more panels may help")
         curve = segment_curve(nlp.family, z[:n], z[n:], curve.length, curve.origin, curve.frame)
-    return z, curve, iters, lam
+    return z, curve, iters, lam, q
 
 
 def _refine(curve, obstacles, s, i):
@@ -367,7 +372,7 @@ SETTLED_RTOL = 1e-9
 
 def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, start_point, target_point=None,
                     target_tangent=None, z0=None, margin=0.0, kmax=math.inf, prev=None, goal=None, goal_weight=0.0,
-                    max_rounds=24, tol=1e-9, planar=False):
+                    max_rounds=24, tol=1e-9, planar=False, lam0=None, offset=None):
     """Solve one spatial exterior segment with the clearance held between samples.
 
     Each round linearizes every obstacle at every clearance point (the panel ends and the exchange
@@ -395,7 +400,11 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
     tau = np.zeros(E)
     p = nlp.pack(length, start_rotation, start_point, target_point, target_tangent, prev, goal, goal_weight, kmax,
                  tau=tau)
-    iters, lam, status, z_prev = 0, None, "not solved", None
+    if offset is not None and target_point is not None:
+        # the previous step's deferred correction: the panels' error moves little between steps
+        p[nlp.layout["xT"]] += np.asarray(offset, dtype=float)[:3]
+        p[nlp.layout["eshift"]] = np.asarray(offset, dtype=float)[3:]
+    iters, lam, status, z_prev = 0, lam0, "not solved", None
     for rnd in range(1, max_rounds + 1):
         if obstacles:
             pts = nlp.points(z, p)
@@ -419,7 +428,8 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
                                 f"different mode family may help")
         curve = segment_curve(nlp.family, z[:n], z[n:], length, start_point, start_rotation)
         if target_point is not None:
-            z, curve, it, lam = _correct(nlp, p, z, lam, curve, target_point, planar)
+            # the corrected targets stay for the later rounds (the panels' error changes little)
+            z, curve, it, lam, p = _correct(nlp, p, z, lam, curve, target_point, planar)
             iters += it
         if not obstacles:
             clearance = math.inf
@@ -452,5 +462,8 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
         residual = max(float(np.max(np.abs(x_end - np.asarray(target_point, dtype=float)))),
                        float(np.max(np.abs(end_normals(tT) @ R_end[:, 2]))))
     active = int(np.sum(np.abs(lam[nlp.n_eq + nlp.n_sense + nlp.n_kappa:]) > 1e-8)) if lam is not None else 0
+    offset = np.zeros(5)
+    if target_point is not None:
+        offset = np.concatenate([p[nlp.layout["xT"]] - np.asarray(target_point, dtype=float), p[nlp.layout["eshift"]]])
     return SpatialExteriorResult(z[:n].copy(), z[n:].copy(), True, status, iters, residual, clearance, active, rnd,
-                                 time.perf_counter() - t0, lam)
+                                 time.perf_counter() - t0, lam, offset)

@@ -25,8 +25,9 @@ from .curve3 import HelixPiece, ModalPiece3, SpatialCurve, lipschitz_minimum, pl
 from .errors import PlanningError
 from .exterior import initial_guess
 from .exterior3 import SpatialExteriorNLP, solve_exterior3
-from .modes import ModeFamily, mode_family
+from .modes import mode_family
 from .obstacle3 import Cylinder, Prism
+from .problem3 import SpatialProblem
 from .tunnel3 import SpatialTunnel, arc, line, nearest_on_curve
 
 __all__ = ["SpatialProblem", "SpatialFrame", "Certificate3", "plan3", "certify3", "embed_problem", "tube_wall_distance",
@@ -36,46 +37,6 @@ __all__ = ["SpatialProblem", "SpatialFrame", "Certificate3", "plan3", "certify3"
 RESIDUAL_TOL = 1e-9
 #: Certified clearance may fall short of the margin by this much.
 CLEARANCE_TOL3 = 1e-9
-
-
-@dataclass(frozen=True)
-class SpatialProblem:
-    """A spatial insertion problem: an arm of ``length`` from the base frame into one tunnel.
-
-    Attributes
-    ----------
-    base_point : ndarray, shape (3,)
-    base_frame : ndarray, shape (3, 3)
-        [n1 n2 t] at s = 0.
-    tunnel : SpatialTunnel
-    obstacles : tuple
-        :mod:`snakeopt.obstacle3` obstacles.
-    family : ModeFamily
-        The base segment's modes (both bending directions).
-    margin : float
-        Clearance the backbone keeps from obstacles and the tube's wall.
-    depth : (float, float)
-        First and last insertion depth; ``steps`` frames evenly between.
-    planar : bool
-        The problem lies in the plane of the base frame's n2 and t (kappa2 held at zero).
-    """
-
-    length: float
-    max_curvature: float
-    base_point: np.ndarray
-    base_frame: np.ndarray
-    tunnel: SpatialTunnel
-    obstacles: tuple
-    family: ModeFamily
-    margin: float
-    steps: int
-    depth: tuple
-    planar: bool = False
-    name: str = "spatial"
-
-    def depths(self):
-        """The depth of every frame, shape (steps,)."""
-        return np.linspace(self.depth[0], self.depth[1], self.steps)
 
 
 @dataclass(frozen=True)
@@ -167,13 +128,13 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
     nlp = nlp or SpatialExteriorNLP(problem.family)
     tunnel, L = problem.tunnel, problem.length
     R_T0, _ = tunnel.pose(np.array(0.0))
-    frames, z = [], None
+    frames, z, lam, offset = [], None, None, None
     for k, d in enumerate(problem.depths()):
         t0 = time.perf_counter()
         l = L - d
-        solve = lambda z0: solve_exterior3(  # noqa: E731
+        solve = lambda z0, lam0=None, offset=None: solve_exterior3(  # noqa: E731
             nlp, problem.obstacles, l, problem.base_frame, problem.base_point, tunnel.entrance, tunnel.direction, z0,
-            margin=problem.margin, kmax=problem.max_curvature, planar=problem.planar)
+            margin=problem.margin, kmax=problem.max_curvature, planar=problem.planar, lam0=lam0, offset=offset)
         try:
             if z is None:
                 # a cold start: every first guess, the lowest bending energy kept
@@ -187,10 +148,10 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
                     raise last
                 res = min(found, key=lambda r: _energy(problem.family, l, np.concatenate([r.coeffs1, r.coeffs2])))
             else:
-                res = solve(z)
+                res = solve(z, lam, offset)
         except PlanningError as exc:
             raise PlanningError(f"step {k} (depth {d:.6g}), segment base: {exc}") from None
-        z = np.concatenate([res.coeffs1, res.coeffs2])
+        z, lam, offset = np.concatenate([res.coeffs1, res.coeffs2]), res.multipliers, res.offset
         base = ModalPiece3(problem.family, res.coeffs1, res.coeffs2, l)
         R_end = base.pose(np.array([l]))[0][0]
         roll = _roll(problem.base_frame @ R_end, R_T0)

@@ -342,6 +342,24 @@ def problem_from_dict(data: dict, source: str = "<dict>") -> Problem:
 
 def parse_problem(text: str, source: str = "<string>") -> Problem:
     """Parse and validate problem-file text; ``source`` names it in error messages."""
+    data = parse_toml(text, source)
+    if _spatial(data):
+        raise ProblemError("a spatial problem (base.position has 3 coordinates): load it with "
+                           "snakeopt.problem3.load_spatial_problem and plan it with snakeopt.planner3.plan3; the "
+                           "commands take planar problems so far", path=source, key="base.position")
+    return _Validator(source).validate(data)
+
+
+def _spatial(data) -> bool:
+    try:
+        return isinstance(data["base"]["position"], list) and len(data["base"]["position"]) == 3
+    except (KeyError, TypeError):
+        return False
+
+
+def parse_toml(text: str, source: str = "<string>") -> dict:
+    """The table of problem-file text, or a ProblemError naming ``source`` (malformed TOML, nesting
+    deeper than the parser takes, integers beyond int's digit limit)."""
     if not isinstance(text, str):
         raise ProblemError(f"parse_problem expected TOML text (a str), found {_typename(text)}", path=source)
     try:
@@ -359,7 +377,7 @@ def parse_problem(text: str, source: str = "<string>") -> Problem:
             raise ProblemError(f"malformed TOML: {_one_line(str(exc))}", path=source) from None
         raise ProblemError(f"expected an integer of magnitude at most 2**53, found an integer of {digits} digits "
                            f"(line {line})", path=source, key=key) from None
-    return _Validator(source).validate(data)
+    return data
 
 
 def validate_problem(pb: Problem) -> Problem:

@@ -1,0 +1,336 @@
+"""Spatial problem files: the planar TOML with 3-vectors (loading only loads).
+
+A file is spatial when ``[base] position`` has three coordinates; a planar file (two) stays what it
+was and :func:`snakeopt.problem.load_problem` refuses a spatial one in one line that points here.
+The keys (README, "Spatial problem files"):
+
+- ``[manipulator]`` ``length``, ``max_curvature``;
+- ``[base]`` ``position`` [x1, x2, x3], ``direction`` (the tangent at s = 0), ``normal`` (n1 there;
+  its part orthogonal to the direction);
+- one ``[[tunnels]]`` (several are the planar planner's, not yet spatial): ``entrance``,
+  ``direction``, ``normal``, ``width`` and ``pieces``: ``{ line = L }``,
+  ``{ arc = L, curvature = K, direction = PHI }``, ``{ helix = L, curvature = K, torsion = T,
+  direction = PHI }`` (PHI the bending direction about the tangent from n1 toward n2, radians);
+- ``[[obstacles]]``, each one of ``sphere = { center, radius }``, ``box = { center, half,
+  rotation }`` (rotation a 3 x 3 matrix, optional), ``capsule = { a, b, radius }``, ``cylinder = { a,
+  b, radius }``, ``prism = { polygon = [[x1, x2], ...], z = [z0, z1] }``, ``polyhedron = { points }``,
+  ``mesh = { file }`` (an STL/OBJ/PLY file beside the problem file, inside its folder);
+- ``[exterior]`` ``modes``, ``count``, ``clearance`` (default 0.2 x the width), ``planar`` (hold
+  kappa2 at zero; the problem must lie in the base's (n2, t) plane);
+- ``[schedule]`` ``steps``, ``depth`` = [start, end].
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import GeometryError
+from .modes import FAMILIES, ModeFamily, mode_family
+from .obstacle3 import Box, Capsule, Cylinder, Mesh, Polyhedron, Prism, Sphere, load_mesh
+from .problem import _label, _read_file, _short, _typename, _Validator, parse_toml
+from .tunnel3 import SpatialTunnel, arc, helix, line
+
+__all__ = ["SpatialProblem", "load_spatial_problem", "parse_spatial_problem", "is_spatial", "MAX_MESH_BYTES", "MAX_MESH_FACES",
+           "MAX_POLYHEDRON_POINTS"]
+
+#: Largest mesh file read (bytes) and most triangles it may hold.
+MAX_MESH_BYTES = 16 * 1024 * 1024
+MAX_MESH_FACES = 200_000
+#: Most points of a polyhedron's hull.
+MAX_POLYHEDRON_POINTS = 4096
+
+
+@dataclass(frozen=True)
+class SpatialProblem:
+    """A spatial insertion problem: an arm of ``length`` from the base frame into one tunnel.
+
+    Attributes
+    ----------
+    base_point : ndarray, shape (3,)
+    base_frame : ndarray, shape (3, 3)
+        [n1 n2 t] at s = 0.
+    tunnel : SpatialTunnel
+    obstacles : tuple
+        :mod:`snakeopt.obstacle3` obstacles.
+    family : ModeFamily
+        The base segment's modes (both bending directions).
+    margin : float
+        Clearance the backbone keeps from obstacles and the tube's wall.
+    depth : (float, float)
+        First and last insertion depth; ``steps`` frames evenly between.
+    planar : bool
+        The problem lies in the plane of the base frame's n2 and t (kappa2 held at zero).
+    """
+
+    length: float
+    max_curvature: float
+    base_point: np.ndarray
+    base_frame: np.ndarray
+    tunnel: SpatialTunnel
+    obstacles: tuple
+    family: ModeFamily
+    margin: float
+    steps: int
+    depth: tuple
+    planar: bool = False
+    name: str = "spatial"
+
+    def depths(self):
+        """The depth of every frame, shape (steps,)."""
+        return np.linspace(self.depth[0], self.depth[1], self.steps)
+
+
+def is_spatial(data) -> bool:
+    """Whether a parsed problem table is spatial (``[base] position`` of three coordinates)."""
+    try:
+        return len(data["base"]["position"]) == 3
+    except (KeyError, TypeError):
+        return False
+
+
+def load_spatial_problem(path) -> SpatialProblem:
+    """Load and validate a spatial problem file (see the module notes).
+
+    Raises
+    ------
+    ProblemError
+        One line naming the file, the key, what was expected and what was found.
+    """
+    p = os.fspath(path)
+    label = _label(p)
+    text = _read_file(p, label)
+    return parse_spatial_problem(text, label, folder=Path(p).resolve().parent)
+
+
+def parse_spatial_problem(text: str, source: str = "<string>", folder=None) -> SpatialProblem:
+    """Parse and validate spatial problem-file text; mesh files are read from ``folder``."""
+    return _SpatialValidator(source, folder).problem3(parse_toml(text, source))
+
+
+class _SpatialValidator(_Validator):
+    def __init__(self, source, folder=None):
+        super().__init__(source)
+        self.folder = None if folder is None else Path(folder)
+
+    def vector(self, v, key, unit=False):
+        if not isinstance(v, list) or len(v) != 3:
+            self.fail(key, f"expected an array of 3 numbers [x1, x2, x3], found {_short(v)}")
+        x = np.array([self.number(c, f"{key}[{i}]") for i, c in enumerate(v)])
+        if unit and not np.linalg.norm(x) > 0:
+            self.fail(key, "expected a non-zero direction, found [0, 0, 0]")
+        return x
+
+    def frame(self, t, key):
+        """(point, direction, normal) of a table with position/entrance, direction and normal."""
+        d = self.vector(t["direction"], f"{key}.direction", unit=True)
+        n = self.vector(t.get("normal", [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 * np.linalg.norm(d) else [0.0, 1.0, 0.0]),
+                        f"{key}.normal", unit=True)
+        if np.linalg.norm(np.cross(d, n)) <= 1e-6 * np.linalg.norm(d) * np.linalg.norm(n):
+            self.fail(f"{key}.normal", f"expected a normal not parallel to the direction {d.tolist()}, found {n.tolist()}")
+        return d, n
+
+    def problem3(self, d):
+        top = ("name", "description", "manipulator", "base", "tunnels", "obstacles", "exterior", "schedule")
+        self.table(d, "", top, required=("name", "manipulator", "base", "tunnels", "schedule"), path="")
+        name = self.name(d["name"])
+        self.string(d.get("description", ""), "description")
+        m = self.table(d["manipulator"], "manipulator", ("length", "max_curvature"))
+        length = self.number(m.get("length", 1.0), "manipulator.length", positive=True)
+        kmax = self.number(m["max_curvature"], "manipulator.max_curvature", positive=True) \
+            if "max_curvature" in m else math.inf
+        b = self.table(d["base"], "base", ("position", "direction", "normal"), required=("position", "direction"))
+        base = self.vector(b["position"], "base.position")
+        bd, bn = self.frame(b, "base")
+        from .tunnel3 import frame_from
+
+        base_frame = frame_from(bd, bn)
+        v = d["tunnels"]
+        if not isinstance(v, list) or len(v) != 1:
+            self.fail("tunnels", f"expected exactly one [[tunnels]] in a spatial problem (several are planar-only "
+                      f"so far), found {len(v) if isinstance(v, list) else _typename(v)}")
+        tunnel = self.tunnel(v[0], "tunnels[0]", kmax, length)
+        obstacles = self.obstacles3(d.get("obstacles", []))
+        e = self.table(d.get("exterior", {}), "exterior", ("modes", "count", "clearance", "planar"))
+        modes = self.string(e.get("modes", "fourier"), "exterior.modes", choices=FAMILIES)
+        fixed = {"paper": 1, "paper-pair": 2}
+        count = self.integer(e.get("count", fixed.get(modes, 6)), "exterior.count", minimum=1, limit="count")
+        if modes in fixed and count != fixed[modes]:
+            self.fail("exterior.count", f"expected {fixed[modes]} for modes = {modes!r}, found {count}")
+        margin = self.number(e["clearance"], "exterior.clearance", positive=True) if "clearance" in e \
+            else 0.2 * tunnel.width
+        if margin >= tunnel.width / 2:
+            self.fail("exterior.clearance", f"expected less than half the tunnel width ({tunnel.width / 2:g}), "
+                      f"found {margin:g}")
+        planar = self.boolean(e.get("planar", False), "exterior.planar")
+        if planar:
+            self.in_plane(base, base_frame, tunnel)
+        s = self.table(d["schedule"], "schedule", ("steps", "depth"), required=("steps", "depth"))
+        steps = self.integer(s["steps"], "schedule.steps", minimum=1, limit="steps")
+        dv = s["depth"]
+        if not isinstance(dv, list) or len(dv) != 2:
+            self.fail("schedule.depth", f"expected an array [start, end], found {_short(dv)}")
+        d0 = self.number(dv[0], "schedule.depth[0]", nonneg=True)
+        d1 = self.number(dv[1], "schedule.depth[1]", nonneg=True)
+        if d1 < d0 or (steps > 1 and d1 == d0) or (steps == 1 and d1 != d0):
+            self.fail("schedule.depth", f"expected start < end for {steps} steps (start = end for one), found "
+                      f"[{d0:g}, {d1:g}]")
+        if d1 > tunnel.length:
+            self.fail("schedule.depth[1]", f"expected at most the tunnel's length {tunnel.length:.6g} (the tip "
+                      f"segment past the exit is planar-only so far), found {d1:g}")
+        chord = float(np.linalg.norm(tunnel.entrance - base))
+        if length - d1 <= chord:
+            self.fail("schedule.depth[1]", f"depth {d1:g} leaves a base segment of {length - d1:.6g}, not longer "
+                      f"than the distance {chord:.6g} from the base to the entrance")
+        for i, o in enumerate(obstacles):
+            near = float(np.min(o.signed_distance(tunnel.point(np.linspace(0.0, tunnel.length, 401)))))
+            if near < tunnel.width / 2 + margin:
+                self.fail(f"obstacles[{i}]", f"the tunnel's centreline comes within {near:.6g} of it, expected at "
+                          f"least half the width plus the clearance ({tunnel.width / 2 + margin:g})")
+        return SpatialProblem(length, kmax, base, base_frame, tunnel, obstacles, mode_family(modes, count), margin,
+                              steps, (d0, d1), planar, name)
+
+    def in_plane(self, base, frame, tunnel):
+        """``planar``: the entrance, the tunnel's direction and every bend in the base's (n2, t) plane."""
+        n1 = frame[:, 0]
+        off = abs(float((tunnel.entrance - base) @ n1))
+        pts = tunnel.point(np.linspace(0.0, tunnel.length, 101))
+        worst = max(off, float(np.max(np.abs((pts - base) @ n1))))
+        if worst > 1e-9 * max(1.0, float(np.linalg.norm(tunnel.entrance - base))):
+            self.fail("exterior.planar", f"expected the tunnel in the plane of the base's direction and n2 (the "
+                      f"plane normal to base.normal), found points {worst:.3g} off it")
+
+    def tunnel(self, t, key, kmax, length):
+        self.table(t, key, ("entrance", "direction", "normal", "width", "pieces"),
+                   required=("entrance", "direction", "width", "pieces"))
+        ent = self.vector(t["entrance"], f"{key}.entrance")
+        d, n = self.frame(t, key)
+        width = self.number(t["width"], f"{key}.width", positive=True)
+        pcs = t["pieces"]
+        if not isinstance(pcs, list) or not pcs:
+            self.fail(f"{key}.pieces", f"expected a non-empty array of pieces, found {_short(pcs)}")
+        self.limit("pieces", len(pcs), f"{key}.pieces")
+        pieces = []
+        for j, p in enumerate(pcs):
+            pk = f"{key}.pieces[{j}]"
+            self.table(p, pk, ("line", "arc", "helix", "curvature", "torsion", "direction"))
+            kinds = [k for k in ("line", "arc", "helix") if k in p]
+            if len(kinds) != 1:
+                self.fail(pk, "expected exactly one of 'line = L', 'arc = L, curvature = K, direction = PHI' or "
+                          "'helix = L, curvature = K, torsion = T, direction = PHI'")
+            kind = kinds[0]
+            l = self.number(p[kind], f"{pk}.{kind}", positive=True)
+            allowed = {"line": (), "arc": ("curvature", "direction"), "helix": ("curvature", "torsion", "direction")}
+            for k in ("curvature", "torsion", "direction"):
+                if k in p and k not in allowed[kind]:
+                    self.fail(f"{pk}.{k}", f"{'an' if kind == 'arc' else 'a'} {kind} has no {k}")
+            if kind == "line":
+                pieces.append(line(l))
+                continue
+            if "curvature" not in p:
+                self.fail(f"{pk}.curvature", f"missing required key (an {kind} needs its curvature)")
+            k = self.number(p["curvature"], f"{pk}.curvature", positive=True)
+            if k > kmax:
+                self.fail(f"{pk}.curvature", f"curvature {k:g} exceeds manipulator.max_curvature {kmax:g}")
+            if k * width / 2 >= 1:
+                self.fail(f"{pk}.curvature", f"radius {1 / k:.6g} must exceed half the width {width / 2:.6g} (the "
+                          "inner wall would be degenerate)")
+            phi = self.angle(p.get("direction", 0.0), f"{pk}.direction")
+            if kind == "arc":
+                pieces.append(arc(l, k, phi))
+            else:
+                if "torsion" not in p:
+                    self.fail(f"{pk}.torsion", "missing required key (a helix needs its torsion; an arc has none)")
+                pieces.append(helix(l, k, self.number(p["torsion"], f"{pk}.torsion"), phi))
+        try:
+            tun = SpatialTunnel(ent, d, n, width, tuple(pieces))
+        except GeometryError as exc:  # pragma: no cover - the rules above are the tunnel's
+            self.fail(key, str(exc))
+        if tun.length >= length:
+            self.fail(f"{key}.pieces", f"tunnel length {tun.length:.6g} is not shorter than the manipulator ({length:g})")
+        return tun
+
+    def obstacles3(self, v):
+        self.array(v, "obstacles", "obstacles", "an array of tables [[obstacles]]")
+        kinds = ("sphere", "box", "capsule", "cylinder", "prism", "polyhedron", "mesh")
+        out = []
+        for i, o in enumerate(v):
+            key = f"obstacles[{i}]"
+            self.table(o, key, kinds)
+            have = [k for k in kinds if k in o]
+            if len(have) != 1:
+                self.fail(key, f"expected exactly one of {', '.join(kinds)}, found {len(have)}")
+            kind = have[0]
+            ok = f"{key}.{kind}"
+            spec = {"sphere": (("center", "radius"), ("center", "radius")), "box": (("center", "half", "rotation"),
+                                                                                  ("center", "half")),
+                    "capsule": (("a", "b", "radius"),) * 2, "cylinder": (("a", "b", "radius"),) * 2,
+                    "prism": (("polygon", "z"),) * 2, "polyhedron": (("points",),) * 2, "mesh": (("file",),) * 2}[kind]
+            t = self.table(o[kind], ok, spec[0], required=spec[1])
+            try:
+                out.append(self.obstacle(kind, t, ok))
+            except GeometryError as exc:
+                self.fail(ok, str(exc))
+        return tuple(out)
+
+    def obstacle(self, kind, t, ok):
+        if kind == "sphere":
+            return Sphere(self.vector(t["center"], f"{ok}.center"), self.number(t["radius"], f"{ok}.radius", positive=True))
+        if kind == "box":
+            R = None
+            if "rotation" in t:
+                r = t["rotation"]
+                if not isinstance(r, list) or len(r) != 3:
+                    self.fail(f"{ok}.rotation", f"expected a 3 x 3 matrix (3 rows of 3 numbers), found {_short(r)}")
+                R = np.array([self.vector(row, f"{ok}.rotation[{j}]") for j, row in enumerate(r)])
+            half = self.vector(t["half"], f"{ok}.half")
+            return Box(self.vector(t["center"], f"{ok}.center"), half, R)
+        if kind in ("capsule", "cylinder"):
+            cls = Capsule if kind == "capsule" else Cylinder
+            return cls(self.vector(t["a"], f"{ok}.a"), self.vector(t["b"], f"{ok}.b"),
+                       self.number(t["radius"], f"{ok}.radius", positive=True))
+        if kind == "prism":
+            p = t["polygon"]
+            if not isinstance(p, list) or len(p) < 3:
+                self.fail(f"{ok}.polygon", f"expected at least 3 points [[x1, x2], ...], found {_short(p)}")
+            self.limit("vertices", len(p), f"{ok}.polygon")
+            z = t["z"]
+            if not isinstance(z, list) or len(z) != 2:
+                self.fail(f"{ok}.z", f"expected [z0, z1], found {_short(z)}")
+            return Prism(np.array([self.point(q, f"{ok}.polygon[{j}]") for j, q in enumerate(p)]),
+                         self.number(z[0], f"{ok}.z[0]"), self.number(z[1], f"{ok}.z[1]"))
+        if kind == "polyhedron":
+            p = t["points"]
+            if not isinstance(p, list):
+                self.fail(f"{ok}.points", f"expected an array of points [[x1, x2, x3], ...], found {_short(p)}")
+            if len(p) > MAX_POLYHEDRON_POINTS:
+                self.fail(f"{ok}.points", f"expected at most {MAX_POLYHEDRON_POINTS} points, found {len(p)}")
+            return Polyhedron(np.array([self.vector(q, f"{ok}.points[{j}]") for j, q in enumerate(p)]).reshape(-1, 3))
+        return self.mesh(t, ok)
+
+    def mesh(self, t, ok):
+        f = self.string(t["file"], f"{ok}.file")
+        if self.folder is None:
+            self.fail(f"{ok}.file", "a mesh file needs the problem's folder (load the problem from its file)")
+        rel = Path(f)
+        if rel.is_absolute() or ".." in rel.parts or not f.strip():
+            self.fail(f"{ok}.file", f"expected a path inside the problem's folder, relative and without '..', "
+                      f"found {_short(f)}")
+        path = (self.folder / rel).resolve()
+        if not path.is_relative_to(self.folder.resolve()):
+            self.fail(f"{ok}.file", f"expected a file inside the problem's folder, found {_short(f)} leading outside it")
+        if not path.is_file():
+            self.fail(f"{ok}.file", f"expected a regular mesh file, found {'nothing' if not path.exists() else 'no regular file'} "
+                      f"at {_short(f)}")
+        size = path.stat().st_size
+        if size > MAX_MESH_BYTES:
+            self.fail(f"{ok}.file", f"expected a mesh file of at most {MAX_MESH_BYTES} bytes, found {size}")
+        m = load_mesh(path)
+        if len(m.faces) > MAX_MESH_FACES:
+            self.fail(f"{ok}.file", f"expected at most {MAX_MESH_FACES} triangles, found {len(m.faces)}")
+        return Mesh(m.vertices, m.faces)
+

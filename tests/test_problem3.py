@@ -1,0 +1,179 @@
+"""Spatial problem files: the library, the bad-file table, mesh files, the planar loader's refusal."""
+
+import dataclasses
+import numpy as np
+import pytest
+import trimesh
+
+from snakeopt import problem3
+from snakeopt.errors import ProblemError
+from snakeopt.obstacle3 import Box, Mesh, Prism, Sphere
+from snakeopt.planner3 import plan3
+from snakeopt.problem import load_problem
+from snakeopt.problem3 import load_spatial_problem, parse_spatial_problem
+
+from conftest import ROOT
+
+SPATIAL = sorted((ROOT / "problems" / "spatial").glob("*.toml"))
+
+VALID = """
+name = "tiny-3d"
+[manipulator]
+length = 1.0
+max_curvature = 30.0
+[base]
+position = [0.0, 0.0, 0.0]
+direction = [0.0, 0.0, 1.0]
+normal = [1.0, 0.0, 0.0]
+[[tunnels]]
+entrance = [0.05, 0.05, 0.4]
+direction = [0.0, 0.0, 1.0]
+normal = [1.0, 0.0, 0.0]
+width = 0.05
+pieces = [ { line = 0.05 }, { arc = 0.15, curvature = 10.0, direction = 0.0 },
+           { helix = 0.1, curvature = 5.0, torsion = 3.0, direction = 1.0 } ]
+[[obstacles]]
+sphere = { center = [0.3, 0.0, 0.2], radius = 0.04 }
+[[obstacles]]
+box = { center = [-0.3, 0.0, 0.2], half = [0.02, 0.03, 0.04] }
+[[obstacles]]
+prism = { polygon = [[0.4, 0.4], [0.5, 0.4], [0.5, 0.5]], z = [0.0, 0.3] }
+[exterior]
+modes = "fourier"
+count = 6
+[schedule]
+steps = 10
+depth = [0.0, 0.25]
+"""
+
+
+def test_a_valid_file_loads_as_written():
+    pb = parse_spatial_problem(VALID, "tiny.toml")
+    assert pb.name == "tiny-3d" and pb.steps == 10 and pb.depth == (0.0, 0.25) and not pb.planar
+    assert np.allclose(pb.base_frame, np.eye(3), atol=0, rtol=0)
+    assert [type(o) for o in pb.obstacles] == [Sphere, Box, Prism]
+    assert pb.margin == pytest.approx(0.01, abs=1e-15) and pb.family.count == 6
+    assert [p.torsion for p in pb.tunnel.pieces] == [0.0, 0.0, 3.0]
+
+
+@pytest.mark.parametrize("old, new, key, match", [
+    ("position = [0.0, 0.0, 0.0]\ndirection", "position = [0.0, 0.0, 0.0, 1.0]\ndirection", "base.position",
+     "expected an array of 3 numbers"),
+    ('direction = [0.0, 0.0, 1.0]\nnormal = [1.0, 0.0, 0.0]\n[[tunnels]]', 'direction = [0.0, 0.0, 0.0]\n[[tunnels]]',
+     "base.direction", "non-zero direction"),
+    ("normal = [1.0, 0.0, 0.0]\n[[tunnels]]", "normal = [0.0, 0.0, 2.0]\n[[tunnels]]", "base.normal", "not parallel"),
+    ("width = 0.05", "width = -0.05", "tunnels[0].width", "positive"),
+    ("{ line = 0.05 }, ", "{ line = 0.05, curvature = 1.0 }, ", "tunnels[0].pieces[0].curvature", "a line has no curvature"),
+    ("curvature = 10.0, direction = 0.0", "curvature = 50.0, direction = 0.0", "tunnels[0].pieces[1].curvature",
+     "exceeds manipulator.max_curvature"),
+    ("curvature = 10.0, direction = 0.0", "curvature = 10.0, direction = 90.0", "tunnels[0].pieces[1].direction",
+     "looks like degrees"),
+    ("torsion = 3.0, ", "", "tunnels[0].pieces[2].torsion", "needs its torsion"),
+    ("{ arc = 0.15,", "{ arc = 0.15, torsion = 1.0,", "tunnels[0].pieces[1].torsion", "an arc has no torsion"),
+    ("{ arc = 0.15, curvature = 10.0, direction = 0.0 },", "{ arc = 0.15, line = 0.1, curvature = 10.0 },",
+     "tunnels[0].pieces[1]", "exactly one of"),
+    ("radius = 0.04 }", "radius = 0.0 }", "obstacles[0].sphere.radius", "positive"),
+    ("half = [0.02, 0.03, 0.04] }", "half = [0.02, 0.03, 0.04], rotation = [[1, 0, 0], [0, 1, 0], [0, 0, -1]] }",
+     "obstacles[1].box", "proper rotation"),
+    ("[[0.4, 0.4], [0.5, 0.4], [0.5, 0.5]], z = [0.0, 0.3]", "[[0.4, 0.4], [0.5, 0.4], [0.5, 0.5]], z = [0.3, 0.0]",
+     "obstacles[2].prism", "z0 < z1"),
+    ("sphere = { center = [0.3, 0.0, 0.2], radius = 0.04 }", "sphere = { center = [0.05, 0.05, 0.45], radius = 0.01 }",
+     "obstacles[0]", "centreline comes within"),
+    ("sphere = { center", "cone = { center", "obstacles[0].cone", "unknown key"),
+    ("depth = [0.0, 0.25]", "depth = [0.0, 0.35]", "schedule.depth[1]", "at most the tunnel's length"),
+    ("length = 1.0\nmax", "length = 0.6\nmax", "schedule.depth[1]", "leaves a base segment"),
+    ("steps = 10", "steps = 100000", "schedule.steps", "at most 5000"),
+    ("count = 6", "count = 6\nplanar = true", "exterior.planar", "off it"),
+    ("[schedule]", "[goal]\nposition = [0, 0, 1]\n[schedule]", "goal", "unknown key"),
+    ('[[obstacles]]\nsphere', '[[tunnels]]\nentrance = [0, 0, 1]\ndirection = [0, 0, 1]\nwidth = 0.05\n'
+     'pieces = [ { line = 0.1 } ]\n[[obstacles]]\nsphere', "tunnels", r"exactly one \[\[tunnels\]\]"),
+])
+def test_bad_files(old, new, key, match):
+    assert old in VALID
+    with pytest.raises(ProblemError, match=match) as e:
+        parse_spatial_problem(VALID.replace(old, new, 1), "bad.toml")
+    msg = str(e.value)
+    assert msg.startswith(f"bad.toml: {key}") and "\n" not in msg, msg
+
+
+def _mesh_file(folder, name="part.stl"):
+    box = trimesh.creation.box(extents=(0.04, 0.04, 0.04))
+    box.apply_translation([-0.3, 0.3, 0.2])
+    box.export(folder / name)
+
+
+def _with_mesh(path_text):
+    return VALID.replace("[exterior]", f'[[obstacles]]\nmesh = {{ file = "{path_text}" }}\n[exterior]')
+
+
+def test_a_mesh_beside_the_file_loads(tmp_path):
+    _mesh_file(tmp_path)
+    (tmp_path / "p.toml").write_text(_with_mesh("part.stl"))
+    pb = load_spatial_problem(tmp_path / "p.toml")
+    assert isinstance(pb.obstacles[-1], Mesh)
+    ref = Box([-0.3, 0.3, 0.2], [0.02, 0.02, 0.02])
+    P = np.random.default_rng(0).normal(size=(50, 3)) * 0.2
+    assert np.allclose(pb.obstacles[-1].signed_distance(P), ref.signed_distance(P), atol=3e-8, rtol=0)  # float32 STL
+
+
+@pytest.mark.parametrize("where, match", [
+    ("../part.stl", "inside the problem's folder"),
+    ("/etc/passwd", "inside the problem's folder"),
+    ("missing.stl", "found nothing"),
+    ("sub", "no regular file"),
+])
+def test_mesh_paths_stay_in_the_folder(tmp_path, where, match):
+    folder = tmp_path / "problem"
+    folder.mkdir()
+    (folder / "sub").mkdir()
+    _mesh_file(tmp_path)  # one outside the folder
+    (folder / "p.toml").write_text(_with_mesh(where))
+    with pytest.raises(ProblemError, match=match) as e:
+        load_spatial_problem(folder / "p.toml")
+    assert "obstacles[3].mesh.file" in str(e.value)
+
+
+def test_a_symlink_out_of_the_folder_is_refused(tmp_path):
+    folder = tmp_path / "problem"
+    folder.mkdir()
+    _mesh_file(tmp_path)
+    (folder / "link.stl").symlink_to(tmp_path / "part.stl")
+    (folder / "p.toml").write_text(_with_mesh("link.stl"))
+    with pytest.raises(ProblemError, match="leading outside it"):
+        load_spatial_problem(folder / "p.toml")
+
+
+def test_mesh_size_caps_bind(tmp_path, monkeypatch):
+    _mesh_file(tmp_path)
+    (tmp_path / "p.toml").write_text(_with_mesh("part.stl"))
+    size = (tmp_path / "part.stl").stat().st_size
+    monkeypatch.setattr(problem3, "MAX_MESH_BYTES", size)
+    load_spatial_problem(tmp_path / "p.toml")  # at the cap: loads
+    monkeypatch.setattr(problem3, "MAX_MESH_BYTES", size - 1)
+    with pytest.raises(ProblemError, match=f"at most {size - 1} bytes, found {size}"):
+        load_spatial_problem(tmp_path / "p.toml")
+    monkeypatch.setattr(problem3, "MAX_MESH_BYTES", 16 * 1024 * 1024)
+    monkeypatch.setattr(problem3, "MAX_MESH_FACES", 12)
+    load_spatial_problem(tmp_path / "p.toml")  # a box has 12 triangles
+    monkeypatch.setattr(problem3, "MAX_MESH_FACES", 11)
+    with pytest.raises(ProblemError, match="at most 11 triangles, found 12"):
+        load_spatial_problem(tmp_path / "p.toml")
+
+
+def test_the_planar_loader_refuses_a_spatial_file_in_one_line(tmp_path):
+    (tmp_path / "s.toml").write_text(VALID)
+    with pytest.raises(ProblemError, match=r"s\.toml: base\.position: a spatial problem .*load_spatial_problem"):
+        load_problem(tmp_path / "s.toml")
+
+
+@pytest.mark.parametrize("path", SPATIAL, ids=[p.stem for p in SPATIAL])
+def test_library_problems_plan_certified_with_the_obstacle_active(path):
+    pb = load_spatial_problem(path)
+    frames = plan3(dataclasses.replace(pb, steps=16))
+    assert all(f.certificate.ok for f in frames)
+    assert sum(1 for f in frames if f.active) >= 1
+    assert min(f.certificate.clearance for f in frames) == pytest.approx(pb.margin, abs=1e-6)
+
+
+def test_the_library_has_the_spatial_problems():
+    assert {p.stem for p in SPATIAL} >= {"pipe_elbows", "helical_tunnel"}
