@@ -225,8 +225,6 @@ def _spatial_rows(rep):
     """A spatial step against a planar step of the same structure: s_bend (base + tunnel) planned and
     certified in the plane and, embedded in space, by the spatial stepper (median of the warm steps,
     each a solve and its certificate), and a helical tunnel's spatial steps."""
-    from dataclasses import replace
-
     from .exterior3 import SpatialExteriorNLP
     from .planner3 import SpatialProblem, embed_problem, plan3
     from .tunnel3 import SpatialTunnel, helix, line
@@ -246,7 +244,6 @@ def _spatial_rows(rep):
     from .problem3 import load_spatial_problem
 
     pipe = load_spatial_problem(_spatial_file("pipe_elbows"))
-    plan3(replace(pipe, steps=2), nlp)  # untimed: the first frame's cold starts are in the timed run too
     t0 = time.perf_counter()
     pf = plan3(pipe, nlp)
     t_pipe = time.perf_counter() - t0

@@ -8,9 +8,9 @@ curvature as a travelling wave turned by the roll the base segment arrives with
 cold starts and keeps the lowest bending energy; each later step starts IPOPT from the previous
 step's coefficients; every frame is certified (:func:`certify3`).
 
-This is the spatial stepper for the base and tunnel phases; the connector, between and tip
-segments, several tunnels and the problem files are the planar planner's, still to be made
-dimension-generic (issue 15's notes say where this stands).
+This is the spatial stepper for the base and tunnel phases (problems from
+:mod:`snakeopt.problem3`); the connector, between and tip segments and several tunnels are the
+planar planner's, still to be made dimension-generic (issue 15's notes say where this stands).
 """
 
 from __future__ import annotations
