@@ -305,17 +305,43 @@ class Prism(_Obstacle):
         return np.column_stack([xy, z])
 
 
-def load_mesh(path):
-    """A trimesh mesh from an STL, OBJ or other file trimesh reads; GeometryError if it cannot."""
+def load_mesh(source, file_type=None, name=None):
+    """A trimesh mesh from a file path, or from the bytes of a file with its ``file_type`` (stl, obj,
+    ply, off): bytes are parsed without a resolver, so nothing beside the file (an OBJ's materials) is
+    opened. GeometryError, in one line, if it cannot be read or has no triangles."""
+    import io
+
     import trimesh
 
+    label = name or str(source) if not isinstance(source, (bytes, bytearray)) else (name or "<bytes>")
     try:
-        mesh = trimesh.load(str(path), force="mesh")
+        if isinstance(source, (bytes, bytearray)):
+            mesh = trimesh.load(io.BytesIO(bytes(source)), file_type=file_type, force="mesh", process=True,
+                                resolver=None)
+        else:
+            mesh = trimesh.load(str(source), force="mesh")
     except Exception as exc:  # trimesh raises many kinds for unreadable files
-        raise GeometryError(f"{path}: not a triangle mesh trimesh can read ({type(exc).__name__}: {exc})") from None
+        raise GeometryError(f"{label}: not a triangle mesh trimesh can read ({type(exc).__name__}: "
+                            f"{' '.join(str(exc).split())[:200]})") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise GeometryError(f"{path}: no triangles in the file")
+        raise GeometryError(f"{label}: no triangles in the file")
     return mesh
+
+
+#: Points per call of trimesh's closest_point: a point equidistant from many triangles (inside a
+#: hollow shell) makes it compare against all of them, so memory grows with points x triangles.
+CLOSEST_CHUNK = 16
+
+
+def _closest_chunked(mesh, p):
+    """trimesh's exact closest points and distances, CLOSEST_CHUNK points at a time."""
+    import trimesh
+
+    q, d = np.empty((p.shape[0], 3)), np.empty(p.shape[0])
+    for a in range(0, p.shape[0], CLOSEST_CHUNK):
+        qq, dd, _ = trimesh.proximity.closest_point(mesh, p[a:a + CLOSEST_CHUNK])
+        q[a:a + CLOSEST_CHUNK], d[a:a + CLOSEST_CHUNK] = qq, dd
+    return q, d
 
 
 @dataclass(frozen=True)
@@ -349,11 +375,9 @@ class Mesh(_Obstacle):
         object.__setattr__(self, "mesh", mesh)
 
     def _closest(self, points):
-        import trimesh
-
         p = _points(points)
-        q, d, _ = trimesh.proximity.closest_point(self.mesh, p)
-        return p, np.asarray(q), np.asarray(d)
+        q, d = _closest_chunked(self.mesh, p)
+        return p, q, d
 
     def _inside(self, p):
         return np.asarray(self.mesh.contains(p), dtype=bool)
@@ -397,10 +421,8 @@ class Polyhedron(_Obstacle):
 
     def signed_distance(self, points):
         """Signed distance (negative inside), shape (m,)."""
-        import trimesh
-
         p = _points(points)
-        _, d, _ = trimesh.proximity.closest_point(self.mesh, p)
+        _, d = _closest_chunked(self.mesh, p)
         plane = p @ self.equations[:, :3].T + self.equations[:, 3]
         inside = np.all(plane < 0, axis=1)
         # inside a convex hull the distance to the surface is the nearest facet plane's
@@ -408,6 +430,4 @@ class Polyhedron(_Obstacle):
 
     def nearest_points(self, points):
         """Nearest surface points, shape (m, 3)."""
-        import trimesh
-
-        return np.asarray(trimesh.proximity.closest_point(self.mesh, _points(points))[0])
+        return _closest_chunked(self.mesh, _points(points))[0]

@@ -29,18 +29,21 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import GeometryError
+from .errors import GeometryError, ProblemError
 from .modes import FAMILIES, ModeFamily, mode_family
 from .obstacle3 import Box, Capsule, Cylinder, Mesh, Polyhedron, Prism, Sphere, load_mesh
-from .problem import _label, _read_file, _short, _typename, _Validator, parse_toml
+from .curve3 import lipschitz_minimum
+from .problem import _label, _one_line, _read_file, _short, _typename, _Validator, _walk, parse_toml
 from .tunnel3 import SpatialTunnel, arc, helix, line
 
 __all__ = ["SpatialProblem", "load_spatial_problem", "parse_spatial_problem", "is_spatial", "MAX_MESH_BYTES", "MAX_MESH_FACES",
            "MAX_POLYHEDRON_POINTS"]
 
-#: Largest mesh file read (bytes) and most triangles it may hold.
+#: Largest mesh file read (bytes) and most triangles all mesh obstacles of a problem may hold.
 MAX_MESH_BYTES = 16 * 1024 * 1024
 MAX_MESH_FACES = 200_000
+#: Mesh formats read: single files without archives or side files (no materials or buffers fetched).
+MESH_FORMATS = ("stl", "obj", "ply", "off")
 #: Most points of a polyhedron's hull.
 MAX_POLYHEDRON_POINTS = 4096
 
@@ -101,7 +104,13 @@ def load_spatial_problem(path) -> SpatialProblem:
     ProblemError
         One line naming the file, the key, what was expected and what was found.
     """
+    if isinstance(path, (bytes, bytearray, memoryview)) or not isinstance(path, (str, os.PathLike)):
+        raise ProblemError(f"load_spatial_problem expected a path (str or os.PathLike), found {_typename(path)}")
     p = os.fspath(path)
+    if not isinstance(p, str):
+        raise ProblemError(f"load_spatial_problem expected a path that is a str, found {_typename(p)}")
+    if "\x00" in p:
+        raise ProblemError("expected a path, found a str with a NUL character", path=_label(p))
     label = _label(p)
     text = _read_file(p, label)
     return parse_spatial_problem(text, label, folder=Path(p).resolve().parent)
@@ -109,20 +118,28 @@ def load_spatial_problem(path) -> SpatialProblem:
 
 def parse_spatial_problem(text: str, source: str = "<string>", folder=None) -> SpatialProblem:
     """Parse and validate spatial problem-file text; mesh files are read from ``folder``."""
-    return _SpatialValidator(source, folder).problem3(parse_toml(text, source))
+    data = parse_toml(text, source)
+    v = _SpatialValidator(source, folder)
+    _walk(data, v.fail)  # nesting, integers beyond 2**53, non-string keys: the planar loader's checks
+    if isinstance(data, dict) and isinstance(data.get("base"), dict) and isinstance(data["base"].get("position"), list) \
+            and len(data["base"]["position"]) == 2:
+        v.fail("base.position", "a planar problem (base.position has 2 coordinates): load it with "
+               "snakeopt.problem.load_problem")
+    return v.problem3(data)
 
 
 class _SpatialValidator(_Validator):
     def __init__(self, source, folder=None):
         super().__init__(source)
         self.folder = None if folder is None else Path(folder)
+        self.faces_left = MAX_MESH_FACES
 
     def vector(self, v, key, unit=False):
         if not isinstance(v, list) or len(v) != 3:
             self.fail(key, f"expected an array of 3 numbers [x1, x2, x3], found {_short(v)}")
         x = np.array([self.number(c, f"{key}[{i}]") for i, c in enumerate(v)])
-        if unit and not np.linalg.norm(x) > 0:
-            self.fail(key, "expected a non-zero direction, found [0, 0, 0]")
+        if unit and not np.linalg.norm(x) > 1e-12:
+            self.fail(key, f"expected a direction of length above 1e-12, found {x.tolist()}")
         return x
 
     def frame(self, t, key):
@@ -156,11 +173,10 @@ class _SpatialValidator(_Validator):
         tunnel = self.tunnel(v[0], "tunnels[0]", kmax, length)
         obstacles = self.obstacles3(d.get("obstacles", []))
         e = self.table(d.get("exterior", {}), "exterior", ("modes", "count", "clearance", "planar"))
-        modes = self.string(e.get("modes", "fourier"), "exterior.modes", choices=FAMILIES)
-        fixed = {"paper": 1, "paper-pair": 2}
-        count = self.integer(e.get("count", fixed.get(modes, 6)), "exterior.count", minimum=1, limit="count")
-        if modes in fixed and count != fixed[modes]:
-            self.fail("exterior.count", f"expected {fixed[modes]} for modes = {modes!r}, found {count}")
+        # the paper's one or two modes cannot meet five end equations in space
+        modes = self.string(e.get("modes", "fourier"), "exterior.modes",
+                            choices=tuple(f for f in FAMILIES if f not in ("paper", "paper-pair")))
+        count = self.integer(e.get("count", 6), "exterior.count", minimum=3, limit="count")
         margin = self.number(e["clearance"], "exterior.clearance", positive=True) if "clearance" in e \
             else 0.2 * tunnel.width
         if margin >= tunnel.width / 2:
@@ -186,23 +202,40 @@ class _SpatialValidator(_Validator):
         if length - d1 <= chord:
             self.fail("schedule.depth[1]", f"depth {d1:g} leaves a base segment of {length - d1:.6g}, not longer "
                       f"than the distance {chord:.6g} from the base to the entrance")
+        need = tunnel.width / 2 + margin
         for i, o in enumerate(obstacles):
-            near = float(np.min(o.signed_distance(tunnel.point(np.linspace(0.0, tunnel.length, 401)))))
-            if near < tunnel.width / 2 + margin:
-                self.fail(f"obstacles[{i}]", f"the tunnel's centreline comes within {near:.6g} of it, expected at "
-                          f"least half the width plus the clearance ({tunnel.width / 2 + margin:g})")
+            # certified between samples: a distance is 1-Lipschitz along the centreline
+            near = lipschitz_minimum(tunnel.centreline, o.signed_distance, 0.0, tunnel.length, need, 1e-9 * need)[0]
+            if near < need:
+                self.fail(f"obstacles[{i}]", f"the tunnel's centreline comes within {max(near, 0.0):.6g} of it, "
+                          f"expected at least half the width plus the clearance ({need:g})")
+            at_base = float(o.signed_distance(base[None])[0])
+            if at_base < margin:
+                self.fail(f"obstacles[{i}]", f"the base is {at_base:.6g} from it, expected at least the clearance "
+                          f"{margin:g}")
         return SpatialProblem(length, kmax, base, base_frame, tunnel, obstacles, mode_family(modes, count), margin,
                               steps, (d0, d1), planar, name)
 
     def in_plane(self, base, frame, tunnel):
-        """``planar``: the entrance, the tunnel's direction and every bend in the base's (n2, t) plane."""
-        n1 = frame[:, 0]
-        off = abs(float((tunnel.entrance - base) @ n1))
-        pts = tunnel.point(np.linspace(0.0, tunnel.length, 101))
-        worst = max(off, float(np.max(np.abs((pts - base) @ n1))))
-        if worst > 1e-9 * max(1.0, float(np.linalg.norm(tunnel.entrance - base))):
-            self.fail("exterior.planar", f"expected the tunnel in the plane of the base's direction and n2 (the "
-                      f"plane normal to base.normal), found points {worst:.3g} off it")
+        """``planar``: the entrance and the tunnel's direction in the base's (n2, t) plane, and every
+        piece bending within it (a line, or an arc without torsion whose bending direction is normal
+        to the plane's normal n1 at the piece's start): exact, piece by piece."""
+        m = frame[:, 0]
+        tol = 1e-9 * max(1.0, float(np.linalg.norm(tunnel.entrance - base)))
+        off = abs(float((tunnel.entrance - base) @ m))
+        if off > tol or abs(float(tunnel.direction @ m)) > 1e-12:
+            self.fail("exterior.planar", f"expected the tunnel's entrance and direction in the plane normal to "
+                      f"base.normal, found the entrance {off:.3g} off it and the direction at "
+                      f"{float(tunnel.direction @ m):.3g} to it")
+        R, _ = tunnel.pose(tunnel.breaks[:-1])
+        for j, (p, Rj) in enumerate(zip(tunnel.pieces, R)):
+            if p.curvature == 0:
+                continue
+            d = math.cos(p.direction) * Rj[:, 0] + math.sin(p.direction) * Rj[:, 1]
+            if p.torsion != 0 or abs(float(d @ m)) > 1e-12:
+                self.fail(f"tunnels[0].pieces[{j}]", f"exterior.planar: expected a bend within the base's plane "
+                          f"(no torsion, bending direction normal to base.normal), found torsion {p.torsion:g} "
+                          f"and a bend {float(d @ m):.3g} out of it")
 
     def tunnel(self, t, key, kmax, length):
         self.table(t, key, ("entrance", "direction", "normal", "width", "pieces"),
@@ -316,21 +349,44 @@ class _SpatialValidator(_Validator):
         f = self.string(t["file"], f"{ok}.file")
         if self.folder is None:
             self.fail(f"{ok}.file", "a mesh file needs the problem's folder (load the problem from its file)")
+        if "\x00" in f or len(f) > 1024 or not f.strip():
+            self.fail(f"{ok}.file", f"expected a relative path of at most 1024 characters without NUL, found "
+                      f"{_short(f)}")
         rel = Path(f)
-        if rel.is_absolute() or ".." in rel.parts or not f.strip():
+        if rel.is_absolute() or ".." in rel.parts:
             self.fail(f"{ok}.file", f"expected a path inside the problem's folder, relative and without '..', "
                       f"found {_short(f)}")
-        path = (self.folder / rel).resolve()
-        if not path.is_relative_to(self.folder.resolve()):
+        ext = rel.suffix.lower().lstrip(".")
+        if ext not in MESH_FORMATS:
+            self.fail(f"{ok}.file", f"expected a mesh file ending in {', '.join('.' + e for e in MESH_FORMATS)}, "
+                      f"found {_short(f)}")
+        try:
+            path = (self.folder / rel).resolve()
+            inside = path.is_relative_to(self.folder.resolve())
+            regular = path.is_file()
+            exists = path.exists()
+        except (OSError, RuntimeError, ValueError) as exc:  # too long, a symlink loop
+            self.fail(f"{ok}.file", f"cannot resolve {_short(f)}: {_one_line(str(exc))}")
+        if not inside:
             self.fail(f"{ok}.file", f"expected a file inside the problem's folder, found {_short(f)} leading outside it")
-        if not path.is_file():
-            self.fail(f"{ok}.file", f"expected a regular mesh file, found {'nothing' if not path.exists() else 'no regular file'} "
+        if not regular:
+            self.fail(f"{ok}.file", f"expected a regular mesh file, found {'nothing' if not exists else 'no regular file'} "
                       f"at {_short(f)}")
-        size = path.stat().st_size
-        if size > MAX_MESH_BYTES:
-            self.fail(f"{ok}.file", f"expected a mesh file of at most {MAX_MESH_BYTES} bytes, found {size}")
-        m = load_mesh(path)
-        if len(m.faces) > MAX_MESH_FACES:
-            self.fail(f"{ok}.file", f"expected at most {MAX_MESH_FACES} triangles, found {len(m.faces)}")
-        return Mesh(m.vertices, m.faces)
+        from .outdir import read_regular
 
+        def refuse(reason, detail):
+            if reason in ("large", "grown"):
+                self.fail(f"{ok}.file", f"expected a mesh file of at most {MAX_MESH_BYTES} bytes, found "
+                          + (f"{detail}" if reason == "large" else "more (it grew while read)"))
+            self.fail(f"{ok}.file", f"cannot read {_short(f)} as a regular mesh file ({reason}: {_one_line(str(detail))})")
+
+        data = read_regular(str(path), MAX_MESH_BYTES, refuse)
+        try:
+            m = load_mesh(data, file_type=ext, name=f)
+        except GeometryError as exc:
+            self.fail(f"{ok}.file", _one_line(str(exc)))
+        if len(m.faces) > self.faces_left:
+            self.fail(f"{ok}.file", f"expected at most {MAX_MESH_FACES} triangles in all mesh obstacles, found "
+                      f"{MAX_MESH_FACES - self.faces_left + len(m.faces)}")
+        self.faces_left -= len(m.faces)
+        return Mesh(m.vertices, m.faces)

@@ -84,7 +84,8 @@ BAD = [
     ("base-inside-obstacle", lambda t: _edit(t, "circle = [0.3, 0.6, 0.05]", "circle = [0.0, -0.01, 0.05]"), r"obstacles\[0\]: the base \[0\.0, 0\.0\] lies inside this obstacle"),
     ("paper-modes-off-axis", lambda t: _edit(_edit(t, 'modes = "fourier"', 'modes = "paper"'), "count = 6\n", "").replace("entrance = [0.0, 0.4]", "entrance = [0.1, 0.4]"), r"exterior\.modes: modes = 'paper' \(eq 24\) needs the first entrance straight ahead"),
     ("no-tunnels", lambda t: "tunnels = []\n" + t.replace(t[t.index("[[tunnels]]"): t.index("[[obstacles]]")], ""), r"tunnels: expected a non-empty array"),
-    ("position-shape", lambda t: _edit(t, "position = [0.0, 0.0]", "position = [0.0, 0.0, 1.0]"), r"base\.position: expected an array of 2 numbers"),
+    ("position-shape", lambda t: _edit(t, "position = [0.0, 0.0]", "position = [0.0, 0.0, 1.0, 2.0]"), r"base\.position: expected an array of 2 numbers"),
+    ("position-spatial", lambda t: _edit(t, "position = [0.0, 0.0]", "position = [0.0, 0.0, 1.0]"), r"base\.position: a spatial problem .*load_spatial_problem"),
     ("clearance-too-big", lambda t: _edit(t, 'objective = "bending"', 'objective = "bending"\nclearance = 0.03'), r"exterior\.clearance: expected less than half the narrowest tunnel width"),
     ("huge-number", lambda t: _edit(t, "length = 1.0", "length = 1e300"), r"manipulator\.length: expected a number of magnitude at most 1e6"),
     # [start] and [schedule] return (snakeopt.approach)

@@ -60,7 +60,7 @@ def test_a_valid_file_loads_as_written():
     ("position = [0.0, 0.0, 0.0]\ndirection", "position = [0.0, 0.0, 0.0, 1.0]\ndirection", "base.position",
      "expected an array of 3 numbers"),
     ('direction = [0.0, 0.0, 1.0]\nnormal = [1.0, 0.0, 0.0]\n[[tunnels]]', 'direction = [0.0, 0.0, 0.0]\n[[tunnels]]',
-     "base.direction", "non-zero direction"),
+     "base.direction", "a direction of length above 1e-12"),
     ("normal = [1.0, 0.0, 0.0]\n[[tunnels]]", "normal = [0.0, 0.0, 2.0]\n[[tunnels]]", "base.normal", "not parallel"),
     ("width = 0.05", "width = -0.05", "tunnels[0].width", "positive"),
     ("{ line = 0.05 }, ", "{ line = 0.05, curvature = 1.0 }, ", "tunnels[0].pieces[0].curvature", "a line has no curvature"),
@@ -85,6 +85,11 @@ def test_a_valid_file_loads_as_written():
     ("steps = 10", "steps = 100000", "schedule.steps", "at most 5000"),
     ("count = 6", "count = 6\nplanar = true", "exterior.planar", "off it"),
     ("[schedule]", "[goal]\nposition = [0, 0, 1]\n[schedule]", "goal", "unknown key"),
+    ("length = 1.0\nmax", "length = 1" + "0" * 400 + "\nmax", "manipulator.length", "magnitude at most 2\\*\\*53"),
+    ('modes = "fourier"', 'modes = "paper"', "exterior.modes", "expected one of 'fourier', 'legendre'"),
+    ("count = 6", "count = 2", "exterior.count", "expected an integer >= 3"),
+    ("sphere = { center = [0.3, 0.0, 0.2], radius = 0.04 }", "sphere = { center = [0.0, 0.0, 0.0], radius = 0.04 }",
+     "obstacles[0]", "the base is"),
     ('[[obstacles]]\nsphere', '[[tunnels]]\nentrance = [0, 0, 1]\ndirection = [0, 0, 1]\nwidth = 0.05\n'
      'pieces = [ { line = 0.1 } ]\n[[obstacles]]\nsphere', "tunnels", r"exactly one \[\[tunnels\]\]"),
 ])
@@ -94,6 +99,31 @@ def test_bad_files(old, new, key, match):
         parse_spatial_problem(VALID.replace(old, new, 1), "bad.toml")
     msg = str(e.value)
     assert msg.startswith(f"bad.toml: {key}") and "\n" not in msg, msg
+
+
+def test_a_tunnel_through_an_obstacle_between_samples_is_refused():
+    # a long straight tunnel: 401 even samples would step over the sphere; the Lipschitz bound does not
+    text = VALID.replace("length = 1.0\nmax", "length = 200.0\nmax").replace(
+        "pieces = [ { line = 0.05 }, { arc = 0.15, curvature = 10.0, direction = 0.0 },\n           "
+        "{ helix = 0.1, curvature = 5.0, torsion = 3.0, direction = 1.0 } ]", "pieces = [ { line = 100.0 } ]").replace(
+        "sphere = { center = [0.3, 0.0, 0.2], radius = 0.04 }", "sphere = { center = [0.05, 0.05, 0.525], radius = 0.03 }")
+    with pytest.raises(ProblemError, match=r"obstacles\[0\]: the tunnel's centreline comes within 0 of it"):
+        parse_spatial_problem(text, "long.toml")
+
+
+def test_planar_is_checked_piece_by_piece():
+    text = VALID.replace("entrance = [0.05, 0.05, 0.4]", "entrance = [0.0, 0.05, 0.4]")
+    planar_pieces = ("pieces = [ { line = 5.04 }, { arc = 0.01, curvature = 10.0, direction = 1.5707963267948966 } ]")
+    base_text = text.replace("length = 1.0\nmax", "length = 20.0\nmax").replace("count = 6", "count = 6\nplanar = true")
+    old = ("pieces = [ { line = 0.05 }, { arc = 0.15, curvature = 10.0, direction = 0.0 },\n           "
+           "{ helix = 0.1, curvature = 5.0, torsion = 3.0, direction = 1.0 } ]")
+    pb = parse_spatial_problem(base_text.replace(old, planar_pieces), "in.toml")
+    assert pb.planar
+    # a bend of 1e-3 out of the plane hidden between samples
+    sneaky = planar_pieces.replace("direction = 1.5707963267948966 } ]", "direction = 1.5707963267948966 }, "
+                                   "{ arc = 0.01, curvature = 10.0, direction = 0.0 } ]")
+    with pytest.raises(ProblemError, match=r"tunnels\[0\]\.pieces\[2\]: exterior\.planar: expected a bend within"):
+        parse_spatial_problem(base_text.replace(old, sneaky), "out.toml")
 
 
 def _mesh_file(folder, name="part.stl"):
@@ -120,17 +150,68 @@ def test_a_mesh_beside_the_file_loads(tmp_path):
     ("../part.stl", "inside the problem's folder"),
     ("/etc/passwd", "inside the problem's folder"),
     ("missing.stl", "found nothing"),
-    ("sub", "no regular file"),
+    ("sub.stl", "no regular file"),
 ])
 def test_mesh_paths_stay_in_the_folder(tmp_path, where, match):
     folder = tmp_path / "problem"
     folder.mkdir()
-    (folder / "sub").mkdir()
+    (folder / "sub.stl").mkdir()
     _mesh_file(tmp_path)  # one outside the folder
     (folder / "p.toml").write_text(_with_mesh(where))
     with pytest.raises(ProblemError, match=match) as e:
         load_spatial_problem(folder / "p.toml")
     assert "obstacles[3].mesh.file" in str(e.value)
+
+
+@pytest.mark.parametrize("name, match", [
+    ("part\\u0000.stl", "without NUL"),
+    ("a" * 2000 + ".stl", "at most 1024 characters"),
+    ("b" * 300 + ".stl", "cannot resolve"),
+    ("bomb.zip", "ending in .stl, .obj, .ply, .off"),
+    ("loop1.stl", "cannot resolve"),
+])
+def test_hostile_mesh_names_give_one_line(tmp_path, name, match):
+    (tmp_path / "loop1.stl").symlink_to(tmp_path / "loop2.stl")
+    (tmp_path / "loop2.stl").symlink_to(tmp_path / "loop1.stl")
+    (tmp_path / "p.toml").write_text(_with_mesh(name))
+    with pytest.raises(ProblemError, match=match) as e:
+        load_spatial_problem(tmp_path / "p.toml")
+    assert "\n" not in str(e.value) and "obstacles[3].mesh.file" in str(e.value)
+
+
+def test_an_obj_does_not_open_what_lies_beside_it(tmp_path):
+    import os
+
+    os.mkfifo(tmp_path / "mat.mtl")  # opening it would block for good
+    box = trimesh.creation.box(extents=(0.04, 0.04, 0.04))
+    box.apply_translation([-0.3, 0.3, 0.2])
+    (tmp_path / "part.obj").write_text("mtllib mat.mtl\n" + box.export(file_type="obj"))
+    (tmp_path / "p.toml").write_text(_with_mesh("part.obj"))
+    pb = load_spatial_problem(tmp_path / "p.toml")
+    assert isinstance(pb.obstacles[-1], Mesh) and len(pb.obstacles[-1].faces) == 12
+
+
+def test_the_triangle_cap_counts_every_mesh(tmp_path, monkeypatch):
+    _mesh_file(tmp_path)
+    text = _with_mesh("part.stl").replace("[exterior]", '[[obstacles]]\nmesh = { file = "part.stl" }\n[exterior]')
+    (tmp_path / "p.toml").write_text(text)
+    monkeypatch.setattr(problem3, "MAX_MESH_FACES", 24)
+    load_spatial_problem(tmp_path / "p.toml")
+    monkeypatch.setattr(problem3, "MAX_MESH_FACES", 23)
+    with pytest.raises(ProblemError, match=r"obstacles\[4\]\.mesh\.file: expected at most 23 triangles in all mesh "
+                                           r"obstacles, found 24"):
+        load_spatial_problem(tmp_path / "p.toml")
+
+
+@pytest.mark.parametrize("arg", [None, 3, {}, b"p.toml"])
+def test_load_spatial_problem_takes_a_path(arg):
+    with pytest.raises(ProblemError, match="load_spatial_problem expected a path"):
+        load_spatial_problem(arg)
+
+
+def test_the_spatial_loader_points_a_planar_file_to_the_planar_one():
+    with pytest.raises(ProblemError, match=r"base\.position: a planar problem .*load_problem"):
+        load_spatial_problem(ROOT / "problems" / "paper_fig5.toml")
 
 
 def test_a_symlink_out_of_the_folder_is_refused(tmp_path):
@@ -156,7 +237,7 @@ def test_mesh_size_caps_bind(tmp_path, monkeypatch):
     monkeypatch.setattr(problem3, "MAX_MESH_FACES", 12)
     load_spatial_problem(tmp_path / "p.toml")  # a box has 12 triangles
     monkeypatch.setattr(problem3, "MAX_MESH_FACES", 11)
-    with pytest.raises(ProblemError, match="at most 11 triangles, found 12"):
+    with pytest.raises(ProblemError, match="at most 11 triangles in all mesh obstacles, found 12"):
         load_spatial_problem(tmp_path / "p.toml")
 
 
