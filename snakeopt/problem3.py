@@ -14,9 +14,9 @@ The keys (README, "Spatial problem files"):
 - ``[[obstacles]]``, each one of ``sphere = { center, radius }``, ``box = { center, half,
   rotation }`` (rotation a 3 x 3 matrix, optional), ``capsule = { a, b, radius }``, ``cylinder = { a,
   b, radius }``, ``prism = { polygon = [[x1, x2], ...], z = [z0, z1] }``, ``polyhedron = { points }``,
-  ``mesh = { file }`` (an STL/OBJ/PLY file beside the problem file, inside its folder);
-- ``[exterior]`` ``modes``, ``count``, ``clearance`` (default 0.2 x the width), ``planar`` (hold
-  kappa2 at zero; the problem must lie in the base's (n2, t) plane);
+  ``mesh = { file }`` (an STL/OBJ/PLY/OFF file inside the problem file's folder);
+- ``[exterior]`` ``modes`` (fourier or legendre), ``count`` (>= 3), ``clearance`` (default 0.2 x the
+  width), ``planar`` (hold kappa2 at zero; the problem must lie in the base's (n2, t) plane);
 - ``[schedule]`` ``steps``, ``depth`` = [start, end].
 """
 
