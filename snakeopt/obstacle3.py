@@ -159,6 +159,25 @@ class Box(_Obstacle):
         return self.center + q @ self.rotation.T
 
 
+def _segment_solid(obj, what):
+    """Check and set the ends ``a``, ``b`` (shape (3,)) and the ``radius`` of a capsule or cylinder."""
+    a, b = (np.asarray(v, dtype=float).reshape(3) for v in (obj.a, obj.b))
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and math.isfinite(obj.radius) and obj.radius > 0):
+        raise GeometryError(f"{what} needs finite ends and a positive radius")
+    object.__setattr__(obj, "a", a)
+    object.__setattr__(obj, "b", b)
+    object.__setattr__(obj, "radius", float(obj.radius))
+
+
+def _perpendicular(axis):
+    """A unit vector normal to ``axis`` (any, for a zero axis): where a point on the axis looks out."""
+    axis = np.asarray(axis, dtype=float)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) <= 0.9 * max(float(np.linalg.norm(axis)), 1e-300) else \
+        np.array([0.0, 1.0, 0.0])
+    perp = np.cross(axis if np.linalg.norm(axis) > 0 else np.array([0.0, 0.0, 1.0]), ref)
+    return perp / np.linalg.norm(perp)
+
+
 @dataclass(frozen=True)
 class Capsule(_Obstacle):
     """All points within ``radius`` of the segment from ``a`` to ``b`` (shape (3,) each)."""
@@ -168,12 +187,7 @@ class Capsule(_Obstacle):
     radius: float
 
     def __post_init__(self):
-        a, b = (np.asarray(v, dtype=float).reshape(3) for v in (self.a, self.b))
-        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and math.isfinite(self.radius) and self.radius > 0):
-            raise GeometryError("a capsule needs finite ends and a positive radius")
-        object.__setattr__(self, "a", a)
-        object.__setattr__(self, "b", b)
-        object.__setattr__(self, "radius", float(self.radius))
+        _segment_solid(self, "a capsule")
 
     def _axis_points(self, points):
         p = _points(points)
@@ -192,11 +206,7 @@ class Capsule(_Obstacle):
         p, c = self._axis_points(points)
         d = p - c
         r = np.linalg.norm(d, axis=1)
-        ab = self.b - self.a
-        perp = np.cross(ab if ab @ ab > 0 else np.array([0.0, 0.0, 1.0]), [1.0, 0.0, 0.0])
-        if np.linalg.norm(perp) < 1e-8 * max(float(np.linalg.norm(ab)), 1.0):
-            perp = np.cross(ab if ab @ ab > 0 else np.array([0.0, 0.0, 1.0]), [0.0, 1.0, 0.0])
-        d = np.where(r[:, None] > 0, d, perp / np.linalg.norm(perp))
+        d = np.where(r[:, None] > 0, d, _perpendicular(self.b - self.a))
         r = np.linalg.norm(d, axis=1)
         return c + d / r[:, None] * self.radius
 
@@ -210,14 +220,9 @@ class Cylinder(_Obstacle):
     radius: float
 
     def __post_init__(self):
-        a, b = (np.asarray(v, dtype=float).reshape(3) for v in (self.a, self.b))
-        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and math.isfinite(self.radius) and self.radius > 0):
-            raise GeometryError("a cylinder needs finite ends and a positive radius")
-        if np.linalg.norm(b - a) == 0:
+        _segment_solid(self, "a cylinder")
+        if not np.linalg.norm(self.b - self.a) > 0:
             raise GeometryError("a cylinder's ends must differ")
-        object.__setattr__(self, "a", a)
-        object.__setattr__(self, "b", b)
-        object.__setattr__(self, "radius", float(self.radius))
 
     def _parts(self, points):
         p = _points(points)
@@ -239,10 +244,7 @@ class Cylinder(_Obstacle):
     def nearest_points(self, points):
         """Nearest surface points, shape (m, 3)."""
         p, mid, e, H, z, radial, r = self._parts(points)
-        perp = np.cross(e, [1.0, 0.0, 0.0])
-        if np.linalg.norm(perp) < 1e-8:
-            perp = np.cross(e, [0.0, 1.0, 0.0])
-        u = np.where(r[:, None] > 0, radial / np.where(r > 0, r, 1.0)[:, None], perp / np.linalg.norm(perp))
+        u = np.where(r[:, None] > 0, radial / np.where(r > 0, r, 1.0)[:, None], _perpendicular(e))
         dr, dz = r - self.radius, np.abs(z) - H
         inside = (dr < 0) & (dz < 0)
         rc = np.where(inside & (dr >= dz), self.radius, np.minimum(r, self.radius))

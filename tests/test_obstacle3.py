@@ -170,3 +170,11 @@ def test_a_prism_against_coal_on_its_extruded_mesh():
         Prism(poly, 0.5, 0.5)
     with pytest.raises(GeometryError, match="not simple"):
         Prism([[0, 0], [1, 1], [1, 0], [0, 1]], 0.0, 1.0)
+
+
+@pytest.mark.parametrize("obstacle", [CASES[2][1], CASES[3][1]], ids=["capsule", "cylinder"])
+def test_a_point_on_the_axis_has_a_nearest_point_on_the_surface(obstacle):
+    p = (0.6 * obstacle.a + 0.4 * obstacle.b)[None]
+    q = obstacle.nearest_points(p)
+    assert np.allclose(obstacle.signed_distance(q), 0.0, atol=1e-12, rtol=0)
+    assert math.isclose(float(np.linalg.norm(q - p)), abs(float(obstacle.signed_distance(p)[0])), abs_tol=1e-12)
