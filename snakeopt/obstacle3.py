@@ -206,9 +206,10 @@ class Capsule(_Obstacle):
         p, c = self._axis_points(points)
         d = p - c
         r = np.linalg.norm(d, axis=1)
-        d = np.where(r[:, None] > 0, d, _perpendicular(self.b - self.a))
-        r = np.linalg.norm(d, axis=1)
-        return c + d / r[:, None] * self.radius
+        # a point within rounding of the axis: p - c is noise of any direction; look out sideways
+        on_axis = r <= 1e-12 * (np.linalg.norm(p - self.a, axis=1) + self.radius)
+        d = np.where(on_axis[:, None], _perpendicular(self.b - self.a), d)
+        return c + d / np.linalg.norm(d, axis=1)[:, None] * self.radius
 
 
 @dataclass(frozen=True)
@@ -244,7 +245,9 @@ class Cylinder(_Obstacle):
     def nearest_points(self, points):
         """Nearest surface points, shape (m, 3)."""
         p, mid, e, H, z, radial, r = self._parts(points)
-        u = np.where(r[:, None] > 0, radial / np.where(r > 0, r, 1.0)[:, None], _perpendicular(e))
+        # within rounding of the axis the radial part is noise of any direction: look out sideways
+        on_axis = r <= 1e-12 * (np.linalg.norm(p - mid, axis=1) + self.radius)
+        u = np.where(on_axis[:, None], _perpendicular(e), radial / np.where(on_axis, 1.0, r)[:, None])
         dr, dz = r - self.radius, np.abs(z) - H
         inside = (dr < 0) & (dz < 0)
         rc = np.where(inside & (dr >= dz), self.radius, np.minimum(r, self.radius))
