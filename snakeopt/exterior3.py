@@ -13,8 +13,7 @@ step per panel, written once and evaluated symbolically (here) and numerically
 and the roll about the tangent is free: an untwisted interior follows its tunnel at any constant
 roll offset (:mod:`snakeopt.tunnel3`), so the segment's end normal n1(l) is not constrained. Five
 equations against 2N unknowns; the objective is the bending energy int kappa1^2 + kappa2^2 (exactly,
-by the family's Gram matrix), plus ``smooth_weight`` int |kappa - kappa_prev|^2 with the smooth
-objective.
+by the family's Gram matrix). (The free tip and the smooth objective of the planar NLP are not here yet.)
 
 A planar optimum can be a saddle in space: bent in its plane under end loads, a segment may lower
 its energy by buckling out of it (tests/test_exterior3.py has a base segment whose reduced Hessian
@@ -123,9 +122,6 @@ class SpatialExteriorNLP:
     ----------
     family : ModeFamily
         The modes of eq 5 (both bending directions).
-    free_end : bool
-        True for the tip (no end constraints; optional goal penalty on the tip's position).
-    objective : {"bending", "smooth"}
     panels : int
         Magnus panels; their ends are the fixed clearance points.
     planes : int
@@ -137,20 +133,18 @@ class SpatialExteriorNLP:
     -----
     Parameter vector p (:attr:`layout`): length (1), start rotation (9, row-major), start point
     (3), target point (3), target tangent (3), target normals e1, e2 (6), the tangent equations'
-    right-hand sides (2, zero but in the deferred correction), prev (2N), goal point (3),
-    goal weight (1), kmax (1), rows ((panels + exchange) * planes * ROW3_WIDTH), exchange fractions
-    (exchange). Constraint order: the 5 end equations (two-ended only), the tangent's sense, the
-    curvature bound ((kappa1^2 + kappa2^2) / kmax^2 <= 1 at ``KAPPA_PER_PANEL`` points a panel and
+    right-hand sides (2, zero but in the deferred correction), kmax (1), rows ((panels + exchange)
+    * planes * ROW3_WIDTH), exchange fractions (exchange). Constraint order: the 5 end equations,
+    the tangent's sense, the curvature bound ((kappa1^2 + kappa2^2) / kmax^2 <= 1 at ``KAPPA_PER_PANEL`` points a panel and
     u = l), then the rows.
     """
 
-    def __init__(self, family: ModeFamily, free_end=False, objective="bending", panels=64, planes=2,
-                 exchange=8, smooth_weight=100.0):
-        self.family, self.free_end, self.objective = family, free_end, objective
+    def __init__(self, family: ModeFamily, panels=64, planes=2, exchange=8):
+        self.family = family
         self.panels, self.planes, self.exchange = panels, planes, exchange
         n, P, F, E = family.count, panels, planes, exchange
-        sizes = [("length", 1), ("R0", 9), ("x0", 3), ("xT", 3), ("tT", 3), ("eT", 6), ("eshift", 2), ("prev", 2 * n),
-                 ("goal", 3), ("wgoal", 1), ("kmax", 1), ("rows", (P + E) * F * ROW3_WIDTH), ("tau", E)]
+        sizes = [("length", 1), ("R0", 9), ("x0", 3), ("xT", 3), ("tT", 3), ("eT", 6), ("eshift", 2), ("kmax", 1),
+                 ("rows", (P + E) * F * ROW3_WIDTH), ("tau", E)]
         self.layout, k0, syms = {}, 0, {}
         for name, size in sizes:
             syms[name] = ca.SX.sym(name, size)
@@ -202,21 +196,12 @@ class SpatialExteriorNLP:
         # M(l) = l M(1) (modes of u / l), or M(1) / l for paper-pair (its modes carry 1 / l)
         M = ca.DM(family.energy_matrix(1.0)) * (1 / L if family.name == "paper-pair" else L)
         f = ca.bilin(M, a, a) + ca.bilin(M, b, b)
-        if objective == "smooth":
-            prev = syms["prev"]
-            da, db = a - prev[:n], b - prev[n:]
-            f += smooth_weight * (ca.bilin(M, da, da) + ca.bilin(M, db, db))
         R_end, x_end = g
         t_end = [R_end[i][2] for i in range(3)]
-        eq, sense = [], []
-        if not free_end:
-            xT, tT, eT = syms["xT"], syms["tT"], syms["eT"]
-            eq = [x_end[i] - xT[i] for i in range(3)]
-            eq += [sum(eT[3 * k + i] * t_end[i] for i in range(3)) - syms["eshift"][k] for k in range(2)]
-            sense = [sum(tT[i] * t_end[i] for i in range(3))]
-        else:
-            goal = syms["goal"]
-            f += syms["wgoal"] * sum((x_end[i] - goal[i]) ** 2 for i in range(3))
+        xT, tT, eT = syms["xT"], syms["tT"], syms["eT"]
+        eq = [x_end[i] - xT[i] for i in range(3)]
+        eq += [sum(eT[3 * k + i] * t_end[i] for i in range(3)) - syms["eshift"][k] for k in range(2)]
+        sense = [sum(tT[i] * t_end[i] for i in range(3))]
         kn = ca.vertcat(*[(i + (j + 1) / KAPPA_PER_PANEL) * h for i in range(P) for j in range(KAPPA_PER_PANEL)], 0)
         kmax = syms["kmax"]
         kb = (kap(kn, a) ** 2 + kap(kn, b) ** 2) / kmax**2
@@ -231,27 +216,24 @@ class SpatialExteriorNLP:
                                     np.full(self.n_rows, np.inf)])
         z = ca.vertcat(a, b)
         self._solver = ca.nlpsol("exterior3", "ipopt", {"x": z, "p": p, "f": f, "g": G}, SOLVER_OPTIONS3)
-        self._eq_solver = ca.nlpsol("exterior3_eq", "ipopt",
-                                    {"x": z, "p": p, "f": f, "g": ca.vertcat(*eq)} if eq else {"x": z, "p": p, "f": f},
+        self._eq_solver = ca.nlpsol("exterior3_eq", "ipopt", {"x": z, "p": p, "f": f, "g": ca.vertcat(*eq)},
                                     SOLVER_OPTIONS3)
         self._g = ca.Function("g", [z, p], [G])
         self._points = ca.Function("points", [z, p], [ca.horzcat(*[ca.vertcat(*x) for x in xs]).T])
         self._end = ca.Function("end", [z, p], [ca.vertcat(*x_end), ca.vertcat(*t_end)])
 
-    def pack(self, length, start_rotation, start_point, target_point=None, target_tangent=None, prev=None,
-             goal=None, goal_weight=0.0, kmax=math.inf, rows=None, tau=None):
+    def pack(self, length, start_rotation, start_point, target_point, target_tangent, kmax=math.inf, rows=None,
+             tau=None):
         """The parameter vector of one solve, shape (n_params,)."""
-        n, P, F, E = self.family.count, self.panels, self.planes, self.exchange
-        tT = np.array([0.0, 0.0, 1.0]) if target_tangent is None else np.asarray(target_tangent, dtype=float)
+        P, F, E = self.panels, self.planes, self.exchange
+        tT = np.asarray(target_tangent, dtype=float)
         tT = tT / np.linalg.norm(tT)
         parts = {
             "length": [float(length)], "R0": np.asarray(start_rotation, dtype=float).reshape(9),
             "x0": np.asarray(start_point, dtype=float).reshape(3),
-            "xT": np.zeros(3) if target_point is None else np.asarray(target_point, dtype=float).reshape(3),
+            "xT": np.asarray(target_point, dtype=float).reshape(3),
             "tT": tT, "eT": end_normals(tT).reshape(6), "eshift": np.zeros(2),
-            "prev": np.zeros(2 * n) if prev is None else np.asarray(prev, dtype=float).reshape(2 * n),
-            "goal": np.zeros(3) if goal is None else np.asarray(goal, dtype=float).reshape(3),
-            "wgoal": [float(goal_weight)], "kmax": [float(kmax) if math.isfinite(kmax) else 1e150],
+            "kmax": [float(kmax) if math.isfinite(kmax) else 1e150],
             "rows": (np.tile(UNUSED_ROW3, ((P + E) * F, 1)) if rows is None else np.asarray(rows, dtype=float)).reshape(-1),
             "tau": np.zeros(E) if tau is None else np.asarray(tau, dtype=float).reshape(E),
         }
@@ -296,14 +278,14 @@ class SpatialExteriorNLP:
             z0 = np.concatenate([np.asarray(z0, dtype=float)[:n], np.zeros(n)])
             bounds = {"lbx": np.r_[np.full(n, -np.inf), np.zeros(n)], "ubx": np.r_[np.full(n, np.inf), np.zeros(n)]}
         if screen:
-            out = self._eq_solver(x0=z0, p=p, lbg=0, ubg=0, **bounds) if self.n_eq else self._eq_solver(x0=z0, p=p, **bounds)
+            out = self._eq_solver(x0=z0, p=p, lbg=0, ubg=0, **bounds)
             interrupt.check()
             st = self._eq_solver.stats()
             z = np.array(out["x"]).ravel()
             g = self.constraints(z, p)
             if st.get("success") and np.all(g >= self._lbg - 1e-12) and np.all(g <= self._ubg + 1e-12):
                 lam = np.zeros(g.size)
-                lam[: self.n_eq] = np.array(out["lam_g"]).ravel() if self.n_eq else []
+                lam[: self.n_eq] = np.array(out["lam_g"]).ravel()
                 return z, str(st.get("return_status")), True, int(st.get("iter_count", -1)), lam
         args = {"x0": z0, "p": p, "lbg": self._lbg, "ubg": self._ubg, **bounds}
         if lam0 is not None:
@@ -370,9 +352,9 @@ def _refine(curve, obstacles, s, i):
 SETTLED_RTOL = 1e-9
 
 
-def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, start_point, target_point=None,
-                    target_tangent=None, z0=None, margin=0.0, kmax=math.inf, prev=None, goal=None, goal_weight=0.0,
-                    max_rounds=24, tol=1e-9, planar=False, lam0=None, offset=None):
+def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, start_point, target_point,
+                    target_tangent, z0=None, margin=0.0, kmax=math.inf, max_rounds=24, tol=1e-9, planar=False,
+                    lam0=None, offset=None):
     """Solve one spatial exterior segment with the clearance held between samples.
 
     Each round linearizes every obstacle at every clearance point (the panel ends and the exchange
@@ -398,9 +380,8 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
     obstacles = tuple(obstacles)
     z = np.zeros(2 * n) if z0 is None else np.asarray(z0, dtype=float)
     tau = np.zeros(E)
-    p = nlp.pack(length, start_rotation, start_point, target_point, target_tangent, prev, goal, goal_weight, kmax,
-                 tau=tau)
-    if offset is not None and target_point is not None:
+    p = nlp.pack(length, start_rotation, start_point, target_point, target_tangent, kmax, tau=tau)
+    if offset is not None:
         # the previous step's deferred correction: the panels' error moves little between steps
         p[nlp.layout["xT"]] += np.asarray(offset, dtype=float)[:3]
         p[nlp.layout["eshift"]] = np.asarray(offset, dtype=float)[3:]
@@ -427,10 +408,9 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
                                 f"{nlp.violation(z, p):.3e}); a finer schedule, another first guess or a "
                                 f"different mode family may help")
         curve = segment_curve(nlp.family, z[:n], z[n:], length, start_point, start_rotation)
-        if target_point is not None:
-            # the corrected targets stay for the later rounds (the panels' error changes little)
-            z, curve, it, lam, p = _correct(nlp, p, z, lam, curve, target_point, planar)
-            iters += it
+        # the corrected targets stay for the later rounds (the panels' error changes little)
+        z, curve, it, lam, p = _correct(nlp, p, z, lam, curve, target_point, planar)
+        iters += it
         if not obstacles:
             clearance = math.inf
             break
@@ -456,14 +436,10 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
         raise PlanningError(f"exterior segment: clearance {clearance:.3e} below the margin {margin:.3e} after "
                             f"{max_rounds} rounds; more exchange points or panels may help")
     R_end, x_end = curve.end_pose()
-    residual = 0.0
-    if target_point is not None:
-        tT = np.asarray(target_tangent, dtype=float) / np.linalg.norm(target_tangent)
-        residual = max(float(np.max(np.abs(x_end - np.asarray(target_point, dtype=float)))),
-                       float(np.max(np.abs(end_normals(tT) @ R_end[:, 2]))))
+    tT = np.asarray(target_tangent, dtype=float) / np.linalg.norm(target_tangent)
+    residual = max(float(np.max(np.abs(x_end - np.asarray(target_point, dtype=float)))),
+                   float(np.max(np.abs(end_normals(tT) @ R_end[:, 2]))))
     active = int(np.sum(np.abs(lam[nlp.n_eq + nlp.n_sense + nlp.n_kappa:]) > 1e-8)) if lam is not None else 0
-    offset = np.zeros(5)
-    if target_point is not None:
-        offset = np.concatenate([p[nlp.layout["xT"]] - np.asarray(target_point, dtype=float), p[nlp.layout["eshift"]]])
+    offset = np.concatenate([p[nlp.layout["xT"]] - np.asarray(target_point, dtype=float), p[nlp.layout["eshift"]]])
     return SpatialExteriorResult(z[:n].copy(), z[n:].copy(), True, status, iters, residual, clearance, active, rnd,
                                  time.perf_counter() - t0, lam, offset)

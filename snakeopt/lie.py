@@ -32,7 +32,7 @@ import math
 import numpy as np
 
 __all__ = ["cross", "dot", "bracket", "exp_twist", "compose", "act", "magnus_step", "GAUSS3", "GAUSS2",
-           "rotation_matrix", "pose_from_matrices", "identity_pose"]
+           "rotation_matrix", "identity_pose"]
 
 #: Gauss-Legendre nodes on [0, 1]: the sixth-order step's three, the fourth-order step's two.
 GAUSS3 = (0.5 - math.sqrt(15) / 10, 0.5, 0.5 + math.sqrt(15) / 10)
@@ -170,9 +170,3 @@ def rotation_matrix(g):
     R = g[0]
     return np.stack([np.stack([np.asarray(R[i][j], dtype=float) for j in range(3)], axis=-1) for i in range(3)],
                     axis=-2)
-
-
-def pose_from_matrices(R, x):
-    """A pose from arrays R shape (..., 3, 3) and x shape (..., 3)."""
-    R, x = np.asarray(R, dtype=float), np.asarray(x, dtype=float)
-    return tuple(tuple(R[..., i, j] for j in range(3)) for i in range(3)), tuple(x[..., i] for i in range(3))

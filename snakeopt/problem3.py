@@ -36,7 +36,7 @@ from .curve3 import lipschitz_minimum
 from .problem import _label, _one_line, _read_file, _short, _typename, _Validator, _walk, parse_toml
 from .tunnel3 import SpatialTunnel, arc, helix, line
 
-__all__ = ["SpatialProblem", "load_spatial_problem", "parse_spatial_problem", "is_spatial", "MAX_MESH_BYTES", "MAX_MESH_FACES",
+__all__ = ["SpatialProblem", "load_spatial_problem", "parse_spatial_problem", "MAX_MESH_BYTES", "MAX_MESH_FACES",
            "MAX_POLYHEDRON_POINTS"]
 
 #: Largest mesh file read (bytes) and most triangles all mesh obstacles of a problem may hold.
@@ -86,14 +86,6 @@ class SpatialProblem:
     def depths(self):
         """The depth of every frame, shape (steps,)."""
         return np.linspace(self.depth[0], self.depth[1], self.steps)
-
-
-def is_spatial(data) -> bool:
-    """Whether a parsed problem table is spatial (``[base] position`` of three coordinates)."""
-    try:
-        return len(data["base"]["position"]) == 3
-    except (KeyError, TypeError):
-        return False
 
 
 def load_spatial_problem(path) -> SpatialProblem:

@@ -168,3 +168,20 @@ def test_an_unreachable_end_fails_in_one_line(nlp):
         solve_exterior3(nlp, (), L, START_R, np.zeros(3), np.array([0.0, 0.9, 0.0]), np.array([0.0, 1.0, 0.0]),
                         np.r_[np.ones(6), np.zeros(6)])
     assert "\n" not in str(e.value)
+
+
+def test_the_curvature_bound_binds(nlp, spatial):
+    free = segment_curve(FAM, spatial[:6], spatial[6:], L, np.zeros(3), START_R)
+    s = np.linspace(0.0, L, 4001)
+    k_free = float(np.max(np.linalg.norm(free.kappa(s), axis=1)))
+    kmax = 0.95 * k_free
+    res = solve_exterior3(nlp, (), L, START_R, np.zeros(3), XT, TT, spatial, kmax=kmax)
+    z = np.r_[res.coeffs1, res.coeffs2]
+    assert res.residual <= 1e-12
+    lam = res.multipliers
+    kappa_rows = slice(nlp.n_eq + nlp.n_sense, nlp.n_eq + nlp.n_sense + nlp.n_kappa)
+    assert np.max(np.abs(lam[kappa_rows])) > 1e-6  # the bound is active
+    k = float(np.max(np.linalg.norm(segment_curve(FAM, z[:6], z[6:], L, np.zeros(3), START_R).kappa(s), axis=1)))
+    # held at KAPPA_PER_PANEL points a panel: between them it may pass the bound by the sag of kappa
+    assert kmax * (1 - 1e-6) <= k <= kmax * (1 + 1e-4), (k, kmax)
+    assert _energy(z) > _energy(spatial)
