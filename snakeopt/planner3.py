@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -162,7 +162,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
             cert = certify3(problem, frame)
             if not cert.ok:
                 raise PlanningError(f"step {k} (depth {d:.6g}): the frame fails its certificate: {'; '.join(cert.failures)}")
-            frame = SpatialFrame(**{**frame.__dict__, "certificate": cert})
+            frame = replace(frame, certificate=cert)
         frames.append(frame)
     return tuple(frames)
 

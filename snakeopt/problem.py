@@ -343,18 +343,21 @@ def problem_from_dict(data: dict, source: str = "<dict>") -> Problem:
 def parse_problem(text: str, source: str = "<string>") -> Problem:
     """Parse and validate problem-file text; ``source`` names it in error messages."""
     data = parse_toml(text, source)
-    if _spatial(data):
+    if base_dimension(data) == 3:
         raise ProblemError("a spatial problem (base.position has 3 coordinates): load it with "
                            "snakeopt.problem3.load_spatial_problem and plan it with snakeopt.planner3.plan3; the "
                            "commands take planar problems so far", path=source, key="base.position")
     return _Validator(source).validate(data)
 
 
-def _spatial(data) -> bool:
+def base_dimension(data):
+    """The number of coordinates of a parsed file's ``[base] position`` (2 planar, 3 spatial), or
+    None where there is no such array (the validator then says what is missing)."""
     try:
-        return isinstance(data["base"]["position"], list) and len(data["base"]["position"]) == 3
+        pos = data["base"]["position"]
     except (KeyError, TypeError):
-        return False
+        return None
+    return len(pos) if isinstance(pos, list) else None
 
 
 def parse_toml(text: str, source: str = "<string>") -> dict:
@@ -716,6 +719,13 @@ class _Validator:
                       f"found {bad!r} at position {name.index(bad)}")
         return name
 
+    def pieces(self, pcs, key):
+        """A tunnel's ``pieces``: a non-empty array of at most LIMITS["pieces"] entries."""
+        if not isinstance(pcs, list) or not pcs:
+            self.fail(key, f"expected a non-empty array of pieces, found {_short(pcs)}")
+        self.limit("pieces", len(pcs), key)
+        return pcs
+
     def point(self, v, key):
         if not isinstance(v, list) or len(v) != 2:
             self.fail(key, f"expected an array of 2 numbers [x1, x2], found {_short(v)}")
@@ -983,10 +993,7 @@ class _Validator:
             ent = self.point(t["entrance"], f"{key}.entrance")
             hd = self.angle(t.get("heading", 0.0), f"{key}.heading")
             width = self.number(t["width"], f"{key}.width", positive=True)
-            pcs = t["pieces"]
-            if not isinstance(pcs, list) or not pcs:
-                self.fail(f"{key}.pieces", f"expected a non-empty array of pieces, found {_short(pcs)}")
-            self.limit("pieces", len(pcs), f"{key}.pieces")
+            pcs = self.pieces(t["pieces"], f"{key}.pieces")
             pieces = []
             for j, p in enumerate(pcs):
                 pk = f"{key}.pieces[{j}]"

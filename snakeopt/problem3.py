@@ -33,7 +33,7 @@ from .errors import GeometryError, ProblemError
 from .modes import FAMILIES, ModeFamily, mode_family
 from .obstacle3 import Box, Capsule, Cylinder, Mesh, Polyhedron, Prism, Sphere, load_mesh
 from .curve3 import lipschitz_minimum
-from .problem import _label, _one_line, _read_file, _short, _typename, _Validator, _walk, parse_toml
+from .problem import _label, _one_line, _read_file, _short, _typename, _Validator, _walk, base_dimension, parse_toml
 from .tunnel3 import SpatialTunnel, arc, helix, line
 
 __all__ = ["SpatialProblem", "load_spatial_problem", "parse_spatial_problem", "MAX_MESH_BYTES", "MAX_MESH_FACES",
@@ -113,8 +113,7 @@ def parse_spatial_problem(text: str, source: str = "<string>", folder=None) -> S
     data = parse_toml(text, source)
     v = _SpatialValidator(source, folder)
     _walk(data, v.fail)  # nesting, integers beyond 2**53, non-string keys: the planar loader's checks
-    if isinstance(data, dict) and isinstance(data.get("base"), dict) and isinstance(data["base"].get("position"), list) \
-            and len(data["base"]["position"]) == 2:
+    if base_dimension(data) == 2:
         v.fail("base.position", "a planar problem (base.position has 2 coordinates): load it with "
                "snakeopt.problem.load_problem")
     return v.problem3(data)
@@ -235,10 +234,7 @@ class _SpatialValidator(_Validator):
         ent = self.vector(t["entrance"], f"{key}.entrance")
         d, n = self.frame(t, key)
         width = self.number(t["width"], f"{key}.width", positive=True)
-        pcs = t["pieces"]
-        if not isinstance(pcs, list) or not pcs:
-            self.fail(f"{key}.pieces", f"expected a non-empty array of pieces, found {_short(pcs)}")
-        self.limit("pieces", len(pcs), f"{key}.pieces")
+        pcs = self.pieces(t["pieces"], f"{key}.pieces")
         pieces = []
         for j, p in enumerate(pcs):
             pk = f"{key}.pieces[{j}]"
