@@ -14,7 +14,7 @@ import os
 
 import numpy as np
 
-__all__ = ["animate", "render_frames", "gif_picks", "GIF_FRAMES", "GIF_FPS", "MP4_FPS"]
+__all__ = ["animate", "render_frames", "render_spatial_frames", "gif_picks", "GIF_FRAMES", "GIF_FPS", "MP4_FPS"]
 
 #: At most this many frames go into ``maneuver.gif`` (evenly spaced; the MP4 has all of them).
 GIF_FRAMES = 80
@@ -80,14 +80,64 @@ def render_frames(problem, solution, fit="nonlinear", dpi=80):
         plt.close(fig)
 
 
+def render_spatial_frames(problem, solution, dpi=80):
+    """As :func:`render_frames` for a spatial plan (a :class:`snakeopt.solution3.SpatialSolution` of
+    a :class:`snakeopt.problem3.SpatialProblem`): the tube and obstacles drawn once in the fixed view
+    :data:`snakeopt.plotting3.VIEW` on cube limits holding every frame, the backbone and its tip
+    drawn per frame."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .plotting3 import VIEW, equal_limits, plot_spatial_field, scene_points
+
+    frames = solution.frames
+    if not frames:
+        raise ValueError("the solution has no frames to animate")
+    xs = [solution.samples(k)[2] for k in range(len(frames))]
+    fig = plt.figure(figsize=(5.5, 5.5), dpi=dpi)
+    try:
+        ax = fig.add_subplot(projection="3d")
+        ax.view_init(*VIEW)
+        plot_spatial_field(problem, ax=ax)
+        equal_limits(ax, [*xs, scene_points(problem)])
+        ax.set_title(f"{problem.name}: tunneling maneuver", parse_math=False)  # names are plain text
+        (curve,) = ax.plot([], [], [], color="tab:red", lw=2.5, label="backbone", animated=True)
+        (tip,) = ax.plot([], [], [], "o", color="tab:red", ms=4, animated=True)
+        caption = ax.text2D(0.98, 0.98, "", transform=ax.transAxes, ha="right", va="top", fontsize=9,
+                            animated=True, bbox={"fc": "white", "ec": "0.7", "alpha": 0.8})
+        fig.tight_layout()
+        canvas = fig.canvas
+        canvas.draw()
+        background = canvas.copy_from_bbox(fig.bbox)
+        for k, (f, x) in enumerate(zip(frames, xs)):
+            canvas.restore_region(background)
+            curve.set_data_3d(x[:, 0], x[:, 1], x[:, 2])
+            tip.set_data_3d(x[-1:, 0], x[-1:, 1], x[-1:, 2])
+            for a in (curve, tip):
+                ax.draw_artist(a)
+            caption.set_text(f"depth {f.depth:.3f}   frame {k + 1}/{len(frames)}")
+            ax.draw_artist(caption)
+            im = np.asarray(canvas.buffer_rgba())[:, :, :3]
+            h, w = im.shape[0] // 2 * 2, im.shape[1] // 2 * 2
+            yield k, im[:h, :w].copy()
+    finally:
+        plt.close(fig)
+
+
 def animate(problem, solution, path, fit="nonlinear", fps=GIF_FPS, max_frames=GIF_FRAMES, mp4=True, dpi=80,
             colors=128):
     """Write ``path`` (a GIF of at most ``max_frames`` frames, see :func:`gif_picks`) and, with
     ``mp4``, every frame as ``maneuver.mp4`` beside it (same stem, :data:`MP4_FPS`).
 
     Both files are written under temporary names and renamed when complete. Returns the paths written.
+    A spatial plan (:class:`snakeopt.solution3.SpatialSolution`) is drawn by
+    :func:`render_spatial_frames` (it has no fit).
     """
     from PIL import Image
+
+    from .solution3 import SpatialSolution
 
     picks = set(gif_picks(len(solution.frames), max_frames).tolist())
     mp = os.path.splitext(path)[0] + ".mp4"
@@ -95,7 +145,9 @@ def animate(problem, solution, path, fit="nonlinear", fps=GIF_FPS, max_frames=GI
     writer = None
     gif = []
     try:
-        for k, im in render_frames(problem, solution, fit=fit, dpi=dpi):
+        images = (render_spatial_frames(problem, solution, dpi=dpi) if isinstance(solution, SpatialSolution)
+                  else render_frames(problem, solution, fit=fit, dpi=dpi))
+        for k, im in images:
             if k in picks:
                 gif.append(Image.fromarray(im).convert("P", palette=Image.Palette.ADAPTIVE, colors=colors))
             if mp4:

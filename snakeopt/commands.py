@@ -320,8 +320,13 @@ def _with_overrides(pb, changes, args):
 
 
 def solve_command(args):
-    """``snakeopt solve``: plan, certify, add velocities and fits, write every output file."""
+    """``snakeopt solve``: plan, certify, add velocities and fits, write every output file (a spatial
+    file: :func:`snakeopt.commands3.solve_spatial_command`)."""
+    from .commands3 import is_spatial_solve, solve_spatial_command
     from .planner import Planner
+
+    if is_spatial_solve(args):
+        return solve_spatial_command(args)
 
     pb = load_problem(args.file)
     changes = {}

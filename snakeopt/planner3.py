@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
@@ -28,47 +28,12 @@ from .exterior3 import SpatialExteriorNLP, solve_exterior3
 from .modes import mode_family
 from .obstacle3 import Cylinder, Prism
 from .problem3 import SpatialProblem
+from .solution3 import (CLEARANCE_TOL3, KAPPA_RTOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3, SpatialFrame,
+                        SpatialSolution)
 from .tunnel3 import SpatialTunnel, arc, line, nearest_on_curve
 
-__all__ = ["SpatialProblem", "SpatialFrame", "Certificate3", "plan3", "certify3", "embed_problem", "tube_wall_distance",
-           "RESIDUAL_TOL", "CLEARANCE_TOL3"]
-
-#: Largest end-constraint error of a certified frame (position and tangent).
-RESIDUAL_TOL = 1e-9
-#: Certified clearance may fall short of the margin by this much.
-CLEARANCE_TOL3 = 1e-9
-
-
-@dataclass(frozen=True)
-class Certificate3:
-    """The checks of one spatial frame (each a number; ``failures`` names those beyond tolerance)."""
-
-    residual: float
-    interior_offset: float
-    clearance: float
-    wall_clearance: float
-    max_kappa: float
-    failures: tuple = ()
-
-    @property
-    def ok(self) -> bool:
-        return not self.failures
-
-
-@dataclass(frozen=True)
-class SpatialFrame:
-    """One frame: the depth, the base segment's coefficients and roll, the whole backbone."""
-
-    depth: float
-    coeffs1: np.ndarray
-    coeffs2: np.ndarray
-    roll: float
-    curve: SpatialCurve = field(repr=False)
-    iterations: int = 0
-    active: int = 0
-    seconds: float = 0.0
-    certificate: Certificate3 | None = None
-
+__all__ = ["SpatialProblem", "SpatialFrame", "Certificate3", "SpatialSolution", "plan3", "solve_spatial", "certify3",
+           "embed_problem", "tube_wall_distance", "RESIDUAL_TOL", "CLEARANCE_TOL3"]
 
 def _roll(R_end, R_tunnel):
     """The roll psi with R_end = R_tunnel Rz(psi) (the tangents agree)."""
@@ -116,8 +81,25 @@ def _energy(family, length, z):
     return float(z[:n] @ M @ z[:n] + z[n:] @ M @ z[n:])
 
 
-def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certify=True):
+def solve_spatial(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, progress=None) -> SpatialSolution:
+    """Plan and certify every frame (:func:`plan3`) as a :class:`SpatialSolution` (what
+    ``snakeopt solve`` writes as solution.json).
+
+    Raises
+    ------
+    PlanningError
+        As :func:`plan3`.
+    """
+    t0 = time.perf_counter()
+    frames = plan3(problem, nlp, certify=True, progress=progress)
+    return SpatialSolution(problem.name, frames, problem.length, problem.margin, problem.max_curvature, True,
+                           f"{len(frames)} frames planned and certified", time.perf_counter() - t0)
+
+
+def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certify=True, progress=None):
     """Plan the insertion: one certified :class:`SpatialFrame` per depth.
+
+    ``progress(k, n)``, when given, is called after frame k of n.
 
     Raises
     ------
@@ -129,7 +111,8 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
     tunnel, L = problem.tunnel, problem.length
     R_T0, _ = tunnel.pose(np.array(0.0))
     frames, z, lam, offset = [], None, None, None
-    for k, d in enumerate(problem.depths()):
+    depths = problem.depths()
+    for k, d in enumerate(depths):
         t0 = time.perf_counter()
         l = L - d
         solve = lambda z0, lam0=None, offset=None: solve_exterior3(  # noqa: E731
@@ -164,6 +147,8 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
                 raise PlanningError(f"step {k} (depth {d:.6g}): the frame fails its certificate: {'; '.join(cert.failures)}")
             frame = replace(frame, certificate=cert)
         frames.append(frame)
+        if progress is not None:
+            progress(k + 1, len(depths))
     return tuple(frames)
 
 
@@ -194,12 +179,12 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame) -> Certificate3:
     """Check one frame with exact geometry.
 
     - residual: the base segment's end position and tangent against the entrance's (<= RESIDUAL_TOL);
-    - interior_offset: the largest distance of the interior's samples from the centreline (<= 1e-9);
+    - interior_offset: the largest distance of the interior's samples from the centreline (<= OFFSET_TOL);
     - clearance: the backbone's distance from the obstacles, certified between samples by
       :func:`lipschitz_minimum` (>= margin - CLEARANCE_TOL3);
     - wall_clearance: the base segment's distance from the tube wall (the same way) and the
       interior's (width / 2 less its offset) (>= margin - CLEARANCE_TOL3);
-    - max_kappa: the largest |kappa| sampled (<= max_curvature (1 + 1e-6)).
+    - max_kappa: the largest |kappa| sampled (<= max_curvature (1 + KAPPA_RTOL)).
     """
     tunnel, L, c = problem.tunnel, problem.length, frame.curve
     l = L - frame.depth
@@ -226,13 +211,13 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame) -> Certificate3:
     failures = []
     if not residual <= RESIDUAL_TOL:
         failures.append(f"end constraints off by {residual:.3e} (> {RESIDUAL_TOL:g})")
-    if not interior_offset <= 1e-9:
+    if not interior_offset <= OFFSET_TOL:
         failures.append(f"interior {interior_offset:.3e} off the centreline")
     if not clearance >= problem.margin - CLEARANCE_TOL3:
         failures.append(f"clearance {clearance:.6g} below the margin {problem.margin:.6g}")
     if not wall >= problem.margin - CLEARANCE_TOL3:
         failures.append(f"clearance from the tube wall {wall:.6g} below the margin {problem.margin:.6g}")
-    if not kap <= problem.max_curvature * (1 + 1e-6):
+    if not kap <= problem.max_curvature * (1 + KAPPA_RTOL):
         failures.append(f"|kappa| {kap:.6g} above the bound {problem.max_curvature:.6g}")
     return Certificate3(residual, interior_offset, clearance, wall, kap, tuple(failures))
 

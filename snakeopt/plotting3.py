@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["tube_surface", "obstacle_mesh", "plot_spatial_field", "plot_spatial_maneuver", "VIEW"]
+__all__ = ["tube_surface", "obstacle_mesh", "plot_spatial_field", "plot_spatial_maneuver", "equal_limits", "scene_points", "VIEW"]
 
 #: The fixed view of the spatial pictures (elevation, azimuth in degrees).
 VIEW = (22.0, -58.0)
@@ -114,9 +114,28 @@ def plot_spatial_maneuver(problem, frames, ax=None, every=None, samples=201):
         x = frames[i].curve.position(s)
         pts.append(x)
         artists += ax.plot(x[:, 0], x[:, 1], x[:, 2], color=cmap(k / max(len(picks) - 1, 1)), lw=1.6)
-    allp = np.vstack([np.atleast_2d(p) for p in pts] + [problem.tunnel.point(np.linspace(0, problem.tunnel.length, 50))])
+    equal_limits(ax, [*pts, scene_points(problem)])
+    ax.set_title(f"{problem.name}: {len(frames)} frames, depth {frames[0].depth:g} to {frames[-1].depth:g}",
+                 parse_math=False)  # names are plain text
+    return artists
+
+
+def scene_points(problem, reach=0.5):
+    """Points a picture of the problem should hold, shape (m, 3): the base, the tunnel's centreline
+    and the corners of the obstacles' bounding boxes, clipped to ``reach`` x the arm's length around
+    the base and tunnel (a tall prism does not shrink the picture)."""
+    core = np.vstack([problem.base_point, problem.tunnel.point(np.linspace(0.0, problem.tunnel.length, 50))])
+    lo, hi = core.min(axis=0) - reach * problem.length, core.max(axis=0) + reach * problem.length
+    boxes = [np.clip(obstacle_mesh(o).bounds, lo, hi) for o in problem.obstacles]
+    return np.vstack([core, *boxes])
+
+
+def equal_limits(ax, points, pad=1.05):
+    """Cube limits (one scale on the three axes) holding ``points`` (a list of arrays of 3-vectors),
+    and the axes' labels."""
+    allp = np.vstack([np.atleast_2d(p) for p in points])
     lo, hi = allp.min(axis=0), allp.max(axis=0)
-    mid, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) * 1.05
+    mid, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) * pad
     ax.set_xlim(mid[0] - half, mid[0] + half)
     ax.set_ylim(mid[1] - half, mid[1] + half)
     ax.set_zlim(mid[2] - half, mid[2] + half)
@@ -124,5 +143,3 @@ def plot_spatial_maneuver(problem, frames, ax=None, every=None, samples=201):
     ax.set_xlabel("x1")
     ax.set_ylabel("x2")
     ax.set_zlabel("x3")
-    ax.set_title(f"{problem.name}: {len(frames)} frames, depth {frames[0].depth:g} to {frames[-1].depth:g}")
-    return artists

@@ -345,8 +345,8 @@ def parse_problem(text: str, source: str = "<string>") -> Problem:
     data = parse_toml(text, source)
     if base_dimension(data) == 3:
         raise ProblemError("a spatial problem (base.position has 3 coordinates): load it with "
-                           "snakeopt.problem3.load_spatial_problem and plan it with snakeopt.planner3.plan3; the "
-                           "commands take planar problems so far", path=source, key="base.position")
+                           "snakeopt.problem3.load_spatial_problem and plan it with snakeopt.planner3.plan3 "
+                           "(snakeopt solve takes it; the other commands take planar problems so far)", path=source, key="base.position")
     return _Validator(source).validate(data)
 
 

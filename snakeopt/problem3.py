@@ -36,7 +36,7 @@ from .curve3 import lipschitz_minimum
 from .problem import _label, _one_line, _read_file, _short, _typename, _Validator, _walk, base_dimension, parse_toml
 from .tunnel3 import SpatialTunnel, arc, helix, line
 
-__all__ = ["SpatialProblem", "load_spatial_problem", "parse_spatial_problem", "MAX_MESH_BYTES", "MAX_MESH_FACES",
+__all__ = ["SpatialProblem", "load_spatial_problem", "parse_spatial_problem", "is_spatial_file", "MAX_MESH_BYTES", "MAX_MESH_FACES",
            "MAX_POLYHEDRON_POINTS"]
 
 #: Largest mesh file read (bytes) and most triangles all mesh obstacles of a problem may hold.
@@ -106,6 +106,23 @@ def load_spatial_problem(path) -> SpatialProblem:
     label = _label(p)
     text = _read_file(p, label)
     return parse_spatial_problem(text, label, folder=Path(p).resolve().parent)
+
+
+def is_spatial_file(path) -> bool:
+    """Whether ``path`` names a readable problem file whose ``[base] position`` has 3 coordinates.
+
+    False for anything else (a planar file, a missing or malformed one: the planar loader then says
+    what is wrong). Reads at most the problem files' byte limit and validates nothing.
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        return False
+    p = os.fspath(path)
+    if not isinstance(p, str) or "\x00" in p or "\n" in p or len(p) > 4096 or not os.path.isfile(p):
+        return False
+    try:
+        return base_dimension(parse_toml(_read_file(p, _label(p)), _label(p))) == 3
+    except ProblemError:
+        return False
 
 
 def parse_spatial_problem(text: str, source: str = "<string>", folder=None) -> SpatialProblem:

@@ -697,7 +697,7 @@ class _Num:
     def describe(self):
         what = "a finite number"
         if self.lo is not None and self.hi is not None:
-            what += f" in [{self.lo:g}, {self.hi:g}]"
+            what += f" in {'(' if self.open else '['}{self.lo:g}, {self.hi:g}]"
         elif self.lo is not None:
             what += f" {'>' if self.open else '>='} {self.lo:g}"
         return what + (" or null" if self.null else "")

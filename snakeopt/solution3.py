@@ -1,0 +1,454 @@
+"""Spatial results: the frames of a spatial plan, frozen, and their ``solution.json`` (format
+``snakeopt.solution3/1``), written and read back trusting nothing.
+
+A spatial ``solution.json`` keeps the planar file's keys where they mean the same thing
+(``format``, ``problem``, ``success``, ``message``, ``seconds``, ``length``, and per frame ``index``,
+``depth``, ``phase``, ``bounds``, ``kinds``, ``roles``, ``indices``, ``coefficients``, ``s``, ``x1``,
+``x2``, ``residual``, ``clearance``, ``seconds``, ``iterations``, ``certificate``, ``curve``) and adds
+what space needs: per frame ``x3``, the frame vectors ``n1``, ``n2``, ``t`` (each a list of
+[x1, x2, x3], one per sample), ``kappa1``, ``kappa2`` (curvatures about n1 and n2,
+:mod:`snakeopt.curve3`), ``roll`` (the base segment's roll at the entrance,
+:meth:`snakeopt.tunnel3.SpatialTunnel.body_kappa`), ``active`` (how many obstacle rows held at the
+margin), and at the top ``dimension`` = 3, ``margin`` and ``max_curvature`` (what the certificates
+were held to). ``coefficients`` of the base segment are kappa1's then kappa2's. ``theta`` has no
+meaning in space and is absent. The README's "Spatial solution.json" table lists every key.
+
+Reading (:meth:`SpatialSolution.from_json`) checks every value's type and range, the lengths of
+every per-sample array, rebuilds each frame's curve from its ``curve`` table and requires the
+samples to be that curve's (:data:`SAMPLE_TOL`), the base coefficients to be the curve's, and, when
+``success`` is true, every certificate to pass at the file's own margin and curvature bound. The
+curve is the source of truth; the samples are there for readers without snakeopt.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .curve3 import HelixPiece, ModalPiece3, SpatialCurve
+from .modes import FAMILIES, mode_family
+from .solution import (MAX_FRAMES, MAX_MAGNITUDE, _at, _Bool, _fail, _Int, _List, _Num, _Obj, _read_source, _show,
+                       _Str, write_atomic)
+
+__all__ = ["SpatialFrame", "Certificate3", "SpatialSolution", "FORMAT3", "SAMPLES3", "SAMPLE_TOL", "RESIDUAL_TOL",
+           "CLEARANCE_TOL3", "OFFSET_TOL", "KAPPA_RTOL"]
+
+#: The format tag of a spatial solution.json.
+FORMAT3 = "snakeopt.solution3/1"
+#: Samples written per frame (evenly spaced in s, both ends included).
+SAMPLES3 = 201
+#: Largest difference allowed between a frame's samples and its curve when read back.
+SAMPLE_TOL = 1e-9
+#: Largest end-constraint error of a certified frame (position and tangent).
+RESIDUAL_TOL = 1e-9
+#: Certified clearance may fall short of the margin by this much.
+CLEARANCE_TOL3 = 1e-9
+#: Largest distance of a certified interior from the tunnel's centreline.
+OFFSET_TOL = 1e-9
+#: A certified |kappa| may exceed the bound by this fraction of it.
+KAPPA_RTOL = 1e-6
+#: Most pieces of a frame's curve: the base segment and a tunnel's most pieces.
+MAX_PIECES3 = 1 + 256
+#: Most samples of a frame (a written file has SAMPLES3).
+MAX_SAMPLES3 = 4097
+#: Most modes a base segment may have per bending direction (the problem files' limit).
+MAX_COUNT3 = 40
+
+
+@dataclass(frozen=True)
+class Certificate3:
+    """The checks of one spatial frame (each a number; ``failures`` names those beyond tolerance).
+
+    Attributes
+    ----------
+    residual : float
+        The base segment's end position and tangent against the entrance's.
+    interior_offset : float
+        The interior's largest distance from the tunnel's centreline.
+    clearance : float
+        The backbone's certified distance from the obstacles (inf without obstacles).
+    wall_clearance : float
+        The backbone's certified distance from the tube's wall.
+    max_kappa : float
+        The largest |kappa| sampled.
+    """
+
+    residual: float
+    interior_offset: float
+    clearance: float
+    wall_clearance: float
+    max_kappa: float
+    failures: tuple = ()
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+
+@dataclass(frozen=True)
+class SpatialFrame:
+    """One frame: the depth, the base segment's coefficients and roll, the whole backbone.
+
+    Attributes
+    ----------
+    coeffs1, coeffs2 : ndarray, shape (count,)
+        The base segment's modal coefficients of kappa1 and kappa2.
+    roll : float
+        The roll psi at the entrance: R_base(l) = R_tunnel(0) Rz(psi).
+    curve : SpatialCurve
+        Base segment then the interior's pieces, s in [0, L].
+    active : int
+        Obstacle rows held at the margin by the exterior NLP.
+    """
+
+    depth: float
+    coeffs1: np.ndarray
+    coeffs2: np.ndarray
+    roll: float
+    curve: SpatialCurve = field(repr=False)
+    iterations: int = 0
+    active: int = 0
+    seconds: float = 0.0
+    certificate: Certificate3 | None = None
+
+
+@dataclass(frozen=True)
+class SpatialSolution:
+    """A spatial plan: its frames and what their certificates were held to.
+
+    Attributes
+    ----------
+    problem : str
+        The problem's name.
+    frames : tuple of SpatialFrame
+    length : float
+        The arm's length L (s in solution.json is arc length / L).
+    margin, max_curvature : float
+        The clearance and curvature bound of the problem.
+    """
+
+    problem: str
+    frames: tuple
+    length: float
+    margin: float
+    max_curvature: float
+    success: bool = True
+    message: str = ""
+    seconds: float = 0.0
+
+    @property
+    def min_clearance(self) -> float:
+        return min((f.certificate.clearance for f in self.frames if f.certificate), default=math.nan)
+
+    @property
+    def max_residual(self) -> float:
+        return max((f.certificate.residual for f in self.frames if f.certificate), default=math.nan)
+
+    def samples(self, k, count=SAMPLES3):
+        """Frame k sampled evenly: (s / L shape (m,), R shape (m, 3, 3), x shape (m, 3))."""
+        s = np.linspace(0.0, 1.0, count)
+        R, x = self.frames[k].curve.pose(s * self.length)
+        return s, R, x
+
+    def to_dict(self) -> dict:
+        frames = []
+        for k, f in enumerate(self.frames):
+            s, R, x = self.samples(k)
+            kap = f.curve.kappa(s * self.length)
+            L, l = self.length, self.length - f.depth
+            interior = f.depth > 0
+            c = f.certificate
+            frames.append({
+                "index": k, "depth": float(f.depth), "phase": "insert",
+                "bounds": [0.0, l / L, 1.0] if interior else [0.0, 1.0],
+                "kinds": ["exterior", "interior"] if interior else ["exterior"],
+                "roles": ["base", "tunnel"] if interior else ["base"],
+                "indices": [-1, 0] if interior else [-1],
+                "coefficients": [[*map(float, f.coeffs1), *map(float, f.coeffs2)]] + ([[]] if interior else []),
+                "roll": float(f.roll),
+                "s": s.tolist(), "x1": x[:, 0].tolist(), "x2": x[:, 1].tolist(), "x3": x[:, 2].tolist(),
+                "n1": R[:, :, 0].tolist(), "n2": R[:, :, 1].tolist(), "t": R[:, :, 2].tolist(),
+                "kappa1": kap[:, 0].tolist(), "kappa2": kap[:, 1].tolist(),
+                "residual": None if c is None else _finite(c.residual),
+                "clearance": None if c is None else _finite(c.clearance),
+                "seconds": float(f.seconds), "iterations": int(f.iterations), "active": int(f.active),
+                "certificate": {} if c is None else {
+                    "residual": _finite(c.residual), "interior_offset": _finite(c.interior_offset),
+                    "clearance": _finite(c.clearance), "wall_clearance": _finite(c.wall_clearance),
+                    "max_kappa": _finite(c.max_kappa), "failures": list(c.failures)},
+                "curve": _curve_dict(f.curve),
+            })
+        return {"format": FORMAT3, "dimension": 3, "problem": self.problem, "success": bool(self.success),
+                "message": self.message, "seconds": float(self.seconds), "length": float(self.length),
+                "margin": float(self.margin), "max_curvature": float(self.max_curvature), "frames": frames}
+
+    def to_json(self, path):
+        """Write ``solution.json`` atomically (a temporary file renamed into place)."""
+        write_atomic(path, json.dumps(self.to_dict(), indent=1, allow_nan=False))
+
+    @classmethod
+    def from_dict(cls, d) -> "SpatialSolution":
+        """Rebuild a spatial solution from its parsed ``solution.json``, checking every value.
+
+        Raises
+        ------
+        ValueError
+            One line naming the key path, what was expected and what was found.
+        """
+        if isinstance(d, dict) and "format" in d:  # a planar file: say so before its keys are missed
+            _format(d["format"], "format")
+        _SOLUTION3.walk(d, "")
+        L = float(d["length"])
+        frames = []
+        for k, fr in enumerate(d["frames"]):
+            path = f"frames[{k}]"
+            curve = _curve_from_dict(fr["curve"], _at(path, "curve"))
+            _check_samples(fr, curve, L, path)
+            c = fr["certificate"]
+            cert = None
+            if c:
+                cert = Certificate3(_inf(c["residual"]), _inf(c["interior_offset"]), _inf(c["clearance"]),
+                                    _inf(c["wall_clearance"]), _inf(c["max_kappa"]), tuple(c["failures"]))
+            base = curve.pieces[0]
+            frames.append(SpatialFrame(float(fr["depth"]), np.array(base.coeffs1), np.array(base.coeffs2),
+                                       float(fr["roll"]), curve, fr["iterations"], fr["active"],
+                                       float(fr["seconds"]), cert))
+        sol = cls(d["problem"], tuple(frames), L, float(d["margin"]), float(d["max_curvature"]), bool(d["success"]),
+                  d["message"], float(d["seconds"]))
+        if sol.success:
+            _check_success(sol)
+        return sol
+
+    @classmethod
+    def from_json(cls, source) -> "SpatialSolution":
+        """Read a spatial ``solution.json`` (a path, JSON text or bytes, as
+        :meth:`snakeopt.solution.Solution.from_json`), trusting nothing in it.
+
+        Raises
+        ------
+        ValueError
+            One line; messages about a file start with its path.
+        """
+        data, where = _read_source(source)
+        prefix = f"{where}: " if where else ""
+        try:
+            d = json.loads(data)
+        except RecursionError:
+            raise ValueError(f"{prefix}invalid JSON: nested too deeply") from None
+        except ValueError as exc:
+            raise ValueError(f"{prefix}invalid JSON: {exc}") from None
+        try:
+            return cls.from_dict(d)
+        except ValueError as exc:
+            raise ValueError(f"{prefix}{exc}") from None
+
+
+def _finite(v):
+    """A float for JSON: None for inf or NaN (no obstacles: clearance inf)."""
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _inf(v):
+    return math.inf if v is None else float(v)
+
+
+def _piece_dict(p) -> dict:
+    if isinstance(p, HelixPiece):
+        return {"type": "helix", "length": float(p.length), "curvature": float(p.curvature),
+                "torsion": float(p.torsion), "direction": float(p.direction)}
+    return {"type": "modal", "family": p.family.name, "coeffs1": list(p.coeffs1), "coeffs2": list(p.coeffs2),
+            "span": float(p.span), "start": float(p.start), "length": float(p.length)}
+
+
+def _curve_dict(curve: SpatialCurve) -> dict:
+    return {"origin": curve.origin.tolist(), "frame": curve.frame.tolist(),
+            "pieces": [_piece_dict(p) for p in curve.pieces]}
+
+
+def _curve_from_dict(d, path) -> SpatialCurve:
+    pieces = []
+    for i, p in enumerate(d["pieces"]):
+        at = _at(_at(path, "pieces"), i)
+        if p["type"] == "helix":
+            for key in ("curvature", "torsion", "direction"):
+                if key not in p:
+                    raise ValueError(f"{at}: missing key {key!r}")
+            pieces.append(HelixPiece(float(p["length"]), float(p["curvature"]), float(p["torsion"]),
+                                     float(p["direction"])))
+            continue
+        for key in ("family", "coeffs1", "coeffs2", "span", "start"):
+            if key not in p:
+                raise ValueError(f"{at}: missing key {key!r}")
+        if i != 0:
+            _fail(at, "a helix piece (only the base segment, the first piece, is modal)", "'modal'")
+        n = len(p["coeffs1"])
+        if len(p["coeffs2"]) != n:
+            _fail(_at(at, "coeffs2"), f"a list of {n} (as coeffs1)", _show(p["coeffs2"]))
+        if not 1 <= n <= MAX_COUNT3:
+            _fail(_at(at, "coeffs1"), f"a list of 1 to {MAX_COUNT3}", _show(p["coeffs1"]))
+        if p["family"] not in FAMILIES:
+            _fail(_at(at, "family"), "one of " + ", ".join(repr(f) for f in FAMILIES), _show(p["family"]))
+        if p["start"] + p["length"] > p["span"] * (1 + 1e-12):
+            _fail(at, "start + length <= span", f"{p['start'] + p['length']!r} > {p['span']!r}")
+        try:
+            fam = mode_family(p["family"], n)
+        except ValueError as exc:
+            raise ValueError(f"{_at(at, 'family')}: {exc}") from None
+        pieces.append(ModalPiece3(fam, tuple(p["coeffs1"]), tuple(p["coeffs2"]), float(p["span"]), float(p["start"]),
+                                  float(p["length"])))
+    if pieces and not isinstance(pieces[0], ModalPiece3):
+        _fail(_at(_at(path, "pieces"), 0), "the base segment (type 'modal')", repr(d["pieces"][0]["type"]))
+    R0 = np.asarray(d["frame"], dtype=float)
+    if not np.allclose(R0.T @ R0, np.eye(3), rtol=0, atol=1e-12) or np.linalg.det(R0) < 0:
+        _fail(_at(path, "frame"), "a rotation (orthonormal, right-handed columns n1, n2, t, to 1e-12)",
+              "another matrix")
+    return SpatialCurve(tuple(pieces), np.asarray(d["origin"], dtype=float), R0)
+
+
+_PER_SAMPLE = ("x1", "x2", "x3", "kappa1", "kappa2", "n1", "n2", "t")
+
+
+def _check_samples(fr, curve, L, path):
+    """The frame's arrays agree in length, its segments with its bounds and depth, its samples
+    with its curve (SAMPLE_TOL) and its base coefficients with the curve's."""
+    m = len(fr["s"])
+    if m > MAX_SAMPLES3:
+        _fail(_at(path, "s"), f"at most {MAX_SAMPLES3} samples", _show(fr["s"]))
+    for key in _PER_SAMPLE:
+        if len(fr[key]) != m:
+            _fail(_at(path, key), f"a list of {m} (one per sample, as s)", _show(fr[key]))
+    s = np.asarray(fr["s"], dtype=float)
+    if np.any(np.diff(s) <= 0):
+        _fail(_at(path, "s"), "increasing values", "a decrease")
+    n_seg = len(fr["kinds"])
+    for key in ("roles", "indices", "coefficients"):
+        if len(fr[key]) != n_seg:
+            _fail(_at(path, key), f"a list of {n_seg} (one per segment, as kinds)", _show(fr[key]))
+    b = fr["bounds"]
+    if len(b) != n_seg + 1 or b[0] != 0.0 or b[-1] != 1.0 or any(y <= x for x, y in zip(b, b[1:])):
+        _fail(_at(path, "bounds"), f"{n_seg + 1} increasing values from 0 to 1", _show(b))
+    if abs(curve.length - L) > 1e-12 * max(1.0, L):
+        _fail(_at(path, "curve"), f"pieces of total length {L!r} (the solution's length)", repr(curve.length))
+    base = curve.pieces[0]
+    if abs(b[1] * L - base.length) > 1e-12 * max(1.0, L) or abs(L - base.length - fr["depth"]) > 1e-12 * max(1.0, L):
+        _fail(_at(path, "bounds"), f"the base segment's end at (length - depth) / length = "
+              f"{(L - fr['depth']) / L!r} (its curve's base is {base.length!r} long)", _show(b[1]))
+    if fr["coefficients"][0] != [*base.coeffs1, *base.coeffs2]:
+        _fail(_at(_at(path, "coefficients"), 0), "the base piece's coeffs1 then coeffs2", "other values")
+    R, x = curve.pose(s * L)
+    kap = curve.kappa(s * L)
+    checks = [("x1", x[:, 0]), ("x2", x[:, 1]), ("x3", x[:, 2]), ("n1", R[:, :, 0]), ("n2", R[:, :, 1]),
+              ("t", R[:, :, 2]), ("kappa1", kap[:, 0]), ("kappa2", kap[:, 1])]
+    for key, want in checks:
+        got = np.asarray(fr[key], dtype=float)
+        off = float(np.max(np.abs(got - want))) if m else 0.0
+        if not off <= SAMPLE_TOL * max(1.0, float(np.max(np.abs(want), initial=0.0))):
+            _fail(_at(path, key), f"the samples of the frame's curve (to {SAMPLE_TOL:g})", f"values {off:.3g} off")
+
+
+def _check_success(sol: SpatialSolution):
+    """success = true needs frames, and every frame certified within the file's own bounds."""
+    if not sol.frames:
+        _fail("success", "false for a solution without frames", "true")
+    for k, f in enumerate(sol.frames):
+        c, at = f.certificate, f"frames[{k}].certificate"
+        if c is None:
+            _fail(at, "the checks of a certified frame (success is true)", "an empty object")
+        bad = [(c.failures, "no failures", _show(list(c.failures))) if c.failures else None,
+               None if c.residual <= RESIDUAL_TOL else ("residual", f"<= {RESIDUAL_TOL:g}", repr(c.residual)),
+               None if c.interior_offset <= OFFSET_TOL else ("interior_offset", f"<= {OFFSET_TOL:g}",
+                                                             repr(c.interior_offset)),
+               None if c.clearance >= sol.margin - CLEARANCE_TOL3 else
+               ("clearance", f">= the margin {sol.margin!r}", repr(c.clearance)),
+               None if c.wall_clearance >= sol.margin - CLEARANCE_TOL3 else
+               ("wall_clearance", f">= the margin {sol.margin!r}", repr(c.wall_clearance)),
+               None if c.max_kappa <= sol.max_curvature * (1 + KAPPA_RTOL) else
+               ("max_kappa", f"<= max_curvature {sol.max_curvature!r}", repr(c.max_kappa))]
+        for b in bad:
+            if b is not None:
+                key = "failures" if isinstance(b[0], tuple) else b[0]
+                _fail(f"{at}.{key}", b[1] + " (success is true)", b[2])
+
+
+_BIG = _Num(-MAX_MAGNITUDE, MAX_MAGNITUDE)
+_NONNEG = _Num(0, MAX_MAGNITUDE)
+_VEC3 = _List(_BIG, size=3)
+_NULLNUM = _Num(0, MAX_MAGNITUDE, null=True)
+
+_PIECE3 = _Obj({"type": _Str(("modal", "helix")), "length": _Num(0, MAX_MAGNITUDE)},
+               {"curvature": _Num(0, MAX_MAGNITUDE), "torsion": _BIG, "direction": _Num(-1e6, 1e6),
+                "family": _Str(), "coeffs1": _List(_BIG), "coeffs2": _List(_BIG),
+                "span": _Num(0, MAX_MAGNITUDE, open=True), "start": _Num(0, MAX_MAGNITUDE)})
+
+
+class _Most(_List):
+    """A list of at most ``most`` items (checked before its items are walked)."""
+
+    def __init__(self, item, most, least=0):
+        super().__init__(item, least=least)
+        self.most = most
+
+    def walk(self, v, path):
+        if isinstance(v, list) and len(v) > self.most:
+            _fail(path, f"a list of at most {self.most}", _show(v))
+        super().walk(v, path)
+
+
+_CURVE3 = _Obj({"origin": _VEC3, "frame": _List(_VEC3, size=3), "pieces": _Most(_PIECE3, MAX_PIECES3, least=1)})
+
+_CERT_KEYS3 = ("residual", "interior_offset", "clearance", "wall_clearance", "max_kappa", "failures")
+
+
+def _cert_rules(c, path):
+    """A certificate is empty (an uncertified frame) or has every check."""
+    for key in _CERT_KEYS3:
+        if c and key not in c:
+            raise ValueError(f"{path}: missing key {key!r}")
+
+
+_SIGNED = _Num(-MAX_MAGNITUDE, MAX_MAGNITUDE, null=True)
+_CERT3 = _Obj({}, {"residual": _NULLNUM, "interior_offset": _NULLNUM, "clearance": _SIGNED, "wall_clearance": _SIGNED,
+                   "max_kappa": _NULLNUM, "failures": _Most(_Str(), 16)}, rules=_cert_rules)
+
+_SAMPLES = _Most(_BIG, MAX_SAMPLES3)
+_FRAME3 = _Obj({"index": _Int(), "depth": _Num(0, MAX_MAGNITUDE), "bounds": _Most(_Num(0, 1), 3, least=2),
+                "kinds": _Most(_Str(("exterior", "interior")), 2, least=1), "roles": _Most(_Str(("base", "tunnel")), 2),
+                "indices": _Most(_Int(lo=-1), 2), "coefficients": _Most(_Most(_BIG, 2 * MAX_COUNT3), 2),
+                "roll": _Num(-1e6, 1e6), "s": _Most(_Num(0, 1), MAX_SAMPLES3, least=2),
+                "x1": _SAMPLES, "x2": _SAMPLES, "x3": _SAMPLES, "kappa1": _SAMPLES, "kappa2": _SAMPLES,
+                "n1": _Most(_VEC3, MAX_SAMPLES3), "n2": _Most(_VEC3, MAX_SAMPLES3), "t": _Most(_VEC3, MAX_SAMPLES3),
+                "residual": _NULLNUM, "clearance": _SIGNED,
+                "seconds": _NONNEG, "iterations": _Int(), "active": _Int(), "certificate": _CERT3, "curve": _CURVE3},
+               {"phase": _Str(("insert",))})
+
+
+def _solution3_rules(d, path):
+    if d["dimension"] != 3:
+        _fail("dimension", "3", _show(d["dimension"]))
+    for k, fr in enumerate(d["frames"]):
+        if fr["index"] != k:
+            _fail(f"frames[{k}].index", f"{k} (frames in order)", _show(fr["index"]))
+
+
+def _format(v, path):
+    if v == "snakeopt.solution/1":
+        raise ValueError("format: a planar solution (snakeopt.solution/1): read it with "
+                         "snakeopt.solution.Solution.from_json")
+    _Str((FORMAT3,)).walk(v, path)
+
+
+class _Format:
+    pytype = str
+
+    def walk(self, v, path):
+        _format(v, path)
+
+
+_SOLUTION3 = _Obj({"format": _Format(), "dimension": _Int(lo=3), "problem": _Str(), "success": _Bool(),
+                   "message": _Str(), "seconds": _NONNEG, "length": _Num(0, MAX_MAGNITUDE, open=True),
+                   "margin": _Num(0, MAX_MAGNITUDE), "max_curvature": _Num(0, MAX_MAGNITUDE, open=True),
+                   "frames": _Most(_FRAME3, MAX_FRAMES)}, rules=_solution3_rules)

@@ -1,0 +1,100 @@
+"""``snakeopt solve`` on a spatial file: the files written, what they hold, the one-line refusals."""
+
+import json
+import re
+import os
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from snakeopt import cli
+from snakeopt.errors import PlanningError
+from snakeopt.problem3 import is_spatial_file, load_spatial_problem
+from snakeopt.solution3 import SpatialSolution
+
+HELICAL = "problems/spatial/helical_tunnel.toml"
+FILES = {"obstacles.png", "maneuver.png", "maneuver.gif", "maneuver.mp4", "solution.json"}
+
+
+@pytest.fixture(scope="module")
+def solved(tmp_path_factory):
+    out = tmp_path_factory.mktemp("spatial") / "out"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = cli.main(["solve", HELICAL, "--steps", "3", "--out", str(out), "--json"])
+    return rc, json.loads(buf.getvalue()), out
+
+
+def test_solve_writes_the_spatial_files(solved):
+    rc, summary, out = solved
+    assert rc == 0
+    assert {f for f in os.listdir(out) if not f.startswith(".")} == FILES
+    assert summary["dimension"] == 3 and summary["steps"] == 3 and summary["success"]
+    sol = SpatialSolution.from_json(out / "solution.json")
+    assert len(sol.frames) == 3
+    # the summary is the certificates' own numbers
+    assert summary["max_residual"] == max(f.certificate.residual for f in sol.frames) <= 1e-9
+    assert summary["min_clearance"] == min(f.certificate.clearance for f in sol.frames) >= 0.01 - 1e-9
+    assert summary["steps_with_active_constraints"] == sum(1 for f in sol.frames if f.active)
+    # the tip of the last frame is at the tunnel's centreline at the last depth
+    pb = load_spatial_problem(HELICAL)
+    tip = sol.frames[-1].curve.position(np.array([pb.length]))[0]
+    assert np.allclose(tip, pb.tunnel.point(np.array([0.4]))[0], atol=1e-9, rtol=0)
+
+
+def test_the_animation_holds_every_frame_and_moves(solved):
+    _, _, out = solved
+    gif = Image.open(out / "maneuver.gif")
+    assert gif.n_frames == 3
+    frames = []
+    for k in range(gif.n_frames):
+        gif.seek(k)
+        frames.append(np.asarray(gif.convert("RGB"), dtype=int))
+    # the backbone moves between frames; the background (tube, obstacles) is the same picture
+    changed = np.any(frames[0] != frames[-1], axis=2)
+    assert 0.001 < changed.mean() < 0.2
+    import imageio_ffmpeg
+
+    assert imageio_ffmpeg.count_frames_and_secs(str(out / "maneuver.mp4"))[0] == 3
+
+
+def test_a_spatial_file_is_recognized_by_its_base_position(tmp_path):
+    assert is_spatial_file(HELICAL)
+    assert not is_spatial_file("problems/s_bend.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[base\nposition = [0, 0, 0]")
+    assert not is_spatial_file(bad) and not is_spatial_file(tmp_path) and not is_spatial_file(tmp_path / "none")
+
+
+@pytest.mark.parametrize("extra,message", [
+    (["--links", "8"], r"--links: expected no --links for a spatial problem .* found --links 8$"),
+    (["--out-and-back"], r"--out-and-back: expected no --out-and-back for a spatial problem .* found --out-and-back$"),
+    (["--solver", "sqpmethod"], r"--solver: expected no --solver .* found --solver sqpmethod$"),
+    (["--fit", "linear"], r"--fit: expected no --fit .* found --fit linear$"),
+    (["--steps", "1"], r"--steps: expected an integer >= 2 for schedule.depth \[0.0, 0.4\], found 1$"),
+])
+def test_options_of_the_planar_arm_are_refused_in_one_line(tmp_path, capsys, extra, message):
+    out = tmp_path / "out"
+    assert cli.main(["solve", HELICAL, "--out", str(out), *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and re.search(message, err), err
+    assert not out.exists()
+
+
+def test_a_failed_plan_exits_3_in_one_line_and_makes_no_folder(tmp_path, capsys, monkeypatch):
+    import snakeopt.planner3 as planner3
+
+    def fail(problem, nlp=None, certify=True, progress=None):
+        progress(1, problem.steps)
+        raise PlanningError("step 1 (depth 0.2), segment base: exterior segment: IPOPT Infeasible_Problem_Detected")
+
+    monkeypatch.setattr(planner3, "plan3", fail)
+    out = tmp_path / "out"
+    assert cli.main(["solve", HELICAL, "--out", str(out), "--quiet"]) == 3
+    err = capsys.readouterr().err.strip()
+    assert err == "snakeopt: failed: step 1 (depth 0.2), segment base: exterior segment: IPOPT Infeasible_Problem_Detected"
+    assert not out.exists() and not any(tmp_path.iterdir())

@@ -1,0 +1,186 @@
+"""Spatial solution.json: what is written is the curve (checked by an independent integration),
+it reads back exactly, and a reader refuses every kind of file that is not what it says."""
+
+import copy
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from snakeopt.planner3 import embed_problem, solve_spatial
+from snakeopt.problem import load_problem
+from snakeopt.problem3 import load_spatial_problem
+from snakeopt.solution import Solution
+from snakeopt.solution3 import MAX_PIECES3, MAX_SAMPLES3, SAMPLE_TOL, SpatialSolution
+
+
+@pytest.fixture(scope="module")
+def solved():
+    pb = dataclasses.replace(load_spatial_problem("problems/spatial/helical_tunnel.toml"), steps=3)
+    sol = solve_spatial(pb)
+    return pb, sol, sol.to_dict()
+
+
+def test_it_reads_back_exactly(solved, tmp_path):
+    _, sol, d = solved
+    path = tmp_path / "solution.json"
+    sol.to_json(path)
+    back = SpatialSolution.from_json(path)
+    assert back.to_dict() == d
+    assert json.loads(path.read_text()) == d
+    s = np.linspace(0.0, 1.0, 333)
+    for f, g in zip(sol.frames, back.frames):
+        assert np.array_equal(f.curve.position(s), g.curve.position(s))
+        assert f.certificate == g.certificate and f.roll == g.roll
+
+
+def _integrate(fr, L):
+    """x(s) and R(s) by solve_ivp of R' = R [k1, k2, 0]^, x' = t with the file's own kappa1, kappa2
+    (piece by piece from the curve table), an integration independent of the Magnus panels."""
+    from snakeopt.solution3 import _curve_from_dict
+
+    curve = _curve_from_dict(fr["curve"], "curve")
+    R0, x0 = np.array(fr["curve"]["frame"]), np.array(fr["curve"]["origin"])
+
+    def rhs(s, y):
+        R = y[:9].reshape(3, 3)
+        k1, k2 = curve.kappa(np.array([s]))[0]
+        K = np.array([[0.0, 0.0, k2], [0.0, 0.0, -k1], [-k2, k1, 0.0]])
+        return np.concatenate([(R @ K).ravel(), R[:, 2]])
+
+    s = np.asarray(fr["s"]) * L
+    out = solve_ivp(rhs, (0.0, L), np.concatenate([R0.ravel(), x0]), method="DOP853", rtol=1e-13, atol=1e-13,
+                    t_eval=s, max_step=0.01)
+    return out.y[:9].T.reshape(-1, 3, 3), out.y[9:].T
+
+
+def test_the_samples_are_the_curve_by_an_independent_integration(solved):
+    pb, _, d = solved
+    fr = d["frames"][-1]
+    R, x = _integrate(fr, d["length"])
+    got = np.stack([fr["x1"], fr["x2"], fr["x3"]], axis=1)
+    assert np.allclose(got, x, atol=1e-10, rtol=0)
+    for j, key in enumerate(("n1", "n2", "t")):
+        assert np.allclose(np.array(fr[key]), R[:, :, j], atol=1e-10, rtol=0)
+    # the frame vectors orthonormal, the tip at the tunnel's centreline at the frame's depth
+    F = np.stack([np.array(fr[k]) for k in ("n1", "n2", "t")], axis=2)
+    assert np.allclose(np.einsum("mji,mjk->mik", F, F), np.eye(3), atol=1e-13, rtol=0)
+    assert np.allclose(got[-1], pb.tunnel.point(np.array([fr["depth"]]))[0], atol=1e-9, rtol=0)
+
+
+def test_a_planar_problem_writes_x3_zero_and_the_planar_samples():
+    pb = load_problem("problems/s_bend.toml").with_options(steps=2, depth=(0.2, 0.4))
+    from snakeopt.planner import Planner
+
+    planar = Planner(pb).plan()
+    d = solve_spatial(embed_problem(pb)).to_dict()
+    for fr, g in zip(d["frames"], planar.frames):
+        s = np.asarray(fr["s"]) * pb.length
+        assert np.allclose(np.stack([fr["x1"], fr["x2"]], 1), g.curve.position(s), atol=1e-10, rtol=0)
+        assert np.allclose(fr["x3"], 0.0, atol=1e-15, rtol=0)
+        assert np.allclose(np.array(fr["n1"]), [0.0, 0.0, -1.0], atol=1e-15, rtol=0)
+        assert np.allclose(fr["kappa2"], 0.0, atol=1e-12, rtol=0)  # interior arcs: kappa cos(pi / 2)
+
+
+def _edit(d, fn):
+    e = copy.deepcopy(d)
+    fn(e)
+    return e
+
+
+def _set(path, value):
+    def fn(e):
+        *head, last = path
+        for k in head:
+            e = e[k]
+        e[last] = value(e[last]) if callable(value) else value
+    return fn
+
+
+BAD = [
+    ("planar format", _set(["format"], "snakeopt.solution/1"), r"^format: a planar solution"),
+    ("other format", _set(["format"], "x"), r"^format: expected one of 'snakeopt.solution3/1'"),
+    ("dimension 4", _set(["dimension"], 4), r"^dimension: expected 3, found 4"),
+    ("NaN depth", _set(["frames", 0, "depth"], math.nan), r"^frames\[0\]\.depth: expected a finite number"),
+    ("a short x3", _set(["frames", 1, "x3"], lambda v: v[:-1]), r"^frames\[1\]\.x3: expected a list of 201"),
+    ("a moved sample", _set(["frames", 2, "x2"], lambda v: v[:5] + [v[5] + 2e-9] + v[6:]),
+     r"^frames\[2\]\.x2: expected the samples of the frame's curve"),
+    ("a turned frame vector", _set(["frames", 2, "n2", 7], lambda v: [v[0], v[1] + 1e-6, v[2]]),
+     r"^frames\[2\]\.n2: expected the samples"),
+    ("coefficients not the curve's", _set(["frames", 1, "coefficients", 0], lambda v: [v[0] + 1e-3, *v[1:]]),
+     r"^frames\[1\]\.coefficients\[0\]: expected the base piece's"),
+    ("a curve of another length", _set(["frames", 1, "curve", "pieces", 1, "length"], lambda v: v * 1.01),
+     r"^frames\[1\]\.curve: expected pieces of total length"),
+    ("a frame that is no rotation", _set(["frames", 0, "curve", "frame", 0], [2.0, 0.0, 0.0]),
+     r"^frames\[0\]\.curve\.frame: expected a rotation"),
+    ("bounds off the depth", _set(["frames", 2, "bounds", 1], lambda v: v * 0.99),
+     r"^frames\[2\]\.bounds: expected the base segment's end"),
+    ("frames out of order", _set(["frames", 1, "index"], 5), r"^frames\[1\]\.index: expected 1"),
+    ("a modal piece inside", _set(["frames", 2, "curve", "pieces", 1], lambda v: {**v, "type": "modal",
+                                  "family": "fourier", "coeffs1": [0.0] * 3, "coeffs2": [0.0] * 3, "span": 1.0,
+                                  "start": 0.0}), r"^frames\[2\]\.curve\.pieces\[1\]: expected a helix piece"),
+    ("an unknown family", _set(["frames", 0, "curve", "pieces", 0, "family"], "chebyshev"),
+     r"^frames\[0\]\.curve\.pieces\[0\]\.family: expected one of"),
+    ("a failed certificate passed off", _set(["frames", 1, "certificate", "failures"], ["clearance 0 below"]),
+     r"^frames\[1\]\.certificate\.failures: expected no failures \(success is true\)"),
+    ("clearance below the margin", _set(["frames", 1, "certificate", "clearance"], 0.0099),
+     r"^frames\[1\]\.certificate\.clearance: expected >= the margin 0\.01"),
+    ("wall clearance below", _set(["frames", 0, "certificate", "wall_clearance"], -1.0),
+     r"^frames\[0\]\.certificate\.wall_clearance: expected >= the margin"),
+    ("a residual too large", _set(["frames", 2, "certificate", "residual"], 2e-9),
+     r"^frames\[2\]\.certificate\.residual: expected <= 1e-09"),
+    ("kappa above the bound", _set(["frames", 2, "certificate", "max_kappa"], 30.001),
+     r"^frames\[2\]\.certificate\.max_kappa: expected <= max_curvature 30"),
+    ("a certificate missing a check", _set(["frames", 2, "certificate"], {"residual": 0.0}),
+     r"^frames\[2\]\.certificate: missing key 'interior_offset'"),
+    ("success without a certificate", _set(["frames", 2, "certificate"], {}),
+     r"^frames\[2\]\.certificate: expected the checks of a certified frame"),
+    ("success without frames", _set(["frames"], []), r"^success: expected false for a solution without frames"),
+    ("too many samples", _set(["frames", 0, "s"], [0.0] * (MAX_SAMPLES3 + 1)),
+     rf"^frames\[0\]\.s: expected a list of at most {MAX_SAMPLES3}"),
+    ("too many pieces", _set(["frames", 0, "curve", "pieces"], lambda v: v * (MAX_PIECES3 // len(v) + 1)),
+     rf"^frames\[0\]\.curve\.pieces: expected a list of at most {MAX_PIECES3}"),
+    ("a boolean length", _set(["length"], True), r"^length: expected a finite number in \(0, 1e\+12\], found true"),
+]
+
+
+@pytest.mark.parametrize("name,fn,message", BAD, ids=[b[0] for b in BAD])
+def test_a_bad_file_is_refused_in_one_line(solved, name, fn, message):
+    text = json.dumps(_edit(solved[2], fn))
+    with pytest.raises(ValueError, match=message) as info:
+        SpatialSolution.from_json(text)
+    assert "\n" not in str(info.value)
+
+
+def test_the_sample_tolerance_binds(solved):
+    """A sample moved by half the tolerance reads; by twice it does not."""
+    d = solved[2]
+    for shift, ok in ((0.5 * SAMPLE_TOL, True), (2 * SAMPLE_TOL, False)):
+        e = _edit(d, _set(["frames", 1, "x1"], lambda v: [v[0] + shift, *v[1:]]))
+        if ok:
+            SpatialSolution.from_dict(e)
+        else:
+            with pytest.raises(ValueError, match=r"x1: expected the samples"):
+                SpatialSolution.from_dict(e)
+
+
+def test_a_failed_plan_may_say_so(solved):
+    """With success false, a failing certificate is a record, not a lie: it reads."""
+    d = _edit(solved[2], _set(["frames", 1, "certificate", "clearance"], -0.5))
+    d["success"], d["message"] = False, "step 1: the frame fails its certificate"
+    sol = SpatialSolution.from_dict(d)
+    assert not sol.success and sol.frames[1].certificate.clearance == -0.5
+
+
+def test_each_reader_points_to_the_other(solved, tmp_path):
+    path = tmp_path / "solution.json"
+    path.write_text(json.dumps(solved[2]))
+    with pytest.raises(ValueError, match=r"format: expected one of 'snakeopt\.solution/1', found 'snakeopt\.solution3/1'"):
+        Solution.from_json(path)
+    # a message about a file starts with its path
+    path.write_text(json.dumps(_edit(solved[2], _set(["frames", 0, "x1"], "x"))))
+    with pytest.raises(ValueError, match=r"solution\.json: frames\[0\]\.x1: expected a list, found 'x'"):
+        SpatialSolution.from_json(path)
