@@ -30,6 +30,13 @@ def gif_picks(count, max_frames=GIF_FRAMES) -> np.ndarray:
     return np.unique(np.linspace(0, count - 1, min(max_frames, count)).round().astype(int))
 
 
+def _grab(canvas):
+    """The canvas's RGB pixels, cropped to even height and width (shape (h, w, 3), uint8)."""
+    im = np.asarray(canvas.buffer_rgba())[:, :, :3]
+    h, w = im.shape[0] // 2 * 2, im.shape[1] // 2 * 2
+    return im[:h, :w].copy()
+
+
 def render_frames(problem, solution, fit="nonlinear", dpi=80):
     """Yield ``(k, image)`` for every frame ``k`` of ``solution``: ``image`` an RGB uint8 array of
     shape (h, w, 3) with even ``h`` and ``w`` (the codec's 4:2:0 chroma needs them)."""
@@ -73,9 +80,7 @@ def render_frames(problem, solution, fit="nonlinear", dpi=80):
             phase = "" if f.phase == "insert" else f"{f.phase}   "
             caption.set_text(f"{phase}depth {f.depth:.3f}   frame {k + 1}/{len(frames)}")
             ax.draw_artist(caption)
-            im = np.asarray(canvas.buffer_rgba())[:, :, :3]
-            h, w = im.shape[0] // 2 * 2, im.shape[1] // 2 * 2
-            yield k, im[:h, :w].copy()
+            yield k, _grab(canvas)
     finally:
         plt.close(fig)
 
@@ -119,9 +124,7 @@ def render_spatial_frames(problem, solution, dpi=80):
                 ax.draw_artist(a)
             caption.set_text(f"depth {f.depth:.3f}   frame {k + 1}/{len(frames)}")
             ax.draw_artist(caption)
-            im = np.asarray(canvas.buffer_rgba())[:, :, :3]
-            h, w = im.shape[0] // 2 * 2, im.shape[1] // 2 * 2
-            yield k, im[:h, :w].copy()
+            yield k, _grab(canvas)
     finally:
         plt.close(fig)
 

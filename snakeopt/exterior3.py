@@ -99,6 +99,9 @@ class SpatialExteriorResult:
         The NLP's constraint multipliers at the end (for warm starts).
     offset : ndarray, shape (5,)
         The deferred correction's shift of the end targets (position 3, tangent equations 2).
+    settled : bool
+        The contacts' re-linearization settled (:data:`SETTLED_RTOL`) within the rounds; False: the
+        segment is certified clear but its last rounds still moved the coefficients.
     """
 
     coeffs1: np.ndarray
@@ -113,6 +116,7 @@ class SpatialExteriorResult:
     seconds: float
     multipliers: np.ndarray
     offset: np.ndarray
+    settled: bool = True
 
 
 class SpatialExteriorNLP:
@@ -385,7 +389,7 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
         # the previous step's deferred correction: the panels' error moves little between steps
         p[nlp.layout["xT"]] += np.asarray(offset, dtype=float)[:3]
         p[nlp.layout["eshift"]] = np.asarray(offset, dtype=float)[3:]
-    iters, lam, status, z_prev = 0, lam0, "not solved", None
+    iters, lam, status, z_prev, exhausted = 0, lam0, "not solved", None, False
     for rnd in range(1, max_rounds + 1):
         if obstacles:
             pts = nlp.points(z, p)
@@ -433,8 +437,13 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
         tau = np.zeros(E)
         tau[: len(new)] = np.clip(new, 1e-12, 1 - 1e-12)[:E]
     else:
-        raise PlanningError(f"exterior segment: clearance {clearance:.3e} below the margin {margin:.3e} after "
-                            f"{max_rounds} rounds; more exchange points or panels may help")
+        if not clearance >= margin - tol:
+            raise PlanningError(f"exterior segment: clearance {clearance:.6e} below the margin {margin:.6e} by "
+                                f"{margin - clearance:.3e} after {max_rounds} rounds; more exchange points or panels "
+                                f"may help")
+        # certified, the contact still creeping along the obstacle (linear convergence of
+        # the re-linearization): the segment is clear, its optimality not settled (settled = False)
+        exhausted = True
     R_end, x_end = curve.end_pose()
     tT = np.asarray(target_tangent, dtype=float) / np.linalg.norm(target_tangent)
     residual = max(float(np.max(np.abs(x_end - np.asarray(target_point, dtype=float)))),
@@ -442,4 +451,4 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
     active = int(np.sum(np.abs(lam[nlp.n_eq + nlp.n_sense + nlp.n_kappa:]) > 1e-8)) if lam is not None else 0
     offset = np.concatenate([p[nlp.layout["xT"]] - np.asarray(target_point, dtype=float), p[nlp.layout["eshift"]]])
     return SpatialExteriorResult(z[:n].copy(), z[n:].copy(), True, status, iters, residual, clearance, active, rnd,
-                                 time.perf_counter() - t0, lam, offset)
+                                 time.perf_counter() - t0, lam, offset, not exhausted)

@@ -7,11 +7,16 @@ half-spaces (a polyhedron) or trimesh's ray-parity test (a closed mesh). Distanc
 backbone use these at samples, less the chord sagitta bound, as the planar certificate does.
 
 For the exterior NLP an obstacle gives a *row* at a linearization point x0 (:meth:`row`): the
-constraint g(x) = wc (|x - c| - rho) + n . x - c0 >= 0 of :func:`row_value`. A sphere's row is
-exact (wc = 1, c its centre, rho its radius plus the margin); every other obstacle's is the plane
-through its nearest point to x0, normal to the separating direction, offset by the margin. For a
-convex obstacle that plane supports it, so the row is conservative: g(x) >= 0 implies the true
-clearance is at least the margin, at every x; and at x0 it is the true clearance less the margin.
+constraint g(x) = wc (|P_u (x - c)| - rho) + n . x - c0 >= 0 of :func:`row_value`, P_u the projection
+off the unit axis u (the identity when u = 0). A sphere's row is exact (wc = 1, c its centre, u = 0,
+rho its radius plus the margin). A capsule's or cylinder's row, where x0's nearest point is on the
+round side, is the *line row*: the distance from the axis line (c = a, u the axis) less radius plus
+margin; both solids lie inside the infinite cylinder about that line, so the row is conservative
+everywhere and exact wherever the nearest point stays on the side, which is where a contact sits.
+Every other row is the plane through the obstacle's nearest point to x0, normal to the separating
+direction, offset by the margin. For a convex obstacle that plane supports it, so the row is
+conservative: g(x) >= 0 implies the true clearance is at least the margin, at every x; and at x0
+it is the true clearance less the margin.
 """
 
 from __future__ import annotations
@@ -26,10 +31,10 @@ from .errors import GeometryError
 __all__ = ["Sphere", "Box", "Capsule", "Cylinder", "Prism", "Polyhedron", "Mesh", "ROW3_WIDTH", "UNUSED_ROW3",
            "row_value", "load_mesh"]
 
-#: Columns of a spatial obstacle row: wc, c (3), rho, n (3), c0.
-ROW3_WIDTH = 9
+#: Columns of a spatial obstacle row: wc, c (3), rho, n (3), c0, u (3).
+ROW3_WIDTH = 12
 #: A row that never binds: g = 1 everywhere.
-UNUSED_ROW3 = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])
+UNUSED_ROW3 = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0])
 
 
 def row_value(rows, x, xp=np):
@@ -40,11 +45,27 @@ def row_value(rows, x, xp=np):
     """
     if xp is np:
         rows, x = np.asarray(rows, dtype=float), np.asarray(x, dtype=float)
-        dist = np.sqrt(np.sum((x - rows[:, 1:4]) ** 2, axis=1) + 1e-24)
+        w = x - rows[:, 1:4]
+        u = rows[:, 9:12]
+        perp = w - np.sum(w * u, axis=1)[:, None] * u
+        dist = np.sqrt(np.sum(perp ** 2, axis=1) + 1e-24)
         return rows[:, 0] * (dist - rows[:, 4]) + np.sum(rows[:, 5:8] * x, axis=1) - rows[:, 8]
-    wc, c1, c2, c3, rho, n1, n2, n3, c0 = (rows[i, :].T for i in range(ROW3_WIDTH))
-    dist = xp.sqrt((x[0] - c1) ** 2 + (x[1] - c2) ** 2 + (x[2] - c3) ** 2 + 1e-24)
+    wc, c1, c2, c3, rho, n1, n2, n3, c0, u1, u2, u3 = (rows[i, :].T for i in range(ROW3_WIDTH))
+    w1, w2, w3 = x[0] - c1, x[1] - c2, x[2] - c3
+    along = w1 * u1 + w2 * u2 + w3 * u3
+    p1, p2, p3 = w1 - along * u1, w2 - along * u2, w3 - along * u3
+    dist = xp.sqrt(p1 ** 2 + p2 ** 2 + p3 ** 2 + 1e-24)
     return wc * (dist - rho) + n1 * x[0] + n2 * x[1] + n3 * x[2] - c0
+
+
+def _line_rows(obstacle, points, margin, side):
+    """Rows of a capsule or cylinder at points: the line row where ``side`` (the nearest point on
+    the round side), the supporting plane elsewhere; shape (m, ROW3_WIDTH)."""
+    out = _Obstacle.rows(obstacle, points, margin)
+    if np.any(side):
+        ab = obstacle.b - obstacle.a
+        out[side] = np.concatenate([[1.0], obstacle.a, [obstacle.radius + margin], [0.0] * 4, ab / np.linalg.norm(ab)])
+    return out
 
 
 def _points(points):
@@ -113,7 +134,7 @@ class Sphere(_Obstacle):
 
     def rows(self, points, margin=0.0):
         """The exact row, whatever the point: |x - c| - (radius + margin) >= 0; shape (m, ROW3_WIDTH)."""
-        row = np.concatenate([[1.0], self.center, [self.radius + margin], [0.0, 0.0, 0.0], [0.0]])
+        row = np.concatenate([[1.0], self.center, [self.radius + margin], [0.0, 0.0, 0.0], [0.0], [0.0, 0.0, 0.0]])
         return np.tile(row, (_points(points).shape[0], 1))
 
 
@@ -201,6 +222,17 @@ class Capsule(_Obstacle):
         p, c = self._axis_points(points)
         return np.linalg.norm(p - c, axis=1) - self.radius
 
+    def rows(self, points, margin=0.0):
+        """The line row where the nearest axis point is inside the segment, else the supporting
+        plane (see the module notes); shape (m, ROW3_WIDTH)."""
+        p = _points(points)
+        ab = self.b - self.a
+        L2 = float(ab @ ab)
+        if L2 == 0:  # a ball: its exact row
+            return Sphere(self.a, self.radius).rows(p, margin)
+        t = (p - self.a) @ ab / L2
+        return _line_rows(self, p, margin, (t > 0.0) & (t < 1.0))
+
     def nearest_points(self, points):
         """Nearest surface points, shape (m, 3) (on the axis, any direction: a point of the surface)."""
         p, c = self._axis_points(points)
@@ -241,6 +273,12 @@ class Cylinder(_Obstacle):
         _, _, _, H, z, _, r = self._parts(points)
         dr, dz = r - self.radius, np.abs(z) - H
         return np.hypot(np.maximum(dr, 0), np.maximum(dz, 0)) + np.minimum(np.maximum(dr, dz), 0.0)
+
+    def rows(self, points, margin=0.0):
+        """The line row where the nearest point is on the round side (outside, between the ends),
+        else the supporting plane (see the module notes); shape (m, ROW3_WIDTH)."""
+        p, _, _, H, z, _, r = self._parts(points)
+        return _line_rows(self, p, margin, (np.abs(z) < H) & (r >= self.radius))
 
     def nearest_points(self, points):
         """Nearest surface points, shape (m, 3)."""

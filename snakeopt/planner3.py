@@ -56,22 +56,27 @@ def _first_guesses(problem, length, periods=(1, 2, 3)):
     each number of periods, as the planar planner's cold starts) in the plane that holds the base
     tangent and the entrance: the base frame turned about its tangent by psi so that the entrance
     has no n1' component, each planar guess bending in (n2', t) as kappa1' (toward -n2'), then
-    turned back, kappa = Rz(psi) (kappa1', 0). A planar problem has psi = 0. Shape (k, 2 count)."""
+    turned back, kappa = Rz(psi) (kappa1', 0). A planar problem has psi = 0. Where the entrance is
+    on the base tangent's line every plane through it holds it: the guesses bend in the base's
+    (n2, t) plane and, unless the problem is planar, also in its (n1, t) plane (a planar maze's walls
+    are then left by its loops, out of their plane). Shape (k, 2 count)."""
     R0 = problem.base_frame
     d = R0.T @ (problem.tunnel.entrance - problem.base_point)
     tT = R0.T @ problem.tunnel.direction
-    psi = 0.0 if problem.planar or math.hypot(d[0], d[1]) < 1e-12 else math.atan2(-d[0], d[1])
-    c, s = math.cos(psi), math.sin(psi)
-    dp = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
-    tp = np.array([c * tT[0] + s * tT[1], -s * tT[0] + c * tT[1], tT[2]])
-    target = (math.atan2(-tp[1], tp[2]), -dp[1], dp[2])
+    on_axis = math.hypot(d[0], d[1]) < 1e-12
+    psis = [0.0] if problem.planar else [0.0, math.pi / 2] if on_axis else [math.atan2(-d[0], d[1])]
     out = []
-    for k in periods:
-        for branch in (+1, -1):
-            a = initial_guess(problem.family, length, target, branch, periods=k)
-            z = np.concatenate([c * a, s * a])
-            if not any(np.allclose(z, y, rtol=0, atol=1e-12) for y in out):
-                out.append(z)
+    for psi in psis:
+        c, s = math.cos(psi), math.sin(psi)
+        dp = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
+        tp = np.array([c * tT[0] + s * tT[1], -s * tT[0] + c * tT[1], tT[2]])
+        target = (math.atan2(-tp[1], tp[2]), -dp[1], dp[2])
+        for k in periods:
+            for branch in (+1, -1):
+                a = initial_guess(problem.family, length, target, branch, periods=k)
+                z = np.concatenate([c * a, s * a])
+                if not any(np.allclose(z, y, rtol=0, atol=1e-12) for y in out):
+                    out.append(z)
     return np.array(out)
 
 
@@ -140,7 +145,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         roll = _roll(problem.base_frame @ R_end, R_T0)
         curve = SpatialCurve((base, *_interior_pieces(tunnel, d, roll)), problem.base_point, problem.base_frame)
         frame = SpatialFrame(float(d), res.coeffs1, res.coeffs2, roll, curve, res.iterations, res.active,
-                             time.perf_counter() - t0)
+                             time.perf_counter() - t0, settled=res.settled)
         if certify:
             cert = certify3(problem, frame)
             if not cert.ok:

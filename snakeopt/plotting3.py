@@ -88,7 +88,7 @@ def plot_spatial_field(problem, ax=None, clip=None):
 
             m = trimesh.intersections.slice_mesh_plane(m, [0, 0, 1], [0, 0, clip[0]], cap=True)
             m = trimesh.intersections.slice_mesh_plane(m, [0, 0, -1], [0, 0, clip[1]], cap=True)
-        coll = Poly3DCollection(m.vertices[m.faces], facecolor="0.55", edgecolor="none", alpha=0.9)
+        coll = Poly3DCollection(m.vertices[m.faces], facecolor="0.55", edgecolor="none", alpha=0.6)
         ax.add_collection3d(coll)
         artists.append(coll)
     return artists

@@ -30,8 +30,8 @@ import numpy as np
 
 from .curve3 import HelixPiece, ModalPiece3, SpatialCurve
 from .modes import FAMILIES, mode_family
-from .solution import (MAX_FRAMES, MAX_MAGNITUDE, _at, _Bool, _fail, _Int, _List, _Num, _Obj, _read_source, _show,
-                       _Str, write_atomic)
+from .solution import (MAX_FRAMES, MAX_MAGNITUDE, _at, _Bool, _fail, _Int, _List, _num, _Num, _Obj, _read_source,
+                       _show, _Str, write_atomic)
 
 __all__ = ["SpatialFrame", "Certificate3", "SpatialSolution", "FORMAT3", "SAMPLES3", "SAMPLE_TOL", "RESIDUAL_TOL",
            "CLEARANCE_TOL3", "OFFSET_TOL", "KAPPA_RTOL"]
@@ -102,6 +102,9 @@ class SpatialFrame:
         Base segment then the interior's pieces, s in [0, L].
     active : int
         Obstacle rows held at the margin by the exterior NLP.
+    settled : bool
+        The exterior's contacts settled within its rounds (False: certified clear, its optimality
+        not settled to :data:`snakeopt.exterior3.SETTLED_RTOL`).
     """
 
     depth: float
@@ -113,6 +116,7 @@ class SpatialFrame:
     active: int = 0
     seconds: float = 0.0
     certificate: Certificate3 | None = None
+    settled: bool = True
 
 
 @dataclass(frozen=True)
@@ -172,13 +176,14 @@ class SpatialSolution:
                 "s": s.tolist(), "x1": x[:, 0].tolist(), "x2": x[:, 1].tolist(), "x3": x[:, 2].tolist(),
                 "n1": R[:, :, 0].tolist(), "n2": R[:, :, 1].tolist(), "t": R[:, :, 2].tolist(),
                 "kappa1": kap[:, 0].tolist(), "kappa2": kap[:, 1].tolist(),
-                "residual": None if c is None else _finite(c.residual),
-                "clearance": None if c is None else _finite(c.clearance),
+                "residual": None if c is None else _num(c.residual),
+                "clearance": None if c is None else _num(c.clearance),
                 "seconds": float(f.seconds), "iterations": int(f.iterations), "active": int(f.active),
+                "settled": bool(f.settled),
                 "certificate": {} if c is None else {
-                    "residual": _finite(c.residual), "interior_offset": _finite(c.interior_offset),
-                    "clearance": _finite(c.clearance), "wall_clearance": _finite(c.wall_clearance),
-                    "max_kappa": _finite(c.max_kappa), "failures": list(c.failures)},
+                    "residual": _num(c.residual), "interior_offset": _num(c.interior_offset),
+                    "clearance": _num(c.clearance), "wall_clearance": _num(c.wall_clearance),
+                    "max_kappa": _num(c.max_kappa), "failures": list(c.failures)},
                 "curve": _curve_dict(f.curve),
             })
         return {"format": FORMAT3, "dimension": 3, "problem": self.problem, "success": bool(self.success),
@@ -215,7 +220,7 @@ class SpatialSolution:
             base = curve.pieces[0]
             frames.append(SpatialFrame(float(fr["depth"]), np.array(base.coeffs1), np.array(base.coeffs2),
                                        float(fr["roll"]), curve, fr["iterations"], fr["active"],
-                                       float(fr["seconds"]), cert))
+                                       float(fr["seconds"]), cert, bool(fr["settled"])))
         sol = cls(d["problem"], tuple(frames), L, float(d["margin"]), float(d["max_curvature"]), bool(d["success"]),
                   d["message"], float(d["seconds"]))
         if sol.success:
@@ -244,12 +249,6 @@ class SpatialSolution:
             return cls.from_dict(d)
         except ValueError as exc:
             raise ValueError(f"{prefix}{exc}") from None
-
-
-def _finite(v):
-    """A float for JSON: None for inf or NaN (no obstacles: clearance inf)."""
-    v = float(v)
-    return v if math.isfinite(v) else None
 
 
 def _inf(v):
@@ -422,7 +421,7 @@ _FRAME3 = _Obj({"index": _Int(), "depth": _Num(0, MAX_MAGNITUDE), "bounds": _Mos
                 "x1": _SAMPLES, "x2": _SAMPLES, "x3": _SAMPLES, "kappa1": _SAMPLES, "kappa2": _SAMPLES,
                 "n1": _Most(_VEC3, MAX_SAMPLES3), "n2": _Most(_VEC3, MAX_SAMPLES3), "t": _Most(_VEC3, MAX_SAMPLES3),
                 "residual": _NULLNUM, "clearance": _SIGNED,
-                "seconds": _NONNEG, "iterations": _Int(), "active": _Int(), "certificate": _CERT3, "curve": _CURVE3},
+                "seconds": _NONNEG, "iterations": _Int(), "active": _Int(), "settled": _Bool(), "certificate": _CERT3, "curve": _CURVE3},
                {"phase": _Str(("insert",))})
 
 

@@ -12,7 +12,7 @@ from snakeopt.errors import PlanningError
 from snakeopt.exterior import ExteriorNLP, initial_guess
 from snakeopt.exterior3 import SpatialExteriorNLP, end_normals, segment_curve, solve_exterior3
 from snakeopt.modes import mode_family
-from snakeopt.obstacle3 import Box, Sphere
+from snakeopt.obstacle3 import Capsule, Box, Sphere
 
 FAM = mode_family("fourier", 6)
 L = 0.6
@@ -133,7 +133,7 @@ def spatial(nlp):
     return np.r_[res.coeffs1, res.coeffs2]
 
 
-@pytest.mark.parametrize("kind", ["sphere", "box", "sphere in the plane"])
+@pytest.mark.parametrize("kind", ["sphere", "box", "capsule", "sphere in the plane"])
 def test_an_obstacle_binds_at_the_margin(nlp, planar, spatial, kind):
     margin, in_plane = 0.005, kind == "sphere in the plane"
     if in_plane:
@@ -146,6 +146,9 @@ def test_an_obstacle_binds_at_the_margin(nlp, planar, spatial, kind):
     side = R[0][:, 0] if not in_plane else R[0][:, 1]  # a normal of the backbone there (n2 lies in the plane)
     if kind == "box":
         obstacle = Box(xm[0] + 0.052 * side, [0.05, 0.05, 0.05], R[0])
+    elif kind == "capsule":  # across the backbone: its line row holds the contact
+        c = xm[0] + 0.03 * side
+        obstacle = Capsule(c - 0.1 * R[0][:, 1], c + 0.1 * R[0][:, 1], 0.05)
     else:
         obstacle = Sphere(xm[0] + (0.052 if in_plane else 0.03) * side, 0.05)
     assert obstacle.signed_distance(free.position(np.linspace(0, L, 401))).min() < margin
@@ -161,6 +164,27 @@ def test_an_obstacle_binds_at_the_margin(nlp, planar, spatial, kind):
     if not in_plane:
         ref = _slsqp(xT, tT, z, (obstacle,), margin)
         assert math.isclose(_energy(z), _energy(ref), rel_tol=1e-5)
+
+
+def test_the_rounds_limit_binds(nlp, spatial):
+    """A binding capsule needs 4 rounds: with 2 the clearance is not yet certified (one line saying by
+    how much); with 3 it is certified but the contact still moves (settled is False); with 4 it settles."""
+    free = segment_curve(FAM, spatial[:6], spatial[6:], L, np.zeros(3), START_R)
+    R, xm = free.pose(np.array([0.45 * L]))
+    c = xm[0] + 0.03 * R[0][:, 0]
+    cap = Capsule(c - 0.1 * R[0][:, 1], c + 0.1 * R[0][:, 1], 0.05)
+
+    def solve(rounds):
+        return solve_exterior3(nlp, (cap,), L, START_R, np.zeros(3), XT, TT, spatial, margin=0.005, max_rounds=rounds)
+
+    with pytest.raises(PlanningError, match=r"^exterior segment: clearance 4\.99\d+e-03 below the margin "
+                                            r"5\.000000e-03 by \d\.\d+e-0\d after 2 rounds") as e:
+        solve(2)
+    assert "\n" not in str(e.value)
+    three, four = solve(3), solve(4)
+    assert (three.rounds, three.settled, four.rounds, four.settled) == (3, False, 4, True)
+    assert three.clearance >= 0.005 - 1e-9 and four.clearance >= 0.005 - 1e-9
+    assert np.allclose(np.r_[three.coeffs1, three.coeffs2], np.r_[four.coeffs1, four.coeffs2], atol=1e-6, rtol=0)
 
 
 def test_an_unreachable_end_fails_in_one_line(nlp):

@@ -178,3 +178,30 @@ def test_a_point_on_the_axis_has_a_nearest_point_on_the_surface(obstacle):
     q = obstacle.nearest_points(p)
     assert np.allclose(obstacle.signed_distance(q), 0.0, atol=1e-12, rtol=0)
     assert math.isclose(float(np.linalg.norm(q - p)), abs(float(obstacle.signed_distance(p)[0])), abs_tol=1e-12)
+
+
+@pytest.mark.parametrize("obstacle", [Capsule([0.1, -0.2, 0.0], [0.3, 0.5, 0.4], 0.15),
+                                      Cylinder([0.1, -0.2, 0.0], [0.3, 0.5, 0.4], 0.15)], ids=["capsule", "cylinder"])
+def test_a_round_sides_row_is_the_exact_clearance_around_its_point(obstacle):
+    """Where the nearest point is on the round side, the row is the distance from the axis line:
+    exact at every point near x0 whose nearest point stays on the side (not only at x0, as a
+    plane's), conservative at the others (coal's distances are the reference above)."""
+    a, b = obstacle.a, obstacle.b
+    e = (b - a) / np.linalg.norm(b - a)
+    side = np.cross(e, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    x0 = 0.5 * (a + b) + 0.3 * side
+    row = obstacle.row(x0, 0.01)
+    assert np.allclose(row[9:12], e, atol=1e-15, rtol=0)  # a line row
+    rng = np.random.default_rng(5)
+    xs = x0 + rng.normal(size=(400, 3)) * 0.1
+    d = obstacle.signed_distance(xs)
+    g = row_value(np.tile(row, (400, 1)), xs)
+    t = (xs - a) @ e / np.linalg.norm(b - a)
+    on_side = (t > 0) & (t < 1) & (d > 0)
+    assert on_side.sum() > 300
+    assert np.allclose(g[on_side], d[on_side] - 0.01, atol=1e-12, rtol=0)
+    assert np.all(g <= d - 0.01 + 1e-12)
+    # past an end the row is the supporting plane of the end (a plane row: u = 0)
+    beyond = b + 0.2 * e
+    assert np.all(obstacle.row(beyond, 0.01)[9:12] == 0.0)
