@@ -117,26 +117,29 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
     R_T0, _ = tunnel.pose(np.array(0.0))
     frames, z, lam, offset = [], None, None, None
     depths = problem.depths()
+
+    def solve(d, z0, lam0=None, offset=None):
+        return solve_exterior3(nlp, problem.obstacles, L - d, problem.base_frame, problem.base_point, tunnel.entrance,
+                               tunnel.direction, z0, margin=problem.margin, kmax=problem.max_curvature,
+                               planar=problem.planar, lam0=lam0, offset=offset)
+
     for k, d in enumerate(depths):
         t0 = time.perf_counter()
         l = L - d
-        solve = lambda z0, lam0=None, offset=None: solve_exterior3(  # noqa: E731
-            nlp, problem.obstacles, l, problem.base_frame, problem.base_point, tunnel.entrance, tunnel.direction, z0,
-            margin=problem.margin, kmax=problem.max_curvature, planar=problem.planar, lam0=lam0, offset=offset)
         try:
             if z is None:
                 # a cold start: every first guess, the lowest bending energy kept
                 found, last = [], None
                 for z0 in _first_guesses(problem, l):
                     try:
-                        found.append(solve(z0))
+                        found.append(solve(d, z0))
                     except PlanningError as exc:
                         last = exc
                 if not found:
                     raise last
                 res = min(found, key=lambda r: _energy(problem.family, l, np.concatenate([r.coeffs1, r.coeffs2])))
             else:
-                res = solve(z, lam, offset)
+                res = _continue(solve, frames[-1].depth, d, (z, lam, offset))
         except PlanningError as exc:
             raise PlanningError(f"step {k} (depth {d:.6g}), segment base: {exc}") from None
         z, lam, offset = np.concatenate([res.coeffs1, res.coeffs2]), res.multipliers, res.offset
@@ -155,6 +158,25 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         if progress is not None:
             progress(k + 1, len(depths))
     return tuple(frames)
+
+
+#: A warm step that fails is retried as two half steps, down to 2**-HALVINGS of the schedule's step.
+HALVINGS = 4
+
+
+def _continue(solve, d0, d1, start, level=0):
+    """The exterior at depth d1 from the solution ``start`` = (z, multipliers, offset) at d0: one warm
+    solve, or, where it fails, the two halves in turn (each halved again as needed, HALVINGS deep):
+    a continuation in depth whose intermediate solutions are not frames."""
+    try:
+        return solve(d1, *start)
+    except PlanningError as exc:
+        if level == HALVINGS:
+            raise PlanningError(f"{exc} (the step from depth {d0:.6g} halved {HALVINGS} times)") from None
+    mid = 0.5 * (d0 + d1)
+    half = _continue(solve, d0, mid, start, level + 1)
+    return _continue(solve, mid, d1, (np.concatenate([half.coeffs1, half.coeffs2]), half.multipliers, half.offset),
+                     level + 1)
 
 
 def tube_wall_distance(tunnel: SpatialTunnel, points, tol=1e-12):

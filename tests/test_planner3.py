@@ -123,3 +123,54 @@ def test_a_failed_step_names_the_step_and_segment(nlp):
     pb = dataclasses.replace(_helical(steps=2), depth=(0.0, 0.0), length=0.3)  # the entrance is out of reach
     with pytest.raises(PlanningError, match=r"^step 0 \(depth 0\), segment base: exterior segment: IPOPT"):
         plan3(pb, nlp)
+
+
+def test_an_entrance_on_the_base_axis_gets_guesses_out_of_the_plane_too():
+    """Every plane through the base tangent holds such an entrance: the guesses bend in (n2, t) and,
+    unless the problem is planar, the same in (n1, t) (kappa1 and kappa2 swapped), as the planar
+    planner's guesses (initial_guess) for the same target."""
+    from snakeopt.exterior import initial_guess
+    from snakeopt.planner3 import _first_guesses
+
+    tunnel = SpatialTunnel([0.0, 0.0, 0.4], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], 0.05, (line(0.2),))
+    pb = SpatialProblem(1.0, 30.0, np.zeros(3), np.eye(3), tunnel, (), FAM, 0.01, 2, (0.0, 0.1), name="axis")
+    z = _first_guesses(pb, 0.9)
+    n = FAM.count
+    assert z.shape == (12, 2 * n)
+    in_plane, out = z[:6], z[6:]
+    tol = 1e-15 * np.max(np.abs(z))  # cos(pi / 2) = 6e-17
+    assert np.all(in_plane[:, n:] == 0.0) and np.allclose(out[:, :n], 0.0, atol=tol, rtol=0)
+    assert np.allclose(in_plane[:, :n], out[:, n:], atol=tol, rtol=0)
+    want = initial_guess(FAM, 0.9, (0.0, 0.0, 0.4), +1, periods=1)
+    assert np.allclose(in_plane[0, :n], want, atol=1e-15, rtol=0)
+    assert _first_guesses(dataclasses.replace(pb, planar=True), 0.9).shape == (6, 2 * n)
+
+
+def test_a_failed_warm_step_is_halved_until_it_goes():
+    """The continuation in depth: a solver that only takes steps of at most 0.03 gets there from 0.1
+    to 0.2 in four steps of 0.025, each from the last solution; one that takes none says how deep
+    it halved."""
+    from types import SimpleNamespace
+
+    from snakeopt.planner3 import HALVINGS, _continue
+
+    calls = []
+
+    def solve(d, z, lam, offset):
+        calls.append((float(z[0]), d))
+        if d - z[0] > 0.03 + 1e-12:
+            raise PlanningError("exterior segment: IPOPT Maximum_Iterations_Exceeded in round 1")
+        return SimpleNamespace(coeffs1=np.array([d]), coeffs2=np.array([]), multipliers=None, offset=None)
+
+    res = _continue(solve, 0.1, 0.2, (np.array([0.1]), None, None))
+    assert res.coeffs1[0] == 0.2
+    solved = [c for c in calls if c[1] - c[0] <= 0.03 + 1e-12]
+    assert [round(d, 12) for _, d in solved] == [0.125, 0.15, 0.175, 0.2]
+    assert all(round(a, 12) == round(b, 12) for (a, _), (_, b) in zip(solved[1:], solved))  # each from the last
+
+    def never(d, z, lam, offset):
+        raise PlanningError("exterior segment: IPOPT Infeasible_Problem_Detected in round 1")
+
+    with pytest.raises(PlanningError, match=rf"Infeasible_Problem_Detected in round 1 \(the step from depth 0\.1 "
+                                            rf"halved {HALVINGS} times\)$"):
+        _continue(never, 0.1, 0.2, (np.array([0.1]), None, None))
