@@ -28,7 +28,7 @@ from .exterior3 import SpatialExteriorNLP, solve_exterior3
 from .modes import mode_family
 from .obstacle3 import Cylinder, Prism
 from .problem3 import SpatialProblem
-from .solution3 import (CLEARANCE_TOL3, KAPPA_RTOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3, SpatialFrame,
+from .solution3 import (CLEARANCE_TOL3, KAPPA_RTOL, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3, SpatialFrame,
                         SpatialSolution)
 from .tunnel3 import SpatialTunnel, arc, line, nearest_on_curve
 
@@ -150,7 +150,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         frame = SpatialFrame(float(d), res.coeffs1, res.coeffs2, roll, curve, res.iterations, res.active,
                              time.perf_counter() - t0, settled=res.settled)
         if certify:
-            cert = certify3(problem, frame)
+            cert = certify3(problem, frame, frames[-1] if frames else None)
             if not cert.ok:
                 raise PlanningError(f"step {k} (depth {d:.6g}): the frame fails its certificate: {'; '.join(cert.failures)}")
             frame = replace(frame, certificate=cert)
@@ -202,8 +202,8 @@ def tube_wall_distance(tunnel: SpatialTunnel, points, tol=1e-12):
     return out
 
 
-def certify3(problem: SpatialProblem, frame: SpatialFrame) -> Certificate3:
-    """Check one frame with exact geometry.
+def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFrame | None = None) -> Certificate3:
+    """Check one frame with exact geometry (and its motion from ``previous``, when given).
 
     - residual: the base segment's end position and tangent against the entrance's (<= RESIDUAL_TOL);
     - interior_offset: the largest distance of the interior's samples from the centreline (<= OFFSET_TOL);
@@ -211,7 +211,10 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame) -> Certificate3:
       :func:`lipschitz_minimum` (>= margin - CLEARANCE_TOL3);
     - wall_clearance: the base segment's distance from the tube wall (the same way) and the
       interior's (width / 2 less its offset) (>= margin - CLEARANCE_TOL3);
-    - max_kappa: the largest |kappa| sampled (<= max_curvature (1 + KAPPA_RTOL)).
+    - max_kappa: the largest |kappa| sampled (<= max_curvature (1 + KAPPA_RTOL));
+    - motion: the largest distance between a material point's positions in ``previous`` and here
+      (4097 samples) per unit depth (<= MOTION_TOL, the planar certificate's): a branch switch
+      between frames (a jump of the base segment) is a failure, not a motion.
     """
     tunnel, L, c = problem.tunnel, problem.length, frame.curve
     l = L - frame.depth
@@ -235,6 +238,11 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame) -> Certificate3:
     if frame.depth > 0:
         wall = min(wall, tunnel.width / 2 - interior_offset)
     kap = float(np.max(np.linalg.norm(c.kappa(np.linspace(0.0, L, 4097)), axis=1)))
+    motion = 0.0
+    if previous is not None and previous.depth != frame.depth:
+        sm = np.linspace(0.0, L, 4097)
+        motion = float(np.max(np.linalg.norm(c.position(sm) - previous.curve.position(sm), axis=1))
+                       / abs(frame.depth - previous.depth))
     failures = []
     if not residual <= RESIDUAL_TOL:
         failures.append(f"end constraints off by {residual:.3e} (> {RESIDUAL_TOL:g})")
@@ -246,7 +254,10 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame) -> Certificate3:
         failures.append(f"clearance from the tube wall {wall:.6g} below the margin {problem.margin:.6g}")
     if not kap <= problem.max_curvature * (1 + KAPPA_RTOL):
         failures.append(f"|kappa| {kap:.6g} above the bound {problem.max_curvature:.6g}")
-    return Certificate3(residual, interior_offset, clearance, wall, kap, tuple(failures))
+    if not motion <= MOTION_TOL:
+        failures.append(f"material points move {motion:.4g} per unit depth since the previous frame (> {MOTION_TOL:g}): "
+                        f"a jump; a finer schedule may help")
+    return Certificate3(residual, interior_offset, clearance, wall, kap, tuple(failures), motion)
 
 
 def embed_problem(problem, depth=None, steps=None) -> SpatialProblem:

@@ -494,6 +494,9 @@ class Solution:
         ValueError
             ``d`` breaks the format; the message names the key path.
         """
+        if isinstance(d, dict) and d.get("format") == "snakeopt.solution3/1":
+            raise ValueError("format: a spatial solution (snakeopt.solution3/1): read it with "
+                             "snakeopt.solution3.SpatialSolution.from_json")
         check_solution_dict(d)
         L = float(d.get("length", 1.0))
 

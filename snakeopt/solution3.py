@@ -34,7 +34,7 @@ from .solution import (MAX_FRAMES, MAX_MAGNITUDE, _at, _Bool, _fail, _Int, _List
                        _show, _Str, write_atomic)
 
 __all__ = ["SpatialFrame", "Certificate3", "SpatialSolution", "FORMAT3", "SAMPLES3", "SAMPLE_TOL", "RESIDUAL_TOL",
-           "CLEARANCE_TOL3", "OFFSET_TOL", "KAPPA_RTOL"]
+           "CLEARANCE_TOL3", "OFFSET_TOL", "KAPPA_RTOL", "MOTION_TOL"]
 
 #: The format tag of a spatial solution.json.
 FORMAT3 = "snakeopt.solution3/1"
@@ -50,12 +50,21 @@ CLEARANCE_TOL3 = 1e-9
 OFFSET_TOL = 1e-9
 #: A certified |kappa| may exceed the bound by this fraction of it.
 KAPPA_RTOL = 1e-6
+#: Largest motion (material-point displacement per unit depth) of a certified frame: the planar
+#: certificate's (:data:`snakeopt.certify.TOLERANCES`).
+MOTION_TOL = 10.0
 #: Most pieces of a frame's curve: the base segment and a tunnel's most pieces.
 MAX_PIECES3 = 1 + 256
 #: Most samples of a frame (a written file has SAMPLES3).
 MAX_SAMPLES3 = 4097
 #: Most modes a base segment may have per bending direction (the problem files' limit).
 MAX_COUNT3 = 40
+#: A base segment read back may turn at most this much (|kappa| x length, radians): 4096 Magnus panels.
+MAX_TURN3 = 4096 * 0.05
+#: The span of a modal piece is at least this fraction of the arm's length.
+MIN_SPAN = 1e-9
+#: Magnus panels and pieces all the frames of a file may need when read (about 8 s of rebuilding).
+MAX_WORK3 = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -74,6 +83,9 @@ class Certificate3:
         The backbone's certified distance from the tube's wall.
     max_kappa : float
         The largest |kappa| sampled.
+    motion : float
+        The largest displacement of a material point since the previous frame per unit depth (0
+        for a first frame).
     """
 
     residual: float
@@ -82,6 +94,7 @@ class Certificate3:
     wall_clearance: float
     max_kappa: float
     failures: tuple = ()
+    motion: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -183,7 +196,7 @@ class SpatialSolution:
                 "certificate": {} if c is None else {
                     "residual": _num(c.residual), "interior_offset": _num(c.interior_offset),
                     "clearance": _num(c.clearance), "wall_clearance": _num(c.wall_clearance),
-                    "max_kappa": _num(c.max_kappa), "failures": list(c.failures)},
+                    "max_kappa": _num(c.max_kappa), "motion": _num(c.motion), "failures": list(c.failures)},
                 "curve": _curve_dict(f.curve),
             })
         return {"format": FORMAT3, "dimension": 3, "problem": self.problem, "success": bool(self.success),
@@ -207,16 +220,18 @@ class SpatialSolution:
             _format(d["format"], "format")
         _SOLUTION3.walk(d, "")
         L = float(d["length"])
-        frames = []
+        frames, kmax, budget = [], [], [MAX_WORK3]
         for k, fr in enumerate(d["frames"]):
             path = f"frames[{k}]"
-            curve = _curve_from_dict(fr["curve"], _at(path, "curve"))
-            _check_samples(fr, curve, L, path)
+            _check_layout(fr, L, path)
+            curve = _curve_from_dict(fr["curve"], _at(path, "curve"), L, budget)
+            kmax.append(_check_samples(fr, curve, L, path))
             c = fr["certificate"]
             cert = None
             if c:
                 cert = Certificate3(_inf(c["residual"]), _inf(c["interior_offset"]), _inf(c["clearance"]),
-                                    _inf(c["wall_clearance"]), _inf(c["max_kappa"]), tuple(c["failures"]))
+                                    _inf(c["wall_clearance"]), _inf(c["max_kappa"]), tuple(c["failures"]),
+                                    _inf(c["motion"]))
             base = curve.pieces[0]
             frames.append(SpatialFrame(float(fr["depth"]), np.array(base.coeffs1), np.array(base.coeffs2),
                                        float(fr["roll"]), curve, fr["iterations"], fr["active"],
@@ -224,7 +239,7 @@ class SpatialSolution:
         sol = cls(d["problem"], tuple(frames), L, float(d["margin"]), float(d["max_curvature"]), bool(d["success"]),
                   d["message"], float(d["seconds"]))
         if sol.success:
-            _check_success(sol)
+            _check_success(sol, kmax)
         return sol
 
     @classmethod
@@ -268,11 +283,19 @@ def _curve_dict(curve: SpatialCurve) -> dict:
             "pieces": [_piece_dict(p) for p in curve.pieces]}
 
 
-def _curve_from_dict(d, path) -> SpatialCurve:
+def _curve_from_dict(d, path, L, budget) -> SpatialCurve:
+    """The frame's curve from its table, each piece checked before anything is built: a modal
+    base first, helices after, finite curvature of at most MAX_TURN3 radians over the base (so
+    at most MAX_TURN3 / PANEL_TURN Magnus panels), and the file's ``budget`` (a one-item list:
+    panels and pieces left) not overdrawn."""
     pieces = []
     for i, p in enumerate(d["pieces"]):
         at = _at(_at(path, "pieces"), i)
-        if p["type"] == "helix":
+        want = "modal" if i == 0 else "helix"
+        if p["type"] != want:
+            _fail(_at(at, "type"), f"{want!r} (the base segment, the first piece, is modal; the interior's pieces "
+                  f"are helices)", _show(p["type"]))
+        if want == "helix":
             for key in ("curvature", "torsion", "direction"):
                 if key not in p:
                     raise ValueError(f"{at}: missing key {key!r}")
@@ -282,25 +305,34 @@ def _curve_from_dict(d, path) -> SpatialCurve:
         for key in ("family", "coeffs1", "coeffs2", "span", "start"):
             if key not in p:
                 raise ValueError(f"{at}: missing key {key!r}")
-        if i != 0:
-            _fail(at, "a helix piece (only the base segment, the first piece, is modal)", "'modal'")
         n = len(p["coeffs1"])
-        if len(p["coeffs2"]) != n:
-            _fail(_at(at, "coeffs2"), f"a list of {n} (as coeffs1)", _show(p["coeffs2"]))
         if not 1 <= n <= MAX_COUNT3:
             _fail(_at(at, "coeffs1"), f"a list of 1 to {MAX_COUNT3}", _show(p["coeffs1"]))
+        if len(p["coeffs2"]) != n:
+            _fail(_at(at, "coeffs2"), f"a list of {n} (as coeffs1)", _show(p["coeffs2"]))
         if p["family"] not in FAMILIES:
             _fail(_at(at, "family"), "one of " + ", ".join(repr(f) for f in FAMILIES), _show(p["family"]))
+        if not p["span"] >= MIN_SPAN * L:
+            _fail(_at(at, "span"), f"at least {MIN_SPAN:g} x the length", _show(p["span"]))
         if p["start"] + p["length"] > p["span"] * (1 + 1e-12):
             _fail(at, "start + length <= span", f"{p['start'] + p['length']!r} > {p['span']!r}")
         try:
             fam = mode_family(p["family"], n)
         except ValueError as exc:
             raise ValueError(f"{_at(at, 'family')}: {exc}") from None
-        pieces.append(ModalPiece3(fam, tuple(p["coeffs1"]), tuple(p["coeffs2"]), float(p["span"]), float(p["start"]),
-                                  float(p["length"])))
-    if pieces and not isinstance(pieces[0], ModalPiece3):
-        _fail(_at(_at(path, "pieces"), 0), "the base segment (type 'modal')", repr(d["pieces"][0]["type"]))
+        piece = ModalPiece3(fam, tuple(p["coeffs1"]), tuple(p["coeffs2"]), float(p["span"]), float(p["start"]),
+                            float(p["length"]))
+        with np.errstate(all="ignore"):
+            k = np.hypot(*piece.kappa(np.linspace(0.0, piece.length, 257)).T)
+        turn = float(np.max(k)) * piece.length
+        if not turn <= MAX_TURN3:
+            _fail(at, f"a base segment turning at most {MAX_TURN3:g} radians (|kappa| x length)",
+                  "not a finite number" if not math.isfinite(turn) else f"{turn:.4g}")
+        pieces.append(piece)
+        budget[0] -= piece.panels() + len(d["pieces"])
+        if budget[0] < 0:
+            _fail(path, f"curves of at most {MAX_WORK3} Magnus panels and pieces in all the frames (the reading's "
+                  f"budget)", "more")
     R0 = np.asarray(d["frame"], dtype=float)
     if not np.allclose(R0.T @ R0, np.eye(3), rtol=0, atol=1e-12) or np.linalg.det(R0) < 0:
         _fail(_at(path, "frame"), "a rotation (orthonormal, right-handed columns n1, n2, t, to 1e-12)",
@@ -311,52 +343,81 @@ def _curve_from_dict(d, path) -> SpatialCurve:
 _PER_SAMPLE = ("x1", "x2", "x3", "kappa1", "kappa2", "n1", "n2", "t")
 
 
-def _check_samples(fr, curve, L, path):
-    """The frame's arrays agree in length, its segments with its bounds and depth, its samples
-    with its curve (SAMPLE_TOL) and its base coefficients with the curve's."""
+def _check_layout(fr, L, path):
+    """Before any curve is built: the arrays' lengths, the segments (base, then the tunnel where
+    the depth is positive) against the bounds, the depth and the curve table's pieces."""
     m = len(fr["s"])
-    if m > MAX_SAMPLES3:
-        _fail(_at(path, "s"), f"at most {MAX_SAMPLES3} samples", _show(fr["s"]))
     for key in _PER_SAMPLE:
         if len(fr[key]) != m:
             _fail(_at(path, key), f"a list of {m} (one per sample, as s)", _show(fr[key]))
-    s = np.asarray(fr["s"], dtype=float)
-    if np.any(np.diff(s) <= 0):
-        _fail(_at(path, "s"), "increasing values", "a decrease")
-    n_seg = len(fr["kinds"])
-    for key in ("roles", "indices", "coefficients"):
-        if len(fr[key]) != n_seg:
-            _fail(_at(path, key), f"a list of {n_seg} (one per segment, as kinds)", _show(fr[key]))
+    if any(y <= x for x, y in zip(fr["s"], fr["s"][1:])):
+        _fail(_at(path, "s"), "increasing values", "a value not above the one before")
+    interior = fr["depth"] > 0
+    layout = {"kinds": ["exterior", "interior"], "roles": ["base", "tunnel"], "indices": [-1, 0]}
+    for key, want in layout.items():
+        want = want if interior else want[:1]
+        if fr[key] != want:
+            _fail(_at(path, key), f"{want} (depth {fr['depth']!r})", _show(fr[key]))
+    pieces = fr["curve"]["pieces"]
+    if interior != (len(pieces) > 1):
+        _fail(_at(_at(path, "curve"), "pieces"), "the base and the interior's pieces" if interior else
+              "the base alone (depth 0)", _show(pieces))
+    if len(fr["coefficients"]) != len(want) or (interior and fr["coefficients"][1] != []):
+        _fail(_at(path, "coefficients"), "the base's coefficients" + (", then [] for the interior" if interior else ""),
+              _show(fr["coefficients"]))
     b = fr["bounds"]
-    if len(b) != n_seg + 1 or b[0] != 0.0 or b[-1] != 1.0 or any(y <= x for x, y in zip(b, b[1:])):
-        _fail(_at(path, "bounds"), f"{n_seg + 1} increasing values from 0 to 1", _show(b))
-    if abs(curve.length - L) > 1e-12 * max(1.0, L):
-        _fail(_at(path, "curve"), f"pieces of total length {L!r} (the solution's length)", repr(curve.length))
-    base = curve.pieces[0]
-    if abs(b[1] * L - base.length) > 1e-12 * max(1.0, L) or abs(L - base.length - fr["depth"]) > 1e-12 * max(1.0, L):
+    if len(b) != len(want) + 1 or b[0] != 0.0 or b[-1] != 1.0 or any(y <= x for x, y in zip(b, b[1:])):
+        _fail(_at(path, "bounds"), f"{len(want) + 1} increasing values from 0 to 1", _show(b))
+    total = sum(p["length"] for p in pieces)
+    if abs(total - L) > 1e-12 * max(1.0, L):
+        _fail(_at(path, "curve"), f"pieces of total length {L!r} (the solution's length)", repr(total))
+    base = pieces[0]
+    if abs(b[1] * L - base["length"]) > 1e-12 * max(1.0, L) or abs(L - base["length"] - fr["depth"]) > 1e-12 * max(1.0, L):
         _fail(_at(path, "bounds"), f"the base segment's end at (length - depth) / length = "
-              f"{(L - fr['depth']) / L!r} (its curve's base is {base.length!r} long)", _show(b[1]))
-    if fr["coefficients"][0] != [*base.coeffs1, *base.coeffs2]:
+              f"{(L - fr['depth']) / L!r} (its curve's base is {base['length']!r} long)", _show(b[1]))
+    if base.get("type") == "modal" and fr["coefficients"][0] != [*base.get("coeffs1", []), *base.get("coeffs2", [])]:
         _fail(_at(_at(path, "coefficients"), 0), "the base piece's coeffs1 then coeffs2", "other values")
+    for key in ("residual", "clearance"):
+        c = fr["certificate"]
+        if c and fr[key] != c.get(key):
+            _fail(_at(path, key), f"the certificate's {key} ({_show(c.get(key))})", _show(fr[key]))
+
+
+def _check_samples(fr, curve, L, path):
+    """The frame's samples are its curve's (SAMPLE_TOL); returns the largest sampled |kappa|."""
+    s = np.asarray(fr["s"], dtype=float)
     R, x = curve.pose(s * L)
     kap = curve.kappa(s * L)
     checks = [("x1", x[:, 0]), ("x2", x[:, 1]), ("x3", x[:, 2]), ("n1", R[:, :, 0]), ("n2", R[:, :, 1]),
               ("t", R[:, :, 2]), ("kappa1", kap[:, 0]), ("kappa2", kap[:, 1])]
     for key, want in checks:
         got = np.asarray(fr[key], dtype=float)
-        off = float(np.max(np.abs(got - want))) if m else 0.0
+        off = float(np.max(np.abs(got - want)))
         if not off <= SAMPLE_TOL * max(1.0, float(np.max(np.abs(want), initial=0.0))):
             _fail(_at(path, key), f"the samples of the frame's curve (to {SAMPLE_TOL:g})", f"values {off:.3g} off")
+    return float(np.max(np.hypot(kap[:, 0], kap[:, 1])))
 
 
-def _check_success(sol: SpatialSolution):
-    """success = true needs frames, and every frame certified within the file's own bounds."""
+def _check_success(sol: SpatialSolution, kmax):
+    """success = true needs frames in increasing depth, each certified within the file's own
+    bounds (its curve's sampled |kappa| too, ``kmax``), clear of obstacles (clearance > 0 even at
+    margin 0), a first frame without motion."""
     if not sol.frames:
         _fail("success", "false for a solution without frames", "true")
     for k, f in enumerate(sol.frames):
         c, at = f.certificate, f"frames[{k}].certificate"
         if c is None:
             _fail(at, "the checks of a certified frame (success is true)", "an empty object")
+        if k and not f.depth > sol.frames[k - 1].depth:
+            _fail(f"frames[{k}].depth", f"a depth above the previous frame's {sol.frames[k - 1].depth!r} (success is "
+                  f"true)", repr(f.depth))
+        if not kmax[k] <= sol.max_curvature * (1 + KAPPA_RTOL):
+            _fail(f"frames[{k}].curve", f"|kappa| <= max_curvature {sol.max_curvature!r} at the samples (success is "
+                  f"true)", f"{kmax[k]!r}")
+        if not (c.clearance > 0 and c.wall_clearance > 0):
+            _fail(at, "clearances above 0 (success is true)", f"{min(c.clearance, c.wall_clearance)!r}")
+        if k == 0 and c.motion != 0:
+            _fail(f"{at}.motion", "0 for the first frame (success is true)", repr(c.motion))
         bad = [(c.failures, "no failures", _show(list(c.failures))) if c.failures else None,
                None if c.residual <= RESIDUAL_TOL else ("residual", f"<= {RESIDUAL_TOL:g}", repr(c.residual)),
                None if c.interior_offset <= OFFSET_TOL else ("interior_offset", f"<= {OFFSET_TOL:g}",
@@ -366,7 +427,8 @@ def _check_success(sol: SpatialSolution):
                None if c.wall_clearance >= sol.margin - CLEARANCE_TOL3 else
                ("wall_clearance", f">= the margin {sol.margin!r}", repr(c.wall_clearance)),
                None if c.max_kappa <= sol.max_curvature * (1 + KAPPA_RTOL) else
-               ("max_kappa", f"<= max_curvature {sol.max_curvature!r}", repr(c.max_kappa))]
+               ("max_kappa", f"<= max_curvature {sol.max_curvature!r}", repr(c.max_kappa)),
+               None if c.motion <= MOTION_TOL else ("motion", f"<= {MOTION_TOL:g}", repr(c.motion))]
         for b in bad:
             if b is not None:
                 key = "failures" if isinstance(b[0], tuple) else b[0]
@@ -377,12 +439,6 @@ _BIG = _Num(-MAX_MAGNITUDE, MAX_MAGNITUDE)
 _NONNEG = _Num(0, MAX_MAGNITUDE)
 _VEC3 = _List(_BIG, size=3)
 _NULLNUM = _Num(0, MAX_MAGNITUDE, null=True)
-
-_PIECE3 = _Obj({"type": _Str(("modal", "helix")), "length": _Num(0, MAX_MAGNITUDE)},
-               {"curvature": _Num(0, MAX_MAGNITUDE), "torsion": _BIG, "direction": _Num(-1e6, 1e6),
-                "family": _Str(), "coeffs1": _List(_BIG), "coeffs2": _List(_BIG),
-                "span": _Num(0, MAX_MAGNITUDE, open=True), "start": _Num(0, MAX_MAGNITUDE)})
-
 
 class _Most(_List):
     """A list of at most ``most`` items (checked before its items are walked)."""
@@ -397,9 +453,15 @@ class _Most(_List):
         super().walk(v, path)
 
 
+_PIECE3 = _Obj({"type": _Str(("modal", "helix")), "length": _Num(0, MAX_MAGNITUDE)},
+               {"curvature": _Num(0, MAX_MAGNITUDE), "torsion": _BIG, "direction": _Num(-1e6, 1e6),
+                "family": _Str(), "coeffs1": _Most(_BIG, MAX_COUNT3), "coeffs2": _Most(_BIG, MAX_COUNT3),
+                "span": _Num(0, MAX_MAGNITUDE, open=True), "start": _Num(0, MAX_MAGNITUDE)})
+
+
 _CURVE3 = _Obj({"origin": _VEC3, "frame": _List(_VEC3, size=3), "pieces": _Most(_PIECE3, MAX_PIECES3, least=1)})
 
-_CERT_KEYS3 = ("residual", "interior_offset", "clearance", "wall_clearance", "max_kappa", "failures")
+_CERT_KEYS3 = ("residual", "interior_offset", "clearance", "wall_clearance", "max_kappa", "motion", "failures")
 
 
 def _cert_rules(c, path):
@@ -411,7 +473,7 @@ def _cert_rules(c, path):
 
 _SIGNED = _Num(-MAX_MAGNITUDE, MAX_MAGNITUDE, null=True)
 _CERT3 = _Obj({}, {"residual": _NULLNUM, "interior_offset": _NULLNUM, "clearance": _SIGNED, "wall_clearance": _SIGNED,
-                   "max_kappa": _NULLNUM, "failures": _Most(_Str(), 16)}, rules=_cert_rules)
+                   "max_kappa": _NULLNUM, "motion": _NULLNUM, "failures": _Most(_Str(), 16)}, rules=_cert_rules)
 
 _SAMPLES = _Most(_BIG, MAX_SAMPLES3)
 _FRAME3 = _Obj({"index": _Int(), "depth": _Num(0, MAX_MAGNITUDE), "bounds": _Most(_Num(0, 1), 3, least=2),

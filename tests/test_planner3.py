@@ -102,6 +102,13 @@ def test_the_certificate_finds_real_violations(helical):
     assert "clearance" in certify3(blocked, f).failures[0]
     tight = dataclasses.replace(pb, max_curvature=0.9 * f.certificate.max_kappa)
     assert any("above the bound" in m for m in certify3(tight, f).failures)
+    # consecutive frames move continuously: at least as fast as the tip along the tunnel, within the
+    # bound; the same two shapes 1e-3 of depth apart are a jump
+    g, h = frames[1], frames[2]
+    tip = np.linalg.norm(pb.tunnel.point(np.array([h.depth]))[0] - pb.tunnel.point(np.array([g.depth]))[0])
+    assert tip / (h.depth - g.depth) - 1e-9 <= h.certificate.motion <= 10.0
+    jump = certify3(pb, h, dataclasses.replace(g, depth=h.depth - 1e-3))
+    assert jump.motion > 10.0 and any("per unit depth since the previous frame" in m for m in jump.failures)
     # a margin just above the certified clearance of the bound frame
     bound = next(g for g in frames if g.active)
     over = dataclasses.replace(pb, margin=bound.certificate.clearance + 1e-8)

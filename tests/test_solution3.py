@@ -42,7 +42,7 @@ def _integrate(fr, L):
     (piece by piece from the curve table), an integration independent of the Magnus panels."""
     from snakeopt.solution3 import _curve_from_dict
 
-    curve = _curve_from_dict(fr["curve"], "curve")
+    curve = _curve_from_dict(fr["curve"], "curve", L, [10 ** 9])
     R0, x0 = np.array(fr["curve"]["frame"]), np.array(fr["curve"]["origin"])
 
     def rhs(s, y):
@@ -100,6 +100,29 @@ def _set(path, value):
     return fn
 
 
+def _both(k, key, value):
+    """The certificate's number and the frame's copy of it."""
+    def fn(e):
+        e["frames"][k][key] = value
+        e["frames"][k]["certificate"][key] = value
+    return fn
+
+
+def _base(k, **changes):
+    """The base piece of frame k changed, its coefficients row kept equal to it."""
+    def fn(e):
+        p = e["frames"][k]["curve"]["pieces"][0]
+        p.update(changes)
+        e["frames"][k]["coefficients"][0] = [*p["coeffs1"], *p["coeffs2"]]
+    return fn
+
+
+def _swap12(e):
+    f = e["frames"]
+    f[1], f[2] = f[2], f[1]
+    f[1]["index"], f[2]["index"] = 1, 2
+
+
 BAD = [
     ("planar format", _set(["format"], "snakeopt.solution/1"), r"^format: a planar solution"),
     ("other format", _set(["format"], "x"), r"^format: expected one of 'snakeopt.solution3/1'"),
@@ -121,19 +144,41 @@ BAD = [
     ("frames out of order", _set(["frames", 1, "index"], 5), r"^frames\[1\]\.index: expected 1"),
     ("a modal piece inside", _set(["frames", 2, "curve", "pieces", 1], lambda v: {**v, "type": "modal",
                                   "family": "fourier", "coeffs1": [0.0] * 3, "coeffs2": [0.0] * 3, "span": 1.0,
-                                  "start": 0.0}), r"^frames\[2\]\.curve\.pieces\[1\]: expected a helix piece"),
+                                  "start": 0.0}), r"^frames\[2\]\.curve\.pieces\[1\]\.type: expected 'helix'"),
     ("an unknown family", _set(["frames", 0, "curve", "pieces", 0, "family"], "chebyshev"),
      r"^frames\[0\]\.curve\.pieces\[0\]\.family: expected one of"),
     ("a failed certificate passed off", _set(["frames", 1, "certificate", "failures"], ["clearance 0 below"]),
      r"^frames\[1\]\.certificate\.failures: expected no failures \(success is true\)"),
-    ("clearance below the margin", _set(["frames", 1, "certificate", "clearance"], 0.0099),
+    ("clearance below the margin", _both(1, "clearance", 0.0099),
      r"^frames\[1\]\.certificate\.clearance: expected >= the margin 0\.01"),
-    ("wall clearance below", _set(["frames", 0, "certificate", "wall_clearance"], -1.0),
+    ("wall clearance below", _set(["frames", 0, "certificate", "wall_clearance"], 0.005),
      r"^frames\[0\]\.certificate\.wall_clearance: expected >= the margin"),
-    ("a residual too large", _set(["frames", 2, "certificate", "residual"], 2e-9),
+    ("a residual too large", _both(2, "residual", 2e-9),
      r"^frames\[2\]\.certificate\.residual: expected <= 1e-09"),
+    ("a frame's clearance not its certificate's", _set(["frames", 1, "clearance"], -5.0),
+     r"^frames\[1\]\.clearance: expected the certificate's clearance"),
+    ("a collision at margin 0", lambda e: (_set(["margin"], 0.0)(e), _both(0, "clearance", -1e-10)(e)),
+     r"^frames\[0\]\.certificate: expected clearances above 0 \(success is true\), found -1e-10"),
+    ("a first frame that moved", _set(["frames", 0, "certificate", "motion"], 5.0),
+     r"^frames\[0\]\.certificate\.motion: expected 0 for the first frame"),
+    ("frames out of depth order", _swap12, r"^frames\[2\]\.depth: expected a depth above the previous"),
+    ("kappa above the bound on the curve", lambda e: (_set(["max_curvature"], 5.0)(e),
+                                                       [f["certificate"].update(max_kappa=1.0) for f in e["frames"]]),
+     r"^frames\[0\]\.curve: expected \|kappa\| <= max_curvature 5\.0 at the samples"),
+    ("segments reversed", _set(["frames", 1, "kinds"], ["interior", "exterior"]),
+     r"^frames\[1\]\.kinds: expected \['exterior', 'interior'\]"),
+    ("an interior with coefficients", _set(["frames", 1, "coefficients", 1], [1.0]),
+     r"^frames\[1\]\.coefficients: expected the base's coefficients, then \[\] for the interior"),
+    ("41 modes", _set(["frames", 0, "curve", "pieces", 0, "coeffs1"], [0.0] * 41),
+     r"^frames\[0\]\.curve\.pieces\[0\]\.coeffs1: expected a list of at most 40"),
+    ("a span of 1e-300", _base(0, family="paper-pair", coeffs1=[1e12, 0.0], coeffs2=[0.0, 0.0], span=1e-300),
+     r"^frames\[0\]\.curve\.pieces\[0\]\.span: expected at least 1e-09 x the length"),
+    ("a base turning 1e8 radians", _base(0, coeffs1=[1e8] * 6),
+     r"^frames\[0\]\.curve\.pieces\[0\]: expected a base segment turning at most 204\.8 radians"),
     ("kappa above the bound", _set(["frames", 2, "certificate", "max_kappa"], 30.001),
      r"^frames\[2\]\.certificate\.max_kappa: expected <= max_curvature 30"),
+    ("a jump between frames", _set(["frames", 2, "certificate", "motion"], 10.5),
+     r"^frames\[2\]\.certificate\.motion: expected <= 10 \(success is true\), found 10\.5"),
     ("a certificate missing a check", _set(["frames", 2, "certificate"], {"residual": 0.0}),
      r"^frames\[2\]\.certificate: missing key 'interior_offset'"),
     ("success without a certificate", _set(["frames", 2, "certificate"], {}),
@@ -169,16 +214,31 @@ def test_the_sample_tolerance_binds(solved):
 
 def test_a_failed_plan_may_say_so(solved):
     """With success false, a failing certificate is a record, not a lie: it reads."""
-    d = _edit(solved[2], _set(["frames", 1, "certificate", "clearance"], -0.5))
+    d = _edit(solved[2], _both(1, "clearance", -0.5))
     d["success"], d["message"] = False, "step 1: the frame fails its certificate"
     sol = SpatialSolution.from_dict(d)
     assert not sol.success and sol.frames[1].certificate.clearance == -0.5
 
 
+def test_the_reading_budget_binds(solved, monkeypatch):
+    """The Magnus panels and pieces the frames need: a budget of exactly that reads, one less not."""
+    import snakeopt.solution3 as solution3
+
+    d = solved[2]
+    need = sum(solution3._curve_from_dict(f["curve"], "c", d["length"], [10 ** 9]).pieces[0].panels()
+               + len(f["curve"]["pieces"]) for f in d["frames"])
+    monkeypatch.setattr(solution3, "MAX_WORK3", need)
+    SpatialSolution.from_dict(d)
+    monkeypatch.setattr(solution3, "MAX_WORK3", need - 1)
+    with pytest.raises(ValueError, match=rf"^frames\[2\]\.curve: expected curves of at most {need - 1} Magnus panels"):
+        SpatialSolution.from_dict(d)
+
+
 def test_each_reader_points_to_the_other(solved, tmp_path):
     path = tmp_path / "solution.json"
     path.write_text(json.dumps(solved[2]))
-    with pytest.raises(ValueError, match=r"format: expected one of 'snakeopt\.solution/1', found 'snakeopt\.solution3/1'"):
+    with pytest.raises(ValueError, match=r"solution\.json: format: a spatial solution \(snakeopt\.solution3/1\): read it "
+                                         r"with snakeopt\.solution3\.SpatialSolution\.from_json$"):
         Solution.from_json(path)
     # a message about a file starts with its path
     path.write_text(json.dumps(_edit(solved[2], _set(["frames", 0, "x1"], "x"))))
