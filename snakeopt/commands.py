@@ -17,7 +17,8 @@ from .errors import PlanningError, ProblemError
 from .outdir import OutputFolder, check_regular_target, default_folder, write_atomic
 from .problem import check_limit, load_problem, validate_problem
 
-__all__ = ["figure2", "check_summary", "show", "view", "export_command", "verify_command", "solve_command", "fit_command", "sweep_command", "write_outputs"]
+__all__ = ["figure2", "check_summary", "show", "view", "export_command", "verify_command", "solve_command", "fit_command", "sweep_command", "write_outputs",
+           "commit_staged"]
 
 
 def _mpl():
@@ -395,7 +396,13 @@ def write_outputs(pb, sol, out, fit="nonlinear", gif=True, extras=None, force=Fa
 
 
 def _stage_and_commit(pb, sol, folder, fit, gif):
-    files = _write_files(pb, sol, folder.stage, fit, gif)
+    return commit_staged(folder, lambda stage: _write_files(pb, sol, stage, fit, gif))
+
+
+def commit_staged(folder, write):
+    """``write(stage)`` (the names it wrote) into an entered :class:`~snakeopt.outdir.OutputFolder`'s
+    stage, then the swap by rename; returns the paths. Ctrl-C while writing leaves the old folder."""
+    files = write(folder.stage)
     interrupt.check()  # Ctrl-C while writing: the old folder stays as it was
     paths = folder.commit(files)
     interrupt.note_committed(folder.shown)

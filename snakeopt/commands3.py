@@ -14,10 +14,10 @@ import os
 import sys
 import time
 
-from . import interrupt
 from .errors import ProblemError
 from .outdir import OutputFolder, default_folder
 from .problem import check_limit
+from .solution import _num
 
 __all__ = ["solve_spatial_command", "write_spatial_outputs", "spatial_summary", "spatial_summary_text",
            "is_spatial_solve"]
@@ -81,11 +81,9 @@ def write_spatial_outputs(pb, sol, out, gif=True, force=False):
     if folder.stage is None:
         with folder:
             return write_spatial_outputs(pb, sol, folder, gif)
-    files = _write_files(pb, sol, folder.stage, gif)
-    interrupt.check()  # Ctrl-C while writing: the old folder stays as it was
-    paths = folder.commit(files)
-    interrupt.note_committed(folder.shown)
-    return paths
+    from .commands import commit_staged
+
+    return commit_staged(folder, lambda stage: _write_files(pb, sol, stage, gif))
 
 
 def _write_files(pb, sol, stage, gif):
@@ -123,17 +121,13 @@ def spatial_summary(pb, sol, files, out, seconds) -> dict:
     certs = [f.certificate for f in sol.frames]
     return {"problem": pb.name, "dimension": 3, "success": sol.success, "steps": len(sol.frames),
             "max_residual": max(c.residual for c in certs),
-            "min_clearance": _finite(min(c.clearance for c in certs)),
+            "min_clearance": _num(min(c.clearance for c in certs)),  # null: no obstacles
             "min_wall_clearance": min(c.wall_clearance for c in certs),
             "max_interior_deviation": max(c.interior_offset for c in certs),
             "max_kappa": max(c.max_kappa for c in certs), "max_curvature": pb.max_curvature, "margin": pb.margin,
             "steps_with_active_constraints": sum(1 for f in sol.frames if f.active),
             "seconds_per_step": sum(f.seconds for f in sol.frames) / max(len(sol.frames), 1),
             "seconds_total": seconds, "out": out, "files": files}
-
-
-def _finite(v):
-    return v if v != float("inf") else None
 
 
 def spatial_summary_text(d) -> str:

@@ -35,6 +35,7 @@ from .tunnel3 import SpatialTunnel, arc, line, nearest_on_curve
 __all__ = ["SpatialProblem", "SpatialFrame", "Certificate3", "SpatialSolution", "plan3", "solve_spatial", "certify3",
            "embed_problem", "tube_wall_distance", "RESIDUAL_TOL", "CLEARANCE_TOL3"]
 
+
 def _roll(R_end, R_tunnel):
     """The roll psi with R_end = R_tunnel Rz(psi) (the tangents agree)."""
     M = R_tunnel.T @ R_end
