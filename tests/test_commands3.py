@@ -98,3 +98,27 @@ def test_a_failed_plan_exits_3_in_one_line_and_makes_no_folder(tmp_path, capsys,
     err = capsys.readouterr().err.strip()
     assert err == "snakeopt: failed: step 1 (depth 0.2), segment base: exterior segment: IPOPT Infeasible_Problem_Detected"
     assert not out.exists() and not any(tmp_path.iterdir())
+
+
+def test_ctrl_c_during_a_spatial_solve_ends_with_130_and_leaves_the_old_folder(tmp_path):
+    """As the planar solve: SIGINT while planning is honoured after the frame in hand (exit 130, one
+    line), and the output folder keeps what it had."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "solution.json").write_text("old")
+    p = subprocess.Popen([sys.executable, "-m", "snakeopt", "solve", HELICAL, "--out", str(out), "--quiet"],
+                         stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    time.sleep(12.0)  # past the imports and the NLP's build, inside the plan (60 steps take about a minute)
+    assert p.poll() is None, "the solve ended before the interrupt"
+    p.send_signal(signal.SIGINT)
+    t0 = time.monotonic()
+    _, err = p.communicate(timeout=120)
+    assert time.monotonic() - t0 <= 15.0  # within a frame (the first one's cold starts at worst)
+    assert p.returncode == 130 and err.strip().splitlines() == ["snakeopt: interrupted"], err
+    assert (out / "solution.json").read_text() == "old" and sorted(os.listdir(out)) == ["solution.json"]
+    assert sorted(os.listdir(tmp_path)) == ["o"]
