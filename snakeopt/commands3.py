@@ -120,8 +120,8 @@ def spatial_summary(pb, sol, files, out, seconds) -> dict:
     """The JSON summary of a spatial solve (``snakeopt solve --json``)."""
     certs = [f.certificate for f in sol.frames]
     return {"problem": pb.name, "dimension": 3, "success": sol.success, "steps": len(sol.frames),
-            "max_residual": max(c.residual for c in certs),
-            "min_clearance": _num(min(c.clearance for c in certs)),  # null: no obstacles
+            "max_residual": sol.max_residual,
+            "min_clearance": _num(sol.min_clearance),  # null: no obstacles
             "min_wall_clearance": min(c.wall_clearance for c in certs),
             "max_interior_deviation": max(c.interior_offset for c in certs),
             "max_kappa": max(c.max_kappa for c in certs), "max_curvature": pb.max_curvature, "margin": pb.margin,

@@ -181,9 +181,7 @@ class SpatialSolution:
             frames.append({
                 "index": k, "depth": float(f.depth), "phase": "insert",
                 "bounds": [0.0, l / L, 1.0] if interior else [0.0, 1.0],
-                "kinds": ["exterior", "interior"] if interior else ["exterior"],
-                "roles": ["base", "tunnel"] if interior else ["base"],
-                "indices": [-1, 0] if interior else [-1],
+                **_layout(f.depth),
                 "coefficients": [[*map(float, f.coeffs1), *map(float, f.coeffs2)]] + ([[]] if interior else []),
                 "roll": float(f.roll),
                 "s": s.tolist(), "x1": x[:, 0].tolist(), "x2": x[:, 1].tolist(), "x3": x[:, 2].tolist(),
@@ -194,9 +192,7 @@ class SpatialSolution:
                 "seconds": float(f.seconds), "iterations": int(f.iterations), "active": int(f.active),
                 "settled": bool(f.settled),
                 "certificate": {} if c is None else {
-                    "residual": _num(c.residual), "interior_offset": _num(c.interior_offset),
-                    "clearance": _num(c.clearance), "wall_clearance": _num(c.wall_clearance),
-                    "max_kappa": _num(c.max_kappa), "motion": _num(c.motion), "failures": list(c.failures)},
+                    **{key: _num(getattr(c, key)) for key in _CERT_NUMBERS}, "failures": list(c.failures)},
                 "curve": _curve_dict(f.curve),
             })
         return {"format": FORMAT3, "dimension": 3, "problem": self.problem, "success": bool(self.success),
@@ -229,9 +225,7 @@ class SpatialSolution:
             c = fr["certificate"]
             cert = None
             if c:
-                cert = Certificate3(_inf(c["residual"]), _inf(c["interior_offset"]), _inf(c["clearance"]),
-                                    _inf(c["wall_clearance"]), _inf(c["max_kappa"]), tuple(c["failures"]),
-                                    _inf(c["motion"]))
+                cert = Certificate3(**{key: _inf(c[key]) for key in _CERT_NUMBERS}, failures=tuple(c["failures"]))
             base = curve.pieces[0]
             frames.append(SpatialFrame(float(fr["depth"]), np.array(base.coeffs1), np.array(base.coeffs2),
                                        float(fr["roll"]), curve, fr["iterations"], fr["active"],
@@ -341,6 +335,14 @@ def _curve_from_dict(d, path, L, budget) -> SpatialCurve:
 
 
 _PER_SAMPLE = ("x1", "x2", "x3", "kappa1", "kappa2", "n1", "n2", "t")
+#: The certificate's numbers, in solution.json and in :class:`Certificate3` alike.
+_CERT_NUMBERS = ("residual", "interior_offset", "clearance", "wall_clearance", "max_kappa", "motion")
+
+
+def _layout(depth) -> dict:
+    """A frame's segments: the base, then the tunnel's interior where the depth is positive."""
+    n = 2 if depth > 0 else 1
+    return {"kinds": ["exterior", "interior"][:n], "roles": ["base", "tunnel"][:n], "indices": [-1, 0][:n]}
 
 
 def _check_layout(fr, L, path):
@@ -353,21 +355,21 @@ def _check_layout(fr, L, path):
     if any(y <= x for x, y in zip(fr["s"], fr["s"][1:])):
         _fail(_at(path, "s"), "increasing values", "a value not above the one before")
     interior = fr["depth"] > 0
-    layout = {"kinds": ["exterior", "interior"], "roles": ["base", "tunnel"], "indices": [-1, 0]}
-    for key, want in layout.items():
-        want = want if interior else want[:1]
+    segments = _layout(fr["depth"])
+    n = len(segments["kinds"])
+    for key, want in segments.items():
         if fr[key] != want:
             _fail(_at(path, key), f"{want} (depth {fr['depth']!r})", _show(fr[key]))
     pieces = fr["curve"]["pieces"]
     if interior != (len(pieces) > 1):
         _fail(_at(_at(path, "curve"), "pieces"), "the base and the interior's pieces" if interior else
               "the base alone (depth 0)", _show(pieces))
-    if len(fr["coefficients"]) != len(want) or (interior and fr["coefficients"][1] != []):
+    if len(fr["coefficients"]) != n or (interior and fr["coefficients"][1] != []):
         _fail(_at(path, "coefficients"), "the base's coefficients" + (", then [] for the interior" if interior else ""),
               _show(fr["coefficients"]))
     b = fr["bounds"]
-    if len(b) != len(want) + 1 or b[0] != 0.0 or b[-1] != 1.0 or any(y <= x for x, y in zip(b, b[1:])):
-        _fail(_at(path, "bounds"), f"{len(want) + 1} increasing values from 0 to 1", _show(b))
+    if len(b) != n + 1 or b[0] != 0.0 or b[-1] != 1.0 or any(y <= x for x, y in zip(b, b[1:])):
+        _fail(_at(path, "bounds"), f"{n + 1} increasing values from 0 to 1", _show(b))
     total = sum(p["length"] for p in pieces)
     if abs(total - L) > 1e-12 * max(1.0, L):
         _fail(_at(path, "curve"), f"pieces of total length {L!r} (the solution's length)", repr(total))
@@ -461,7 +463,7 @@ _PIECE3 = _Obj({"type": _Str(("modal", "helix")), "length": _Num(0, MAX_MAGNITUD
 
 _CURVE3 = _Obj({"origin": _VEC3, "frame": _List(_VEC3, size=3), "pieces": _Most(_PIECE3, MAX_PIECES3, least=1)})
 
-_CERT_KEYS3 = ("residual", "interior_offset", "clearance", "wall_clearance", "max_kappa", "motion", "failures")
+_CERT_KEYS3 = (*_CERT_NUMBERS, "failures")
 
 
 def _cert_rules(c, path):
