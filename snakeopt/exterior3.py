@@ -53,6 +53,13 @@ SOLVER_OPTIONS3 = {"print_time": False, "show_eval_warnings": False, "ipopt.prin
                    "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                    "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6, "ipopt.max_iter": 300}
 
+#: IPOPT returns after which :meth:`SpatialExteriorNLP.solve` tries :data:`FALLBACK_OPTIONS3`.
+FALLBACK_ON = ("Maximum_Iterations_Exceeded", "Restoration_Failed", "Error_In_Step_Computation",
+               "Infeasible_Problem_Detected")
+#: The second try: the same tolerances, the adaptive barrier (mu chosen each iteration by
+#: Mehrotra's probing) instead of the monotone one from the warm start's 1e-6.
+FALLBACK_OPTIONS3 = {**SOLVER_OPTIONS3, "ipopt.mu_strategy": "adaptive"}
+
 #: Curvature-bound points per panel.
 KAPPA_PER_PANEL = 4
 
@@ -91,7 +98,8 @@ class SpatialExteriorResult:
     clearance : float
         Certified clearance of the segment from the obstacles (inf without obstacles).
     active : int
-        Obstacle rows active (multiplier above 1e-8) at the end.
+        Obstacle rows active at the end: multiplier above ACTIVE_TOL3 and value within ACTIVE_SLACK3
+        of the bound (:func:`_binding`).
     rounds : int
         Exchange rounds.
     seconds : float
@@ -219,7 +227,9 @@ class SpatialExteriorNLP:
         self._ubg = np.concatenate([np.zeros(self.n_eq), np.full(self.n_sense, np.inf), np.ones(self.n_kappa),
                                     np.full(self.n_rows, np.inf)])
         z = ca.vertcat(a, b)
-        self._solver = ca.nlpsol("exterior3", "ipopt", {"x": z, "p": p, "f": f, "g": G}, SOLVER_OPTIONS3)
+        self._problem = {"x": z, "p": p, "f": f, "g": G}
+        self._solver = ca.nlpsol("exterior3", "ipopt", self._problem, SOLVER_OPTIONS3)
+        self._fallback = None  # built on first need (FALLBACK_OPTIONS3)
         self._eq_solver = ca.nlpsol("exterior3_eq", "ipopt", {"x": z, "p": p, "f": f, "g": ca.vertcat(*eq)},
                                     SOLVER_OPTIONS3)
         self._g = ca.Function("g", [z, p], [G])
@@ -274,7 +284,8 @@ class SpatialExteriorNLP:
         With ``screen`` the NLP with only the end equations is tried first; its optimum, when it
         meets every inequality, is a KKT point of the whole NLP with zero inequality multipliers.
         With ``planar`` kappa2 is held at zero (the coefficients b fixed): the segment bends in the
-        plane of its start frame's n2 and t alone.
+        plane of its start frame's n2 and t alone. Where IPOPT stops on one of :data:`FALLBACK_ON`
+        it is run again from ``z0`` with :data:`FALLBACK_OPTIONS3`; the iterations are both runs'.
         """
         n = self.family.count
         bounds = {}
@@ -299,7 +310,19 @@ class SpatialExteriorNLP:
         st = self._solver.stats()
         z = np.array(out["x"]).ravel()
         ok = bool(st.get("success")) and bool(np.all(np.isfinite(z))) and self.violation(z, p) <= 1e-8
-        return z, str(st.get("return_status")), ok, int(st.get("iter_count", -1)), np.array(out["lam_g"]).ravel()
+        iters = int(st.get("iter_count", -1))
+        if not ok and st.get("return_status") in FALLBACK_ON:
+            # the monotone barrier at the warm mu stalls (steps of 1e-6 along a long Newton
+            # direction): the same NLP from the same start with the adaptive barrier
+            if self._fallback is None:
+                self._fallback = ca.nlpsol("exterior3_adaptive", "ipopt", self._problem, FALLBACK_OPTIONS3)
+            out = self._fallback(**args)
+            interrupt.check()
+            st = self._fallback.stats()
+            z = np.array(out["x"]).ravel()
+            ok = bool(st.get("success")) and bool(np.all(np.isfinite(z))) and self.violation(z, p) <= 1e-8
+            iters += int(st.get("iter_count", -1))
+        return z, str(st.get("return_status")), ok, iters, np.array(out["lam_g"]).ravel()
 
 
 #: End-constraint error (problem units) the deferred correction works down to.
@@ -349,6 +372,44 @@ def _refine(curve, obstacles, s, i):
     r = minimize_scalar(lambda u: float(np.min([o.signed_distance(curve.position(np.array([u])))[0] for o in obstacles])),
                         bounds=(lo, hi), method="bounded", options={"xatol": 1e-13 * curve.length})
     return float(r.x)
+
+
+def _next_exchange(curve, obstacles, tau, s, d, margin):
+    """The exchange points of the next round, shape (E,) as fractions of the length (0 = unused).
+
+    New points go to the deepest local minima of the clearance samples ``d`` at arc lengths ``s``
+    (shape (m,)) that may dip below ``margin`` between samples (their Lipschitz slack is one
+    sample spacing), each refined to the exact minimum (:func:`_refine`). The free slots keep
+    the earlier points ``tau`` nearest the obstacles now: a contact that moves between two
+    places from round to round keeps a point at both (keeping the earliest in s instead dropped
+    the older one, and the exchange cycled between the two until the rounds ran out).
+    """
+    E, length = len(tau), curve.length
+    lo = np.flatnonzero((d < margin + (s[1] - s[0])) & np.r_[True, d[1:] <= d[:-1]] & np.r_[d[:-1] <= d[1:], True])
+    pick = lo[np.argsort(d[lo])][:E]
+    old = np.array([t for t in tau if t > 0])
+    if old.size:
+        X = curve.position(old * length)
+        old = old[np.argsort(np.min([o.signed_distance(X) for o in obstacles], axis=0), kind="stable")]
+    new = sorted(set(old[: E - len(pick)].tolist()) | {_refine(curve, obstacles, s, i) / length for i in pick})
+    out = np.zeros(E)
+    out[: len(new)] = np.clip(new, 1e-12, 1 - 1e-12)[:E]
+    return out
+
+
+#: A row counts as active where its multiplier is above ACTIVE_TOL3 and its value (a distance less
+#: the margin, problem units) at most ACTIVE_SLACK3: IPOPT leaves multipliers of order mu / slack on
+#: rows far from their bound, which are not contacts.
+ACTIVE_TOL3 = 1e-8
+ACTIVE_SLACK3 = 1e-6
+
+
+def _binding(nlp, z, p, lam):
+    """Which obstacle rows bind at ``z`` (multiplier and value, above), shape (n_rows,) bool."""
+    if lam is None:
+        return np.zeros(nlp.n_rows, dtype=bool)
+    start = nlp.n_eq + nlp.n_sense + nlp.n_kappa
+    return (np.abs(lam[start:]) > ACTIVE_TOL3) & (nlp.constraints(z, p)[start:] <= ACTIVE_SLACK3)
 
 
 #: Rows that bind are re-linearized at each solution until the coefficients move less than this
@@ -421,7 +482,7 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
         clearance, _, s, d = lipschitz_minimum(
             curve, lambda X: np.min([o.signed_distance(X) for o in obstacles], axis=0), 0.0, length, margin + 1e-6,
             tol / 10)  # resolved finer than the tolerance it is held to
-        bound = np.abs(lam[nlp.n_eq + nlp.n_sense + nlp.n_kappa:]) > 1e-8
+        bound = _binding(nlp, z, p, lam)
         settled = z_prev is not None and np.max(np.abs(z - z_prev)) <= SETTLED_RTOL * max(1.0, np.max(np.abs(z)))
         if clearance >= margin - tol and (not np.any(bound) or settled):
             break
@@ -430,12 +491,7 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
             continue  # certified, but rows bind: re-linearize at the solution until it settles
         # exchange points at the deepest local minima of the even samples that may dip below the
         # margin between samples (their Lipschitz slack is one sample spacing)
-        lo = np.flatnonzero((d < margin + (s[1] - s[0])) & np.r_[True, d[1:] <= d[:-1]] & np.r_[d[:-1] <= d[1:], True])
-        pick = lo[np.argsort(d[lo])][:E]
-        keep = [t for t in tau if t > 0]
-        new = sorted(set(keep[: E - len(pick)]) | {_refine(curve, obstacles, s, i) / length for i in pick})
-        tau = np.zeros(E)
-        tau[: len(new)] = np.clip(new, 1e-12, 1 - 1e-12)[:E]
+        tau = _next_exchange(curve, obstacles, tau, s, d, margin)
     else:
         if not clearance >= margin - tol:
             raise PlanningError(f"exterior segment: clearance {clearance:.6e} below the margin {margin:.6e} by "
@@ -448,7 +504,7 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
     tT = np.asarray(target_tangent, dtype=float) / np.linalg.norm(target_tangent)
     residual = max(float(np.max(np.abs(x_end - np.asarray(target_point, dtype=float)))),
                    float(np.max(np.abs(end_normals(tT) @ R_end[:, 2]))))
-    active = int(np.sum(np.abs(lam[nlp.n_eq + nlp.n_sense + nlp.n_kappa:]) > 1e-8)) if lam is not None else 0
+    active = int(np.sum(_binding(nlp, z, p, lam)))
     offset = np.concatenate([p[nlp.layout["xT"]] - np.asarray(target_point, dtype=float), p[nlp.layout["eshift"]]])
     return SpatialExteriorResult(z[:n].copy(), z[n:].copy(), True, status, iters, residual, clearance, active, rnd,
                                  time.perf_counter() - t0, lam, offset, not exhausted)

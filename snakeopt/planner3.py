@@ -115,7 +115,6 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
     """
     nlp = nlp or SpatialExteriorNLP(problem.family)
     tunnel, L = problem.tunnel, problem.length
-    R_T0, _ = tunnel.pose(np.array(0.0))
     frames, z, lam, offset = [], None, None, None
     depths = problem.depths()
 
@@ -123,6 +122,17 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         return solve_exterior3(nlp, problem.obstacles, L - d, problem.base_frame, problem.base_point, tunnel.entrance,
                                tunnel.direction, z0, margin=problem.margin, kmax=problem.max_curvature,
                                planar=problem.planar, lam0=lam0, offset=offset)
+
+    def warm(d0, d1, z0, lam0, offset):
+        # a warm step that lands on another branch (a jump of the shape) is refused like a failed
+        # one, so that the continuation halves it
+        res = solve(d1, z0, lam0, offset)
+        moved = _motion(_frame_curve(problem, np.concatenate([res.coeffs1, res.coeffs2]), d1)[0],
+                        _frame_curve(problem, z0, d0)[0], d1 - d0)
+        if not moved <= MOTION_TOL:
+            raise PlanningError(f"exterior segment: the solution moved {moved:.4g} per unit depth from depth {d0:.6g} "
+                                f"(> {MOTION_TOL:g}): another branch")
+        return res
 
     for k, d in enumerate(depths):
         t0 = time.perf_counter()
@@ -140,14 +150,11 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
                     raise last
                 res = min(found, key=lambda r: _energy(problem.family, l, np.concatenate([r.coeffs1, r.coeffs2])))
             else:
-                res = _continue(solve, frames[-1].depth, d, (z, lam, offset))
+                res = _continue(warm, frames[-1].depth, d, (z, lam, offset))
         except PlanningError as exc:
             raise PlanningError(f"step {k} (depth {d:.6g}), segment base: {exc}") from None
         z, lam, offset = np.concatenate([res.coeffs1, res.coeffs2]), res.multipliers, res.offset
-        base = ModalPiece3(problem.family, res.coeffs1, res.coeffs2, l)
-        R_end = base.pose(np.array([l]))[0][0]
-        roll = _roll(problem.base_frame @ R_end, R_T0)
-        curve = SpatialCurve((base, *_interior_pieces(tunnel, d, roll)), problem.base_point, problem.base_frame)
+        curve, roll = _frame_curve(problem, z, d)
         frame = SpatialFrame(float(d), res.coeffs1, res.coeffs2, roll, curve, res.iterations, res.active,
                              time.perf_counter() - t0, settled=res.settled)
         if certify:
@@ -161,16 +168,34 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
     return tuple(frames)
 
 
+def _frame_curve(problem, z, depth):
+    """The backbone at ``depth`` from the base segment's coefficients z (shape (2 count,)): the
+    modal base segment, then the tunnel's interior turned by the roll it arrives with; (curve, roll)."""
+    n, l = problem.family.count, problem.length - depth
+    base = ModalPiece3(problem.family, np.asarray(z[:n], dtype=float), np.asarray(z[n:], dtype=float), l)
+    R_end = base.pose(np.array([l]))[0][0]
+    roll = _roll(problem.base_frame @ R_end, problem.tunnel.pose(np.array(0.0))[0])
+    pieces = (base, *_interior_pieces(problem.tunnel, depth, roll))
+    return SpatialCurve(pieces, problem.base_point, problem.base_frame), roll
+
+
+def _motion(curve, previous, ddepth, samples=4097):
+    """The largest distance between a material point's positions on two backbones (``samples``
+    even arc lengths over the whole length) per unit depth between them."""
+    sm = np.linspace(0.0, curve.length, samples)
+    return float(np.max(np.linalg.norm(curve.position(sm) - previous.position(sm), axis=1)) / abs(ddepth))
+
+
 #: A warm step that fails is retried as two half steps, down to 2**-HALVINGS of the schedule's step.
 HALVINGS = 4
 
 
 def _continue(solve, d0, d1, start, level=0):
     """The exterior at depth d1 from the solution ``start`` = (z, multipliers, offset) at d0: one warm
-    solve, or, where it fails, the two halves in turn (each halved again as needed, HALVINGS deep):
+    solve ``solve(d0, d1, *start)``, or, where it fails, the two halves in turn (each halved again as needed, HALVINGS deep):
     a continuation in depth whose intermediate solutions are not frames."""
     try:
-        return solve(d1, *start)
+        return solve(d0, d1, *start)
     except PlanningError as exc:
         if level == HALVINGS:
             raise PlanningError(f"{exc} (the step from depth {d0:.6g} halved {HALVINGS} times)") from None
@@ -241,9 +266,7 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     kap = float(np.max(np.linalg.norm(c.kappa(np.linspace(0.0, L, 4097)), axis=1)))
     motion = 0.0
     if previous is not None and previous.depth != frame.depth:
-        sm = np.linspace(0.0, L, 4097)
-        motion = float(np.max(np.linalg.norm(c.position(sm) - previous.curve.position(sm), axis=1))
-                       / abs(frame.depth - previous.depth))
+        motion = _motion(c, previous.curve, frame.depth - previous.depth)
     failures = []
     if not residual <= RESIDUAL_TOL:
         failures.append(f"end constraints off by {residual:.3e} (> {RESIDUAL_TOL:g})")

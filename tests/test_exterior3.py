@@ -209,3 +209,50 @@ def test_the_curvature_bound_binds(nlp, spatial):
     # held at KAPPA_PER_PANEL points a panel: between them it may pass the bound by the sag of kappa
     assert kmax * (1 - 1e-6) <= k <= kmax * (1 + 1e-4), (k, kmax)
     assert _energy(z) > _energy(spatial)
+
+
+def test_a_stalled_ipopt_is_run_again_with_the_adaptive_barrier(monkeypatch, spatial):
+    """IPOPT stopped short (here by a cap of 3 iterations on the warm options; in the maze it is the
+    monotone barrier's line search taking 4e-6 steps) is run again from the same start with the
+    adaptive barrier (FALLBACK_OPTIONS3): the same optimum as the normal options; with the fallback
+    capped too the solve fails in one line naming IPOPT's status."""
+    import snakeopt.exterior3 as e3
+
+    monkeypatch.setattr(e3, "SOLVER_OPTIONS3", {**e3.SOLVER_OPTIONS3, "ipopt.max_iter": 3})
+    start = np.r_[np.ones(6), -np.ones(6)]
+    res = solve_exterior3(SpatialExteriorNLP(FAM), (), L, START_R, np.zeros(3), XT, TT, start)
+    assert res.residual <= 1e-12
+    assert res.iterations > 3
+    assert np.allclose(np.r_[res.coeffs1, res.coeffs2], spatial, atol=1e-8, rtol=0)
+    monkeypatch.setattr(e3, "FALLBACK_OPTIONS3", {**e3.FALLBACK_OPTIONS3, "ipopt.max_iter": 3})
+    with pytest.raises(PlanningError, match=r"^exterior segment: IPOPT Maximum_Iterations_Exceeded in round 1"):
+        solve_exterior3(SpatialExteriorNLP(FAM), (), L, START_R, np.zeros(3), XT, TT, start)
+
+
+def test_the_exchange_keeps_the_earlier_points_nearest_the_obstacles():
+    """Two exchange slots, one new minimum (a sphere 0.005 from the straight segment at s = 0.24,
+    margin 0.01): the free slot keeps the earlier point at s = 0.42 that a sphere is 0.03 from, not
+    the one at s = 0.06 that the nearest obstacle is 0.26 from (keeping the earliest in s, the
+    rule before, made a contact cycle between two places in the maze until the rounds ran out)."""
+    from snakeopt.exterior3 import _next_exchange
+
+    c = segment_curve(FAM, np.zeros(6), np.zeros(6), L, np.zeros(3), START_R)  # along x2
+    obstacles = (Sphere((0.3, 0.06, 0.0), 0.04), Sphere((0.045, 0.24, 0.0), 0.04), Sphere((0.07, 0.42, 0.0), 0.04))
+    s = np.linspace(0.0, L, 601)
+    d = np.min([o.signed_distance(c.position(s)) for o in obstacles], axis=0)
+    tau = _next_exchange(c, obstacles, np.array([0.06, 0.42]) / L, s, d, 0.01)
+    assert np.allclose(tau * L, [0.24, 0.42], atol=1e-9, rtol=0)
+
+
+def test_a_row_binds_only_with_a_multiplier_and_at_its_bound():
+    """IPOPT leaves multipliers of order mu / slack on rows far from their bound: a row counts as
+    binding (the active counts of the result and the planner's settling loop) only with both."""
+    from types import SimpleNamespace
+
+    from snakeopt.exterior3 import ACTIVE_SLACK3, ACTIVE_TOL3, _binding
+
+    g = np.array([0.0, 0.0, 0.5, 0.9 * ACTIVE_SLACK3, 0.0, 1.1 * ACTIVE_SLACK3])  # 2 equations, then 4 rows
+    lam = np.array([3.0, 1.0, 1e-3, 1e-3, 0.9 * ACTIVE_TOL3, 1e-3])
+    fake = SimpleNamespace(n_eq=2, n_sense=0, n_kappa=0, n_rows=4, constraints=lambda z, p: g)
+    assert _binding(fake, None, None, lam).tolist() == [False, True, False, False]
+    assert _binding(fake, None, None, None).tolist() == [False] * 4

@@ -163,7 +163,7 @@ def test_a_failed_warm_step_is_halved_until_it_goes():
 
     calls = []
 
-    def solve(d, z, lam, offset):
+    def solve(d0, d, z, lam, offset):
         calls.append((float(z[0]), d))
         if d - z[0] > 0.03 + 1e-12:
             raise PlanningError("exterior segment: IPOPT Maximum_Iterations_Exceeded in round 1")
@@ -175,9 +175,24 @@ def test_a_failed_warm_step_is_halved_until_it_goes():
     assert [round(d, 12) for _, d in solved] == [0.125, 0.15, 0.175, 0.2]
     assert all(round(a, 12) == round(b, 12) for (a, _), (_, b) in zip(solved[1:], solved))  # each from the last
 
-    def never(d, z, lam, offset):
+    def never(d0, d, z, lam, offset):
         raise PlanningError("exterior segment: IPOPT Infeasible_Problem_Detected in round 1")
 
     with pytest.raises(PlanningError, match=rf"Infeasible_Problem_Detected in round 1 \(the step from depth 0\.1 "
                                             rf"halved {HALVINGS} times\)$"):
         _continue(never, 0.1, 0.2, (np.array([0.1]), None, None))
+
+
+def test_a_warm_step_onto_another_branch_is_halved(nlp):
+    """The helical library problem's schedule from frame 5 to 6: the warm step from 0.0339 lands on
+    another local optimum (material points 13 per unit depth away, what the certificate's motion
+    check refuses; it did, so this problem's 60 steps failed); the planner now refuses that step
+    as it refuses a failed one and halves it, and both frames certify, moving about as fast as the
+    tip goes in (1 per unit depth)."""
+    from snakeopt.problem3 import load_spatial_problem
+
+    pb = dataclasses.replace(load_spatial_problem("problems/spatial/helical_tunnel.toml"), steps=2,
+                             depth=(0.4 / 59 * 5, 0.4 / 59 * 6))
+    frames = plan3(pb, nlp)
+    assert all(f.certificate.ok for f in frames)
+    assert 0.9 <= frames[1].certificate.motion <= 1.2
