@@ -1,6 +1,5 @@
 """Discrete fitting (section 3, eqs 28-33): the linearization, Gauss-Newton, IPOPT and scipy agree."""
 
-import math
 
 import casadi as ca
 import numpy as np

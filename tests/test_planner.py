@@ -1,7 +1,6 @@
 """The planner (eqs 10-12, 19-27): every library problem, the paper's example, failure reports."""
 
 import json
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -9,7 +8,7 @@ import pytest
 
 from snakeopt.certify import TOLERANCES, certify_frame
 from snakeopt.curve import ArcPiece, Curve, ModalPiece
-from snakeopt.errors import PlanningError, ProblemError
+from snakeopt.errors import ProblemError
 from snakeopt.exterior import ExteriorNLP
 from snakeopt.modes import J0_FIRST_ZERO, inverse_j0, mode_family
 from snakeopt.planner import Planner
@@ -132,7 +131,6 @@ def test_certification_catches_a_lagging_wave():
     good = certify_frame(pl, f)
     assert good.certificate.ok and good.certificate.violations == () and good.certificate["violations"] == ()
     pcs = list(f.curve.pieces)
-    s1 = f.segments[0].s1
     # the same interior curvature shifted by 1e-3 in s: the wave lags the entry point
     lag = [ArcPiece(1e-3, 0.0)] + [ArcPiece(p.length, p.curvature) for p in pcs[1:]]
     lag[-1] = ArcPiece(lag[-1].length - 1e-3, lag[-1].curvature)

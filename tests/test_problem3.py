@@ -257,4 +257,4 @@ def test_library_problems_plan_certified_with_the_obstacle_active(path):
 
 
 def test_the_library_has_the_spatial_problems():
-    assert {p.stem for p in SPATIAL} >= {"pipe_elbows", "helical_tunnel", "wing_box"}
+    assert {p.stem for p in SPATIAL} >= {"pipe_elbows", "helical_tunnel", "wing_box", "maze_out_of_plane"}

@@ -8,7 +8,7 @@ from scipy.integrate import quad
 
 from snakeopt.planner import Planner
 from snakeopt.problem import load_problem
-from snakeopt.velocity import add_velocities, exterior_rates, frame_velocity, theta_rate
+from snakeopt.velocity import add_velocities, exterior_rates, frame_velocity
 
 from conftest import PROBLEMS, ROOT
 
