@@ -125,10 +125,10 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
 
     def warm(d0, d1, z0, lam0, offset):
         # a warm step that lands on another branch (a jump of the shape) is refused like a failed
-        # one, so that the continuation halves it
+        # one, so that the continuation halves it (513 samples: a screen; the certificate's 4097 decide)
         res = solve(d1, z0, lam0, offset)
         moved = _motion(_frame_curve(problem, np.concatenate([res.coeffs1, res.coeffs2]), d1)[0],
-                        _frame_curve(problem, z0, d0)[0], d1 - d0)
+                        _frame_curve(problem, z0, d0)[0], d1 - d0, samples=513)
         if not moved <= MOTION_TOL:
             raise PlanningError(f"exterior segment: the solution moved {moved:.4g} per unit depth from depth {d0:.6g} "
                                 f"(> {MOTION_TOL:g}): another branch")
