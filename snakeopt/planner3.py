@@ -123,12 +123,23 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
                                tunnel.direction, z0, margin=problem.margin, kmax=problem.max_curvature,
                                planar=problem.planar, lam0=lam0, offset=offset)
 
+    shapes = {}
+
+    def shape(z, d):
+        # _frame_curve for the last few (z, depth): the branch screen and the frames share them
+        key = (float(d), np.asarray(z, dtype=float).tobytes())
+        if key not in shapes:
+            if len(shapes) >= 4:
+                shapes.pop(next(iter(shapes)))
+            shapes[key] = _frame_curve(problem, z, d)
+        return shapes[key]
+
     def warm(d0, d1, z0, lam0, offset):
         # a warm step that lands on another branch (a jump of the shape) is refused like a failed
-        # one, so that the continuation halves it (513 samples: a screen; the certificate's 4097 decide)
+        # one, so that the continuation halves it (129 samples: a screen; the certificate's 4097 decide)
         res = solve(d1, z0, lam0, offset)
-        moved = _motion(_frame_curve(problem, np.concatenate([res.coeffs1, res.coeffs2]), d1)[0],
-                        _frame_curve(problem, z0, d0)[0], d1 - d0, samples=513)
+        moved = _motion(shape(np.concatenate([res.coeffs1, res.coeffs2]), d1)[0], shape(z0, d0)[0], d1 - d0,
+                        samples=129)
         if not moved <= MOTION_TOL:
             raise PlanningError(f"exterior segment: the solution moved {moved:.4g} per unit depth from depth {d0:.6g} "
                                 f"(> {MOTION_TOL:g}): another branch")
@@ -154,7 +165,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         except PlanningError as exc:
             raise PlanningError(f"step {k} (depth {d:.6g}), segment base: {exc}") from None
         z, lam, offset = np.concatenate([res.coeffs1, res.coeffs2]), res.multipliers, res.offset
-        curve, roll = _frame_curve(problem, z, d)
+        curve, roll = shape(z, d)
         frame = SpatialFrame(float(d), res.coeffs1, res.coeffs2, roll, curve, res.iterations, res.active,
                              time.perf_counter() - t0, settled=res.settled)
         if certify:
