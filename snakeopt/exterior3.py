@@ -42,7 +42,7 @@ from . import interrupt, lie
 from .curve3 import ModalPiece3, SpatialCurve, lipschitz_minimum
 from .errors import PlanningError
 from .modes import ModeFamily
-from .obstacle3 import ROW3_WIDTH, UNUSED_ROW3, row_value
+from .obstacle3 import ROW3_WIDTH, UNUSED_ROW3, nearest_distance, row_value
 
 __all__ = ["SpatialExteriorNLP", "SpatialExteriorResult", "solve_exterior3", "end_normals", "segment_curve",
            "SOLVER_OPTIONS3"]
@@ -369,7 +369,7 @@ def _refine(curve, obstacles, s, i):
     from scipy.optimize import minimize_scalar
 
     lo, hi = s[max(i - 1, 0)], s[min(i + 1, s.size - 1)]
-    r = minimize_scalar(lambda u: float(np.min([o.signed_distance(curve.position(np.array([u])))[0] for o in obstacles])),
+    r = minimize_scalar(lambda u: float(nearest_distance(obstacles, curve.position(np.array([u])))[0]),
                         bounds=(lo, hi), method="bounded", options={"xatol": 1e-13 * curve.length})
     return float(r.x)
 
@@ -390,7 +390,7 @@ def _next_exchange(curve, obstacles, tau, s, d, margin):
     old = np.array([t for t in tau if t > 0])
     if old.size:
         X = curve.position(old * length)
-        old = old[np.argsort(np.min([o.signed_distance(X) for o in obstacles], axis=0), kind="stable")]
+        old = old[np.argsort(nearest_distance(obstacles, X), kind="stable")]
     new = sorted(set(old[: E - len(pick)].tolist()) | {_refine(curve, obstacles, s, i) / length for i in pick})
     out = np.zeros(E)
     out[: len(new)] = np.clip(new, 1e-12, 1 - 1e-12)[:E]
@@ -480,7 +480,7 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
             clearance = math.inf
             break
         clearance, _, s, d = lipschitz_minimum(
-            curve, lambda X: np.min([o.signed_distance(X) for o in obstacles], axis=0), 0.0, length, margin + 1e-6,
+            curve, lambda X: nearest_distance(obstacles, X), 0.0, length, margin + 1e-6,
             tol / 10)  # resolved finer than the tolerance it is held to
         bound = _binding(nlp, z, p, lam)
         settled = z_prev is not None and np.max(np.abs(z - z_prev)) <= SETTLED_RTOL * max(1.0, np.max(np.abs(z)))

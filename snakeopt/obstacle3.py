@@ -28,13 +28,18 @@ import numpy as np
 
 from .errors import GeometryError
 
-__all__ = ["Sphere", "Box", "Capsule", "Cylinder", "Prism", "Polyhedron", "Mesh", "ROW3_WIDTH", "UNUSED_ROW3",
+__all__ = ["nearest_distance", "Sphere", "Box", "Capsule", "Cylinder", "Prism", "Polyhedron", "Mesh", "ROW3_WIDTH", "UNUSED_ROW3",
            "row_value", "load_mesh"]
 
 #: Columns of a spatial obstacle row: wc, c (3), rho, n (3), c0, u (3).
 ROW3_WIDTH = 12
 #: A row that never binds: g = 1 everywhere.
 UNUSED_ROW3 = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0])
+
+
+def nearest_distance(obstacles, points):
+    """The signed distance of each point (shape (m, 3)) from the nearest of ``obstacles``; shape (m,)."""
+    return np.min([o.signed_distance(points) for o in obstacles], axis=0)
 
 
 def row_value(rows, x, xp=np):

@@ -26,7 +26,7 @@ from .errors import PlanningError
 from .exterior import initial_guess
 from .exterior3 import SpatialExteriorNLP, solve_exterior3
 from .modes import mode_family
-from .obstacle3 import Cylinder, Prism
+from .obstacle3 import Cylinder, Prism, nearest_distance
 from .problem3 import SpatialProblem
 from .solution3 import (CLEARANCE_TOL3, KAPPA_RTOL, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3, SpatialFrame,
                         SpatialSolution)
@@ -266,10 +266,8 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     floor = problem.margin + 1e-6
     clearance = math.inf
     if problem.obstacles:
-        def dist(X):
-            return np.min([o.signed_distance(X) for o in problem.obstacles], axis=0)
-
-        clearance = lipschitz_minimum(c, dist, 0.0, L, floor, CLEARANCE_TOL3 / 10)[0]
+        clearance = lipschitz_minimum(c, lambda X: nearest_distance(problem.obstacles, X), 0.0, L, floor,
+                                      CLEARANCE_TOL3 / 10)[0]
     wall = (lipschitz_minimum(c, lambda X: tube_wall_distance(tunnel, X), 0.0, l, floor, CLEARANCE_TOL3 / 10)[0]
             if l > 0 else math.inf)
     if frame.depth > 0:
