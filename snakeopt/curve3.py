@@ -42,7 +42,7 @@ from .curve import ArcPiece, Curve, ModalPiece
 from .modes import ModeFamily
 
 __all__ = ["HelixPiece", "ModalPiece3", "SpatialCurve", "planar_frame", "embed_planar", "rotation_about_tangent",
-           "lipschitz_minimum", "PANEL_TURN", "MIN_PANELS"]
+           "lipschitz_minimum", "self_distance", "PANEL_TURN", "MIN_PANELS"]
 
 #: Largest turn |kappa| h of one Magnus panel of a modal piece (error per panel below ~1e-14).
 PANEL_TURN = 0.05
@@ -333,3 +333,82 @@ def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60):
     else:
         bound = min(bound, float(np.min(0.5 * (fa + fb - (hi - lo)))))
     return min(bound, best), best, s0, f0
+
+
+def self_distance(curve, kappa, floor, tol=1e-9, n0=256, max_depth=40, max_cells=400_000):
+    """A certified lower bound of min |x(s) - x(s')| over the pairs at least pi / ``kappa`` apart in
+    arc length, for a backbone whose |kappa| is at most ``kappa`` everywhere.
+
+    The tube of radius r about the backbone (with kappa r < 1) can meet itself only at two backbone
+    points whose chord is normal to the tangent at one of them, and such a pair is at least
+    D = pi / kappa apart: t(u) turns at most kappa |u - s| from t(s), so for 0 < kappa D < pi
+    (x(s + D) - x(s)) . t(s) = int_0^D t(s + u) . t(s) du >= int_0^D cos(kappa u) du = sin(kappa D) / kappa > 0
+    (and the same at s + D). So where the bound is at least 2 r the tube is free of itself; nearer
+    pairs are the tube's own bending, which kappa r < 1 keeps apart.
+
+    The square cells of (s, s') pairs are quartered (branch and bound) while their bound is below
+    ``floor`` and more than ``tol`` under the smallest distance sampled. About the centre (a, b) with
+    D = x(b) - x(a), e = D / |D| and half-width w, x(a + u) = x(a) + u t(a) + r with
+    |r| <= kappa u^2 / 2 (|x'| = 1, |t'| <= kappa), so the cell holds nothing nearer than
+    max(|D| - 2 w, |D| - w (|e . t(a)| + |e . t(b)|) - kappa w^2): the second is what makes parallel
+    strands (a chord normal to both tangents) converge. Cells that straddle the band's edge
+    s' - s = pi / kappa count their nearer pairs too (conservative there; such pairs are at least
+    (2 / kappa) sin(pi / 2) = 2 / kappa apart, far above 2 r). ``max_cells`` caps the work (the bound
+    is then the coarser one, still a bound).
+
+    Parameters
+    ----------
+    curve : SpatialCurve
+    kappa : float
+        An upper bound of |kappa| on the curve (> 0).
+    floor : float
+        Cells whose bound is at least this are not refined.
+
+    Returns
+    -------
+    bound : float
+        inf when no two points are pi / kappa apart.
+    best : float
+        The smallest distance sampled at a pair pi / kappa or more apart (inf if none).
+    pair : tuple of float
+        (s, s') of ``best`` (nan, nan if none).
+    """
+    L = curve.length
+    separation = math.pi / kappa
+    if not separation < L:
+        return math.inf, math.inf, (math.nan, math.nan)
+    w = 0.5 * L / n0
+    c = np.linspace(w, L - w, n0)
+    i, j = np.triu_indices(n0, 1)
+    keep = c[j] - c[i] + 2 * w >= separation
+    i, j = i[keep], j[keep]
+    a, b = c[i], c[j]
+    R, x = curve.pose(c)
+    ta, xa, tb, xb = R[i, :, 2], x[i], R[j, :, 2], x[j]  # the first cells' centres are on one grid
+    best, pair, bound = math.inf, (math.nan, math.nan), math.inf
+    for depth in range(max_depth + 1):
+        if depth:
+            (Ra, xa), (Rb, xb) = curve.pose(a), curve.pose(b)
+            ta, tb = Ra[:, :, 2], Rb[:, :, 2]
+        d = xb - xa
+        g = np.linalg.norm(d, axis=1)
+        e = d / np.maximum(g, 1e-300)[:, None]
+        lean = np.abs(np.einsum("ij,ij->i", e, ta)) + np.abs(np.einsum("ij,ij->i", e, tb))
+        lb = np.maximum(g - 2 * w, g - w * lean - kappa * w * w)
+        feasible = b - a >= separation
+        if np.any(feasible):
+            k = int(np.argmin(np.where(feasible, g, math.inf)))
+            if g[k] < best:
+                best, pair = float(g[k]), (float(a[k]), float(b[k]))
+        done = (lb >= floor) | (lb >= best - tol)
+        if np.all(done) or depth == max_depth or 4 * np.count_nonzero(~done) > max_cells:
+            bound = min(bound, float(np.min(lb)) if lb.size else math.inf)
+            break
+        if np.any(done):
+            bound = min(bound, float(np.min(lb[done])))
+        a, b, w = a[~done], b[~done], 0.5 * w
+        a = np.concatenate([a - w, a - w, a + w, a + w])
+        b = np.concatenate([b - w, b + w, b - w, b + w])
+        keep = b - a + 2 * w >= separation
+        a, b = a[keep], b[keep]
+    return min(bound, best), best, pair

@@ -21,7 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .curve3 import HelixPiece, ModalPiece3, SpatialCurve, lipschitz_minimum, planar_frame
+from .curve3 import HelixPiece, ModalPiece3, SpatialCurve, lipschitz_minimum, planar_frame, self_distance
 from .errors import PlanningError
 from .exterior import initial_guess
 from .exterior3 import SpatialExteriorNLP, solve_exterior3
@@ -249,6 +249,10 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     - wall_clearance: the base segment's distance from the tube wall (the same way) and the
       interior's (width / 2 less its offset) (>= margin - CLEARANCE_TOL3);
     - max_kappa: the largest |kappa| sampled (<= max_curvature (1 + KAPPA_RTOL));
+    - self_clearance: half the smallest distance between two backbone points pi / K or more apart
+      in arc length (K = max_curvature (1 + KAPPA_RTOL), or the largest |kappa| sampled without a
+      bound), certified by :func:`snakeopt.curve3.self_distance`: the arm's body, a tube of radius
+      margin, is free of itself when this is >= margin - CLEARANCE_TOL3 and K margin < 1;
     - motion: the largest distance between a material point's positions in ``previous`` and here
       (4097 samples) per unit depth (<= MOTION_TOL, the planar certificate's): a branch switch
       between frames (a jump of the base segment) is a failure, not a motion.
@@ -273,6 +277,11 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     if frame.depth > 0:
         wall = min(wall, tunnel.width / 2 - interior_offset)
     kap = float(np.max(np.linalg.norm(c.kappa(np.linspace(0.0, L, 4097)), axis=1)))
+    K = (problem.max_curvature if math.isfinite(problem.max_curvature) else kap) * (1 + KAPPA_RTOL)
+    own = math.inf
+    if K > 0:
+        own, _, pair = self_distance(c, K, 2 * problem.margin + 2e-6, CLEARANCE_TOL3 / 5)
+        own /= 2
     motion = 0.0
     if previous is not None and previous.depth != frame.depth:
         motion = _motion(c, previous.curve, frame.depth - previous.depth)
@@ -287,10 +296,16 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
         failures.append(f"clearance from the tube wall {wall:.6g} below the margin {problem.margin:.6g}")
     if not kap <= problem.max_curvature * (1 + KAPPA_RTOL):
         failures.append(f"|kappa| {kap:.6g} above the bound {problem.max_curvature:.6g}")
+    if not K * problem.margin < 1:
+        failures.append(f"the curvature bound {K:.6g} times the margin {problem.margin:.6g} is not below 1: "
+                        f"the arm's body (a tube of radius margin) may fold on itself")
+    if not own >= problem.margin - CLEARANCE_TOL3:
+        failures.append(f"the backbone comes within {2 * own:.6g} of itself near s = {pair[0] / L:.4g} and {pair[1] / L:.4g} "
+                        f"(the arm's body, radius margin {problem.margin:.6g}, meets itself)")
     if not motion <= MOTION_TOL:
         failures.append(f"material points move {motion:.4g} per unit depth since the previous frame (> {MOTION_TOL:g}): "
                         f"a jump; a finer schedule may help")
-    return Certificate3(residual, interior_offset, clearance, wall, kap, tuple(failures), motion)
+    return Certificate3(residual, interior_offset, clearance, wall, kap, tuple(failures), motion, own)
 
 
 def embed_problem(problem, depth=None, steps=None) -> SpatialProblem:

@@ -86,6 +86,12 @@ class Certificate3:
     motion : float
         The largest displacement of a material point since the previous frame per unit depth (0
         for a first frame).
+    self_clearance : float
+        Half the certified smallest distance between two backbone points pi / K or more apart in
+        arc length (K the curvature bound; :func:`snakeopt.planner3.certify3`): the arm's body, a
+        tube of radius margin, is free of itself when it is at least the margin. inf when no two
+        points are that far apart; nan for a certificate read from a file written before the check
+        (its key absent).
     """
 
     residual: float
@@ -95,6 +101,7 @@ class Certificate3:
     max_kappa: float
     failures: tuple = ()
     motion: float = 0.0
+    self_clearance: float = math.inf
 
     @property
     def ok(self) -> bool:
@@ -192,7 +199,8 @@ class SpatialSolution:
                 "seconds": float(f.seconds), "iterations": int(f.iterations), "active": int(f.active),
                 "settled": bool(f.settled),
                 "certificate": {} if c is None else {
-                    **{key: _num(getattr(c, key)) for key in _CERT_NUMBERS}, "failures": list(c.failures)},
+                    **{key: _num(getattr(c, key)) for key in _CERT_NUMBERS}, "failures": list(c.failures),
+                    **({} if math.isnan(c.self_clearance) else {"self_clearance": _num(c.self_clearance)})},
                 "curve": _curve_dict(f.curve),
             })
         return {"format": FORMAT3, "dimension": 3, "problem": self.problem, "success": bool(self.success),
@@ -225,7 +233,8 @@ class SpatialSolution:
             c = fr["certificate"]
             cert = None
             if c:
-                cert = Certificate3(**{key: _inf(c[key]) for key in _CERT_NUMBERS}, failures=tuple(c["failures"]))
+                cert = Certificate3(**{key: _inf(c[key]) for key in _CERT_NUMBERS}, failures=tuple(c["failures"]),
+                                    self_clearance=_inf(c["self_clearance"]) if "self_clearance" in c else math.nan)
             base = curve.pieces[0]
             frames.append(SpatialFrame(float(fr["depth"]), np.array(base.coeffs1), np.array(base.coeffs2),
                                        float(fr["roll"]), curve, fr["iterations"], fr["active"],
@@ -430,7 +439,9 @@ def _check_success(sol: SpatialSolution, kmax):
                ("wall_clearance", f">= the margin {sol.margin!r}", repr(c.wall_clearance)),
                None if c.max_kappa <= sol.max_curvature * (1 + KAPPA_RTOL) else
                ("max_kappa", f"<= max_curvature {sol.max_curvature!r}", repr(c.max_kappa)),
-               None if c.motion <= MOTION_TOL else ("motion", f"<= {MOTION_TOL:g}", repr(c.motion))]
+               None if c.motion <= MOTION_TOL else ("motion", f"<= {MOTION_TOL:g}", repr(c.motion)),
+               None if not c.self_clearance < sol.margin - CLEARANCE_TOL3 else
+               ("self_clearance", f">= the margin {sol.margin!r}", repr(c.self_clearance))]
         for b in bad:
             if b is not None:
                 key = "failures" if isinstance(b[0], tuple) else b[0]
@@ -475,7 +486,8 @@ def _cert_rules(c, path):
 
 _SIGNED = _Num(-MAX_MAGNITUDE, MAX_MAGNITUDE, null=True)
 _CERT3 = _Obj({}, {"residual": _NULLNUM, "interior_offset": _NULLNUM, "clearance": _SIGNED, "wall_clearance": _SIGNED,
-                   "max_kappa": _NULLNUM, "motion": _NULLNUM, "failures": _Most(_Str(), 16)}, rules=_cert_rules)
+                   "max_kappa": _NULLNUM, "motion": _NULLNUM, "self_clearance": _NULLNUM,
+                   "failures": _Most(_Str(), 16)}, rules=_cert_rules)
 
 _SAMPLES = _Most(_BIG, MAX_SAMPLES3)
 _FRAME3 = _Obj({"index": _Int(), "depth": _Num(0, MAX_MAGNITUDE), "bounds": _Most(_Num(0, 1), 3, least=2),

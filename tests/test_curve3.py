@@ -8,7 +8,7 @@ from scipy.integrate import solve_ivp
 
 from snakeopt import lie
 from snakeopt.curve import ArcPiece, Curve, ModalPiece
-from snakeopt.curve3 import HelixPiece, ModalPiece3, SpatialCurve, embed_planar, planar_frame
+from snakeopt.curve3 import HelixPiece, ModalPiece3, SpatialCurve, embed_planar, planar_frame, self_distance
 from snakeopt.modes import mode_family
 
 R0 = lie.rotation_matrix(lie.exp_twist((0.3, -0.2, 1.0, 0.0, 0.0, 0.0)))
@@ -108,3 +108,48 @@ def test_every_library_frame_embeds_to_1e10(solved):
             x = embed_planar(f.curve).position(s)
             worst = max(worst, float(np.max(np.abs(x[:, :2] - f.curve.position(s)))), float(np.max(np.abs(x[:, 2]))))
     assert worst < 1e-10, worst
+
+
+def _helix_chord(k, tau, D):
+    """|x(s + D) - x(s)| on a helix of curvature k and torsion tau (the same for every s): radius
+    k / w^2 and rise tau / w per unit arc length, w = sqrt(k^2 + tau^2)."""
+    w = math.hypot(k, tau)
+    return np.sqrt(2 * (k / w ** 2) ** 2 * (1 - np.cos(w * D)) + (tau / w * D) ** 2)
+
+
+def test_self_distance_of_a_helix_against_its_closed_form():
+    # adjacent turns run parallel (a whole valley of nearest pairs): the bound is within 1e-8 of
+    # the closed-form minimum over separations pi / K to L, and never above it
+    k, tau, K = 20.0, 1.5, 30.0
+    L = 2.5 * 2 * math.pi / math.hypot(k, tau)
+    curve = SpatialCurve((HelixPiece(L, k, tau, 0.3),))
+    D = np.linspace(math.pi / K, L, 2_000_001)
+    true = float(np.min(_helix_chord(k, tau, D)))
+    assert 0.0233 < true < 0.0234  # just under the pitch, 0.02343
+    tight, best, (s0, s1) = self_distance(curve, K, floor=true + 1e-3, tol=1e-9)
+    assert true - 1e-8 <= tight <= true + 1e-12
+    assert best == pytest.approx(float(_helix_chord(k, tau, s1 - s0)), abs=1e-12) and s1 - s0 >= math.pi / K
+    # with the floor below the minimum the bound stops at the floor, still a bound
+    floor = true - 1e-3
+    bound, _, _ = self_distance(curve, K, floor=floor, tol=1e-9)
+    assert floor <= bound <= true
+    # the work cap leaves a coarser bound, still below the minimum
+    capped, _, _ = self_distance(curve, K, floor=true + 1e-3, tol=1e-9, max_cells=1000)
+    assert capped <= true and capped < tight - 1e-6
+
+
+def test_self_distance_of_an_arc_is_its_end_chord():
+    # a circular arc of 0.9 turns: the nearest pair pi / K or more apart is its two ends, the chord
+    # (2 / k) sin(k L / 2); nearer pairs (the arc's own bending) are not counted
+    k, K = 30.0, 30.0
+    L = 0.9 * 2 * math.pi / k
+    curve = SpatialCurve((HelixPiece(L, k, 0.0, 1.0),))
+    chord = 2 / k * math.sin(k * L / 2)
+    bound, best, pair = self_distance(curve, K, floor=chord + 1e-3, tol=1e-10)
+    assert chord - 1e-9 <= bound <= chord + 1e-12 and best >= chord - 1e-12
+    # a line shorter than pi / K has no pair that far apart; on a longer one the nearest pairs are
+    # the whole edge of the band, s' - s = pi / K, where cells straddling it count their nearer
+    # pairs too: the bound is below, within the work cap's reach
+    assert self_distance(SpatialCurve((HelixPiece(0.1),)), K, floor=1.0)[0] == math.inf
+    bound, best, _ = self_distance(SpatialCurve((HelixPiece(0.5),)), K, floor=1.0, tol=1e-10)
+    assert math.pi / K - 1e-4 <= bound <= math.pi / K <= best

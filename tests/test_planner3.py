@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from snakeopt.curve3 import SpatialCurve
+from snakeopt.curve3 import HelixPiece, SpatialCurve
 from snakeopt.errors import PlanningError
 from snakeopt.exterior3 import SpatialExteriorNLP
 from snakeopt.modes import mode_family
@@ -102,6 +102,23 @@ def test_the_certificate_finds_real_violations(helical):
     assert "clearance" in certify3(blocked, f).failures[0]
     tight = dataclasses.replace(pb, max_curvature=0.9 * f.certificate.max_kappa)
     assert any("above the bound" in m for m in certify3(tight, f).failures)
+    # the arm's body meeting itself: a coiled backbone whose turns come within 2 x the margin,
+    # against the closed-form nearest distance of its turns: just above it fails, 1e-5 below passes;
+    # and a curvature bound that lets the tube fold (K margin >= 1)
+    k, tau = 25.0, 1.0
+    w = math.hypot(k, tau)
+    D = np.linspace(math.pi / (pb.max_curvature * (1 + 1e-6)), 1.0, 1_000_001)
+    nearest = float(np.min(np.sqrt(2 * (k / w ** 2) ** 2 * (1 - np.cos(w * D)) + (tau / w * D) ** 2)))
+    assert 0.0100 < nearest < 0.0101
+    coil = _broken(f, curve=SpatialCurve((HelixPiece(1.0, k, tau),), f.curve.origin, f.curve.frame))
+    assert any("of itself near s =" in m for m in certify3(pb, coil).failures)
+    assert not any("of itself" in m for m in f.certificate.failures) and f.certificate.self_clearance >= 0.01
+    near = dataclasses.replace(pb, margin=nearest / 2 + 1e-8)
+    assert any("meets itself" in m for m in certify3(near, coil).failures)
+    clear = certify3(dataclasses.replace(pb, margin=nearest / 2 - 1e-5), coil)
+    assert not any("meets itself" in m for m in clear.failures) and clear.self_clearance <= nearest / 2
+    folds = dataclasses.replace(pb, max_curvature=100.0, margin=0.01)
+    assert any("may fold on itself" in m for m in certify3(folds, f).failures)
     # consecutive frames move continuously: at least as fast as the tip along the tunnel, within the
     # bound; the same two shapes 1e-3 of depth apart are a jump
     g, h = frames[1], frames[2]

@@ -37,6 +37,19 @@ def test_it_reads_back_exactly(solved, tmp_path):
         assert f.certificate == g.certificate and f.roll == g.roll
 
 
+def test_a_file_from_before_the_self_check_reads_and_says_so(solved):
+    # solution.json files written before certificates had self_clearance stay readable: the check
+    # reads as not made (nan), and is written back absent
+    _, sol, d = solved
+    assert all(math.isfinite(f.certificate.self_clearance) for f in sol.frames)
+    old = copy.deepcopy(d)
+    for fr in old["frames"]:
+        del fr["certificate"]["self_clearance"]
+    back = SpatialSolution.from_dict(old)
+    assert back.success and all(math.isnan(f.certificate.self_clearance) for f in back.frames)
+    assert back.to_dict() == old
+
+
 def _integrate(fr, L):
     """x(s) and R(s) by solve_ivp of R' = R [k1, k2, 0]^, x' = t with the file's own kappa1, kappa2
     (piece by piece from the curve table), an integration independent of the Magnus panels."""
@@ -153,6 +166,8 @@ BAD = [
      r"^frames\[1\]\.certificate\.clearance: expected >= the margin 0\.01"),
     ("wall clearance below", _set(["frames", 0, "certificate", "wall_clearance"], 0.005),
      r"^frames\[0\]\.certificate\.wall_clearance: expected >= the margin"),
+    ("the body meeting itself", _set(["frames", 2, "certificate", "self_clearance"], 0.0099),
+     r"^frames\[2\]\.certificate\.self_clearance: expected >= the margin 0\.01 \(success is true\)"),
     ("a residual too large", _both(2, "residual", 2e-9),
      r"^frames\[2\]\.certificate\.residual: expected <= 1e-09"),
     ("a frame's clearance not its certificate's", _set(["frames", 1, "clearance"], -5.0),
