@@ -211,8 +211,15 @@ class SpatialExteriorNLP:
         R_end, x_end = g
         t_end = [R_end[i][2] for i in range(3)]
         xT, tT, eT = syms["xT"], syms["tT"], syms["eT"]
-        eq = [x_end[i] - xT[i] for i in range(3)]
-        eq += [sum(eT[3 * k + i] * t_end[i] for i in range(3)) - syms["eshift"][k] for k in range(2)]
+        if family.name == "paper":
+            # eq 24's single mode (an embedded planar paper problem): the segment bends in one plane
+            # through its start tangent t0 and is antisymmetric about its middle, so it ends on the
+            # line of t0 with tangent t0 whatever its amplitude; only the axial distance (eq 21) is
+            # an equation, as in the plane (the others would be zero rows, breaking LICQ)
+            eq = [sum(R0[i, 2] * (x_end[i] - xT[i]) for i in range(3))]
+        else:
+            eq = [x_end[i] - xT[i] for i in range(3)]
+            eq += [sum(eT[3 * k + i] * t_end[i] for i in range(3)) - syms["eshift"][k] for k in range(2)]
         sense = [sum(tT[i] * t_end[i] for i in range(3))]
         kn = ca.vertcat(*[(i + (j + 1) / KAPPA_PER_PANEL) * h for i in range(P) for j in range(KAPPA_PER_PANEL)], 0)
         kmax = syms["kmax"]

@@ -9,7 +9,7 @@ import pytest
 from snakeopt.curve3 import HelixPiece, SpatialCurve
 from snakeopt.errors import PlanningError
 from snakeopt.exterior3 import SpatialExteriorNLP
-from snakeopt.modes import mode_family
+from snakeopt.modes import J0_FIRST_ZERO, inverse_j0, mode_family
 from snakeopt.obstacle3 import Sphere
 from snakeopt.planner import Planner
 from snakeopt.planner3 import SpatialProblem, certify3, embed_problem, plan3, tube_wall_distance
@@ -35,6 +35,31 @@ def test_a_planar_problem_in_space_reproduces_the_planar_frames(nlp):
         x = f.curve.position(s)
         assert np.allclose(x[:, :2], g.curve.position(s), atol=1e-10, rtol=0)
         assert np.allclose(x[:, 2], 0.0, atol=1e-15, rtol=0)
+
+
+def test_the_paper_example_in_space_reproduces_eq27():
+    # problems/paper_fig5.toml embedded (its maze walls as prisms) and planned by the spatial
+    # stepper: eq 24's single mode ends on its start tangent's line by symmetry, so its NLP keeps
+    # only the axial equation, as in the plane; every s1 of Figure 5 is a step of 0.01
+    from test_planner import H, eq27
+
+    pb = load_problem("problems/paper_fig5.toml")
+    frames = plan3(embed_problem(pb, depth=(0.0, 0.56), steps=57))
+    by_s1 = {round(1 - f.depth, 10): f for f in frames}
+    s = np.linspace(0.0, 1.0, 2001)
+    for s1 in (1.00, 0.94, 0.83, 0.68, 0.54, 0.44):
+        f = by_s1[s1]
+        assert f.certificate.ok
+        t = f.curve.tangent(s)
+        ref = eq27(s, s1)
+        theta = ref + np.angle(np.exp(1j * (np.arctan2(t[:, 0], t[:, 1]) - ref)))  # wrapped onto eq 27's branch
+        assert np.max(np.abs(theta - ref)) <= 1e-10
+        assert np.max(np.abs(f.curve.position(s)[:, 2])) <= 1e-15
+        # eq 23: the base coefficient, to 1e-9: the Magnus panels put the end about 1e-12 off the
+        # closed form s1 J0(J) (1e-14 a panel, measured 9.5e-13 at s1 = 0.44), and at s1 = 0.44
+        # dx2/da = -s1^2 J1(J) / (2 pi) = -0.009 turns that into 1.1e-10 in a (7e-12 in theta)
+        assert f.coeffs1[0] == pytest.approx(2 * np.pi / s1 * inverse_j0(H / s1, J0_FIRST_ZERO), abs=1e-9)
+        assert f.coeffs2[0] == 0.0
 
 
 def _helical(obstacles=(), steps=6):
