@@ -14,6 +14,17 @@ def problem_files():
     return PROBLEMS
 
 
+def pytest_collection_modifyitems(config, items):
+    """The tests that use the session's ``solved`` library plans (about three minutes to compute)
+    run in one pytest-xdist worker (``--dist loadgroup``, pyproject's addopts), so the plans are
+    computed once rather than once in each worker."""
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        defs = info.name2fixturedefs.get("solved") if info is not None else None
+        if defs and not defs[-1].baseid.endswith(".py"):  # this file's fixture, not a module's own
+            item.add_marker(pytest.mark.xdist_group("library-plans"))
+
+
 @pytest.fixture(scope="session")
 def solved():
     """Every library problem planned once for the whole session: name -> (problem, planner, solution)."""
