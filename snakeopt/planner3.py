@@ -27,13 +27,14 @@ from .exterior import initial_guess
 from .exterior3 import SpatialExteriorNLP, solve_exterior3
 from .modes import mode_family
 from .obstacle3 import Cylinder, Prism, nearest_distance
+from .planner import _NLP_CACHE, NLP_CACHE_SIZE
 from .problem3 import SpatialProblem
 from .solution3 import (CLEARANCE_TOL3, KAPPA_RTOL, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3, SpatialFrame,
                         SpatialSolution)
 from .tunnel3 import SpatialTunnel, arc, line, nearest_on_curve
 
 __all__ = ["SpatialProblem", "SpatialFrame", "Certificate3", "SpatialSolution", "plan3", "solve_spatial", "certify3",
-           "embed_problem", "tube_wall_distance", "RESIDUAL_TOL", "CLEARANCE_TOL3"]
+           "embed_problem", "spatial_nlp", "tube_wall_distance", "RESIDUAL_TOL", "CLEARANCE_TOL3"]
 
 
 def _roll(R_end, R_tunnel):
@@ -113,7 +114,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         An exterior solve fails (the message names the step and depth) or a frame fails its
         certificate.
     """
-    nlp = nlp or SpatialExteriorNLP(problem.family)
+    nlp = nlp or spatial_nlp(problem.family)
     tunnel, L = problem.tunnel, problem.length
     frames, z, lam, offset = [], None, None, None
     depths = problem.depths()
@@ -177,6 +178,21 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         if progress is not None:
             progress(k + 1, len(depths))
     return tuple(frames)
+
+
+def spatial_nlp(family) -> SpatialExteriorNLP:
+    """The spatial exterior NLP of a mode family, built on first use and kept in the planar
+    planner's process-wide cache (:data:`snakeopt.planner._NLP_CACHE`, at most
+    :data:`snakeopt.planner.NLP_CACHE_SIZE` NLPs of either kind): building one (about 8 s) costs far
+    more than a plan's steps."""
+    key = ("spatial", family)
+    if key in _NLP_CACHE:
+        _NLP_CACHE.move_to_end(key)
+        return _NLP_CACHE[key]
+    nlp = _NLP_CACHE[key] = SpatialExteriorNLP(family)
+    while len(_NLP_CACHE) > NLP_CACHE_SIZE:
+        _NLP_CACHE.popitem(last=False)
+    return nlp
 
 
 def _frame_curve(problem, z, depth):

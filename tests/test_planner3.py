@@ -238,3 +238,28 @@ def test_a_warm_step_onto_another_branch_is_halved(nlp):
     frames = plan3(pb, nlp)
     assert all(f.certificate.ok for f in frames)
     assert 0.9 <= frames[1].certificate.motion <= 1.2
+
+
+def test_the_spatial_nlp_is_built_once_per_family_and_the_cache_is_bounded(monkeypatch):
+    import snakeopt.planner as planner
+    import snakeopt.planner3 as planner3
+
+    built = []
+
+    class Light:  # stands for SpatialExteriorNLP, whose build takes seconds
+        def __init__(self, family):
+            built.append(family)
+
+    monkeypatch.setattr(planner3, "SpatialExteriorNLP", Light)
+    monkeypatch.setattr(planner3, "NLP_CACHE_SIZE", 2)
+    monkeypatch.setattr(planner, "_NLP_CACHE", planner._NLP_CACHE.__class__())
+    monkeypatch.setattr(planner3, "_NLP_CACHE", planner._NLP_CACHE)
+    f4, f5, f6 = (mode_family("fourier", n) for n in (4, 5, 6))
+    a = planner3.spatial_nlp(f4)
+    assert planner3.spatial_nlp(f4) is a and built == [f4]
+    planner3.spatial_nlp(f5)
+    planner3.spatial_nlp(f4)  # used again: now the newest
+    planner3.spatial_nlp(f6)  # evicts f5, the oldest
+    assert list(planner._NLP_CACHE) == [("spatial", f4), ("spatial", f6)] and built == [f4, f5, f6]
+    planner3.spatial_nlp(f5)
+    assert built == [f4, f5, f6, f5] and len(planner._NLP_CACHE) == 2
