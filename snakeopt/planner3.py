@@ -316,8 +316,8 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
         failures.append(f"the curvature bound {K:.6g} times the margin {problem.margin:.6g} is not below 1: "
                         f"the arm's body (a tube of radius margin) may fold on itself")
     if not own >= problem.margin - CLEARANCE_TOL3:
-        failures.append(f"the backbone comes within {2 * own:.6g} of itself near s = {pair[0] / L:.4g} and {pair[1] / L:.4g} "
-                        f"(the arm's body, radius margin {problem.margin:.6g}, meets itself)")
+        failures.append(f"the backbone comes within {2 * own:.6g} of itself near s = {pair[0] / L:.4g} and "
+                        f"{pair[1] / L:.4g} (the arm's body, radius margin {problem.margin:.6g}, meets itself)")
     if not motion <= MOTION_TOL:
         failures.append(f"material points move {motion:.4g} per unit depth since the previous frame (> {MOTION_TOL:g}): "
                         f"a jump; a finer schedule may help")
