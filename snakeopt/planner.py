@@ -51,6 +51,18 @@ _NLP_CACHE = collections.OrderedDict()
 NLP_CACHE_SIZE = 16
 
 
+def cached_nlp(key, build):
+    """The NLP kept under ``key`` in :data:`_NLP_CACHE`, or ``build()`` kept there (the least
+    recently used dropped beyond :data:`NLP_CACHE_SIZE`); planar and spatial NLPs share it."""
+    if key in _NLP_CACHE:
+        _NLP_CACHE.move_to_end(key)
+        return _NLP_CACHE[key]
+    nlp = _NLP_CACHE[key] = build()
+    while len(_NLP_CACHE) > NLP_CACHE_SIZE:
+        _NLP_CACHE.popitem(last=False)
+    return nlp
+
+
 class Planner:
     """Plans a whole maneuver for a :class:`~snakeopt.problem.Problem`.
 
@@ -110,17 +122,15 @@ class Planner:
         ext = self.problem.exterior
         objective, weight = (ext.objective, ext.smooth_weight) if role != "approach" else ("smooth", APPROACH_WEIGHT)
         key = (fam, free, objective, self.solver, ext.samples, math.isfinite(self.kmax), weight)
-        if key in _NLP_CACHE:
-            _NLP_CACHE.move_to_end(key)
-            return _NLP_CACHE[key]
-        t0 = time.perf_counter()
-        nlp = ExteriorNLP(fam, free_end=free, objective=objective, solver=self.solver, panels=ext.samples,
-                          kappa_bound=math.isfinite(self.kmax), smooth_weight=weight)
-        self.build_times[f"{fam.name}{'/free' if free else ''}"] = time.perf_counter() - t0
-        _NLP_CACHE[key] = nlp
-        while len(_NLP_CACHE) > NLP_CACHE_SIZE:
-            _NLP_CACHE.popitem(last=False)
-        return nlp
+
+        def build():
+            t0 = time.perf_counter()
+            nlp = ExteriorNLP(fam, free_end=free, objective=objective, solver=self.solver, panels=ext.samples,
+                              kappa_bound=math.isfinite(self.kmax), smooth_weight=weight)
+            self.build_times[f"{fam.name}{'/free' if free else ''}"] = time.perf_counter() - t0
+            return nlp
+
+        return cached_nlp(key, build)
 
     def solve_segment(self, role, length, start, end=None, x0=None, warm=None, prev=None, goal=None,
                       step=None, label=None, fallback=True, rescue=True, turn=None):

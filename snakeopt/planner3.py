@@ -27,7 +27,7 @@ from .exterior import initial_guess
 from .exterior3 import SpatialExteriorNLP, solve_exterior3
 from .modes import mode_family
 from .obstacle3 import Cylinder, Prism, nearest_distance
-from .planner import _NLP_CACHE, NLP_CACHE_SIZE
+from .planner import cached_nlp
 from .problem3 import SpatialProblem
 from .solution3 import (CLEARANCE_TOL3, KAPPA_RTOL, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3, SpatialFrame,
                         SpatialSolution)
@@ -185,14 +185,7 @@ def spatial_nlp(family) -> SpatialExteriorNLP:
     planner's process-wide cache (:data:`snakeopt.planner._NLP_CACHE`, at most
     :data:`snakeopt.planner.NLP_CACHE_SIZE` NLPs of either kind): building one (about 8 s) costs far
     more than a plan's steps."""
-    key = ("spatial", family)
-    if key in _NLP_CACHE:
-        _NLP_CACHE.move_to_end(key)
-        return _NLP_CACHE[key]
-    nlp = _NLP_CACHE[key] = SpatialExteriorNLP(family)
-    while len(_NLP_CACHE) > NLP_CACHE_SIZE:
-        _NLP_CACHE.popitem(last=False)
-    return nlp
+    return cached_nlp(("spatial", family), lambda: SpatialExteriorNLP(family))
 
 
 def _frame_curve(problem, z, depth):

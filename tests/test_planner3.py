@@ -251,9 +251,8 @@ def test_the_spatial_nlp_is_built_once_per_family_and_the_cache_is_bounded(monke
             built.append(family)
 
     monkeypatch.setattr(planner3, "SpatialExteriorNLP", Light)
-    monkeypatch.setattr(planner3, "NLP_CACHE_SIZE", 2)
+    monkeypatch.setattr(planner, "NLP_CACHE_SIZE", 2)
     monkeypatch.setattr(planner, "_NLP_CACHE", planner._NLP_CACHE.__class__())
-    monkeypatch.setattr(planner3, "_NLP_CACHE", planner._NLP_CACHE)
     f4, f5, f6 = (mode_family("fourier", n) for n in (4, 5, 6))
     a = planner3.spatial_nlp(f4)
     assert planner3.spatial_nlp(f4) is a and built == [f4]
