@@ -28,8 +28,8 @@ import numpy as np
 
 from .errors import GeometryError
 
-__all__ = ["nearest_distance", "Sphere", "Box", "Capsule", "Cylinder", "Prism", "Polyhedron", "Mesh", "ROW3_WIDTH", "UNUSED_ROW3",
-           "row_value", "load_mesh"]
+__all__ = ["nearest_distance", "Sphere", "Box", "Capsule", "Cylinder", "Prism", "Polyhedron", "Mesh", "ROW3_WIDTH",
+           "UNUSED_ROW3", "row_value", "load_mesh"]
 
 #: Columns of a spatial obstacle row: wc, c (3), rho, n (3), c0, u (3).
 ROW3_WIDTH = 12
