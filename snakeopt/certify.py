@@ -32,7 +32,7 @@ from .curve import Curve, kappa_peaks
 from .pose import wrap_angle
 from .solution import Certificate
 
-__all__ = ["certify_frame", "TOLERANCES"]
+__all__ = ["certify_frame", "frame_motion", "TOLERANCES"]
 
 #: Limits a frame must meet, all scale-free: ``residual`` (positions in units of the manipulator
 #: length, angles in radians), ``interior_deviation`` (units of the length), ``clearance`` (units of
@@ -43,6 +43,12 @@ TOLERANCES = {"residual": 1e-9, "c1_jump": 1e-9, "interior_deviation": 1e-9, "mo
 
 def _leg_curve(leg):
     return Curve(leg.pieces, origin=leg.entry[0], heading=leg.entry[1])
+
+
+def frame_motion(a, b):
+    """The largest distance between a material point's positions on two frames' backbones (their
+    common samples of s) per unit depth between them."""
+    return float(np.max(np.hypot(b.x1 - a.x1, b.x2 - a.x2)) / abs(b.depth - a.depth))
 
 
 def certify_frame(planner, frame, prev=None, spacing=1e-3):
@@ -117,7 +123,7 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
     simple = bool(shapely.LineString(dense[keep]).is_simple)
     motion = 0.0
     if prev is not None and frame.depth != prev.depth:
-        motion = float(np.max(np.hypot(frame.x1 - prev.x1, frame.x2 - prev.x2)) / abs(frame.depth - prev.depth))
+        motion = frame_motion(prev, frame)
     cert = {"residual": residual, "c1_jump": c1, "interior_deviation": deviation, "clearance": clear,
             "self_intersects": not simple, "max_kappa": kmax_seen, "kappa_bound": k_upper, "motion": motion,
             "margin": margin}

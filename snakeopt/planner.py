@@ -39,7 +39,8 @@ from .exterior import ExteriorNLP, coeff_scale
 from .modes import mode_family
 from .path import Leg, build_path, layout, path_end
 from .solution import Frame, Segment, SegmentRate, Solution
-from .certify import certify_frame
+from .certify import TOLERANCES, certify_frame, frame_motion
+from .continuation import screen_jump, stands_out
 from .tunnel import Tunnel, circle_obstacle, polygon_obstacle
 
 __all__ = ["Planner", "solve", "Leg", "layout"]
@@ -227,14 +228,17 @@ class Planner:
             if pb.start is not None:
                 jobs = self._prepare_approach(jobs, state, ready)
             total = len(jobs) * (2 if pb.schedule.returns else 1) - (1 if pb.schedule.returns else 0)
-            prev_frame = None
+            prev_frame, prev_rate = None, None
             for k, (d, phase) in enumerate(jobs):
                 if k in ready:
                     frame = replace(ready.pop(k), index=k, phase=phase)
                 elif d < 0:
                     frame = self.approach_frame(k, d, state)
                 else:
+                    before = dict(state)
                     frame = replace(self.frame(k, d, state), phase=phase)
+                    if prev_frame is not None and prev_frame.depth >= 0 and prev_frame.depth != d:
+                        prev_rate = self._screened(k, prev_frame, before, frame, state, prev_rate)
                 frame = self._certified(k, frame, prev_frame, state)
                 frames.append(frame)
                 prev_frame = frame
@@ -258,6 +262,27 @@ class Planner:
                         seconds=time.perf_counter() - t_start, solver=self.solver,
                         legs=tuple((l.kind, l.index, l.start, l.length) for l in self.legs),
                         length=pb.length, definition=self.resolved_problem() if self.legs else pb)
+
+    def _screened(self, k, prev_frame, before, frame, after, prev_rate):
+        """The motion of the step from ``prev_frame`` (solved from the warm starts ``before``) to
+        ``frame`` (leaving ``after``), screened for a jump where it stands out from the step
+        before's (:func:`snakeopt.continuation.screen_jump`: the middle depths solved from copies of
+        the warm starts, so the frames and their warm starts are untouched); returns the rate."""
+        moved = frame_motion(prev_frame, frame)
+        if stands_out(moved, prev_rate):
+            def advance(d0, start, d1):
+                warm = dict(start[1])
+                return self.frame(k, d1, warm), warm
+
+            def rate(a, da, b, db):
+                return frame_motion(a[0], b[0])
+
+            try:
+                screen_jump(advance, rate, prev_frame.depth, (prev_frame, before), frame.depth, (frame, after), moved,
+                            TOLERANCES["motion"])
+            except PlanningError as exc:
+                raise PlanningError(f"step {k} (depth {frame.depth:.6g}): {exc.args[0] if exc.args else exc}") from None
+        return moved
 
     def _certified(self, k, frame, prev_frame, state):
         """``frame`` certified (against ``prev_frame`` for the motion); a failing certificate ends the

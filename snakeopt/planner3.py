@@ -21,6 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .continuation import continue_in_depth, screen_jump, stands_out
 from .curve3 import HelixPiece, ModalPiece3, SpatialCurve, lipschitz_minimum, planar_frame, self_distance
 from .errors import PlanningError
 from .exterior import initial_guess
@@ -108,15 +109,19 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
 
     ``progress(k, n)``, when given, is called after frame k of n.
 
+    A warm step that fails is halved (:func:`snakeopt.continuation.continue_in_depth`); a step
+    whose motion stands out from the step before's is screened for a jump
+    (:func:`snakeopt.continuation.screen_jump`).
+
     Raises
     ------
     PlanningError
-        An exterior solve fails (the message names the step and depth) or a frame fails its
-        certificate.
+        An exterior solve fails (the message names the step and depth), the shape jumps (a snap:
+        the message names the two depths) or a frame fails its certificate.
     """
     nlp = nlp or spatial_nlp(problem.family)
     tunnel, L = problem.tunnel, problem.length
-    frames, z, lam, offset = [], None, None, None
+    frames = []
     depths = problem.depths()
 
     def solve(d, z0, lam0=None, offset=None):
@@ -135,22 +140,25 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
             shapes[key] = _frame_curve(problem, z, d)
         return shapes[key]
 
-    def warm(d0, d1, z0, lam0, offset):
+    def warm(d0, res0, d1):
         # a warm step that lands on another branch (a jump of the shape) is refused like a failed
         # one, so that the continuation halves it (129 samples: a screen; the certificate's 4097 decide)
-        res = solve(d1, z0, lam0, offset)
-        moved = _motion(shape(np.concatenate([res.coeffs1, res.coeffs2]), d1)[0], shape(z0, d0)[0], d1 - d0,
-                        samples=129)
+        res = solve(d1, _coeffs(res0), res0.multipliers, res0.offset)
+        moved = rate(res0, d0, res, d1)
         if not moved <= MOTION_TOL:
             raise PlanningError(f"exterior segment: the solution moved {moved:.4g} per unit depth from depth {d0:.6g} "
                                 f"(> {MOTION_TOL:g}): another branch")
         return res
 
+    def rate(res_a, da, res_b, db):
+        return _motion(shape(_coeffs(res_b), db)[0], shape(_coeffs(res_a), da)[0], db - da, samples=129)
+
+    res, previous_rate = None, None
     for k, d in enumerate(depths):
         t0 = time.perf_counter()
         l = L - d
         try:
-            if z is None:
+            if res is None:
                 # a cold start: every first guess, the lowest bending energy kept
                 found, last = [], None
                 for z0 in _first_guesses(problem, l):
@@ -160,13 +168,17 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
                         last = exc
                 if not found:
                     raise last
-                res = min(found, key=lambda r: _energy(problem.family, l, np.concatenate([r.coeffs1, r.coeffs2])))
+                res = min(found, key=lambda r: _energy(problem.family, l, _coeffs(r)))
             else:
-                res = _continue(warm, frames[-1].depth, d, (z, lam, offset))
+                last, d0 = res, frames[-1].depth
+                res = continue_in_depth(warm, d0, d, last)
+                moved = rate(last, d0, res, d)
+                if stands_out(moved, previous_rate):
+                    screen_jump(warm, rate, d0, last, d, res, moved, MOTION_TOL)
+                previous_rate = moved
         except PlanningError as exc:
             raise PlanningError(f"step {k} (depth {d:.6g}), segment base: {exc}") from None
-        z, lam, offset = np.concatenate([res.coeffs1, res.coeffs2]), res.multipliers, res.offset
-        curve, roll = shape(z, d)
+        curve, roll = shape(_coeffs(res), d)
         frame = SpatialFrame(float(d), res.coeffs1, res.coeffs2, roll, curve, res.iterations, res.active,
                              time.perf_counter() - t0, settled=res.settled)
         if certify:
@@ -188,6 +200,11 @@ def spatial_nlp(family) -> SpatialExteriorNLP:
     return cached_nlp(("spatial", family), lambda: SpatialExteriorNLP(family))
 
 
+def _coeffs(res):
+    """A spatial exterior result's coefficients (a, b) as one vector, shape (2 count,)."""
+    return np.concatenate([res.coeffs1, res.coeffs2])
+
+
 def _frame_curve(problem, z, depth):
     """The backbone at ``depth`` from the base segment's coefficients z (shape (2 count,)): the
     modal base segment, then the tunnel's interior turned by the roll it arrives with; (curve, roll)."""
@@ -204,25 +221,6 @@ def _motion(curve, previous, ddepth, samples=4097):
     even arc lengths over the whole length) per unit depth between them."""
     sm = np.linspace(0.0, curve.length, samples)
     return float(np.max(np.linalg.norm(curve.position(sm) - previous.position(sm), axis=1)) / abs(ddepth))
-
-
-#: A warm step that fails is retried as two half steps, down to 2**-HALVINGS of the schedule's step.
-HALVINGS = 4
-
-
-def _continue(solve, d0, d1, start, level=0):
-    """The exterior at depth d1 from the solution ``start`` = (z, multipliers, offset) at d0: one warm
-    solve ``solve(d0, d1, *start)``, or, where it fails, the two halves in turn (each halved again as needed, HALVINGS deep):
-    a continuation in depth whose intermediate solutions are not frames."""
-    try:
-        return solve(d0, d1, *start)
-    except PlanningError as exc:
-        if level == HALVINGS:
-            raise PlanningError(f"{exc} (the step from depth {d0:.6g} halved {HALVINGS} times)") from None
-    mid = 0.5 * (d0 + d1)
-    half = _continue(solve, d0, mid, start, level + 1)
-    return _continue(solve, mid, d1, (np.concatenate([half.coeffs1, half.coeffs2]), half.multipliers, half.offset),
-                     level + 1)
 
 
 def tube_wall_distance(tunnel: SpatialTunnel, points, tol=1e-12):

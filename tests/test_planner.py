@@ -425,3 +425,30 @@ def test_the_arm_radius_is_the_obstacles_grown_by_it():
     worst = min(s0.frames, key=lambda f: f.certificate["clearance"])
     cert = certify_frame(pa, worst).certificate
     assert not cert.ok and any("below the margin 0.016" in v for v in cert.violations)
+
+
+def test_a_snap_fails_the_planar_plan_with_its_depth(monkeypatch):
+    """The planner's jump screen (:func:`snakeopt.continuation.screen_jump`, tested on closed forms
+    in test_continuation) wired to the planar frames: every backbone beyond depth 0.2371 is moved
+    0.2 along x1, a jump the motion check reads as 0.2 / 0.05 + about 1 = 5 per unit depth at this
+    schedule's steps of 0.05, under its 10. The step stands out from the one before (about 1),
+    its middles are solved from copies of the warm starts, and the plan fails naming the depths
+    that bracket the jump, 2**-2 of the step apart."""
+    import re
+
+    real = Planner.frame
+
+    def frame(self, k, depth, state):
+        f = real(self, k, depth, state)
+        return replace(f, x1=f.x1 + 0.2) if depth > 0.2371 else f
+
+    monkeypatch.setattr(Planner, "frame", frame)
+    sol = Planner(load_problem(ROOT / "problems" / "s_bend.toml").with_options(steps=6, depth=(0.1, 0.35))).plan()
+    assert not sol.success and len(sol.frames) == 3
+    m = re.fullmatch(r"step 3 \(depth 0\.25\): the shape jumps between depths ([\d.]+) and ([\d.]+) \(([\d.]+) per unit "
+                     r"depth over 0\.0125, ([\d.]+) over twice that\): a snap, .*", sol.message)
+    assert m, sol.message
+    lo, hi, fast, slow = map(float, m.groups())
+    # the rates: the jump over the half step, plus the backbone's own motion (at most 2 per unit depth)
+    assert (lo, hi) == (0.225, 0.2375) and 0.2 / 0.0125 <= fast <= 0.2 / 0.0125 + 2 and 0.2 / 0.025 <= slow <= 0.2 / 0.025 + 2
+    assert fast > TOLERANCES["motion"]

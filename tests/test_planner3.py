@@ -195,49 +195,37 @@ def test_an_entrance_on_the_base_axis_gets_guesses_out_of_the_plane_too():
     assert _first_guesses(dataclasses.replace(pb, planar=True), 0.9).shape == (6, 2 * n)
 
 
-def test_a_failed_warm_step_is_halved_until_it_goes():
-    """The continuation in depth: a solver that only takes steps of at most 0.03 gets there from 0.1
-    to 0.2 in four steps of 0.025, each from the last solution; one that takes none says how deep
-    it halved."""
-    from types import SimpleNamespace
+def _snapping_helical(**changes):
+    """The helical library problem as it was until the jump screen: its sphere, beside the base
+    segment's middle, let the contact go with a snap (a jump of about 0.05 at depth 0.066 that 60,
+    120 and 240 steps all showed)."""
+    from snakeopt.problem3 import load_spatial_problem
 
-    from snakeopt.planner3 import HALVINGS, _continue
-
-    calls = []
-
-    def solve(d0, d, z, lam, offset):
-        calls.append((float(z[0]), d))
-        if d - z[0] > 0.03 + 1e-12:
-            raise PlanningError("exterior segment: IPOPT Maximum_Iterations_Exceeded in round 1")
-        return SimpleNamespace(coeffs1=np.array([d]), coeffs2=np.array([]), multipliers=None, offset=None)
-
-    res = _continue(solve, 0.1, 0.2, (np.array([0.1]), None, None))
-    assert res.coeffs1[0] == 0.2
-    solved = [c for c in calls if c[1] - c[0] <= 0.03 + 1e-12]
-    assert [round(d, 12) for _, d in solved] == [0.125, 0.15, 0.175, 0.2]
-    assert all(round(a, 12) == round(b, 12) for (a, _), (_, b) in zip(solved[1:], solved))  # each from the last
-
-    def never(d0, d, z, lam, offset):
-        raise PlanningError("exterior segment: IPOPT Infeasible_Problem_Detected in round 1")
-
-    with pytest.raises(PlanningError, match=rf"Infeasible_Problem_Detected in round 1 \(the step from depth 0\.1 "
-                                            rf"halved {HALVINGS} times\)$"):
-        _continue(never, 0.1, 0.2, (np.array([0.1]), None, None))
+    pb = load_spatial_problem("problems/spatial/helical_tunnel.toml")
+    return dataclasses.replace(pb, obstacles=(Sphere([-0.2355, -0.1807, 0.336], 0.04),), **changes)
 
 
 def test_a_warm_step_onto_another_branch_is_halved(nlp):
-    """The helical library problem's schedule from frame 5 to 6: the warm step from 0.0339 lands on
-    another local optimum (material points 13 per unit depth away, what the certificate's motion
+    """The old helical library problem's schedule from frame 5 to 6: the warm step from 0.0339 lands
+    on another local optimum (material points 13 per unit depth away, what the certificate's motion
     check refuses; it did, so this problem's 60 steps failed); the planner now refuses that step
     as it refuses a failed one and halves it, and both frames certify, moving about as fast as the
     tip goes in (1 per unit depth)."""
-    from snakeopt.problem3 import load_spatial_problem
-
-    pb = dataclasses.replace(load_spatial_problem("problems/spatial/helical_tunnel.toml"), steps=2,
-                             depth=(0.4 / 59 * 5, 0.4 / 59 * 6))
+    pb = _snapping_helical(steps=2, depth=(0.4 / 59 * 5, 0.4 / 59 * 6))
     frames = plan3(pb, nlp)
     assert all(f.certificate.ok for f in frames)
     assert 0.9 <= frames[1].certificate.motion <= 1.2
+
+
+def test_a_snap_fails_the_plan_with_its_depth(nlp):
+    """The old helical library problem from its frame 9 to 10 (depths 0.0610, 0.0678): the contact
+    with the sphere lets go with a jump of about 0.05 that the motion check read as 9.0 per unit
+    depth, under its 10, and let through. The jump screen follows it into the step's second half
+    (16.75 per unit depth there) and fails the plan, naming the depths."""
+    pb = _snapping_helical(steps=2, depth=(0.4 / 59 * 9, 0.4 / 59 * 10))
+    with pytest.raises(PlanningError, match=r"^step 1 \(depth 0\.0677966\), segment base: the shape jumps "
+                                            r"between depths 0\.0644068 and 0\.0677966 \(1[0-9.]+ per unit depth"):
+        plan3(pb, nlp)
 
 
 def test_the_spatial_nlp_is_built_once_per_family_and_the_cache_is_bounded(monkeypatch):
