@@ -250,7 +250,9 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     """Check one frame with exact geometry (and its motion from ``previous``, when given).
 
     - residual: the base segment's end position and tangent against the entrance's (<= RESIDUAL_TOL);
-    - interior_offset: the largest distance of the interior's samples from the centreline (<= OFFSET_TOL);
+    - interior_offset: the largest distance of the interior's samples (257) from the centreline
+      point at the same arc length into the tunnel, as in the plane (<= OFFSET_TOL; at least their
+      distance from the centreline);
     - clearance: the backbone's distance from the obstacles, certified between samples by
       :func:`lipschitz_minimum` (>= margin - CLEARANCE_TOL3);
     - wall_clearance: the base segment's distance from the tube wall (the same way) and the
@@ -272,8 +274,9 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     interior_offset = 0.0
     if frame.depth > 0:
         si = np.linspace(l, L, 257)
-        interior_offset = float(np.max(nearest_on_curve(tunnel.centreline, c.position(si), 1e-13,
-                                                        tunnel.max_curvature)[0]))
+        # each material point against the centreline point at its own arc length into the tunnel:
+        # the travelling wave itself, and an upper bound on the distance from the centreline
+        interior_offset = float(np.max(np.linalg.norm(c.position(si) - tunnel.point(si - l), axis=1)))
     floor = problem.margin + 1e-6
     clearance = math.inf
     if problem.obstacles:

@@ -14,7 +14,7 @@ from snakeopt.obstacle3 import Sphere
 from snakeopt.planner import Planner
 from snakeopt.planner3 import SpatialProblem, certify3, embed_problem, plan3, tube_wall_distance
 from snakeopt.problem import load_problem
-from snakeopt.tunnel3 import SpatialTunnel, helix, line
+from snakeopt.tunnel3 import SpatialTunnel, helix, line, nearest_on_curve
 
 FAM = mode_family("fourier", 6)
 
@@ -115,8 +115,15 @@ def test_the_certificate_finds_real_violations(helical):
     # the interior turned by a wrong roll leaves the centreline and meets the wall
     interior = [dataclasses.replace(p, direction=p.direction + 1.0) for p in f.curve.pieces[1:]]
     wrong = _broken(f, curve=SpatialCurve((base, *interior), f.curve.origin, f.curve.frame))
-    fails = "; ".join(certify3(pb, wrong).failures)
+    cert = certify3(pb, wrong)
+    fails = "; ".join(cert.failures)
     assert "off the centreline" in fails and "tube wall" in fails
+    # the offset (against the centreline point at each sample's own arc length) bounds the exact
+    # distance from the centreline (a branch and bound over the whole centreline) from above
+    l = 1.0 - f.depth
+    si = np.linspace(l, 1.0, 257)
+    exact = nearest_on_curve(pb.tunnel.centreline, wrong.curve.position(si), 1e-13, pb.tunnel.max_curvature)[0]
+    assert cert.interior_offset >= exact.max() - 1e-12 and exact.max() > 1e-3
     # coefficients moved off the end constraints
     moved = dataclasses.replace(base, coeffs1=tuple(np.array(base.coeffs1) * (1 + 1e-6)))
     assert "end constraints off" in "; ".join(certify3(pb, _broken(f, curve=SpatialCurve(
