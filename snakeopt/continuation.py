@@ -77,16 +77,17 @@ def screen_jump(advance, rate, d0, start, d1, end, moved, tol):
     step (v the continuous part's speed): nearly twice ``moved`` once J dominates. The half whose
     rate grew by SNAP_GROWTH or more is followed and halved again; the rate of a jump doubles at
     every level until it passes ``tol``, while a continuous motion's settles (the screen returns).
-    At most SNAP_LEVELS halvings: from SNAP_FLOOR, a rate growing by SNAP_GROWTH at every level
-    passes a ``tol`` of 10 within five. The half's rate grows by SNAP_GROWTH only when J >= v delta:
+    At most SNAP_LEVELS halvings, and a rate still growing after them is a jump too: from
+    SNAP_FLOOR, a rate growing by SNAP_GROWTH at every level passes a ``tol`` of 10 within five. The half's rate grows by SNAP_GROWTH only when J >= v delta:
     a jump smaller than the step's continuous motion is not told apart (nor, under twice the
     previous step's rate, screened at all).
 
     Raises
     ------
     PlanningError
-        A half moves more than ``tol`` per unit depth: a snap (the message names the depths
-        between which the shape jumps), or the middle's solve fails.
+        A half moves more than ``tol`` per unit depth, or the rate still grows after SNAP_LEVELS
+        halvings: a snap (the message names the depths between which the shape jumps); or the
+        middle's solve fails.
     """
     for _ in range(SNAP_LEVELS):
         mid = 0.5 * (d0 + d1)
@@ -108,3 +109,6 @@ def screen_jump(advance, rate, d0, start, d1, end, moved, tol):
         else:
             d1, end = mid, half
         moved = faster
+    raise PlanningError(f"the shape jumps between depths {d0:.6g} and {d1:.6g} ({moved:.4g} per unit depth over "
+                        f"{d1 - d0:.3g}, still growing after {SNAP_LEVELS} halvings): a snap, which no finer schedule "
+                        f"removes; an obstacle that lets the contact go gradually would")

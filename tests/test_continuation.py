@@ -80,6 +80,22 @@ def test_the_jump_screen_tells_a_snap_from_a_fast_motion(z_of, jumps):
         assert lo < 0.3371 <= hi
 
 
+def test_a_rate_still_growing_after_the_last_halving_is_a_jump():
+    """With a tolerance no halving reaches (1e6), a jump of 0.05 doubles its rate at each of the
+    SNAP_LEVELS middles and is called a jump when they run out, bracketed 2**-SNAP_LEVELS of the
+    step apart."""
+    calls = []
+    z_of = lambda d: d + 0.05 * (d > 0.3371)  # noqa: E731
+    advance, rate = _scalar(z_of, calls)
+    moved = rate(z_of(0.33), 0.33, z_of(0.34), 0.34)
+    with pytest.raises(PlanningError, match=rf"still growing after {SNAP_LEVELS} halvings\): a snap") as info:
+        screen_jump(advance, rate, 0.33, z_of(0.33), 0.34, z_of(0.34), moved, 1e6)
+    assert len(calls) == SNAP_LEVELS
+    lo, hi = (float(v) for v in re.search(r"between depths ([\d.e-]+) and ([\d.e-]+)", str(info.value)).groups())
+    # the depths are printed to 6 digits: 1e-6 on a width of 3.9e-5
+    assert lo < 0.3371 <= hi and math.isclose(hi - lo, 0.01 / 2 ** SNAP_LEVELS, rel_tol=0, abs_tol=1e-6)
+
+
 def test_a_jump_smaller_than_a_steps_motion_is_not_told_apart():
     """The screen's stated limit: a jump of 2e-3 on a speed of 1 over a step of 0.01 reads 1.2 per
     unit depth, under the floor (so it is not screened), and screened anyway its halves grow by
