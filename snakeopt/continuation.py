@@ -38,6 +38,8 @@ SNAP_GROWTH = 1.5
 #: The screen's deepest halving (2**-SNAP_LEVELS of the step).
 SNAP_LEVELS = 8
 
+_SNAP = "a snap, which no finer schedule removes; an obstacle that lets the contact go gradually would"
+
 
 def continue_in_depth(advance, d0, d1, start, level=0):
     """The state at depth d1 from ``start`` at d0: one warm solve ``advance(d0, start, d1)``, or,
@@ -78,9 +80,10 @@ def screen_jump(advance, rate, d0, start, d1, end, moved, tol):
     rate grew by SNAP_GROWTH or more is followed and halved again; the rate of a jump doubles at
     every level until it passes ``tol``, while a continuous motion's settles (the screen returns).
     At most SNAP_LEVELS halvings, and a rate still growing after them is a jump too: from
-    SNAP_FLOOR, a rate growing by SNAP_GROWTH at every level passes a ``tol`` of 10 within five. The half's rate grows by SNAP_GROWTH only when J >= v delta:
-    a jump smaller than the step's continuous motion is not told apart (nor, under twice the
-    previous step's rate, screened at all).
+    SNAP_FLOOR, a rate growing by SNAP_GROWTH at every level passes a ``tol`` of 10 within five.
+    The half's rate grows by SNAP_GROWTH only when J >= v delta: a jump smaller than the step's
+    continuous motion is not told apart (nor, under twice the previous step's rate, screened at
+    all).
 
     Raises
     ------
@@ -99,9 +102,8 @@ def screen_jump(advance, rate, d0, start, d1, end, moved, tol):
         faster = max(first, second)
         lo, hi = (mid, d1) if second >= first else (d0, mid)
         if not faster <= tol:
-            raise PlanningError(f"the shape jumps between depths {lo:.6g} and {hi:.6g} ({faster:.4g} per unit depth over "
-                                f"{mid - d0:.3g}, {moved:.4g} over twice that): a snap, which no finer schedule "
-                                f"removes; an obstacle that lets the contact go gradually would")
+            raise PlanningError(f"the shape jumps between depths {lo:.6g} and {hi:.6g} ({faster:.4g} per unit depth "
+                                f"over {mid - d0:.3g}, {moved:.4g} over twice that): {_SNAP}")
         if faster < SNAP_GROWTH * moved:
             return
         if second >= first:
@@ -110,5 +112,4 @@ def screen_jump(advance, rate, d0, start, d1, end, moved, tol):
             d1, end = mid, half
         moved = faster
     raise PlanningError(f"the shape jumps between depths {d0:.6g} and {d1:.6g} ({moved:.4g} per unit depth over "
-                        f"{d1 - d0:.3g}, still growing after {SNAP_LEVELS} halvings): a snap, which no finer schedule "
-                        f"removes; an obstacle that lets the contact go gradually would")
+                        f"{d1 - d0:.3g}, still growing after {SNAP_LEVELS} halvings): {_SNAP}")
