@@ -13,7 +13,13 @@ step per panel, written once and evaluated symbolically (here) and numerically
 and the roll about the tangent is free: an untwisted interior follows its tunnel at any constant
 roll offset (:mod:`snakeopt.tunnel3`), so the segment's end normal n1(l) is not constrained. Five
 equations against 2N unknowns; the objective is the bending energy int kappa1^2 + kappa2^2 (exactly,
-by the family's Gram matrix). (The free tip and the smooth objective of the planar NLP are not here yet.)
+by the family's Gram matrix).
+
+A free-ended segment (``free_end``: the tip past the tunnel's exit) has none of the five end
+equations and no sense inequality; its objective is the bending energy plus the goal's penalty
+w |x(l) - x_G|^2, with x_G in the target point's place and w the parameter ``goal_weight`` (zero:
+no goal, and the optimum is straight where no obstacle binds). (The smooth objective of the planar
+NLP is not here yet.)
 
 A planar optimum can be a saddle in space: bent in its plane under end loads, a segment may lower
 its energy by buckling out of it (tests/test_exterior3.py has a base segment whose reduced Hessian
@@ -140,23 +146,26 @@ class SpatialExteriorNLP:
         Obstacle rows per clearance point.
     exchange : int
         Exchange-point slots between the panel ends.
+    free_end : bool
+        The tip: no end equations, the goal's penalty in the objective (module notes).
 
     Notes
     -----
     Parameter vector p (:attr:`layout`): length (1), start rotation (9, row-major), start point
-    (3), target point (3), target tangent (3), target normals e1, e2 (6), the tangent equations'
-    right-hand sides (2, zero but in the deferred correction), kmax (1), rows ((panels + exchange)
-    * planes * ROW3_WIDTH), exchange fractions (exchange). Constraint order: the 5 end equations,
-    the tangent's sense, the curvature bound ((kappa1^2 + kappa2^2) / kmax^2 <= 1 at ``KAPPA_PER_PANEL`` points a panel and
+    (3), target point (3; a free end's goal), target tangent (3), target normals e1, e2 (6), the
+    tangent equations' right-hand sides (2, zero but in the deferred correction), kmax (1), rows
+    ((panels + exchange) * planes * ROW3_WIDTH), exchange fractions (exchange), the goal's weight
+    (1; a free end's). Constraint order: the 5 end equations and the tangent's sense (none at a
+    free end), the curvature bound ((kappa1^2 + kappa2^2) / kmax^2 <= 1 at ``KAPPA_PER_PANEL`` points a panel and
     u = l), then the rows.
     """
 
-    def __init__(self, family: ModeFamily, panels=64, planes=2, exchange=8):
-        self.family = family
+    def __init__(self, family: ModeFamily, panels=64, planes=2, exchange=8, free_end=False):
+        self.family, self.free_end = family, bool(free_end)
         self.panels, self.planes, self.exchange = panels, planes, exchange
         n, P, F, E = family.count, panels, planes, exchange
         sizes = [("length", 1), ("R0", 9), ("x0", 3), ("xT", 3), ("tT", 3), ("eT", 6), ("eshift", 2), ("kmax", 1),
-                 ("rows", (P + E) * F * ROW3_WIDTH), ("tau", E)]
+                 ("rows", (P + E) * F * ROW3_WIDTH), ("tau", E), ("goal_weight", 1)]
         self.layout, k0, syms = {}, 0, {}
         for name, size in sizes:
             syms[name] = ca.SX.sym(name, size)
@@ -211,7 +220,11 @@ class SpatialExteriorNLP:
         R_end, x_end = g
         t_end = [R_end[i][2] for i in range(3)]
         xT, tT, eT = syms["xT"], syms["tT"], syms["eT"]
-        if family.name == "paper":
+        if self.free_end:
+            # the tip: no end equations; the goal's penalty w |x(l) - x_G|^2 (x_G in xT's place)
+            eq, sense = [], []
+            f += syms["goal_weight"] * sum((x_end[i] - xT[i]) ** 2 for i in range(3))
+        elif family.name == "paper":
             # eq 24's single mode (an embedded planar paper problem): the segment bends in one plane
             # through its start tangent t0 and is antisymmetric about its middle, so it ends on the
             # line of t0 with tangent t0 whatever its amplitude; only the axial distance (eq 21) is
@@ -220,7 +233,8 @@ class SpatialExteriorNLP:
         else:
             eq = [x_end[i] - xT[i] for i in range(3)]
             eq += [sum(eT[3 * k + i] * t_end[i] for i in range(3)) - syms["eshift"][k] for k in range(2)]
-        sense = [sum(tT[i] * t_end[i] for i in range(3))]
+        if not self.free_end:
+            sense = [sum(tT[i] * t_end[i] for i in range(3))]
         kn = ca.vertcat(*[(i + (j + 1) / KAPPA_PER_PANEL) * h for i in range(P) for j in range(KAPPA_PER_PANEL)], 0)
         kmax = syms["kmax"]
         kb = (kap(kn, a) ** 2 + kap(kn, b) ** 2) / kmax**2
@@ -237,15 +251,17 @@ class SpatialExteriorNLP:
         self._problem = {"x": z, "p": p, "f": f, "g": G}
         self._solver = ca.nlpsol("exterior3", "ipopt", self._problem, SOLVER_OPTIONS3)
         self._fallback = None  # built on first need (FALLBACK_OPTIONS3)
-        self._eq_solver = ca.nlpsol("exterior3_eq", "ipopt", {"x": z, "p": p, "f": f, "g": ca.vertcat(*eq)},
+        self._eq_solver = ca.nlpsol("exterior3_eq", "ipopt", {"x": z, "p": p, "f": f,
+                                                              "g": ca.vertcat(*eq) if eq else ca.SX(0, 1)},
                                     SOLVER_OPTIONS3)
         self._g = ca.Function("g", [z, p], [G])
         self._points = ca.Function("points", [z, p], [ca.horzcat(*[ca.vertcat(*x) for x in xs]).T])
         self._end = ca.Function("end", [z, p], [ca.vertcat(*x_end), ca.vertcat(*t_end)])
 
     def pack(self, length, start_rotation, start_point, target_point, target_tangent, kmax=math.inf, rows=None,
-             tau=None):
-        """The parameter vector of one solve, shape (n_params,)."""
+             tau=None, goal_weight=0.0):
+        """The parameter vector of one solve, shape (n_params,). A free end's target point is the
+        goal and its tangent is not used."""
         P, F, E = self.panels, self.planes, self.exchange
         tT = np.asarray(target_tangent, dtype=float)
         tT = tT / np.linalg.norm(tT)
@@ -257,6 +273,7 @@ class SpatialExteriorNLP:
             "kmax": [float(kmax) if math.isfinite(kmax) else 1e150],
             "rows": (np.tile(UNUSED_ROW3, ((P + E) * F, 1)) if rows is None else np.asarray(rows, dtype=float)).reshape(-1),
             "tau": np.zeros(E) if tau is None else np.asarray(tau, dtype=float).reshape(E),
+            "goal_weight": [float(goal_weight)],
         }
         return np.concatenate([np.asarray(parts[k], dtype=float).reshape(-1) for k in self.layout])
 
@@ -426,7 +443,7 @@ SETTLED_RTOL = 1e-9
 
 def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, start_point, target_point,
                     target_tangent, z0=None, margin=0.0, kmax=math.inf, max_rounds=24, tol=1e-9, planar=False,
-                    lam0=None, offset=None):
+                    lam0=None, offset=None, goal_weight=0.0):
     """Solve one spatial exterior segment with the clearance held between samples.
 
     Each round linearizes every obstacle at every clearance point (the panel ends and the exchange
@@ -436,7 +453,9 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
     next round begins from the solution; where it holds but rows bind, the rows are linearized
     again at the solution until the coefficients settle (:data:`SETTLED_RTOL`), so a contact ends
     on the obstacle rather than on a plane through an earlier shape's nearest point. With ``planar`` kappa2 is held at zero
-    (:meth:`SpatialExteriorNLP.solve`).
+    (:meth:`SpatialExteriorNLP.solve`). A free-ended NLP (the tip) takes the goal as
+    ``target_point`` with ``goal_weight`` (its ``target_tangent`` is not used) and has no end
+    equations to correct: its residual is 0.
 
     Returns
     -------
@@ -452,7 +471,8 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
     obstacles = tuple(obstacles)
     z = np.zeros(2 * n) if z0 is None else np.asarray(z0, dtype=float)
     tau = np.zeros(E)
-    p = nlp.pack(length, start_rotation, start_point, target_point, target_tangent, kmax, tau=tau)
+    p = nlp.pack(length, start_rotation, start_point, target_point, target_tangent, kmax, tau=tau,
+                 goal_weight=goal_weight)
     if offset is not None:
         # the previous step's deferred correction: the panels' error moves little between steps
         p[nlp.layout["xT"]] += np.asarray(offset, dtype=float)[:3]
@@ -481,8 +501,9 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
                                 f"different mode family may help")
         curve = segment_curve(nlp.family, z[:n], z[n:], length, start_point, start_rotation)
         # the corrected targets stay for the later rounds (the panels' error changes little)
-        z, curve, it, lam, p = _correct(nlp, p, z, lam, curve, target_point, planar)
-        iters += it
+        if not nlp.free_end:
+            z, curve, it, lam, p = _correct(nlp, p, z, lam, curve, target_point, planar)
+            iters += it
         if not obstacles:
             clearance = math.inf
             break
@@ -509,8 +530,8 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
         exhausted = True
     R_end, x_end = curve.end_pose()
     tT = np.asarray(target_tangent, dtype=float) / np.linalg.norm(target_tangent)
-    residual = max(float(np.max(np.abs(x_end - np.asarray(target_point, dtype=float)))),
-                   float(np.max(np.abs(end_normals(tT) @ R_end[:, 2]))))
+    residual = 0.0 if nlp.free_end else max(float(np.max(np.abs(x_end - np.asarray(target_point, dtype=float)))),
+                                            float(np.max(np.abs(end_normals(tT) @ R_end[:, 2]))))
     active = int(np.sum(_binding(nlp, z, p, lam)))
     offset = np.concatenate([p[nlp.layout["xT"]] - np.asarray(target_point, dtype=float), p[nlp.layout["eshift"]]])
     return SpatialExteriorResult(z[:n].copy(), z[n:].copy(), True, status, iters, residual, clearance, active, rnd,

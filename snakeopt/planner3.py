@@ -8,9 +8,16 @@ curvature as a travelling wave turned by the roll the base segment arrives with
 cold starts and keeps the lowest bending energy; each later step starts IPOPT from the previous
 step's coefficients; every frame is certified (:func:`certify3`).
 
-This is the spatial stepper for the base and tunnel phases (problems from
-:mod:`snakeopt.problem3`); the connector, between and tip segments and several tunnels are the
-planar planner's, still to be made dimension-generic (issue 15's notes say where this stands).
+Past the tunnel's length T the tip leaves the exit as the ``tip``: a free-ended exterior segment of
+length d - T (:class:`snakeopt.exterior3.SpatialExteriorNLP` with ``free_end``) from the exit frame
+the roll gives the interior, its objective the bending energy plus the goal's penalty
+(goal_weight / L^3) |x(L) - goal|^2, the planar tip's objective over L. It is solved after the base
+segment at each depth (the base does not depend on it), warm from the previous step's tip and
+straight where it first appears.
+
+This is the spatial stepper for the base, tunnel and tip phases of one tunnel (problems from
+:mod:`snakeopt.problem3`); the connector and between segments and several tunnels are the planar
+planner's, still to be made dimension-generic (issue 15's notes say where this stands).
 """
 
 from __future__ import annotations
@@ -120,7 +127,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         the message names the two depths) or a frame fails its certificate.
     """
     nlp = nlp or spatial_nlp(problem.family)
-    tunnel, L = problem.tunnel, problem.length
+    tunnel, L, T = problem.tunnel, problem.length, problem.tunnel.length
     frames = []
     depths = problem.depths()
 
@@ -129,36 +136,56 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
                                tunnel.direction, z0, margin=problem.margin, kmax=problem.max_curvature,
                                planar=problem.planar, lam0=lam0, offset=offset)
 
+    def solve_tip(d, base, tip0):
+        # the free tip from the exit frame the base segment's roll gives the interior: warm from
+        # the previous step's tip, straight where the tip first appears
+        R, x = _frame_curve(problem, _coeffs(base), d)[0].end_pose()
+        goal, w = (problem.goal, problem.goal_weight / L**3) if problem.goal is not None else (x, 0.0)
+        try:
+            return solve_exterior3(spatial_nlp(problem.family, free_end=True), problem.obstacles, d - T, R, x, goal,
+                                   R[:, 2], None if tip0 is None else _coeffs(tip0), margin=problem.margin,
+                                   kmax=problem.max_curvature, planar=problem.planar,
+                                   lam0=None if tip0 is None else tip0.multipliers, goal_weight=w)
+        except PlanningError as exc:
+            raise PlanningError(f"segment tip (free end): {exc}") from None
+
+    def advance(d, base, tip0=None):
+        # the state of a depth: (base result, tip result or None); the tip solved after the base,
+        # whose roll sets the exit frame it starts from
+        return base, (solve_tip(d, base, tip0) if d > T else None)
+
     shapes = {}
 
-    def shape(z, d):
-        # _frame_curve for the last few (z, depth): the branch screen and the frames share them
-        key = (float(d), np.asarray(z, dtype=float).tobytes())
+    def shape(state, d):
+        # _frame_curve for the last few (state, depth): the branch screen and the frames share them
+        tip = None if state[1] is None else _coeffs(state[1])
+        key = (float(d), _coeffs(state[0]).tobytes(), None if tip is None else tip.tobytes())
         if key not in shapes:
             if len(shapes) >= 4:
                 shapes.pop(next(iter(shapes)))
-            shapes[key] = _frame_curve(problem, z, d)
+            shapes[key] = _frame_curve(problem, _coeffs(state[0]), d, tip)
         return shapes[key]
 
-    def warm(d0, res0, d1):
+    def warm(d0, state0, d1):
         # a warm step that lands on another branch (a jump of the shape) is refused like a failed
         # one, so that the continuation halves it (129 samples: a screen; the certificate's 4097 decide)
-        res = solve(d1, _coeffs(res0), res0.multipliers, res0.offset)
-        moved = rate(res0, d0, res, d1)
+        base0, tip0 = state0
+        state = advance(d1, solve(d1, _coeffs(base0), base0.multipliers, base0.offset), tip0)
+        moved = rate(state0, d0, state, d1)
         if not moved <= MOTION_TOL:
             raise PlanningError(f"exterior segment: the solution moved {moved:.4g} per unit depth from depth {d0:.6g} "
                                 f"(> {MOTION_TOL:g}): another branch")
-        return res
+        return state
 
-    def rate(res_a, da, res_b, db):
-        return _motion(shape(_coeffs(res_b), db)[0], shape(_coeffs(res_a), da)[0], db - da, samples=129)
+    def rate(state_a, da, state_b, db):
+        return _motion(shape(state_b, db)[0], shape(state_a, da)[0], db - da, samples=129)
 
-    res, previous_rate = None, None
+    state, previous_rate = None, None
     for k, d in enumerate(depths):
         t0 = time.perf_counter()
         l = L - d
         try:
-            if res is None:
+            if state is None:
                 # a cold start: every first guess, the lowest bending energy kept
                 found, last = [], None
                 for z0 in _first_guesses(problem, l):
@@ -168,19 +195,27 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
                         last = exc
                 if not found:
                     raise last
-                res = min(found, key=lambda r: _energy(problem.family, l, _coeffs(r)))
+                state = advance(d, min(found, key=lambda r: _energy(problem.family, l, _coeffs(r))))
             else:
-                last, d0 = res, frames[-1].depth
-                res = continue_in_depth(warm, d0, d, last)
-                moved = rate(last, d0, res, d)
+                last, d0 = state, frames[-1].depth
+                state = continue_in_depth(warm, d0, d, last)
+                moved = rate(last, d0, state, d)
                 if stands_out(moved, previous_rate):
-                    screen_jump(warm, rate, d0, last, d, res, moved, MOTION_TOL)
+                    screen_jump(warm, rate, d0, last, d, state, moved, MOTION_TOL)
                 previous_rate = moved
         except PlanningError as exc:
-            raise PlanningError(f"step {k} (depth {d:.6g}), segment base: {exc}") from None
-        curve, roll = shape(_coeffs(res), d)
-        frame = SpatialFrame(float(d), res.coeffs1, res.coeffs2, roll, curve, res.iterations, res.active,
-                             time.perf_counter() - t0, settled=res.settled)
+            msg = str(exc)
+            where = "" if msg.startswith("segment tip") else \
+                "segments base and tip: " if d > T and "jumps" in msg else "segment base: "
+            raise PlanningError(f"step {k} (depth {d:.6g}), {where}{msg}") from None
+        res, tip = state
+        curve, roll = shape(state, d)
+        parts = (res,) if tip is None else (res, tip)
+        frame = SpatialFrame(float(d), res.coeffs1, res.coeffs2, roll, curve, sum(r.iterations for r in parts),
+                             sum(r.active for r in parts), time.perf_counter() - t0,
+                             settled=all(r.settled for r in parts),
+                             tip_coeffs1=None if tip is None else tip.coeffs1,
+                             tip_coeffs2=None if tip is None else tip.coeffs2)
         if certify:
             cert = certify3(problem, frame, frames[-1] if frames else None)
             if not cert.ok:
@@ -192,12 +227,12 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
     return tuple(frames)
 
 
-def spatial_nlp(family) -> SpatialExteriorNLP:
-    """The spatial exterior NLP of a mode family, built on first use and kept in the planar
-    planner's process-wide cache (:data:`snakeopt.planner._NLP_CACHE`, at most
+def spatial_nlp(family, free_end=False) -> SpatialExteriorNLP:
+    """The spatial exterior NLP of a mode family (``free_end``: the tip's), built on first use and
+    kept in the planar planner's process-wide cache (:data:`snakeopt.planner._NLP_CACHE`, at most
     :data:`snakeopt.planner.NLP_CACHE_SIZE` NLPs of either kind): building one (about 8 s) costs far
     more than a plan's steps."""
-    return cached_nlp(("spatial", family), lambda: SpatialExteriorNLP(family))
+    return cached_nlp(("spatial", family, bool(free_end)), lambda: SpatialExteriorNLP(family, free_end=free_end))
 
 
 def _coeffs(res):
@@ -205,14 +240,19 @@ def _coeffs(res):
     return np.concatenate([res.coeffs1, res.coeffs2])
 
 
-def _frame_curve(problem, z, depth):
+def _frame_curve(problem, z, depth, tip=None):
     """The backbone at ``depth`` from the base segment's coefficients z (shape (2 count,)): the
-    modal base segment, then the tunnel's interior turned by the roll it arrives with; (curve, roll)."""
+    modal base segment, then the tunnel's interior turned by the roll it arrives with, then the
+    free tip's modal segment from its coefficients ``tip`` (shape (2 count,)) where given (depth
+    past the tunnel's length; without it the curve ends at the exit); (curve, roll)."""
     n, l = problem.family.count, problem.length - depth
     base = ModalPiece3(problem.family, np.asarray(z[:n], dtype=float), np.asarray(z[n:], dtype=float), l)
     R_end = base.pose(np.array([l]))[0][0]
     roll = _roll(problem.base_frame @ R_end, problem.tunnel.pose(np.array(0.0))[0])
     pieces = (base, *_interior_pieces(problem.tunnel, depth, roll))
+    if tip is not None:
+        tip = np.asarray(tip, dtype=float)
+        pieces += (ModalPiece3(problem.family, tip[:n], tip[n:], depth - problem.tunnel.length),)
     return SpatialCurve(pieces, problem.base_point, problem.base_frame), roll
 
 
@@ -252,11 +292,11 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     - residual: the base segment's end position and tangent against the entrance's (<= RESIDUAL_TOL);
     - interior_offset: the largest distance of the interior's samples (257) from the centreline
       point at the same arc length into the tunnel, as in the plane (<= OFFSET_TOL; at least their
-      distance from the centreline);
+      distance from the centreline); the free tip past the exit has no end constraint;
     - clearance: the backbone's distance from the obstacles, certified between samples by
       :func:`lipschitz_minimum` (>= margin - CLEARANCE_TOL3);
-    - wall_clearance: the base segment's distance from the tube wall (the same way) and the
-      interior's (width / 2 less its offset) (>= margin - CLEARANCE_TOL3);
+    - wall_clearance: the base segment's and the free tip's distance from the tube wall (the same
+      way) and the interior's (width / 2 less its offset) (>= margin - CLEARANCE_TOL3);
     - max_kappa: the largest |kappa| sampled (<= max_curvature (1 + KAPPA_RTOL));
     - self_clearance: half the smallest distance between two backbone points pi / K or more apart
       in arc length (K = max_curvature (1 + KAPPA_RTOL), or the largest |kappa| sampled without a
@@ -272,8 +312,10 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     residual = max(float(np.max(np.abs(x[0] - tunnel.entrance))),
                    float(np.linalg.norm(np.cross(R[0][:, 2], tunnel.direction))))
     interior_offset = 0.0
+    T = tunnel.length
+    tip = frame.depth > T
     if frame.depth > 0:
-        si = np.linspace(l, L, 257)
+        si = np.linspace(l, l + min(frame.depth, T), 257)
         # each material point against the centreline point at its own arc length into the tunnel:
         # the travelling wave itself, and an upper bound on the distance from the centreline
         interior_offset = float(np.max(np.linalg.norm(c.position(si) - tunnel.point(si - l), axis=1)))
@@ -284,6 +326,9 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
                                       CLEARANCE_TOL3 / 10)[0]
     wall = (lipschitz_minimum(c, lambda X: tube_wall_distance(tunnel, X), 0.0, l, floor, CLEARANCE_TOL3 / 10)[0]
             if l > 0 else math.inf)
+    if tip:
+        wall = min(wall, lipschitz_minimum(c, lambda X: tube_wall_distance(tunnel, X), l + T, L, floor,
+                                           CLEARANCE_TOL3 / 10)[0])
     if frame.depth > 0:
         wall = min(wall, tunnel.width / 2 - interior_offset)
     kap = float(np.max(np.linalg.norm(c.kappa(np.linspace(0.0, L, 4097)), axis=1)))
@@ -322,7 +367,8 @@ def embed_problem(problem, depth=None, steps=None) -> SpatialProblem:
     """A planar :class:`snakeopt.problem.Problem` with one tunnel as a spatial one in the plane x3 = 0.
 
     Circles become cylinders and polygons prisms, both 10 lengths tall about x3 = 0; the tunnel's arcs bend toward -n2 (planar kappa > 0) or +n2; the base frame is
-    :func:`snakeopt.curve3.planar_frame` of the base heading. The problem is ``planar``.
+    :func:`snakeopt.curve3.planar_frame` of the base heading; a goal (without a heading, under the
+    bending objective) keeps its position and weight. The problem is ``planar``.
     """
     if len(problem.tunnels) != 1:
         raise ValueError(f"embed_problem takes a problem with one tunnel, got {len(problem.tunnels)}")
@@ -338,7 +384,13 @@ def embed_problem(problem, depth=None, steps=None) -> SpatialProblem:
         else:
             obstacles.append(Prism(o.vertices, -H / 2, H / 2))
     d = problem.schedule.depth if depth is None else depth
+    g = problem.goal
+    if g is not None and g.heading is not None:
+        raise ValueError("embed_problem takes a goal without a heading (a spatial goal is a position)")
+    if problem.exterior.objective != "bending":
+        raise ValueError(f"embed_problem takes the bending objective, got {problem.exterior.objective!r}")
     return SpatialProblem(problem.length, problem.max_curvature, np.array([*problem.base_position, 0.0]),
                           planar_frame(problem.base_heading), tunnel, tuple(obstacles),
                           mode_family(problem.exterior.modes, problem.exterior.count),
-                          problem.backbone_clearance, steps or problem.schedule.steps, tuple(d), True, problem.name)
+                          problem.backbone_clearance, steps or problem.schedule.steps, tuple(d), True, problem.name,
+                          None if g is None else np.array([*g.position, 0.0]), 100.0 if g is None else float(g.weight))

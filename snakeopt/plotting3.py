@@ -70,7 +70,8 @@ def _axes3d(ax):
 
 
 def plot_spatial_field(problem, ax=None, clip=None):
-    """The tube (translucent) and the obstacles (solid; prisms clipped to x3 in ``clip``).
+    """The tube (translucent), the obstacles (solid; prisms clipped to x3 in ``clip``) and the free
+    tip's goal (a red star) where the problem has one.
 
     Returns the list of artists.
     """
@@ -91,6 +92,9 @@ def plot_spatial_field(problem, ax=None, clip=None):
         coll = Poly3DCollection(m.vertices[m.faces], facecolor="0.55", edgecolor="none", alpha=0.6)
         ax.add_collection3d(coll)
         artists.append(coll)
+    if getattr(problem, "goal", None) is not None:
+        g = problem.goal
+        artists += ax.plot([g[0]], [g[1]], [g[2]], marker="*", ms=11, color="tab:red", ls="none")
     return artists
 
 
@@ -121,10 +125,11 @@ def plot_spatial_maneuver(problem, frames, ax=None, every=None, samples=201):
 
 
 def scene_points(problem, reach=0.5):
-    """Points a picture of the problem should hold, shape (m, 3): the base, the tunnel's centreline
-    and the corners of the obstacles' bounding boxes, clipped to ``reach`` x the arm's length around
-    the base and tunnel (a tall prism does not shrink the picture)."""
-    core = np.vstack([problem.base_point, problem.tunnel.point(np.linspace(0.0, problem.tunnel.length, 50))])
+    """Points a picture of the problem should hold, shape (m, 3): the base, the tunnel's centreline,
+    the goal and the corners of the obstacles' bounding boxes, clipped to ``reach`` x the arm's
+    length around the base, tunnel and goal (a tall prism does not shrink the picture)."""
+    goal = [] if getattr(problem, "goal", None) is None else [problem.goal]
+    core = np.vstack([problem.base_point, problem.tunnel.point(np.linspace(0.0, problem.tunnel.length, 50)), *goal])
     lo, hi = core.min(axis=0) - reach * problem.length, core.max(axis=0) + reach * problem.length
     boxes = [np.clip(obstacle_mesh(o).bounds, lo, hi) for o in problem.obstacles]
     return np.vstack([core, *boxes])

@@ -17,7 +17,12 @@ The keys (README, "Spatial problem files"):
   ``mesh = { file }`` (an STL/OBJ/PLY/OFF file inside the problem file's folder);
 - ``[exterior]`` ``modes`` (fourier or legendre), ``count`` (>= 3), ``clearance`` (default 0.2 x the
   width), ``planar`` (hold kappa2 at zero; the problem must lie in the base's (n2, t) plane);
-- ``[schedule]`` ``steps``, ``depth`` = [start, end].
+- ``[schedule]`` ``steps``, ``depth`` = [start, end]; past the tunnel's length the tip leaves the
+  exit as a free exterior segment of length depth - tunnel length;
+- ``[goal]`` ``position`` [x1, x2, x3], ``weight`` (default 100, as in the plane): the free tip is
+  pulled toward the goal by the penalty (weight / L^3) |x(L) - goal|^2 beside its bending energy
+  (the planar tip's objective divided by L, so a planar file means what it meant); a goal needs a
+  schedule that takes the tip past the exit.
 """
 
 from __future__ import annotations
@@ -68,6 +73,8 @@ class SpatialProblem:
         First and last insertion depth; ``steps`` frames evenly between.
     planar : bool
         The problem lies in the plane of the base frame's n2 and t (kappa2 held at zero).
+    goal : ndarray, shape (3,), or None
+        Where the free tip (depth past the tunnel's length) is pulled, with ``goal_weight``.
     """
 
     length: float
@@ -82,6 +89,8 @@ class SpatialProblem:
     depth: tuple
     planar: bool = False
     name: str = "spatial"
+    goal: np.ndarray | None = None
+    goal_weight: float = 100.0
 
     def depths(self):
         """The depth of every frame, shape (steps,)."""
@@ -160,7 +169,7 @@ class _SpatialValidator(_Validator):
         return d, n
 
     def problem3(self, d):
-        top = ("name", "description", "manipulator", "base", "tunnels", "obstacles", "exterior", "schedule")
+        top = ("name", "description", "manipulator", "base", "tunnels", "obstacles", "exterior", "schedule", "goal")
         self.table(d, "", top, required=("name", "manipulator", "base", "tunnels", "schedule"), path="")
         name = self.name(d["name"])
         self.string(d.get("description", ""), "description")
@@ -203,9 +212,18 @@ class _SpatialValidator(_Validator):
         if d1 < d0 or (steps > 1 and d1 == d0) or (steps == 1 and d1 != d0):
             self.fail("schedule.depth", f"expected start < end for {steps} steps (start = end for one), found "
                       f"[{d0:g}, {d1:g}]")
-        if d1 > tunnel.length:
-            self.fail("schedule.depth[1]", f"expected at most the tunnel's length {tunnel.length:.6g} (the tip "
-                      f"segment past the exit is planar-only so far), found {d1:g}")
+        goal, weight = None, 100.0
+        if "goal" in d:
+            g = self.table(d["goal"], "goal", ("position", "weight"), required=("position",))
+            goal = self.vector(g["position"], "goal.position")
+            weight = self.number(g.get("weight", 100.0), "goal.weight", positive=True)
+            if not d1 > tunnel.length:
+                self.fail("goal", f"a goal pulls the free tip past the exit: expected schedule.depth[1] above the "
+                          f"tunnel's length {tunnel.length:.6g}, found {d1:g}")
+            off = abs(float((goal - base) @ base_frame[:, 0]))
+            if planar and off > 1e-9 * max(1.0, float(np.linalg.norm(goal - base))):
+                self.fail("goal.position", f"exterior.planar: expected the goal in the plane normal to base.normal, "
+                          f"found it {off:.3g} off it")
         chord = float(np.linalg.norm(tunnel.entrance - base))
         if length - d1 <= chord:
             self.fail("schedule.depth[1]", f"depth {d1:g} leaves a base segment of {length - d1:.6g}, not longer "
@@ -222,7 +240,7 @@ class _SpatialValidator(_Validator):
                 self.fail(f"obstacles[{i}]", f"the base is {at_base:.6g} from it, expected at least the clearance "
                           f"{margin:g}")
         return SpatialProblem(length, kmax, base, base_frame, tunnel, obstacles, mode_family(modes, count), margin,
-                              steps, (d0, d1), planar, name)
+                              steps, (d0, d1), planar, name, goal, weight)
 
     def in_plane(self, base, frame, tunnel):
         """``planar``: the entrance and the tunnel's direction in the base's (n2, t) plane, and every

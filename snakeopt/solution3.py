@@ -10,8 +10,9 @@ what space needs: per frame ``x3``, the frame vectors ``n1``, ``n2``, ``t`` (eac
 :mod:`snakeopt.curve3`), ``roll`` (the base segment's roll at the entrance,
 :meth:`snakeopt.tunnel3.SpatialTunnel.body_kappa`), ``active`` (how many obstacle rows held at the
 margin), and at the top ``dimension`` = 3, ``margin`` and ``max_curvature`` (what the certificates
-were held to). ``coefficients`` of the base segment are kappa1's then kappa2's. ``theta`` has no
-meaning in space and is absent. The README's "Spatial solution.json" table lists every key.
+were held to). ``coefficients`` of the base segment are kappa1's then kappa2's, and so are the
+free tip's (role ``tip``, the third segment, past the tunnel's exit: its modal piece is the curve's
+last). ``theta`` has no meaning in space and is absent. The README's "Spatial solution.json" table lists every key.
 
 Reading (:meth:`SpatialSolution.from_json`) checks every value's type and range, the lengths of
 every per-sample array, rebuilds each frame's curve from its ``curve`` table and requires the
@@ -125,6 +126,9 @@ class SpatialFrame:
     settled : bool
         The exterior's contacts settled within its rounds (False: certified clear, its optimality
         not settled to :data:`snakeopt.exterior3.SETTLED_RTOL`).
+    tip_coeffs1, tip_coeffs2 : ndarray, shape (count,), or None
+        The free tip's modal coefficients past the tunnel's exit (None before it); the curve's
+        last piece.
     """
 
     depth: float
@@ -137,6 +141,13 @@ class SpatialFrame:
     seconds: float = 0.0
     certificate: Certificate3 | None = None
     settled: bool = True
+    tip_coeffs1: np.ndarray | None = None
+    tip_coeffs2: np.ndarray | None = None
+
+    @property
+    def has_tip(self) -> bool:
+        """Whether the frame has a free tip past the tunnel's exit."""
+        return self.tip_coeffs1 is not None
 
 
 @dataclass(frozen=True)
@@ -185,11 +196,13 @@ class SpatialSolution:
             L, l = self.length, self.length - f.depth
             interior = f.depth > 0
             c = f.certificate
+            tip = [[*map(float, f.tip_coeffs1), *map(float, f.tip_coeffs2)]] if f.has_tip else []
             frames.append({
                 "index": k, "depth": float(f.depth), "phase": "insert",
-                "bounds": [0.0, l / L, 1.0] if interior else [0.0, 1.0],
-                **_layout(f.depth),
-                "coefficients": [[*map(float, f.coeffs1), *map(float, f.coeffs2)]] + ([[]] if interior else []),
+                "bounds": [0.0, l / L] + ([(L - f.curve.pieces[-1].length) / L] if f.has_tip else []) + [1.0]
+                if interior else [0.0, 1.0],
+                **_layout(f.depth, f.has_tip),
+                "coefficients": [[*map(float, f.coeffs1), *map(float, f.coeffs2)]] + ([[]] if interior else []) + tip,
                 "roll": float(f.roll),
                 "s": s.tolist(), "x1": x[:, 0].tolist(), "x2": x[:, 1].tolist(), "x3": x[:, 2].tolist(),
                 "n1": R[:, :, 0].tolist(), "n2": R[:, :, 1].tolist(), "t": R[:, :, 2].tolist(),
@@ -228,17 +241,19 @@ class SpatialSolution:
         for k, fr in enumerate(d["frames"]):
             path = f"frames[{k}]"
             _check_layout(fr, L, path)
-            curve = _curve_from_dict(fr["curve"], _at(path, "curve"), L, budget)
+            curve = _curve_from_dict(fr["curve"], _at(path, "curve"), L, budget, fr["roles"][-1:] == ["tip"])
             kmax.append(_check_samples(fr, curve, L, path))
             c = fr["certificate"]
             cert = None
             if c:
                 cert = Certificate3(**{key: _inf(c[key]) for key in _CERT_NUMBERS}, failures=tuple(c["failures"]),
                                     self_clearance=_inf(c["self_clearance"]) if "self_clearance" in c else math.nan)
-            base = curve.pieces[0]
+            base, end = curve.pieces[0], curve.pieces[-1] if fr["roles"][-1:] == ["tip"] else None
             frames.append(SpatialFrame(float(fr["depth"]), np.array(base.coeffs1), np.array(base.coeffs2),
                                        float(fr["roll"]), curve, fr["iterations"], fr["active"],
-                                       float(fr["seconds"]), cert, bool(fr["settled"])))
+                                       float(fr["seconds"]), cert, bool(fr["settled"]),
+                                       None if end is None else np.array(end.coeffs1),
+                                       None if end is None else np.array(end.coeffs2)))
         sol = cls(d["problem"], tuple(frames), L, float(d["margin"]), float(d["max_curvature"]), bool(d["success"]),
                   d["message"], float(d["seconds"]))
         if sol.success:
@@ -286,18 +301,19 @@ def _curve_dict(curve: SpatialCurve) -> dict:
             "pieces": [_piece_dict(p) for p in curve.pieces]}
 
 
-def _curve_from_dict(d, path, L, budget) -> SpatialCurve:
+def _curve_from_dict(d, path, L, budget, tip=False) -> SpatialCurve:
     """The frame's curve from its table, each piece checked before anything is built: a modal
-    base first, helices after, finite curvature of at most MAX_TURN3 radians over the base (so
-    at most MAX_TURN3 / PANEL_TURN Magnus panels), and the file's ``budget`` (a one-item list:
-    panels and pieces left) not overdrawn."""
+    base first, helices after (and with ``tip`` a modal tip last), finite curvature of at most
+    MAX_TURN3 radians over each modal piece (so at most MAX_TURN3 / PANEL_TURN Magnus panels), and
+    the file's ``budget`` (a one-item list: panels and pieces left) not overdrawn."""
     pieces = []
+    last = len(d["pieces"]) - 1
     for i, p in enumerate(d["pieces"]):
         at = _at(_at(path, "pieces"), i)
-        want = "modal" if i == 0 else "helix"
+        want = "modal" if i == 0 or (tip and i == last) else "helix"
         if p["type"] != want:
             _fail(_at(at, "type"), f"{want!r} (the base segment, the first piece, is modal; the interior's pieces "
-                  f"are helices)", _show(p["type"]))
+                  f"are helices" + ("; the free tip, the last, is modal)" if tip else ")"), _show(p["type"]))
         if want == "helix":
             for key in ("curvature", "torsion", "direction"):
                 if key not in p:
@@ -329,7 +345,7 @@ def _curve_from_dict(d, path, L, budget) -> SpatialCurve:
             k = np.hypot(*piece.kappa(np.linspace(0.0, piece.length, 257)).T)
         turn = float(np.max(k)) * piece.length
         if not turn <= MAX_TURN3:
-            _fail(at, f"a base segment turning at most {MAX_TURN3:g} radians (|kappa| x length)",
+            _fail(at, f"a modal segment turning at most {MAX_TURN3:g} radians (|kappa| x length)",
                   "not a finite number" if not math.isfinite(turn) else f"{turn:.4g}")
         pieces.append(piece)
         budget[0] -= piece.panels() + len(d["pieces"])
@@ -348,10 +364,12 @@ _PER_SAMPLE = ("x1", "x2", "x3", "kappa1", "kappa2", "n1", "n2", "t")
 _CERT_NUMBERS = ("residual", "interior_offset", "clearance", "wall_clearance", "max_kappa", "motion")
 
 
-def _layout(depth) -> dict:
-    """A frame's segments: the base, then the tunnel's interior where the depth is positive."""
-    n = 2 if depth > 0 else 1
-    return {"kinds": ["exterior", "interior"][:n], "roles": ["base", "tunnel"][:n], "indices": [-1, 0][:n]}
+def _layout(depth, tip=False) -> dict:
+    """A frame's segments: the base, then the tunnel's interior where the depth is positive, then
+    the free tip where it is past the exit."""
+    n = 3 if tip else 2 if depth > 0 else 1
+    return {"kinds": ["exterior", "interior", "exterior"][:n], "roles": ["base", "tunnel", "tip"][:n],
+            "indices": [-1, 0, -1][:n]}
 
 
 def _check_layout(fr, L, path):
@@ -364,18 +382,20 @@ def _check_layout(fr, L, path):
     if any(y <= x for x, y in zip(fr["s"], fr["s"][1:])):
         _fail(_at(path, "s"), "increasing values", "a value not above the one before")
     interior = fr["depth"] > 0
-    segments = _layout(fr["depth"])
+    tip = interior and fr["roles"] == ["base", "tunnel", "tip"]
+    segments = _layout(fr["depth"], tip)
     n = len(segments["kinds"])
     for key, want in segments.items():
         if fr[key] != want:
-            _fail(_at(path, key), f"{want} (depth {fr['depth']!r})", _show(fr[key]))
+            other = f", or {_layout(fr['depth'], True)[key]} with a free tip" if interior and not tip else ""
+            _fail(_at(path, key), f"{want} (depth {fr['depth']!r}){other}", _show(fr[key]))
     pieces = fr["curve"]["pieces"]
-    if interior != (len(pieces) > 1):
-        _fail(_at(_at(path, "curve"), "pieces"), "the base and the interior's pieces" if interior else
-              "the base alone (depth 0)", _show(pieces))
+    if interior != (len(pieces) > 1) or (tip and (len(pieces) < 3 or pieces[-1].get("type") != "modal")):
+        _fail(_at(_at(path, "curve"), "pieces"), "the base, the interior's pieces and the modal tip" if tip else
+              "the base and the interior's pieces" if interior else "the base alone (depth 0)", _show(pieces))
     if len(fr["coefficients"]) != n or (interior and fr["coefficients"][1] != []):
-        _fail(_at(path, "coefficients"), "the base's coefficients" + (", then [] for the interior" if interior else ""),
-              _show(fr["coefficients"]))
+        _fail(_at(path, "coefficients"), "the base's coefficients" + (", then [] for the interior" if interior else "")
+              + (", then the tip's" if tip else ""), _show(fr["coefficients"]))
     b = fr["bounds"]
     if len(b) != n + 1 or b[0] != 0.0 or b[-1] != 1.0 or any(y <= x for x, y in zip(b, b[1:])):
         _fail(_at(path, "bounds"), f"{n + 1} increasing values from 0 to 1", _show(b))
@@ -388,6 +408,13 @@ def _check_layout(fr, L, path):
               f"{(L - fr['depth']) / L!r} (its curve's base is {base['length']!r} long)", _show(b[1]))
     if base.get("type") == "modal" and fr["coefficients"][0] != [*base.get("coeffs1", []), *base.get("coeffs2", [])]:
         _fail(_at(_at(path, "coefficients"), 0), "the base piece's coeffs1 then coeffs2", "other values")
+    if tip:
+        end = pieces[-1]
+        if abs(b[2] * L - (L - end["length"])) > 1e-12 * max(1.0, L):
+            _fail(_at(path, "bounds"), f"the tip's start at (length - tip length) / length = "
+                  f"{(L - end['length']) / L!r} (its curve's tip is {end['length']!r} long)", _show(b[2]))
+        if fr["coefficients"][2] != [*end.get("coeffs1", []), *end.get("coeffs2", [])]:
+            _fail(_at(_at(path, "coefficients"), 2), "the tip piece's coeffs1 then coeffs2", "other values")
     for key in ("residual", "clearance"):
         c = fr["certificate"]
         if c and fr[key] != c.get(key):
@@ -490,9 +517,10 @@ _CERT3 = _Obj({}, {"residual": _NULLNUM, "interior_offset": _NULLNUM, "clearance
                    "failures": _Most(_Str(), 16)}, rules=_cert_rules)
 
 _SAMPLES = _Most(_BIG, MAX_SAMPLES3)
-_FRAME3 = _Obj({"index": _Int(), "depth": _Num(0, MAX_MAGNITUDE), "bounds": _Most(_Num(0, 1), 3, least=2),
-                "kinds": _Most(_Str(("exterior", "interior")), 2, least=1), "roles": _Most(_Str(("base", "tunnel")), 2),
-                "indices": _Most(_Int(lo=-1), 2), "coefficients": _Most(_Most(_BIG, 2 * MAX_COUNT3), 2),
+_FRAME3 = _Obj({"index": _Int(), "depth": _Num(0, MAX_MAGNITUDE), "bounds": _Most(_Num(0, 1), 4, least=2),
+                "kinds": _Most(_Str(("exterior", "interior")), 3, least=1),
+                "roles": _Most(_Str(("base", "tunnel", "tip")), 3),
+                "indices": _Most(_Int(lo=-1), 3), "coefficients": _Most(_Most(_BIG, 2 * MAX_COUNT3), 3),
                 "roll": _Num(-1e6, 1e6), "s": _Most(_Num(0, 1), MAX_SAMPLES3, least=2),
                 "x1": _SAMPLES, "x2": _SAMPLES, "x3": _SAMPLES, "kappa1": _SAMPLES, "kappa2": _SAMPLES,
                 "n1": _Most(_VEC3, MAX_SAMPLES3), "n2": _Most(_VEC3, MAX_SAMPLES3), "t": _Most(_VEC3, MAX_SAMPLES3),

@@ -256,3 +256,71 @@ def test_a_row_binds_only_with_a_multiplier_and_at_its_bound():
     fake = SimpleNamespace(n_eq=2, n_sense=0, n_kappa=0, n_rows=4, constraints=lambda z, p: g)
     assert _binding(fake, None, None, lam).tolist() == [False, True, False, False]
     assert _binding(fake, None, None, None).tolist() == [False] * 4
+
+
+# -- the free tip ------------------------------------------------------------------------------
+
+GOAL, GOAL_W = np.array([0.25, -0.2, 0.45]), 50.0
+
+
+@pytest.fixture(scope="module")
+def tip_nlp():
+    return SpatialExteriorNLP(FAM, free_end=True)
+
+
+def _tip_objective(z, goal=GOAL, w=GOAL_W):
+    """The free tip's objective by the numeric curve: bending energy plus w |x(L) - goal|^2."""
+    x = segment_curve(FAM, z[:6], z[6:], L, np.zeros(3), START_R).end_pose()[1]
+    return _energy(z) + w * float(np.sum((x - goal) ** 2))
+
+
+def test_a_free_tip_is_the_minimum_of_its_objective(tip_nlp):
+    # the second method: scipy's least squares (the objective is a sum of squares: the Cholesky
+    # factor of the Gram matrix and sqrt(w) (x(L) - goal)) over the numeric curve, from a cold start
+    from scipy.optimize import least_squares
+
+    res = solve_exterior3(tip_nlp, (), L, START_R, np.zeros(3), GOAL, [0.0, 0.0, 1.0], goal_weight=GOAL_W)
+    z = np.r_[res.coeffs1, res.coeffs2]
+    assert res.residual == 0.0 and res.active == 0
+    C = np.linalg.cholesky(FAM.energy_matrix(L)).T
+
+    def r(y):
+        x = segment_curve(FAM, y[:6], y[6:], L, np.zeros(3), START_R).end_pose()[1]
+        return np.r_[C @ y[:6], C @ y[6:], math.sqrt(GOAL_W) * (x - GOAL)]
+
+    ref = least_squares(r, np.zeros(12), xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+    f, f_ref = _tip_objective(z), _tip_objective(ref)
+    assert f <= f_ref * (1 + 1e-12)
+    assert math.isclose(f, f_ref, rel_tol=1e-9)
+    # stationary: central differences of the numeric objective (the Gram matrix has an eigenvalue
+    # of 1e-3 at this length, so the coefficients themselves agree only to about 1e-5)
+    h = 1e-5
+    grad = [(_tip_objective(z + h * e) - _tip_objective(z - h * e)) / (2 * h) for e in np.eye(12)]
+    assert np.max(np.abs(grad)) <= 1e-7
+    # without a goal the free tip is straight
+    straight = solve_exterior3(tip_nlp, (), L, START_R, np.zeros(3), GOAL, [0.0, 0.0, 1.0], z0=z)
+    assert np.max(np.abs(np.r_[straight.coeffs1, straight.coeffs2])) <= 1e-9
+
+
+def test_an_obstacle_binds_on_the_free_tip(tip_nlp):
+    margin = 0.005
+    free = solve_exterior3(tip_nlp, (), L, START_R, np.zeros(3), GOAL, [0.0, 0.0, 1.0], goal_weight=GOAL_W)
+    zf = np.r_[free.coeffs1, free.coeffs2]
+    c = segment_curve(FAM, zf[:6], zf[6:], L, np.zeros(3), START_R)
+    R, xm = c.pose(np.array([0.6 * L]))
+    sphere = Sphere(xm[0] + 0.04 * R[0][:, 0], 0.04)
+    assert sphere.signed_distance(c.position(np.linspace(0, L, 401))).min() < margin
+    res = solve_exterior3(tip_nlp, (sphere,), L, START_R, np.zeros(3), GOAL, [0.0, 0.0, 1.0], zf, margin=margin,
+                          goal_weight=GOAL_W)
+    z = np.r_[res.coeffs1, res.coeffs2]
+    assert res.active >= 1 and margin - 1e-9 <= res.clearance <= margin + 1e-6
+    x = segment_curve(FAM, z[:6], z[6:], L, np.zeros(3), START_R).position(np.linspace(0, L, 4001))
+    assert abs(sphere.signed_distance(x).min() - margin) < 1e-7
+    # SLSQP on the numeric curve with the clearance at 601 samples (a relaxation between them)
+    s = np.linspace(0, L, 601)
+    clear = {"type": "ineq", "fun": lambda y: sphere.signed_distance(
+        segment_curve(FAM, y[:6], y[6:], L, np.zeros(3), START_R).position(s)) - margin}
+    ref = minimize(_tip_objective, z, constraints=[clear], method="SLSQP", options={"ftol": 1e-14, "maxiter": 500})
+    assert ref.success, ref.message
+    f = _tip_objective(z)
+    assert f > _tip_objective(zf) and -1e-9 <= f - ref.fun <= 1e-6 * f

@@ -16,6 +16,8 @@ from snakeopt.planner3 import SpatialProblem, certify3, embed_problem, plan3, tu
 from snakeopt.problem import load_problem
 from snakeopt.tunnel3 import SpatialTunnel, helix, line, nearest_on_curve
 
+from conftest import ROOT
+
 FAM = mode_family("fourier", 6)
 
 
@@ -242,8 +244,8 @@ def test_the_spatial_nlp_is_built_once_per_family_and_the_cache_is_bounded(monke
     built = []
 
     class Light:  # stands for SpatialExteriorNLP, whose build takes seconds
-        def __init__(self, family):
-            built.append(family)
+        def __init__(self, family, free_end=False):
+            built.append(family if not free_end else (family, "free"))
 
     monkeypatch.setattr(planner3, "SpatialExteriorNLP", Light)
     monkeypatch.setattr(planner, "NLP_CACHE_SIZE", 2)
@@ -254,6 +256,83 @@ def test_the_spatial_nlp_is_built_once_per_family_and_the_cache_is_bounded(monke
     planner3.spatial_nlp(f5)
     planner3.spatial_nlp(f4)  # used again: now the newest
     planner3.spatial_nlp(f6)  # evicts f5, the oldest
-    assert list(planner._NLP_CACHE) == [("spatial", f4), ("spatial", f6)] and built == [f4, f5, f6]
+    assert list(planner._NLP_CACHE) == [("spatial", f4, False), ("spatial", f6, False)] and built == [f4, f5, f6]
     planner3.spatial_nlp(f5)
     assert built == [f4, f5, f6, f5] and len(planner._NLP_CACHE) == 2
+    # the free tip's NLP is another structure of the same family
+    planner3.spatial_nlp(f5, free_end=True)
+    assert built[-1] == (f5, "free") and planner3.spatial_nlp(f5) is planner._NLP_CACHE[("spatial", f5, False)]
+
+
+# -- the free tip past the exit -----------------------------------------------------------------
+
+#: problems/spatial/tube_exit_goal.toml: the free tip past the exit, its sphere held off in the last frames
+TIP = (ROOT / "problems" / "spatial" / "tube_exit_goal.toml").read_text()
+
+
+@pytest.fixture(scope="module")
+def tipped():
+    from snakeopt.problem3 import parse_spatial_problem
+
+    pb = parse_spatial_problem(TIP, "tip.toml")
+    return pb, plan3(pb)
+
+
+def test_the_free_tip_leaves_the_exit_and_is_held_off_an_obstacle(tipped):
+    pb, frames = tipped
+    T, L = pb.tunnel.length, pb.length
+    R_exit, x_exit = pb.tunnel.pose(np.array([T]))
+    tips = [f for f in frames if f.depth > T]
+    assert len(tips) == 9 and all(f.has_tip for f in tips) and not any(f.has_tip for f in frames if f.depth <= T)
+    assert all(f.certificate.ok for f in frames)
+    for f in tips:
+        # the tip starts where the tunnel ends, in its exit frame turned by the roll the base arrives with
+        R, x = f.curve.pose(np.array([L - f.depth + T]))
+        c, s = math.cos(f.roll), math.sin(f.roll)
+        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        assert np.allclose(x[0], x_exit[0], atol=1e-12, rtol=0)
+        assert np.allclose(R[0], R_exit[0] @ Rz, atol=1e-12, rtol=0)
+        assert f.curve.pieces[-1].length == pytest.approx(f.depth - T, abs=1e-15)
+    # the sphere holds the tip at the margin in the last frames (4, measured), the contact on the tip
+    held = [f for f in tips if f.active]
+    assert len(held) >= 3 and held[-1] is frames[-1]
+    for f in held:
+        s = np.linspace(L - f.depth + T, L, 2001)
+        d = pb.obstacles[0].signed_distance(f.curve.position(s))
+        assert abs(d.min() - pb.margin) <= 1e-6 and f.certificate.clearance >= pb.margin - 1e-9
+    # the goal pulls: the tip's end comes nearer to it at every step past the exit
+    gap = [np.linalg.norm(f.curve.end_pose()[1] - pb.goal) for f in tips]
+    assert all(b < a for a, b in zip(gap, gap[1:]))
+
+
+def test_the_certificate_finds_a_tip_in_the_tube_wall(tipped):
+    # a tip bent on a circle of half the tube's radius turns back onto the exit's rim circle
+    from snakeopt.planner3 import _frame_curve
+
+    pb, frames = tipped
+    f = frames[-1]
+    z = np.r_[f.coeffs1, f.coeffs2]
+    curl = np.zeros(12)
+    curl[0] = 2 / (pb.tunnel.width / 2)
+    curve = _frame_curve(pb, z, f.depth, curl)[0]
+    bad = certify3(pb, dataclasses.replace(f, curve=curve, tip_coeffs1=curl[:6], tip_coeffs2=curl[6:],
+                                           certificate=None))
+    assert bad.wall_clearance < 1e-3
+    assert any("tube wall" in m for m in bad.failures)
+
+
+def test_a_planar_goal_in_space_reproduces_the_planar_tip():
+    # problems/goal_reach.toml, its base turned by 0.05 rad: at its heading of 0 the two first
+    # shapes, mirror images, have the same energy (1e-13 apart) and the planners break the tie
+    # differently; turned, one is lower and both planners keep it
+    pb = dataclasses.replace(load_problem("problems/goal_reach.toml"), base_heading=0.05)
+    pb = pb.with_options(steps=6, depth=(0.2, 0.5))
+    planar = Planner(pb).plan()
+    frames = plan3(embed_problem(pb))
+    assert sum(f.has_tip for f in frames) == 4
+    s = np.linspace(0.0, pb.length, 401)
+    for f, g in zip(frames, planar.frames):
+        assert f.certificate.ok and [sg.role for sg in g.segments][-1] == ("tip" if f.has_tip else "tunnel")
+        x = f.curve.position(s)
+        assert np.allclose(x[:, :2], g.curve.position(s), atol=1e-10, rtol=0)
+        assert np.allclose(x[:, 2], 0.0, atol=1e-15, rtol=0)

@@ -54,3 +54,24 @@ def test_the_maneuver_draws_each_picked_backbone():
         x, y, z = line_.get_data_3d()
         assert np.allclose(np.c_[x, y, z], frames[i].curve.position(s), atol=1e-15, rtol=0)
     plt.close("all")
+
+
+def test_the_goal_is_drawn_and_in_view():
+    import dataclasses
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from snakeopt.plotting3 import plot_spatial_field, scene_points
+
+    fam = mode_family("fourier", 2)
+    pb = SpatialProblem(1.0, 30.0, np.zeros(3), np.eye(3), TUNNEL, (), fam, 0.01, 10, (0.0, 0.6), name="goal",
+                        goal=np.array([0.9, -0.7, 1.2]))
+    artists = plot_spatial_field(pb)
+    x, y, z = artists[-1].get_data_3d()
+    assert np.array_equal(np.c_[x, y, z], pb.goal[None]) and artists[-1].get_marker() == "*"
+    assert any(np.array_equal(p, pb.goal) for p in scene_points(pb))
+    assert not any(np.array_equal(p, pb.goal) for p in scene_points(dataclasses.replace(pb, goal=None)))
+    plt.close("all")

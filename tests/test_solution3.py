@@ -55,7 +55,7 @@ def _integrate(fr, L):
     (piece by piece from the curve table), an integration independent of the Magnus panels."""
     from snakeopt.solution3 import _curve_from_dict
 
-    curve = _curve_from_dict(fr["curve"], "curve", L, [10 ** 9])
+    curve = _curve_from_dict(fr["curve"], "curve", L, [10 ** 9], fr["roles"][-1:] == ["tip"])
     R0, x0 = np.array(fr["curve"]["frame"]), np.array(fr["curve"]["origin"])
 
     def rhs(s, y):
@@ -189,7 +189,7 @@ BAD = [
     ("a span of 1e-300", _base(0, family="paper-pair", coeffs1=[1e12, 0.0], coeffs2=[0.0, 0.0], span=1e-300),
      r"^frames\[0\]\.curve\.pieces\[0\]\.span: expected at least 1e-09 x the length"),
     ("a base turning 1e8 radians", _base(0, coeffs1=[1e8] * 6),
-     r"^frames\[0\]\.curve\.pieces\[0\]: expected a base segment turning at most 204\.8 radians"),
+     r"^frames\[0\]\.curve\.pieces\[0\]: expected a modal segment turning at most 204\.8 radians"),
     ("kappa above the bound", _set(["frames", 2, "certificate", "max_kappa"], 30.001),
      r"^frames\[2\]\.certificate\.max_kappa: expected <= max_curvature 30"),
     ("a jump between frames", _set(["frames", 2, "certificate", "motion"], 10.5),
@@ -259,3 +259,51 @@ def test_each_reader_points_to_the_other(solved, tmp_path):
     path.write_text(json.dumps(_edit(solved[2], _set(["frames", 0, "x1"], "x"))))
     with pytest.raises(ValueError, match=r"solution\.json: frames\[0\]\.x1: expected a list, found 'x'"):
         SpatialSolution.from_json(path)
+
+
+@pytest.fixture(scope="module")
+def tipped():
+    """Two frames past the exit of tests/test_planner3.py's tip problem (its sphere held off)."""
+    from snakeopt.problem3 import parse_spatial_problem
+    from test_planner3 import TIP
+
+    pb = dataclasses.replace(parse_spatial_problem(TIP, "tip.toml"), steps=2, depth=(0.3, 0.4))
+    sol = solve_spatial(pb)
+    return pb, sol, sol.to_dict()
+
+
+def test_a_free_tip_is_written_and_read_back(tipped, tmp_path):
+    pb, sol, d = tipped
+    assert all(f.has_tip for f in sol.frames)
+    fr = d["frames"][-1]
+    T, L = pb.tunnel.length, pb.length
+    assert fr["roles"] == ["base", "tunnel", "tip"] and fr["kinds"] == ["exterior", "interior", "exterior"]
+    assert fr["bounds"] == pytest.approx([0.0, (L - 0.4) / L, (L - 0.4 + T) / L, 1.0], abs=1e-15)
+    assert fr["coefficients"][2] == [*sol.frames[-1].tip_coeffs1, *sol.frames[-1].tip_coeffs2]
+    sol.to_json(tmp_path / "solution.json")
+    back = SpatialSolution.from_json(tmp_path / "solution.json")
+    assert back.to_dict() == d
+    for f, g in zip(sol.frames, back.frames):
+        assert np.array_equal(f.tip_coeffs1, g.tip_coeffs1) and np.array_equal(f.tip_coeffs2, g.tip_coeffs2)
+    # the samples, tip included, are the curve by solve_ivp
+    R, x = _integrate(fr, L)
+    assert np.allclose(np.stack([fr["x1"], fr["x2"], fr["x3"]], axis=1), x, atol=1e-10, rtol=0)
+    assert np.allclose(np.array(fr["t"]), R[:, :, 2], atol=1e-10, rtol=0)
+
+
+@pytest.mark.parametrize("fn,message", [
+    (_set(["frames", 1, "coefficients", 2, 0], lambda v: v + 1.0),
+     r"^frames\[1\]\.coefficients\[2\]: expected the tip piece's coeffs1 then coeffs2"),
+    (lambda e: [_set(["frames", 1, k], lambda v: v[:2])(e) for k in ("roles", "kinds", "indices")],
+     r"^frames\[1\]\.coefficients: expected the base's coefficients, then \[\] for the interior, found"),
+    (_set(["frames", 1, "bounds", 2], lambda v: v * 0.99), r"^frames\[1\]\.bounds: expected the tip's start"),
+    (_set(["frames", 1, "roles", 2], "tunnel"), r"^frames\[1\]\.kinds: expected \['exterior', 'interior'\] "
+     r"\(depth 0\.4\), or \['exterior', 'interior', 'exterior'\] with a free tip, found a list of 3"),
+    (_set(["frames", 1, "curve", "pieces", -1], lambda v: {"type": "helix", "length": v["length"], "curvature": 0.0,
+                                                           "torsion": 0.0, "direction": 0.0}),
+     r"^frames\[1\]\.curve\.pieces: expected the base, the interior's pieces and the modal tip"),
+], ids=["tip coefficients", "tip not in the layout", "tip bound", "tip role", "tip not modal"])
+def test_a_bad_tip_is_refused_in_one_line(tipped, fn, message):
+    with pytest.raises(ValueError, match=message) as info:
+        SpatialSolution.from_json(json.dumps(_edit(tipped[2], fn)))
+    assert "\n" not in str(info.value)
