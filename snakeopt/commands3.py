@@ -14,6 +14,8 @@ import os
 import sys
 import time
 
+import numpy as np
+
 from .errors import ProblemError
 from .outdir import OutputFolder, default_folder
 from .problem import check_limit
@@ -126,6 +128,9 @@ def spatial_summary(pb, sol, files, out, seconds) -> dict:
             "max_interior_deviation": max(c.interior_offset for c in certs),
             "max_kappa": max(c.max_kappa for c in certs), "max_curvature": pb.max_curvature, "margin": pb.margin,
             "steps_with_active_constraints": sum(1 for f in sol.frames if f.active),
+            # how near the free tip came to the goal in the last frame (null: no goal)
+            "goal_distance": None if pb.goal is None else
+            float(np.linalg.norm(sol.frames[-1].curve.end_pose()[1] - pb.goal)),
             "seconds_per_step": sum(f.seconds for f in sol.frames) / max(len(sol.frames), 1),
             "seconds_total": seconds, "out": out, "files": files}
 
@@ -140,6 +145,8 @@ def spatial_summary_text(d) -> str:
         f"  steps with active obstacle constraints   {d['steps_with_active_constraints']} of {d['steps']}",
         f"  interior deviation                       {d['max_interior_deviation']:.2e}",
         f"  largest |kappa|                          {d['max_kappa']:.4g}  (bound {d['max_curvature']:.4g})",
+        *([] if d.get("goal_distance") is None else
+          [f"  the tip's distance from the goal (last)  {d['goal_distance']:.4f}"]),
         f"  time per step                            {1e3 * d['seconds_per_step']:.1f} ms  "
         f"(total {d['seconds_total']:.1f} s)",
         f"  files in {d['out']}/: " + ", ".join(os.path.basename(f) for f in d["files"])])

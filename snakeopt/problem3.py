@@ -41,7 +41,7 @@ from .curve3 import lipschitz_minimum
 from .problem import _label, _one_line, _read_file, _short, _typename, _Validator, _walk, base_dimension, parse_toml
 from .tunnel3 import SpatialTunnel, arc, helix, line
 
-__all__ = ["SpatialProblem", "load_spatial_problem", "parse_spatial_problem", "is_spatial_file", "MAX_MESH_BYTES", "MAX_MESH_FACES",
+__all__ = ["SpatialProblem", "load_spatial_problem", "parse_spatial_problem", "spatial_problem_from_dict", "is_spatial_file", "MAX_MESH_BYTES", "MAX_MESH_FACES",
            "MAX_POLYHEDRON_POINTS"]
 
 #: Largest mesh file read (bytes) and most triangles all mesh obstacles of a problem may hold.
@@ -136,8 +136,15 @@ def is_spatial_file(path) -> bool:
 
 def parse_spatial_problem(text: str, source: str = "<string>", folder=None) -> SpatialProblem:
     """Parse and validate spatial problem-file text; mesh files are read from ``folder``."""
-    data = parse_toml(text, source)
+    return spatial_problem_from_dict(parse_toml(text, source), source, folder)
+
+
+def spatial_problem_from_dict(data, source: str = "<dict>", folder=None) -> SpatialProblem:
+    """Validate an already-parsed spatial problem table (the dict ``tomllib`` gives for a file);
+    mesh files are read from ``folder``."""
     v = _SpatialValidator(source, folder)
+    if not isinstance(data, dict):
+        v.fail("", f"expected a table, found {_typename(data)}")
     _walk(data, v.fail)  # nesting, integers beyond 2**53, non-string keys: the planar loader's checks
     if base_dimension(data) == 2:
         v.fail("base.position", "a planar problem (base.position has 2 coordinates): load it with "

@@ -9,6 +9,13 @@ ROOT = Path(__file__).resolve().parent.parent
 PROBLEMS = sorted((ROOT / "problems").glob("*.toml"))
 
 
+def gated(paths, keep):
+    """``paths`` as pytest parameters (ids their stems), those whose stem is not in ``keep``
+    marked ``gate``: the suite (the README's test command) plans the kept ones; ``.ci/run`` runs
+    the rest after it (``pytest -m gate``), so CI still checks every one."""
+    return [pytest.param(p, id=p.stem, marks=() if p.stem in keep else pytest.mark.gate) for p in paths]
+
+
 @pytest.fixture(scope="session")
 def problem_files():
     return PROBLEMS

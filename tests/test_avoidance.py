@@ -81,9 +81,11 @@ def _planted_case(rng):
     raise RuntimeError("no planted case")
 
 
-def test_planted_solutions_are_found_and_certified():
+def _planted_run(cases):
+    """The first ``cases`` planted cases of the seeded sequence, each solved and, where solved,
+    checked independently; (solved count, failures)."""
     rng = np.random.default_rng(20261213)
-    cases, ok, failures = 200, 0, []
+    ok, failures = 0, []
     for k in range(cases):
         planted, end, kmax, free, obs = _planted_case(rng)
         try:
@@ -106,6 +108,20 @@ def test_planted_solutions_are_found_and_certified():
         free_here = solve_exterior(_nlp(False), geo0, spec0, res.coeffs)[0]
         assert res.objective >= free_here.objective - 1e-9 * free_here.objective
         ok += 1
+    return ok, failures
+
+
+def test_the_first_planted_solutions_are_found_and_certified():
+    # the suite's share of the statistic below: its first 12 cases (measured: all 12 solved)
+    ok, failures = _planted_run(12)
+    assert ok == 12, failures
+
+
+@pytest.mark.gate
+def test_planted_solutions_are_found_and_certified():
+    # 200 cases, about 340 s: a gate test (.ci/run runs it after the suite)
+    cases = 200
+    ok, failures = _planted_run(cases)
     rate = ok / cases
     print(f"planted-solution success rate {rate:.3f} ({ok}/{cases}); failures: {failures}")
     # the binding-constraints issue asks for 98 %; measured 99.5 % (199/200) with these two starts

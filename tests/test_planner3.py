@@ -8,7 +8,6 @@ import pytest
 
 from snakeopt.curve3 import HelixPiece, SpatialCurve
 from snakeopt.errors import PlanningError
-from snakeopt.exterior3 import SpatialExteriorNLP
 from snakeopt.modes import J0_FIRST_ZERO, inverse_j0, mode_family
 from snakeopt.obstacle3 import Sphere
 from snakeopt.planner import Planner
@@ -23,7 +22,10 @@ FAM = mode_family("fourier", 6)
 
 @pytest.fixture(scope="module")
 def nlp():
-    return SpatialExteriorNLP(FAM)
+    # the process-wide one that plan3 builds for these problems' family anyway (8 s a build)
+    from snakeopt.planner3 import spatial_nlp
+
+    return spatial_nlp(FAM)
 
 
 def test_a_planar_problem_in_space_reproduces_the_planar_frames(nlp):

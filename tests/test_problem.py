@@ -172,10 +172,9 @@ WEIRD = st.one_of(st.none(), st.booleans(), st.integers(-10**9, 10**9),
 LIBRARY = [tomllib.loads(p.read_text()) for p in PROBLEMS]
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
-@given(which=st.integers(0, len(LIBRARY) - 1), data=st.data())
-def test_mutated_files_are_valid_or_rejected(which, data):
-    d = copy.deepcopy(LIBRARY[which])
+def mutate(d, data):
+    """One to three mutations of the parsed file ``d`` in place (delete a key or item, replace it
+    with a WEIRD value, scale a number), drawn from hypothesis's ``data``."""
     for _ in range(data.draw(st.integers(1, 3))):
         paths = _paths(d)
         if not paths:
@@ -190,6 +189,13 @@ def test_mutated_files_are_valid_or_rejected(which, data):
             parent[key] = data.draw(WEIRD)
         elif isinstance(parent[key], (int, float)) and not isinstance(parent[key], bool):
             parent[key] = parent[key] * data.draw(st.sampled_from([-1, 0, 0.5, 2, 10, 1e9]))
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+@given(which=st.integers(0, len(LIBRARY) - 1), data=st.data())
+def test_mutated_files_are_valid_or_rejected(which, data):
+    d = copy.deepcopy(LIBRARY[which])
+    mutate(d, data)
     try:
         problem_from_dict(d, "mutated.toml")
     except ProblemError as exc:

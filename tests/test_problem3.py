@@ -12,7 +12,7 @@ from snakeopt.planner3 import plan3
 from snakeopt.problem import load_problem
 from snakeopt.problem3 import load_spatial_problem, parse_spatial_problem
 
-from conftest import ROOT
+from conftest import ROOT, gated
 
 SPATIAL = sorted((ROOT / "problems" / "spatial").glob("*.toml"))
 
@@ -252,8 +252,10 @@ def test_the_planar_loader_refuses_a_spatial_file_in_one_line(tmp_path):
         load_problem(tmp_path / "s.toml")
 
 
-@pytest.mark.parametrize("path", SPATIAL, ids=[p.stem for p in SPATIAL])
+@pytest.mark.parametrize("path", gated(SPATIAL, {"pipe_elbows", "helical_tunnel"}))
 def test_library_problems_plan_certified_with_the_obstacle_active(path):
+    # the others (maze_out_of_plane 90 s, wing_box 58 s, tube_exit_goal, planned in
+    # tests/test_planner3.py too) are gate tests, and .ci/run solves every one at its own schedule
     pb = load_spatial_problem(path)
     frames = plan3(dataclasses.replace(pb, steps=16))
     assert all(f.certificate.ok for f in frames)
@@ -263,3 +265,34 @@ def test_library_problems_plan_certified_with_the_obstacle_active(path):
 
 def test_the_library_has_the_spatial_problems():
     assert {p.stem for p in SPATIAL} >= {"pipe_elbows", "helical_tunnel", "wing_box", "maze_out_of_plane"}
+
+
+# -- mutation properties (as tests/test_problem.py's for planar files) -------------------------
+
+def _mutation_library():
+    import tomllib
+
+    return [tomllib.loads(p.read_text()) for p in SPATIAL] + [tomllib.loads(VALID)]
+
+
+def test_mutated_spatial_files_are_valid_or_rejected_in_one_line():
+    import copy
+
+    from hypothesis import HealthCheck, given, settings, strategies as st
+
+    from snakeopt.problem3 import spatial_problem_from_dict
+    from test_problem import mutate
+
+    library = _mutation_library()
+
+    @settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+    @given(which=st.integers(0, len(library) - 1), data=st.data())
+    def check(which, data):
+        d = copy.deepcopy(library[which])
+        mutate(d, data)
+        try:
+            spatial_problem_from_dict(d, "mutated.toml", folder=ROOT / "problems" / "spatial")
+        except ProblemError as exc:
+            assert str(exc).startswith("mutated.toml: ") and "\n" not in str(exc)
+
+    check()

@@ -285,6 +285,13 @@ def test_a_free_tip_is_written_and_read_back(tipped, tmp_path):
     assert back.to_dict() == d
     for f, g in zip(sol.frames, back.frames):
         assert np.array_equal(f.tip_coeffs1, g.tip_coeffs1) and np.array_equal(f.tip_coeffs2, g.tip_coeffs2)
+    # snakeopt solve's summary: how near the tip came to the goal, from the file's last sample
+    from snakeopt.commands3 import spatial_summary, spatial_summary_text
+
+    summary = spatial_summary(pb, sol, [], "out", 1.0)
+    end = np.array([fr["x1"][-1], fr["x2"][-1], fr["x3"][-1]])
+    assert summary["goal_distance"] == pytest.approx(float(np.linalg.norm(end - pb.goal)), abs=1e-12)
+    assert "distance from the goal (last)  " in spatial_summary_text(summary)
     # the samples, tip included, are the curve by solve_ivp
     R, x = _integrate(fr, L)
     assert np.allclose(np.stack([fr["x1"], fr["x2"], fr["x3"]], axis=1), x, atol=1e-10, rtol=0)

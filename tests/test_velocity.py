@@ -10,7 +10,7 @@ from snakeopt.planner import Planner
 from snakeopt.problem import load_problem
 from snakeopt.velocity import add_velocities, exterior_rates, frame_velocity
 
-from conftest import PROBLEMS, ROOT
+from conftest import PROBLEMS, ROOT, gated
 
 
 def _frames_at(pb, depths_wanted):
@@ -56,7 +56,13 @@ def _depths(pb):
     return ds
 
 
-@pytest.mark.parametrize("path", PROBLEMS, ids=lambda p: p.stem)
+#: The problems whose velocities the suite checks against central differences; the others (the
+#: fields, bind_between, bind_pinch: about 135 s) are ``gate`` tests that .ci/run runs after it.
+VELOCITY_SUITE = {"paper_fig5", "paper_straight", "s_bend", "long_bend", "goal_reach", "multi_tunnel", "bind_goal",
+                  "bind_kappa", "bind_tip_kappa", "field_two", "field_maze"}
+
+
+@pytest.mark.parametrize("path", gated(PROBLEMS, VELOCITY_SUITE))
 def test_velocity_matches_central_differences(path):
     pb = load_problem(path)
     assert pb.exterior.objective == "bending"
