@@ -263,7 +263,7 @@ class SpatialExteriorNLP:
         """The parameter vector of one solve, shape (n_params,). A free end's target point is the
         goal and its tangent is not used."""
         P, F, E = self.panels, self.planes, self.exchange
-        tT = np.asarray(target_tangent, dtype=float)
+        tT = np.array([0.0, 0.0, 1.0]) if self.free_end else np.asarray(target_tangent, dtype=float)
         tT = tT / np.linalg.norm(tT)
         parts = {
             "length": [float(length)], "R0": np.asarray(start_rotation, dtype=float).reshape(9),
@@ -529,9 +529,11 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
         # the re-linearization): the segment is clear, its optimality not settled (settled = False)
         exhausted = True
     R_end, x_end = curve.end_pose()
-    tT = np.asarray(target_tangent, dtype=float) / np.linalg.norm(target_tangent)
-    residual = 0.0 if nlp.free_end else max(float(np.max(np.abs(x_end - np.asarray(target_point, dtype=float)))),
-                                            float(np.max(np.abs(end_normals(tT) @ R_end[:, 2]))))
+    residual = 0.0
+    if not nlp.free_end:
+        tT = np.asarray(target_tangent, dtype=float) / np.linalg.norm(target_tangent)
+        residual = max(float(np.max(np.abs(x_end - np.asarray(target_point, dtype=float)))),
+                       float(np.max(np.abs(end_normals(tT) @ R_end[:, 2]))))
     active = int(np.sum(_binding(nlp, z, p, lam)))
     offset = np.concatenate([p[nlp.layout["xT"]] - np.asarray(target_point, dtype=float), p[nlp.layout["eshift"]]])
     return SpatialExteriorResult(z[:n].copy(), z[n:].copy(), True, status, iters, residual, clearance, active, rnd,

@@ -37,12 +37,12 @@ from .modes import mode_family
 from .obstacle3 import Cylinder, Prism, nearest_distance
 from .planner import cached_nlp
 from .problem3 import SpatialProblem
-from .solution3 import (CLEARANCE_TOL3, KAPPA_RTOL, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3, SpatialFrame,
-                        SpatialSolution)
+from .solution3 import (CLEARANCE_TOL3, KAPPA_RTOL, MIN_SPAN, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3,
+                        SpatialFrame, SpatialSolution)
 from .tunnel3 import SpatialTunnel, arc, line, nearest_on_curve
 
 __all__ = ["SpatialProblem", "SpatialFrame", "Certificate3", "SpatialSolution", "plan3", "solve_spatial", "certify3",
-           "embed_problem", "spatial_nlp", "tube_wall_distance", "RESIDUAL_TOL", "CLEARANCE_TOL3"]
+           "embed_problem", "spatial_nlp", "frame_depths", "tube_wall_distance", "RESIDUAL_TOL", "CLEARANCE_TOL3"]
 
 
 def _roll(R_end, R_tunnel):
@@ -114,7 +114,9 @@ def solve_spatial(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None
 def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certify=True, progress=None):
     """Plan the insertion: one certified :class:`SpatialFrame` per depth.
 
-    ``progress(k, n)``, when given, is called after frame k of n.
+    ``progress(k, n)``, when given, is called after frame k of n. ``nlp`` is the base segment's;
+    the free tip's is :func:`spatial_nlp` ``(family, free_end=True)``. The depths are
+    :func:`frame_depths`.
 
     A warm step that fails is halved (:func:`snakeopt.continuation.continue_in_depth`); a step
     whose motion stands out from the step before's is screened for a jump
@@ -129,12 +131,15 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
     nlp = nlp or spatial_nlp(problem.family)
     tunnel, L, T = problem.tunnel, problem.length, problem.tunnel.length
     frames = []
-    depths = problem.depths()
+    depths = frame_depths(problem)
 
     def solve(d, z0, lam0=None, offset=None):
-        return solve_exterior3(nlp, problem.obstacles, L - d, problem.base_frame, problem.base_point, tunnel.entrance,
-                               tunnel.direction, z0, margin=problem.margin, kmax=problem.max_curvature,
-                               planar=problem.planar, lam0=lam0, offset=offset)
+        try:
+            return solve_exterior3(nlp, problem.obstacles, L - d, problem.base_frame, problem.base_point,
+                                   tunnel.entrance, tunnel.direction, z0, margin=problem.margin,
+                                   kmax=problem.max_curvature, planar=problem.planar, lam0=lam0, offset=offset)
+        except PlanningError as exc:
+            raise PlanningError(f"segment base: {exc}") from None
 
     def solve_tip(d, base, tip0):
         # the free tip from the exit frame the base segment's roll gives the interior: warm from
@@ -204,9 +209,9 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
                     screen_jump(warm, rate, d0, last, d, state, moved, MOTION_TOL)
                 previous_rate = moved
         except PlanningError as exc:
+            # a solve names its segment; a motion refused or a jump is the whole backbone's
             msg = str(exc)
-            where = "" if msg.startswith("segment tip") else \
-                "segments base and tip: " if d > T and "jumps" in msg else "segment base: "
+            where = "" if msg.startswith("segment") else "segments base and tip: " if d > T else "segment base: "
             raise PlanningError(f"step {k} (depth {d:.6g}), {where}{msg}") from None
         res, tip = state
         curve, roll = shape(state, d)
@@ -225,6 +230,14 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         if progress is not None:
             progress(k + 1, len(depths))
     return tuple(frames)
+
+
+def frame_depths(problem: SpatialProblem):
+    """The depths of the frames, shape (steps,): the schedule's, with a depth less than
+    :data:`snakeopt.solution3.MIN_SPAN` x L past the tunnel's exit put at the exit (a tip shorter
+    than that is the rounding of ``linspace``, e.g. 0.30000000000000004 for an exit at 0.3)."""
+    d, T = problem.depths(), problem.tunnel.length
+    return np.where((d > T) & (d - T <= MIN_SPAN * problem.length), T, d)
 
 
 def spatial_nlp(family, free_end=False) -> SpatialExteriorNLP:
@@ -313,7 +326,7 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
                    float(np.linalg.norm(np.cross(R[0][:, 2], tunnel.direction))))
     interior_offset = 0.0
     T = tunnel.length
-    tip = frame.depth > T
+    tip = frame.has_tip
     if frame.depth > 0:
         si = np.linspace(l, l + min(frame.depth, T), 257)
         # each material point against the centreline point at its own arc length into the tunnel:
@@ -369,6 +382,12 @@ def embed_problem(problem, depth=None, steps=None) -> SpatialProblem:
     Circles become cylinders and polygons prisms, both 10 lengths tall about x3 = 0; the tunnel's arcs bend toward -n2 (planar kappa > 0) or +n2; the base frame is
     :func:`snakeopt.curve3.planar_frame` of the base heading; a goal (without a heading, under the
     bending objective) keeps its position and weight. The problem is ``planar``.
+
+    Raises
+    ------
+    ValueError
+        The problem has several tunnels, a goal with a heading, or an objective other than
+        ``bending`` (the spatial NLP minimizes the bending energy alone).
     """
     if len(problem.tunnels) != 1:
         raise ValueError(f"embed_problem takes a problem with one tunnel, got {len(problem.tunnels)}")

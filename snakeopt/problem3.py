@@ -66,7 +66,7 @@ class SpatialProblem:
     obstacles : tuple
         :mod:`snakeopt.obstacle3` obstacles.
     family : ModeFamily
-        The base segment's modes (both bending directions).
+        The exterior segments' modes (the base's and the free tip's; both bending directions).
     margin : float
         Clearance the backbone keeps from obstacles and the tube's wall.
     depth : (float, float)
@@ -74,7 +74,9 @@ class SpatialProblem:
     planar : bool
         The problem lies in the plane of the base frame's n2 and t (kappa2 held at zero).
     goal : ndarray, shape (3,), or None
-        Where the free tip (depth past the tunnel's length) is pulled, with ``goal_weight``.
+        Where the free tip (depth past the tunnel's length) is pulled.
+    goal_weight : float
+        The goal's weight w: the tip's objective is its bending energy plus (w / L^3) |x(L) - goal|^2.
     """
 
     length: float

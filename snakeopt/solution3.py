@@ -16,7 +16,7 @@ last). ``theta`` has no meaning in space and is absent. The README's "Spatial so
 
 Reading (:meth:`SpatialSolution.from_json`) checks every value's type and range, the lengths of
 every per-sample array, rebuilds each frame's curve from its ``curve`` table and requires the
-samples to be that curve's (:data:`SAMPLE_TOL`), the base coefficients to be the curve's, and, when
+samples to be that curve's (:data:`SAMPLE_TOL`), the base's and the tip's coefficients to be the curve's, and, when
 ``success`` is true, every certificate to pass at the file's own margin and curvature bound. The
 curve is the source of truth; the samples are there for readers without snakeopt.
 """
@@ -54,8 +54,8 @@ KAPPA_RTOL = 1e-6
 #: Largest motion (material-point displacement per unit depth) of a certified frame: the planar
 #: certificate's (:data:`snakeopt.certify.TOLERANCES`).
 MOTION_TOL = 10.0
-#: Most pieces of a frame's curve: the base segment and a tunnel's most pieces.
-MAX_PIECES3 = 1 + 256
+#: Most pieces of a frame's curve: the base segment, a tunnel's most pieces and the free tip.
+MAX_PIECES3 = 2 + 256
 #: Most samples of a frame (a written file has SAMPLES3).
 MAX_SAMPLES3 = 4097
 #: Most modes a base segment may have per bending direction (the problem files' limit).
@@ -120,9 +120,10 @@ class SpatialFrame:
     roll : float
         The roll psi at the entrance: R_base(l) = R_tunnel(0) Rz(psi).
     curve : SpatialCurve
-        Base segment then the interior's pieces, s in [0, L].
-    active : int
-        Obstacle rows held at the margin by the exterior NLP.
+        Base segment, the interior's pieces, then the free tip's (past the exit), s in [0, L].
+    iterations, active : int
+        IPOPT iterations, and obstacle rows held at the margin, of the exterior NLPs (the base's
+        and the tip's together).
     settled : bool
         The exterior's contacts settled within its rounds (False: certified clear, its optimality
         not settled to :data:`snakeopt.exterior3.SETTLED_RTOL`).
@@ -374,7 +375,8 @@ def _layout(depth, tip=False) -> dict:
 
 def _check_layout(fr, L, path):
     """Before any curve is built: the arrays' lengths, the segments (base, then the tunnel where
-    the depth is positive) against the bounds, the depth and the curve table's pieces."""
+    the depth is positive, then the free tip where the lists have three entries) against the
+    bounds, the depth and the curve table's pieces."""
     m = len(fr["s"])
     for key in _PER_SAMPLE:
         if len(fr[key]) != m:
@@ -382,7 +384,7 @@ def _check_layout(fr, L, path):
     if any(y <= x for x, y in zip(fr["s"], fr["s"][1:])):
         _fail(_at(path, "s"), "increasing values", "a value not above the one before")
     interior = fr["depth"] > 0
-    tip = interior and fr["roles"] == ["base", "tunnel", "tip"]
+    tip = interior and any(len(fr[key]) == 3 for key in ("kinds", "roles", "indices"))
     segments = _layout(fr["depth"], tip)
     n = len(segments["kinds"])
     for key, want in segments.items():

@@ -307,6 +307,37 @@ def test_the_free_tip_leaves_the_exit_and_is_held_off_an_obstacle(tipped):
     assert all(b < a for a, b in zip(gap, gap[1:]))
 
 
+def test_a_depth_a_rounding_past_the_exit_is_at_the_exit():
+    # linspace(0.1, 0.5, 3)[1] = 0.30000000000000004 past an exit at 0.3: a tip of 5.6e-17, below the
+    # span a solution.json modal piece may have (MIN_SPAN x L); 1e-9 x L past it, a tip
+    from snakeopt.planner3 import frame_depths
+    from snakeopt.solution3 import MIN_SPAN
+
+    tunnel = SpatialTunnel([0.0, 0.0, 0.4], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], 0.05, (line(0.3),))
+    pb = SpatialProblem(1.0, 30.0, np.zeros(3), np.eye(3), tunnel, (), FAM, 0.01, 3, (0.1, 0.5))
+    assert pb.depths()[1] > 0.3
+    assert frame_depths(pb).tolist() == [0.1, 0.3, 0.5]
+    far = dataclasses.replace(pb, depth=(0.1, 0.5 + 4 * MIN_SPAN))
+    assert frame_depths(far)[1] == far.depths()[1] > 0.3 + MIN_SPAN
+
+
+def test_a_failed_tip_names_its_segment(tipped, monkeypatch):
+    import snakeopt.planner3 as planner3
+
+    real = planner3.solve_exterior3
+
+    def failing(nlp, *args, **kw):
+        if nlp.free_end:
+            raise PlanningError("exterior segment: IPOPT Restoration_Failed in round 1 (stand-in)")
+        return real(nlp, *args, **kw)
+
+    monkeypatch.setattr(planner3, "solve_exterior3", failing)
+    pb = dataclasses.replace(tipped[0], steps=1, depth=(0.3, 0.3))
+    with pytest.raises(PlanningError, match=r"^step 0 \(depth 0\.3\), segment tip \(free end\): exterior segment: "
+                                            r"IPOPT Restoration_Failed"):
+        plan3(pb)
+
+
 def test_the_certificate_finds_a_tip_in_the_tube_wall(tipped):
     # a tip bent on a circle of half the tube's radius turns back onto the exit's rim circle
     from snakeopt.planner3 import _frame_curve

@@ -264,7 +264,8 @@ def test_library_problems_plan_certified_with_the_obstacle_active(path):
 
 
 def test_the_library_has_the_spatial_problems():
-    assert {p.stem for p in SPATIAL} >= {"pipe_elbows", "helical_tunnel", "wing_box", "maze_out_of_plane"}
+    assert {p.stem for p in SPATIAL} >= {"pipe_elbows", "helical_tunnel", "wing_box", "maze_out_of_plane",
+                                         "tube_exit_goal"}
 
 
 # -- mutation properties (as tests/test_problem.py's for planar files) -------------------------

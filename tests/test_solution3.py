@@ -304,13 +304,22 @@ def test_a_free_tip_is_written_and_read_back(tipped, tmp_path):
     (lambda e: [_set(["frames", 1, k], lambda v: v[:2])(e) for k in ("roles", "kinds", "indices")],
      r"^frames\[1\]\.coefficients: expected the base's coefficients, then \[\] for the interior, found"),
     (_set(["frames", 1, "bounds", 2], lambda v: v * 0.99), r"^frames\[1\]\.bounds: expected the tip's start"),
-    (_set(["frames", 1, "roles", 2], "tunnel"), r"^frames\[1\]\.kinds: expected \['exterior', 'interior'\] "
-     r"\(depth 0\.4\), or \['exterior', 'interior', 'exterior'\] with a free tip, found a list of 3"),
+    (_set(["frames", 1, "roles", 2], "tunnel"), r"^frames\[1\]\.roles: expected \['base', 'tunnel', 'tip'\] "
+     r"\(depth 0\.4\), found"),
+    (lambda e: [_set(["frames", 1, k], lambda v: v[:2])(e) for k in ("kinds", "indices")],
+     r"^frames\[1\]\.kinds: expected \['exterior', 'interior', 'exterior'\] \(depth 0\.4\), found"),
     (_set(["frames", 1, "curve", "pieces", -1], lambda v: {"type": "helix", "length": v["length"], "curvature": 0.0,
                                                            "torsion": 0.0, "direction": 0.0}),
      r"^frames\[1\]\.curve\.pieces: expected the base, the interior's pieces and the modal tip"),
-], ids=["tip coefficients", "tip not in the layout", "tip bound", "tip role", "tip not modal"])
+], ids=["tip coefficients", "tip not in the layout", "tip bound", "tip role", "tip roles alone", "tip not modal"])
 def test_a_bad_tip_is_refused_in_one_line(tipped, fn, message):
     with pytest.raises(ValueError, match=message) as info:
         SpatialSolution.from_json(json.dumps(_edit(tipped[2], fn)))
     assert "\n" not in str(info.value)
+
+
+def test_the_piece_cap_holds_the_longest_tunnel_and_the_tip():
+    # a file's curve may hold the base, a tunnel of the problem files' most pieces and the free tip
+    from snakeopt.problem import LIMITS
+
+    assert MAX_PIECES3 == 2 + LIMITS["pieces"]
