@@ -31,6 +31,7 @@ import numpy as np
 
 from .curve3 import HelixPiece, ModalPiece3, SpatialCurve
 from .modes import FAMILIES, mode_family
+from .problem import LIMITS
 from .solution import (MAX_FRAMES, MAX_MAGNITUDE, _at, _Bool, _fail, _Int, _List, _num, _Num, _Obj, _read_source,
                        _show, _Str, write_atomic)
 
@@ -55,7 +56,7 @@ KAPPA_RTOL = 1e-6
 #: certificate's (:data:`snakeopt.certify.TOLERANCES`).
 MOTION_TOL = 10.0
 #: Most pieces of a frame's curve: the base segment, a tunnel's most pieces and the free tip.
-MAX_PIECES3 = 2 + 256
+MAX_PIECES3 = 2 + LIMITS["pieces"]
 #: Most samples of a frame (a written file has SAMPLES3).
 MAX_SAMPLES3 = 4097
 #: Most modes a base segment may have per bending direction (the problem files' limit).
