@@ -62,7 +62,12 @@ def solve_spatial_command(args):
         t0 = time.perf_counter()
         step, close = _progress(quiet, pb.steps, f"planning {pb.name}")
         try:
-            sol = solve_spatial(pb, progress=step)
+            tell = not quiet and sys.stderr.isatty()
+            try:
+                sol = solve_spatial(pb, progress=step, note=(lambda m: print(f"building {m} ...", file=sys.stderr))
+                                    if tell else None)
+            except ProblemError as exc:  # a rule only the path can check (a goal before its end)
+                raise ProblemError(str(exc), path=args.file) from None
         finally:
             close()
         if not quiet and sys.stderr.isatty():
@@ -100,7 +105,7 @@ def _write_files(pb, sol, stage, gif):
     plot_spatial_field(pb, ax=ax)
     equal_limits(ax, [scene_points(pb)])
     ax.scatter(*pb.base_point, color="k", s=18, label="base")
-    ax.set_title(f"{pb.name}: obstacles and tunnel", parse_math=False)  # names are plain text
+    ax.set_title(f"{pb.name}: obstacles and tunnel{'s' if len(pb.tunnels) > 1 else ''}", parse_math=False)  # names are plain text
     save_figure(fig, os.path.join(stage, "obstacles.png"))
     fig = plt.figure(figsize=(7, 6.5))
     ax = fig.add_subplot(projection="3d")
@@ -128,6 +133,9 @@ def spatial_summary(pb, sol, files, out, seconds) -> dict:
             "max_interior_deviation": max(c.interior_offset for c in certs),
             "max_kappa": max(c.max_kappa for c in certs), "max_curvature": pb.max_curvature, "margin": pb.margin,
             "steps_with_active_constraints": sum(1 for f in sol.frames if f.active),
+            # frames whose certified clearance is at the margin (1e-6): rows that hold, or an interior
+            # on a connector the planner built against the obstacle
+            "steps_at_margin": sum(1 for c in certs if c.clearance <= pb.margin + 1e-6),
             # how near the free tip came to the goal in the last frame (null: no goal)
             "goal_distance": None if pb.goal is None else
             float(np.linalg.norm(sol.frames[-1].curve.end_pose()[1] - pb.goal)),
@@ -142,7 +150,8 @@ def spatial_summary_text(d) -> str:
         f"  largest residual (end position, tangent) {d['max_residual']:.2e}",
         f"  smallest clearance from obstacles        {clear}  (margin {d['margin']:.4g})",
         f"  smallest clearance from the tube wall    {d['min_wall_clearance']:.4f}",
-        f"  steps with active obstacle constraints   {d['steps_with_active_constraints']} of {d['steps']}",
+        f"  steps with active obstacle constraints   {d['steps_with_active_constraints']} of {d['steps']}"
+        f"  ({d['steps_at_margin']} at the margin)",
         f"  interior deviation                       {d['max_interior_deviation']:.2e}",
         f"  largest |kappa|                          {d['max_kappa']:.4g}  (bound {d['max_curvature']:.4g})",
         *([] if d.get("goal_distance") is None else

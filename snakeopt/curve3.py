@@ -289,13 +289,22 @@ def embed_planar(curve: Curve) -> SpatialCurve:
     return SpatialCurve(tuple(pieces), origin, planar_frame(curve.heading))
 
 
-def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60):
+#: Points :func:`lipschitz_minimum` passes to its function at once (a distance to a centreline
+#: holds an array of points x 193 samples).
+LIPSCHITZ_CHUNK = 8192
+
+
+def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60, max_cells=400_000):
     """A certified lower bound of min fn(x(s)) over s in [a, b] for a 1-Lipschitz fn of the point.
 
     A distance to a set is 1-Lipschitz in space and |x'| = 1, so on [s0, s1] it is at least
     (f(s0) + f(s1) - (s1 - s0)) / 2. Intervals are halved while that bound is below ``floor`` and
     more than ``tol`` under the smallest value sampled. The bound is within ``tol`` of the true
-    minimum wherever the minimum is below ``floor``.
+    minimum wherever the minimum is below ``floor``, unless more than ``max_cells`` intervals are
+    left to halve (a curve that runs along the set's surface, where the value is flat near its
+    minimum): the bound is then the smallest of theirs, still a lower bound (conservative: a check
+    against it fails rather than passes). ``fn`` is evaluated :data:`LIPSCHITZ_CHUNK` points at a
+    time.
 
     Parameters
     ----------
@@ -325,8 +334,12 @@ def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60):
         if np.all(done):
             break
         lo, hi, fa, fb = lo[~done], hi[~done], fa[~done], fb[~done]
+        if lo.size > max_cells:
+            bound = min(bound, float(np.min(lb[~done])))
+            break
         mid = 0.5 * (lo + hi)
-        fm = fn(curve.position(mid))
+        fm = np.concatenate([fn(curve.position(mid[i:i + LIPSCHITZ_CHUNK]))
+                             for i in range(0, mid.size, LIPSCHITZ_CHUNK)])
         best = min(best, float(np.min(fm)))
         lo, hi = np.concatenate([lo, mid]), np.concatenate([mid, hi])
         fa, fb = np.concatenate([fa, fm]), np.concatenate([fm, fb])

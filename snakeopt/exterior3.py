@@ -302,14 +302,15 @@ class SpatialExteriorNLP:
         g = self.constraints(z, p)
         return float(max(0.0, np.max(np.concatenate([self._lbg - g, g - self._ubg]))))
 
-    def solve(self, p, z0, lam0=None, screen=True, planar=False):
+    def solve(self, p, z0, lam0=None, screen=True, planar=False, fallback=True):
         """IPOPT from ``z0`` (shape (2 count,)): (z, status, success, iterations, multipliers).
 
         With ``screen`` the NLP with only the end equations is tried first; its optimum, when it
         meets every inequality, is a KKT point of the whole NLP with zero inequality multipliers.
         With ``planar`` kappa2 is held at zero (the coefficients b fixed): the segment bends in the
         plane of its start frame's n2 and t alone. Where IPOPT stops on one of :data:`FALLBACK_ON`
-        it is run again from ``z0`` with :data:`FALLBACK_OPTIONS3`; the iterations are both runs'.
+        it is run again from ``z0`` with :data:`FALLBACK_OPTIONS3` (unless ``fallback`` is False: a
+        connector's scan of lengths); the iterations are both runs'.
         """
         n = self.family.count
         bounds = {}
@@ -335,7 +336,7 @@ class SpatialExteriorNLP:
         z = np.array(out["x"]).ravel()
         ok = bool(st.get("success")) and bool(np.all(np.isfinite(z))) and self.violation(z, p) <= 1e-8
         iters = int(st.get("iter_count", -1))
-        if not ok and st.get("return_status") in FALLBACK_ON:
+        if fallback and not ok and st.get("return_status") in FALLBACK_ON:
             # the monotone barrier at the warm mu stalls (steps of 1e-6 along a long Newton
             # direction): the same NLP from the same start with the adaptive barrier
             if self._fallback is None:
@@ -443,7 +444,7 @@ SETTLED_RTOL = 1e-9
 
 def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, start_point, target_point,
                     target_tangent, z0=None, margin=0.0, kmax=math.inf, max_rounds=24, tol=1e-9, planar=False,
-                    lam0=None, offset=None, goal_weight=0.0):
+                    lam0=None, offset=None, goal_weight=0.0, fallback=True):
     """Solve one spatial exterior segment with the clearance held between samples.
 
     Each round linearizes every obstacle at every clearance point (the panel ends and the exchange
@@ -455,7 +456,8 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
     on the obstacle rather than on a plane through an earlier shape's nearest point. With ``planar`` kappa2 is held at zero
     (:meth:`SpatialExteriorNLP.solve`). A free-ended NLP (the tip) takes the goal as
     ``target_point`` with ``goal_weight`` (its ``target_tangent`` is not used) and has no end
-    equations to correct: its residual is 0.
+    equations to correct: its residual is 0. ``fallback`` False skips IPOPT's second try
+    (:meth:`SpatialExteriorNLP.solve`): a scan that only needs to know a length fails fast.
 
     Returns
     -------
@@ -493,7 +495,7 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
                     slot = np.argmax(near[:, hit] == oi, axis=0)
                     rows[idx[hit], slot] = r
             p = nlp.with_rows(p, rows.reshape(-1, ROW3_WIDTH), tau)
-        z, status, ok, it, lam = nlp.solve(p, z, lam, screen=rnd == 1, planar=planar)
+        z, status, ok, it, lam = nlp.solve(p, z, lam, screen=rnd == 1, planar=planar, fallback=fallback)
         iters += it
         if not ok:
             raise PlanningError(f"exterior segment: IPOPT {status} in round {rnd} (constraint violation "

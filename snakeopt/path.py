@@ -22,7 +22,7 @@ from .curve import ArcPiece, ModalPiece
 from .errors import PlanningError, ProblemError
 from .pose import relative_pose
 
-__all__ = ["Leg", "build_path", "connector", "path_end", "check_path", "layout"]
+__all__ = ["Leg", "build_path", "connector", "connector_length", "path_end", "check_path", "layout"]
 
 
 @dataclass(frozen=True)
@@ -73,30 +73,61 @@ def connector(index, start, end, pos, solve, family):
     z, _ = relative_pose(start[0], start[1], end[0], end[1])
     chord = float(np.hypot(*z))
 
-    best = {}
-    rescue = [False]  # the scan first without the multistart's last resorts (seconds per infeasible length)
-
-    def energy(length, x0):
-        try:
-            res, _, _ = solve(length, start, end, x0=x0, label=f"connector {index}", fallback=x0 is None,
-                          rescue=rescue[0])
-        except PlanningError as exc:
-            best.setdefault("error", str(exc))
-            return math.inf, x0
+    def energy(length, x0, rescue):
+        res, _, _ = solve(length, start, end, x0=x0, label=f"connector {index}", fallback=x0 is None, rescue=rescue)
         x = res.coeffs
         return length * float(x @ family.energy_matrix(length) @ x), x
 
-    # the length minimizing the scale-free bending energy l * E(l): a coarse scan (warm-started
-    # from the short end, where the connector is nearly straight), then Brent's bounded method
+    length, x = connector_length(index, chord, energy)
+    # the final connector, solved once more at exactly this length
+    res, _, _ = solve(length, start, end, x0=x, label=f"connector {index}")
+    piece = ModalPiece(family, tuple(res.coeffs), length)
+    return Leg("connector", index, pos, length, (piece,), (np.asarray(start[0]), start[1]),
+               (np.asarray(end[0]), end[1]))
+
+
+def connector_length(index, chord, energy, patience=None):
+    """The length of connector ``index`` (between tunnels index and index + 1, ``chord`` apart)
+    minimizing the scale-free bending energy l * E(l), in any dimension: (length, coefficients
+    of the solve nearest it).
+
+    ``energy(length, x0, rescue)`` solves the exterior segment of that length (warm from
+    coefficients ``x0``, or cold with ``x0`` None; ``rescue``: with the last resorts) and returns
+    (l * E(l), coefficients), raising PlanningError where it fails. A coarse scan over 1.01 to 1.8
+    chords, warm-started from the short end, where the connector is nearly straight (again with
+    the last resorts when no length solves), then Brent's bounded method (scipy) between the
+    scan's neighbours of its best length, each solve warm from the nearest length solved so far.
+    With ``patience`` the scan stops after that many lengths in a row past its best that do not
+    improve on it (a failed length counts): the spatial planner's, where a length the obstacles
+    block costs IPOPT seconds.
+
+    Raises
+    ------
+    PlanningError
+        No length from 1.01 to 1.8 chords is feasible.
+    """
+    best = {}
+    rescue = [False]  # the scan first without the multistart's last resorts (seconds per infeasible length)
+
+    def value(length, x0):
+        try:
+            return energy(length, x0, rescue[0])
+        except PlanningError as exc:
+            best.setdefault("error", str(exc))
+            return math.inf, x0
+
     grid = chord * np.linspace(1.01, 1.8, 12)
     while True:
         vals, xs, x = [], [], None
         for length in grid:
-            f, xn = energy(length, x)
+            f, xn = value(length, x)
             vals.append(f)
             xs.append(xn)
             if math.isfinite(f):
                 x = xn
+            best_at = int(np.argmin(vals))
+            if patience is not None and math.isfinite(vals[best_at]) and len(vals) - 1 - best_at >= patience:
+                break
         if any(math.isfinite(v) for v in vals) or rescue[0]:
             break
         rescue[0] = True  # no length solved from the plain starts: again with the last resorts
@@ -105,27 +136,20 @@ def connector(index, start, end, pos, solve, family):
         raise PlanningError(f"step 0: connector between tunnels {index} and {index + 1}: no feasible "
                             f"connector of length {1.01 * chord:.4g} to {1.8 * chord:.4g} "
                             f"({best.get('error', 'solver failure')})")
-    # refined between the scan's neighbours of its best length by Brent's bounded method
-    # (scipy), each solve warm-started from the nearest length solved so far
-    solved = {float(grid[i]): xs[i] for i in range(len(grid)) if math.isfinite(vals[i])}
+    solved = {float(grid[i]): xs[i] for i in range(len(vals)) if math.isfinite(vals[i])}
 
     def refine(length):
         near = min(solved, key=lambda l: abs(l - length))
-        f, xn = energy(length, solved[near])
+        f, xn = value(length, solved[near])
         if math.isfinite(f):
             solved[float(length)] = xn
         return f
 
-    lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, len(grid) - 1)]
+    lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, len(vals) - 1)]
     opt = minimize_scalar(refine, bounds=(lo, hi), method="bounded",
                           options={"xatol": 1e-6 * chord, "maxiter": 60})
     length = float(opt.x) if math.isfinite(opt.fun) and opt.fun <= vals[j] else float(grid[j])
-    x = solved[min(solved, key=lambda l: abs(l - length))]
-    # the final connector, solved once more at exactly this length
-    res, _, _ = solve(length, start, end, x0=x, label=f"connector {index}")
-    piece = ModalPiece(family, tuple(res.coeffs), length)
-    return Leg("connector", index, pos, length, (piece,), (np.asarray(start[0]), start[1]),
-               (np.asarray(end[0]), end[1]))
+    return length, solved[min(solved, key=lambda l: abs(l - length))]
 
 
 def check_path(pb, legs):

@@ -1,23 +1,33 @@
-"""Spatial insertion through one tunnel: the base segment and the interior, stepped in depth.
+"""Spatial insertion through tunnels: the segments of eq 10 in space, stepped in depth.
 
-At insertion depth d the backbone s in [0, L] is the ``base`` exterior segment of length L - d
-from the base frame to the tunnel's entrance (the spatial eqs 11-12 of :mod:`snakeopt.exterior3`:
-end position and tangent, roll free) and the ``tunnel`` interior of length d, the tunnel's
-curvature as a travelling wave turned by the roll the base segment arrives with
-(:meth:`snakeopt.tunnel3.SpatialTunnel.body_kappa`). The first step tries the planar planner's
-cold starts and keeps the lowest bending energy; each later step starts IPOPT from the previous
-step's coefficients; every frame is certified (:func:`certify3`).
+At insertion depth d (the tip's arc length past the first entrance, along the tunnels and the
+connectors between them: the tip's path, :func:`spatial_path`) the backbone s in [0, L] is split
+as in the plane (:func:`snakeopt.path.layout`, the planar planner's own function):
 
-Past the tunnel's length T the tip leaves the exit as the ``tip``: a free-ended exterior segment of
-length d - T (:class:`snakeopt.exterior3.SpatialExteriorNLP` with ``free_end``) from the exit frame
-the roll gives the interior, its objective the bending energy plus the goal's penalty
-(goal_weight / L^3) |x(L) - goal|^2, the planar tip's objective over L. It is solved after the base
-segment at each depth (the base does not depend on it), warm from the previous step's tip and
-straight where it first appears.
+* ``base``: exterior, from the base frame to the first entrance, length L - d (the spatial eqs
+  11-12 of :mod:`snakeopt.exterior3`: end position and tangent, roll free);
+* ``tunnel``: interior, the tunnel's curvature as a travelling wave turned by the roll psi the
+  backbone arrives with (R = R_tunnel(0) Rz(psi); :meth:`snakeopt.tunnel3.SpatialTunnel.body_kappa`);
+* ``connector``: while the tip is between two tunnels, the travelling wave of the connector built
+  between them, turned by the roll of the tunnel before it;
+* ``between``: once the tip is in the next tunnel, the two-ended exterior segment from the arm's
+  exit frame to the next entrance (its end roll sets that tunnel's psi), first solved warm from the
+  turned connector, which is its optimum (the NLP is invariant under a roll of its start frame);
+* ``tip``: past the last exit, a free-ended exterior segment (:class:`snakeopt.exterior3.
+  SpatialExteriorNLP` with ``free_end``) from the exit frame, its objective the bending energy plus
+  the goal's penalty (goal_weight / L^3) |x(L) - goal|^2, the planar tip's objective over L; warm
+  from the previous step's tip and straight where it first appears.
 
-This is the spatial stepper for the base, tunnel and tip phases of one tunnel (problems from
-:mod:`snakeopt.problem3`); the connector and between segments and several tunnels are the planar
-planner's, still to be made dimension-generic (issue 15's notes say where this stands).
+Each segment is solved after the ones before it (it starts from the frame they arrive with). The
+first step tries the planar planner's cold starts for the base and keeps the lowest bending energy;
+each later step starts IPOPT from the previous step's coefficients; every frame is certified
+(:func:`certify3`). The connector is built once, before the steps, as the two-ended optimum between
+the two tunnels with the length minimizing l * int |kappa|^2 (:func:`snakeopt.path.connector_length`,
+the planar planner's search), so the motion is continuous where the tip enters the next tunnel.
+
+This is the spatial stepper for problems from :mod:`snakeopt.problem3`; it shares the planar
+planner's path layout, connector search, continuation and NLP cache, but not yet its stepper
+(issue 15's notes say where this stands).
 """
 
 from __future__ import annotations
@@ -30,10 +40,11 @@ import numpy as np
 
 from .continuation import continue_in_depth, screen_jump, stands_out
 from .curve3 import HelixPiece, ModalPiece3, SpatialCurve, lipschitz_minimum, planar_frame, self_distance
-from .errors import PlanningError
+from .errors import PlanningError, ProblemError
 from .exterior import initial_guess
 from .exterior3 import SpatialExteriorNLP, solve_exterior3
 from .modes import mode_family
+from .path import Leg, connector_length, layout, path_end
 from .obstacle3 import Cylinder, Prism, nearest_distance
 from .planner import cached_nlp
 from .problem3 import SpatialProblem
@@ -42,7 +53,7 @@ from .solution3 import (CLEARANCE_TOL3, KAPPA_RTOL, MIN_SPAN, MOTION_TOL, OFFSET
 from .tunnel3 import SpatialTunnel, arc, line, nearest_on_curve
 
 __all__ = ["SpatialProblem", "SpatialFrame", "Certificate3", "SpatialSolution", "plan3", "solve_spatial", "certify3",
-           "embed_problem", "spatial_nlp", "frame_depths", "tube_wall_distance", "RESIDUAL_TOL", "CLEARANCE_TOL3"]
+           "embed_problem", "spatial_nlp", "spatial_path", "frame_depths", "tube_wall_distance", "RESIDUAL_TOL", "CLEARANCE_TOL3"]
 
 
 def _roll(R_end, R_tunnel):
@@ -61,18 +72,20 @@ def _interior_pieces(tunnel, depth, roll):
     return out
 
 
-def _first_guesses(problem, length, periods=(1, 2, 3)):
+def _first_guesses(problem, length, periods=(1, 2, 3), start=None, target=None):
     """Buckled first guesses (:func:`snakeopt.exterior.initial_guess`, both branches of eq 8 for
     each number of periods, as the planar planner's cold starts) in the plane that holds the base
-    tangent and the entrance: the base frame turned about its tangent by psi so that the entrance
+    tangent and the entrance (or, given ``start`` = (R0, x0) and ``target`` = (point, direction),
+    the start frame's tangent and that target: a connector's): the base frame turned about its tangent by psi so that the entrance
     has no n1' component, each planar guess bending in (n2', t) as kappa1' (toward -n2'), then
     turned back, kappa = Rz(psi) (kappa1', 0). A planar problem has psi = 0. Where the entrance is
     on the base tangent's line every plane through it holds it: the guesses bend in the base's
     (n2, t) plane and, unless the problem is planar, also in its (n1, t) plane (a planar maze's walls
     are then left by its loops, out of their plane). Shape (k, 2 count)."""
-    R0 = problem.base_frame
-    d = R0.T @ (problem.tunnel.entrance - problem.base_point)
-    tT = R0.T @ problem.tunnel.direction
+    R0, x0 = (problem.base_frame, problem.base_point) if start is None else start
+    point, direction = (problem.tunnel.entrance, problem.tunnel.direction) if target is None else target
+    d = R0.T @ (point - x0)
+    tT = R0.T @ direction
     on_axis = math.hypot(d[0], d[1]) < 1e-12
     psis = [0.0] if problem.planar else [0.0, math.pi / 2] if on_axis else [math.atan2(-d[0], d[1])]
     out = []
@@ -96,27 +109,34 @@ def _energy(family, length, z):
     return float(z[:n] @ M @ z[:n] + z[n:] @ M @ z[n:])
 
 
-def solve_spatial(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, progress=None) -> SpatialSolution:
+def solve_spatial(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, progress=None,
+                  note=None) -> SpatialSolution:
     """Plan and certify every frame (:func:`plan3`) as a :class:`SpatialSolution` (what
-    ``snakeopt solve`` writes as solution.json).
+    ``snakeopt solve`` writes as solution.json), after the path (:func:`spatial_path`; ``note(message)``
+    is called before each connector is built).
 
     Raises
     ------
     PlanningError
+        As :func:`plan3`, or no connector is found (:func:`spatial_path`).
+    ProblemError
         As :func:`plan3`.
     """
     t0 = time.perf_counter()
-    frames = plan3(problem, nlp, certify=True, progress=progress)
+    legs = spatial_path(problem, nlp, progress=note)
+    frames = plan3(problem, nlp, certify=True, progress=progress, legs=legs)
+    path = tuple((g.kind, g.index, g.start, g.length) for g in legs) if len(legs) > 1 else ()
     return SpatialSolution(problem.name, frames, problem.length, problem.margin, problem.max_curvature, True,
-                           f"{len(frames)} frames planned and certified", time.perf_counter() - t0)
+                           f"{len(frames)} frames planned and certified", time.perf_counter() - t0, path)
 
 
-def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certify=True, progress=None):
+def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certify=True, progress=None, legs=None):
     """Plan the insertion: one certified :class:`SpatialFrame` per depth.
 
-    ``progress(k, n)``, when given, is called after frame k of n. ``nlp`` is the base segment's;
-    the free tip's is :func:`spatial_nlp` ``(family, free_end=True)``. The depths are
-    :func:`frame_depths`.
+    ``progress(k, n)``, when given, is called after frame k of n. ``nlp`` is the two-ended exterior
+    segments' (the base's, the connectors' and the between segments'); the free tip's is
+    :func:`spatial_nlp` ``(family, free_end=True)``. ``legs`` is the tip's path
+    (:func:`spatial_path`, built here when not given). The depths are :func:`frame_depths`.
 
     A warm step that fails is halved (:func:`snakeopt.continuation.continue_in_depth`); a step
     whose motion stands out from the step before's is screened for a jump
@@ -125,57 +145,85 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
     Raises
     ------
     PlanningError
-        An exterior solve fails (the message names the step and depth), the shape jumps (a snap:
-        the message names the two depths) or a frame fails its certificate.
+        An exterior solve fails (the message names the step, depth and segment), the shape jumps
+        (a snap: the message names the two depths) or a frame fails its certificate.
+    ProblemError
+        The schedule does not fit the path: a goal with a last depth not past the path's end, or a
+        last depth past the end that leaves no base segment.
     """
     nlp = nlp or spatial_nlp(problem.family)
-    tunnel, L, T = problem.tunnel, problem.length, problem.tunnel.length
+    L = problem.length
+    legs = spatial_path(problem, nlp) if legs is None else tuple(legs)
+    end = path_end(legs)
+    if problem.goal is not None and not problem.depth[1] > end:
+        raise ProblemError(f"a goal pulls the free tip past the last exit: expected schedule.depth[1] above the "
+                           f"path's length {end:.6g} (the tunnels and the connectors between them), found "
+                           f"{problem.depth[1]:g}", key="goal")
     frames = []
-    depths = frame_depths(problem)
+    depths = frame_depths(problem, legs)
 
     def solve(d, z0, lam0=None, offset=None):
+        t = problem.tunnels[0]
         try:
             return solve_exterior3(nlp, problem.obstacles, L - d, problem.base_frame, problem.base_point,
-                                   tunnel.entrance, tunnel.direction, z0, margin=problem.margin,
+                                   t.entrance, t.direction, z0, margin=problem.margin,
                                    kmax=problem.max_curvature, planar=problem.planar, lam0=lam0, offset=offset)
         except PlanningError as exc:
             raise PlanningError(f"segment base: {exc}") from None
 
-    def solve_tip(d, base, tip0):
-        # the free tip from the exit frame the base segment's roll gives the interior: warm from
-        # the previous step's tip, straight where the tip first appears
-        R, x = _frame_curve(problem, _coeffs(base), d)[0].end_pose()
-        goal, w = (problem.goal, problem.goal_weight / L**3) if problem.goal is not None else (x, 0.0)
+    def solve_segment(role, leg, R, x, d, warm, first):
+        # a between segment or the free tip from the frame (R, x) the backbone arrives with; warm
+        # from the previous step's, else from ``first`` (a between: the connector it replaces, turned
+        # by the roll; the tip: straight)
+        w = warm if warm is not None else None
+        z0 = _coeffs(w) if w is not None else first
+        lam0 = None if w is None else w.multipliers
         try:
-            return solve_exterior3(spatial_nlp(problem.family, free_end=True), problem.obstacles, d - T, R, x, goal,
-                                   R[:, 2], None if tip0 is None else _coeffs(tip0), margin=problem.margin,
-                                   kmax=problem.max_curvature, planar=problem.planar,
-                                   lam0=None if tip0 is None else tip0.multipliers, goal_weight=w)
+            if role == "tip":
+                goal, wt = (problem.goal, problem.goal_weight / L**3) if problem.goal is not None else (x, 0.0)
+                return solve_exterior3(spatial_nlp(problem.family, free_end=True), problem.obstacles, d - end, R, x,
+                                       goal, R[:, 2], z0, margin=problem.margin, kmax=problem.max_curvature,
+                                       planar=problem.planar, lam0=lam0, goal_weight=wt)
+            t = problem.tunnels[leg.index + 1]
+            return solve_exterior3(nlp, problem.obstacles, leg.length, R, x, t.entrance, t.direction, z0,
+                                   margin=problem.margin, kmax=problem.max_curvature, planar=problem.planar,
+                                   lam0=lam0, offset=None if w is None else w.offset)
         except PlanningError as exc:
-            raise PlanningError(f"segment tip (free end): {exc}") from None
+            name = "tip (free end)" if role == "tip" else f"between {leg.index}"
+            raise PlanningError(f"segment {name}: {exc}") from None
 
-    def advance(d, base, tip0=None):
-        # the state of a depth: (base result, tip result or None); the tip solved after the base,
-        # whose roll sets the exit frame it starts from
-        return base, (solve_tip(d, base, tip0) if d > T else None)
+    def advance(d, base, previous=None):
+        # the state of a depth: (base result, {between index: result}, tip result or None), each
+        # segment solved from the frame the backbone arrives with (the base's roll sets the first)
+        before = ({}, None) if previous is None else previous[1:]
+        solved = {}
+
+        def segment(role, leg, R, x, first):
+            key = "tip" if role == "tip" else leg.index
+            warm = before[1] if role == "tip" else before[0].get(leg.index)
+            solved[key] = solve_segment(role, leg, R, x, d, warm, first)
+            return _coeffs(solved[key])
+
+        _assemble(problem, legs, d, _coeffs(base), segment)
+        return base, {k: v for k, v in solved.items() if k != "tip"}, solved.get("tip")
 
     shapes = {}
 
     def shape(state, d):
-        # _frame_curve for the last few (state, depth): the branch screen and the frames share them
-        tip = None if state[1] is None else _coeffs(state[1])
-        key = (float(d), _coeffs(state[0]).tobytes(), None if tip is None else tip.tobytes())
+        # the curve of the last few (state, depth): the branch screen and the frames share them
+        key = (float(d), _coeffs(state[0]).tobytes(), tuple((k, _coeffs(v).tobytes()) for k, v in state[1].items()),
+               None if state[2] is None else _coeffs(state[2]).tobytes())
         if key not in shapes:
             if len(shapes) >= 4:
                 shapes.pop(next(iter(shapes)))
-            shapes[key] = _frame_curve(problem, _coeffs(state[0]), d, tip)
+            shapes[key] = _assemble(problem, legs, d, _coeffs(state[0]), _stored(state))
         return shapes[key]
 
     def warm(d0, state0, d1):
         # a warm step that lands on another branch (a jump of the shape) is refused like a failed
         # one, so that the continuation halves it (129 samples: a screen; the certificate's 4097 decide)
-        base0, tip0 = state0
-        state = advance(d1, solve(d1, _coeffs(base0), base0.multipliers, base0.offset), tip0)
+        base0 = state0[0]
+        state = advance(d1, solve(d1, _coeffs(base0), base0.multipliers, base0.offset), state0)
         moved = rate(state0, d0, state, d1)
         if not moved <= MOTION_TOL:
             raise PlanningError(f"exterior segment: the solution moved {moved:.4g} per unit depth from depth {d0:.6g} "
@@ -211,18 +259,26 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         except PlanningError as exc:
             # a solve names its segment; a motion refused or a jump is the whole backbone's
             msg = str(exc)
-            where = "" if msg.startswith("segment") else "segments base and tip: " if d > T else "segment base: "
-            raise PlanningError(f"step {k} (depth {d:.6g}), {where}{msg}") from None
-        res, tip = state
-        curve, roll = shape(state, d)
-        parts = (res,) if tip is None else (res, tip)
-        frame = SpatialFrame(float(d), res.coeffs1, res.coeffs2, roll, curve, sum(r.iterations for r in parts),
-                             sum(r.active for r in parts), time.perf_counter() - t0,
-                             settled=all(r.settled for r in parts),
+            if not msg.startswith("segment"):
+                names = [r if r != "between" else f"between {g.index}" for r, kd, _, _, g in layout(L, legs, d)
+                         if kd == "exterior"]
+                names = ["base"] + [n for n in names if n != "base"]
+                msg = (f"segment {names[0]}: " if len(names) == 1 else
+                       f"segments {', '.join(names[:-1])} and {names[-1]}: ") + msg
+            raise PlanningError(f"step {k} (depth {d:.6g}), {msg}") from None
+        res, betweens, tip = state
+        curve, rolls = shape(state, d)
+        parts = (res, *betweens.values(), *(() if tip is None else (tip,)))
+        order = sorted(betweens)
+        frame = SpatialFrame(float(d), res.coeffs1, res.coeffs2, rolls[0] if rolls else _base_roll(problem, curve, d),
+                             curve, sum(r.iterations for r in parts), sum(r.active for r in parts),
+                             time.perf_counter() - t0, settled=all(r.settled for r in parts),
                              tip_coeffs1=None if tip is None else tip.coeffs1,
-                             tip_coeffs2=None if tip is None else tip.coeffs2)
+                             tip_coeffs2=None if tip is None else tip.coeffs2,
+                             between_coeffs1=tuple(betweens[i].coeffs1 for i in order),
+                             between_coeffs2=tuple(betweens[i].coeffs2 for i in order))
         if certify:
-            cert = certify3(problem, frame, frames[-1] if frames else None)
+            cert = certify3(problem, frame, frames[-1] if frames else None, legs)
             if not cert.ok:
                 raise PlanningError(f"step {k} (depth {d:.6g}): the frame fails its certificate: {'; '.join(cert.failures)}")
             frame = replace(frame, certificate=cert)
@@ -232,11 +288,144 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
     return tuple(frames)
 
 
-def frame_depths(problem: SpatialProblem):
+def _base_roll(problem, curve, depth):
+    """The roll the base segment arrives at the first entrance with (a frame at depth 0 too)."""
+    R = curve.pose(np.array([problem.length - depth]))[0][0]
+    return _roll(R, problem.tunnels[0].pose(np.array(0.0))[0])
+
+
+def _stored(state):
+    """The segment callback of :func:`_assemble` that gives a state's own coefficients."""
+    def segment(role, leg, R, x, first):
+        return _coeffs(state[2] if role == "tip" else state[1][leg.index])
+    return segment
+
+
+def spatial_path(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, progress=None):
+    """The tip's path (:class:`snakeopt.path.Leg`, in order from the first entrance at path
+    position 0): each tunnel, and between two tunnels a connector, built once before the steps.
+
+    A tunnel's leg has the tunnel's pieces (:class:`snakeopt.curve3.HelixPiece`); its ``entry`` and
+    ``exit`` are the tunnel's frames (R shape (3, 3), x shape (3,)) at its ends. A connector's is
+    one :class:`snakeopt.curve3.ModalPiece3` in tunnel i's frame at its exit: the two-ended
+    exterior optimum (``nlp``, roll free at the next entrance) of the length minimizing the
+    scale-free bending energy l * int |kappa|^2 (:func:`snakeopt.path.connector_length`: a scan
+    up from 1.01 chords to the first length past the best that does not improve, then Brent's
+    method between the best's neighbours), clear of the obstacles. ``progress(message)``
+    is called before each connector.
+
+    Raises
+    ------
+    PlanningError
+        No connector length from 1.01 to 1.8 chords is feasible.
+    """
+    legs, pos = [], 0.0
+    for i, t in enumerate(problem.tunnels):
+        if i > 0:
+            if progress is not None:
+                progress(f"connector {i - 1}: between tunnels {i - 1} and {i}")
+            legs.append(_connector3(problem, i - 1, legs[-1].exit, t, pos, nlp or spatial_nlp(problem.family)))
+            pos += legs[-1].length
+        R0, x0 = t.pose(np.array([0.0]))
+        legs.append(Leg("tunnel", i, pos, t.length, tuple(t.pieces), (R0[0], x0[0]), t.exit()))
+        pos += t.length
+    return tuple(legs)
+
+
+def _connector3(problem, index, start, tunnel, pos, nlp):
+    """Connector ``index`` from the frame ``start`` = (R, x) (tunnel index's exit) to ``tunnel``'s
+    entrance, as a :class:`Leg` (:func:`spatial_path`)."""
+    R, x = start
+    fam = problem.family
+
+    def run(length, z0, fallback=True):
+        return solve_exterior3(nlp, problem.obstacles, length, R, x, tunnel.entrance, tunnel.direction, z0,
+                               margin=problem.margin, kmax=problem.max_curvature, planar=problem.planar,
+                               fallback=fallback)
+
+    def energy(length, z0, rescue):
+        # the scan's solves without IPOPT's second try (rescue: with it); a length the obstacles block
+        # fails in one run
+        if z0 is None:
+            # cold: every first guess from the exit frame toward the entrance, the lowest energy kept
+            found, last = [], None
+            for g in _first_guesses(problem, length, start=(R, x), target=(tunnel.entrance, tunnel.direction)):
+                try:
+                    found.append(_coeffs(run(length, g, rescue)))
+                except PlanningError as exc:
+                    last = exc
+            if not found:
+                raise last
+            z = min(found, key=lambda y: _energy(fam, length, y))
+        else:
+            z = _coeffs(run(length, z0, rescue))
+        return length * _energy(fam, length, z), z
+
+    chord = float(np.linalg.norm(tunnel.entrance - x))
+    try:
+        length, z = connector_length(index, chord, energy, patience=1)
+        res = run(length, z)
+    except PlanningError as exc:
+        raise PlanningError(f"connector {index} (between tunnels {index} and {index + 1}): {exc}") from None
+    piece = ModalPiece3(fam, res.coeffs1, res.coeffs2, length)
+    Re, xe = SpatialCurve((piece,), x, R).end_pose()
+    return Leg("connector", index, pos, length, (piece,), (R, x), (Re, xe))
+
+
+def _turned(piece, roll):
+    """A connector's modal piece as the body curvature of a backbone that follows it turned by
+    ``roll`` about the tangent (R_body = R_connector Rz(roll)): kappa_body = Rz(-roll) kappa, so
+    a' = cos(roll) a + sin(roll) b and b' = -sin(roll) a + cos(roll) b; shape (2 count,)."""
+    c, s = math.cos(roll), math.sin(roll)
+    a, b = np.array(piece.coeffs1), np.array(piece.coeffs2)
+    return np.concatenate([c * a + s * b, -s * a + c * b])
+
+
+def _assemble(problem, legs, depth, base, segment):
+    """The backbone at ``depth`` (eq 10's layout, :func:`snakeopt.path.layout`): the modal base
+    segment from its coefficients ``base`` (shape (2 count,)), then along the path each tunnel's
+    interior turned by the roll psi the backbone arrives with (R = R_tunnel(0) Rz(psi)), each
+    connector the tip is still on as the travelling wave of the connector turned by the roll of the
+    tunnel before it (:func:`_turned`), each connector passed as the two-ended ``between`` segment,
+    and past the last exit the free ``tip``. The coefficients of a between segment and of the tip
+    come from ``segment(role, leg, R, x, first)``, given the frame (R, x) the backbone arrives
+    with and a first guess (the turned connector; the tip's: None, straight); (curve, the rolls
+    at the entrances reached)."""
+    L, n, fam = problem.length, problem.family.count, problem.family
+
+    def modal(z, span, length=None):
+        z = np.asarray(z, dtype=float)
+        return ModalPiece3(fam, z[:n], z[n:], span, 0.0, span if length is None else length)
+
+    pieces, rolls = [modal(base, L - depth)], []
+    segs = layout(L, legs, depth)
+    if segs and segs[0][0] != "base":  # a zero-length base (never planned: the loader keeps it long)
+        raise ValueError(f"depth {depth!r} leaves no base segment")
+    R = x = None
+    for role, kind, s0, s1, leg in segs[1:]:
+        R, x = SpatialCurve(tuple(pieces), problem.base_point, problem.base_frame).end_pose()
+        if role == "tunnel":
+            t = problem.tunnels[leg.index]
+            rolls.append(_roll(R, t.pose(np.array(0.0))[0]))
+            pieces += _interior_pieces(t, s1 - s0, rolls[-1])
+        elif role == "connector":
+            pieces.append(modal(_turned(leg.pieces[0], rolls[-1]), leg.length, s1 - s0))
+        elif role == "between":
+            pieces.append(modal(segment(role, leg, R, x, _turned(leg.pieces[0], rolls[-1])), leg.length))
+        else:
+            z = segment(role, leg, R, x, None)
+            if z is not None:  # (a curve that ends at the exit: _frame_curve without a tip)
+                pieces.append(modal(z, s1 - s0))
+    return SpatialCurve(tuple(pieces), problem.base_point, problem.base_frame), tuple(rolls)
+
+
+def frame_depths(problem: SpatialProblem, legs=None):
     """The depths of the frames, shape (steps,): the schedule's, with a depth less than
-    :data:`snakeopt.solution3.MIN_SPAN` x L past the tunnel's exit put at the exit (a tip shorter
-    than that is the rounding of ``linspace``, e.g. 0.30000000000000004 for an exit at 0.3)."""
-    d, T = problem.depths(), problem.tunnel.length
+    :data:`snakeopt.solution3.MIN_SPAN` x L past the path's end (the last exit) put at the end (a
+    tip shorter than that is the rounding of ``linspace``, e.g. 0.30000000000000004 for an exit at
+    0.3). ``legs``: the path (:func:`spatial_path`; without it, the one tunnel's)."""
+    d = problem.depths()
+    T = path_end(legs) if legs is not None else problem.tunnel.length
     return np.where((d > T) & (d - T <= MIN_SPAN * problem.length), T, d)
 
 
@@ -254,19 +443,14 @@ def _coeffs(res):
 
 
 def _frame_curve(problem, z, depth, tip=None):
-    """The backbone at ``depth`` from the base segment's coefficients z (shape (2 count,)): the
-    modal base segment, then the tunnel's interior turned by the roll it arrives with, then the
-    free tip's modal segment from its coefficients ``tip`` (shape (2 count,)) where given (depth
-    past the tunnel's length; without it the curve ends at the exit); (curve, roll)."""
-    n, l = problem.family.count, problem.length - depth
-    base = ModalPiece3(problem.family, np.asarray(z[:n], dtype=float), np.asarray(z[n:], dtype=float), l)
-    R_end = base.pose(np.array([l]))[0][0]
-    roll = _roll(problem.base_frame @ R_end, problem.tunnel.pose(np.array(0.0))[0])
-    pieces = (base, *_interior_pieces(problem.tunnel, depth, roll))
-    if tip is not None:
-        tip = np.asarray(tip, dtype=float)
-        pieces += (ModalPiece3(problem.family, tip[:n], tip[n:], depth - problem.tunnel.length),)
-    return SpatialCurve(pieces, problem.base_point, problem.base_frame), roll
+    """The backbone at ``depth`` of a one-tunnel problem from the base segment's coefficients z
+    (shape (2 count,)) and the free tip's ``tip`` (shape (2 count,); depth past the tunnel's
+    length; without it the curve ends at the exit): (curve, roll at the entrance)."""
+    legs = spatial_path(problem) if len(problem.tunnels) == 1 else None
+    if legs is None:
+        raise ValueError("_frame_curve takes a problem with one tunnel (see _assemble)")
+    curve, rolls = _assemble(problem, legs, depth, z, lambda role, leg, R, x, first: tip)
+    return curve, rolls[0] if rolls else _base_roll(problem, curve, depth)
 
 
 def _motion(curve, previous, ddepth, samples=4097):
@@ -299,17 +483,25 @@ def tube_wall_distance(tunnel: SpatialTunnel, points, tol=1e-12):
     return out
 
 
-def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFrame | None = None) -> Certificate3:
+def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFrame | None = None,
+             legs=None) -> Certificate3:
     """Check one frame with exact geometry (and its motion from ``previous``, when given).
 
-    - residual: the base segment's end position and tangent against the entrance's (<= RESIDUAL_TOL);
-    - interior_offset: the largest distance of the interior's samples (257) from the centreline
-      point at the same arc length into the tunnel, as in the plane (<= OFFSET_TOL; at least their
-      distance from the centreline); the free tip past the exit has no end constraint;
+    ``legs`` is the tip's path the frame was planned on (:func:`spatial_path`; needed with several
+    tunnels, built for one). The segments are eq 10's at the frame's depth
+    (:func:`snakeopt.path.layout`):
+
+    - residual: each two-ended exterior segment's end position and tangent (the base's, and each
+      between segment's) against the entrance it ends at (<= RESIDUAL_TOL);
+    - interior_offset: the largest distance of an interior's samples (257 a segment) from the
+      point at the same arc length along its leg: a tunnel's centreline, or the connector the tip
+      is still on (<= OFFSET_TOL; at least their distance from the centreline); the free tip past
+      the last exit has no end constraint;
     - clearance: the backbone's distance from the obstacles, certified between samples by
       :func:`lipschitz_minimum` (>= margin - CLEARANCE_TOL3);
-    - wall_clearance: the base segment's and the free tip's distance from the tube wall (the same
-      way) and the interior's (width / 2 less its offset) (>= margin - CLEARANCE_TOL3);
+    - wall_clearance: the distance of the exterior segments and the connectors from every tube's
+      wall, and of each tunnel's interior from the other tubes' walls (the same way), and each
+      interior's own (width / 2 less its offset) (>= margin - CLEARANCE_TOL3);
     - max_kappa: the largest |kappa| sampled (<= max_curvature (1 + KAPPA_RTOL));
     - self_clearance: half the smallest distance between two backbone points pi / K or more apart
       in arc length (K = max_curvature (1 + KAPPA_RTOL), or the largest |kappa| sampled without a
@@ -318,32 +510,54 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     - motion: the largest distance between a material point's positions in ``previous`` and here
       (4097 samples) per unit depth (<= MOTION_TOL, the planar certificate's): a branch switch
       between frames (a jump of the base segment) is a failure, not a motion.
+
+    Raises
+    ------
+    ValueError
+        A problem with several tunnels without ``legs``.
     """
-    tunnel, L, c = problem.tunnel, problem.length, frame.curve
-    l = L - frame.depth
-    R, x = c.pose(np.array([l]))
-    residual = max(float(np.max(np.abs(x[0] - tunnel.entrance))),
-                   float(np.linalg.norm(np.cross(R[0][:, 2], tunnel.direction))))
-    interior_offset = 0.0
-    T = tunnel.length
-    tip = frame.has_tip
-    if frame.depth > 0:
-        si = np.linspace(l, l + min(frame.depth, T), 257)
-        # each material point against the centreline point at its own arc length into the tunnel:
-        # the travelling wave itself, and an upper bound on the distance from the centreline
-        interior_offset = float(np.max(np.linalg.norm(c.position(si) - tunnel.point(si - l), axis=1)))
+    if legs is None:
+        if len(problem.tunnels) > 1:
+            raise ValueError("certify3 needs the path (legs = spatial_path(problem)) for several tunnels")
+        legs = spatial_path(problem)
+    tunnels, L, c = problem.tunnels, problem.length, frame.curve
+    segs = layout(L, legs, frame.depth)
     floor = problem.margin + 1e-6
+    residual = interior_offset = 0.0
+    own_wall = math.inf
+
+    def walls(a, b, skip=None):
+        if not b > a:
+            return math.inf
+        return lipschitz_minimum(c, lambda X: np.min([tube_wall_distance(t, X) for i, t in enumerate(tunnels)
+                                                      if i != skip], axis=0), a, b, floor, CLEARANCE_TOL3 / 10)[0]
+
+    wall = math.inf
+    for role, kind, s0, s1, leg in segs:
+        if role in ("base", "between"):
+            t = tunnels[0 if role == "base" else leg.index + 1]
+            R, x = c.pose(np.array([s1]))
+            residual = max(residual, float(np.max(np.abs(x[0] - t.entrance))),
+                           float(np.linalg.norm(np.cross(R[0][:, 2], t.direction))))
+        if kind == "interior":
+            si = np.linspace(s0, s1, 257)
+            if role == "tunnel":
+                want = tunnels[leg.index].point(si - s0)
+            else:  # the connector the tip is on: its own curve from the exit it leaves
+                want = SpatialCurve(leg.pieces, leg.entry[1], leg.entry[0]).position(si - s0)
+            off = float(np.max(np.linalg.norm(c.position(si) - want, axis=1)))
+            interior_offset = max(interior_offset, off)
+            if role == "tunnel":
+                own_wall = min(own_wall, tunnels[leg.index].width / 2 - off)
+                if len(tunnels) > 1:
+                    wall = min(wall, walls(s0, s1, skip=leg.index))
+                continue
+        wall = min(wall, walls(s0, s1))
+    wall = min(wall, own_wall)
     clearance = math.inf
     if problem.obstacles:
         clearance = lipschitz_minimum(c, lambda X: nearest_distance(problem.obstacles, X), 0.0, L, floor,
                                       CLEARANCE_TOL3 / 10)[0]
-    wall = (lipschitz_minimum(c, lambda X: tube_wall_distance(tunnel, X), 0.0, l, floor, CLEARANCE_TOL3 / 10)[0]
-            if l > 0 else math.inf)
-    if tip:
-        wall = min(wall, lipschitz_minimum(c, lambda X: tube_wall_distance(tunnel, X), l + T, L, floor,
-                                           CLEARANCE_TOL3 / 10)[0])
-    if frame.depth > 0:
-        wall = min(wall, tunnel.width / 2 - interior_offset)
     kap = float(np.max(np.linalg.norm(c.kappa(np.linspace(0.0, L, 4097)), axis=1)))
     K = (problem.max_curvature if math.isfinite(problem.max_curvature) else kap) * (1 + KAPPA_RTOL)
     own = math.inf
@@ -377,7 +591,7 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
 
 
 def embed_problem(problem, depth=None, steps=None) -> SpatialProblem:
-    """A planar :class:`snakeopt.problem.Problem` with one tunnel as a spatial one in the plane x3 = 0.
+    """A planar :class:`snakeopt.problem.Problem` as a spatial one in the plane x3 = 0.
 
     Circles become cylinders and polygons prisms, both 10 lengths tall about x3 = 0; the tunnel's arcs bend toward -n2 (planar kappa > 0) or +n2; the base frame is
     :func:`snakeopt.curve3.planar_frame` of the base heading; a goal (without a heading, under the
@@ -386,15 +600,17 @@ def embed_problem(problem, depth=None, steps=None) -> SpatialProblem:
     Raises
     ------
     ValueError
-        The problem has several tunnels, a goal with a heading, or an objective other than
-        ``bending`` (the spatial NLP minimizes the bending energy alone).
+        A goal with a heading, an objective other than ``bending`` (the spatial NLP minimizes the
+        bending energy alone), or a schedule to ``"end"`` without ``depth``.
     """
-    if len(problem.tunnels) != 1:
-        raise ValueError(f"embed_problem takes a problem with one tunnel, got {len(problem.tunnels)}")
-    T = problem.tunnels[0]
-    pieces = [line(l) if k == 0 else arc(l, abs(k), -math.copysign(math.pi / 2, k)) for l, k in T.pieces]
-    th = T.heading
-    tunnel = SpatialTunnel([*T.entrance, 0.0], [math.sin(th), math.cos(th), 0.0], [0.0, 0.0, -1.0], T.width, pieces)
+    tunnels = []
+    for T in problem.tunnels:
+        pieces = [line(l) if k == 0 else arc(l, abs(k), -math.copysign(math.pi / 2, k)) for l, k in T.pieces]
+        th = T.heading
+        tunnels.append(SpatialTunnel([*T.entrance, 0.0], [math.sin(th), math.cos(th), 0.0], [0.0, 0.0, -1.0],
+                                     T.width, pieces))
+    if problem.schedule.depth[1] is None and depth is None:
+        raise ValueError('embed_problem takes a schedule with a numeric last depth (not "end"), or depth')
     H = 10 * problem.length
     obstacles = []
     for o in problem.obstacles:
@@ -409,7 +625,8 @@ def embed_problem(problem, depth=None, steps=None) -> SpatialProblem:
     if problem.exterior.objective != "bending":
         raise ValueError(f"embed_problem takes the bending objective, got {problem.exterior.objective!r}")
     return SpatialProblem(problem.length, problem.max_curvature, np.array([*problem.base_position, 0.0]),
-                          planar_frame(problem.base_heading), tunnel, tuple(obstacles),
+                          planar_frame(problem.base_heading), tunnels[0], tuple(obstacles),
                           mode_family(problem.exterior.modes, problem.exterior.count),
                           problem.backbone_clearance, steps or problem.schedule.steps, tuple(d), True, problem.name,
-                          None if g is None else np.array([*g.position, 0.0]), 100.0 if g is None else float(g.weight))
+                          None if g is None else np.array([*g.position, 0.0]), 100.0 if g is None else float(g.weight),
+                          tuple(tunnels))

@@ -70,7 +70,7 @@ def _axes3d(ax):
 
 
 def plot_spatial_field(problem, ax=None, clip=None):
-    """The tube (translucent), the obstacles (solid; prisms clipped to x3 in ``clip``) and the free
+    """The tubes (translucent), the obstacles (solid; prisms clipped to x3 in ``clip``) and the free
     tip's goal (a red star) where the problem has one.
 
     Returns the list of artists.
@@ -78,10 +78,12 @@ def plot_spatial_field(problem, ax=None, clip=None):
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     ax = _axes3d(ax)
-    W = tube_surface(problem.tunnel)
-    artists = [ax.plot_surface(W[..., 0], W[..., 1], W[..., 2], color="tab:blue", alpha=0.18, linewidth=0)]
-    c = problem.tunnel.point(np.linspace(0.0, problem.tunnel.length, 200))
-    artists += ax.plot(c[:, 0], c[:, 1], c[:, 2], color="tab:blue", lw=0.6, ls="--")
+    artists = []
+    for t in problem.tunnels:
+        W = tube_surface(t)
+        artists.append(ax.plot_surface(W[..., 0], W[..., 1], W[..., 2], color="tab:blue", alpha=0.18, linewidth=0))
+        c = t.point(np.linspace(0.0, t.length, 200))
+        artists += ax.plot(c[:, 0], c[:, 1], c[:, 2], color="tab:blue", lw=0.6, ls="--")
     for o in problem.obstacles:
         m = obstacle_mesh(o)
         if clip is not None:
@@ -125,11 +127,11 @@ def plot_spatial_maneuver(problem, frames, ax=None, every=None, samples=201):
 
 
 def scene_points(problem, reach=0.5):
-    """Points a picture of the problem should hold, shape (m, 3): the base, the tunnel's centreline,
+    """Points a picture of the problem should hold, shape (m, 3): the base, the tunnels' centrelines,
     the goal and the corners of the obstacles' bounding boxes, clipped to ``reach`` x the arm's
     length around the base, tunnel and goal (a tall prism does not shrink the picture)."""
     goal = [] if getattr(problem, "goal", None) is None else [problem.goal]
-    core = np.vstack([problem.base_point, problem.tunnel.point(np.linspace(0.0, problem.tunnel.length, 50)), *goal])
+    core = np.vstack([problem.base_point, *(t.point(np.linspace(0.0, t.length, 50)) for t in problem.tunnels), *goal])
     lo, hi = core.min(axis=0) - reach * problem.length, core.max(axis=0) + reach * problem.length
     boxes = [np.clip(obstacle_mesh(o).bounds, lo, hi) for o in problem.obstacles]
     return np.vstack([core, *boxes])

@@ -7,8 +7,9 @@ The keys (README, "Spatial problem files"):
 - ``[manipulator]`` ``length``, ``max_curvature``;
 - ``[base]`` ``position`` [x1, x2, x3], ``direction`` (the tangent at s = 0), ``normal`` (n1 there;
   its part orthogonal to the direction);
-- one ``[[tunnels]]`` (several are the planar planner's, not yet spatial): ``entrance``,
-  ``direction``, ``normal``, ``width`` and ``pieces``: ``{ line = L }``,
+- one or more ``[[tunnels]]``, in the order the tip passes them (between two the planner builds a
+  connector, :func:`snakeopt.planner3.spatial_path`; every two tubes at least their half widths
+  plus twice the clearance apart): ``entrance``, ``direction``, ``normal``, ``width`` and ``pieces``: ``{ line = L }``,
   ``{ arc = L, curvature = K, direction = PHI }``, ``{ helix = L, curvature = K, torsion = T,
   direction = PHI }`` (PHI the bending direction about the tangent from n1 toward n2, radians);
 - ``[[obstacles]]``, each one of ``sphere = { center, radius }``, ``box = { center, half,
@@ -16,9 +17,10 @@ The keys (README, "Spatial problem files"):
   b, radius }``, ``prism = { polygon = [[x1, x2], ...], z = [z0, z1] }``, ``polyhedron = { points }``,
   ``mesh = { file }`` (an STL/OBJ/PLY/OFF file inside the problem file's folder);
 - ``[exterior]`` ``modes`` (fourier or legendre), ``count`` (>= 3), ``clearance`` (default 0.2 x the
-  width), ``planar`` (hold kappa2 at zero; the problem must lie in the base's (n2, t) plane);
-- ``[schedule]`` ``steps``, ``depth`` = [start, end]; past the tunnel's length the tip leaves the
-  exit as a free exterior segment of length depth - tunnel length;
+  narrowest width), ``planar`` (hold kappa2 at zero; the problem must lie in the base's (n2, t) plane);
+- ``[schedule]`` ``steps``, ``depth`` = [start, end] (the tip's arc length past the first entrance,
+  along the tunnels and the connectors); past the path's end the tip leaves the last exit as a free
+  exterior segment;
 - ``[goal]`` ``position`` [x1, x2, x3], ``weight`` (default 100, as in the plane): the free tip is
   pulled toward the goal by the penalty (weight / L^3) |x(L) - goal|^2 beside its bending energy
   (the planar tip's objective divided by L, so a planar file means what it meant); a goal needs a
@@ -38,7 +40,7 @@ from .errors import GeometryError, ProblemError
 from .modes import FAMILIES, ModeFamily, mode_family
 from .obstacle3 import Box, Capsule, Cylinder, Mesh, Polyhedron, Prism, Sphere, load_mesh
 from .curve3 import lipschitz_minimum
-from .problem import _label, _one_line, _read_file, _short, _typename, _Validator, _walk, base_dimension, parse_toml
+from .problem import LIMITS, _label, _one_line, _read_file, _short, _typename, _Validator, _walk, base_dimension, parse_toml
 from .tunnel3 import SpatialTunnel, arc, helix, line
 
 __all__ = ["SpatialProblem", "load_spatial_problem", "parse_spatial_problem", "spatial_problem_from_dict", "is_spatial_file", "MAX_MESH_BYTES", "MAX_MESH_FACES",
@@ -55,7 +57,7 @@ MAX_POLYHEDRON_POINTS = 4096
 
 @dataclass(frozen=True)
 class SpatialProblem:
-    """A spatial insertion problem: an arm of ``length`` from the base frame into one tunnel.
+    """A spatial insertion problem: an arm of ``length`` from the base frame through its tunnels.
 
     Attributes
     ----------
@@ -63,6 +65,7 @@ class SpatialProblem:
     base_frame : ndarray, shape (3, 3)
         [n1 n2 t] at s = 0.
     tunnel : SpatialTunnel
+        The first tunnel (``tunnels[0]``).
     obstacles : tuple
         :mod:`snakeopt.obstacle3` obstacles.
     family : ModeFamily
@@ -77,6 +80,9 @@ class SpatialProblem:
         Where the free tip (depth past the tunnel's length) is pulled.
     goal_weight : float
         The goal's weight w: the tip's objective is its bending energy plus (w / L^3) |x(L) - goal|^2.
+    tunnels : tuple of SpatialTunnel
+        The tunnels in the order the tip passes them, the first ``tunnel`` (given empty: that one
+        alone); between two, the planner builds a connector (:func:`snakeopt.planner3.spatial_path`).
     """
 
     length: float
@@ -93,6 +99,14 @@ class SpatialProblem:
     name: str = "spatial"
     goal: np.ndarray | None = None
     goal_weight: float = 100.0
+    tunnels: tuple = ()
+
+    def __post_init__(self):
+        if not self.tunnels:
+            object.__setattr__(self, "tunnels", (self.tunnel,))
+        object.__setattr__(self, "tunnels", tuple(self.tunnels))
+        if self.tunnels[0] is not self.tunnel:
+            raise ValueError("SpatialProblem: tunnels[0] must be the tunnel")
 
     def depths(self):
         """The depth of every frame, shape (steps,)."""
@@ -193,24 +207,32 @@ class _SpatialValidator(_Validator):
 
         base_frame = frame_from(bd, bn)
         v = d["tunnels"]
-        if not isinstance(v, list) or len(v) != 1:
-            self.fail("tunnels", f"expected exactly one [[tunnels]] in a spatial problem (several are planar-only "
-                      f"so far), found {len(v) if isinstance(v, list) else _typename(v)}")
-        tunnel = self.tunnel(v[0], "tunnels[0]", kmax, length)
+        most = LIMITS["tunnels"]
+        if not isinstance(v, list) or not 1 <= len(v) <= most:
+            self.fail("tunnels", f"expected 1 to {most} [[tunnels]], found "
+                      f"{len(v) if isinstance(v, list) else _typename(v)}")
+        tunnels = tuple(self.tunnel(t, f"tunnels[{i}]", kmax, length) for i, t in enumerate(v))
+        tunnel = tunnels[0]
+        if sum(t.length for t in tunnels) >= length:
+            self.fail("tunnels", f"expected tunnels shorter than the manipulator ({length:g}) together, found "
+                      f"{sum(t.length for t in tunnels):.6g}")
         obstacles = self.obstacles3(d.get("obstacles", []))
         e = self.table(d.get("exterior", {}), "exterior", ("modes", "count", "clearance", "planar"))
         # the paper's one or two modes cannot meet five end equations in space
         modes = self.string(e.get("modes", "fourier"), "exterior.modes",
                             choices=tuple(f for f in FAMILIES if f not in ("paper", "paper-pair")))
         count = self.integer(e.get("count", 6), "exterior.count", minimum=3, limit="count")
+        narrow = min(t.width for t in tunnels)
         margin = self.number(e["clearance"], "exterior.clearance", positive=True) if "clearance" in e \
-            else 0.2 * tunnel.width
-        if margin >= tunnel.width / 2:
-            self.fail("exterior.clearance", f"expected less than half the tunnel width ({tunnel.width / 2:g}), "
+            else 0.2 * narrow
+        if margin >= narrow / 2:
+            self.fail("exterior.clearance", f"expected less than half the narrowest tunnel's width ({narrow / 2:g}), "
                       f"found {margin:g}")
         planar = self.boolean(e.get("planar", False), "exterior.planar")
         if planar:
-            self.in_plane(base, base_frame, tunnel)
+            for i, t in enumerate(tunnels):
+                self.in_plane(base, base_frame, t, i)
+        self.apart(tunnels, margin)
         s = self.table(d["schedule"], "schedule", ("steps", "depth"), required=("steps", "depth"))
         steps = self.integer(s["steps"], "schedule.steps", minimum=1, limit="steps")
         dv = s["depth"]
@@ -226,9 +248,11 @@ class _SpatialValidator(_Validator):
             g = self.table(d["goal"], "goal", ("position", "weight"), required=("position",))
             goal = self.vector(g["position"], "goal.position")
             weight = self.number(g.get("weight", 100.0), "goal.weight", positive=True)
-            if not d1 > tunnel.length:
-                self.fail("goal", f"a goal pulls the free tip past the exit: expected schedule.depth[1] above the "
-                          f"tunnel's length {tunnel.length:.6g}, found {d1:g}")
+            inside = sum(t.length for t in tunnels)
+            if not d1 > inside:
+                self.fail("goal", f"a goal pulls the free tip past the last exit: expected schedule.depth[1] above "
+                          f"the tunnels' length {inside:.6g}" + (" (and the connectors')" if len(tunnels) > 1 else "")
+                          + f", found {d1:g}")
             off = abs(float((goal - base) @ base_frame[:, 0]))
             if planar and off > 1e-9 * max(1.0, float(np.linalg.norm(goal - base))):
                 self.fail("goal.position", f"exterior.planar: expected the goal in the plane normal to base.normal, "
@@ -237,21 +261,37 @@ class _SpatialValidator(_Validator):
         if length - d1 <= chord:
             self.fail("schedule.depth[1]", f"depth {d1:g} leaves a base segment of {length - d1:.6g}, not longer "
                       f"than the distance {chord:.6g} from the base to the entrance")
-        need = tunnel.width / 2 + margin
         for i, o in enumerate(obstacles):
-            # certified between samples: a distance is 1-Lipschitz along the centreline
-            near = lipschitz_minimum(tunnel.centreline, o.signed_distance, 0.0, tunnel.length, need, 1e-9 * need)[0]
-            if near < need:
-                self.fail(f"obstacles[{i}]", f"the tunnel's centreline comes within {max(near, 0.0):.6g} of it, "
-                          f"expected at least half the width plus the clearance ({need:g})")
+            for j, t in enumerate(tunnels):
+                # certified between samples: a distance is 1-Lipschitz along the centreline
+                need = t.width / 2 + margin
+                near = lipschitz_minimum(t.centreline, o.signed_distance, 0.0, t.length, need, 1e-9 * need)[0]
+                if near < need:
+                    which = "the tunnel's" if len(tunnels) == 1 else f"tunnels[{j}]'s"
+                    self.fail(f"obstacles[{i}]", f"{which} centreline comes within {max(near, 0.0):.6g} of it, "
+                              f"expected at least half the width plus the clearance ({need:g})")
             at_base = float(o.signed_distance(base[None])[0])
             if at_base < margin:
                 self.fail(f"obstacles[{i}]", f"the base is {at_base:.6g} from it, expected at least the clearance "
                           f"{margin:g}")
         return SpatialProblem(length, kmax, base, base_frame, tunnel, obstacles, mode_family(modes, count), margin,
-                              steps, (d0, d1), planar, name, goal, weight)
+                              steps, (d0, d1), planar, name, goal, weight, tunnels)
 
-    def in_plane(self, base, frame, tunnel):
+    def apart(self, tunnels, margin):
+        """Every two tubes apart: each tunnel's centreline at least the two half widths plus twice the
+        clearance from the other's (certified between samples: the distance from a centreline is
+        1-Lipschitz along the other), so that an interior in one keeps the clearance from the other's
+        wall."""
+        for i, a in enumerate(tunnels):
+            for j in range(i + 1, len(tunnels)):
+                b = tunnels[j]
+                need = (a.width + b.width) / 2 + 2 * margin
+                near = lipschitz_minimum(b.centreline, a.distance_to_centreline, 0.0, b.length, need, 1e-9 * need)[0]
+                if near < need:
+                    self.fail(f"tunnels[{j}]", f"its centreline comes within {max(near, 0.0):.6g} of tunnels[{i}]'s, "
+                              f"expected at least the two half widths plus twice the clearance ({need:g})")
+
+    def in_plane(self, base, frame, tunnel, index=0):
         """``planar``: the entrance and the tunnel's direction in the base's (n2, t) plane, and every
         piece bending within it (a line, or an arc without torsion whose bending direction is normal
         to the plane's normal n1 at the piece's start): exact, piece by piece."""
@@ -268,7 +308,7 @@ class _SpatialValidator(_Validator):
                 continue
             d = math.cos(p.direction) * Rj[:, 0] + math.sin(p.direction) * Rj[:, 1]
             if p.torsion != 0 or abs(float(d @ m)) > 1e-12:
-                self.fail(f"tunnels[0].pieces[{j}]", f"exterior.planar: expected a bend within the base's plane "
+                self.fail(f"tunnels[{index}].pieces[{j}]", f"exterior.planar: expected a bend within the base's plane "
                           f"(no torsion, bending direction normal to base.normal), found torsion {p.torsion:g} "
                           f"and a bend {float(d @ m):.3g} out of it")
 

@@ -55,8 +55,12 @@ KAPPA_RTOL = 1e-6
 #: Largest motion (material-point displacement per unit depth) of a certified frame: the planar
 #: certificate's (:data:`snakeopt.certify.TOLERANCES`).
 MOTION_TOL = 10.0
-#: Most pieces of a frame's curve: the base segment, a tunnel's most pieces and the free tip.
-MAX_PIECES3 = 2 + LIMITS["pieces"]
+#: Most pieces of a frame's curve: the base segment, the most tunnels' most pieces, a connector or
+#: between segment between each two, and the free tip.
+MAX_PIECES3 = LIMITS["tunnels"] * (LIMITS["pieces"] + 1) + 1
+#: Most segments of a frame: the base, each tunnel and a connector or between segment between two,
+#: the tip.
+MAX_SEGMENTS3 = 2 * LIMITS["tunnels"] + 1
 #: Most samples of a frame (a written file has SAMPLES3).
 MAX_SAMPLES3 = 4097
 #: Most modes a base segment may have per bending direction (the problem files' limit).
@@ -129,8 +133,11 @@ class SpatialFrame:
         The exterior's contacts settled within its rounds (False: certified clear, its optimality
         not settled to :data:`snakeopt.exterior3.SETTLED_RTOL`).
     tip_coeffs1, tip_coeffs2 : ndarray, shape (count,), or None
-        The free tip's modal coefficients past the tunnel's exit (None before it); the curve's
+        The free tip's modal coefficients past the last exit (None before it); the curve's
         last piece.
+    between_coeffs1, between_coeffs2 : tuple of ndarray, each shape (count,)
+        The modal coefficients of each ``between`` segment (a connector the tip has passed, two
+        tunnels apart), in path order; empty with one tunnel.
     """
 
     depth: float
@@ -145,6 +152,8 @@ class SpatialFrame:
     settled: bool = True
     tip_coeffs1: np.ndarray | None = None
     tip_coeffs2: np.ndarray | None = None
+    between_coeffs1: tuple = ()
+    between_coeffs2: tuple = ()
 
     @property
     def has_tip(self) -> bool:
@@ -165,6 +174,11 @@ class SpatialSolution:
         The arm's length L (s in solution.json is arc length / L).
     margin, max_curvature : float
         The clearance and curvature bound of the problem.
+    legs : tuple of (kind, index, start, length)
+        With several tunnels, the tip's path (:func:`snakeopt.planner3.spatial_path`): each tunnel
+        and connector in order, its kind (``"tunnel"`` or ``"connector"``), index, path position
+        and length, which set each frame's segments (eq 10, :func:`snakeopt.path.layout`); empty
+        with one tunnel (the frames' segments are then the base, the tunnel and the tip).
     """
 
     problem: str
@@ -175,6 +189,7 @@ class SpatialSolution:
     success: bool = True
     message: str = ""
     seconds: float = 0.0
+    legs: tuple = ()
 
     @property
     def min_clearance(self) -> float:
@@ -199,12 +214,14 @@ class SpatialSolution:
             interior = f.depth > 0
             c = f.certificate
             tip = [[*map(float, f.tip_coeffs1), *map(float, f.tip_coeffs2)]] if f.has_tip else []
-            frames.append({
-                "index": k, "depth": float(f.depth), "phase": "insert",
+            segments = _segments(f, L, self.legs) if self.legs else {
                 "bounds": [0.0, l / L] + ([(L - f.curve.pieces[-1].length) / L] if f.has_tip else []) + [1.0]
                 if interior else [0.0, 1.0],
                 **_layout(f.depth, f.has_tip),
-                "coefficients": [[*map(float, f.coeffs1), *map(float, f.coeffs2)]] + ([[]] if interior else []) + tip,
+                "coefficients": [[*map(float, f.coeffs1), *map(float, f.coeffs2)]] + ([[]] if interior else []) + tip}
+            frames.append({
+                "index": k, "depth": float(f.depth), "phase": "insert",
+                **segments,
                 "roll": float(f.roll),
                 "s": s.tolist(), "x1": x[:, 0].tolist(), "x2": x[:, 1].tolist(), "x3": x[:, 2].tolist(),
                 "n1": R[:, :, 0].tolist(), "n2": R[:, :, 1].tolist(), "t": R[:, :, 2].tolist(),
@@ -218,9 +235,13 @@ class SpatialSolution:
                     **({} if math.isnan(c.self_clearance) else {"self_clearance": _num(c.self_clearance)})},
                 "curve": _curve_dict(f.curve),
             })
-        return {"format": FORMAT3, "dimension": 3, "problem": self.problem, "success": bool(self.success),
-                "message": self.message, "seconds": float(self.seconds), "length": float(self.length),
-                "margin": float(self.margin), "max_curvature": float(self.max_curvature), "frames": frames}
+        out = {"format": FORMAT3, "dimension": 3, "problem": self.problem, "success": bool(self.success),
+               "message": self.message, "seconds": float(self.seconds), "length": float(self.length),
+               "margin": float(self.margin), "max_curvature": float(self.max_curvature), "frames": frames}
+        if self.legs:
+            out["legs"] = [{"kind": g[0], "index": int(g[1]), "start": float(g[2]), "length": float(g[3])}
+                           for g in self.legs]
+        return out
 
     def to_json(self, path):
         """Write ``solution.json`` atomically (a temporary file renamed into place)."""
@@ -239,11 +260,16 @@ class SpatialSolution:
             _format(d["format"], "format")
         _SOLUTION3.walk(d, "")
         L = float(d["length"])
+        legs = tuple((g["kind"], g["index"], g["start"], g["length"]) for g in d.get("legs", ()))
         frames, kmax, budget = [], [], [MAX_WORK3]
         for k, fr in enumerate(d["frames"]):
             path = f"frames[{k}]"
-            _check_layout(fr, L, path)
-            curve = _curve_from_dict(fr["curve"], _at(path, "curve"), L, budget, fr["roles"][-1:] == ["tip"])
+            if legs:
+                types, owners = _check_segments(fr, L, legs, path)
+            else:
+                _check_layout(fr, L, path)
+                types = owners = None
+            curve = _curve_from_dict(fr["curve"], _at(path, "curve"), L, budget, fr["roles"][-1:] == ["tip"], types)
             kmax.append(_check_samples(fr, curve, L, path))
             c = fr["certificate"]
             cert = None
@@ -251,13 +277,16 @@ class SpatialSolution:
                 cert = Certificate3(**{key: _inf(c[key]) for key in _CERT_NUMBERS}, failures=tuple(c["failures"]),
                                     self_clearance=_inf(c["self_clearance"]) if "self_clearance" in c else math.nan)
             base, end = curve.pieces[0], curve.pieces[-1] if fr["roles"][-1:] == ["tip"] else None
+            between = [curve.pieces[owners[i]] for i, r in enumerate(fr["roles"]) if r == "between"] if owners else []
             frames.append(SpatialFrame(float(fr["depth"]), np.array(base.coeffs1), np.array(base.coeffs2),
                                        float(fr["roll"]), curve, fr["iterations"], fr["active"],
                                        float(fr["seconds"]), cert, bool(fr["settled"]),
                                        None if end is None else np.array(end.coeffs1),
-                                       None if end is None else np.array(end.coeffs2)))
+                                       None if end is None else np.array(end.coeffs2),
+                                       tuple(np.array(p.coeffs1) for p in between),
+                                       tuple(np.array(p.coeffs2) for p in between)))
         sol = cls(d["problem"], tuple(frames), L, float(d["margin"]), float(d["max_curvature"]), bool(d["success"]),
-                  d["message"], float(d["seconds"]))
+                  d["message"], float(d["seconds"]), legs)
         if sol.success:
             _check_success(sol, kmax)
         return sol
@@ -303,16 +332,23 @@ def _curve_dict(curve: SpatialCurve) -> dict:
             "pieces": [_piece_dict(p) for p in curve.pieces]}
 
 
-def _curve_from_dict(d, path, L, budget, tip=False) -> SpatialCurve:
+def _curve_from_dict(d, path, L, budget, tip=False, types=None) -> SpatialCurve:
     """The frame's curve from its table, each piece checked before anything is built: a modal
-    base first, helices after (and with ``tip`` a modal tip last), finite curvature of at most
+    base first, helices after (and with ``tip`` a modal tip last; or the piece types ``types``
+    of :func:`_check_segments`), finite curvature of at most
     MAX_TURN3 radians over each modal piece (so at most MAX_TURN3 / PANEL_TURN Magnus panels), and
     the file's ``budget`` (a one-item list: panels and pieces left) not overdrawn."""
     pieces = []
     last = len(d["pieces"]) - 1
     for i, p in enumerate(d["pieces"]):
         at = _at(_at(path, "pieces"), i)
-        want = "modal" if i == 0 or (tip and i == last) else "helix"
+        if types is not None:
+            want = types[i]
+            if p["type"] != want:
+                _fail(_at(at, "type"), f"{want!r} (each exterior segment and connector is one modal piece, a "
+                      f"tunnel's interior helices)", _show(p["type"]))
+        else:
+            want = "modal" if i == 0 or (tip and i == last) else "helix"
         if p["type"] != want:
             _fail(_at(at, "type"), f"{want!r} (the base segment, the first piece, is modal; the interior's pieces "
                   f"are helices" + ("; the free tip, the last, is modal)" if tip else ")"), _show(p["type"]))
@@ -374,16 +410,21 @@ def _layout(depth, tip=False) -> dict:
             "indices": [-1, 0, -1][:n]}
 
 
-def _check_layout(fr, L, path):
-    """Before any curve is built: the arrays' lengths, the segments (base, then the tunnel where
-    the depth is positive, then the free tip where the lists have three entries) against the
-    bounds, the depth and the curve table's pieces."""
+def _check_arrays(fr, path):
+    """Every per-sample array as long as ``s``, and ``s`` increasing."""
     m = len(fr["s"])
     for key in _PER_SAMPLE:
         if len(fr[key]) != m:
             _fail(_at(path, key), f"a list of {m} (one per sample, as s)", _show(fr[key]))
     if any(y <= x for x, y in zip(fr["s"], fr["s"][1:])):
         _fail(_at(path, "s"), "increasing values", "a value not above the one before")
+
+
+def _check_layout(fr, L, path):
+    """Before any curve is built: the arrays' lengths, the segments (base, then the tunnel where
+    the depth is positive, then the free tip where the lists have three entries) against the
+    bounds, the depth and the curve table's pieces."""
+    _check_arrays(fr, path)
     interior = fr["depth"] > 0
     tip = interior and any(len(fr[key]) == 3 for key in ("kinds", "roles", "indices"))
     segments = _layout(fr["depth"], tip)
@@ -422,6 +463,111 @@ def _check_layout(fr, L, path):
         c = fr["certificate"]
         if c and fr[key] != c.get(key):
             _fail(_at(path, key), f"the certificate's {key} ({_show(c.get(key))})", _show(fr[key]))
+
+
+def _legs(legs):
+    """:class:`snakeopt.path.Leg` stand-ins (kind, index, start and length) for the layout."""
+    from .path import Leg
+
+    return tuple(Leg(k, int(i), float(a), float(n), (), None, None) for k, i, a, n in legs)
+
+
+def _segments(frame, L, legs) -> dict:
+    """A frame's segments on a path of several tunnels (eq 10, :func:`snakeopt.path.layout`): the
+    bounds, kinds, roles, indices and coefficients (the base's, each between segment's in order,
+    the tip's; [] for an interior)."""
+    from .path import layout
+
+    segs = layout(L, _legs(legs), frame.depth)
+    betweens = iter(zip(frame.between_coeffs1, frame.between_coeffs2))
+    coeffs = []
+    for role, kind, *_ in segs:
+        pair = ((frame.coeffs1, frame.coeffs2) if role == "base" else next(betweens) if role == "between" else
+                (frame.tip_coeffs1, frame.tip_coeffs2) if role == "tip" else None)
+        coeffs.append([] if pair is None else [*map(float, pair[0]), *map(float, pair[1])])
+    return {"bounds": [s0 / L for _, _, s0, _, _ in segs] + [1.0], "kinds": [g[1] for g in segs],
+            "roles": [g[0] for g in segs], "indices": [-1 if g[4] is None else g[4].index for g in segs],
+            "coefficients": coeffs}
+
+
+def _check_legs(legs):
+    """The tip's path of a file with several tunnels: tunnels and connectors alternating from tunnel
+    0 to the last tunnel, each index its own, each leg starting where the one before ends."""
+    for i, (kind, index, start, length) in enumerate(legs):
+        at = f"legs[{i}]"
+        want = ("tunnel" if i % 2 == 0 else "connector", i // 2)
+        if (kind, index) != want:
+            _fail(at, f"kind {want[0]!r} with index {want[1]} (tunnels and connectors alternate from tunnel 0)",
+                  f"kind {kind!r} with index {index}")
+        if not length > 0:
+            _fail(_at(at, "length"), "a length above 0", _show(length))
+        begin = legs[i - 1][2] + legs[i - 1][3] if i else 0.0
+        if abs(start - begin) > 1e-12 * max(1.0, begin):
+            _fail(_at(at, "start"), f"{begin!r} (where the leg before ends)", _show(start))
+    if len(legs) % 2 == 0:
+        _fail("legs", "a path that ends with a tunnel", f"{len(legs)} legs")
+
+
+def _check_segments(fr, L, legs, path):
+    """Before any curve is built, on a path of several tunnels: the arrays' lengths, the segments
+    against eq 10's at the frame's depth (:func:`snakeopt.path.layout`), their bounds, coefficients
+    and pieces (each exterior segment and connector one modal piece as long as the segment, each
+    tunnel's interior helices). Returns (the type of each piece, the first piece of each segment)."""
+    from .path import layout
+
+    _check_arrays(fr, path)
+    depth = fr["depth"]
+    if not depth < L:
+        _fail(_at(path, "depth"), f"a depth below the length {L!r} (a base segment)", _show(depth))
+    segs = layout(L, _legs(legs), depth)
+    want = {"kinds": [g[1] for g in segs], "roles": [g[0] for g in segs],
+            "indices": [-1 if g[4] is None else g[4].index for g in segs]}
+    for key, w in want.items():
+        if fr[key] != w:
+            _fail(_at(path, key), f"{w} (depth {depth!r} on the file's legs)", _show(fr[key]))
+    n, tol = len(segs), 1e-12 * max(1.0, L)
+    b = fr["bounds"]
+    if len(b) != n + 1 or any(abs(x - y) > 1e-12 for x, y in zip(b, [g[2] / L for g in segs] + [1.0])):
+        _fail(_at(path, "bounds"), f"{[g[2] / L for g in segs] + [1.0]} (the segments' ends over the length)",
+              _show(b))
+    if len(fr["coefficients"]) != n:
+        _fail(_at(path, "coefficients"), f"a list of {n} (one per segment)", _show(fr["coefficients"]))
+    pieces, types, owners, j = fr["curve"]["pieces"], [], [], 0
+    for i, (role, kind, s0, s1, _) in enumerate(segs):
+        at = _at(_at(path, "curve"), "pieces")
+        owners.append(j)
+        if role == "tunnel":
+            got = 0.0
+            while j < len(pieces) and got < (s1 - s0) - tol:
+                got += pieces[j]["length"]
+                types.append("helix")
+                j += 1
+            if abs(got - (s1 - s0)) > tol:
+                _fail(at, f"helices {s1 - s0!r} long in all for segment {i} (the interior of tunnel "
+                      f"{fr['indices'][i]})", _show(pieces))
+        else:
+            if j >= len(pieces) or abs(pieces[j]["length"] - (s1 - s0)) > tol:
+                _fail(_at(at, j), f"a modal piece {s1 - s0!r} long (segment {i}, {role})",
+                      _show(pieces[j] if j < len(pieces) else None))
+            types.append("modal")
+            p = pieces[j]
+            if p.get("type") != "modal":
+                _fail(_at(_at(at, j), "type"), "'modal' (each exterior segment and connector is one modal piece, a "
+                      "tunnel's interior helices)", _show(p.get("type")))
+            c = fr["coefficients"][i]
+            if kind == "exterior" and c != [*p.get("coeffs1", []), *p.get("coeffs2", [])]:
+                _fail(_at(_at(path, "coefficients"), i), f"the {role} piece's coeffs1 then coeffs2", "other values")
+            if kind == "interior" and c != []:
+                _fail(_at(_at(path, "coefficients"), i), "[] (a connector the tip is on has no coefficients)",
+                      _show(c))
+            j += 1
+    if j != len(pieces):
+        _fail(_at(_at(path, "curve"), "pieces"), f"{j} pieces (the segments')", f"{len(pieces)}")
+    for key in ("residual", "clearance"):
+        c = fr["certificate"]
+        if c and fr[key] != c.get(key):
+            _fail(_at(path, key), f"the certificate's {key} ({_show(c.get(key))})", _show(fr[key]))
+    return types, owners
 
 
 def _check_samples(fr, curve, L, path):
@@ -520,10 +666,12 @@ _CERT3 = _Obj({}, {"residual": _NULLNUM, "interior_offset": _NULLNUM, "clearance
                    "failures": _Most(_Str(), 16)}, rules=_cert_rules)
 
 _SAMPLES = _Most(_BIG, MAX_SAMPLES3)
-_FRAME3 = _Obj({"index": _Int(), "depth": _Num(0, MAX_MAGNITUDE), "bounds": _Most(_Num(0, 1), 4, least=2),
-                "kinds": _Most(_Str(("exterior", "interior")), 3, least=1),
-                "roles": _Most(_Str(("base", "tunnel", "tip")), 3),
-                "indices": _Most(_Int(lo=-1), 3), "coefficients": _Most(_Most(_BIG, 2 * MAX_COUNT3), 3),
+_FRAME3 = _Obj({"index": _Int(), "depth": _Num(0, MAX_MAGNITUDE),
+                "bounds": _Most(_Num(0, 1), MAX_SEGMENTS3 + 1, least=2),
+                "kinds": _Most(_Str(("exterior", "interior")), MAX_SEGMENTS3, least=1),
+                "roles": _Most(_Str(("base", "tunnel", "connector", "between", "tip")), MAX_SEGMENTS3),
+                "indices": _Most(_Int(lo=-1), MAX_SEGMENTS3),
+                "coefficients": _Most(_Most(_BIG, 2 * MAX_COUNT3), MAX_SEGMENTS3),
                 "roll": _Num(-1e6, 1e6), "s": _Most(_Num(0, 1), MAX_SAMPLES3, least=2),
                 "x1": _SAMPLES, "x2": _SAMPLES, "x3": _SAMPLES, "kappa1": _SAMPLES, "kappa2": _SAMPLES,
                 "n1": _Most(_VEC3, MAX_SAMPLES3), "n2": _Most(_VEC3, MAX_SAMPLES3), "t": _Most(_VEC3, MAX_SAMPLES3),
@@ -535,6 +683,8 @@ _FRAME3 = _Obj({"index": _Int(), "depth": _Num(0, MAX_MAGNITUDE), "bounds": _Mos
 def _solution3_rules(d, path):
     if d["dimension"] != 3:
         _fail("dimension", "3", _show(d["dimension"]))
+    if "legs" in d:
+        _check_legs([(g["kind"], g["index"], g["start"], g["length"]) for g in d["legs"]])
     for k, fr in enumerate(d["frames"]):
         if fr["index"] != k:
             _fail(f"frames[{k}].index", f"{k} (frames in order)", _show(fr["index"]))
@@ -554,7 +704,10 @@ class _Format:
         _format(v, path)
 
 
+_LEG3 = _Obj({"kind": _Str(("tunnel", "connector")), "index": _Int(), "start": _NONNEG, "length": _NONNEG})
+
 _SOLUTION3 = _Obj({"format": _Format(), "dimension": _Int(lo=3), "problem": _Str(), "success": _Bool(),
                    "message": _Str(), "seconds": _NONNEG, "length": _Num(0, MAX_MAGNITUDE, open=True),
                    "margin": _Num(0, MAX_MAGNITUDE), "max_curvature": _Num(0, MAX_MAGNITUDE, open=True),
-                   "frames": _Most(_FRAME3, MAX_FRAMES)}, rules=_solution3_rules)
+                   "frames": _Most(_FRAME3, MAX_FRAMES)},
+                  {"legs": _Most(_LEG3, MAX_SEGMENTS3 - 2, least=3)}, rules=_solution3_rules)

@@ -1,8 +1,8 @@
 """``snakeopt solve`` on a spatial file: the files written, what they hold, the one-line refusals."""
 
 import json
-import re
 import os
+import re
 
 import numpy as np
 import pytest
@@ -12,6 +12,8 @@ from snakeopt import cli
 from snakeopt.errors import PlanningError
 from snakeopt.problem3 import is_spatial_file, load_spatial_problem
 from snakeopt.solution3 import SpatialSolution
+
+from conftest import ROOT
 
 HELICAL = "problems/spatial/helical_tunnel.toml"
 FILES = {"obstacles.png", "maneuver.png", "maneuver.gif", "maneuver.mp4", "solution.json"}
@@ -88,7 +90,7 @@ def test_options_of_the_planar_arm_are_refused_in_one_line(tmp_path, capsys, ext
 def test_a_failed_plan_exits_3_in_one_line_and_makes_no_folder(tmp_path, capsys, monkeypatch):
     import snakeopt.planner3 as planner3
 
-    def fail(problem, nlp=None, certify=True, progress=None):
+    def fail(problem, nlp=None, certify=True, progress=None, legs=None):
         progress(1, problem.steps)
         raise PlanningError("step 1 (depth 0.2), segment base: exterior segment: IPOPT Infeasible_Problem_Detected")
 
@@ -98,6 +100,28 @@ def test_a_failed_plan_exits_3_in_one_line_and_makes_no_folder(tmp_path, capsys,
     err = capsys.readouterr().err.strip()
     assert err == "snakeopt: failed: step 1 (depth 0.2), segment base: exterior segment: IPOPT Infeasible_Problem_Detected"
     assert not out.exists() and not any(tmp_path.iterdir())
+
+
+def test_a_goal_before_the_path_end_exits_2_naming_the_file_and_makes_no_folder(tmp_path, capsys):
+    # the rule only the path can check (the connectors' lengths are solved, not loaded): two
+    # tunnels, a goal, and a last depth past the tunnels' lengths but short of the path's end
+    # (two_tubes without its sphere, the second tube straight ahead of the first's exit: a quick
+    # connector, 0.2 long)
+    text = (ROOT / "problems" / "spatial" / "two_tubes.toml").read_text()
+    text = text.replace("[[obstacles]]\nsphere = { center = [0.2468, 0.0129, 0.4390], radius = 0.03 }", "")
+    text = text.replace("entrance = [0.30, 0.08, 0.50]\ndirection = [0.0, 1.0, 0.0]",
+                        "entrance = [0.33, 0.0, 0.45]\ndirection = [1.0, 0.0, 0.0]")
+    text = text.replace("normal = [1.0, 0.0, 0.0]\nwidth = 0.05\npieces = [ { arc = 0.15707963267948966, curvature = "
+                        "10.0, direction = -1.5707963267948966 },", "normal = [0.0, 0.0, 1.0]\nwidth = 0.05\npieces = [")
+    text = text.replace("depth = [0.2, 0.68]", "depth = [0.2, 0.45]") + "\n[goal]\nposition = [0.5, 0.0, 0.5]\n"
+    (tmp_path / "g.toml").write_text(text)
+    out = tmp_path / "out"
+    assert cli.main(["solve", str(tmp_path / "g.toml"), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert re.fullmatch(r"snakeopt: error: .*g\.toml: goal: a goal pulls the free tip past the last exit: expected "
+                        r"schedule\.depth\[1\] above the path's length 0\.4\d+ \(the tunnels and the connectors "
+                        r"between them\), found 0\.45", err), err
+    assert not out.exists()
 
 
 def test_ctrl_c_during_a_spatial_solve_ends_with_130_and_leaves_the_old_folder(tmp_path):

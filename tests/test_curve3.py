@@ -153,3 +153,28 @@ def test_self_distance_of_an_arc_is_its_end_chord():
     assert self_distance(SpatialCurve((HelixPiece(0.1),)), K, floor=1.0)[0] == math.inf
     bound, best, _ = self_distance(SpatialCurve((HelixPiece(0.5),)), K, floor=1.0, tol=1e-10)
     assert math.pi / K - 1e-4 <= bound <= math.pi / K <= best
+
+
+def test_the_lipschitz_bound_stops_at_its_cell_cap_with_a_lower_bound():
+    # a straight backbone lying in a plane: its distance from the plane is 0 all along, so no
+    # interval's bound (0 + 0 - h) / 2 comes within tol of the smallest value before h < 2 tol;
+    # the cap stops the halving with the live intervals' bound: below the minimum, by at most
+    # half the widest live interval
+    from snakeopt.curve3 import lipschitz_minimum
+
+    line = SpatialCurve((HelixPiece(1.0),), np.zeros(3), np.eye(3))  # along x3, in the plane x1 = 0
+    calls = []
+
+    def plane(X):
+        calls.append(len(X))
+        return np.abs(X[:, 0])
+
+    bound, best, _, _ = lipschitz_minimum(line, plane, 0.0, 1.0, 0.01, tol=1e-9, n0=64, max_cells=5000)
+    assert best == 0.0 and -1.0 / 4096 <= bound <= 0.0
+    assert sum(calls) <= 65 + 2 * 5000 + 64 and max(calls) <= 8192
+    # below the cap the bound is within tol of the minimum: a line crossing the plane at 0.3 rad
+    a = 0.3
+    tilt = np.array([[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0], [-math.sin(a), 0.0, math.cos(a)]])
+    across = SpatialCurve((HelixPiece(1.0),), np.array([-0.1, 0.0, 0.0]), tilt)
+    bound, best, _, _ = lipschitz_minimum(across, plane, 0.0, 1.0, 0.01, tol=1e-9, n0=64, max_cells=5000)
+    assert -1e-9 <= bound <= 0.0 and best <= 1e-9

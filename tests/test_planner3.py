@@ -28,17 +28,23 @@ def nlp():
     return spatial_nlp(FAM)
 
 
+def _same_as_planar(frames, planar, length, samples=401):
+    """Every spatial frame certified, at the planar frame's depth, its backbone the planar one's
+    in the plane x3 = 0 (1e-10)."""
+    s = np.linspace(0.0, length, samples)
+    for f, g in zip(frames, planar):
+        assert f.depth == g.depth and f.certificate.ok
+        x = f.curve.position(s)
+        assert np.allclose(x[:, :2], g.curve.position(s), atol=1e-10, rtol=0)
+        assert np.allclose(x[:, 2], 0.0, atol=1e-15, rtol=0)
+
+
 def test_a_planar_problem_in_space_reproduces_the_planar_frames(nlp):
     pb = load_problem("problems/s_bend.toml").with_options(steps=6, depth=(0.1, 0.55))
     planar = Planner(pb).plan()
     frames = plan3(embed_problem(pb), nlp)
     assert len(frames) == len(planar.frames) == 6
-    s = np.linspace(0.0, pb.length, 401)
-    for f, g in zip(frames, planar.frames):
-        assert f.depth == g.depth and f.certificate.ok
-        x = f.curve.position(s)
-        assert np.allclose(x[:, :2], g.curve.position(s), atol=1e-10, rtol=0)
-        assert np.allclose(x[:, 2], 0.0, atol=1e-15, rtol=0)
+    _same_as_planar(frames, planar.frames, pb.length)
 
 
 def test_the_paper_example_in_space_reproduces_eq27():
@@ -369,3 +375,81 @@ def test_a_planar_goal_in_space_reproduces_the_planar_tip():
         x = f.curve.position(s)
         assert np.allclose(x[:, :2], g.curve.position(s), atol=1e-10, rtol=0)
         assert np.allclose(x[:, 2], 0.0, atol=1e-15, rtol=0)
+
+
+# -- several tunnels: connectors, between segments (the planar multi_tunnel embedded) ------------
+
+@pytest.fixture(scope="module")
+def multi(nlp):
+    # problems/multi_tunnel.toml (two tunnels, three obstacles) with its base turned by 0.05 rad (at
+    # heading 0 the base points at the entrance and the two first shapes are mirror images of equal
+    # energy, a tie the planar multistart and the spatial cold start break differently) at five
+    # depths: in the first tunnel, on the connector, twice between the tunnels, and past the exit
+    from snakeopt.planner3 import spatial_path
+
+    pb = load_problem("problems/multi_tunnel.toml")
+    pb = dataclasses.replace(pb, base_heading=0.05, schedule=dataclasses.replace(pb.schedule, steps=5))
+    sp = embed_problem(pb)
+    legs = spatial_path(sp, nlp)
+    return pb, sp, legs, plan3(sp, nlp, legs=legs)
+
+
+def test_two_tunnels_in_space_reproduce_the_planar_frames(multi):
+    from snakeopt.path import layout
+
+    pb, sp, legs, frames = multi
+    planar = Planner(pb).plan()
+    # the connector: the same length minimizing l E(l) (Brent's method in the same bracket)
+    assert [g.kind for g in legs] == [g[0] for g in planar.legs] == ["tunnel", "connector", "tunnel"]
+    assert abs(legs[1].length - planar.legs[1][3]) <= 1e-9
+    roles = [[r for r, *_ in layout(sp.length, legs, f.depth)] for f in frames]
+    assert roles == [["base", "tunnel"], ["base", "tunnel", "connector"], ["base", "tunnel", "between", "tunnel"],
+                     ["base", "tunnel", "between", "tunnel"], ["base", "tunnel", "between", "tunnel", "tip"]]
+    assert len(frames) == len(planar.frames) == 5
+    _same_as_planar(frames, planar.frames, pb.length)
+    # the between segment has its own coefficients, the turned connector's where it first appears
+    assert [len(f.between_coeffs1) for f in frames] == [0, 0, 1, 1, 1]
+
+
+def test_the_certificate_finds_violations_between_tunnels(multi):
+    from snakeopt.curve3 import ModalPiece3
+    from snakeopt.path import Leg
+    from snakeopt.planner3 import _assemble
+
+    pb, sp, legs, frames = multi
+    # a between segment that misses the second entrance: its end constraints fail
+    f = frames[3]
+    z = np.concatenate([f.between_coeffs1[0], f.between_coeffs2[0]])
+    z[0] += 0.5
+    curve = _assemble(sp, legs, f.depth, np.concatenate([f.coeffs1, f.coeffs2]), lambda role, leg, R, x, first: z)[0]
+    cert = certify3(sp, dataclasses.replace(f, curve=curve), None, legs)
+    assert any(m.startswith("end constraints off by") for m in cert.failures)
+    assert cert.residual > 1e-4
+    # the tip on a connector other than the one it follows: off its centreline
+    f = frames[1]
+    c = legs[1].pieces[0]
+    bent = Leg("connector", 0, legs[1].start, legs[1].length,
+               (ModalPiece3(c.family, np.array(c.coeffs1) + 0.3, c.coeffs2, c.span),), legs[1].entry, legs[1].exit)
+    curve = _assemble(sp, (legs[0], bent, legs[2]), f.depth, np.concatenate([f.coeffs1, f.coeffs2]), None)[0]
+    cert = certify3(sp, dataclasses.replace(f, curve=curve), None, legs)
+    assert cert.interior_offset > 1e-4 and any("off the centreline" in m for m in cert.failures)
+    # the second tube moved across the base segment: the base is certified against every tube's wall
+    R, x = f.curve.pose(np.array([0.3]))
+    n1 = R[0][:, 0]
+    moved = SpatialTunnel(x[0] - 0.05 * n1, n1, R[0][:, 2], sp.tunnels[1].width, (line(0.1),))
+    cert = certify3(dataclasses.replace(sp, tunnels=(sp.tunnel, moved)), f, None, legs)
+    assert cert.wall_clearance < sp.margin and any("tube wall" in m for m in cert.failures)
+    assert certify3(sp, f, None, legs).ok
+    with pytest.raises(ValueError, match="needs the path"):
+        certify3(sp, f)
+
+
+def test_a_goal_before_the_path_end_is_refused_when_the_path_is_known(multi):
+    from snakeopt.errors import ProblemError
+
+    pb, sp, legs, frames = multi
+    end = legs[-1].start + legs[-1].length
+    bad = dataclasses.replace(sp, goal=np.array([0.3, 0.8, 0.0]), depth=(0.2, end - 0.01))
+    with pytest.raises(ProblemError, match=r"goal: a goal pulls the free tip past the last exit: expected "
+                                           r"schedule\.depth\[1\] above the path's length"):
+        plan3(bad, legs=legs)

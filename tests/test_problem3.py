@@ -80,7 +80,8 @@ def test_a_valid_file_loads_as_written():
     ("sphere = { center = [0.3, 0.0, 0.2], radius = 0.04 }", "sphere = { center = [0.05, 0.05, 0.45], radius = 0.01 }",
      "obstacles[0]", "centreline comes within"),
     ("sphere = { center", "cone = { center", "obstacles[0].cone", "unknown key"),
-    ("[schedule]", "[goal]\nposition = [0, 0, 1]\n[schedule]", "goal", "past the exit: expected schedule.depth"),
+    ("[schedule]", "[goal]\nposition = [0, 0, 1]\n[schedule]", "goal",
+     r"past the last exit: expected schedule\.depth\[1\] above the tunnels' length 0\.3, found 0\.25"),
     ("depth = [0.0, 0.25]", "depth = [0.0, 0.35]\n[goal]\nposition = [0, 0, 1]\nweight = 0.0", "goal.weight",
      "positive"),
     ("depth = [0.0, 0.25]", "depth = [0.0, 0.35]\n[goal]\nposition = [0, 1]", "goal.position", "3 numbers"),
@@ -95,8 +96,19 @@ def test_a_valid_file_loads_as_written():
     ("count = 6", "count = 2", "exterior.count", "expected an integer >= 3"),
     ("sphere = { center = [0.3, 0.0, 0.2], radius = 0.04 }", "sphere = { center = [0.0, 0.0, 0.0], radius = 0.04 }",
      "obstacles[0]", "the base is"),
-    ('[[obstacles]]\nsphere', '[[tunnels]]\nentrance = [0, 0, 1]\ndirection = [0, 0, 1]\nwidth = 0.05\n'
-     'pieces = [ { line = 0.1 } ]\n[[obstacles]]\nsphere', "tunnels", r"exactly one \[\[tunnels\]\]"),
+    ('[[obstacles]]\nsphere', '[[tunnels]]\nentrance = [0.05, 0.08, 0.42]\ndirection = [0, 1, 0]\nwidth = 0.05\n'
+     'pieces = [ { line = 0.1 } ]\n[[obstacles]]\nsphere', "tunnels[1]",
+     r"its centreline comes within 0\.0\d+ of tunnels\[0\]'s, expected at least the two half widths plus twice "
+     r"the clearance \(0\.07\)"),
+    ('[[obstacles]]\nsphere', '[[tunnels]]\nentrance = [1.0, 1.0, 0.0]\ndirection = [0, 0, 1]\nwidth = 0.05\n'
+     'pieces = [ { line = 0.7 } ]\n[[obstacles]]\nsphere', "tunnels",
+     r"expected tunnels shorter than the manipulator \(1\) together, found 1"),
+    ('[[obstacles]]\nsphere', '[[tunnels]]\nentrance = [0.3, 0.0, 0.1]\ndirection = [0, 0, 1]\nwidth = 0.05\n'
+     'pieces = [ { line = 0.2 } ]\n[[obstacles]]\nsphere', "obstacles[0]",
+     r"tunnels\[1\]'s centreline comes within 0 of it"),
+    ('[[obstacles]]\nsphere', '[[tunnels]]\nentrance = [0.6, 0.6, 0.4]\ndirection = [0, 0, 1]\nwidth = 0.05\n'
+     'pieces = [ { line = 0.1 } ]\n[goal]\nposition = [0.6, 0.6, 0.6]\n[[obstacles]]\nsphere', "goal",
+     r"expected schedule\.depth\[1\] above the tunnels' length 0\.4 \(and the connectors'\), found 0\.25"),
 ])
 def test_bad_files(old, new, key, match):
     assert old in VALID
@@ -104,6 +116,25 @@ def test_bad_files(old, new, key, match):
         parse_spatial_problem(VALID.replace(old, new, 1), "bad.toml")
     msg = str(e.value)
     assert msg.startswith(f"bad.toml: {key}") and "\n" not in msg, msg
+
+
+def test_several_tunnels_load_in_order_and_the_narrowest_sets_the_clearance():
+    second = ('[[tunnels]]\nentrance = [0.6, 0.6, 0.4]\ndirection = [0, 0, 1]\nwidth = 0.03\n'
+              'pieces = [ { line = 0.1 } ]\n[[obstacles]]\nsphere')
+    pb = parse_spatial_problem(VALID.replace("[[obstacles]]\nsphere", second, 1), "two.toml")
+    assert len(pb.tunnels) == 2 and pb.tunnels[0] is pb.tunnel
+    assert np.array_equal(pb.tunnels[1].entrance, [0.6, 0.6, 0.4])
+    assert pb.margin == pytest.approx(0.2 * 0.03, abs=1e-15)  # the default: 0.2 x the narrowest width
+    text = VALID.replace("[[obstacles]]\nsphere", second, 1).replace("count = 6", "count = 6\nclearance = 0.015")
+    with pytest.raises(ProblemError, match=r"^two\.toml: exterior\.clearance: expected less than half the narrowest "
+                                           r"tunnel's width \(0\.015\), found 0\.015$"):
+        parse_spatial_problem(text, "two.toml")
+    parse_spatial_problem(text.replace("clearance = 0.015", "clearance = 0.0149"), "two.toml")
+    many = VALID.replace("[[obstacles]]\nsphere", "".join(
+        f"[[tunnels]]\nentrance = [{i}.0, 5.0, 0.0]\ndirection = [0, 0, 1]\nwidth = 0.05\npieces = [ {{ line = 0.001 }} ]\n"
+        for i in range(1, 65)) + "[[obstacles]]\nsphere", 1)
+    with pytest.raises(ProblemError, match=r"^many\.toml: tunnels: expected 1 to 64 \[\[tunnels\]\], found 65$"):
+        parse_spatial_problem(many, "many.toml")
 
 
 def test_a_tunnel_through_an_obstacle_between_samples_is_refused():
@@ -255,7 +286,7 @@ def test_the_planar_loader_refuses_a_spatial_file_in_one_line(tmp_path):
 @pytest.mark.parametrize("path", gated(SPATIAL, {"pipe_elbows", "helical_tunnel"}))
 def test_library_problems_plan_certified_with_the_obstacle_active(path):
     # the others (maze_out_of_plane 90 s, wing_box 58 s, tube_exit_goal, planned in
-    # tests/test_planner3.py too) are gate tests, and .ci/run solves every one at its own schedule
+    # tests/test_planner3.py too, two_tubes about 100 s) are gate tests, and .ci/run solves every one at its own schedule
     pb = load_spatial_problem(path)
     frames = plan3(dataclasses.replace(pb, steps=16))
     assert all(f.certificate.ok for f in frames)
@@ -265,7 +296,7 @@ def test_library_problems_plan_certified_with_the_obstacle_active(path):
 
 def test_the_library_has_the_spatial_problems():
     assert {p.stem for p in SPATIAL} >= {"pipe_elbows", "helical_tunnel", "wing_box", "maze_out_of_plane",
-                                         "tube_exit_goal"}
+                                         "tube_exit_goal", "two_tubes"}
 
 
 # -- mutation properties (as tests/test_problem.py's for planar files) -------------------------

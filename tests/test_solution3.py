@@ -318,8 +318,154 @@ def test_a_bad_tip_is_refused_in_one_line(tipped, fn, message):
     assert "\n" not in str(info.value)
 
 
-def test_the_piece_cap_holds_the_longest_tunnel_and_the_tip():
-    # a file's curve may hold the base, a tunnel of the problem files' most pieces and the free tip
+def test_the_piece_cap_holds_the_most_tunnels_and_the_tip():
+    # a file's curve may hold the base, the most tunnels of the most pieces, a connector or between
+    # segment between each two, and the free tip
     from snakeopt.problem import LIMITS
 
-    assert MAX_PIECES3 == 2 + LIMITS["pieces"]
+    T, P = LIMITS["tunnels"], LIMITS["pieces"]
+    assert MAX_PIECES3 == 1 + T * P + (T - 1) + 1
+
+
+# -- several tunnels: the legs and eq 10's segments (a plan's frames, made without solving) ------
+
+@pytest.fixture(scope="module")
+def multi():
+    """problems/spatial/two_tubes.toml's path with a connector of given coefficients and frames at
+    depths in the first tunnel, on the connector, between the tunnels and past the last exit,
+    their exterior segments' coefficients drawn at random (an uncertified plan: success false)."""
+    from snakeopt.curve3 import ModalPiece3, SpatialCurve
+    from snakeopt.path import Leg
+    from snakeopt.planner3 import _assemble, spatial_path
+    from snakeopt.solution3 import SpatialFrame
+
+    pb = load_spatial_problem("problems/spatial/two_tubes.toml")
+    n, rng = pb.family.count, np.random.default_rng(7)
+    t0, t1 = pb.tunnels
+    (R, x), c = t0.exit(), 0.25
+    piece = ModalPiece3(pb.family, rng.normal(0, 2, n), rng.normal(0, 2, n), c)
+    legs = (spatial_path(dataclasses.replace(pb, tunnels=(t0,)))[0],
+            Leg("connector", 0, t0.length, c, (piece,), (R, x), SpatialCurve((piece,), x, R).end_pose()),
+            Leg("tunnel", 1, t0.length + c, t1.length, tuple(t1.pieces), None, None))
+    frames = []
+    for depth in (0.1, 0.3, 0.55, 0.75):
+        made = []
+
+        def segment(role, leg, R, x, first):
+            made.append((role, rng.normal(0, 2, 2 * n)))
+            return made[-1][1]
+
+        z = rng.normal(0, 2, 2 * n)
+        curve, rolls = _assemble(pb, legs, depth, z, segment)
+        between = [m for r, m in made if r == "between"]
+        tip = [m for r, m in made if r == "tip"]
+        frames.append(SpatialFrame(depth, z[:n], z[n:], rolls[0], curve,
+                                   tip_coeffs1=tip[0][:n] if tip else None, tip_coeffs2=tip[0][n:] if tip else None,
+                                   between_coeffs1=tuple(m[:n] for m in between),
+                                   between_coeffs2=tuple(m[n:] for m in between)))
+    path = tuple((g.kind, g.index, g.start, g.length) for g in legs)
+    sol = SpatialSolution(pb.name, tuple(frames), pb.length, pb.margin, pb.max_curvature, False, "made", 0.0, path)
+    return pb, legs, sol, sol.to_dict()
+
+
+def test_frames_on_several_tunnels_are_written_and_read_back(multi, tmp_path):
+    pb, legs, sol, d = multi
+    assert d["legs"] == [{"kind": g.kind, "index": g.index, "start": g.start, "length": g.length} for g in legs]
+    roles = [fr["roles"] for fr in d["frames"]]
+    assert roles == [["base", "tunnel"], ["base", "tunnel", "connector"], ["base", "tunnel", "between", "tunnel"],
+                     ["base", "tunnel", "between", "tunnel", "tip"]]
+    fr = d["frames"][3]
+    L, T0, T1, c = pb.length, *(g.length for g in (legs[0], legs[2], legs[1]))
+    ends = np.cumsum([L - 0.75, T0, c, T1])
+    assert fr["bounds"] == pytest.approx([0.0, *(ends / L), 1.0], abs=1e-15)
+    assert fr["indices"] == [-1, 0, 0, 1, -1] and fr["coefficients"][1] == [] and fr["coefficients"][3] == []
+    f = sol.frames[3]
+    assert fr["coefficients"][2] == [*f.between_coeffs1[0], *f.between_coeffs2[0]]
+    sol.to_json(tmp_path / "solution.json")
+    back = SpatialSolution.from_json(tmp_path / "solution.json")
+    assert back.to_dict() == d and back.legs == sol.legs
+    for f, g in zip(sol.frames, back.frames):
+        assert len(f.between_coeffs1) == len(g.between_coeffs1)
+        assert all(np.array_equal(a, b) for a, b in zip(f.between_coeffs1 + f.between_coeffs2,
+                                                        g.between_coeffs1 + g.between_coeffs2))
+    # the samples, connector and between segment included, are the curve by solve_ivp
+    for fr in d["frames"][1:]:
+        R, x = _integrate_pieces(fr, L)
+        assert np.allclose(np.stack([fr["x1"], fr["x2"], fr["x3"]], axis=1), x, atol=1e-10, rtol=0)
+        assert np.allclose(np.array(fr["t"]), R[:, :, 2], atol=1e-10, rtol=0)
+
+
+def _integrate_pieces(fr, L):
+    """solve_ivp of R' = R [k1, k2, 0]^, x' = t, kappa from the file's pieces evaluated directly
+    (each modal piece's family at its own window, each helix's bending direction turned by its
+    torsion), piece by piece."""
+    from snakeopt.modes import mode_family
+
+    starts = np.cumsum([0.0] + [p["length"] for p in fr["curve"]["pieces"]])
+
+    def kappa(s):
+        j = min(int(np.searchsorted(starts, s, side="right")) - 1, len(starts) - 2)
+        p, u = fr["curve"]["pieces"][j], s - starts[j]
+        if p["type"] == "helix":
+            phi = p["direction"] + p["torsion"] * u
+            # bending toward cos(phi) n1 + sin(phi) n2: the rotation rate (kappa1, kappa2) = k (-sin, cos)
+            return -p["curvature"] * math.sin(phi), p["curvature"] * math.cos(phi)
+        fam = mode_family(p["family"], len(p["coeffs1"]))
+        v = np.array([p["start"] + u])
+        return float(fam.kappa(v, p["span"], p["coeffs1"])[0]), float(fam.kappa(v, p["span"], p["coeffs2"])[0])
+
+    def rhs(s, y):
+        R = y[:9].reshape(3, 3)
+        k1, k2 = kappa(s)
+        K = np.array([[0.0, 0.0, k2], [0.0, 0.0, -k1], [-k2, k1, 0.0]])
+        return np.concatenate([(R @ K).ravel(), R[:, 2]])
+
+    R0, x0 = np.array(fr["curve"]["frame"]), np.array(fr["curve"]["origin"])
+    y, out = np.concatenate([R0.ravel(), x0]), []
+    s = np.asarray(fr["s"]) * L
+    for a, b in zip(starts[:-1], starts[1:]):  # piece by piece: kappa jumps at the breaks
+        pick = (s >= a) & ((s < b) | (b == starts[-1]))
+        r = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=1e-13, atol=1e-13, max_step=0.005, dense_output=True)
+        if np.any(pick):
+            out.append(r.sol(s[pick]).T)
+        y = r.y[:, -1]
+    Y = np.vstack(out)
+    return Y[:, :9].reshape(-1, 3, 3), Y[:, 9:]
+
+
+def _legs_edit(i, key, value):
+    return _set(["legs", i, key], value)
+
+
+@pytest.mark.parametrize("fn,message", [
+    (_legs_edit(1, "kind", "tunnel"), r"^legs\[1\]: expected kind 'connector' with index 0 \(tunnels and connectors "
+     r"alternate from tunnel 0\), found kind 'tunnel' with index 0"),
+    (_legs_edit(2, "start", lambda v: v + 1e-6), r"^legs\[2\]\.start: expected 0\.4\d+ \(where the leg before ends\)"),
+    (_legs_edit(1, "length", 0.0), r"^legs\[1\]\.length: expected a length above 0"),
+    (lambda e: e["legs"].append({"kind": "connector", "index": 1, "start": 2.0, "length": 0.1}) or
+     e["legs"][-1].update(start=e["legs"][2]["start"] + e["legs"][2]["length"]),
+     r"^legs: expected a path that ends with a tunnel, found 4 legs"),
+    (lambda e: e["legs"].pop(), r"^legs: expected a list of at least 3"),
+    (_set(["frames", 2, "roles", 2], "connector"), r"^frames\[2\]\.roles: expected \['base', 'tunnel', 'between', "
+     r"'tunnel'\] \(depth 0\.55 on the file's legs\)"),
+    (_set(["frames", 2, "bounds", 2], lambda v: v + 1e-9), r"^frames\[2\]\.bounds: expected \[0\.0, "),
+    (_set(["frames", 2, "coefficients", 2, 0], lambda v: v + 1.0),
+     r"^frames\[2\]\.coefficients\[2\]: expected the between piece's coeffs1 then coeffs2"),
+    (_set(["frames", 1, "coefficients", 2], [1.0]),
+     r"^frames\[1\]\.coefficients\[2\]: expected \[\] \(a connector the tip is on has no coefficients\)"),
+    (_set(["frames", 2, "curve", "pieces", 4], lambda v: {**v, "length": v["length"] * 0.5}),
+     r"^frames\[2\]\.curve\.pieces\[4\]: expected a modal piece 0\.2\d+ long \(segment 2, between\)"),
+    (_set(["frames", 2, "curve", "pieces", 4], lambda v: {"type": "helix", "length": v["length"], "curvature": 0.0,
+                                                          "torsion": 0.0, "direction": 0.0}),
+     r"^frames\[2\]\.curve\.pieces\[4\]\.type: expected 'modal' \(each exterior segment and connector is one "
+     r"modal piece"),
+    (_set(["frames", 2, "curve", "pieces"], lambda v: v + [v[1]]), r"^frames\[2\]\.curve\.pieces: expected \d+ "
+     r"pieces \(the segments'\), found"),
+    (_set(["frames", 3, "depth"], 1.0), r"^frames\[3\]\.depth: expected a depth below the length 1\.0"),
+], ids=["leg kind", "leg start", "leg length", "ends with a connector", "too few legs", "role", "bound",
+        "between coefficients", "connector coefficients", "between length", "between not modal", "extra piece",
+        "no base"])
+def test_a_bad_path_or_segment_is_refused_in_one_line(multi, fn, message):
+    with pytest.raises(ValueError, match=message) as info:
+        SpatialSolution.from_json(json.dumps(_edit(multi[3], fn)))
+    assert "\n" not in str(info.value)
