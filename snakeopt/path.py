@@ -33,8 +33,8 @@ class Leg:
     index: int
     start: float
     length: float
-    pieces: tuple  # ArcPiece... for tunnels, one ModalPiece for connectors
-    entry: tuple  # (point (2,), heading)
+    pieces: tuple  # ArcPiece... for tunnels, one ModalPiece for connectors (in space: HelixPiece, ModalPiece3)
+    entry: tuple  # (point (2,), heading); in space (R (3, 3), x (3,)) (snakeopt.planner3.spatial_path)
     exit: tuple
 
 

@@ -39,7 +39,8 @@ from dataclasses import replace
 import numpy as np
 
 from .continuation import continue_in_depth, screen_jump, stands_out
-from .curve3 import HelixPiece, ModalPiece3, SpatialCurve, lipschitz_minimum, planar_frame, self_distance
+from .curve3 import (HelixPiece, ModalPiece3, SpatialCurve, lipschitz_minimum, planar_frame, rotation_about_tangent,
+                     self_distance)
 from .errors import PlanningError, ProblemError
 from .exterior import initial_guess
 from .exterior3 import SpatialExteriorNLP, solve_exterior3
@@ -148,8 +149,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         An exterior solve fails (the message names the step, depth and segment), the shape jumps
         (a snap: the message names the two depths) or a frame fails its certificate.
     ProblemError
-        The schedule does not fit the path: a goal with a last depth not past the path's end, or a
-        last depth past the end that leaves no base segment.
+        The schedule does not fit the path: a goal with a last depth not past the path's end.
     """
     nlp = nlp or spatial_nlp(problem.family)
     L = problem.length
@@ -171,12 +171,13 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         except PlanningError as exc:
             raise PlanningError(f"segment base: {exc}") from None
 
-    def solve_segment(role, leg, R, x, d, warm, first):
+    def solve_segment(role, leg, R, x, d, warm, first, turn=0.0):
         # a between segment or the free tip from the frame (R, x) the backbone arrives with; warm
-        # from the previous step's, else from ``first`` (a between: the connector it replaces, turned
-        # by the roll; the tip: straight)
-        w = warm if warm is not None else None
-        z0 = _coeffs(w) if w is not None else first
+        # from the previous step's (its coefficients turned by the roll ``turn`` its start frame
+        # made since), else from ``first`` (a between: the connector it replaces, turned by the
+        # roll; the tip: straight)
+        w = warm
+        z0 = first if w is None else _coeffs(w) if abs(turn) <= 1e-15 else _turn(_coeffs(w), turn)
         lam0 = None if w is None else w.multipliers
         try:
             if role == "tip":
@@ -193,19 +194,21 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
             raise PlanningError(f"segment {name}: {exc}") from None
 
     def advance(d, base, previous=None):
-        # the state of a depth: (base result, {between index: result}, tip result or None), each
-        # segment solved from the frame the backbone arrives with (the base's roll sets the first)
-        before = ({}, None) if previous is None else previous[1:]
-        solved = {}
+        # the state of a depth: (base result, {between index: result}, tip result or None, {between
+        # index or "tip": its start frame}), each segment solved from the frame the backbone
+        # arrives with (the base's roll sets the first)
+        before = ({}, None, {}) if previous is None else previous[1:]
+        solved, starts = {}, {}
 
         def segment(role, leg, R, x, first):
             key = "tip" if role == "tip" else leg.index
             warm = before[1] if role == "tip" else before[0].get(leg.index)
-            solved[key] = solve_segment(role, leg, R, x, d, warm, first)
+            turn = 0.0 if warm is None else _roll(R, before[2][key])  # R = R_before Rz(turn)
+            solved[key], starts[key] = solve_segment(role, leg, R, x, d, warm, first, turn), R
             return _coeffs(solved[key])
 
         _assemble(problem, legs, d, _coeffs(base), segment)
-        return base, {k: v for k, v in solved.items() if k != "tip"}, solved.get("tip")
+        return base, {k: v for k, v in solved.items() if k != "tip"}, solved.get("tip"), starts
 
     shapes = {}
 
@@ -266,7 +269,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
                 msg = (f"segment {names[0]}: " if len(names) == 1 else
                        f"segments {', '.join(names[:-1])} and {names[-1]}: ") + msg
             raise PlanningError(f"step {k} (depth {d:.6g}), {msg}") from None
-        res, betweens, tip = state
+        res, betweens, tip, _ = state
         curve, rolls = shape(state, d)
         parts = (res, *betweens.values(), *(() if tip is None else (tip,)))
         order = sorted(betweens)
@@ -335,8 +338,14 @@ def spatial_path(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None,
 def _connector3(problem, index, start, tunnel, pos, nlp):
     """Connector ``index`` from the frame ``start`` = (R, x) (tunnel index's exit) to ``tunnel``'s
     entrance, as a :class:`Leg` (:func:`spatial_path`)."""
-    R, x = start
+    R0, x = start
     fam = problem.family
+    # a planar problem holds kappa2 at zero in the frame it solves from: the exit frame turned by
+    # psi0 about its tangent so that its n1 is the plane's normal (the base's n1); the connector
+    # is kept in the exit frame itself, its coefficients turned back by -psi0
+    m = R0.T @ problem.base_frame[:, 0]
+    psi0 = math.atan2(m[1], m[0]) if problem.planar else 0.0
+    R = R0 @ rotation_about_tangent(psi0)
 
     def run(length, z0, fallback=True):
         return solve_exterior3(nlp, problem.obstacles, length, R, x, tunnel.entrance, tunnel.direction, z0,
@@ -367,18 +376,26 @@ def _connector3(problem, index, start, tunnel, pos, nlp):
         res = run(length, z)
     except PlanningError as exc:
         raise PlanningError(f"connector {index} (between tunnels {index} and {index + 1}): {exc}") from None
-    piece = ModalPiece3(fam, res.coeffs1, res.coeffs2, length)
-    Re, xe = SpatialCurve((piece,), x, R).end_pose()
-    return Leg("connector", index, pos, length, (piece,), (R, x), (Re, xe))
+    z = _turn(_coeffs(res), -psi0)
+    piece = ModalPiece3(fam, z[:fam.count], z[fam.count:], length)
+    Re, xe = SpatialCurve((piece,), x, R0).end_pose()
+    return Leg("connector", index, pos, length, (piece,), (R0, x), (Re, xe))
 
 
 def _turned(piece, roll):
     """A connector's modal piece as the body curvature of a backbone that follows it turned by
-    ``roll`` about the tangent (R_body = R_connector Rz(roll)): kappa_body = Rz(-roll) kappa, so
-    a' = cos(roll) a + sin(roll) b and b' = -sin(roll) a + cos(roll) b; shape (2 count,)."""
+    ``roll`` about the tangent (R_body = R_connector Rz(roll)), shape (2 count,): :func:`_turn`."""
+    return _turn(np.concatenate([piece.coeffs1, piece.coeffs2]), roll)
+
+
+def _turn(z, roll):
+    """Modal coefficients z = (a, b) (shape (2 count,)) of a segment whose start frame R is turned
+    to R Rz(roll) about its tangent, the curve unchanged: kappa' = Rz(-roll) kappa, so
+    a' = cos(roll) a + sin(roll) b and b' = -sin(roll) a + cos(roll) b."""
+    z = np.asarray(z, dtype=float)
+    n = z.size // 2
     c, s = math.cos(roll), math.sin(roll)
-    a, b = np.array(piece.coeffs1), np.array(piece.coeffs2)
-    return np.concatenate([c * a + s * b, -s * a + c * b])
+    return np.concatenate([c * z[:n] + s * z[n:], -s * z[:n] + c * z[n:]])
 
 
 def _assemble(problem, legs, depth, base, segment):
@@ -404,12 +421,14 @@ def _assemble(problem, legs, depth, base, segment):
     R = x = None
     for role, kind, s0, s1, leg in segs[1:]:
         R, x = SpatialCurve(tuple(pieces), problem.base_point, problem.base_frame).end_pose()
+        # how far the tip is along the leg (not s1 - s0, which may round an ulp past a piece's end)
+        occ = None if leg is None else min(leg.length, depth - leg.start)
         if role == "tunnel":
             t = problem.tunnels[leg.index]
             rolls.append(_roll(R, t.pose(np.array(0.0))[0]))
-            pieces += _interior_pieces(t, s1 - s0, rolls[-1])
+            pieces += _interior_pieces(t, occ, rolls[-1])
         elif role == "connector":
-            pieces.append(modal(_turned(leg.pieces[0], rolls[-1]), leg.length, s1 - s0))
+            pieces.append(modal(_turned(leg.pieces[0], rolls[-1]), leg.length, occ))
         elif role == "between":
             pieces.append(modal(segment(role, leg, R, x, _turned(leg.pieces[0], rolls[-1])), leg.length))
         else:
@@ -425,6 +444,8 @@ def frame_depths(problem: SpatialProblem, legs=None):
     tip shorter than that is the rounding of ``linspace``, e.g. 0.30000000000000004 for an exit at
     0.3). ``legs``: the path (:func:`spatial_path`; without it, the one tunnel's)."""
     d = problem.depths()
+    if legs is None and len(problem.tunnels) > 1:
+        raise ValueError("frame_depths needs the path (legs = spatial_path(problem)) for several tunnels")
     T = path_end(legs) if legs is not None else problem.tunnel.length
     return np.where((d > T) & (d - T <= MIN_SPAN * problem.length), T, d)
 

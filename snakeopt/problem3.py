@@ -211,6 +211,9 @@ class _SpatialValidator(_Validator):
         if not isinstance(v, list) or not 1 <= len(v) <= most:
             self.fail("tunnels", f"expected 1 to {most} [[tunnels]], found "
                       f"{len(v) if isinstance(v, list) else _typename(v)}")
+        pieces = sum(len(t["pieces"]) for t in v if isinstance(t, dict) and isinstance(t.get("pieces"), list))
+        if pieces > LIMITS["pieces"]:
+            self.fail("tunnels", f"expected at most {LIMITS['pieces']} pieces in all the tunnels together, found {pieces}")
         tunnels = tuple(self.tunnel(t, f"tunnels[{i}]", kmax, length) for i, t in enumerate(v))
         tunnel = tunnels[0]
         if sum(t.length for t in tunnels) >= length:
@@ -263,8 +266,11 @@ class _SpatialValidator(_Validator):
                       f"than the distance {chord:.6g} from the base to the entrance")
         for i, o in enumerate(obstacles):
             for j, t in enumerate(tunnels):
-                # certified between samples: a distance is 1-Lipschitz along the centreline
+                # certified between samples: a distance is 1-Lipschitz along the centreline (so an
+                # obstacle farther than need + length / 2 from its middle is clear of all of it)
                 need = t.width / 2 + margin
+                if float(o.signed_distance(t.point(np.array([t.length / 2])))[0]) >= need + t.length / 2:
+                    continue
                 near = lipschitz_minimum(t.centreline, o.signed_distance, 0.0, t.length, need, 1e-9 * need)[0]
                 if near < need:
                     which = "the tunnel's" if len(tunnels) == 1 else f"tunnels[{j}]'s"
@@ -282,10 +288,13 @@ class _SpatialValidator(_Validator):
         clearance from the other's (certified between samples: the distance from a centreline is
         1-Lipschitz along the other), so that an interior in one keeps the clearance from the other's
         wall."""
+        mids = [t.point(np.array([t.length / 2]))[0] for t in tunnels]
         for i, a in enumerate(tunnels):
             for j in range(i + 1, len(tunnels)):
                 b = tunnels[j]
                 need = (a.width + b.width) / 2 + 2 * margin
+                if float(np.linalg.norm(mids[i] - mids[j])) - (a.length + b.length) / 2 >= need:
+                    continue  # each centreline within half its length of its middle
                 near = lipschitz_minimum(b.centreline, a.distance_to_centreline, 0.0, b.length, need, 1e-9 * need)[0]
                 if near < need:
                     self.fail(f"tunnels[{j}]", f"its centreline comes within {max(near, 0.0):.6g} of tunnels[{i}]'s, "

@@ -386,10 +386,14 @@ def _curve_from_dict(d, path, L, budget, tip=False, types=None) -> SpatialCurve:
             _fail(at, f"a modal segment turning at most {MAX_TURN3:g} radians (|kappa| x length)",
                   "not a finite number" if not math.isfinite(turn) else f"{turn:.4g}")
         pieces.append(piece)
-        budget[0] -= piece.panels() + len(d["pieces"])
+        budget[0] -= piece.panels()
         if budget[0] < 0:
             _fail(path, f"curves of at most {MAX_WORK3} Magnus panels and pieces in all the frames (the reading's "
                   f"budget)", "more")
+    budget[0] -= len(d["pieces"])  # building the curve: its pieces' end poses
+    if budget[0] < 0:
+        _fail(path, f"curves of at most {MAX_WORK3} Magnus panels and pieces in all the frames (the reading's "
+              f"budget)", "more")
     R0 = np.asarray(d["frame"], dtype=float)
     if not np.allclose(R0.T @ R0, np.eye(3), rtol=0, atol=1e-12) or np.linalg.det(R0) < 0:
         _fail(_at(path, "frame"), "a rotation (orthonormal, right-handed columns n1, n2, t, to 1e-12)",
@@ -538,7 +542,8 @@ def _check_segments(fr, L, legs, path):
         owners.append(j)
         if role == "tunnel":
             got = 0.0
-            while j < len(pieces) and got < (s1 - s0) - tol:
+            while (j < len(pieces) and pieces[j]["type"] == "helix"
+                   and got + pieces[j]["length"] <= (s1 - s0) + tol):
                 got += pieces[j]["length"]
                 types.append("helix")
                 j += 1
@@ -554,6 +559,11 @@ def _check_segments(fr, L, legs, path):
             if p.get("type") != "modal":
                 _fail(_at(_at(at, j), "type"), "'modal' (each exterior segment and connector is one modal piece, a "
                       "tunnel's interior helices)", _show(p.get("type")))
+            span = s1 - s0 if role != "connector" else legs[fr["indices"][i] * 2 + 1][3]
+            if abs(p.get("span", -1.0) - span) > tol or p.get("start") != 0.0:
+                _fail(_at(at, j), f"a modal piece of span {span!r} from start 0 (segment {i}, {role}: "
+                      + ("the connector's length)" if role == "connector" else "its own length)"),
+                      f"span {_show(p.get('span'))}, start {_show(p.get('start'))}")
             c = fr["coefficients"][i]
             if kind == "exterior" and c != [*p.get("coeffs1", []), *p.get("coeffs2", [])]:
                 _fail(_at(_at(path, "coefficients"), i), f"the {role} piece's coeffs1 then coeffs2", "other values")

@@ -182,6 +182,11 @@ class SpatialTunnel:
         return self.width / 2 - self.distance_to_centreline(points, tol)
 
 
+#: Most (point, grid sample) pairs :func:`nearest_on_curve` holds at once (a 256-piece tube has a
+#: grid of 16 385 samples).
+NEAREST_PAIRS = 1 << 21
+
+
 def nearest_on_curve(curve, points, tol=1e-12, kappa_max=None, n0=64, max_depth=80):
     """Distance from points to a spatial curve, within ``tol``, and the arc length where it is reached.
 
@@ -215,6 +220,10 @@ def nearest_on_curve(curve, points, tol=1e-12, kappa_max=None, n0=64, max_depth=
     m = P.shape[0]
     b = curve.breaks
     grid = np.unique(np.concatenate([np.linspace(b[j], b[j + 1], n0 + 1) for j in range(len(b) - 1)]))
+    step = max(1, NEAREST_PAIRS // grid.size)
+    if m > step:  # points in blocks: (points x grid) distances at most NEAREST_PAIRS at a time
+        parts = [nearest_on_curve(curve, P[i:i + step], tol, kappa_max, n0, max_depth) for i in range(0, m, step)]
+        return np.concatenate([q[0] for q in parts]), np.concatenate([q[1] for q in parts])
     X = curve.position(grid)
     D = np.linalg.norm(P[:, None, :] - X[None, :, :], axis=-1)  # (m, n)
     k = np.argmin(D, axis=1)

@@ -411,6 +411,28 @@ def test_two_tunnels_in_space_reproduce_the_planar_frames(multi):
     assert [len(f.between_coeffs1) for f in frames] == [0, 0, 1, 1, 1]
 
 
+def test_a_planar_connector_stays_in_the_plane_whatever_the_tunnels_normals(multi, nlp):
+    # the same two tunnels with each normal in the plane (n1 = the old n2: the frame turned by
+    # pi / 2, so each bend's direction is pi / 2 less): the connector is solved from the exit frame
+    # turned back to the plane's normal, and is the same curve, in the plane
+    from snakeopt.planner3 import spatial_path
+
+    pb, sp, legs, frames = multi
+    turned = []
+    for t in sp.tunnels:
+        R = t.pose(np.array([0.0]))[0][0]
+        pieces = tuple(HelixPiece(p.length, p.curvature, p.torsion, p.direction - math.pi / 2) for p in t.pieces)
+        turned.append(SpatialTunnel(t.entrance, t.direction, R[:, 1], t.width, pieces))
+    assert np.allclose(turned[1].point(np.linspace(0, 0.2, 5)), sp.tunnels[1].point(np.linspace(0, 0.2, 5)),
+                       atol=1e-14, rtol=0)
+    other = spatial_path(dataclasses.replace(sp, tunnel=turned[0], tunnels=tuple(turned)), nlp)
+    u = np.linspace(0.0, legs[1].length, 101)
+    a = SpatialCurve(legs[1].pieces, legs[1].entry[1], legs[1].entry[0]).position(u)
+    b = SpatialCurve(other[1].pieces, other[1].entry[1], other[1].entry[0]).position(u)
+    assert abs(other[1].length - legs[1].length) <= 1e-9
+    assert np.allclose(b, a, atol=1e-10, rtol=0) and np.allclose(b[:, 2], 0.0, atol=1e-13, rtol=0)
+
+
 def test_the_certificate_finds_violations_between_tunnels(multi):
     from snakeopt.curve3 import ModalPiece3
     from snakeopt.path import Leg

@@ -135,6 +135,14 @@ def test_several_tunnels_load_in_order_and_the_narrowest_sets_the_clearance():
         for i in range(1, 65)) + "[[obstacles]]\nsphere", 1)
     with pytest.raises(ProblemError, match=r"^many\.toml: tunnels: expected 1 to 64 \[\[tunnels\]\], found 65$"):
         parse_spatial_problem(many, "many.toml")
+    # the pieces of all the tunnels together: at most the problem files' 256 (the walls' distances
+    # cost pieces x pieces at loading)
+    long = VALID.replace("[[obstacles]]\nsphere", '[[tunnels]]\nentrance = [0.6, 0.6, 0.4]\ndirection = [0, 0, 1]\n'
+                         'width = 0.05\npieces = [' + ", ".join(["{ line = 0.001 }"] * 254) + ']\n[[obstacles]]\nsphere', 1)
+    with pytest.raises(ProblemError, match=r"^long\.toml: tunnels: expected at most 256 pieces in all the tunnels "
+                                           r"together, found 257$"):
+        parse_spatial_problem(long, "long.toml")
+    assert len(parse_spatial_problem(long.replace("{ line = 0.001 }, ", "", 1), "ok.toml").tunnels[1].pieces) == 253
 
 
 def test_a_tunnel_through_an_obstacle_between_samples_is_refused():

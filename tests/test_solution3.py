@@ -348,7 +348,9 @@ def multi():
             Leg("connector", 0, t0.length, c, (piece,), (R, x), SpatialCurve((piece,), x, R).end_pose()),
             Leg("tunnel", 1, t0.length + c, t1.length, tuple(t1.pieces), None, None))
     frames = []
-    for depth in (0.1, 0.3, 0.55, 0.75):
+    # the last depth is on a break of the first tunnel's pieces (its line and its arc): the
+    # interior ends exactly there, not a rounding past it
+    for depth in (0.1, 0.3, 0.55, 0.75, t0.pieces[0].length + t0.pieces[1].length):
         made = []
 
         def segment(role, leg, R, x, first):
@@ -373,7 +375,8 @@ def test_frames_on_several_tunnels_are_written_and_read_back(multi, tmp_path):
     assert d["legs"] == [{"kind": g.kind, "index": g.index, "start": g.start, "length": g.length} for g in legs]
     roles = [fr["roles"] for fr in d["frames"]]
     assert roles == [["base", "tunnel"], ["base", "tunnel", "connector"], ["base", "tunnel", "between", "tunnel"],
-                     ["base", "tunnel", "between", "tunnel", "tip"]]
+                     ["base", "tunnel", "between", "tunnel", "tip"], ["base", "tunnel"]]
+    assert len(d["frames"][4]["curve"]["pieces"]) == 3  # the base, the line, the arc
     fr = d["frames"][3]
     L, T0, T1, c = pb.length, *(g.length for g in (legs[0], legs[2], legs[1]))
     ends = np.cumsum([L - 0.75, T0, c, T1])
