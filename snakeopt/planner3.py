@@ -176,9 +176,8 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         # from the previous step's (its coefficients turned by the roll ``turn`` its start frame
         # made since), else from ``first`` (a between: the connector it replaces, turned by the
         # roll; the tip: straight)
-        w = warm
-        z0 = first if w is None else _coeffs(w) if abs(turn) <= 1e-15 else _turn(_coeffs(w), turn)
-        lam0 = None if w is None else w.multipliers
+        z0 = first if warm is None else _coeffs(warm) if abs(turn) <= 1e-15 else _turn(_coeffs(warm), turn)
+        lam0 = None if warm is None else warm.multipliers
         try:
             if role == "tip":
                 goal, wt = (problem.goal, problem.goal_weight / L**3) if problem.goal is not None else (x, 0.0)
@@ -188,7 +187,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
             t = problem.tunnels[leg.index + 1]
             return solve_exterior3(nlp, problem.obstacles, leg.length, R, x, t.entrance, t.direction, z0,
                                    margin=problem.margin, kmax=problem.max_curvature, planar=problem.planar,
-                                   lam0=lam0, offset=None if w is None else w.offset)
+                                   lam0=lam0, offset=None if warm is None else warm.offset)
         except PlanningError as exc:
             name = "tip (free end)" if role == "tip" else f"between {leg.index}"
             raise PlanningError(f"segment {name}: {exc}") from None
@@ -264,8 +263,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
             msg = str(exc)
             if not msg.startswith("segment"):
                 names = [r if r != "between" else f"between {g.index}" for r, kd, _, _, g in layout(L, legs, d)
-                         if kd == "exterior"]
-                names = ["base"] + [n for n in names if n != "base"]
+                         if kd == "exterior"]  # the base first
                 msg = (f"segment {names[0]}: " if len(names) == 1 else
                        f"segments {', '.join(names[:-1])} and {names[-1]}: ") + msg
             raise PlanningError(f"step {k} (depth {d:.6g}), {msg}") from None
@@ -432,9 +430,7 @@ def _assemble(problem, legs, depth, base, segment):
         elif role == "between":
             pieces.append(modal(segment(role, leg, R, x, _turned(leg.pieces[0], rolls[-1])), leg.length))
         else:
-            z = segment(role, leg, R, x, None)
-            if z is not None:  # (a curve that ends at the exit: _frame_curve without a tip)
-                pieces.append(modal(z, s1 - s0))
+            pieces.append(modal(segment(role, leg, R, x, None), s1 - s0))
     return SpatialCurve(tuple(pieces), problem.base_point, problem.base_frame), tuple(rolls)
 
 
@@ -461,17 +457,6 @@ def spatial_nlp(family, free_end=False) -> SpatialExteriorNLP:
 def _coeffs(res):
     """A spatial exterior result's coefficients (a, b) as one vector, shape (2 count,)."""
     return np.concatenate([res.coeffs1, res.coeffs2])
-
-
-def _frame_curve(problem, z, depth, tip=None):
-    """The backbone at ``depth`` of a one-tunnel problem from the base segment's coefficients z
-    (shape (2 count,)) and the free tip's ``tip`` (shape (2 count,); depth past the tunnel's
-    length; without it the curve ends at the exit): (curve, roll at the entrance)."""
-    legs = spatial_path(problem) if len(problem.tunnels) == 1 else None
-    if legs is None:
-        raise ValueError("_frame_curve takes a problem with one tunnel (see _assemble)")
-    curve, rolls = _assemble(problem, legs, depth, z, lambda role, leg, R, x, first: tip)
-    return curve, rolls[0] if rolls else _base_roll(problem, curve, depth)
 
 
 def _motion(curve, previous, ddepth, samples=4097):

@@ -178,3 +178,14 @@ def test_the_lipschitz_bound_stops_at_its_cell_cap_with_a_lower_bound():
     across = SpatialCurve((HelixPiece(1.0),), np.array([-0.1, 0.0, 0.0]), tilt)
     bound, best, _, _ = lipschitz_minimum(across, plane, 0.0, 1.0, 0.01, tol=1e-9, n0=64, max_cells=5000)
     assert -1e-9 <= bound <= 0.0 and best <= 1e-9
+
+
+def test_the_lipschitz_bound_in_chunks_is_the_same(monkeypatch):
+    import snakeopt.curve3 as curve3
+
+    line = SpatialCurve((HelixPiece(1.0),), np.zeros(3), np.eye(3))
+    plane = lambda X: np.abs(X[:, 0])  # noqa: E731
+    whole = curve3.lipschitz_minimum(line, plane, 0.0, 1.0, 0.01, n0=64, max_cells=5000)
+    monkeypatch.setattr(curve3, "LIPSCHITZ_CHUNK", 7)
+    chunked = curve3.lipschitz_minimum(line, plane, 0.0, 1.0, 0.01, n0=64, max_cells=5000)
+    assert whole[:2] == chunked[:2]

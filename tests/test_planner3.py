@@ -346,14 +346,14 @@ def test_a_failed_tip_names_its_segment(tipped, monkeypatch):
 
 def test_the_certificate_finds_a_tip_in_the_tube_wall(tipped):
     # a tip bent on a circle of half the tube's radius turns back onto the exit's rim circle
-    from snakeopt.planner3 import _frame_curve
+    from snakeopt.planner3 import _assemble, spatial_path
 
     pb, frames = tipped
     f = frames[-1]
     z = np.r_[f.coeffs1, f.coeffs2]
     curl = np.zeros(12)
     curl[0] = 2 / (pb.tunnel.width / 2)
-    curve = _frame_curve(pb, z, f.depth, curl)[0]
+    curve = _assemble(pb, spatial_path(pb), f.depth, z, lambda role, leg, R, x, first: curl)[0]
     bad = certify3(pb, dataclasses.replace(f, curve=curve, tip_coeffs1=curl[:6], tip_coeffs2=curl[6:],
                                            certificate=None))
     assert bad.wall_clearance < 1e-3

@@ -106,3 +106,15 @@ def test_bad_tunnels(kwargs, match):
     args.update(kwargs)
     with pytest.raises(GeometryError, match=match):
         SpatialTunnel(**args)
+
+
+def test_nearest_points_in_blocks_are_the_same_as_at_once(monkeypatch):
+    # the (point x grid) distances are held NEAREST_PAIRS at a time: blocks of 3 points here
+    import snakeopt.tunnel3 as tunnel3
+
+    P = np.random.default_rng(3).normal(0.0, 0.3, (40, 3)) + TUNNEL.entrance
+    whole = nearest_on_curve(TUNNEL.centreline, P, tol=1e-12, kappa_max=TUNNEL.max_curvature)
+    grid = 1 + 64 * len(TUNNEL.pieces)
+    monkeypatch.setattr(tunnel3, "NEAREST_PAIRS", 3 * grid)
+    blocks = nearest_on_curve(TUNNEL.centreline, P, tol=1e-12, kappa_max=TUNNEL.max_curvature)
+    assert np.array_equal(whole[0], blocks[0]) and np.array_equal(whole[1], blocks[1])
