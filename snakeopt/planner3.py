@@ -206,19 +206,27 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
             solved[key], starts[key] = solve_segment(role, leg, R, x, d, warm, first, turn), R
             return _coeffs(solved[key])
 
-        _assemble(problem, legs, d, _coeffs(base), segment)
-        return base, {k: v for k, v in solved.items() if k != "tip"}, solved.get("tip"), starts
+        built = _assemble(problem, legs, d, _coeffs(base), segment)
+        state = base, {k: v for k, v in solved.items() if k != "tip"}, solved.get("tip"), starts
+        keep(state, d, built)  # the curve the solves were assembled into: the frame's and the screen's
+        return state
 
     shapes = {}
 
+    def key_of(state, d):
+        return (float(d), _coeffs(state[0]).tobytes(), tuple((k, _coeffs(v).tobytes()) for k, v in state[1].items()),
+                None if state[2] is None else _coeffs(state[2]).tobytes())
+
+    def keep(state, d, built):
+        if len(shapes) >= 4:
+            shapes.pop(next(iter(shapes)))
+        shapes[key_of(state, d)] = built
+
     def shape(state, d):
         # the curve of the last few (state, depth): the branch screen and the frames share them
-        key = (float(d), _coeffs(state[0]).tobytes(), tuple((k, _coeffs(v).tobytes()) for k, v in state[1].items()),
-               None if state[2] is None else _coeffs(state[2]).tobytes())
+        key = key_of(state, d)
         if key not in shapes:
-            if len(shapes) >= 4:
-                shapes.pop(next(iter(shapes)))
-            shapes[key] = _assemble(problem, legs, d, _coeffs(state[0]), _stored(state))
+            keep(state, d, _assemble(problem, legs, d, _coeffs(state[0]), _stored(state)))
         return shapes[key]
 
     def warm(d0, state0, d1):

@@ -269,6 +269,10 @@ class SpatialSolution:
             else:
                 _check_layout(fr, L, path)
                 types = owners = None
+            for key in ("residual", "clearance"):  # the frame's copies of the certificate's numbers
+                c = fr["certificate"]
+                if c and fr[key] != c.get(key):
+                    _fail(_at(path, key), f"the certificate's {key} ({_show(c.get(key))})", _show(fr[key]))
             curve = _curve_from_dict(fr["curve"], _at(path, "curve"), L, budget, fr["roles"][-1:] == ["tip"], types)
             kmax.append(_check_samples(fr, curve, L, path))
             c = fr["certificate"]
@@ -342,13 +346,8 @@ def _curve_from_dict(d, path, L, budget, tip=False, types=None) -> SpatialCurve:
     last = len(d["pieces"]) - 1
     for i, p in enumerate(d["pieces"]):
         at = _at(_at(path, "pieces"), i)
-        if types is not None:
-            want = types[i]
-            if p["type"] != want:
-                _fail(_at(at, "type"), f"{want!r} (each exterior segment and connector is one modal piece, a "
-                      f"tunnel's interior helices)", _show(p["type"]))
-        else:
-            want = "modal" if i == 0 or (tip and i == last) else "helix"
+        # (the types of _check_segments are the pieces' own: checked there)
+        want = types[i] if types is not None else "modal" if i == 0 or (tip and i == last) else "helix"
         if p["type"] != want:
             _fail(_at(at, "type"), f"{want!r} (the base segment, the first piece, is modal; the interior's pieces "
                   f"are helices" + ("; the free tip, the last, is modal)" if tip else ")"), _show(p["type"]))
@@ -463,10 +462,6 @@ def _check_layout(fr, L, path):
                   f"{(L - end['length']) / L!r} (its curve's tip is {end['length']!r} long)", _show(b[2]))
         if fr["coefficients"][2] != [*end.get("coeffs1", []), *end.get("coeffs2", [])]:
             _fail(_at(_at(path, "coefficients"), 2), "the tip piece's coeffs1 then coeffs2", "other values")
-    for key in ("residual", "clearance"):
-        c = fr["certificate"]
-        if c and fr[key] != c.get(key):
-            _fail(_at(path, key), f"the certificate's {key} ({_show(c.get(key))})", _show(fr[key]))
 
 
 def _legs(legs):
@@ -489,9 +484,13 @@ def _segments(frame, L, legs) -> dict:
         pair = ((frame.coeffs1, frame.coeffs2) if role == "base" else next(betweens) if role == "between" else
                 (frame.tip_coeffs1, frame.tip_coeffs2) if role == "tip" else None)
         coeffs.append([] if pair is None else [*map(float, pair[0]), *map(float, pair[1])])
-    return {"bounds": [s0 / L for _, _, s0, _, _ in segs] + [1.0], "kinds": [g[1] for g in segs],
-            "roles": [g[0] for g in segs], "indices": [-1 if g[4] is None else g[4].index for g in segs],
-            "coefficients": coeffs}
+    return {**_segment_lists(segs, L), "coefficients": coeffs}
+
+
+def _segment_lists(segs, L) -> dict:
+    """solution.json's bounds, kinds, roles and indices of :func:`snakeopt.path.layout`'s segments."""
+    return {"bounds": [g[2] / L for g in segs] + [1.0], "kinds": [g[1] for g in segs], "roles": [g[0] for g in segs],
+            "indices": [-1 if g[4] is None else g[4].index for g in segs]}
 
 
 def _check_legs(legs):
@@ -524,16 +523,14 @@ def _check_segments(fr, L, legs, path):
     if not depth < L:
         _fail(_at(path, "depth"), f"a depth below the length {L!r} (a base segment)", _show(depth))
     segs = layout(L, _legs(legs), depth)
-    want = {"kinds": [g[1] for g in segs], "roles": [g[0] for g in segs],
-            "indices": [-1 if g[4] is None else g[4].index for g in segs]}
-    for key, w in want.items():
-        if fr[key] != w:
-            _fail(_at(path, key), f"{w} (depth {depth!r} on the file's legs)", _show(fr[key]))
+    want = _segment_lists(segs, L)
+    for key in ("kinds", "roles", "indices"):
+        if fr[key] != want[key]:
+            _fail(_at(path, key), f"{want[key]} (depth {depth!r} on the file's legs)", _show(fr[key]))
     n, tol = len(segs), 1e-12 * max(1.0, L)
     b = fr["bounds"]
-    if len(b) != n + 1 or any(abs(x - y) > 1e-12 for x, y in zip(b, [g[2] / L for g in segs] + [1.0])):
-        _fail(_at(path, "bounds"), f"{[g[2] / L for g in segs] + [1.0]} (the segments' ends over the length)",
-              _show(b))
+    if len(b) != n + 1 or any(abs(x - y) > 1e-12 for x, y in zip(b, want["bounds"])):
+        _fail(_at(path, "bounds"), f"{want['bounds']} (the segments' ends over the length)", _show(b))
     if len(fr["coefficients"]) != n:
         _fail(_at(path, "coefficients"), f"a list of {n} (one per segment)", _show(fr["coefficients"]))
     pieces, types, owners, j = fr["curve"]["pieces"], [], [], 0
@@ -573,10 +570,6 @@ def _check_segments(fr, L, legs, path):
             j += 1
     if j != len(pieces):
         _fail(_at(_at(path, "curve"), "pieces"), f"{j} pieces (the segments')", f"{len(pieces)}")
-    for key in ("residual", "clearance"):
-        c = fr["certificate"]
-        if c and fr[key] != c.get(key):
-            _fail(_at(path, key), f"the certificate's {key} ({_show(c.get(key))})", _show(fr[key]))
     return types, owners
 
 
