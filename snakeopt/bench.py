@@ -221,12 +221,24 @@ def _binding_rows(rep):
     return rows
 
 
+def _certified_steps(frames, certify):
+    """Each warm frame's solve and certificate in seconds, shape (len(frames) - 1, 2): the frames
+    planned without their certificates, each then certified (``certify(frame, previous)``) on the clock."""
+    out = []
+    for prev, f in zip(frames, frames[1:]):
+        t0 = time.perf_counter()
+        certify(f, prev)
+        out.append((f.seconds, time.perf_counter() - t0))
+    return np.array(out)
+
+
 def _spatial_rows(rep):
     """A spatial step against a planar step of the same structure: s_bend (base + tunnel) planned and
-    certified in the plane and, embedded in space, by the spatial stepper (median of the warm steps,
-    each a solve and its certificate), and a helical tunnel's spatial steps."""
+    certified in the plane and, embedded in space, by the spatial stepper (median over the warm
+    steps of a solve and its certificate, and of each alone), and a helical tunnel's spatial steps."""
+    from .certify import certify_frame
     from .exterior3 import SpatialExteriorNLP
-    from .planner3 import SpatialProblem, embed_problem, plan3
+    from .planner3 import SpatialProblem, certify3, embed_problem, plan3
     from .tunnel3 import SpatialTunnel, helix, line
 
     pb = load_problem("s_bend").with_options(steps=40, depth=(0.1, 0.55))
@@ -235,29 +247,41 @@ def _spatial_rows(rep):
     Planner(pb).plan()
     planar, spatial = [], []
     for _ in range(rep):
-        planar.append(float(np.median([f.seconds for f in Planner(pb).plan().frames[1:]])))
-        spatial.append(float(np.median([f.seconds for f in plan3(sp, nlp)[1:]])))
+        pl = Planner(pb, certify=False)
+        planar.append(_certified_steps(pl.plan().frames, lambda f, prev: certify_frame(pl, f, prev)))
+        spatial.append(_certified_steps(plan3(sp, nlp, certify=False), lambda f, prev: certify3(sp, f, prev)))
     tunnel = SpatialTunnel([0.05, 0.1, 0.45], [0.2, 0.3, 1.0], [1.0, 0.0, 0.0], 0.05,
                            (line(0.05), helix(0.35, 8.0, 6.0, 0.5), line(0.05)))
     hp = SpatialProblem(1.0, 30.0, np.zeros(3), np.eye(3), tunnel, (), sp.family, 0.01, 40, (0.0, 0.4))
-    helical = [float(np.median([f.seconds for f in plan3(hp, nlp)[1:]])) for _ in range(rep)]
+    helical = [_certified_steps(plan3(hp, nlp, certify=False), lambda f, prev: certify3(hp, f, prev))
+               for _ in range(rep)]
     from .problem3 import load_spatial_problem
 
     pipe = load_spatial_problem(_spatial_file("pipe_elbows"))
     t0 = time.perf_counter()
     pf = plan3(pipe, nlp)
     t_pipe = time.perf_counter() - t0
-    p_ms, s_ms = 1e3 * float(np.median(planar)), 1e3 * float(np.median(spatial))
-    return [
-        {"what": "s_bend, a warm planar step (plan + certification), median of 39", "median_ms": p_ms,
-         "max_ms": 1e3 * max(planar), "target": "", "ratio": None},
-        {"what": "s_bend in space (kappa2 held at 0), a warm spatial step, median of 39", "median_ms": s_ms,
-         "max_ms": 1e3 * max(spatial), "target": "ratio <= 3", "ratio": s_ms / p_ms},
-        {"what": "a helical tunnel, a warm spatial step (plan + certification), median of 39",
-         "median_ms": 1e3 * float(np.median(helical)), "max_ms": 1e3 * max(helical), "target": "", "ratio": None},
-        {"what": f"pipe_elbows, {len(pf)} steps, plan + certification ({sum(1 for f in pf if f.active)} steps active)",
-         "median_ms": 1e3 * t_pipe, "max_ms": None, "target": "<= 1000 ms", "ratio": None},
-    ]
+
+    def med(runs, col=None):
+        # the median over the runs of each run's median step (col 0: the solve, 1: the certificate)
+        return 1e3 * float(np.median([np.median(r.sum(axis=1) if col is None else r[:, col]) for r in runs]))
+
+    def most(runs):
+        return 1e3 * max(float(np.max(r.sum(axis=1))) for r in runs)
+
+    rows = []
+    for what, col in (("solve + certificate", None), ("solve", 0), ("certificate", 1)):
+        p_ms, s_ms = med(planar, col), med(spatial, col)
+        rows.append({"what": f"s_bend, a warm planar step ({what}), median of 39", "median_ms": p_ms,
+                     "max_ms": most(planar) if col is None else None, "target": "", "ratio": None})
+        rows.append({"what": f"s_bend in space (kappa2 held at 0), a warm spatial step ({what}), median of 39",
+                     "median_ms": s_ms, "max_ms": most(spatial) if col is None else None,
+                     "target": "ratio <= 3" if col is None else "", "ratio": s_ms / p_ms})
+    rows.append({"what": "a helical tunnel, a warm spatial step (solve + certificate), median of 39",
+                 "median_ms": med(helical), "max_ms": most(helical), "target": "", "ratio": None})
+    rows.append({"what": f"pipe_elbows, {len(pf)} steps, plan + certification ({sum(1 for f in pf if f.active)} steps active)",
+                 "median_ms": 1e3 * t_pipe, "max_ms": None, "target": "<= 1000 ms", "ratio": None})
+    return rows
 
 
 def _spatial_file(name):

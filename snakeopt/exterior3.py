@@ -116,6 +116,9 @@ class SpatialExteriorResult:
     settled : bool
         The contacts' re-linearization settled (:data:`SETTLED_RTOL`) within the rounds; False: the
         segment is certified clear but its last rounds still moved the coefficients.
+    exchange : ndarray, shape (exchange,)
+        The exchange points of the last round as fractions of the length (0: a free slot), for a
+        warm start (``tau0`` of :func:`solve_exterior3`).
     """
 
     coeffs1: np.ndarray
@@ -131,6 +134,7 @@ class SpatialExteriorResult:
     multipliers: np.ndarray
     offset: np.ndarray
     settled: bool = True
+    exchange: np.ndarray | None = None
 
 
 class SpatialExteriorNLP:
@@ -302,6 +306,47 @@ class SpatialExteriorNLP:
         g = self.constraints(z, p)
         return float(max(0.0, np.max(np.concatenate([self._lbg - g, g - self._ubg]))))
 
+    def newton(self, z, p, lam, planar=False):
+        """One Newton step on the KKT conditions of the end equations at the parameters ``p``: (z,
+        multipliers), or None where it does not serve (see below).
+
+        The step solves [H J'; J 0] [dz; dlam] = -[grad f + J' lam; g] for the end equations g with
+        the exact Hessian of their Lagrangian and their Jacobian (CasADi's ``nlp_hess_l`` and
+        ``nlp_jac_g`` of the equality-only NLP IPOPT solves here); with ``planar`` the coefficients
+        b stay 0. It is the deferred correction's re-solve for its small moves of the targets: from
+        an optimum, a move of the end targets by e puts the new optimum within O(e^2) of the step.
+        None where an inequality is strongly active (multiplier above :data:`ACTIVE_TOL3` and above
+        its slack: a contact, whose re-linearized rows IPOPT re-solves), where the KKT matrix is
+        singular, or where the step leaves any constraint violated by more than 1e-12.
+        """
+        n, m = self.family.count, self.n_eq
+        lam = np.asarray(lam, dtype=float)
+        g_all = self.constraints(z, p)
+        slack = np.minimum(np.abs(g_all - self._lbg), np.abs(g_all - self._ubg))[m:]
+        if m == 0 or np.any((np.abs(lam[m:]) > ACTIVE_TOL3) & (slack < np.abs(lam[m:]))):
+            return None
+        f = self._eq_solver
+        g, J = (np.array(v) for v in f.get_function("nlp_jac_g")(z, p))
+        _, grad = f.get_function("nlp_grad_f")(z, p)
+        Hu = np.array(ca.densify(f.get_function("nlp_hess_l")(z, p, 1.0, lam[:m])))
+        H = Hu + Hu.T - np.diag(np.diag(Hu))
+        free = np.arange(n) if planar else np.arange(2 * n)
+        Jf = J[:, free]
+        K = np.block([[H[np.ix_(free, free)], Jf.T], [Jf, np.zeros((m, m))]])
+        rhs = -np.concatenate([(np.array(grad).ravel() + J.T @ lam[:m])[free], g.ravel()])
+        try:
+            step = np.linalg.solve(K, rhs)
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(step)):
+            return None
+        z_new, lam_new = np.array(z, dtype=float), lam.copy()
+        z_new[free] += step[: free.size]
+        lam_new[:m] += step[free.size:]
+        if self.violation(z_new, p) > 1e-12:
+            return None
+        return z_new, lam_new
+
     def solve(self, p, z0, lam0=None, screen=True, planar=False, fallback=True):
         """IPOPT from ``z0`` (shape (2 count,)): (z, status, success, iterations, multipliers).
 
@@ -351,7 +396,7 @@ class SpatialExteriorNLP:
 
 
 #: End-constraint error (problem units) the deferred correction works down to.
-CORRECTION_TOL = 1e-13
+CORRECTION_TOL = 5e-13
 #: Most deferred-correction re-solves a round.
 MAX_CORRECTIONS = 4
 
@@ -378,12 +423,18 @@ def _correct(nlp, p, z, lam, curve, target_point, planar):
         x_nlp, t_nlp = nlp.end(z, q)
         q[nlp.layout["xT"]] = xT + (x_nlp - x_end)
         q[nlp.layout["eshift"]] = eT @ (t_nlp - R_end[:, 2])
-        binds = lam is not None and np.any(np.abs(lam[nlp.n_eq + nlp.n_sense + nlp.n_kappa:]) > 1e-8)
-        z, status, ok, it, lam = nlp.solve(q, z, lam, screen=not binds, planar=planar)
-        iters += it
-        if not ok:
-            raise PlanningError(f"exterior segment: IPOPT {status} in the deferred correction (end error "
-                                f"{np.max(np.abs(err)):.3e}); more panels may help")
+        # the targets moved by about the panels' error: a Newton step of the KKT conditions, or IPOPT
+        # where that does not serve
+        stepped = None if lam is None else nlp.newton(z, q, lam, planar)
+        if stepped is not None:
+            z, lam = stepped
+        else:
+            binds = lam is not None and np.any(np.abs(lam[nlp.n_eq + nlp.n_sense + nlp.n_kappa:]) > 1e-8)
+            z, status, ok, it, lam = nlp.solve(q, z, lam, screen=not binds, planar=planar)
+            iters += it
+            if not ok:
+                raise PlanningError(f"exterior segment: IPOPT {status} in the deferred correction (end error "
+                                    f"{np.max(np.abs(err)):.3e}); more panels may help")
         curve = segment_curve(nlp.family, z[:n], z[n:], curve.length, curve.origin, curve.frame)
     return z, curve, iters, lam, q
 
@@ -422,6 +473,25 @@ def _next_exchange(curve, obstacles, tau, s, d, margin):
     return out
 
 
+def _rows(nlp, obstacles, z, p, tau, margin):
+    """The obstacle rows at the clearance points of ``z`` (the panel ends and the exchange points
+    ``tau`` in use; the ``planes`` nearest obstacles of each), shape ((panels + exchange) * planes,
+    ROW3_WIDTH), unused slots :data:`UNUSED_ROW3`."""
+    P, E, F = nlp.panels, nlp.exchange, nlp.planes
+    pts = nlp.points(z, p)
+    used = np.r_[np.ones(P, dtype=bool), np.asarray(tau) > 0]  # an exchange slot at 0 is unused
+    rows = np.tile(UNUSED_ROW3, (P + E, F, 1))
+    dist = np.stack([o.signed_distance(pts[used]) for o in obstacles])  # (obstacles, points)
+    near = np.argsort(dist, axis=0)[:F]  # the F nearest obstacles of each point
+    idx = np.flatnonzero(used)
+    for oi, o in enumerate(obstacles):
+        hit = np.any(near == oi, axis=0)
+        if np.any(hit):
+            slot = np.argmax(near[:, hit] == oi, axis=0)
+            rows[idx[hit], slot] = o.rows(pts[idx[hit]], margin)
+    return rows.reshape(-1, ROW3_WIDTH)
+
+
 #: A row counts as active where its multiplier is above ACTIVE_TOL3 and its value (a distance less
 #: the margin, problem units) at most ACTIVE_SLACK3: IPOPT leaves multipliers of order mu / slack on
 #: rows far from their bound, which are not contacts.
@@ -444,7 +514,7 @@ SETTLED_RTOL = 1e-9
 
 def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, start_point, target_point,
                     target_tangent, z0=None, margin=0.0, kmax=math.inf, max_rounds=24, tol=1e-9, planar=False,
-                    lam0=None, offset=None, goal_weight=0.0, fallback=True):
+                    lam0=None, offset=None, goal_weight=0.0, fallback=True, tau0=None, screen=True):
     """Solve one spatial exterior segment with the clearance held between samples.
 
     Each round linearizes every obstacle at every clearance point (the panel ends and the exchange
@@ -458,6 +528,12 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
     ``target_point`` with ``goal_weight`` (its ``target_tangent`` is not used) and has no end
     equations to correct: its residual is 0. ``fallback`` False skips IPOPT's second try
     (:meth:`SpatialExteriorNLP.solve`): a scan that only needs to know a length fails fast.
+    ``tau0`` (shape (exchange,), fractions of the length, 0 a free slot) are the first round's
+    exchange points: a warm step's, where the previous step's contacts are (the result's
+    ``exchange``); values outside (0, 1) free their slot. ``screen`` False skips the first round's
+    equality-only screen (:meth:`SpatialExteriorNLP.solve`): a warm step whose contacts bound.
+    Rows that bind are settled at once where linearizing them again at the solution gives the
+    same rows (the exact rows of a sphere or a capsule's side).
 
     Returns
     -------
@@ -468,11 +544,14 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
     PlanningError
         IPOPT fails, or the clearance cannot be certified in ``max_rounds`` rounds.
     """
-    t0 = time.perf_counter()
-    n, P, E, F = nlp.family.count, nlp.panels, nlp.exchange, nlp.planes
+    t_start = time.perf_counter()
+    n, E = nlp.family.count, nlp.exchange
     obstacles = tuple(obstacles)
     z = np.zeros(2 * n) if z0 is None else np.asarray(z0, dtype=float)
     tau = np.zeros(E)
+    if tau0 is not None:
+        given = np.asarray(tau0, dtype=float).reshape(E)
+        tau = np.where((given > 0) & (given < 1), given, 0.0)
     p = nlp.pack(length, start_rotation, start_point, target_point, target_tangent, kmax, tau=tau,
                  goal_weight=goal_weight)
     if offset is not None:
@@ -482,20 +561,9 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
     iters, lam, status, z_prev, exhausted = 0, lam0, "not solved", None, False
     for rnd in range(1, max_rounds + 1):
         if obstacles:
-            pts = nlp.points(z, p)
-            used = np.r_[np.ones(P, dtype=bool), tau > 0]  # an exchange slot at 0 is unused
-            rows = np.tile(UNUSED_ROW3, (P + E, F, 1))
-            dist = np.stack([o.signed_distance(pts[used]) for o in obstacles])  # (obstacles, points)
-            near = np.argsort(dist, axis=0)[:F]  # the F nearest obstacles of each point
-            idx = np.flatnonzero(used)
-            for oi, o in enumerate(obstacles):
-                hit = np.any(near == oi, axis=0)
-                if np.any(hit):
-                    r = o.rows(pts[idx[hit]], margin)
-                    slot = np.argmax(near[:, hit] == oi, axis=0)
-                    rows[idx[hit], slot] = r
-            p = nlp.with_rows(p, rows.reshape(-1, ROW3_WIDTH), tau)
-        z, status, ok, it, lam = nlp.solve(p, z, lam, screen=rnd == 1, planar=planar, fallback=fallback)
+            rows = _rows(nlp, obstacles, z, p, tau, margin)
+            p = nlp.with_rows(p, rows, tau)
+        z, status, ok, it, lam = nlp.solve(p, z, lam, screen=screen and rnd == 1, planar=planar, fallback=fallback)
         iters += it
         if not ok:
             raise PlanningError(f"exterior segment: IPOPT {status} in round {rnd} (constraint violation "
@@ -514,6 +582,11 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
             tol / 10)  # resolved finer than the tolerance it is held to
         bound = _binding(nlp, z, p, lam)
         settled = z_prev is not None and np.max(np.abs(z - z_prev)) <= SETTLED_RTOL * max(1.0, np.max(np.abs(z)))
+        if clearance >= margin - tol and np.any(bound) and not settled:
+            # the binding rows linearized again at the solution: where each comes out the same (an
+            # exact row: a sphere, a capsule's round side), the next round's NLP has this solution
+            # as its optimum (its other rows hold here, the segment being clear), so it is settled
+            settled = np.array_equal(_rows(nlp, obstacles, z, p, tau, margin)[bound], rows[bound])
         if clearance >= margin - tol and (not np.any(bound) or settled):
             break
         z_prev = z
@@ -539,4 +612,4 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
     active = int(np.sum(_binding(nlp, z, p, lam)))
     offset = np.concatenate([p[nlp.layout["xT"]] - np.asarray(target_point, dtype=float), p[nlp.layout["eshift"]]])
     return SpatialExteriorResult(z[:n].copy(), z[n:].copy(), True, status, iters, residual, clearance, active, rnd,
-                                 time.perf_counter() - t0, lam, offset, not exhausted)
+                                 time.perf_counter() - t_start, lam, offset, not exhausted, tau.copy())

@@ -51,7 +51,7 @@ from .planner import cached_nlp
 from .problem3 import SpatialProblem
 from .solution3 import (CLEARANCE_TOL3, KAPPA_RTOL, MIN_SPAN, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3,
                         SpatialFrame, SpatialSolution)
-from .tunnel3 import SpatialTunnel, arc, line, nearest_on_curve
+from .tunnel3 import SpatialTunnel, arc, distance_bounds, line, nearest_on_curve
 
 __all__ = ["SpatialProblem", "SpatialFrame", "Certificate3", "SpatialSolution", "plan3", "solve_spatial", "certify3",
            "embed_problem", "spatial_nlp", "spatial_path", "frame_depths", "tube_wall_distance", "RESIDUAL_TOL", "CLEARANCE_TOL3"]
@@ -131,7 +131,8 @@ def solve_spatial(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None
                            f"{len(frames)} frames planned and certified", time.perf_counter() - t0, path)
 
 
-def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certify=True, progress=None, legs=None):
+def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certify=True, progress=None, legs=None,
+          predictor=True):
     """Plan the insertion: one certified :class:`SpatialFrame` per depth.
 
     ``progress(k, n)``, when given, is called after frame k of n. ``nlp`` is the two-ended exterior
@@ -141,7 +142,11 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
 
     A warm step that fails is halved (:func:`snakeopt.continuation.continue_in_depth`); a step
     whose motion stands out from the step before's is screened for a jump
-    (:func:`snakeopt.continuation.screen_jump`).
+    (:func:`snakeopt.continuation.screen_jump`). A warm start begins at the previous step's
+    exchange points (its contacts), without the equality-only screen where contacts bound; with
+    ``predictor`` it also moves along each segment's secant over the last accepted step (its
+    coefficients, deferred correction and exchange points per unit depth, :func:`_trends`): the
+    same optimum in fewer IPOPT iterations.
 
     Raises
     ------
@@ -162,40 +167,44 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
     frames = []
     depths = frame_depths(problem, legs)
 
-    def solve(d, z0, lam0=None, offset=None):
+    def solve(d, z0, lam0=None, offset=None, tau0=None, screen=True):
         t = problem.tunnels[0]
         try:
             return solve_exterior3(nlp, problem.obstacles, L - d, problem.base_frame, problem.base_point,
                                    t.entrance, t.direction, z0, margin=problem.margin,
-                                   kmax=problem.max_curvature, planar=problem.planar, lam0=lam0, offset=offset)
+                                   kmax=problem.max_curvature, planar=problem.planar, lam0=lam0, offset=offset,
+                                   tau0=tau0, screen=screen)
         except PlanningError as exc:
             raise PlanningError(f"segment base: {exc}") from None
 
-    def solve_segment(role, leg, R, x, d, warm, first, turn=0.0):
+    def solve_segment(role, leg, R, x, d, warm, first, turn=0.0, trend=None, step=0.0):
         # a between segment or the free tip from the frame (R, x) the backbone arrives with; warm
         # from the previous step's (its coefficients turned by the roll ``turn`` its start frame
-        # made since), else from ``first`` (a between: the connector it replaces, turned by the
-        # roll; the tip: straight)
-        z0 = first if warm is None else _coeffs(warm) if abs(turn) <= 1e-15 else _turn(_coeffs(warm), turn)
-        lam0 = None if warm is None else warm.multipliers
+        # made since, moved along the predictor's ``trend`` by ``step``), else from ``first`` (a
+        # between: the connector it replaces, turned by the roll; the tip: straight)
+        z0, lam0, offset, tau0, screen = first, None, None, None, True
+        if warm is not None:
+            z0 = _coeffs(warm) if abs(turn) <= 1e-15 else _turn(_coeffs(warm), turn)
+            z0, offset, tau0 = _warm_start(warm, z0, trend, step)
+            lam0, screen = warm.multipliers, not warm.active  # no equality-only screen where contacts bound
         try:
             if role == "tip":
                 goal, wt = (problem.goal, problem.goal_weight / L**3) if problem.goal is not None else (x, 0.0)
                 return solve_exterior3(spatial_nlp(problem.family, free_end=True), problem.obstacles, d - end, R, x,
                                        goal, R[:, 2], z0, margin=problem.margin, kmax=problem.max_curvature,
-                                       planar=problem.planar, lam0=lam0, goal_weight=wt)
+                                       planar=problem.planar, lam0=lam0, goal_weight=wt, tau0=tau0, screen=screen)
             t = problem.tunnels[leg.index + 1]
             return solve_exterior3(nlp, problem.obstacles, leg.length, R, x, t.entrance, t.direction, z0,
                                    margin=problem.margin, kmax=problem.max_curvature, planar=problem.planar,
-                                   lam0=lam0, offset=None if warm is None else warm.offset)
+                                   lam0=lam0, offset=offset, tau0=tau0, screen=screen)
         except PlanningError as exc:
             name = "tip (free end)" if role == "tip" else f"between {leg.index}"
             raise PlanningError(f"segment {name}: {exc}") from None
 
-    def advance(d, base, previous=None):
+    def advance(d, base, previous=None, step=0.0):
         # the state of a depth: (base result, {between index: result}, tip result or None, {between
         # index or "tip": its start frame}), each segment solved from the frame the backbone
-        # arrives with (the base's roll sets the first)
+        # arrives with (the base's roll sets the first), ``step`` past the previous state's depth
         before = ({}, None, {}) if previous is None else previous[1:]
         solved, starts = {}, {}
 
@@ -203,7 +212,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
             key = "tip" if role == "tip" else leg.index
             warm = before[1] if role == "tip" else before[0].get(leg.index)
             turn = 0.0 if warm is None else _roll(R, before[2][key])  # R = R_before Rz(turn)
-            solved[key], starts[key] = solve_segment(role, leg, R, x, d, warm, first, turn), R
+            solved[key], starts[key] = solve_segment(role, leg, R, x, d, warm, first, turn, trends.get(key), step), R
             return _coeffs(solved[key])
 
         built = _assemble(problem, legs, d, _coeffs(base), segment)
@@ -233,7 +242,8 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         # a warm step that lands on another branch (a jump of the shape) is refused like a failed
         # one, so that the continuation halves it (129 samples: a screen; the certificate's 4097 decide)
         base0 = state0[0]
-        state = advance(d1, solve(d1, _coeffs(base0), base0.multipliers, base0.offset), state0)
+        z0, offset, tau0 = _warm_start(base0, _coeffs(base0), trends.get("base"), d1 - d0)  # the predictor (below)
+        state = advance(d1, solve(d1, z0, base0.multipliers, offset, tau0, screen=not base0.active), state0, d1 - d0)
         moved = rate(state0, d0, state, d1)
         if not moved <= MOTION_TOL:
             raise PlanningError(f"exterior segment: the solution moved {moved:.4g} per unit depth from depth {d0:.6g} "
@@ -243,13 +253,16 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
     def rate(state_a, da, state_b, db):
         return _motion(shape(state_b, db)[0], shape(state_a, da)[0], db - da, samples=129)
 
-    state, previous_rate = None, None
+    # the secant predictor: each segment's coefficients (in the frame it starts from), deferred
+    # correction and exchange points per unit depth over the last accepted step (_trends)
+    state, previous_rate, trends = None, None, {}
     for k, d in enumerate(depths):
         t0 = time.perf_counter()
         l = L - d
         try:
             if state is None:
-                # a cold start: every first guess, the lowest bending energy kept
+                # a cold start: every first guess, the lowest bending energy kept (the first guess's
+                # of those within ENERGY_TIE of it: mirror images of one optimum)
                 found, last = [], None
                 for z0 in _first_guesses(problem, l):
                     try:
@@ -258,7 +271,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
                         last = exc
                 if not found:
                     raise last
-                state = advance(d, min(found, key=lambda r: _energy(problem.family, l, _coeffs(r))))
+                state = advance(d, _lowest(found, [_energy(problem.family, l, _coeffs(r)) for r in found]))
             else:
                 last, d0 = state, frames[-1].depth
                 state = continue_in_depth(warm, d0, d, last)
@@ -266,6 +279,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
                 if stands_out(moved, previous_rate):
                     screen_jump(warm, rate, d0, last, d, state, moved, MOTION_TOL)
                 previous_rate = moved
+                trends = _trends(state, last, d - d0) if predictor else {}
         except PlanningError as exc:
             # a solve names its segment; a motion refused or a jump is the whole backbone's
             msg = str(exc)
@@ -301,6 +315,55 @@ def _base_roll(problem, curve, depth):
     """The roll the base segment arrives at the first entrance with (a frame at depth 0 too)."""
     R = curve.pose(np.array([problem.length - depth]))[0][0]
     return _roll(R, problem.tunnels[0].pose(np.array(0.0))[0])
+
+
+#: Relative difference of bending energy under which two cold-start optima tie (mirror images of
+#: one optimum, 1e-13 apart by rounding): the earlier first guess's is kept.
+ENERGY_TIE = 1e-9
+
+
+def _lowest(results, energies):
+    """The result of the lowest energy, the first of those within :data:`ENERGY_TIE` of it: a
+    choice that rounding does not flip between mirror images."""
+    e = np.asarray(energies, dtype=float)
+    return results[int(np.flatnonzero(e <= e.min() + ENERGY_TIE * max(abs(e.min()), 1e-300))[0])]
+
+
+def _trends(state, before, step):
+    """Each segment's secant rates over one accepted step of ``step`` in depth, {"base", between
+    index or "tip": :func:`_rates`}: a segment's earlier coefficients are turned first into the
+    frame it starts from now (:func:`_turn`)."""
+    out = {"base": _rates(state[0], before[0], _coeffs(before[0]), step)}
+    now = dict(state[1], **({} if state[2] is None else {"tip": state[2]}))
+    then = dict(before[1], **({} if before[2] is None else {"tip": before[2]}))
+    for key, res in now.items():
+        if key in then:
+            old = _turn(_coeffs(then[key]), _roll(state[3][key], before[3][key]))
+            out[key] = _rates(res, then[key], old, step)
+    return out
+
+
+def _rates(res, before, z_before, step):
+    """(coefficients, deferred correction, exchange points) per unit depth from ``before`` (its
+    coefficients ``z_before`` in the frame ``res`` starts from) to ``res``; the exchange points'
+    rate is None where the two use different slots."""
+    dtau = None
+    if res.exchange is not None and before.exchange is not None and \
+            np.array_equal(res.exchange > 0, before.exchange > 0):
+        dtau = (res.exchange - before.exchange) / step
+    return (_coeffs(res) - z_before) / step, (res.offset - before.offset) / step, dtau
+
+
+def _warm_start(res, z, trend, step):
+    """(coefficients, deferred correction, exchange points) of a warm solve from the result ``res``
+    (its coefficients ``z``, turned as needed), each moved ``step`` in depth along ``trend``
+    (:func:`_rates`; None: as they were)."""
+    offset, tau = res.offset, res.exchange
+    if trend is not None:
+        z, offset = z + trend[0] * step, offset + trend[1] * step
+        if trend[2] is not None and tau is not None:
+            tau = tau + trend[2] * step  # a slot pushed out of (0, 1) is freed (solve_exterior3)
+    return z, offset, tau
 
 
 def _stored(state):
@@ -467,26 +530,55 @@ def _coeffs(res):
     return np.concatenate([res.coeffs1, res.coeffs2])
 
 
+#: The even samples of the last eight backbones :func:`_motion` met, {(id, samples): (curve, positions)}:
+#: a frame's are the next frame's previous ones (the curve is held, so its id is not reused).
+_SAMPLED: dict = {}
+
+
+def _even_positions(curve, samples):
+    """``curve.position`` at ``samples`` even arc lengths over its length, shape (samples, 3), kept
+    for the last eight (curve, samples)."""
+    key = (id(curve), samples)
+    hit = _SAMPLED.get(key)
+    if hit is not None and hit[0] is curve:
+        return hit[1]
+    x = curve.position(np.linspace(0.0, curve.length, samples))
+    while len(_SAMPLED) >= 8:
+        _SAMPLED.pop(next(iter(_SAMPLED)))
+    _SAMPLED[key] = (curve, x)
+    return x
+
+
 def _motion(curve, previous, ddepth, samples=4097):
     """The largest distance between a material point's positions on two backbones (``samples``
     even arc lengths over the whole length) per unit depth between them."""
-    sm = np.linspace(0.0, curve.length, samples)
-    return float(np.max(np.linalg.norm(curve.position(sm) - previous.position(sm), axis=1)) / abs(ddepth))
+    return float(np.max(np.linalg.norm(_even_positions(curve, samples) - _even_positions(previous, samples), axis=1))
+                 / abs(ddepth))
 
 
-def tube_wall_distance(tunnel: SpatialTunnel, points, tol=1e-12):
+def tube_wall_distance(tunnel: SpatialTunnel, points, tol=1e-12, above=None):
     """Distance of points (shape (m, 3)) from the tube's wall, a thin surface at width / 2 from the
     centreline between its two end rims; shape (m,).
 
     Where the nearest centreline point is inside the tunnel the distance is |d - width / 2|;
-    where it is an end, the distance to that end's rim circle.
+    where it is an end, the distance to that end's rim circle. With ``above``, a point whose
+    distance is certainly at least ``above`` is not refined: its value is a lower bound of its
+    distance, itself at least ``above`` (|d - width / 2| over the bracket of d, which is no more
+    than the rim's distance either; :func:`snakeopt.tunnel3.distance_bounds`); the others are
+    exact to ``tol`` as without it.
     """
     P = np.asarray(points, dtype=float).reshape(-1, 3)
-    d, u = nearest_on_curve(tunnel.centreline, P, tol, tunnel.max_curvature)
     h = tunnel.width / 2
-    out = np.abs(d - h)
+    if above is None:
+        d, u = nearest_on_curve(tunnel.centreline, P, tol, tunnel.max_curvature)
+        out, exact = np.abs(d - h), np.ones(P.shape[0], dtype=bool)
+    else:
+        d, u, lo = distance_bounds(tunnel.centreline, P, tol, tunnel.max_curvature, away=(h, above))
+        inside, outside = d <= h - above, lo >= h + above
+        out = np.where(inside, h - d, np.where(outside, lo - h, np.abs(d - h)))
+        exact = ~(inside | outside)
     for end in (0.0, tunnel.length):
-        at = np.abs(u - end) <= 1e-12
+        at = exact & (np.abs(u - end) <= 1e-12)
         if np.any(at):
             R, c = tunnel.pose(np.array([end]))
             t = R[0][:, 2]
@@ -543,8 +635,13 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     def walls(a, b, skip=None):
         if not b > a:
             return math.inf
-        return lipschitz_minimum(c, lambda X: np.min([tube_wall_distance(t, X) for i, t in enumerate(tunnels)
-                                                      if i != skip], axis=0), a, b, floor, CLEARANCE_TOL3 / 10)[0]
+        # a wall distance above the floor by the first samples' spacing closes their interval (the
+        # Lipschitz bound): such points are left at a lower bound of theirs (tube_wall_distance)
+        n0 = 1024
+        above = floor + (b - a) / n0
+        return lipschitz_minimum(c, lambda X: np.min([tube_wall_distance(t, X, above=above)
+                                                      for i, t in enumerate(tunnels) if i != skip], axis=0),
+                                 a, b, floor, CLEARANCE_TOL3 / 10, n0=n0)[0]
 
     wall = math.inf
     for role, kind, s0, s1, leg in segs:

@@ -32,7 +32,7 @@ import numpy as np
 from .curve3 import HelixPiece, SpatialCurve, rotation_about_tangent
 from .errors import GeometryError
 
-__all__ = ["SpatialTunnel", "line", "arc", "helix", "frame_from", "nearest_on_curve"]
+__all__ = ["SpatialTunnel", "line", "arc", "helix", "frame_from", "nearest_on_curve", "distance_bounds"]
 
 
 def line(length):
@@ -182,6 +182,9 @@ class SpatialTunnel:
         return self.width / 2 - self.distance_to_centreline(points, tol)
 
 
+#: Grid intervals a piece in :func:`distance_bounds`' first, coarse pass.
+COARSE_SAMPLES = 8
+
 #: Most (point, grid sample) pairs :func:`nearest_on_curve` holds at once (a 256-piece tube has a
 #: grid of 16 385 samples).
 NEAREST_PAIRS = 1 << 21
@@ -212,6 +215,28 @@ def nearest_on_curve(curve, points, tol=1e-12, kappa_max=None, n0=64, max_depth=
     distance : ndarray, shape (m,)
     s : ndarray, shape (m,)
     """
+    best, best_s, _ = distance_bounds(curve, points, tol, kappa_max, n0=n0, max_depth=max_depth)
+    return best, best_s
+
+
+def distance_bounds(curve, points, tol=1e-12, kappa_max=None, away=None, n0=64, max_depth=80):
+    """:func:`nearest_on_curve` with a certified lower bound, and points left coarse where that is enough.
+
+    With ``away = (r, f)`` a point's refinement stops as soon as its distance is known to lie
+    outside (r - f, r + f): its smallest sampled distance is at most r - f, or the lower bound of
+    every interval still open is at least r + f. Such a point's bracket [lower, distance] holds
+    its true distance but may be wider than ``tol``; every other point's is ``tol`` wide, as in
+    :func:`nearest_on_curve`. ``kappa_max`` as there.
+
+    Returns
+    -------
+    distance : ndarray, shape (m,)
+        The smallest sampled distance (an upper bound).
+    s : ndarray, shape (m,)
+        Where it is reached.
+    lower : ndarray, shape (m,)
+        A lower bound of the distance.
+    """
     if kappa_max is None:
         if not all(isinstance(p, HelixPiece) for p in curve.pieces):
             raise ValueError("nearest_on_curve needs kappa_max for a curve with modal pieces")
@@ -222,16 +247,33 @@ def nearest_on_curve(curve, points, tol=1e-12, kappa_max=None, n0=64, max_depth=
     grid = np.unique(np.concatenate([np.linspace(b[j], b[j + 1], n0 + 1) for j in range(len(b) - 1)]))
     step = max(1, NEAREST_PAIRS // grid.size)
     if m > step:  # points in blocks: (points x grid) distances at most NEAREST_PAIRS at a time
-        parts = [nearest_on_curve(curve, P[i:i + step], tol, kappa_max, n0, max_depth) for i in range(0, m, step)]
-        return np.concatenate([q[0] for q in parts]), np.concatenate([q[1] for q in parts])
+        parts = [distance_bounds(curve, P[i:i + step], tol, kappa_max, away, n0, max_depth) for i in range(0, m, step)]
+        return tuple(np.concatenate([q[j] for q in parts]) for j in range(3))
+    if away is None or n0 <= COARSE_SAMPLES:
+        return _bounds(curve, P, grid, tol, kappa_max, away, max_depth)
+    # first the bounds of a coarse grid, unrefined: the points they settle are done; the others go
+    # to the full grid
+    coarse = np.unique(np.concatenate([np.linspace(b[j], b[j + 1], COARSE_SAMPLES + 1) for j in range(len(b) - 1)]))
+    best, best_s, lower = _bounds(curve, P, coarse, tol, kappa_max, away, 0)
+    rest = ~((best <= away[0] - away[1]) | (lower >= away[0] + away[1]))
+    if np.any(rest):
+        best[rest], best_s[rest], lower[rest] = _bounds(curve, P[rest], grid, tol, kappa_max, away, max_depth)
+    return best, best_s, lower
+
+
+def _bounds(curve, P, grid, tol, kappa_max, away, max_depth):
+    """:func:`distance_bounds` from the samples ``grid`` (shape (n,)) of points P (shape (m, 3)); with
+    ``max_depth`` 0 and ``away`` the grid's bounds alone, unrefined."""
+    m = P.shape[0]
     X = curve.position(grid)
     D = np.linalg.norm(P[:, None, :] - X[None, :, :], axis=-1)  # (m, n)
     k = np.argmin(D, axis=1)
     best, best_s = D[np.arange(m), k], grid[k]
+    lower = np.full(m, np.inf)  # the smallest lower bound of a closed interval, per point
     pi = np.repeat(np.arange(m), grid.size - 1)
     a, bb = np.tile(grid[:-1], m), np.tile(grid[1:], m)
     da, db = D[:, :-1].reshape(-1), D[:, 1:].reshape(-1)
-    for _ in range(max_depth):
+    for depth in range(max_depth + 1):
         h = bb - a
         M = 2.0 * (1.0 + (np.maximum(da, db) + h / 2) * kappa_max)
         fa, fb = da * da, db * db
@@ -239,7 +281,20 @@ def nearest_on_curve(curve, points, tol=1e-12, kappa_max=None, n0=64, max_depth=
         lb_quad = np.sqrt(np.maximum(np.minimum(fa, fb) - M * h * h / 8, 0.0))
         lb = np.maximum(lb_quad, 0.5 * (da + db - h))
         keep = lb < best[pi] - tol
+        if away is not None:
+            # a point known to lie inside r - f (its best) or outside r + f (every open interval) is left
+            r, f = away
+            low = np.full(m, np.inf)
+            np.minimum.at(low, pi, lb)
+            enough = (best <= r - f) | (np.minimum(low, lower) >= r + f)
+            keep &= ~enough[pi]
+        np.minimum.at(lower, pi[~keep], lb[~keep])
         if not np.any(keep):
+            break
+        if depth == max_depth:
+            if away is None or max_depth:
+                raise RuntimeError("nearest_on_curve did not converge (max_depth)")
+            np.minimum.at(lower, pi[keep], lb[keep])  # the grid alone (the coarse pass): bounds, not refined
             break
         pi, a, bb, da, db = pi[keep], a[keep], bb[keep], da[keep], db[keep]
         mid = 0.5 * (a + bb)
@@ -254,6 +309,4 @@ def nearest_on_curve(curve, points, tol=1e-12, kappa_max=None, n0=64, max_depth=
         pi = np.concatenate([pi, pi])
         a, bb = np.concatenate([a, mid]), np.concatenate([mid, bb])
         da, db = np.concatenate([da, dm]), np.concatenate([dm, db])
-    else:
-        raise RuntimeError("nearest_on_curve did not converge (max_depth)")
-    return best, best_s
+    return best, best_s, np.minimum(lower, best)

@@ -166,25 +166,85 @@ def test_an_obstacle_binds_at_the_margin(nlp, planar, spatial, kind):
         assert math.isclose(_energy(z), _energy(ref), rel_tol=1e-5)
 
 
-def test_the_rounds_limit_binds(nlp, spatial):
-    """A binding capsule needs 4 rounds: with 2 the clearance is not yet certified (one line saying by
-    how much); with 3 it is certified but the contact still moves (settled is False); with 4 it settles."""
+def test_a_warm_start_at_its_contacts_takes_one_round(nlp, spatial):
+    """From its own solution, multipliers, correction and exchange points (the planner's warm step)
+    a segment held off a sphere is certified and settled in one round, the sphere's row being exact;
+    without the exchange points the contact between the panel ends needs them found again."""
     free = segment_curve(FAM, spatial[:6], spatial[6:], L, np.zeros(3), START_R)
     R, xm = free.pose(np.array([0.45 * L]))
+    ball = Sphere(xm[0] + 0.03 * R[0][:, 0], 0.05)
+
+    def solve(z0, **kw):
+        return solve_exterior3(nlp, (ball,), L, START_R, np.zeros(3), XT, TT, z0, margin=0.005, **kw)
+
+    cold = solve(spatial)
+    z = np.r_[cold.coeffs1, cold.coeffs2]
+    assert cold.rounds >= 2 and cold.active >= 1 and np.any(cold.exchange > 0)
+    warm = dict(lam0=cold.multipliers, offset=cold.offset, screen=False)
+    again = solve(z, tau0=cold.exchange, **warm)
+    assert (again.rounds, again.settled) == (1, True) and again.clearance >= 0.005 - 1e-9
+    assert np.allclose(np.r_[again.coeffs1, again.coeffs2], z, atol=1e-9, rtol=0)
+    assert solve(z, **warm).rounds >= 2
+
+
+def test_the_deferred_corrections_newton_step_is_the_ipopt_re_solve(nlp, spatial):
+    """The correction's Newton step on the end equations' KKT conditions lands where IPOPT's re-solve
+    of the moved targets does; it is refused (None) for a move too large for one linear step, and
+    where a sphere's row binds (IPOPT re-solves a contact)."""
+    res = solve_exterior3(nlp, (), L, START_R, np.zeros(3), XT, TT, spatial)
+    z, lam = np.r_[res.coeffs1, res.coeffs2], res.multipliers
+    p = nlp.pack(L, START_R, np.zeros(3), XT, TT)
+    p[nlp.layout["xT"]] += res.offset[:3]
+    p[nlp.layout["eshift"]] = res.offset[3:]
+    q = p.copy()
+    q[nlp.layout["xT"]] += np.array([3e-10, -2e-10, 1e-10])  # the size of a panel error
+    stepped = nlp.newton(z, q, lam)
+    ref, status, ok, _, _ = nlp.solve(q, z, lam)
+    # both KKT points: 1e-12 apart (measured 9.6e-13) for a move of 4e-9
+    assert ok and np.allclose(stepped[0], ref, atol=1e-11, rtol=0) and np.max(np.abs(stepped[0] - z)) > 1e-9
+    x_end, _ = nlp.end(stepped[0], q)
+    assert np.allclose(x_end, q[nlp.layout["xT"]], atol=1e-14, rtol=0)
+    far = p.copy()
+    far[nlp.layout["xT"]] += np.array([0.05, 0.0, 0.0])
+    assert nlp.newton(z, far, lam) is None  # the linear step misses the moved end by more than 1e-12
+    free = segment_curve(FAM, spatial[:6], spatial[6:], L, np.zeros(3), START_R)
+    R, xm = free.pose(np.array([0.45 * L]))
+    ball = Sphere(xm[0] + 0.03 * R[0][:, 0], 0.05)
+    held = solve_exterior3(nlp, (ball,), L, START_R, np.zeros(3), XT, TT, spatial, margin=0.005)
+    from snakeopt.exterior3 import _rows
+    zb = np.r_[held.coeffs1, held.coeffs2]
+    pb = nlp.with_rows(nlp.pack(L, START_R, np.zeros(3), XT, TT), _rows(nlp, (ball,), zb, p, held.exchange, 0.005),
+                       held.exchange)
+    assert held.active >= 1 and nlp.newton(zb, pb, held.multipliers) is None
+
+
+def test_the_rounds_limit_binds(nlp, spatial):
+    """A binding box needs 8 rounds: with 4 the clearance is not yet certified (one line saying by how
+    much); with 7 it is certified but its face's plane, linearized again, still moves the contact
+    (settled is False); with 8 it settles. A binding capsule's line row is exact: it settles in the
+    round its clearance is certified (3), where re-linearizing it once more gives the same row."""
+    free = segment_curve(FAM, spatial[:6], spatial[6:], L, np.zeros(3), START_R)
+    R, xm = free.pose(np.array([0.45 * L]))
+    box = Box(xm[0] + 0.052 * R[0][:, 0], [0.05, 0.05, 0.05], R[0])
     c = xm[0] + 0.03 * R[0][:, 0]
     cap = Capsule(c - 0.1 * R[0][:, 1], c + 0.1 * R[0][:, 1], 0.05)
 
-    def solve(rounds):
-        return solve_exterior3(nlp, (cap,), L, START_R, np.zeros(3), XT, TT, spatial, margin=0.005, max_rounds=rounds)
+    def solve(obstacle, rounds):
+        return solve_exterior3(nlp, (obstacle,), L, START_R, np.zeros(3), XT, TT, spatial, margin=0.005,
+                               max_rounds=rounds)
 
     with pytest.raises(PlanningError, match=r"^exterior segment: clearance 4\.99\d+e-03 below the margin "
-                                            r"5\.000000e-03 by \d\.\d+e-0\d after 2 rounds") as e:
-        solve(2)
+                                            r"5\.000000e-03 by \d\.\d+e-0\d after 4 rounds") as e:
+        solve(box, 4)
     assert "\n" not in str(e.value)
-    three, four = solve(3), solve(4)
-    assert (three.rounds, three.settled, four.rounds, four.settled) == (3, False, 4, True)
-    assert three.clearance >= 0.005 - 1e-9 and four.clearance >= 0.005 - 1e-9
-    assert np.allclose(np.r_[three.coeffs1, three.coeffs2], np.r_[four.coeffs1, four.coeffs2], atol=1e-6, rtol=0)
+    seven, eight = solve(box, 7), solve(box, 8)
+    assert (seven.rounds, seven.settled, eight.rounds, eight.settled) == (7, False, 8, True)
+    assert seven.clearance >= 0.005 - 1e-9 and eight.clearance >= 0.005 - 1e-9
+    assert np.allclose(np.r_[seven.coeffs1, seven.coeffs2], np.r_[eight.coeffs1, eight.coeffs2], atol=1e-6, rtol=0)
+    three = solve(cap, 3)
+    assert (three.rounds, three.settled, three.active >= 1) == (3, True, True)
+    with pytest.raises(PlanningError, match=r"after 2 rounds"):
+        solve(cap, 2)
 
 
 def test_an_unreachable_end_fails_in_one_line(nlp):

@@ -47,6 +47,18 @@ def test_a_planar_problem_in_space_reproduces_the_planar_frames(nlp):
     _same_as_planar(frames, planar.frames, pb.length)
 
 
+def test_the_predictor_gives_the_same_frames_in_fewer_iterations(nlp):
+    # the secant predictor only moves the warm start: the optimum (to IPOPT's 1e-12) is the one the
+    # plain warm start reaches, the frames agree to 1e-10, and the Newton iterations are fewer
+    sp = embed_problem(load_problem("problems/s_bend.toml").with_options(steps=8, depth=(0.1, 0.55)))
+    fast, plain = plan3(sp, nlp), plan3(sp, nlp, predictor=False)
+    s = np.linspace(0.0, sp.length, 401)
+    for f, g in zip(fast, plain, strict=True):
+        assert np.allclose(f.curve.position(s), g.curve.position(s), atol=1e-10, rtol=0)
+    warm = slice(2, None)  # the predictor starts after the first warm step
+    assert sum(f.iterations for f in fast[warm]) < sum(f.iterations for f in plain[warm])
+
+
 def test_the_paper_example_in_space_reproduces_eq27():
     # problems/paper_fig5.toml embedded (its maze walls as prisms) and planned by the spatial
     # stepper: eq 24's single mode ends on its start tangent's line by symmetry, so its NLP keeps
@@ -183,6 +195,54 @@ def test_the_tube_wall_distance_is_exact():
     before = c[1] - 0.01 * R[1][:, 2] + 0.5 * h * R[1][:, 0]  # in front of the mouth: the rim
     d = tube_wall_distance(tunnel, np.array([inside, outside, before]))
     assert np.allclose(d, [0.7 * h, h, math.hypot(0.01, 0.5 * h)], atol=1e-12, rtol=0)
+
+
+def test_the_wall_distance_above_a_level_is_a_lower_bound_and_exact_below_it():
+    # the certificate's walls: points certainly at least ``above`` from the wall are left at a lower
+    # bound (at least ``above``); the others, the rim in front of the mouth among them, are exact
+    tunnel = _helical().tunnel
+    h = tunnel.width / 2
+    rng = np.random.default_rng(2)
+    R, c = tunnel.pose(rng.uniform(0.0, tunnel.length, 400))
+    P = c + (R @ rng.normal(size=(400, 3, 1)))[..., 0] * h
+    R0, c0 = tunnel.pose(np.array([0.0]))
+    mouth = c0[0] - rng.uniform(0.0, 0.5 * h, (100, 1)) * R0[0][:, 2] + rng.normal(size=(100, 3)) * 0.5 * h
+    P = np.vstack([P, mouth])
+    exact = tube_wall_distance(tunnel, P)
+    above = 0.2 * h
+    fast = tube_wall_distance(tunnel, P, above=above)
+    assert np.all(fast <= exact + 1e-12)
+    below = exact < above
+    assert np.sum(below) >= 50 and np.allclose(fast[below], exact[below], atol=1e-12, rtol=0)
+    assert np.all(fast[~below] >= above - 1e-12)
+    assert np.sum(fast < exact - 1e-6) >= 50  # left at a lower bound
+
+
+def test_a_cold_start_keeps_the_earliest_of_tied_optima():
+    # pipe_elbows' base has two mirror-image optima 1e-13 apart in energy (measured 43.741758109 both,
+    # one by the sphere, one away from it): rounding must not choose between them
+    from snakeopt.planner3 import ENERGY_TIE, _lowest
+
+    assert _lowest(["a", "b", "c"], [43.7 * (1 + 1e-13), 43.7, 50.0]) == "a"
+    assert _lowest(["a", "b", "c"], [43.7 * (1 + 3 * ENERGY_TIE), 43.7, 50.0]) == "b"
+    assert _lowest(["a", "b"], [0.0, 0.0]) == "a"
+
+
+def test_the_motion_samples_each_backbone_once(monkeypatch):
+    # the certificate's motion check keeps the even samples of the last backbones: a frame's are the
+    # next frame's previous ones; the figures are those of a direct computation
+    from snakeopt.planner3 import _motion
+
+    calls = []
+    position = SpatialCurve.position
+    monkeypatch.setattr(SpatialCurve, "position", lambda self, s: calls.append(self) or position(self, s))
+    a, b, c = (SpatialCurve((HelixPiece(0.4, k, 2.0, 0.3), HelixPiece(0.6, 1.0))) for k in (1.0, 1.1, 1.3))
+    s = np.linspace(0.0, 1.0, 4097)
+    direct = [np.max(np.linalg.norm(position(p, s) - position(q, s), axis=1)) / 0.1 for p, q in ((a, b), (b, c))]
+    calls.clear()
+    assert _motion(b, a, 0.1) == direct[0] and _motion(b, a, -0.1) == direct[0]
+    assert _motion(c, b, 0.1) == direct[1]
+    assert calls == [b, a, c]
 
 
 def test_a_failed_step_names_the_step_and_segment(nlp):

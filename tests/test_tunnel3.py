@@ -9,7 +9,7 @@ from scipy.optimize import minimize_scalar
 from snakeopt.curve3 import HelixPiece, SpatialCurve
 from snakeopt.errors import GeometryError
 from snakeopt.tunnel import Tunnel
-from snakeopt.tunnel3 import SpatialTunnel, arc, helix, line, nearest_on_curve
+from snakeopt.tunnel3 import SpatialTunnel, arc, distance_bounds, helix, line, nearest_on_curve
 
 TUNNEL = SpatialTunnel([0.1, 0.0, 0.2], [0.0, 0.3, 1.0], [1.0, 0.0, 0.0], 0.05,
                        (line(0.1), arc(0.2, 5.0, 0.7), helix(0.3, 4.0, 6.0, -1.0), line(0.1)))
@@ -87,6 +87,27 @@ def test_distance_to_the_centreline_against_a_refined_search():
         assert d[k] <= ref + 1e-12 and d[k] >= ref - 1e-12, (d[k], ref)
     assert np.allclose(np.linalg.norm(TUNNEL.point(s) - P, axis=1), d, atol=1e-15, rtol=0)
     assert np.allclose(TUNNEL.wall_clearance(P), 0.025 - d, atol=1e-12, rtol=0)
+
+
+def test_distance_bounds_bracket_the_distance_and_stop_where_a_level_is_cleared():
+    # against a 200 001-sample brute force (an upper bound of the distance within 2e-8 here): the
+    # lower bound is below it; the points that may lie within (r - f, r + f) are exact to 1e-12; the
+    # others stop early, some with brackets far wider than the tolerance
+    rng = np.random.default_rng(5)
+    P = TUNNEL.point(rng.uniform(0, TUNNEL.length, 300)) + rng.normal(size=(300, 3)) * 0.03
+    r, f = 0.025, 0.004
+    d, s, lo = distance_bounds(TUNNEL.centreline, P, 1e-12, TUNNEL.max_curvature, away=(r, f))
+    X = TUNNEL.point(np.linspace(0, TUNNEL.length, 200001))
+    brute = np.array([np.min(np.linalg.norm(X - p, axis=1)) for p in P])
+    exact = nearest_on_curve(TUNNEL.centreline, P, tol=1e-12, kappa_max=TUNNEL.max_curvature)[0]
+    assert np.all(lo <= brute + 1e-15) and np.all(lo <= d) and np.all(d >= exact - 1e-12)
+    assert np.allclose(np.linalg.norm(TUNNEL.point(s) - P, axis=1), d, atol=1e-15, rtol=0)
+    near = (exact > r - f - 1e-9) & (exact < r + f + 1e-9)
+    assert np.any(near) and np.all(d[near] - lo[near] <= 1e-12)
+    assert np.allclose(d[near], exact[near], atol=1e-12, rtol=0)
+    cleared = (d <= r - f) | (lo >= r + f)
+    assert np.all(cleared | (d - lo <= 1e-12))
+    assert np.sum(d - lo > 1e-6) >= 20  # the early stop acts
 
 
 @pytest.mark.parametrize("kwargs, match", [
