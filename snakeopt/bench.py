@@ -263,8 +263,8 @@ def _spatial_rows(rep):
     t_pipe = time.perf_counter() - t0
 
     def med(runs, col=None):
-        # the median over the runs of each run's median step (col 0: the solve, 1: the certificate)
-        return 1e3 * float(np.median([np.median(r.sum(axis=1) if col is None else r[:, col]) for r in runs]))
+        # the median of every run's warm steps together (col 0: the solve, 1: the certificate)
+        return 1e3 * float(np.median(np.concatenate([r.sum(axis=1) if col is None else r[:, col] for r in runs])))
 
     def most(runs):
         return 1e3 * max(float(np.max(r.sum(axis=1))) for r in runs)
@@ -272,12 +272,12 @@ def _spatial_rows(rep):
     rows = []
     for what, col in (("solve + certificate", None), ("solve", 0), ("certificate", 1)):
         p_ms, s_ms = med(planar, col), med(spatial, col)
-        rows.append({"what": f"s_bend, a warm planar step ({what}), median of 39", "median_ms": p_ms,
+        rows.append({"what": f"s_bend, a warm planar step ({what}), median of {39 * rep}", "median_ms": p_ms,
                      "max_ms": most(planar) if col is None else None, "target": "", "ratio": None})
-        rows.append({"what": f"s_bend in space (kappa2 held at 0), a warm spatial step ({what}), median of 39",
+        rows.append({"what": f"s_bend in space (kappa2 held at 0), a warm spatial step ({what}), median of {39 * rep}",
                      "median_ms": s_ms, "max_ms": most(spatial) if col is None else None,
                      "target": "ratio <= 3" if col is None else "", "ratio": s_ms / p_ms})
-    rows.append({"what": "a helical tunnel, a warm spatial step (solve + certificate), median of 39",
+    rows.append({"what": f"a helical tunnel, a warm spatial step (solve + certificate), median of {39 * rep}",
                  "median_ms": med(helical), "max_ms": most(helical), "target": "", "ratio": None})
     rows.append({"what": f"pipe_elbows, {len(pf)} steps, plan + certification ({sum(1 for f in pf if f.active)} steps active)",
                  "median_ms": 1e3 * t_pipe, "max_ms": None, "target": "<= 1000 ms", "ratio": None})
