@@ -33,6 +33,7 @@ planner's path layout, connector search, continuation and NLP cache, but not yet
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import replace
 
@@ -533,6 +534,7 @@ def _coeffs(res):
 #: The even samples of the last eight backbones :func:`_motion` met, {(id, samples): (curve, positions)}:
 #: a frame's are the next frame's previous ones (the curve is held, so its id is not reused).
 _SAMPLED: dict = {}
+_SAMPLED_LOCK = threading.Lock()  # a study's threads may certify at once
 
 
 def _even_positions(curve, samples):
@@ -543,9 +545,10 @@ def _even_positions(curve, samples):
     if hit is not None and hit[0] is curve:
         return hit[1]
     x = curve.position(np.linspace(0.0, curve.length, samples))
-    while len(_SAMPLED) >= 8:
-        _SAMPLED.pop(next(iter(_SAMPLED)))
-    _SAMPLED[key] = (curve, x)
+    with _SAMPLED_LOCK:
+        while len(_SAMPLED) >= 8:
+            _SAMPLED.pop(next(iter(_SAMPLED)))
+        _SAMPLED[key] = (curve, x)
     return x
 
 
