@@ -244,7 +244,7 @@ def distance_bounds(curve, points, tol=1e-12, kappa_max=None, away=None, n0=64, 
     P = np.asarray(points, dtype=float).reshape(-1, 3)
     m = P.shape[0]
     b = curve.breaks
-    grid = np.unique(np.concatenate([np.linspace(b[j], b[j + 1], n0 + 1) for j in range(len(b) - 1)]))
+    grid = _grid(b, n0)
     step = max(1, NEAREST_PAIRS // grid.size)
     if m > step:  # points in blocks: (points x grid) distances at most NEAREST_PAIRS at a time
         parts = [distance_bounds(curve, P[i:i + step], tol, kappa_max, away, n0, max_depth) for i in range(0, m, step)]
@@ -253,12 +253,17 @@ def distance_bounds(curve, points, tol=1e-12, kappa_max=None, away=None, n0=64, 
         return _bounds(curve, P, grid, tol, kappa_max, away, max_depth)
     # first the bounds of a coarse grid, unrefined: the points they settle are done; the others go
     # to the full grid
-    coarse = np.unique(np.concatenate([np.linspace(b[j], b[j + 1], COARSE_SAMPLES + 1) for j in range(len(b) - 1)]))
+    coarse = _grid(b, COARSE_SAMPLES)
     best, best_s, lower = _bounds(curve, P, coarse, tol, kappa_max, away, 0)
     rest = ~((best <= away[0] - away[1]) | (lower >= away[0] + away[1]))
     if np.any(rest):
         best[rest], best_s[rest], lower[rest] = _bounds(curve, P[rest], grid, tol, kappa_max, away, max_depth)
     return best, best_s, lower
+
+
+def _grid(breaks, n):
+    """Arc lengths of ``n`` even intervals on each piece between ``breaks``, shared ends once."""
+    return np.unique(np.concatenate([np.linspace(breaks[j], breaks[j + 1], n + 1) for j in range(len(breaks) - 1)]))
 
 
 def _bounds(curve, P, grid, tol, kappa_max, away, max_depth):
