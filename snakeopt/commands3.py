@@ -52,8 +52,9 @@ def solve_spatial_command(args):
     if args.steps is not None:
         one = pb.depth[0] == pb.depth[1]
         if args.steps < 1 or (args.steps == 1) != one:
+            shown = list(pb.depth) if pb.depth[1] is not None else f'[{pb.depth[0]!r}, "end"]'
             raise ProblemError(f"--steps: expected {'1 (the file has one depth)' if one else 'an integer >= 2'} for "
-                               f"schedule.depth {list(pb.depth)}, found {args.steps}", path=args.file)
+                               f"schedule.depth {shown}, found {args.steps}", path=args.file)
         pb = replace(pb, steps=check_limit("steps", args.steps, "--steps"))
     folder = OutputFolder(args.out if args.out is not None else default_folder(pb.name),
                           force=getattr(args, "force", False))

@@ -155,12 +155,14 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         An exterior solve fails (the message names the step, depth and segment), the shape jumps
         (a snap: the message names the two depths) or a frame fails its certificate.
     ProblemError
-        The schedule does not fit the path: a goal with a last depth not past the path's end.
+        The schedule does not fit the path: a goal with a last depth not past the path's end, or a
+        schedule to ``"end"`` that starts past it or leaves too short a base segment.
     """
     nlp = nlp or spatial_nlp(problem.family)
     L = problem.length
     legs = spatial_path(problem, nlp) if legs is None else tuple(legs)
     end = path_end(legs)
+    problem = _resolved(problem, end)
     if problem.goal is not None and not problem.depth[1] > end:
         raise ProblemError(f"a goal pulls the free tip past the last exit: expected schedule.depth[1] above the "
                            f"path's length {end:.6g} (the tunnels and the connectors between them), found "
@@ -511,11 +513,29 @@ def frame_depths(problem: SpatialProblem, legs=None):
     :data:`snakeopt.solution3.MIN_SPAN` x L past the path's end (the last exit) put at the end (a
     tip shorter than that is the rounding of ``linspace``, e.g. 0.30000000000000004 for an exit at
     0.3). ``legs``: the path (:func:`spatial_path`; without it, the one tunnel's)."""
-    d = problem.depths()
     if legs is None and len(problem.tunnels) > 1:
         raise ValueError("frame_depths needs the path (legs = spatial_path(problem)) for several tunnels")
     T = path_end(legs) if legs is not None else problem.tunnel.length
+    d = problem.depths(T)
     return np.where((d > T) & (d - T <= MIN_SPAN * problem.length), T, d)
+
+
+def _resolved(problem: SpatialProblem, end):
+    """The problem with a schedule to ``"end"`` resolved to the path's end ``end``, checked as the
+    loader checks a numeric last depth (the loader knew only the tunnels' length, without the
+    connectors). Raises ProblemError."""
+    if problem.depth[1] is not None:
+        return problem
+    d0 = problem.depth[0]
+    if not d0 < end:
+        raise ProblemError(f'expected start < end for {problem.steps} steps, found [{d0:g}, "end" ({end:.6g}, the '
+                           f"tunnels and the connectors between them)]", key="schedule.depth")
+    chord = float(np.linalg.norm(problem.tunnel.entrance - problem.base_point))
+    if problem.length - end <= chord:
+        raise ProblemError(f'depth "end" ({end:.6g}, the tunnels and the connectors between them) leaves a base '
+                           f"segment of {problem.length - end:.6g}, not longer than the distance {chord:.6g} from "
+                           f"the base to the entrance", key="schedule.depth[1]")
+    return problem.resolved(end)
 
 
 def spatial_nlp(family, free_end=False) -> SpatialExteriorNLP:
@@ -715,7 +735,9 @@ def embed_problem(problem, depth=None, steps=None) -> SpatialProblem:
     ------
     ValueError
         A goal with a heading, an objective other than ``bending`` (the spatial NLP minimizes the
-        bending energy alone), or a schedule to ``"end"`` without ``depth``.
+        bending energy alone).
+
+    A schedule to ``"end"`` stays one (the spatial planner resolves it at its own path's end).
     """
     tunnels = []
     for T in problem.tunnels:
@@ -723,8 +745,6 @@ def embed_problem(problem, depth=None, steps=None) -> SpatialProblem:
         th = T.heading
         tunnels.append(SpatialTunnel([*T.entrance, 0.0], [math.sin(th), math.cos(th), 0.0], [0.0, 0.0, -1.0],
                                      T.width, pieces))
-    if problem.schedule.depth[1] is None and depth is None:
-        raise ValueError('embed_problem takes a schedule with a numeric last depth (not "end"), or depth')
     H = 10 * problem.length
     obstacles = []
     for o in problem.obstacles:

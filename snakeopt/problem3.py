@@ -19,8 +19,8 @@ The keys (README, "Spatial problem files"):
 - ``[exterior]`` ``modes`` (fourier or legendre), ``count`` (>= 3), ``clearance`` (default 0.2 x the
   narrowest width), ``planar`` (hold kappa2 at zero; the problem must lie in the base's (n2, t) plane);
 - ``[schedule]`` ``steps``, ``depth`` = [start, end] (the tip's arc length past the first entrance,
-  along the tunnels and the connectors); past the path's end the tip leaves the last exit as a free
-  exterior segment;
+  along the tunnels and the connectors; ``end`` may be ``"end"``, the last exit, as in a planar
+  file); past the path's end the tip leaves the last exit as a free exterior segment;
 - ``[goal]`` ``position`` [x1, x2, x3], ``weight`` (default 100, as in the plane): the free tip is
   pulled toward the goal by the penalty (weight / L^3) |x(L) - goal|^2 beside its bending energy
   (the planar tip's objective divided by L, so a planar file means what it meant); a goal needs a
@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -72,8 +72,10 @@ class SpatialProblem:
         The exterior segments' modes (the base's and the free tip's; both bending directions).
     margin : float
         Clearance the backbone keeps from obstacles and the tube's wall.
-    depth : (float, float)
-        First and last insertion depth; ``steps`` frames evenly between.
+    depth : (float, float or None)
+        First and last insertion depth; ``steps`` frames evenly between. A last depth of None
+        (``"end"`` in a file) is the end of the tip's path, the last exit: the planner resolves it
+        (:meth:`resolved`), since with several tunnels it needs the connectors.
     planar : bool
         The problem lies in the plane of the base frame's n2 and t (kappa2 held at zero).
     goal : ndarray, shape (3,), or None
@@ -108,9 +110,26 @@ class SpatialProblem:
         if self.tunnels[0] is not self.tunnel:
             raise ValueError("SpatialProblem: tunnels[0] must be the tunnel")
 
-    def depths(self):
-        """The depth of every frame, shape (steps,)."""
-        return np.linspace(self.depth[0], self.depth[1], self.steps)
+    def depths(self, path_end=None):
+        """The depth of every frame, shape (steps,); ``path_end`` (the tip's path's length) resolves
+        a last depth of None."""
+        return np.linspace(*self.resolved(path_end).depth, self.steps)
+
+    def resolved(self, path_end) -> "SpatialProblem":
+        """This problem with a last depth of None (``"end"``) replaced by ``path_end`` (itself when
+        the last depth is set).
+
+        Raises
+        ------
+        ValueError
+            The last depth is None and ``path_end`` is None.
+        """
+        if self.depth[1] is not None:
+            return self
+        if path_end is None:
+            raise ValueError('this schedule runs to "end", the end of the tip\'s path: give path_end '
+                             "(snakeopt.path.path_end of snakeopt.planner3.spatial_path(problem))")
+        return replace(self, depth=(self.depth[0], float(path_end)))
 
 
 def load_spatial_problem(path) -> SpatialProblem:
@@ -242,28 +261,37 @@ class _SpatialValidator(_Validator):
         if not isinstance(dv, list) or len(dv) != 2:
             self.fail("schedule.depth", f"expected an array [start, end], found {_short(dv)}")
         d0 = self.number(dv[0], "schedule.depth[0]", nonneg=True)
-        d1 = self.number(dv[1], "schedule.depth[1]", nonneg=True)
-        if d1 < d0 or (steps > 1 and d1 == d0) or (steps == 1 and d1 != d0):
+        # "end": to the end of the tip's path (the last exit), a depth the planner finds (it needs
+        # the connectors between tunnels), as in a planar file
+        if isinstance(dv[1], str) and dv[1] != "end":
+            self.fail("schedule.depth[1]", f'expected a number or "end", found str {_short(dv[1])}')
+        to_end = dv[1] == "end"
+        if to_end and steps < 2:
+            self.fail("schedule.steps", 'expected at least 2 steps for a depth range to "end"')
+        inside = sum(t.length for t in tunnels)  # the path's length without its connectors
+        d1 = inside if to_end else self.number(dv[1], "schedule.depth[1]", nonneg=True)
+        exact = not to_end or len(tunnels) == 1  # else the connectors add to d1 (the planner checks again)
+        shown = f"{d1:g}" if not to_end else f'"end" ({"" if exact else "at least "}{d1:g})'
+        if (d1 < d0 and exact) or (steps > 1 and d1 == d0) or (steps == 1 and d1 != d0):
             self.fail("schedule.depth", f"expected start < end for {steps} steps (start = end for one), found "
-                      f"[{d0:g}, {d1:g}]")
+                      f"[{d0:g}, {shown}]")
         goal, weight = None, 100.0
         if "goal" in d:
             g = self.table(d["goal"], "goal", ("position", "weight"), required=("position",))
             goal = self.vector(g["position"], "goal.position")
             weight = self.number(g.get("weight", 100.0), "goal.weight", positive=True)
-            inside = sum(t.length for t in tunnels)
-            if not d1 > inside:
+            if to_end or not d1 > inside:
                 self.fail("goal", f"a goal pulls the free tip past the last exit: expected schedule.depth[1] above "
                           f"the tunnels' length {inside:.6g}" + (" (and the connectors')" if len(tunnels) > 1 else "")
-                          + f", found {d1:g}")
+                          + (', found "end" (the last exit)' if to_end else f", found {d1:g}"))
             off = abs(float((goal - base) @ base_frame[:, 0]))
             if planar and off > 1e-9 * max(1.0, float(np.linalg.norm(goal - base))):
                 self.fail("goal.position", f"exterior.planar: expected the goal in the plane normal to base.normal, "
                           f"found it {off:.3g} off it")
         chord = float(np.linalg.norm(tunnel.entrance - base))
-        if length - d1 <= chord:
-            self.fail("schedule.depth[1]", f"depth {d1:g} leaves a base segment of {length - d1:.6g}, not longer "
-                      f"than the distance {chord:.6g} from the base to the entrance")
+        if length - d1 <= chord:  # to "end": the tunnels' length, a lower bound the planner checks again
+            self.fail("schedule.depth[1]", f"depth {shown} leaves a base segment of {'' if exact else 'at most '}"
+                      f"{length - d1:.6g}, not longer than the distance {chord:.6g} from the base to the entrance")
         for i, o in enumerate(obstacles):
             for j, t in enumerate(tunnels):
                 # certified between samples: a distance is 1-Lipschitz along the centreline (so an
@@ -281,7 +309,7 @@ class _SpatialValidator(_Validator):
                 self.fail(f"obstacles[{i}]", f"the base is {at_base:.6g} from it, expected at least the clearance "
                           f"{margin:g}")
         return SpatialProblem(length, kmax, base, base_frame, tunnel, obstacles, mode_family(modes, count), margin,
-                              steps, (d0, d1), planar, name, goal, weight, tunnels)
+                              steps, (d0, None if to_end else d1), planar, name, goal, weight, tunnels)
 
     def apart(self, tunnels, margin):
         """Every two tubes apart: each tunnel's centreline at least the two half widths plus twice the

@@ -56,6 +56,20 @@ def test_a_valid_file_loads_as_written():
     assert [p.torsion for p in pb.tunnel.pieces] == [0.0, 0.0, 3.0]
 
 
+def test_a_schedule_to_the_end_loads_and_is_checked_against_the_tunnels():
+    # "end": the last exit, resolved by the planner; one tunnel's is its length (0.05 + 0.15 + 0.1)
+    text = VALID.replace("depth = [0.0, 0.25]", 'depth = [0.1, "end"]')
+    pb = parse_spatial_problem(text, "end.toml")
+    assert pb.depth == (0.1, None)
+    assert np.array_equal(pb.depths(0.3), np.linspace(0.1, 0.3, 10)) and pb.resolved(0.3).depth == (0.1, 0.3)
+    with pytest.raises(ValueError, match='runs to "end"'):
+        pb.depths()
+    # the base segment check with the tunnels' length: 0.6 - 0.3 is not longer than the chord 0.406
+    with pytest.raises(ProblemError, match=r'^end\.toml: schedule\.depth\[1\]: depth "end" \(0\.3\) leaves a base segment '
+                                           r"of 0\.3, not longer than the distance 0\.406202 from the base to the entrance$"):
+        parse_spatial_problem(text.replace("length = 1.0\nmax", "length = 0.6\nmax"), "end.toml")
+
+
 @pytest.mark.parametrize("old, new, key, match", [
     ("position = [0.0, 0.0, 0.0]\ndirection", "position = [0.0, 0.0, 0.0, 1.0]\ndirection", "base.position",
      "expected an array of 3 numbers"),
@@ -89,6 +103,12 @@ def test_a_valid_file_loads_as_written():
      "unknown key"),
     ("depth = [0.0, 0.25]", "depth = [0.0, 0.35]\n[goal]\nweight = 5.0", "goal.position", "required"),
     ("length = 1.0\nmax", "length = 0.6\nmax", "schedule.depth[1]", "leaves a base segment"),
+    ("depth = [0.0, 0.25]", 'depth = [0.0, "end"]\n[goal]\nposition = [0, 0, 1]', "goal",
+     r'above the tunnels\' length 0\.3, found "end" \(the last exit\)$'),
+    ("depth = [0.0, 0.25]", 'depth = [0.0, "middle"]', "schedule.depth[1]", r'expected a number or "end", found str \'middle\''),
+    ("steps = 10\ndepth = [0.0, 0.25]", 'steps = 1\ndepth = [0.0, "end"]', "schedule.steps",
+     'expected at least 2 steps for a depth range to "end"'),
+    ("depth = [0.0, 0.25]", 'depth = [0.35, "end"]', "schedule.depth", r'found \[0\.35, "end" \(0\.3\)\]'),
     ("steps = 10", "steps = 100000", "schedule.steps", "at most 5000"),
     ("count = 6", "count = 6\nplanar = true", "exterior.planar", "off it"),
     ("length = 1.0\nmax", "length = 1" + "0" * 400 + "\nmax", "manipulator.length", "magnitude at most 2\\*\\*53"),
