@@ -19,6 +19,9 @@ from snakeopt.problem import Start, load_problem, validate_problem
 from snakeopt.solution import Solution
 from snakeopt.velocity import add_velocities, exterior_rates, frame_velocity
 
+#: the module fixtures whose tests run in one pytest-xdist worker (conftest: each planned once)
+XDIST_GROUPS = ("straight",)
+
 
 def _short(pb, steps=30):
     return validate_problem(replace(pb, schedule=replace(pb.schedule, steps=steps)))
@@ -168,7 +171,7 @@ def test_approach_velocities_match_central_differences(straight):
 
 
 def test_a_field_from_given_joints():
-    pb = load_problem("field_two_joints")
+    pb = load_problem("field_two_joints").with_options(steps=20)  # the schedule shortened: the approach is the point
     pl = Planner(pb)
     sol = pl.plan()
     assert sol.success, sol.message

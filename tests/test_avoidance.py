@@ -1,5 +1,6 @@
 """Obstacle avoidance that binds: planted solutions, multipliers, the certifier's negative cases."""
 
+import functools
 import math
 from dataclasses import replace
 from types import SimpleNamespace
@@ -20,7 +21,7 @@ from snakeopt.planner import Planner
 from snakeopt.problem import load_problem, parse_problem
 from snakeopt.tunnel import circle_obstacle, polygon_obstacle
 
-from conftest import ROOT
+from conftest import ROOT, SUITE_PLANS
 
 FAM = mode_family("fourier", 6)
 NLP = {}
@@ -158,14 +159,17 @@ def test_multipliers_are_the_derivative_of_the_optimal_energy():
     pl = Planner(pb)
     t = pb.tunnels[0]
 
-    def energy(margin, kmax=pb.max_curvature):
+    def energy(margin, kmax=pb.max_curvature, x0=None):
+        # the neighbouring margins' optima by a local solve from this one (the envelope theorem is
+        # about one local optimum; the multistart is run once, at the problem's own margin)
         pl.margin, pl.kmax = margin, kmax
         res, st, p = pl.solve_segment("base", pb.length, (pb.base_position, pb.base_heading),
-                                      (t.entrance, t.heading))
+                                      (t.entrance, t.heading), x0=x0 if x0 is None else x0.coeffs)
         return res
 
     m = pb.clearance_margin
     res = energy(m)
+    energy = functools.partial(energy, x0=res)
     nlp = pl.nlp("base")
     lam = np.abs(res.multipliers[nlp.n_eq:])
     lam_obs, lam_k = lam[nlp.n_kappa:], lam[: nlp.n_kappa]
@@ -173,7 +177,7 @@ def test_multipliers_are_the_derivative_of_the_optimal_energy():
     # g = |x - c| - (r + margin) >= 0: dE*/dmargin = sum of the obstacle multipliers (> 0: active)
     d = 1e-5
     fd = (energy(m + d).objective - energy(m - d).objective) / (2 * d)
-    assert fd == pytest.approx(float(np.sum(lam_obs)), rel=5e-3)  # measured 1.5e-3 (the back-off moves E)
+    assert fd == pytest.approx(float(np.sum(lam_obs)), rel=1e-6)  # measured 1.2e-10 (1.5e-3 by multistarts)
     # the curvature bound is inactive here: zero multipliers, and the energy does not move with it
     assert np.all(lam_k <= 1e-8)
     fd_k = (energy(m, 1.01 * pb.max_curvature).objective - energy(m, 0.99 * pb.max_curvature).objective)
@@ -186,11 +190,13 @@ def test_curvature_multipliers_are_the_derivative_of_the_optimal_energy():
     t = pb.tunnels[0]
     K = pb.max_curvature
 
-    def solve(kmax):
-        pl.kmax = kmax
-        return pl.solve_segment("base", pb.length, (pb.base_position, pb.base_heading), (t.entrance, t.heading))[0]
+    def solve(kmax, x0=None):
+        pl.kmax = kmax  # the neighbouring bounds' optima by a local solve from this one, as above
+        return pl.solve_segment("base", pb.length, (pb.base_position, pb.base_heading), (t.entrance, t.heading),
+                                x0=x0 if x0 is None else x0.coeffs)[0]
 
     res = solve(K)
+    solve = functools.partial(solve, x0=res)
     nlp = pl.nlp("base")
     lam_k = np.abs(res.multipliers[nlp.n_eq:nlp.n_eq + nlp.n_kappa])
     assert res.active["curvature"] >= 1
@@ -198,7 +204,8 @@ def test_curvature_multipliers_are_the_derivative_of_the_optimal_energy():
     d = 1e-3 * K
     fd = (solve(K + d).objective - solve(K - d).objective) / (2 * d)
     assert fd < 0
-    assert fd == pytest.approx(-float(np.sum(lam_k)) / K, rel=0.05)  # measured 2.4 %: the active set moves with K
+    # measured 5.4e-4 (2.4 % by multistarts at K +- d): the active set moves with K
+    assert fd == pytest.approx(-float(np.sum(lam_k)) / K, rel=5e-3)
 
 
 @pytest.fixture(scope="module")
@@ -289,7 +296,9 @@ def test_certifier_rejects_a_backbone_that_crosses_itself(paper_frame):
     assert "the backbone crosses itself" in cert["violations"]
 
 
-BIND = ["bind_pinch", "bind_kappa", "bind_between", "bind_goal", "bind_tip_kappa"]
+#: the binding library problems; bind_between (25 s to plan) is a gate test, as in conftest.SUITE_PLANS
+BIND = [n if n in SUITE_PLANS else pytest.param(n, marks=pytest.mark.gate)
+        for n in ["bind_pinch", "bind_kappa", "bind_between", "bind_goal", "bind_tip_kappa"]]
 
 
 @pytest.mark.parametrize("name", BIND)

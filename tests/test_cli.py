@@ -11,7 +11,7 @@ from PIL import Image
 
 from snakeopt.solution import Solution, check_solution_dict
 
-from conftest import PROBLEMS, ROOT, VALID
+from conftest import PROBLEMS, ROOT, VALID, call
 
 
 def run(args, cwd=None):
@@ -57,13 +57,14 @@ def test_solve_with_no_argument_makes_every_file(tmp_path):
 
 
 def test_solve_multi_tunnel_with_20_links(tmp_path):
-    r = run(["solve", str(ROOT / "problems" / "multi_tunnel.toml"), "--links", "20", "--out", str(tmp_path / "o"),
-             "--json"])
+    # 30 of its 120 steps: every file, in a process of its own as a user runs it
+    r = run(["solve", str(ROOT / "problems" / "multi_tunnel.toml"), "--links", "20", "--steps", "30", "--out",
+             str(tmp_path / "o"), "--json"])
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
-    assert summary["success"] and summary["steps"] == 120
+    assert summary["success"] and summary["steps"] == 30
     assert summary["max_residual"] <= 1e-9
-    _check_outputs(tmp_path / "o", 120, 20)
+    _check_outputs(tmp_path / "o", 30, 20)
 
 
 def _one_line_error(r, code, text):
@@ -82,13 +83,13 @@ def test_missing_file(tmp_path):
 def test_bad_problem_file(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(VALID.replace("steps = 10", "steps = -3"))
-    _one_line_error(run(["solve", str(bad), "--out", str(tmp_path / "o")]), 2, "schedule.steps: expected an integer >= 1")
+    _one_line_error(call(["solve", str(bad), "--out", str(tmp_path / "o")]), 2, "schedule.steps: expected an integer >= 1")
 
 
 def test_unwritable_output_folder(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    _one_line_error(run(["solve", "--out", str(blocker / "out"), "--steps", "3"]), 2, "output folder")
+    _one_line_error(call(["solve", "--out", str(blocker / "out"), "--steps", "3"]), 2, "output folder")
 
 
 def test_infeasible_problem_leaves_no_output(tmp_path):
@@ -104,7 +105,7 @@ def test_infeasible_problem_leaves_no_output(tmp_path):
 
 def test_solver_fit_quiet_and_a_bare_library_name(tmp_path):
     out = tmp_path / "o"
-    r = run(["solve", "paper_fig5", "--solver", "sqpmethod", "--fit", "linear", "--quiet", "--steps", "4",
+    r = call(["solve", "paper_fig5", "--solver", "sqpmethod", "--fit", "linear", "--quiet", "--steps", "4",
              "--no-gif", "--out", str(out)], cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert r.stdout == "" and r.stderr == ""  # --quiet: nothing but errors
@@ -120,10 +121,10 @@ def test_solver_fit_quiet_and_a_bare_library_name(tmp_path):
 
 def test_view_writes_the_viewer_of_a_solution_and_refuses_bad_input(tmp_path):
     out = tmp_path / "o"
-    r = run(["solve", "paper_fig5", "--quiet", "--steps", "3", "--no-gif", "--out", str(out)], cwd=tmp_path)
+    r = call(["solve", "paper_fig5", "--quiet", "--steps", "3", "--no-gif", "--out", str(out)], cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     (out / "viewer.html").unlink()
-    r = run(["view", str(out / "solution.json"), "--fit", "linear"])
+    r = call(["view", str(out / "solution.json"), "--fit", "linear"])
     assert r.returncode == 0 and r.stdout.strip() == f"wrote {out / 'viewer.html'}", r.stderr
     page = (out / "viewer.html").read_text(encoding="utf-8")
     # the traces as plotly.js receives them: the linear fit's is the one visible; three frames
@@ -133,32 +134,32 @@ def test_view_writes_the_viewer_of_a_solution_and_refuses_bad_input(tmp_path):
         "linear fit": True, "iterated fit": False, "nonlinear fit": False, "constrained fit": False}
     frames, _ = json.JSONDecoder().raw_decode(page.split("Plotly.addFrames(", 1)[1].split(",", 1)[1].lstrip())
     assert [f["name"] for f in frames] == ["0", "1", "2"]
-    r = run(["view", str(out / "solution.json"), "-o", str(tmp_path / "v.txt")])
+    r = call(["view", str(out / "solution.json"), "-o", str(tmp_path / "v.txt")])
     _one_line_error(r, 2, "expected an output file ending in .html, found '.txt'")
     d = json.loads((out / "solution.json").read_text())
     del d["definition"]
     (tmp_path / "bare.json").write_text(json.dumps(d))
-    r = run(["view", str(tmp_path / "bare.json")])
+    r = call(["view", str(tmp_path / "bare.json")])
     _one_line_error(r, 2, "definition: expected the problem's definition")
-    r = run(["view", str(tmp_path / "none.json")])
+    r = call(["view", str(tmp_path / "none.json")])
     _one_line_error(r, 2, "no such file")
     (tmp_path / "broken.json").write_text("{")
-    r = run(["view", str(tmp_path / "broken.json")])
+    r = call(["view", str(tmp_path / "broken.json")])
     _one_line_error(r, 2, "invalid JSON")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bare.json", "broken.json", "o"]
 
 
 def test_export_and_verify_a_solved_folder_and_refuse_bad_input(tmp_path):
     out = tmp_path / "o"
-    r = run(["solve", "paper_fig5", "--quiet", "--steps", "3", "--no-gif", "--out", str(out)], cwd=tmp_path)
+    r = call(["solve", "paper_fig5", "--quiet", "--steps", "3", "--no-gif", "--out", str(out)], cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     files = [tmp_path / "arm.urdf", tmp_path / "scene.xml", tmp_path / "plan.json"]
-    r = run(["export", str(out), "--urdf", str(files[0]), "--mjcf", str(files[1]), "--trajectory", str(files[2]),
+    r = call(["export", str(out), "--urdf", str(files[0]), "--mjcf", str(files[1]), "--trajectory", str(files[2]),
              "--speed", "0.1"])
     assert r.returncode == 0 and r.stdout.splitlines() == [f"wrote {f}" for f in files], r.stderr
     plan = json.loads(files[2].read_text())
     assert plan["speed"] == 0.1 and len(plan["points"]) == 3 and plan["joint_names"][0] == "joint_1"
-    r = run(["verify", str(out / "solution.json"), "--json"])
+    r = call(["verify", str(out / "solution.json"), "--json"])
     assert r.returncode == 0, r.stderr
     rep = json.loads(r.stdout)
     assert rep["ok"] and rep["frames"] == 3 and rep["missed"] == [] and rep["kinematics_error"] <= 1e-12
@@ -166,32 +167,32 @@ def test_export_and_verify_a_solved_folder_and_refuse_bad_input(tmp_path):
     d = json.loads((out / "solution.json").read_text())
     d["frames"][1]["fits"]["nonlinear"]["joints"][-1][0] += 1e-6
     (tmp_path / "moved.json").write_text(json.dumps(d))
-    r = run(["verify", str(tmp_path / "moved.json")])
+    r = call(["verify", str(tmp_path / "moved.json")])
     assert r.returncode == 1 and "DISAGREES" in r.stdout and "joint and tip positions" in r.stdout, r.stderr
     # bad input: one line, exit 2, nothing written
     before = sorted(p.name for p in tmp_path.iterdir())
-    _one_line_error(run(["export", str(out)]), 2, "expected at least one of --urdf FILE")
-    _one_line_error(run(["export", str(out), "--urdf", str(tmp_path / "a.txt")]), 2, "expected a file ending in .urdf")
-    _one_line_error(run(["export", str(out), "--urdf", str(tmp_path / "a.urdf"), "--speed", "0"]), 2,
+    _one_line_error(call(["export", str(out)]), 2, "expected at least one of --urdf FILE")
+    _one_line_error(call(["export", str(out), "--urdf", str(tmp_path / "a.txt")]), 2, "expected a file ending in .urdf")
+    _one_line_error(call(["export", str(out), "--urdf", str(tmp_path / "a.urdf"), "--speed", "0"]), 2,
                     "--speed: expected a number in [1e-06, 1e+06] (length units per second), found 0")
-    _one_line_error(run(["export", str(out), "--urdf", str(tmp_path / "a.urdf"), "--speed", "1e308"]), 2,
+    _one_line_error(call(["export", str(out), "--urdf", str(tmp_path / "a.urdf"), "--speed", "1e308"]), 2,
                     "--speed: expected a number in [1e-06, 1e+06]")
-    _one_line_error(run(["export", str(out), "--trajectory", str(out / "solution.json")]), 2,
+    _one_line_error(call(["export", str(out), "--trajectory", str(out / "solution.json")]), 2,
                     "expected a file other than the solution it reads")
-    _one_line_error(run(["view", str(out / "solution.json"), "-o", ""]), 2, "expected a file name for the output")
-    _one_line_error(run(["export", str(tmp_path / "nowhere"), "--urdf", str(tmp_path / "a.urdf")]), 2, "no such file")
+    _one_line_error(call(["view", str(out / "solution.json"), "-o", ""]), 2, "expected a file name for the output")
+    _one_line_error(call(["export", str(tmp_path / "nowhere"), "--urdf", str(tmp_path / "a.urdf")]), 2, "no such file")
     for fr in d["frames"]:
         del fr["fits"]
     (tmp_path / "bare.json").write_text(json.dumps(d))
-    _one_line_error(run(["verify", str(tmp_path / "bare.json")]), 2, "bare.json: frames: expected frames with the 'nonlinear' fit")
-    _one_line_error(run(["export", str(tmp_path / "bare.json"), "--mjcf", str(tmp_path / "s.xml")]), 2,
+    _one_line_error(call(["verify", str(tmp_path / "bare.json")]), 2, "bare.json: frames: expected frames with the 'nonlinear' fit")
+    _one_line_error(call(["export", str(tmp_path / "bare.json"), "--mjcf", str(tmp_path / "s.xml")]), 2,
                     "bare.json: frames: expected frames with the 'nonlinear' fit")
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(before + ["bare.json"])
 
 
 @pytest.mark.parametrize("cmd", ["ik", "figure2", "check", "show", "solve", "fit", "bench", "view", "export", "verify"])
 def test_every_command_has_help_with_examples(cmd):
-    r = run([cmd, "--help"])
+    r = call([cmd, "--help"])
     assert r.returncode == 0
     assert "examples:" in r.stdout and f"snakeopt {cmd}" in r.stdout
 
@@ -202,22 +203,22 @@ def test_top_level_help_and_no_command():
 
 
 def test_ik_prints_the_paper_values():
-    r = run(["ik", "0.3433", "0.2733"])
+    r = call(["ik", "0.3433", "0.2733"])
     assert r.returncode == 0 and "a1 = 1.358" in r.stdout and "a2 = 0.898" in r.stdout
-    d = json.loads(run(["ik", "-0.2933", "0.6133", "--branch", "-1", "--json"]).stdout)
+    d = json.loads(call(["ik", "-0.2933", "0.6133", "--branch", "-1", "--json"]).stdout)
     assert d["a1"] == pytest.approx(-1.0957, abs=1e-3)
-    _one_line_error(run(["ik", "0.9", "0.9"]), 2, "beyond the manipulator")
+    _one_line_error(call(["ik", "0.9", "0.9"]), 2, "beyond the manipulator")
 
 
 def test_figure2(tmp_path):
-    r = run(["figure2", "-o", str(tmp_path / "f2.png")])
+    r = call(["figure2", "-o", str(tmp_path / "f2.png")])
     assert r.returncode == 0
     with Image.open(tmp_path / "f2.png") as im:
         assert im.width > 300
 
 
-@pytest.mark.parametrize("path", PROBLEMS, ids=lambda p: p.stem)
-def test_check_and_show_every_problem(path, tmp_path):
+def test_check_and_show_a_problem(tmp_path):
+    path = ROOT / "problems" / "multi_tunnel.toml"
     r = run(["check", str(path), "--json"])
     assert r.returncode == 0
     assert json.loads(r.stdout)["valid"]
@@ -227,9 +228,22 @@ def test_check_and_show_every_problem(path, tmp_path):
         assert im.width > 300
 
 
+@pytest.mark.parametrize("path", PROBLEMS, ids=lambda p: p.stem)
+def test_check_and_show_every_problem(path, tmp_path, capsys):
+    # the commands in this process (cli.main; the test above runs them as a user does, in a new
+    # one: 3 s of imports each)
+    from snakeopt.cli import main
+
+    assert main(["check", str(path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["valid"]
+    assert main(["show", str(path), "-o", str(tmp_path / "f.png")]) == 0, capsys.readouterr().err
+    with Image.open(tmp_path / "f.png") as im:
+        assert im.width > 300
+
+
 def test_bad_arguments_are_one_line():
-    _one_line_error(run(["solve", "--links", "zero"]), 2, "invalid int value")
-    _one_line_error(run(["frobnicate"]), 2, "invalid choice")
+    _one_line_error(call(["solve", "--links", "zero"]), 2, "invalid int value")
+    _one_line_error(call(["frobnicate"]), 2, "invalid choice")
 
 
 def test_a_closed_pipe_is_not_an_error():
@@ -255,24 +269,24 @@ def test_command_line_overrides_meet_the_file_limits(tmp_path):
 
     out = str(tmp_path / "o")
     # --steps 1000000000 once bypassed the file's cap (7.9 GB in 60 s); --links 10000000 took 8 GB
-    _one_line_error(run(["solve", "--steps", str(10 ** 9), "--out", out]), 2, f"--steps: expected at most {LIMITS['steps']}")
-    _one_line_error(run(["solve", "--links", str(LIMITS["links"] + 1), "--out", out]), 2, "--links: expected at most")
-    _one_line_error(run(["fit", "--links", str(10 ** 7)]), 2, "--links: expected at most")
+    _one_line_error(call(["solve", "--steps", str(10 ** 9), "--out", out]), 2, f"--steps: expected at most {LIMITS['steps']}")
+    _one_line_error(call(["solve", "--links", str(LIMITS["links"] + 1), "--out", out]), 2, "--links: expected at most")
+    _one_line_error(call(["fit", "--links", str(10 ** 7)]), 2, "--links: expected at most")
     # each cap alone is allowed, their product is not
-    _one_line_error(run(["solve", "--links", str(LIMITS["links"]), "--steps", str(LIMITS["steps"]), "--out", out]), 2,
+    _one_line_error(call(["solve", "--links", str(LIMITS["links"]), "--steps", str(LIMITS["steps"]), "--out", out]), 2,
                     "links")
-    _one_line_error(run(["solve", "--out", ""]), 2, "expected a folder name")  # '' once meant the default
-    _one_line_error(run(["solve", "--steps", "1", "--out", out]), 2, "steps")  # the file's rule decides
+    _one_line_error(call(["solve", "--out", ""]), 2, "expected a folder name")  # '' once meant the default
+    _one_line_error(call(["solve", "--steps", "1", "--out", out]), 2, "steps")  # the file's rule decides
     assert not (tmp_path / "o").exists()
 
 
 def test_bench_and_fit_options_are_checked(tmp_path):
     for links in ("abc", "0", "-5", "50000"):
-        _one_line_error(run(["bench", "--baselines", "--links", links]), 2, "--links: expected")
-    _one_line_error(run(["bench", "--baselines", "--seeds", "0"]), 2, "--seeds: expected an integer >= 1, found 0")
+        _one_line_error(call(["bench", "--baselines", "--links", links]), 2, "--links: expected")
+    _one_line_error(call(["bench", "--baselines", "--seeds", "0"]), 2, "--seeds: expected an integer >= 1, found 0")
     for cap in ("nan", "inf", "0"):  # 'nan' was once reported under --seeds
-        _one_line_error(run(["bench", "--baselines", "--cap", cap]), 2, "--cap: expected a finite time > 0 s")
-    _one_line_error(run(["check", "b" * 300]), 2, "File name too long")
+        _one_line_error(call(["bench", "--baselines", "--cap", cap]), 2, "--cap: expected a finite time > 0 s")
+    _one_line_error(call(["check", "b" * 300]), 2, "File name too long")
     r = subprocess.run([sys.executable, "-m", "snakeopt", "check", "s_bend"], stdout=open("/dev/full", "w"),
                        stderr=subprocess.PIPE, text=True, timeout=120)
     _one_line_error(r, 2, "No space left on device")

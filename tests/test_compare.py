@@ -12,7 +12,7 @@ from snakeopt.compare import compare_solutions, report
 from snakeopt.solution import Solution
 from snakeopt.testing import assert_solutions_close
 
-from conftest import ROOT
+from conftest import ROOT, call
 
 GOLDEN = ROOT / "tests" / "golden"
 
@@ -144,8 +144,7 @@ def test_golden_solutions_of_the_library(tmp_path, name):
 
 
 def run(args):
-    return subprocess.run([sys.executable, "-m", "snakeopt", "compare"] + args, capture_output=True, text=True,
-                          timeout=300)
+    return call(["compare"] + args)  # in this process (conftest.call)
 
 
 def test_compare_command(tmp_path):

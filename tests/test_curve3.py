@@ -11,6 +11,8 @@ from snakeopt.curve import ArcPiece, Curve, ModalPiece
 from snakeopt.curve3 import HelixPiece, ModalPiece3, SpatialCurve, embed_planar, planar_frame, self_distance
 from snakeopt.modes import mode_family
 
+from conftest import library
+
 R0 = lie.rotation_matrix(lie.exp_twist((0.3, -0.2, 1.0, 0.0, 0.0, 0.0)))
 
 
@@ -100,13 +102,13 @@ def test_planar_curves_embed_exactly():
     assert np.allclose(k[:, 0], c.kappa(s), atol=1e-12, rtol=0) and np.allclose(k[:, 1], 0, atol=1e-14, rtol=0)
 
 
-def test_every_library_frame_embeds_to_1e10(solved):
+@pytest.mark.parametrize("name", library())
+def test_every_library_frame_embeds_to_1e10(solved, name):
     worst = 0.0
-    for name, (_, _, sol) in solved.items():
-        for f in sol.frames:
-            s = np.linspace(0.0, f.curve.length, 101)
-            x = embed_planar(f.curve).position(s)
-            worst = max(worst, float(np.max(np.abs(x[:, :2] - f.curve.position(s)))), float(np.max(np.abs(x[:, 2]))))
+    for f in solved[name][2].frames:
+        s = np.linspace(0.0, f.curve.length, 101)
+        x = embed_planar(f.curve).position(s)
+        worst = max(worst, float(np.max(np.abs(x[:, :2] - f.curve.position(s)))), float(np.max(np.abs(x[:, 2]))))
     assert worst < 1e-10, worst
 
 

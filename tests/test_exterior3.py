@@ -20,6 +20,9 @@ START_R = planar_frame(0.0)
 #: A genuinely spatial end frame for a segment of length L from the origin.
 XT, TT = np.array([0.2, 0.35, 0.25]), np.array([0.3, 0.2, 0.9])
 
+#: the module fixtures whose tests run in one pytest-xdist worker (conftest: each planned once)
+XDIST_GROUPS = ("spatial",)
+
 
 @pytest.fixture(scope="module")
 def nlp():

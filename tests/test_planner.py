@@ -14,12 +14,12 @@ from snakeopt.modes import J0_FIRST_ZERO, inverse_j0, mode_family
 from snakeopt.planner import Planner
 from snakeopt.problem import Schedule, load_problem, parse_problem, validate_problem
 
-from conftest import PROBLEMS, ROOT, VALID
+from conftest import ROOT, VALID, library
 
 H, L = 0.4, 0.2
 
 
-@pytest.mark.parametrize("name", [p.stem for p in PROBLEMS])
+@pytest.mark.parametrize("name", library())
 def test_every_problem_solved_and_certified(solved, name):
     pb, pl, sol = solved[name]
     assert sol.success, sol.message

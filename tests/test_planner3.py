@@ -2,6 +2,7 @@
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -16,6 +17,9 @@ from snakeopt.problem import load_problem
 from snakeopt.tunnel3 import SpatialTunnel, helix, line, nearest_on_curve
 
 from conftest import ROOT
+
+#: the module fixtures whose tests run in one pytest-xdist worker (conftest: each planned once)
+XDIST_GROUPS = ("helical", "tipped", "multi", "s_bend")
 
 FAM = mode_family("fourier", 6)
 
@@ -39,19 +43,26 @@ def _same_as_planar(frames, planar, length, samples=401):
         assert np.allclose(x[:, 2], 0.0, atol=1e-15, rtol=0)
 
 
-def test_a_planar_problem_in_space_reproduces_the_planar_frames(nlp):
-    pb = load_problem("problems/s_bend.toml").with_options(steps=6, depth=(0.1, 0.55))
+@pytest.fixture(scope="module")
+def s_bend(nlp):
+    # problems/s_bend.toml at 8 depths, planned in the plane and, embedded, in space
+    pb = load_problem("problems/s_bend.toml").with_options(steps=8, depth=(0.1, 0.55))
+    sp = embed_problem(pb)
+    return pb, sp, plan3(sp, nlp)
+
+
+def test_a_planar_problem_in_space_reproduces_the_planar_frames(s_bend):
+    pb, _, frames = s_bend
     planar = Planner(pb).plan()
-    frames = plan3(embed_problem(pb), nlp)
-    assert len(frames) == len(planar.frames) == 6
+    assert len(frames) == len(planar.frames) == 8
     _same_as_planar(frames, planar.frames, pb.length)
 
 
-def test_the_predictor_gives_the_same_frames_in_fewer_iterations(nlp):
+def test_the_predictor_gives_the_same_frames_in_fewer_iterations(s_bend, nlp):
     # the secant predictor only moves the warm start: the optimum (to IPOPT's 1e-12) is the one the
     # plain warm start reaches, the frames agree to 1e-10, and the Newton iterations are fewer
-    sp = embed_problem(load_problem("problems/s_bend.toml").with_options(steps=8, depth=(0.1, 0.55)))
-    fast, plain = plan3(sp, nlp), plan3(sp, nlp, predictor=False)
+    _, sp, fast = s_bend
+    plain = plan3(sp, nlp, predictor=False)
     s = np.linspace(0.0, sp.length, 401)
     for f, g in zip(fast, plain, strict=True):
         assert np.allclose(f.curve.position(s), g.curve.position(s), atol=1e-10, rtol=0)
@@ -469,6 +480,41 @@ def test_two_tunnels_in_space_reproduce_the_planar_frames(multi):
     _same_as_planar(frames, planar.frames, pb.length)
     # the between segment has its own coefficients, the turned connector's where it first appears
     assert [len(f.between_coeffs1) for f in frames] == [0, 0, 1, 1, 1]
+
+
+def test_a_schedule_to_the_end_runs_to_the_last_exit(multi, nlp):
+    # depth = [start, "end"]: the planar planner's path end (its own connector, by its own Brent
+    # search) is where the spatial schedule ends; planned, a one-tunnel schedule to "end" gives the
+    # frames of the numeric schedule to the tunnel's length (the sum of its pieces, 0.45)
+    from snakeopt.errors import ProblemError
+    from snakeopt.planner3 import frame_depths
+
+    pb, sp, legs, _ = multi
+    pl = Planner(pb)
+    pl.build_legs()
+    planar_end = pl.path_end
+    to_end = dataclasses.replace(sp, depth=(0.1, None))
+    with pytest.raises(ValueError, match='runs to "end"'):
+        to_end.depths()
+    d = frame_depths(to_end, legs)
+    assert np.allclose(d, np.linspace(0.1, planar_end, sp.steps), atol=1e-9, rtol=0) and d[-1] > sum(
+        t.length for t in sp.tunnels) + 0.1  # the connector counts
+    # the planner's own checks of the resolved end: a start past it, a base segment too short
+    with pytest.raises(ProblemError, match=rf'^schedule\.depth: expected start < end for 5 steps, found \[0\.9, "end" '
+                                           rf'\({re.escape(f"{d[-1]:.6g}")}, the tunnels and the connectors between them\)\]$'):
+        plan3(dataclasses.replace(sp, depth=(0.9, None)), nlp, legs=legs)
+    chord = float(np.linalg.norm(sp.tunnel.entrance - sp.base_point))
+    with pytest.raises(ProblemError, match=rf'^schedule\.depth\[1\]: depth "end" .* leaves a base segment of '
+                                           rf'{re.escape(f"{0.5 * chord:.6g}")}, not longer than the distance '
+                                           rf'{re.escape(f"{chord:.6g}")} from the base to the entrance$'):
+        plan3(dataclasses.replace(sp, depth=(0.1, None), length=d[-1] + 0.5 * chord), nlp, legs=legs)
+    one = dataclasses.replace(_helical(steps=3), depth=(0.2, None))
+    assert one.tunnel.length == pytest.approx(0.45, abs=1e-15)
+    frames, numeric = plan3(one, nlp), plan3(dataclasses.replace(one, depth=(0.2, one.tunnel.length)), nlp)
+    assert [f.depth for f in frames] == [f.depth for f in numeric] and frames[-1].depth == one.tunnel.length
+    s = np.linspace(0.0, one.length, 201)
+    for f, g in zip(frames, numeric, strict=True):
+        assert f.certificate.ok and np.array_equal(f.curve.position(s), g.curve.position(s))
 
 
 def test_a_planar_connector_stays_in_the_plane_whatever_the_tunnels_normals(multi, nlp):

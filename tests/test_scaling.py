@@ -93,13 +93,15 @@ def test_check_is_scale_free(tmp_path, path, c):
             assert a["centreline_clearance"] == pytest.approx(c * b["centreline_clearance"], rel=1e-9)
 
 
-#: Each problem at one scale in the suite (1e-3 for those listed, 1e3 for the rest) and at the
-#: other as a ``gate`` test that .ci/run runs after it.
-SMALL_IN_SUITE = {"multi_tunnel", "field_gap", "long_bend", "paper_fig5", "bind_goal"}
+#: The cases the suite plans: both scales, one tunnel and a field, an active goal, the curvature
+#: bound active in the base and in the tip; every other (problem, scale) is a ``gate`` test that
+#: .ci/run runs after it (two tunnels' connectors among them).
+SUITE_CASES = {("paper_fig5", 1e-3), ("field_gap", 1e-3), ("long_bend", 1e-3), ("bind_goal", 1e-3),
+               ("bind_kappa", 1e3), ("bind_tip_kappa", 1e3)}
 
 
 @pytest.mark.parametrize("path,c", [
-    pytest.param(p, c, id=f"{p.stem}-{c:g}", marks=() if (c < 1) == (p.stem in SMALL_IN_SUITE) else pytest.mark.gate)
+    pytest.param(p, c, id=f"{p.stem}-{c:g}", marks=() if (p.stem, c) in SUITE_CASES else pytest.mark.gate)
     for p in PLANNED for c in SCALES])
 def test_scaled_problem_solves_like_the_original(path, c):
     pb0, pl0, ref = _plan(path, 1.0)

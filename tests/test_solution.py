@@ -15,6 +15,8 @@ import pytest
 import snakeopt.solution as S
 from snakeopt.solution import Solution, check_solution_dict
 
+from conftest import library
+
 NAN, INF = math.nan, math.inf
 
 
@@ -423,12 +425,13 @@ def test_plan_without_velocities_or_fits_round_trips(tmp_path):
     assert Solution.from_json(tmp_path / "solution.json").to_dict() == d
 
 
-def test_every_library_plan_round_trips(solved, tmp_path):
+@pytest.mark.parametrize("name", library())
+def test_every_library_plan_round_trips(solved, tmp_path, name):
     """The session's plans of every library problem (one, two tunnels, fields, binding) load back."""
-    for name, (_, _, sol) in solved.items():
-        sol.to_json(tmp_path / f"{name}.json")
-        d = json.loads((tmp_path / f"{name}.json").read_text())
-        assert Solution.from_json(tmp_path / f"{name}.json").to_dict() == d, name
+    sol = solved[name][2]
+    sol.to_json(tmp_path / f"{name}.json")
+    d = json.loads((tmp_path / f"{name}.json").read_text())
+    assert Solution.from_json(tmp_path / f"{name}.json").to_dict() == d, name
 
 
 # -- the source: type, file kind, size, text ---------------------------------------------------------
@@ -625,7 +628,8 @@ def test_writing_over_a_fifo_folder_or_link_is_refused(real, tmp_path, kind):
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["out"] + (["elsewhere"] if kind == "link" else []))
 
 
-@pytest.mark.parametrize("name", ["bind_pinch", "bind_between", "bind_goal", "multi_tunnel", "smooth"])
+@pytest.mark.parametrize("name", ["bind_pinch", pytest.param("bind_between", marks=pytest.mark.gate), "bind_goal",
+                                  "multi_tunnel", "smooth"])
 def test_velocities_and_fits_are_rederived_from_a_reloaded_file(solved, tmp_path, name):
     """solution.json is lossless: the curves and the rates the planner stored give, read back from the
     file, the same velocities and fits as the plan in memory (active obstacles, between segments, a

@@ -16,6 +16,9 @@ from snakeopt.problem3 import load_spatial_problem
 from snakeopt.solution import Solution
 from snakeopt.solution3 import MAX_PIECES3, MAX_SAMPLES3, SAMPLE_TOL, SpatialSolution
 
+#: the module fixtures whose tests run in one pytest-xdist worker (conftest: each planned once)
+XDIST_GROUPS = ("solved", "tipped", "multi")
+
 
 @pytest.fixture(scope="module")
 def solved():

@@ -13,7 +13,7 @@ from snakeopt.planner import Planner
 from snakeopt.problem import load_problem, parse_problem
 from snakeopt.synthesis import fillet_route
 
-from conftest import ROOT
+from conftest import ROOT, gated
 
 FIELDS = sorted((ROOT / "problems").glob("field_*.toml"))
 
@@ -25,7 +25,12 @@ def test_the_field_library():
     assert len(counts) >= 3 and min(counts) >= 10 and max(counts) <= 50 and 50 in counts
 
 
-@pytest.mark.parametrize("path", FIELDS, ids=lambda p: p.stem)
+#: the fields the suite plans (field_two_joints' approach, 30 s, and two smaller random fields are
+#: ``gate`` tests that .ci/run runs after it)
+SYNTHESIS_SUITE = {"field_gap", "field_maze", "field_two", "field_random_50"}
+
+
+@pytest.mark.parametrize("path", gated(FIELDS, SYNTHESIS_SUITE))
 def test_field_route_is_certified_and_solved(path):
     pb = load_problem(path)
     assert pb.synthesis is not None and pb.goal is not None

@@ -56,10 +56,10 @@ def _depths(pb):
     return ds
 
 
-#: The problems whose velocities the suite checks against central differences; the others (the
-#: fields, bind_between, bind_pinch: about 135 s) are ``gate`` tests that .ci/run runs after it.
-VELOCITY_SUITE = {"paper_fig5", "paper_straight", "s_bend", "long_bend", "goal_reach", "multi_tunnel", "bind_goal",
-                  "bind_kappa", "bind_tip_kappa", "field_two", "field_maze"}
+#: The problems whose velocities the suite checks against central differences: one tunnel, two
+#: (a connector, a between segment), a field, a free tip with an active goal and with the curvature
+#: bound active; the others (about 200 s) are ``gate`` tests that .ci/run runs after it.
+VELOCITY_SUITE = {"paper_fig5", "s_bend", "multi_tunnel", "bind_goal", "bind_tip_kappa", "field_maze"}
 
 
 @pytest.mark.parametrize("path", gated(PROBLEMS, VELOCITY_SUITE))

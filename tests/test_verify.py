@@ -10,10 +10,10 @@ from snakeopt.planner import Planner
 from snakeopt.problem import load_problem
 from snakeopt.verify import verify
 
-from conftest import PROBLEMS
+from conftest import library
 
 
-@pytest.mark.parametrize("name", [p.stem for p in PROBLEMS])
+@pytest.mark.parametrize("name", library())
 def test_mujoco_agrees_with_every_library_plan(solved, name):
     """Joint positions to 1e-12, link-obstacle distances to 1e-6 (exact geoms), link-wall distances to
     the walls' chord tolerance, and no contact MuJoCo finds that snakeopt does not report."""
