@@ -48,8 +48,8 @@ def problem_files():
 
 
 def pytest_collection_modifyitems(config, items):
-    """The tests that use the session's ``solved`` library plans (about a minute to compute in the
-    suite, four in the gate) run in one pytest-xdist worker (``--dist loadgroup``, pyproject's
+    """The tests that use the session's ``solved`` library plans (a minute to compute in the suite,
+    three to four in the gate) run in one pytest-xdist worker (``--dist loadgroup``, pyproject's
     addopts), so the plans are computed once rather than once in each worker."""
     for item in items:
         info = getattr(item, "_fixtureinfo", None)
@@ -69,7 +69,8 @@ def pytest_collection_modifyitems(config, items):
 #: the library problems the suite (the README's test command) plans for the tests that take every
 #: library plan; ``.ci/run`` plans the rest in its ``gate`` stage (``pytest -m gate``), so CI still
 #: checks every one. One or two tunnels, a connector, a field, and each kind of binding constraint
-#: (an obstacle, the curvature bound, a goal, the tip's curvature): about 45 s of planning.
+#: (an obstacle, the curvature bound, a goal, the tip's curvature): 59 s of planning, against 200 s
+#: for all 18 (measured one at a time on the AMD EPYC VM).
 SUITE_PLANS = {"paper_fig5", "multi_tunnel", "field_two", "bind_pinch", "bind_kappa", "bind_goal", "bind_tip_kappa"}
 
 

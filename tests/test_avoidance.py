@@ -164,7 +164,7 @@ def test_multipliers_are_the_derivative_of_the_optimal_energy():
         # about one local optimum; the multistart is run once, at the problem's own margin)
         pl.margin, pl.kmax = margin, kmax
         res, st, p = pl.solve_segment("base", pb.length, (pb.base_position, pb.base_heading),
-                                      (t.entrance, t.heading), x0=x0 if x0 is None else x0.coeffs)
+                                      (t.entrance, t.heading), x0=None if x0 is None else x0.coeffs)
         return res
 
     m = pb.clearance_margin
@@ -193,7 +193,7 @@ def test_curvature_multipliers_are_the_derivative_of_the_optimal_energy():
     def solve(kmax, x0=None):
         pl.kmax = kmax  # the neighbouring bounds' optima by a local solve from this one, as above
         return pl.solve_segment("base", pb.length, (pb.base_position, pb.base_heading), (t.entrance, t.heading),
-                                x0=x0 if x0 is None else x0.coeffs)[0]
+                                x0=None if x0 is None else x0.coeffs)[0]
 
     res = solve(K)
     solve = functools.partial(solve, x0=res)
