@@ -49,7 +49,7 @@ from .modes import mode_family
 from .path import Leg, connector_length, layout, path_end
 from .obstacle3 import Cylinder, Prism, nearest_distance
 from .planner import cached_nlp
-from .problem3 import SpatialProblem
+from .problem3 import SpatialProblem, schedule_rules
 from .solution3 import (CLEARANCE_TOL3, KAPPA_RTOL, MIN_SPAN, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3,
                         SpatialFrame, SpatialSolution)
 from .tunnel3 import SpatialTunnel, arc, distance_bounds, line, nearest_on_curve
@@ -526,15 +526,12 @@ def _resolved(problem: SpatialProblem, end):
     connectors). Raises ProblemError."""
     if problem.depth[1] is not None:
         return problem
-    d0 = problem.depth[0]
-    if not d0 < end:
-        raise ProblemError(f'expected start < end for {problem.steps} steps, found [{d0:g}, "end" ({end:.6g}, the '
-                           f"tunnels and the connectors between them)]", key="schedule.depth")
     chord = float(np.linalg.norm(problem.tunnel.entrance - problem.base_point))
-    if problem.length - end <= chord:
-        raise ProblemError(f'depth "end" ({end:.6g}, the tunnels and the connectors between them) leaves a base '
-                           f"segment of {problem.length - end:.6g}, not longer than the distance {chord:.6g} from "
-                           f"the base to the entrance", key="schedule.depth[1]")
+    order, short = schedule_rules(problem.depth[0], end, problem.steps, problem.length, chord,
+                                  f'"end" ({end:.6g}, the tunnels and the connectors between them)')
+    for key, message in (("schedule.depth", order), ("schedule.depth[1]", short)):
+        if message is not None:
+            raise ProblemError(message, key=key)
     return problem.resolved(end)
 
 

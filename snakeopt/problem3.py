@@ -132,6 +132,22 @@ class SpatialProblem:
         return replace(self, depth=(self.depth[0], float(path_end)))
 
 
+def schedule_rules(d0, d1, steps, length, chord, shown, exact=True):
+    """What a schedule from depth ``d0`` to ``d1`` (written ``shown``) breaks, as two messages or
+    None: (``schedule.depth``'s) start < end for more than one step, start = end for one; and
+    (``schedule.depth[1]``'s) a base segment ``length - d1`` longer than the distance ``chord``
+    from the base to the first entrance. ``exact`` False: ``d1`` is a lower bound of the last
+    depth (the tunnels' length without the connectors), so only the base segment rule is decided."""
+    order = None
+    if (d1 < d0 and exact) or (steps > 1 and d1 == d0) or (steps == 1 and d1 != d0):
+        order = f"expected start < end for {steps} steps (start = end for one), found [{d0:g}, {shown}]"
+    short = None
+    if length - d1 <= chord:
+        short = (f"depth {shown} leaves a base segment of {'' if exact else 'at most '}{length - d1:.6g}, not longer "
+                 f"than the distance {chord:.6g} from the base to the entrance")
+    return order, short
+
+
 def load_spatial_problem(path) -> SpatialProblem:
     """Load and validate a spatial problem file (see the module notes).
 
@@ -272,9 +288,10 @@ class _SpatialValidator(_Validator):
         d1 = inside if to_end else self.number(dv[1], "schedule.depth[1]", nonneg=True)
         exact = not to_end or len(tunnels) == 1  # else the connectors add to d1 (the planner checks again)
         shown = f"{d1:g}" if not to_end else f'"end" ({"" if exact else "at least "}{d1:g})'
-        if (d1 < d0 and exact) or (steps > 1 and d1 == d0) or (steps == 1 and d1 != d0):
-            self.fail("schedule.depth", f"expected start < end for {steps} steps (start = end for one), found "
-                      f"[{d0:g}, {shown}]")
+        chord = float(np.linalg.norm(tunnel.entrance - base))
+        order, short = schedule_rules(d0, d1, steps, length, chord, shown, exact)
+        if order is not None:
+            self.fail("schedule.depth", order)
         goal, weight = None, 100.0
         if "goal" in d:
             g = self.table(d["goal"], "goal", ("position", "weight"), required=("position",))
@@ -288,10 +305,8 @@ class _SpatialValidator(_Validator):
             if planar and off > 1e-9 * max(1.0, float(np.linalg.norm(goal - base))):
                 self.fail("goal.position", f"exterior.planar: expected the goal in the plane normal to base.normal, "
                           f"found it {off:.3g} off it")
-        chord = float(np.linalg.norm(tunnel.entrance - base))
-        if length - d1 <= chord:  # to "end": the tunnels' length, a lower bound the planner checks again
-            self.fail("schedule.depth[1]", f"depth {shown} leaves a base segment of {'' if exact else 'at most '}"
-                      f"{length - d1:.6g}, not longer than the distance {chord:.6g} from the base to the entrance")
+        if short is not None:  # to "end": d1 the tunnels' length, a lower bound the planner checks again
+            self.fail("schedule.depth[1]", short)
         for i, o in enumerate(obstacles):
             for j, t in enumerate(tunnels):
                 # certified between samples: a distance is 1-Lipschitz along the centreline (so an

@@ -13,11 +13,11 @@ ROOT = Path(__file__).resolve().parent.parent
 PROBLEMS = sorted((ROOT / "problems").glob("*.toml"))
 
 
-def gated(paths, keep):
-    """``paths`` as pytest parameters (ids their stems), those whose stem is not in ``keep``
-    marked ``gate``: the suite (the README's test command) plans the kept ones; ``.ci/run`` runs
-    the rest after it (``pytest -m gate``), so CI still checks every one."""
-    return [pytest.param(p, id=p.stem, marks=() if p.stem in keep else pytest.mark.gate) for p in paths]
+def gated(paths, keep, value=lambda p: p):
+    """``paths`` as pytest parameters (``value`` of each, ids their stems), those whose stem is not
+    in ``keep`` marked ``gate``: the suite (the README's test command) plans the kept ones;
+    ``.ci/run`` runs the rest after it (``pytest -m gate``), so CI still checks every one."""
+    return [pytest.param(value(p), id=p.stem, marks=() if p.stem in keep else pytest.mark.gate) for p in paths]
 
 
 def call(args, cwd=None):
@@ -77,7 +77,7 @@ SUITE_PLANS = {"paper_fig5", "multi_tunnel", "field_two", "bind_pinch", "bind_ka
 def library(keep=SUITE_PLANS):
     """Every library problem's name (its file's stem) as a pytest parameter, those not in ``keep``
     marked ``gate``."""
-    return [pytest.param(p.stem, id=p.stem, marks=() if p.stem in keep else pytest.mark.gate) for p in PROBLEMS]
+    return gated(PROBLEMS, keep, value=lambda p: p.stem)
 
 
 class _Plans(dict):

@@ -106,7 +106,7 @@ def test_infeasible_problem_leaves_no_output(tmp_path):
 def test_solver_fit_quiet_and_a_bare_library_name(tmp_path):
     out = tmp_path / "o"
     r = call(["solve", "paper_fig5", "--solver", "sqpmethod", "--fit", "linear", "--quiet", "--steps", "4",
-             "--no-gif", "--out", str(out)], cwd=tmp_path)
+              "--no-gif", "--out", str(out)], cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert r.stdout == "" and r.stderr == ""  # --quiet: nothing but errors
     d = json.loads((out / "solution.json").read_text())
@@ -155,7 +155,7 @@ def test_export_and_verify_a_solved_folder_and_refuse_bad_input(tmp_path):
     assert r.returncode == 0, r.stderr
     files = [tmp_path / "arm.urdf", tmp_path / "scene.xml", tmp_path / "plan.json"]
     r = call(["export", str(out), "--urdf", str(files[0]), "--mjcf", str(files[1]), "--trajectory", str(files[2]),
-             "--speed", "0.1"])
+              "--speed", "0.1"])
     assert r.returncode == 0 and r.stdout.splitlines() == [f"wrote {f}" for f in files], r.stderr
     plan = json.loads(files[2].read_text())
     assert plan["speed"] == 0.1 and len(plan["points"]) == 3 and plan["joint_names"][0] == "joint_1"

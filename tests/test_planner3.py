@@ -500,8 +500,9 @@ def test_a_schedule_to_the_end_runs_to_the_last_exit(multi, nlp):
     assert np.allclose(d, np.linspace(0.1, planar_end, sp.steps), atol=1e-9, rtol=0) and d[-1] > sum(
         t.length for t in sp.tunnels) + 0.1  # the connector counts
     # the planner's own checks of the resolved end: a start past it, a base segment too short
-    with pytest.raises(ProblemError, match=rf'^schedule\.depth: expected start < end for 5 steps, found \[0\.9, "end" '
-                                           rf'\({re.escape(f"{d[-1]:.6g}")}, the tunnels and the connectors between them\)\]$'):
+    with pytest.raises(ProblemError, match=rf'^schedule\.depth: expected start < end for 5 steps \(start = end for '
+                                           rf'one\), found \[0\.9, "end" \({re.escape(f"{d[-1]:.6g}")}, the tunnels '
+                                           rf'and the connectors between them\)\]$'):
         plan3(dataclasses.replace(sp, depth=(0.9, None)), nlp, legs=legs)
     chord = float(np.linalg.norm(sp.tunnel.entrance - sp.base_point))
     with pytest.raises(ProblemError, match=rf'^schedule\.depth\[1\]: depth "end" .* leaves a base segment of '
