@@ -74,10 +74,14 @@ def pytest_collection_modifyitems(config, items):
 SUITE_PLANS = {"paper_fig5", "multi_tunnel", "field_two", "bind_pinch", "bind_kappa", "bind_goal", "bind_tip_kappa"}
 
 
+def plans(names, keep=SUITE_PLANS):
+    """Library problem names as pytest parameters, those not in ``keep`` marked ``gate``."""
+    return [pytest.param(n, id=n, marks=() if n in keep else pytest.mark.gate) for n in names]
+
+
 def library(keep=SUITE_PLANS):
-    """Every library problem's name (its file's stem) as a pytest parameter, those not in ``keep``
-    marked ``gate``."""
-    return gated(PROBLEMS, keep, value=lambda p: p.stem)
+    """Every library problem's name (its file's stem) as :func:`plans` parameters."""
+    return plans([p.stem for p in PROBLEMS], keep)
 
 
 class _Plans(dict):

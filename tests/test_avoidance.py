@@ -21,7 +21,7 @@ from snakeopt.planner import Planner
 from snakeopt.problem import load_problem, parse_problem
 from snakeopt.tunnel import circle_obstacle, polygon_obstacle
 
-from conftest import ROOT, SUITE_PLANS
+from conftest import ROOT, plans
 
 FAM = mode_family("fourier", 6)
 NLP = {}
@@ -297,8 +297,7 @@ def test_certifier_rejects_a_backbone_that_crosses_itself(paper_frame):
 
 
 #: the binding library problems; bind_between (25 s to plan) is a gate test, as in conftest.SUITE_PLANS
-BIND = [n if n in SUITE_PLANS else pytest.param(n, marks=pytest.mark.gate)
-        for n in ["bind_pinch", "bind_kappa", "bind_between", "bind_goal", "bind_tip_kappa"]]
+BIND = plans(["bind_pinch", "bind_kappa", "bind_between", "bind_goal", "bind_tip_kappa"])
 
 
 @pytest.mark.parametrize("name", BIND)

@@ -15,7 +15,7 @@ import pytest
 import snakeopt.solution as S
 from snakeopt.solution import Solution, check_solution_dict
 
-from conftest import library
+from conftest import SUITE_PLANS, library, plans
 
 NAN, INF = math.nan, math.inf
 
@@ -628,8 +628,8 @@ def test_writing_over_a_fifo_folder_or_link_is_refused(real, tmp_path, kind):
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["out"] + (["elsewhere"] if kind == "link" else []))
 
 
-@pytest.mark.parametrize("name", ["bind_pinch", pytest.param("bind_between", marks=pytest.mark.gate), "bind_goal",
-                                  "multi_tunnel", "smooth"])
+@pytest.mark.parametrize("name", plans(["bind_pinch", "bind_between", "bind_goal", "multi_tunnel", "smooth"],
+                                       SUITE_PLANS | {"smooth"}))
 def test_velocities_and_fits_are_rederived_from_a_reloaded_file(solved, tmp_path, name):
     """solution.json is lossless: the curves and the rates the planner stored give, read back from the
     file, the same velocities and fits as the plan in memory (active obstacles, between segments, a
