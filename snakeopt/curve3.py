@@ -89,6 +89,10 @@ class HelixPiece:
         phi = self.direction + self.torsion * np.asarray(u, dtype=float)
         return np.stack([-self.curvature * np.sin(phi), self.curvature * np.cos(phi)], axis=-1)
 
+    def kappa_bound(self) -> float:
+        """|kappa| everywhere on the piece (an upper bound of it, as :meth:`ModalPiece3.kappa_bound`)."""
+        return abs(float(self.curvature))
+
     def pose(self, u):
         """The frame at local arc lengths u relative to the piece's start: (R shape (m, 3, 3), x (m, 3))."""
         u = np.asarray(u, dtype=float).reshape(-1)
@@ -133,6 +137,12 @@ class ModalPiece3:
         s = self.start + np.asarray(u, dtype=float)
         f = self.family
         return np.stack([f.kappa(s, self.span, self.coeffs1), f.kappa(s, self.span, self.coeffs2)], axis=-1)
+
+    def kappa_bound(self) -> float:
+        """An upper bound of |kappa| on the whole span: the hypotenuse of each direction's
+        (:meth:`snakeopt.modes.ModeFamily.kappa_bound`)."""
+        f = self.family
+        return math.hypot(f.kappa_bound(self.coeffs1, self.span), f.kappa_bound(self.coeffs2, self.span))
 
     def panels(self) -> int:
         """Magnus panels over the piece: |kappa| h <= PANEL_TURN, at least MIN_PANELS and 4 a mode."""
@@ -268,6 +278,10 @@ class SpatialCurve:
             out[m] = self.pieces[j].kappa(flat[m] - self.breaks[j])
         return out.reshape(s.shape + (2,))
 
+    def kappa_bound(self) -> float:
+        """An upper bound of |kappa| along the whole backbone (each piece's)."""
+        return max(p.kappa_bound() for p in self.pieces)
+
     def end_pose(self):
         """(R shape (3, 3), x shape (3,)) at s = length."""
         return self._starts[0][-1].copy(), self._starts[1][-1].copy()
@@ -294,12 +308,22 @@ def embed_planar(curve: Curve) -> SpatialCurve:
 LIPSCHITZ_CHUNK = 8192
 
 
-def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60, max_cells=400_000):
+def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60, max_cells=400_000, kappa=None):
     """A certified lower bound of min fn(x(s)) over s in [a, b] for a 1-Lipschitz fn of the point.
 
     A distance to a set is 1-Lipschitz in space and |x'| = 1, so on [s0, s1] it is at least
     (f(s0) + f(s1) - (s1 - s0)) / 2. Intervals are halved while that bound is below ``floor`` and
-    more than ``tol`` under the smallest value sampled. The bound is within ``tol`` of the true
+    more than ``tol`` under the smallest value sampled.
+
+    With ``kappa`` (an upper bound of the curve's curvature on [a, b]) ``fn`` must also be the
+    distance to a union of convex sets (obstacles, a mesh's triangles; signed, negative inside).
+    Where the first bound r is positive, every point of the interval is at least r from each set,
+    and there the distance to a convex set has a Hessian at most 1 / r (its level sets are convex,
+    of curvature at most 1 / r), so along the curve f'' <= 1 / r + kappa: f - C s^2 / 2 is concave
+    with C = 1 / r + kappa (a minimum of such functions is too), and f is at least the chord of its
+    ends minus C (s - s0) (s1 - s) / 2, whose minimum over the interval is the second bound. Near a
+    tangential contact it shrinks as the width squared, not as the width: the intervals to halve
+    fall from about 1 / sqrt(tol) to about log(1 / tol). The bound is within ``tol`` of the true
     minimum wherever the minimum is below ``floor``, unless more than ``max_cells`` intervals are
     left to halve (a curve that runs along the set's surface, where the value is flat near its
     minimum): the bound is then the smallest of theirs, still a lower bound (conservative: a check
@@ -328,6 +352,8 @@ def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60, m
     bound = math.inf
     for _ in range(max_depth):
         lb = 0.5 * (fa + fb - (hi - lo))
+        if kappa is not None:
+            lb = _second_order(lb, fa, fb, hi - lo, kappa)
         done = (lb >= floor) | (lb >= best - tol)
         if np.any(done):
             bound = min(bound, float(np.min(lb[done])))
@@ -344,8 +370,22 @@ def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60, m
         lo, hi = np.concatenate([lo, mid]), np.concatenate([mid, hi])
         fa, fb = np.concatenate([fa, fm]), np.concatenate([fm, fb])
     else:
-        bound = min(bound, float(np.min(0.5 * (fa + fb - (hi - lo)))))
+        lb = 0.5 * (fa + fb - (hi - lo))
+        bound = min(bound, float(np.min(lb if kappa is None else _second_order(lb, fa, fb, hi - lo, kappa))))
     return min(bound, best), best, s0, f0
+
+
+def _second_order(lb, fa, fb, w, kappa):
+    """The larger of the Lipschitz bounds ``lb`` and, where lb > 0, the minimum over t in [0, 1] of
+    fa + (fb - fa) t - C w^2 t (1 - t) / 2 with C = 1 / lb + kappa (:func:`lipschitz_minimum`)."""
+    pos = lb > 0
+    C = 1.0 / np.where(pos, lb, 1.0) + kappa
+    q = 0.5 * C * w**2  # the quadratic's t^2 coefficient
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.clip(0.5 - (fb - fa) / (2 * q), 0.0, 1.0)
+    t = np.where(q > 0, t, np.where(fb < fa, 1.0, 0.0))
+    second = fa + (fb - fa) * t - q * t * (1 - t)
+    return np.where(pos, np.maximum(lb, second), lb)
 
 
 def self_distance(curve, kappa, floor, tol=1e-9, n0=256, max_depth=40, max_cells=400_000):

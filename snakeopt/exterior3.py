@@ -33,6 +33,18 @@ obstacle's is its supporting plane at the nearest point, offset by the margin, s
 meets its rows keeps the margin at those points. :func:`solve_exterior3` re-linearizes the rows at
 each solution and moves the exchange points onto the dense local minima of the exact clearance
 until the certified clearance (:func:`snakeopt.curve3.lipschitz_minimum`) holds.
+
+The Hessian IPOPT steps with is not the 64-panel chain's. IPOPT stops on the KKT conditions, which
+hold the gradient of f and the Jacobian of g only: those are the full chain's, so the optimum is
+the full chain's whatever Hessian shapes the steps; an approximate Hessian H~ only turns Newton's
+quadratic convergence into a linear one of rate about |H~ - H| / |H|. The Hessian of the Lagrangian
+here is that of the same Lagrangian on a chain of HESSIAN_PANELS panels, each row's point (a panel
+end or an exchange point) on the cubic Hermite interpolant of that chain's node positions and
+tangents, and the curvature bound's exact (a quadratic form). Its error is the coarse chain's: about
+1e-7 of the Hessian for the end equations, 1e-4 with the rows, at |kappa| l ~ 17
+(tests/test_exterior3.py), and evaluating it takes a quarter of the time (the full chain's exact
+Hessian was 1.15 M SX instructions, 9.6 ms, most of a warm step's time). :meth:`SpatialExteriorNLP.newton`
+steps with it too.
 """
 
 from __future__ import annotations
@@ -137,6 +149,58 @@ class SpatialExteriorResult:
     exchange: np.ndarray | None = None
 
 
+#: Magnus panels of the chain whose Hessian of the Lagrangian IPOPT steps with (module notes).
+HESSIAN_PANELS = 16
+
+
+def _chain(g0, L, P, kap, a, b):
+    """The poses at the ends of P Magnus panels over [0, L] from ``g0`` (symbolic): a list of P
+    poses. ``kap(u, coeffs)`` is the modal curvature at arc lengths u; a, b the coefficients."""
+    h = L / P
+    # the panels: twists at the Gauss nodes, one Magnus step each
+    nodes = ca.vertcat(*[(i + c) * h for i in range(P) for c in lie.GAUSS3])
+    k1, k2 = kap(nodes, a), kap(nodes, b)
+    g, ends = g0, []
+    for i in range(P):
+        tw = [(k1[3 * i + j], k2[3 * i + j], 0, 0, 0, 1) for j in range(3)]
+        g = lie.compose(g, lie.exp_twist(lie.magnus_step(tw, h), ca))
+        ends.append(g)
+    return ends
+
+
+def _hermite(nodes, L, fractions):
+    """Points at ``fractions`` of the length L (numbers or symbols in [0, 1]) by the cubic Hermite
+    interpolant of the poses ``nodes`` (P + 1 of them, P equal panels: positions and tangents)."""
+    P = len(nodes) - 1
+    hc = L / P
+    out = []
+    for frac in fractions:
+        if isinstance(frac, (int, float)):
+            j = min(int(frac * P), P - 1)
+            ga, gb = nodes[j], nodes[j + 1]
+        else:  # a parameter: the panel by indicator weights (constant for the solver)
+            j = ca.fmin(ca.fmax(ca.floor(frac * P), 0), P - 1)
+            pick = [ca.if_else(j == i, 1, 0) for i in range(P)]
+            ga = (tuple(tuple(sum(w * nodes[i][0][r][c] for i, w in enumerate(pick)) for c in range(3))
+                        for r in range(3)), tuple(sum(w * nodes[i][1][r] for i, w in enumerate(pick)) for r in range(3)))
+            gb = (tuple(tuple(sum(w * nodes[i + 1][0][r][c] for i, w in enumerate(pick)) for c in range(3))
+                        for r in range(3)), tuple(sum(w * nodes[i + 1][1][r] for i, w in enumerate(pick)) for r in range(3)))
+        w = frac * P - j
+        h00, h10, h01, h11 = 2 * w**3 - 3 * w**2 + 1, w**3 - 2 * w**2 + w, 3 * w**2 - 2 * w**3, w**3 - w**2
+        out.append(tuple(h00 * ga[1][r] + h10 * hc * ga[0][r][2] + h01 * gb[1][r] + h11 * hc * gb[0][r][2]
+                         for r in range(3)))
+    return out
+
+
+def _hessian_of_lagrangian(z, p, f, g):
+    """The Function IPOPT takes as ``hess_lag``: (x, p, lam_f, lam_g) -> the upper triangle of the
+    Hessian of lam_f f + lam_g . g in z (``g`` a list of expressions, stacked)."""
+    g = ca.vertcat(*g) if g else ca.SX(0, 1)
+    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.numel())
+    H = ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), z)[0])
+    return ca.Function("hess_lag", [z, p, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+
+
 class SpatialExteriorNLP:
     """A spatial exterior-segment NLP, built once, solved many times.
 
@@ -186,14 +250,8 @@ class SpatialExteriorNLP:
         def kap(u, coeffs):
             return family.kappa(u, L, coeffs, ca)
 
-        # the panels: twists at the Gauss nodes, one Magnus step each
-        nodes = ca.vertcat(*[(i + c) * h for i in range(P) for c in lie.GAUSS3])
-        k1, k2 = kap(nodes, a), kap(nodes, b)
-        g, ends = g0, []
-        for i in range(P):
-            tw = [(k1[3 * i + j], k2[3 * i + j], 0, 0, 0, 1) for j in range(3)]
-            g = lie.compose(g, lie.exp_twist(lie.magnus_step(tw, h), ca))
-            ends.append(g)
+        ends = _chain(g0, L, P, kap, a, b)
+        g = ends[-1]
         # exchange points: from the start of their panel, one Magnus step of the rest of the way
         tau = syms["tau"]
         xs = [e[1] for e in ends]
@@ -221,24 +279,30 @@ class SpatialExteriorNLP:
         # M(l) = l M(1) (modes of u / l), or M(1) / l for paper-pair (its modes carry 1 / l)
         M = ca.DM(family.energy_matrix(1.0)) * (1 / L if family.name == "paper-pair" else L)
         f = ca.bilin(M, a, a) + ca.bilin(M, b, b)
+        xT, tT, eT = syms["xT"], syms["tT"], syms["eT"]
+
+        def at_end(g_end):
+            """(objective's end term, end equations, sense) of the chain's end pose ``g_end``."""
+            R_end, x_end = g_end
+            t_end = [R_end[i][2] for i in range(3)]
+            if self.free_end:
+                # the tip: no end equations; the goal's penalty w |x(l) - x_G|^2 (x_G in xT's place)
+                return syms["goal_weight"] * sum((x_end[i] - xT[i]) ** 2 for i in range(3)), [], []
+            if family.name == "paper":
+                # eq 24's single mode (an embedded planar paper problem): the segment bends in one
+                # plane through its start tangent t0 and is antisymmetric about its middle, so it ends
+                # on the line of t0 with tangent t0 whatever its amplitude; only the axial distance
+                # (eq 21) is an equation, as in the plane (the others would be zero rows, breaking LICQ)
+                eq = [sum(R0[i, 2] * (x_end[i] - xT[i]) for i in range(3))]
+            else:
+                eq = [x_end[i] - xT[i] for i in range(3)]
+                eq += [sum(eT[3 * k + i] * t_end[i] for i in range(3)) - syms["eshift"][k] for k in range(2)]
+            return 0, eq, [sum(tT[i] * t_end[i] for i in range(3))]
+
         R_end, x_end = g
         t_end = [R_end[i][2] for i in range(3)]
-        xT, tT, eT = syms["xT"], syms["tT"], syms["eT"]
-        if self.free_end:
-            # the tip: no end equations; the goal's penalty w |x(l) - x_G|^2 (x_G in xT's place)
-            eq, sense = [], []
-            f += syms["goal_weight"] * sum((x_end[i] - xT[i]) ** 2 for i in range(3))
-        elif family.name == "paper":
-            # eq 24's single mode (an embedded planar paper problem): the segment bends in one plane
-            # through its start tangent t0 and is antisymmetric about its middle, so it ends on the
-            # line of t0 with tangent t0 whatever its amplitude; only the axial distance (eq 21) is
-            # an equation, as in the plane (the others would be zero rows, breaking LICQ)
-            eq = [sum(R0[i, 2] * (x_end[i] - xT[i]) for i in range(3))]
-        else:
-            eq = [x_end[i] - xT[i] for i in range(3)]
-            eq += [sum(eT[3 * k + i] * t_end[i] for i in range(3)) - syms["eshift"][k] for k in range(2)]
-        if not self.free_end:
-            sense = [sum(tT[i] * t_end[i] for i in range(3))]
+        f_end, eq, sense = at_end(g)
+        f += f_end
         kn = ca.vertcat(*[(i + (j + 1) / KAPPA_PER_PANEL) * h for i in range(P) for j in range(KAPPA_PER_PANEL)], 0)
         kmax = syms["kmax"]
         kb = (kap(kn, a) ** 2 + kap(kn, b) ** 2) / kmax**2
@@ -253,11 +317,20 @@ class SpatialExteriorNLP:
                                     np.full(self.n_rows, np.inf)])
         z = ca.vertcat(a, b)
         self._problem = {"x": z, "p": p, "f": f, "g": G}
-        self._solver = ca.nlpsol("exterior3", "ipopt", self._problem, SOLVER_OPTIONS3)
+        # IPOPT's Hessians of the Lagrangian: the chain's on HESSIAN_PANELS panels, every row's point
+        # interpolated on it (module notes); the curvature bound's is exact (a quadratic form)
+        coarse = [g0] + _chain(g0, L, HESSIAN_PANELS, kap, a, b)
+        f_c, eq_c, sense_c = at_end(coarse[-1])
+        f_c = f_c + ca.bilin(M, a, a) + ca.bilin(M, b, b)
+        fractions = [(i + 1) / P for i in range(P)] + [tau[e] for e in range(E)]
+        X_c = [ca.vertcat(*[x[r] for x in _hermite(coarse, L, fractions) for _ in range(F)]) for r in range(3)]
+        hess = _hessian_of_lagrangian(z, p, f_c, [*eq_c, *sense_c, kb, row_value(rows, X_c, ca)])
+        self._solver = ca.nlpsol("exterior3", "ipopt", self._problem, {**SOLVER_OPTIONS3, "hess_lag": hess})
         self._fallback = None  # built on first need (FALLBACK_OPTIONS3)
+        self._fallback_options = {**FALLBACK_OPTIONS3, "hess_lag": hess}
         self._eq_solver = ca.nlpsol("exterior3_eq", "ipopt", {"x": z, "p": p, "f": f,
                                                               "g": ca.vertcat(*eq) if eq else ca.SX(0, 1)},
-                                    SOLVER_OPTIONS3)
+                                    {**SOLVER_OPTIONS3, "hess_lag": _hessian_of_lagrangian(z, p, f_c, eq_c)})
         self._g = ca.Function("g", [z, p], [G])
         self._points = ca.Function("points", [z, p], [ca.horzcat(*[ca.vertcat(*x) for x in xs]).T])
         self._end = ca.Function("end", [z, p], [ca.vertcat(*x_end), ca.vertcat(*t_end)])
@@ -311,10 +384,11 @@ class SpatialExteriorNLP:
         multipliers), or None where it does not serve (see below).
 
         The step solves [H J'; J 0] [dz; dlam] = -[grad f + J' lam; g] for the end equations g with
-        the exact Hessian of their Lagrangian and their Jacobian (CasADi's ``nlp_hess_l`` and
-        ``nlp_jac_g`` of the equality-only NLP IPOPT solves here); with ``planar`` the coefficients
-        b stay 0. It is the deferred correction's re-solve for its small moves of the targets: from
-        an optimum, a move of the end targets by e puts the new optimum within O(e^2) of the step.
+        the Hessian of their Lagrangian IPOPT uses (the coarse chain's, module notes: 1e-7 of the
+        exact one) and their exact Jacobian (CasADi's ``nlp_hess_l`` and ``nlp_jac_g`` of the
+        equality-only NLP IPOPT solves here); with ``planar`` the coefficients b stay 0. It is the
+        deferred correction's re-solve for its small moves of the targets: from an optimum, a move of
+        the end targets by e puts the new optimum within O(e^2 + 1e-7 e) of the step.
         None where an inequality is strongly active (multiplier above :data:`ACTIVE_TOL3` and above
         its slack: a contact, whose re-linearized rows IPOPT re-solves), where the KKT matrix is
         singular, or where the step leaves any constraint violated by more than 1e-12.
@@ -385,7 +459,7 @@ class SpatialExteriorNLP:
             # the monotone barrier at the warm mu stalls (steps of 1e-6 along a long Newton
             # direction): the same NLP from the same start with the adaptive barrier
             if self._fallback is None:
-                self._fallback = ca.nlpsol("exterior3_adaptive", "ipopt", self._problem, FALLBACK_OPTIONS3)
+                self._fallback = ca.nlpsol("exterior3_adaptive", "ipopt", self._problem, self._fallback_options)
             out = self._fallback(**args)
             interrupt.check()
             st = self._fallback.stats()
@@ -579,7 +653,7 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
             break
         clearance, _, s, d = lipschitz_minimum(
             curve, lambda X: nearest_distance(obstacles, X), 0.0, length, margin + 1e-6,
-            tol / 10)  # resolved finer than the tolerance it is held to
+            tol / 10, kappa=curve.kappa_bound())  # resolved finer than the tolerance it is held to
         bound = _binding(nlp, z, p, lam)
         settled = z_prev is not None and np.max(np.abs(z - z_prev)) <= SETTLED_RTOL * max(1.0, np.max(np.abs(z)))
         if clearance >= margin - tol and np.any(bound) and not settled:

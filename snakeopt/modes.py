@@ -140,6 +140,12 @@ class ModeFamily:
         """Relative orientation sum_i a_i Phi_i(u) (eqs 4-5), zero at u = 0."""
         return _combine(coeffs, self.basis_integral(u, length, xp))
 
+    def kappa_bound(self, coeffs, length) -> float:
+        """Upper bound of |kappa(u)| on [0, length]: sum_i |a_i| max |phi_i| (every mode is at most
+        1 in size but paper-pair's, 2 pi / l)."""
+        a = float(np.sum(np.abs(np.asarray(coeffs, dtype=float))))
+        return a * 2 * math.pi / length if self.name == "paper-pair" else a
+
     def kappa2_bound(self, coeffs, length) -> float:
         """Upper bound of |kappa''(u)| on [0, length]: sum_i |a_i| max |phi_i''|.
 

@@ -688,7 +688,7 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     clearance = math.inf
     if problem.obstacles:
         clearance = lipschitz_minimum(c, lambda X: nearest_distance(problem.obstacles, X), 0.0, L, floor,
-                                      CLEARANCE_TOL3 / 10)[0]
+                                      CLEARANCE_TOL3 / 10, kappa=c.kappa_bound())[0]
     kap = float(np.max(np.linalg.norm(c.kappa(np.linspace(0.0, L, 4097)), axis=1)))
     K = (problem.max_curvature if math.isfinite(problem.max_curvature) else kap) * (1 + KAPPA_RTOL)
     own = math.inf

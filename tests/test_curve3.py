@@ -191,3 +191,100 @@ def test_the_lipschitz_bound_in_chunks_is_the_same(monkeypatch):
     monkeypatch.setattr(curve3, "LIPSCHITZ_CHUNK", 7)
     chunked = curve3.lipschitz_minimum(line, plane, 0.0, 1.0, 0.01, n0=64, max_cells=5000)
     assert whole[:2] == chunked[:2]
+
+
+def _passing(kind, delta, radius=0.05, k=4.0):
+    """A backbone of length 1 from the origin along x3 and a sphere it passes at the clearance
+    ``delta`` (closed form): a line (kind "line"), an arc of curvature k bending toward x1 with the
+    sphere outside its circle ("outside") or inside it ("inside"), the nearest point at s = 0.4."""
+    from snakeopt.obstacle3 import Sphere
+
+    if kind == "line":
+        return SpatialCurve((HelixPiece(1.0),), np.zeros(3), np.eye(3)), Sphere([radius + delta, 0.0, 0.4], radius)
+    # kappa = (0, k): t' = k n1, so the arc bends toward x1 about the centre (1 / k, 0, 0)
+    c, a = np.array([1 / k, 0.0, 0.0]), 0.4 * k
+    u = np.array([-math.cos(a), 0.0, math.sin(a)])  # from the centre to the arc's point at s = 0.4
+    d = 1 / k + radius + delta if kind == "outside" else 1 / k - radius - delta
+    return SpatialCurve((HelixPiece(1.0, k),), np.zeros(3), np.eye(3)), Sphere(c + d * u, radius)
+
+
+@pytest.mark.parametrize("kind", ["line", "outside", "inside"])
+def test_the_second_order_bound_is_within_tol_of_a_contacts_closed_form_in_few_points(kind):
+    # a tangential near-contact at 0.01 (a clearance margin): the 1-Lipschitz bound alone halves
+    # about 1 / sqrt(tol) intervals around it, the second-order one about log(1 / tol)
+    from snakeopt.curve3 import lipschitz_minimum
+
+    curve, ball = _passing(kind, 0.01)
+    counts = {}
+    for kappa in (None, curve.kappa_bound()):
+        points = []
+
+        def fn(X):
+            points.append(len(X))
+            return ball.signed_distance(X)
+
+        bound, best, _, _ = lipschitz_minimum(curve, fn, 0.0, 1.0, 0.01 + 1e-6, tol=1e-10, kappa=kappa)
+        assert 0.01 - 1e-10 <= bound <= 0.01 + 1e-15 and best >= 0.01 - 1e-15, (kind, kappa, bound)
+        counts[kappa] = sum(points)
+    few, many = counts[curve.kappa_bound()], counts[None]
+    # measured: 1046, 1046, 1051 points (1025 of them the first samples) against 82206, 73931, 94150
+    assert few < 2000 and many > 10 * few, counts
+
+
+def test_the_second_order_bound_finds_a_dip_between_its_samples():
+    # a line that cuts 0.002 into a sphere of radius 0.004 between two of its first samples (0.25
+    # apart): both samples are 0.1 clear, the bound must come out at the dip
+    from snakeopt.curve3 import lipschitz_minimum
+
+    curve, ball = _passing("line", -0.002, radius=0.004)
+    bound, best, _, _ = lipschitz_minimum(curve, ball.signed_distance, 0.0, 1.0, 0.01, tol=1e-10, n0=4, kappa=0.0)
+    assert -0.002 - 1e-10 <= bound <= -0.002 + 1e-15 and best < 0.0
+
+
+def test_the_second_order_bound_holds_on_every_interval_and_needs_its_distance_term():
+    # intervals of arcs near spheres and boxes: the bound against the minimum of 20001 samples; the
+    # same bound without the 1 / r term (the curve's curvature alone) exceeds that minimum on some
+    from snakeopt.curve3 import _second_order
+    from snakeopt.obstacle3 import Box, Sphere
+
+    rng = np.random.default_rng(5)
+    tight, naive_over = 0, 0
+    for trial in range(300):
+        k = rng.uniform(0.0, 8.0)
+        curve = SpatialCurve((HelixPiece(1.0, k, rng.uniform(-3, 3), rng.uniform(0, 2 * math.pi)),), np.zeros(3),
+                             np.eye(3))
+        X = curve.position(np.array([rng.uniform(0.2, 0.8)]))[0]
+        ob = Sphere(X + rng.normal(size=3) * 0.05, 0.02) if trial % 2 else \
+            Box(X + rng.normal(size=3) * 0.05, np.full(3, 0.02), np.eye(3))
+        s0 = rng.uniform(0.0, 0.9)
+        w = rng.uniform(1e-3, 0.1)
+        s = np.linspace(s0, s0 + w, 20001)
+        f = ob.signed_distance(curve.position(s))
+        fa, fb = f[:1], f[-1:]
+        lb = 0.5 * (fa + fb - w)
+        if not lb[0] > 0:
+            continue
+        bound = _second_order(lb, fa, fb, np.array([w]), curve.kappa_bound())[0]
+        assert bound <= np.min(f) + 1e-12, (trial, bound, np.min(f))
+        tight += bound > lb[0]
+        q = 0.5 * curve.kappa_bound() * w**2
+        t = np.clip(0.5 - (fb[0] - fa[0]) / (2 * q), 0, 1) if q > 0 else float(fb[0] < fa[0])
+        naive_over += fa[0] + (fb[0] - fa[0]) * t - q * t * (1 - t) > np.min(f) + 1e-12
+    assert tight > 50 and naive_over >= 5, (tight, naive_over)  # measured: 286 and 8 of the 300
+
+
+@pytest.mark.parametrize("family", ["fourier", "legendre", "paper-pair"])
+def test_the_curvature_bound_of_a_piece_holds_and_is_tight_for_one_mode(family):
+    rng = np.random.default_rng(7)
+    fam = mode_family(family, 2 if family == "paper-pair" else 5)
+    u = np.linspace(0.0, 0.7, 20001)
+    for _ in range(20):
+        piece = ModalPiece3(fam, rng.normal(size=fam.count) * 3, rng.normal(size=fam.count) * 3, 0.7)
+        assert np.max(np.hypot(*piece.kappa(u).T)) <= piece.kappa_bound() * (1 + 1e-12)
+    one = np.zeros(fam.count)
+    one[0] = 2.5  # its first mode alone, in one direction: |phi_0| reaches its bound
+    piece = ModalPiece3(fam, one, np.zeros(fam.count), 0.7)
+    assert math.isclose(np.max(np.hypot(*piece.kappa(u).T)), piece.kappa_bound(), rel_tol=1e-9)
+    helix = HelixPiece(0.5, 3.0, 2.0, 0.4)
+    curve = SpatialCurve((piece, helix), np.zeros(3), np.eye(3))
+    assert curve.kappa_bound() == max(piece.kappa_bound(), 3.0)
