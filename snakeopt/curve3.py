@@ -308,7 +308,8 @@ def embed_planar(curve: Curve) -> SpatialCurve:
 LIPSCHITZ_CHUNK = 8192
 
 
-def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60, max_cells=400_000, kappa=None):
+def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60, max_cells=400_000, kappa=None,
+                      first=None):
     """A certified lower bound of min fn(x(s)) over s in [a, b] for a 1-Lipschitz fn of the point.
 
     A distance to a set is 1-Lipschitz in space and |x'| = 1, so on [s0, s1] it is at least
@@ -335,6 +336,8 @@ def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60, m
     curve : SpatialCurve
     fn : callable
         Points shape (m, 3) -> values shape (m,), 1-Lipschitz.
+    first : ndarray, shape (n0 + 1, 3), optional
+        ``curve.position`` at the first, even samples, where the caller has them already.
 
     Returns
     -------
@@ -345,7 +348,7 @@ def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60, m
         The first, even samples and their values (where the local minima are).
     """
     s = np.linspace(a, b, n0 + 1)
-    f = fn(curve.position(s))
+    f = fn(curve.position(s) if first is None else first)
     s0, f0 = s, f
     best = float(np.min(f))
     lo, hi, fa, fb = s[:-1], s[1:], f[:-1], f[1:]

@@ -323,19 +323,23 @@ class Prism(_Obstacle):
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "polygon", g)
 
-    def _plane(self, P):
+    def _plane(self, P, nearest=True):
+        """The signed distance in the plane (negative inside the outline) and, with ``nearest``,
+        the outline's nearest points (else None)."""
         import shapely
 
         pts = shapely.points(P[:, :2])
         d = shapely.distance(self.polygon.exterior, pts)
         inside = shapely.contains_xy(self.polygon, P[:, 0], P[:, 1])
-        q = shapely.get_coordinates(shapely.shortest_line(self.polygon.exterior, pts)).reshape(-1, 2, 2)[:, 0, :]
+        q = None
+        if nearest:
+            q = shapely.get_coordinates(shapely.shortest_line(self.polygon.exterior, pts)).reshape(-1, 2, 2)[:, 0, :]
         return np.where(inside, -d, d), q
 
     def signed_distance(self, points):
         """Signed distance (negative inside), shape (m,)."""
         P = _points(points)
-        dr, _ = self._plane(P)
+        dr, _ = self._plane(P, nearest=False)
         mid, H = 0.5 * (self.z0 + self.z1), 0.5 * (self.z1 - self.z0)
         dz = np.abs(P[:, 2] - mid) - H
         return np.hypot(np.maximum(dr, 0), np.maximum(dz, 0)) + np.minimum(np.maximum(dr, dz), 0.0)

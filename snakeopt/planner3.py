@@ -243,7 +243,7 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
 
     def warm(d0, state0, d1):
         # a warm step that lands on another branch (a jump of the shape) is refused like a failed
-        # one, so that the continuation halves it (129 samples: a screen; the certificate's 4097 decide)
+        # one, so that the continuation halves it (129 samples: a screen; the certificate's 1025 decide)
         base0 = state0[0]
         z0, offset, tau0 = _warm_start(base0, _coeffs(base0), trends.get("base"), d1 - d0)  # the predictor (below)
         state = advance(d1, solve(d1, z0, base0.multipliers, offset, tau0, screen=not base0.active), state0, d1 - d0)
@@ -569,7 +569,11 @@ def _even_positions(curve, samples):
     return x
 
 
-def _motion(curve, previous, ddepth, samples=4097):
+#: Even samples of the certificate's motion check, shared with its clearance check's first samples.
+MOTION_SAMPLES = 1025
+
+
+def _motion(curve, previous, ddepth, samples=MOTION_SAMPLES):
     """The largest distance between a material point's positions on two backbones (``samples``
     even arc lengths over the whole length) per unit depth between them."""
     return float(np.max(np.linalg.norm(_even_positions(curve, samples) - _even_positions(previous, samples), axis=1))
@@ -609,6 +613,12 @@ def tube_wall_distance(tunnel: SpatialTunnel, points, tol=1e-12, above=None):
     return out
 
 
+#: The first grid of :func:`certify3`'s self-distance check: SELF_CELLS^2 / 2 cells, each closed once its
+#: bound passes the floor, so the certified value reported is a lower bound above the floor rather
+#: than the nearest distance itself (256 cells: 9.5 ms a frame, 64: 3.3 ms).
+SELF_CELLS = 64
+
+
 def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFrame | None = None,
              legs=None) -> Certificate3:
     """Check one frame with exact geometry (and its motion from ``previous``, when given).
@@ -634,7 +644,7 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
       bound), certified by :func:`snakeopt.curve3.self_distance`: the arm's body, a tube of radius
       margin, is free of itself when this is >= margin - CLEARANCE_TOL3 and K margin < 1;
     - motion: the largest distance between a material point's positions in ``previous`` and here
-      (4097 samples) per unit depth (<= MOTION_TOL, the planar certificate's): a branch switch
+      (MOTION_SAMPLES, 1025) per unit depth (<= MOTION_TOL, the planar certificate's): a branch switch
       between frames (a jump of the base segment) is a failure, not a motion.
 
     Raises
@@ -688,12 +698,13 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     clearance = math.inf
     if problem.obstacles:
         clearance = lipschitz_minimum(c, lambda X: nearest_distance(problem.obstacles, X), 0.0, L, floor,
-                                      CLEARANCE_TOL3 / 10, kappa=c.kappa_bound())[0]
+                                      CLEARANCE_TOL3 / 10, n0=MOTION_SAMPLES - 1, kappa=c.kappa_bound(),
+                                      first=_even_positions(c, MOTION_SAMPLES))[0]
     kap = float(np.max(np.linalg.norm(c.kappa(np.linspace(0.0, L, 4097)), axis=1)))
     K = (problem.max_curvature if math.isfinite(problem.max_curvature) else kap) * (1 + KAPPA_RTOL)
     own = math.inf
     if K > 0:
-        own, _, pair = self_distance(c, K, 2 * problem.margin + 2e-6, CLEARANCE_TOL3 / 5)
+        own, _, pair = self_distance(c, K, 2 * problem.margin + 2e-6, CLEARANCE_TOL3 / 5, n0=SELF_CELLS)
         own /= 2
     motion = 0.0
     if previous is not None and previous.depth != frame.depth:

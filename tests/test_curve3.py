@@ -288,3 +288,18 @@ def test_the_curvature_bound_of_a_piece_holds_and_is_tight_for_one_mode(family):
     helix = HelixPiece(0.5, 3.0, 2.0, 0.4)
     curve = SpatialCurve((piece, helix), np.zeros(3), np.eye(3))
     assert curve.kappa_bound() == max(piece.kappa_bound(), 3.0)
+
+
+def test_the_lipschitz_bound_from_the_callers_first_samples_is_the_same():
+    # the certificate passes the motion check's 1025 even positions as the first samples
+    from snakeopt.curve3 import lipschitz_minimum
+
+    curve, ball = _passing("outside", 0.01)
+    s = np.linspace(0.0, 1.0, 1025)
+    own = lipschitz_minimum(curve, ball.signed_distance, 0.0, 1.0, 0.0101, tol=1e-10, kappa=4.0)
+    given = lipschitz_minimum(curve, ball.signed_distance, 0.0, 1.0, 0.0101, tol=1e-10, kappa=4.0,
+                              first=curve.position(s))
+    assert own[:2] == given[:2] and np.array_equal(own[3], given[3])
+    moved = lipschitz_minimum(curve, ball.signed_distance, 0.0, 1.0, 0.0101, tol=1e-10, kappa=4.0,
+                              first=curve.position(s) + [0.001, 0.0, 0.0])
+    assert not np.array_equal(moved[3], own[3])  # the samples given are the ones used
