@@ -25,6 +25,7 @@ roll about the tangent: psi is whatever the exterior arrives with.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -185,6 +186,10 @@ class SpatialTunnel:
 #: Grid intervals a piece in :func:`distance_bounds`' first, coarse pass.
 COARSE_SAMPLES = 8
 
+#: An open interval of the nearest-point search is cut into this many parts a level (halving took
+#: about 40 levels, each a curve evaluation of a few points, for the 1e-12 bracket).
+SPLIT = 8
+
 #: Most (point, grid sample) pairs :func:`nearest_on_curve` holds at once (a 256-piece tube has a
 #: grid of 16 385 samples).
 NEAREST_PAIRS = 1 << 21
@@ -200,8 +205,8 @@ def nearest_on_curve(curve, points, tol=1e-12, kappa_max=None, n0=64, max_depth=
         f(u) >= f(a) + (f(b) - f(a)) (u - a) / (b - a) - M (b - a)^2 / 8   (the chord less the sag).
 
     With the 1-Lipschitz bound d(u) >= (d(a) + d(b) - (b - a)) / 2 as well, intervals whose lower
-    bound on d is within ``tol`` of the best distance found are closed, the others halved; the
-    result is the smallest sampled distance, within ``tol`` of the true one.
+    bound on d is within ``tol`` of the best distance found are closed, the others cut into SPLIT
+    parts; the result is the smallest sampled distance, within ``tol`` of the true one.
 
     Parameters
     ----------
@@ -266,11 +271,31 @@ def _grid(breaks, n):
     return np.unique(np.concatenate([np.linspace(breaks[j], breaks[j + 1], n + 1) for j in range(len(breaks) - 1)]))
 
 
+#: The grid positions of the last curves :func:`_bounds` met, {(id, samples): (curve, positions)}: a
+#: tunnel's centreline is met once a check, every frame.
+_GRID_POSITIONS: dict = {}
+_GRID_LOCK = threading.Lock()  # a study's threads may certify at once
+
+
+def _grid_positions(curve, grid):
+    """``curve.position(grid)``, kept for the last 32 (curve, grid size) (the grids are the curve's own)."""
+    key = (id(curve), grid.size)
+    hit = _GRID_POSITIONS.get(key)
+    if hit is not None and hit[0] is curve and np.array_equal(hit[1], grid):
+        return hit[2]
+    X = curve.position(grid)
+    with _GRID_LOCK:
+        while len(_GRID_POSITIONS) >= 32:
+            _GRID_POSITIONS.pop(next(iter(_GRID_POSITIONS)))
+        _GRID_POSITIONS[key] = (curve, grid, X)
+    return X
+
+
 def _bounds(curve, P, grid, tol, kappa_max, away, max_depth):
     """:func:`distance_bounds` from the samples ``grid`` (shape (n,)) of points P (shape (m, 3)); with
     ``max_depth`` 0 and ``away`` the grid's bounds alone, unrefined."""
     m = P.shape[0]
-    X = curve.position(grid)
+    X = _grid_positions(curve, grid)
     D = np.linalg.norm(P[:, None, :] - X[None, :, :], axis=-1)  # (m, n)
     k = np.argmin(D, axis=1)
     best, best_s = D[np.arange(m), k], grid[k]
@@ -302,16 +327,22 @@ def _bounds(curve, P, grid, tol, kappa_max, away, max_depth):
             np.minimum.at(lower, pi[keep], lb[keep])  # the grid alone (the coarse pass): bounds, not refined
             break
         pi, a, bb, da, db = pi[keep], a[keep], bb[keep], da[keep], db[keep]
-        mid = 0.5 * (a + bb)
-        dm = np.linalg.norm(P[pi] - curve.position(mid), axis=-1)
-        better = dm < best[pi]
+        # each open interval into SPLIT equal parts: a few points' intervals take a call a level,
+        # so fewer, finer levels
+        k = SPLIT
+        cuts = a[:, None] + (bb - a)[:, None] * (np.arange(1, k) / k)  # (open, k - 1)
+        dm = np.linalg.norm(P[pi][:, None, :] - curve.position(cuts.reshape(-1)).reshape(cuts.shape + (3,)), axis=-1)
+        pm, sm, dmf = np.repeat(pi, k - 1), cuts.reshape(-1), dm.reshape(-1)
+        better = dmf < best[pm]
         if np.any(better):
-            # several intervals of one point may improve at once: keep the smallest
-            order = np.lexsort((dm[better], pi[better]))
-            ip, im, ds = pi[better][order], mid[better][order], dm[better][order]
+            # several samples of one point may improve at once: keep the smallest
+            order = np.lexsort((dmf[better], pm[better]))
+            ip, im, ds = pm[better][order], sm[better][order], dmf[better][order]
             first = np.r_[True, ip[1:] != ip[:-1]]
             best[ip[first]], best_s[ip[first]] = ds[first], im[first]
-        pi = np.concatenate([pi, pi])
-        a, bb = np.concatenate([a, mid]), np.concatenate([mid, bb])
-        da, db = np.concatenate([da, dm]), np.concatenate([dm, db])
+        edges = np.concatenate([a[:, None], cuts, bb[:, None]], axis=1)
+        values = np.concatenate([da[:, None], dm, db[:, None]], axis=1)
+        pi = np.repeat(pi, k)
+        a, bb = edges[:, :-1].reshape(-1), edges[:, 1:].reshape(-1)
+        da, db = values[:, :-1].reshape(-1), values[:, 1:].reshape(-1)
     return best, best_s, np.minimum(lower, best)

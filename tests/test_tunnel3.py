@@ -139,3 +139,22 @@ def test_nearest_points_in_blocks_are_the_same_as_at_once(monkeypatch):
     monkeypatch.setattr(tunnel3, "NEAREST_PAIRS", 3 * grid)
     blocks = nearest_on_curve(TUNNEL.centreline, P, tol=1e-12, kappa_max=TUNNEL.max_curvature)
     assert np.array_equal(whole[0], blocks[0]) and np.array_equal(whole[1], blocks[1])
+
+
+def test_the_grid_positions_are_kept_for_32_curves_and_never_stale():
+    # the centreline's grid positions are kept between calls (a tunnel is met every frame), for at
+    # most 32 (curve, grid) pairs; a new curve at a reused id is computed afresh
+    import snakeopt.tunnel3 as tunnel3
+
+    P = np.random.default_rng(4).normal(0.0, 0.3, (20, 3)) + TUNNEL.entrance
+    first = nearest_on_curve(TUNNEL.centreline, P, tol=1e-12, kappa_max=TUNNEL.max_curvature)
+    again = nearest_on_curve(TUNNEL.centreline, P, tol=1e-12, kappa_max=TUNNEL.max_curvature)
+    assert np.array_equal(first[0], again[0])
+    for k in range(40):
+        c = SpatialCurve((HelixPiece(0.2 + 0.01 * k, 2.0),), np.zeros(3), np.eye(3))
+        d, _ = nearest_on_curve(c, P, tol=1e-12, kappa_max=2.0)
+        brute = np.min(np.linalg.norm(P[:, None, :] - c.position(np.linspace(0, c.length, 20001))[None], axis=-1),
+                       axis=1)
+        assert np.all(d <= brute + 1e-12) and np.all(d >= brute - 1e-6)  # within tol; 20001 samples: 1e-6
+        assert len(tunnel3._GRID_POSITIONS) <= 32
+    assert not any(hit[0] is TUNNEL.centreline for hit in tunnel3._GRID_POSITIONS.values())  # the oldest left
