@@ -135,8 +135,7 @@ class ModalPiece3:
     def kappa(self, u):
         """(kappa1, kappa2) at local arc lengths u, shape (*u.shape, 2)."""
         s = self.start + np.asarray(u, dtype=float)
-        f = self.family
-        return np.stack([f.kappa(s, self.span, self.coeffs1), f.kappa(s, self.span, self.coeffs2)], axis=-1)
+        return np.stack(self.family.kappas(s, self.span, self.coeffs1, self.coeffs2), axis=-1)
 
     def kappa_bound(self) -> float:
         """An upper bound of |kappa| on the whole span: the hypotenuse of each direction's

@@ -566,6 +566,12 @@ def _rows(nlp, obstacles, z, p, tau, margin):
     return rows.reshape(-1, ROW3_WIDTH)
 
 
+#: First samples of a round's certified clearance (the second-order bound of
+#: :func:`snakeopt.curve3.lipschitz_minimum` refines a contact in a few points), and the even samples
+#: whose local minima place the next round's exchange points where the clearance fails.
+ROUND_SAMPLES = 256
+EXCHANGE_SAMPLES = 1025
+
 #: A row counts as active where its multiplier is above ACTIVE_TOL3 and its value (a distance less
 #: the margin, problem units) at most ACTIVE_SLACK3: IPOPT leaves multipliers of order mu / slack on
 #: rows far from their bound, which are not contacts.
@@ -651,9 +657,9 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
         if not obstacles:
             clearance = math.inf
             break
-        clearance, _, s, d = lipschitz_minimum(
+        clearance = lipschitz_minimum(
             curve, lambda X: nearest_distance(obstacles, X), 0.0, length, margin + 1e-6,
-            tol / 10, kappa=curve.kappa_bound())  # resolved finer than the tolerance it is held to
+            tol / 10, n0=ROUND_SAMPLES, kappa=curve.kappa_bound())[0]  # resolved finer than it is held to
         bound = _binding(nlp, z, p, lam)
         settled = z_prev is not None and np.max(np.abs(z - z_prev)) <= SETTLED_RTOL * max(1.0, np.max(np.abs(z)))
         if clearance >= margin - tol and np.any(bound) and not settled:
@@ -666,9 +672,10 @@ def solve_exterior3(nlp: SpatialExteriorNLP, obstacles, length, start_rotation, 
         z_prev = z
         if clearance >= margin - tol:
             continue  # certified, but rows bind: re-linearize at the solution until it settles
-        # exchange points at the deepest local minima of the even samples that may dip below the
-        # margin between samples (their Lipschitz slack is one sample spacing)
-        tau = _next_exchange(curve, obstacles, tau, s, d, margin)
+        # exchange points at the deepest local minima of EXCHANGE_SAMPLES even samples that may dip
+        # below the margin between samples (their Lipschitz slack is one sample spacing)
+        s = np.linspace(0.0, length, EXCHANGE_SAMPLES)
+        tau = _next_exchange(curve, obstacles, tau, s, nearest_distance(obstacles, curve.position(s)), margin)
     else:
         if not clearance >= margin - tol:
             raise PlanningError(f"exterior segment: clearance {clearance:.6e} below the margin {margin:.6e} by "

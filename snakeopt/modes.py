@@ -136,6 +136,11 @@ class ModeFamily:
         """Curvature sum_i a_i phi_i(u) (eq 5)."""
         return _combine(coeffs, self.basis(u, length, xp))
 
+    def kappas(self, u, length, *coeff_sets, xp=np):
+        """:meth:`kappa` of each coefficient set from one evaluation of the basis (a list)."""
+        phi = self.basis(u, length, xp)
+        return [_combine(c, phi) for c in coeff_sets]
+
     def theta(self, u, length, coeffs, xp=np):
         """Relative orientation sum_i a_i Phi_i(u) (eqs 4-5), zero at u = 0."""
         return _combine(coeffs, self.basis_integral(u, length, xp))

@@ -130,3 +130,11 @@ def test_bad_family_arguments():
         mode_family("chebyshev", 3)
     with pytest.raises(ValueError, match="exactly 1"):
         mode_family("paper", 3)
+
+
+def test_kappas_of_several_coefficient_sets_are_each_kappa():
+    fam = mode_family("fourier", 5)
+    u = np.linspace(0.0, 0.7, 33)
+    a, b = np.arange(1.0, 6.0), np.array([0.3, -1.0, 2.0, 0.0, 4.5])
+    ka, kb = fam.kappas(u, 0.7, a, b)
+    assert np.array_equal(ka, fam.kappa(u, 0.7, a)) and np.array_equal(kb, fam.kappa(u, 0.7, b))
