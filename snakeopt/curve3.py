@@ -316,12 +316,12 @@ def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60, m
     more than ``tol`` under the smallest value sampled.
 
     With ``kappa`` (an upper bound of the curve's curvature on [a, b]) ``fn`` must also be the
-    distance to a union of convex sets (obstacles, a mesh's triangles; signed, negative inside).
-    Where the first bound r is positive, every point of the interval is at least r from each set,
-    and there the distance to a convex set has a Hessian at most 1 / r (its level sets are convex,
-    of curvature at most 1 / r), so along the curve f'' <= 1 / r + kappa: f - C s^2 / 2 is concave
-    with C = 1 / r + kappa (a minimum of such functions is too), and f is at least the chord of its
-    ends minus C (s - s0) (s1 - s) / 2, whose minimum over the interval is the second bound. Near a
+    distance to a closed set (the obstacles together; signed, negative inside). Where the first bound
+    r is positive, f(s) = min over y in the set of |x(s) - y| with every |x(s) - y| >= f(s) >= r on
+    the interval, and each has (|x - y|)'' = (1 - (e . t)^2) / |x - y| + e . x'' <= 1 / r + kappa
+    (e the unit vector from y, |x''| <= kappa): each less C s^2 / 2 with C = 1 / r + kappa is
+    concave, so is their minimum, and f is at least the chord of its ends minus
+    C (s - s0) (s1 - s) / 2, whose minimum over the interval is the second bound. Near a
     tangential contact it shrinks as the width squared, not as the width: the intervals to halve
     fall from about 1 / sqrt(tol) to about log(1 / tol). The bound is within ``tol`` of the true
     minimum wherever the minimum is below ``floor``, unless more than ``max_cells`` intervals are
@@ -346,7 +346,11 @@ def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60, m
     s : ndarray, shape (n0 + 1,), values : ndarray, shape (n0 + 1,)
         The first, even samples and their values (where the local minima are).
     """
+    if kappa is not None and not (math.isfinite(kappa) and kappa >= 0):
+        raise ValueError(f"kappa must be a finite curvature bound >= 0, got {kappa}")
     s = np.linspace(a, b, n0 + 1)
+    if first is not None and np.shape(first) != (n0 + 1, 3):
+        raise ValueError(f"first must hold the {n0 + 1} first samples' positions, shape {(n0 + 1, 3)}, got {np.shape(first)}")
     f = fn(curve.position(s) if first is None else first)
     s0, f0 = s, f
     best = float(np.min(f))

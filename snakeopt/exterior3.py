@@ -35,9 +35,11 @@ each solution and moves the exchange points onto the dense local minima of the e
 until the certified clearance (:func:`snakeopt.curve3.lipschitz_minimum`) holds.
 
 The Hessian IPOPT steps with is not the 64-panel chain's. IPOPT stops on the KKT conditions, which
-hold the gradient of f and the Jacobian of g only: those are the full chain's, so the optimum is
-the full chain's whatever Hessian shapes the steps; an approximate Hessian H~ only turns Newton's
-quadratic convergence into a linear one of rate about |H~ - H| / |H|. The Hessian of the Lagrangian
+hold the gradient of f and the Jacobian of g only: those are the full chain's, so every point it
+accepts is a KKT point of the 64-panel NLP whatever Hessian shaped the steps (on a nonconvex NLP
+another Hessian may lead to another local optimum, as another start may); an approximate Hessian
+H~ turns Newton's quadratic convergence into a linear one of rate of order |H~ - H| / |H| (times
+the reduced Hessian's conditioning). The Hessian of the Lagrangian
 here is that of the same Lagrangian on a chain of HESSIAN_PANELS panels, each row's point (a panel
 end or an exchange point) on the cubic Hermite interpolant of that chain's node positions and
 tangents, and the curvature bound's exact (a quadratic form). Its error is the coarse chain's: about

@@ -538,7 +538,7 @@ def _resolved(problem: SpatialProblem, end):
 def spatial_nlp(family, free_end=False) -> SpatialExteriorNLP:
     """The spatial exterior NLP of a mode family (``free_end``: the tip's), built on first use and
     kept in the planar planner's process-wide cache (:data:`snakeopt.planner._NLP_CACHE`, at most
-    :data:`snakeopt.planner.NLP_CACHE_SIZE` NLPs of either kind): building one (about 8 s) costs far
+    :data:`snakeopt.planner.NLP_CACHE_SIZE` NLPs of either kind): building one (about 3 s) costs far
     more than a plan's steps."""
     return cached_nlp(("spatial", family, bool(free_end)), lambda: SpatialExteriorNLP(family, free_end=free_end))
 
@@ -562,6 +562,7 @@ def _even_positions(curve, samples):
     if hit is not None and hit[0] is curve:
         return hit[1]
     x = curve.position(np.linspace(0.0, curve.length, samples))
+    x.setflags(write=False)  # shared with later checks
     with _SAMPLED_LOCK:
         while len(_SAMPLED) >= 8:
             _SAMPLED.pop(next(iter(_SAMPLED)))
@@ -697,7 +698,7 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     wall = min(wall, own_wall)
     clearance = math.inf
     if problem.obstacles:
-        clearance = lipschitz_minimum(c, lambda X: nearest_distance(problem.obstacles, X), 0.0, L, floor,
+        clearance = lipschitz_minimum(c, lambda X: nearest_distance(problem.obstacles, X), 0.0, c.length, floor,
                                       CLEARANCE_TOL3 / 10, n0=MOTION_SAMPLES - 1, kappa=c.kappa_bound(),
                                       first=_even_positions(c, MOTION_SAMPLES))[0]
     kap = float(np.max(np.linalg.norm(c.kappa(np.linspace(0.0, L, 4097)), axis=1)))

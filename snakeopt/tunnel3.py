@@ -278,16 +278,20 @@ _GRID_LOCK = threading.Lock()  # a study's threads may certify at once
 
 
 def _grid_positions(curve, grid):
-    """``curve.position(grid)``, kept for the last 32 (curve, grid size) (the grids are the curve's own)."""
+    """``curve.position(grid)`` (read-only), kept for the 32 (curve, grid size) met last (a tunnel
+    holds two: the coarse grid and the full one)."""
     key = (id(curve), grid.size)
-    hit = _GRID_POSITIONS.get(key)
-    if hit is not None and hit[0] is curve and np.array_equal(hit[1], grid):
-        return hit[2]
+    with _GRID_LOCK:
+        hit = _GRID_POSITIONS.pop(key, None)
+        if hit is not None and hit[0] is curve and np.array_equal(hit[1], grid):
+            _GRID_POSITIONS[key] = hit  # the most recent again
+            return hit[2]
     X = curve.position(grid)
+    X.setflags(write=False)
     with _GRID_LOCK:
         while len(_GRID_POSITIONS) >= 32:
             _GRID_POSITIONS.pop(next(iter(_GRID_POSITIONS)))
-        _GRID_POSITIONS[key] = (curve, grid, X)
+        _GRID_POSITIONS[key] = (curve, grid.copy(), X)
     return X
 
 

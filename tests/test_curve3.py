@@ -242,20 +242,23 @@ def test_the_second_order_bound_finds_a_dip_between_its_samples():
 
 
 def test_the_second_order_bound_holds_on_every_interval_and_needs_its_distance_term():
-    # intervals of arcs near spheres and boxes: the bound against the minimum of 20001 samples; the
+    # intervals of arcs near spheres, boxes, capsules and a nonconvex prism: the bound against the
+    # minimum of 20001 samples; the
     # same bound without the 1 / r term (the curve's curvature alone) exceeds that minimum on some
     from snakeopt.curve3 import _second_order
-    from snakeopt.obstacle3 import Box, Sphere
+    from snakeopt.obstacle3 import Box, Capsule, Prism, Sphere
 
     rng = np.random.default_rng(5)
     tight, naive_over = 0, 0
-    for trial in range(300):
+    ell = np.array([[0.0, 0.0], [0.04, 0.0], [0.04, 0.015], [0.015, 0.015], [0.015, 0.04], [0.0, 0.04]])  # not convex
+    for trial in range(400):
         k = rng.uniform(0.0, 8.0)
         curve = SpatialCurve((HelixPiece(1.0, k, rng.uniform(-3, 3), rng.uniform(0, 2 * math.pi)),), np.zeros(3),
                              np.eye(3))
         X = curve.position(np.array([rng.uniform(0.2, 0.8)]))[0]
-        ob = Sphere(X + rng.normal(size=3) * 0.05, 0.02) if trial % 2 else \
-            Box(X + rng.normal(size=3) * 0.05, np.full(3, 0.02), np.eye(3))
+        c = X + rng.normal(size=3) * 0.05
+        ob = (Sphere(c, 0.02), Box(c, np.full(3, 0.02), np.eye(3)), Capsule(c, c + [0.0, 0.03, 0.02], 0.01),
+              Prism(ell + c[:2], c[2] - 0.02, c[2] + 0.02))[trial % 4]
         s0 = rng.uniform(0.0, 0.9)
         w = rng.uniform(1e-3, 0.1)
         s = np.linspace(s0, s0 + w, 20001)
@@ -270,7 +273,7 @@ def test_the_second_order_bound_holds_on_every_interval_and_needs_its_distance_t
         q = 0.5 * curve.kappa_bound() * w**2
         t = np.clip(0.5 - (fb[0] - fa[0]) / (2 * q), 0, 1) if q > 0 else float(fb[0] < fa[0])
         naive_over += fa[0] + (fb[0] - fa[0]) * t - q * t * (1 - t) > np.min(f) + 1e-12
-    assert tight > 50 and naive_over >= 5, (tight, naive_over)  # measured: 286 and 8 of the 300
+    assert tight > 50 and naive_over >= 5, (tight, naive_over)  # measured: 379 and 13 of the 400
 
 
 @pytest.mark.parametrize("family", ["fourier", "legendre", "paper-pair"])
@@ -288,6 +291,17 @@ def test_the_curvature_bound_of_a_piece_holds_and_is_tight_for_one_mode(family):
     helix = HelixPiece(0.5, 3.0, 2.0, 0.4)
     curve = SpatialCurve((piece, helix), np.zeros(3), np.eye(3))
     assert curve.kappa_bound() == max(piece.kappa_bound(), 3.0)
+
+
+def test_the_second_order_bound_refuses_a_curvature_that_is_not_a_bound():
+    from snakeopt.curve3 import lipschitz_minimum
+
+    curve, ball = _passing("line", 0.01)
+    for bad in (math.nan, math.inf, -1.0):
+        with pytest.raises(ValueError, match="kappa must be a finite curvature bound"):
+            lipschitz_minimum(curve, ball.signed_distance, 0.0, 1.0, 0.01, kappa=bad)
+    with pytest.raises(ValueError, match="first must hold the 1025 first samples"):
+        lipschitz_minimum(curve, ball.signed_distance, 0.0, 1.0, 0.01, first=np.zeros((1024, 3)))
 
 
 def test_the_lipschitz_bound_from_the_callers_first_samples_is_the_same():

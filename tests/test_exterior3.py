@@ -390,35 +390,42 @@ def test_an_obstacle_binds_on_the_free_tip(tip_nlp):
     assert f > _tip_objective(zf) and -1e-9 <= f - ref.fun <= 1e-6 * f
 
 
-def test_ipopts_hessian_is_the_exact_one_to_the_coarse_chains_error(nlp):
+def test_ipopts_hessian_is_the_exact_one_to_the_coarse_chains_error(nlp, tip_nlp):
     """IPOPT's Hessian of the Lagrangian (the chain on HESSIAN_PANELS panels, every row's point on
     its Hermite interpolant) against central differences of the exact Lagrangian's gradient (the
     64-panel chain's: what IPOPT's stopping test uses), with a sphere's and a capsule's rows at the
     panel ends and at three exchange points, and random multipliers, at a strongly bent shape
-    (|kappa| up to 28 on 0.6)."""
+    (|kappa| up to 28 on 0.6); and the free tip's (its goal penalty on the coarse chain)."""
     from snakeopt.exterior3 import HESSIAN_PANELS, _rows
 
     rng = np.random.default_rng(3)
     z = rng.normal(size=12) * 4
     tau = np.r_[0.137, 0.5501, 0.91, np.zeros(5)]
-    p = nlp.with_rows(nlp.pack(L, START_R, np.zeros(3), XT, TT), np.zeros(((64 + 8) * 2, 12)), tau)
-    pts = nlp.points(z, p)
-    obstacles = (Sphere(pts[20] + [0.05, 0.0, 0.0], 0.03), Capsule(pts[40] + [0.0, 0.05, 0.0], pts[40] + [0.0, 0.05, 0.2], 0.02))
-    p = nlp.with_rows(p, _rows(nlp, obstacles, z, p, tau, 0.01), tau)
-    assert HESSIAN_PANELS < nlp.panels
     errors = {}
-    for name in ("_eq_solver", "_solver"):
-        solver = getattr(nlp, name)
-        jac, grad, hess = (solver.get_function(f) for f in ("nlp_jac_g", "nlp_grad_f", "nlp_hess_l"))
-        lam = rng.normal(size=jac.size1_out(1))
+    for label, problem in (("two-ended", nlp), ("tip", tip_nlp)):
+        p = problem.pack(L, START_R, np.zeros(3), XT, TT, goal_weight=GOAL_W)
+        p = problem.with_rows(p, np.zeros(((64 + 8) * 2, 12)), tau)
+        pts = problem.points(z, p)
+        obstacles = (Sphere(pts[20] + [0.05, 0.0, 0.0], 0.03),
+                     Capsule(pts[40] + [0.0, 0.05, 0.0], pts[40] + [0.0, 0.05, 0.2], 0.02))
+        p = problem.with_rows(p, _rows(problem, obstacles, z, p, tau, 0.01), tau)
+        assert HESSIAN_PANELS < problem.panels
+        for name in ("_eq_solver", "_solver"):
+            solver = getattr(problem, name)
+            jac, grad, hess = (solver.get_function(f) for f in ("nlp_jac_g", "nlp_grad_f", "nlp_hess_l"))
+            lam = rng.normal(size=jac.size1_out(1))
 
-        def lagrangian_gradient(x):
-            J = np.array(jac(x, p)[1])
-            return np.array(grad(x, p)[1]).ravel() + J.T @ lam
+            def lagrangian_gradient(x):
+                J = np.array(jac(x, p)[1])
+                return np.array(grad(x, p)[1]).ravel() + J.T @ lam
 
-        e = 1e-5
-        H = np.array([(lagrangian_gradient(z + e * v) - lagrangian_gradient(z - e * v)) / (2 * e) for v in np.eye(12)])
-        Hu = np.array(ca.densify(hess(z, p, 1.0, lam)))
-        errors[name] = np.max(np.abs(Hu + Hu.T - np.diag(np.diag(Hu)) - H)) / np.max(np.abs(H))
-    # measured: 1.7e-07 (the end equations), 5.5e-05 (with the rows); the differences' own error ~1e-10
-    assert errors["_eq_solver"] <= 1e-5 and errors["_solver"] <= 1e-3, errors
+            e = 1e-5
+            H = np.array([(lagrangian_gradient(z + e * v) - lagrangian_gradient(z - e * v)) / (2 * e)
+                          for v in np.eye(12)])
+            Hu = np.array(ca.densify(hess(z, p, 1.0, lam)))
+            errors[label, name] = np.max(np.abs(Hu + Hu.T - np.diag(np.diag(Hu)) - H)) / np.max(np.abs(H))
+    # measured: 1.7e-07 (the end equations), 5.5e-05 (with the rows); the tip's NLPs 5.8e-07, 9.9e-05. The
+    # differences' own error is about 1e-10, so each is the coarse chain's (the exact Hessian's would be
+    # at that level): the Hessian IPOPT is given is the one measured
+    for (label, name), err in errors.items():
+        assert 1e-9 < err <= (1e-5 if name == "_eq_solver" and label == "two-ended" else 1e-3), errors

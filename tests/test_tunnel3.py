@@ -142,8 +142,8 @@ def test_nearest_points_in_blocks_are_the_same_as_at_once(monkeypatch):
 
 
 def test_the_grid_positions_are_kept_for_32_curves_and_never_stale():
-    # the centreline's grid positions are kept between calls (a tunnel is met every frame), for at
-    # most 32 (curve, grid) pairs; a new curve at a reused id is computed afresh
+    # the centreline's grid positions are kept between calls (a tunnel is met every frame), for the
+    # 32 (curve, grid) pairs met last, read-only; the results equal the uncached ones
     import snakeopt.tunnel3 as tunnel3
 
     P = np.random.default_rng(4).normal(0.0, 0.3, (20, 3)) + TUNNEL.entrance
@@ -158,3 +158,6 @@ def test_the_grid_positions_are_kept_for_32_curves_and_never_stale():
         assert np.all(d <= brute + 1e-12) and np.all(d >= brute - 1e-6)  # within tol; 20001 samples: 1e-6
         assert len(tunnel3._GRID_POSITIONS) <= 32
     assert not any(hit[0] is TUNNEL.centreline for hit in tunnel3._GRID_POSITIONS.values())  # the oldest left
+    X = next(iter(tunnel3._GRID_POSITIONS.values()))[2]
+    with pytest.raises(ValueError):
+        X[0, 0] = 1.0
