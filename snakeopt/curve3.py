@@ -33,6 +33,7 @@ t' = -kappa1 n2 = kappa1 (cos theta, -sin theta, 0), the planar eq 4 with kappa1
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,7 +43,7 @@ from .curve import ArcPiece, Curve, ModalPiece
 from .modes import ModeFamily
 
 __all__ = ["HelixPiece", "ModalPiece3", "SpatialCurve", "planar_frame", "embed_planar", "rotation_about_tangent",
-           "lipschitz_minimum", "self_distance", "PANEL_TURN", "MIN_PANELS"]
+           "lipschitz_minimum", "self_distance", "kept_positions", "PANEL_TURN", "MIN_PANELS"]
 
 #: Largest turn |kappa| h of one Magnus panel of a modal piece (error per panel below ~1e-14).
 PANEL_TURN = 0.05
@@ -300,6 +301,33 @@ def embed_planar(curve: Curve) -> SpatialCurve:
             raise TypeError(f"embed_planar needs ArcPiece or ModalPiece pieces, got {type(p).__name__}")
     origin = np.array([curve.origin[0], curve.origin[1], 0.0])
     return SpatialCurve(tuple(pieces), origin, planar_frame(curve.heading))
+
+
+#: Positions kept by :func:`kept_positions`, {(id, samples, first, last): (curve, s, positions)}, the
+#: KEPT_POSITIONS met last (an entry holds its curve, so the id is not reused while it is kept).
+_KEPT: dict = {}
+_KEPT_LOCK = threading.Lock()  # a study's threads may certify at once
+KEPT_POSITIONS = 40
+
+
+def kept_positions(curve, s):
+    """``curve.position(s)`` for arc lengths s (shape (m,)), read-only, kept for the KEPT_POSITIONS
+    (curve, s) met last: a tunnel's centreline grid is met by every frame's wall check, a frame's
+    motion samples by the next frame's motion check."""
+    s = np.asarray(s, dtype=float)
+    key = (id(curve), s.size, float(s[0]) if s.size else 0.0, float(s[-1]) if s.size else 0.0)
+    with _KEPT_LOCK:
+        hit = _KEPT.pop(key, None)
+        if hit is not None and hit[0] is curve and np.array_equal(hit[1], s):
+            _KEPT[key] = hit  # the most recent again
+            return hit[2]
+    X = curve.position(s)
+    X.setflags(write=False)
+    with _KEPT_LOCK:
+        while len(_KEPT) >= KEPT_POSITIONS:
+            _KEPT.pop(next(iter(_KEPT)))
+        _KEPT[key] = (curve, s.copy(), X)
+    return X
 
 
 #: Points :func:`lipschitz_minimum` passes to its function at once (a distance to a centreline

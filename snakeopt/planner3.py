@@ -33,15 +33,14 @@ planner's path layout, connector search, continuation and NLP cache, but not yet
 from __future__ import annotations
 
 import math
-import threading
 import time
 from dataclasses import replace
 
 import numpy as np
 
 from .continuation import continue_in_depth, screen_jump, stands_out
-from .curve3 import (HelixPiece, ModalPiece3, SpatialCurve, lipschitz_minimum, planar_frame, rotation_about_tangent,
-                     self_distance)
+from .curve3 import (HelixPiece, ModalPiece3, SpatialCurve, kept_positions, lipschitz_minimum, planar_frame,
+                     rotation_about_tangent, self_distance)
 from .errors import PlanningError, ProblemError
 from .exterior import initial_guess
 from .exterior3 import SpatialExteriorNLP, solve_exterior3
@@ -548,26 +547,10 @@ def _coeffs(res):
     return np.concatenate([res.coeffs1, res.coeffs2])
 
 
-#: The even samples of the last eight backbones :func:`_motion` met, {(id, samples): (curve, positions)}:
-#: a frame's are the next frame's previous ones (the curve is held, so its id is not reused).
-_SAMPLED: dict = {}
-_SAMPLED_LOCK = threading.Lock()  # a study's threads may certify at once
-
-
 def _even_positions(curve, samples):
-    """``curve.position`` at ``samples`` even arc lengths over its length, shape (samples, 3), kept
-    for the last eight (curve, samples)."""
-    key = (id(curve), samples)
-    hit = _SAMPLED.get(key)
-    if hit is not None and hit[0] is curve:
-        return hit[1]
-    x = curve.position(np.linspace(0.0, curve.length, samples))
-    x.setflags(write=False)  # shared with later checks
-    with _SAMPLED_LOCK:
-        while len(_SAMPLED) >= 8:
-            _SAMPLED.pop(next(iter(_SAMPLED)))
-        _SAMPLED[key] = (curve, x)
-    return x
+    """``curve.position`` at ``samples`` even arc lengths over its length, shape (samples, 3), read-only
+    (:func:`snakeopt.curve3.kept_positions`: a frame's are the next frame's previous ones)."""
+    return kept_positions(curve, np.linspace(0.0, curve.length, samples))
 
 
 #: Even samples of the certificate's motion check, shared with its clearance check's first samples.

@@ -25,12 +25,11 @@ roll about the tangent: psi is whatever the exterior arrives with.
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .curve3 import HelixPiece, SpatialCurve, rotation_about_tangent
+from .curve3 import HelixPiece, SpatialCurve, kept_positions, rotation_about_tangent
 from .errors import GeometryError
 
 __all__ = ["SpatialTunnel", "line", "arc", "helix", "frame_from", "nearest_on_curve", "distance_bounds"]
@@ -271,35 +270,11 @@ def _grid(breaks, n):
     return np.unique(np.concatenate([np.linspace(breaks[j], breaks[j + 1], n + 1) for j in range(len(breaks) - 1)]))
 
 
-#: The grid positions of the last curves :func:`_bounds` met, {(id, samples): (curve, positions)}: a
-#: tunnel's centreline is met once a check, every frame.
-_GRID_POSITIONS: dict = {}
-_GRID_LOCK = threading.Lock()  # a study's threads may certify at once
-
-
-def _grid_positions(curve, grid):
-    """``curve.position(grid)`` (read-only), kept for the 32 (curve, grid size) met last (a tunnel
-    holds two: the coarse grid and the full one)."""
-    key = (id(curve), grid.size)
-    with _GRID_LOCK:
-        hit = _GRID_POSITIONS.pop(key, None)
-        if hit is not None and hit[0] is curve and np.array_equal(hit[1], grid):
-            _GRID_POSITIONS[key] = hit  # the most recent again
-            return hit[2]
-    X = curve.position(grid)
-    X.setflags(write=False)
-    with _GRID_LOCK:
-        while len(_GRID_POSITIONS) >= 32:
-            _GRID_POSITIONS.pop(next(iter(_GRID_POSITIONS)))
-        _GRID_POSITIONS[key] = (curve, grid.copy(), X)
-    return X
-
-
 def _bounds(curve, P, grid, tol, kappa_max, away, max_depth):
     """:func:`distance_bounds` from the samples ``grid`` (shape (n,)) of points P (shape (m, 3)); with
     ``max_depth`` 0 and ``away`` the grid's bounds alone, unrefined."""
     m = P.shape[0]
-    X = _grid_positions(curve, grid)
+    X = kept_positions(curve, grid)
     D = np.linalg.norm(P[:, None, :] - X[None, :, :], axis=-1)  # (m, n)
     k = np.argmin(D, axis=1)
     best, best_s = D[np.arange(m), k], grid[k]

@@ -141,23 +141,28 @@ def test_nearest_points_in_blocks_are_the_same_as_at_once(monkeypatch):
     assert np.array_equal(whole[0], blocks[0]) and np.array_equal(whole[1], blocks[1])
 
 
-def test_the_grid_positions_are_kept_for_32_curves_and_never_stale():
+def test_the_grid_positions_are_kept_for_the_last_curves_and_never_stale():
     # the centreline's grid positions are kept between calls (a tunnel is met every frame), for the
-    # 32 (curve, grid) pairs met last, read-only; the results equal the uncached ones
-    import snakeopt.tunnel3 as tunnel3
+    # KEPT_POSITIONS (curve, samples) met last, read-only; the results equal the uncached ones
+    import snakeopt.curve3 as curve3
 
     P = np.random.default_rng(4).normal(0.0, 0.3, (20, 3)) + TUNNEL.entrance
     first = nearest_on_curve(TUNNEL.centreline, P, tol=1e-12, kappa_max=TUNNEL.max_curvature)
     again = nearest_on_curve(TUNNEL.centreline, P, tol=1e-12, kappa_max=TUNNEL.max_curvature)
     assert np.array_equal(first[0], again[0])
-    for k in range(40):
+    for k in range(curve3.KEPT_POSITIONS + 8):
         c = SpatialCurve((HelixPiece(0.2 + 0.01 * k, 2.0),), np.zeros(3), np.eye(3))
         d, _ = nearest_on_curve(c, P, tol=1e-12, kappa_max=2.0)
         brute = np.min(np.linalg.norm(P[:, None, :] - c.position(np.linspace(0, c.length, 20001))[None], axis=-1),
                        axis=1)
         assert np.all(d <= brute + 1e-12) and np.all(d >= brute - 1e-6)  # within tol; 20001 samples: 1e-6
-        assert len(tunnel3._GRID_POSITIONS) <= 32
-    assert not any(hit[0] is TUNNEL.centreline for hit in tunnel3._GRID_POSITIONS.values())  # the oldest left
-    X = next(iter(tunnel3._GRID_POSITIONS.values()))[2]
+        assert len(curve3._KEPT) <= curve3.KEPT_POSITIONS
+    assert not any(hit[0] is TUNNEL.centreline for hit in curve3._KEPT.values())  # the oldest left
+    X = next(iter(curve3._KEPT.values()))[2]
     with pytest.raises(ValueError):
         X[0, 0] = 1.0
+    # the same curve at other samples is computed afresh, not read from the entry of its id
+    c = SpatialCurve((HelixPiece(0.3, 2.0),), np.zeros(3), np.eye(3))
+    s = np.linspace(0.0, 0.3, 17)
+    assert np.array_equal(curve3.kept_positions(c, s), c.position(s))
+    assert np.array_equal(curve3.kept_positions(c, s + 1e-3 * (s > 0.1)), c.position(s + 1e-3 * (s > 0.1)))
