@@ -646,16 +646,20 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     residual = interior_offset = 0.0
     own_wall = math.inf
 
+    kb = c.kappa_bound()
+
     def walls(a, b, skip=None):
         if not b > a:
             return math.inf
         # a wall distance above the floor by the first samples' spacing closes their interval (the
-        # Lipschitz bound): such points are left at a lower bound of theirs (tube_wall_distance)
-        n0 = 1024
+        # Lipschitz bound): such points are left at a lower bound of theirs (tube_wall_distance),
+        # which keeps the second-order bound a bound (it grows with the values; the wall, its rims
+        # included, is a closed set)
+        n0 = 256
         above = floor + (b - a) / n0
         return lipschitz_minimum(c, lambda X: np.min([tube_wall_distance(t, X, above=above)
                                                       for i, t in enumerate(tunnels) if i != skip], axis=0),
-                                 a, b, floor, CLEARANCE_TOL3 / 10, n0=n0)[0]
+                                 a, b, floor, CLEARANCE_TOL3 / 10, n0=n0, kappa=kb)[0]
 
     wall = math.inf
     for role, kind, s0, s1, leg in segs:

@@ -582,3 +582,33 @@ def test_a_goal_before_the_path_end_is_refused_when_the_path_is_known(multi):
     with pytest.raises(ProblemError, match=r"goal: a goal pulls the free tip past the last exit: expected "
                                            r"schedule\.depth\[1\] above the path's length"):
         plan3(bad, legs=legs)
+
+
+def test_the_wall_checks_second_order_bound_holds_near_a_tube():
+    # the certificate's wall check takes the second-order bound of lipschitz_minimum (the wall and
+    # its rims are a closed set): on random intervals of arcs near a helical tube, inside and
+    # outside it and past its rims, the bound against 2001 exact wall distances
+    from snakeopt.curve3 import _second_order
+
+    tunnel = SpatialTunnel([0.05, 0.1, 0.45], [0.2, 0.3, 1.0], [1.0, 0.0, 0.0], 0.05,
+                           (line(0.05), helix(0.2, 8.0, 6.0, 0.5), line(0.05)))
+    rng = np.random.default_rng(11)
+    checked = tight = 0
+    for trial in range(60):
+        u = rng.uniform(-0.02, tunnel.length + 0.02)
+        R, x = tunnel.pose(np.array([min(max(u, 0.0), tunnel.length)]))
+        start = x[0] + R[0] @ rng.normal(size=3) * 0.03 + (u - min(max(u, 0.0), tunnel.length)) * R[0][:, 2]
+        k = rng.uniform(0.0, 10.0)
+        turn = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        curve = SpatialCurve((HelixPiece(0.06, k, rng.uniform(-5, 5)),), start, turn * np.sign(np.linalg.det(turn)))
+        w = rng.uniform(2e-3, 0.03)
+        s = np.linspace(0.0, w, 2001)
+        f = tube_wall_distance(tunnel, curve.position(s))
+        lb = 0.5 * (f[:1] + f[-1:] - w)
+        if not lb[0] > 0:
+            continue
+        bound = _second_order(lb, f[:1], f[-1:], np.array([w]), curve.kappa_bound())[0]
+        assert bound <= np.min(f) + 1e-12, (trial, bound, np.min(f))
+        checked += 1
+        tight += bound > lb[0]
+    assert checked > 20 and tight > 10, (checked, tight)  # measured: 40 and 34 of the 60
