@@ -384,10 +384,12 @@ def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60, m
     best = float(np.min(f))
     lo, hi, fa, fb = s[:-1], s[1:], f[:-1], f[1:]
     bound = math.inf
-    for _ in range(max_depth):
+    def interval_bounds():
         lb = 0.5 * (fa + fb - (hi - lo))
-        if kappa is not None:
-            lb = _second_order(lb, fa, fb, hi - lo, kappa)
+        return lb if kappa is None else _second_order(lb, fa, fb, hi - lo, kappa)
+
+    for _ in range(max_depth):
+        lb = interval_bounds()
         done = (lb >= floor) | (lb >= best - tol)
         if np.any(done):
             bound = min(bound, float(np.min(lb[done])))
@@ -404,8 +406,7 @@ def lipschitz_minimum(curve, fn, a, b, floor, tol=1e-9, n0=1024, max_depth=60, m
         lo, hi = np.concatenate([lo, mid]), np.concatenate([mid, hi])
         fa, fb = np.concatenate([fa, fm]), np.concatenate([fm, fb])
     else:
-        lb = 0.5 * (fa + fb - (hi - lo))
-        bound = min(bound, float(np.min(lb if kappa is None else _second_order(lb, fa, fb, hi - lo, kappa))))
+        bound = min(bound, float(np.min(interval_bounds())))
     return min(bound, best), best, s0, f0
 
 

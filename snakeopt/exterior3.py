@@ -170,6 +170,19 @@ def _chain(g0, L, P, kap, a, b):
     return ends
 
 
+def _pose_at(poses, idx):
+    """The pose ``poses[idx]`` for a symbolic index (a function of parameters alone): the sum of the
+    poses with indicator weights, so exact, and constant for the solver."""
+    R, x = [[0] * 3 for _ in range(3)], [0, 0, 0]
+    for i, (Ri, xi) in enumerate(poses):
+        w = ca.if_else(idx == i, 1, 0)
+        for r in range(3):
+            x[r] = x[r] + w * xi[r]
+            for c in range(3):
+                R[r][c] = R[r][c] + w * Ri[r][c]
+    return tuple(tuple(row) for row in R), tuple(x)
+
+
 def _hermite(nodes, L, fractions):
     """Points at ``fractions`` of the length L (numbers or symbols in [0, 1]) by the cubic Hermite
     interpolant of the poses ``nodes`` (P + 1 of them, P equal panels: positions and tangents)."""
@@ -182,11 +195,7 @@ def _hermite(nodes, L, fractions):
             ga, gb = nodes[j], nodes[j + 1]
         else:  # a parameter: the panel by indicator weights (constant for the solver)
             j = ca.fmin(ca.fmax(ca.floor(frac * P), 0), P - 1)
-            pick = [ca.if_else(j == i, 1, 0) for i in range(P)]
-            ga = (tuple(tuple(sum(w * nodes[i][0][r][c] for i, w in enumerate(pick)) for c in range(3))
-                        for r in range(3)), tuple(sum(w * nodes[i][1][r] for i, w in enumerate(pick)) for r in range(3)))
-            gb = (tuple(tuple(sum(w * nodes[i + 1][0][r][c] for i, w in enumerate(pick)) for c in range(3))
-                        for r in range(3)), tuple(sum(w * nodes[i + 1][1][r] for i, w in enumerate(pick)) for r in range(3)))
+            ga, gb = _pose_at(nodes[:-1], j), _pose_at(nodes[1:], j)
         w = frac * P - j
         h00, h10, h01, h11 = 2 * w**3 - 3 * w**2 + 1, w**3 - 2 * w**2 + w, 3 * w**2 - 2 * w**3, w**3 - w**2
         out.append(tuple(h00 * ga[1][r] + h10 * hc * ga[0][r][2] + h01 * gb[1][r] + h11 * hc * gb[0][r][2]
@@ -259,18 +268,9 @@ class SpatialExteriorNLP:
         xs = [e[1] for e in ends]
         for e in range(E):
             ue = tau[e] * L
-            # the pose at the start of the panel the point lies in: indicator weights of the panel
-            # index, a function of the parameter tau alone (so exact, and constant for the solver)
+            # the pose at the start of the panel the point lies in (tau alone picks it)
             idx = ca.fmin(ca.fmax(ca.floor(tau[e] * P), 0), P - 1)
-            Rsel, xsel = [[0] * 3 for _ in range(3)], [0, 0, 0]
-            for i in range(P):
-                gi = g0 if i == 0 else ends[i - 1]
-                w = ca.if_else(idx == i, 1, 0)
-                for r in range(3):
-                    xsel[r] = xsel[r] + w * gi[1][r]
-                    for c in range(3):
-                        Rsel[r][c] = Rsel[r][c] + w * gi[0][r][c]
-            start = (tuple(tuple(row) for row in Rsel), tuple(xsel))
+            start = _pose_at([g0] + ends[:-1], idx)
             ua = idx * h
             he = ue - ua
             nd = ca.vertcat(*[ua + c * he for c in lie.GAUSS3])
