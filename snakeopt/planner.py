@@ -40,10 +40,10 @@ from .modes import mode_family
 from .path import Leg, build_path, layout, path_end
 from .solution import Frame, Segment, SegmentRate, Solution
 from .certify import TOLERANCES, certify_frame, frame_motion
-from .continuation import screen_jump, stands_out
+from .stepper import march
 from .tunnel import Tunnel, circle_obstacle, polygon_obstacle
 
-__all__ = ["Planner", "solve", "Leg", "layout"]
+__all__ = ["Planner", "PlanarSteps", "solve", "Leg", "layout"]
 
 #: Exterior NLPs by structure (family, free end, objective, solver, panels, bound, weight), built
 #: once per process: building one costs far more than a solve. At most :data:`NLP_CACHE_SIZE` are
@@ -228,24 +228,25 @@ class Planner:
             if pb.start is not None:
                 jobs = self._prepare_approach(jobs, state, ready)
             total = len(jobs) * (2 if pb.schedule.returns else 1) - (1 if pb.schedule.returns else 0)
-            prev_frame, prev_rate = None, None
-            for k, (d, phase) in enumerate(jobs):
-                if k in ready:
-                    frame = replace(ready.pop(k), index=k, phase=phase)
-                elif d < 0:
-                    frame = self.approach_frame(k, d, state)
-                else:
-                    before = dict(state)
-                    frame = replace(self.frame(k, d, state), phase=phase)
-                    if prev_frame is not None and prev_frame.depth >= 0 and prev_frame.depth != d:
-                        prev_rate = self._screened(k, prev_frame, before, frame, state, prev_rate)
-                frame = self._certified(k, frame, prev_frame, state)
+            ahead = sum(1 for d, _ in jobs if d < 0)  # the approach's path frames come first
+            prev_frame = None
+            for k in range(ahead):
+                frame = self._certified(k, self.approach_frame(k, jobs[k][0], state), prev_frame, state)
                 frames.append(frame)
                 prev_frame = frame
                 if progress is not None:
                     progress(k, total)
-                if d < 0 and k + 1 < len(jobs) and jobs[k + 1][0] >= 0:
-                    self._check_reached(k, state)
+            if ahead:
+                self._check_reached(ahead - 1, state)
+            # every frame from depth 0 on: the stepper of both dimensions (the approach's goal, solved
+            # ahead, is the first state where there is one)
+            steps = PlanarSteps(self, [phase for _, phase in jobs], state)
+            first = (ready.pop(ahead), state) if ahead in ready else None
+            for frame in march(steps, [d for d, _ in jobs[ahead:]], k0=ahead, first=first, previous=prev_frame):
+                frames.append(frame)
+                prev_frame = frame
+                if progress is not None:
+                    progress(frame.index, total)
             if pb.schedule.returns:
                 for frame in reversed_frames(frames, len(frames)):
                     frame = self._certified(frame.index, frame, prev_frame, {})
@@ -262,27 +263,6 @@ class Planner:
                         seconds=time.perf_counter() - t_start, solver=self.solver,
                         legs=tuple((l.kind, l.index, l.start, l.length) for l in self.legs),
                         length=pb.length, definition=self.resolved_problem() if self.legs else pb)
-
-    def _screened(self, k, prev_frame, before, frame, after, prev_rate):
-        """The motion of the step from ``prev_frame`` (solved from the warm starts ``before``) to
-        ``frame`` (leaving ``after``), screened for a jump where it stands out from the step
-        before's (:func:`snakeopt.continuation.screen_jump`: the middle depths solved from copies of
-        the warm starts, so the frames and their warm starts are untouched); returns the rate."""
-        moved = frame_motion(prev_frame, frame)
-        if stands_out(moved, prev_rate):
-            def advance(d0, start, d1):
-                warm = dict(start[1])
-                return self.frame(k, d1, warm), warm
-
-            def rate(a, da, b, db):
-                return frame_motion(a[0], b[0])
-
-            try:
-                screen_jump(advance, rate, prev_frame.depth, (prev_frame, before), frame.depth, (frame, after), moved,
-                            TOLERANCES["motion"])
-            except PlanningError as exc:
-                raise PlanningError(f"step {k} (depth {frame.depth:.6g}): {exc.args[0] if exc.args else exc}") from None
-        return moved
 
     def _certified(self, k, frame, prev_frame, state):
         """``frame`` certified (against ``prev_frame`` for the motion); a failing certificate ends the
@@ -523,6 +503,59 @@ class Planner:
             rate = (res.coeffs - a_prev) / (depth - prev[1])
         state["base"] = (st, depth, rate)
         return res, p, rate
+
+
+class PlanarSteps:
+    """The planar step model of :func:`snakeopt.stepper.march` (what :meth:`Planner.plan` steps from
+    depth 0 on).
+
+    A state is (frame, warm starts): the warm starts are the dict :meth:`Planner.frame` reads and
+    updates, copied for every solve so that the jump screen's middle depths leave the frames and
+    their warm starts untouched. A planar warm solve that fails falls back to the multistart itself
+    (:meth:`Planner.solve_segment`), so a failed step is not halved (``halve`` False), and a solve's
+    message names its step already (the screen's is prefixed with the step and depth).
+
+    Parameters
+    ----------
+    planner : Planner
+    phases : list of str
+        The phase of every step index ("approach", "insert").
+    start : dict
+        The warm starts the first depth is solved from cold (the approach's, or empty).
+    """
+
+    motion_tol = TOLERANCES["motion"]
+    halve = False
+
+    def __init__(self, planner, phases, start):
+        self.planner, self.phases, self.start = planner, phases, start
+        self._solves = ()
+
+    def cold(self, k, d):
+        warm = dict(self.start)
+        return self.planner.frame(k, d, warm), warm
+
+    def warm(self, k, d0, state, d1):
+        warm = dict(state[1])
+        return self.planner.frame(k, d1, warm), warm
+
+    def rate(self, a, da, b, db):
+        return frame_motion(a[0], b[0])
+
+    def accept(self, before, d0, state, d1):
+        pass  # the warm starts carry the predictor's rates (Planner._base)
+
+    def frame(self, k, d, state, seconds):
+        self._solves = state[1].get("solves", ())  # for the message of a failing certificate
+        return replace(state[0], index=k, phase=self.phases[k])
+
+    def certified(self, k, frame, previous):
+        return self.planner._certified(k, frame, previous, {"solves": self._solves})
+
+    def failed(self, k, d, exc, stage):
+        if stage == "solve":
+            return exc
+        return PlanningError(f"step {k} (depth {d:.6g}): {exc.args[0] if exc.args else exc}")
 
 
 def _in_problem_units(out, f, L):

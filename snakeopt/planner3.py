@@ -25,9 +25,11 @@ each later step starts IPOPT from the previous step's coefficients; every frame 
 the two tunnels with the length minimizing l * int |kappa|^2 (:func:`snakeopt.path.connector_length`,
 the planar planner's search), so the motion is continuous where the tip enters the next tunnel.
 
-This is the spatial stepper for problems from :mod:`snakeopt.problem3`; it shares the planar
-planner's path layout, connector search, continuation and NLP cache, but not yet its stepper
-(issue 15's notes say where this stands).
+The steps are the planar planner's own loop (:func:`snakeopt.stepper.march`: the cold first
+depth, the warm steps halved where they fail, the jump screen, the certificate against the frame
+before); what is spatial is its step model, :class:`SpatialSteps`. The path layout
+(:func:`snakeopt.path.layout`), the connector search (:func:`snakeopt.path.connector_length`) and
+the NLP cache are the planar planner's too.
 """
 
 from __future__ import annotations
@@ -38,7 +40,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from .continuation import continue_in_depth, screen_jump, stands_out
 from .curve3 import (HelixPiece, ModalPiece3, SpatialCurve, kept_positions, lipschitz_minimum, planar_frame,
                      rotation_about_tangent, self_distance)
 from .errors import PlanningError, ProblemError
@@ -49,11 +50,12 @@ from .path import Leg, connector_length, layout, path_end
 from .obstacle3 import Cylinder, Prism, nearest_distance
 from .planner import cached_nlp
 from .problem3 import SpatialProblem, schedule_rules
+from .stepper import march
 from .solution3 import (CLEARANCE_TOL3, KAPPA_RTOL, MIN_SPAN, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3,
                         SpatialFrame, SpatialSolution)
 from .tunnel3 import SpatialTunnel, arc, distance_bounds, line, nearest_on_curve
 
-__all__ = ["SpatialProblem", "SpatialFrame", "Certificate3", "SpatialSolution", "plan3", "solve_spatial", "certify3",
+__all__ = ["SpatialProblem", "SpatialFrame", "Certificate3", "SpatialSolution", "SpatialSteps", "plan3", "solve_spatial", "certify3",
            "embed_problem", "spatial_nlp", "spatial_path", "frame_depths", "tube_wall_distance", "RESIDUAL_TOL", "CLEARANCE_TOL3"]
 
 
@@ -140,9 +142,9 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
     :func:`spatial_nlp` ``(family, free_end=True)``. ``legs`` is the tip's path
     (:func:`spatial_path`, built here when not given). The depths are :func:`frame_depths`.
 
-    A warm step that fails is halved (:func:`snakeopt.continuation.continue_in_depth`); a step
-    whose motion stands out from the step before's is screened for a jump
-    (:func:`snakeopt.continuation.screen_jump`). A warm start begins at the previous step's
+    The steps are :func:`snakeopt.stepper.march` of :class:`SpatialSteps`: a warm step that fails is
+    halved (:func:`snakeopt.continuation.continue_in_depth`); a step whose motion stands out from
+    the step before's is screened for a jump (:func:`snakeopt.continuation.screen_jump`). A warm start begins at the previous step's
     exchange points (its contacts), without the equality-only screen where contacts bound; with
     ``predictor`` it also moves along each segment's secant over the last accepted step (its
     coefficients, deferred correction and exchange points per unit depth, :func:`_trends`): the
@@ -158,7 +160,6 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         schedule to ``"end"`` that starts past it or leaves too short a base segment.
     """
     nlp = nlp or spatial_nlp(problem.family)
-    L = problem.length
     legs = spatial_path(problem, nlp) if legs is None else tuple(legs)
     end = path_end(legs)
     problem = _resolved(problem, end)
@@ -166,24 +167,65 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
         raise ProblemError(f"a goal pulls the free tip past the last exit: expected schedule.depth[1] above the "
                            f"path's length {end:.6g} (the tunnels and the connectors between them), found "
                            f"{problem.depth[1]:g}", key="goal")
-    frames = []
     depths = frame_depths(problem, legs)
+    frames = []
+    for frame in march(SpatialSteps(problem, nlp, legs, certify=certify, predictor=predictor), depths):
+        frames.append(frame)
+        if progress is not None:
+            progress(len(frames), len(depths))
+    return tuple(frames)
 
-    def solve(d, z0, lam0=None, offset=None, tau0=None, screen=True):
-        t = problem.tunnels[0]
+
+class SpatialSteps:
+    """The spatial step model of :func:`snakeopt.stepper.march` (what :func:`plan3` steps).
+
+    A state is (base result, {between index: result}, tip result or None, {between index or "tip":
+    the frame R it starts from}), each a :class:`snakeopt.exterior3.SpatialExteriorResult`. A
+    warm step that fails is halved (``halve``); a warm step whose motion exceeds
+    :data:`snakeopt.solution3.MOTION_TOL` is refused like a failed one (another branch). With
+    ``predictor`` a warm start moves along each segment's secant over the last accepted step
+    (:func:`_trends`, set by :meth:`accept`).
+
+    Parameters
+    ----------
+    problem : SpatialProblem
+        Its schedule resolved (:func:`_resolved`).
+    nlp : SpatialExteriorNLP
+        The two-ended segments' NLP.
+    legs : tuple of Leg
+        The tip's path (:func:`spatial_path`).
+    certify : bool
+        Certify every frame (:func:`certify3`).
+    predictor : bool
+    """
+
+    motion_tol = MOTION_TOL
+    halve = True
+
+    def __init__(self, problem, nlp, legs, certify=True, predictor=True):
+        self.problem, self.nlp, self.legs = problem, nlp, tuple(legs)
+        self.end = path_end(self.legs)
+        self.certify, self.predictor = certify, predictor
+        #: each segment's secant rates over the last accepted step (:func:`_trends`)
+        self.trends = {}
+        self._shapes = {}  # the curves of the last few (state, depth): the screen and the frames share them
+
+    # -- the solves ----------------------------------------------------------------------------
+    def _base(self, d, z0, lam0=None, offset=None, tau0=None, screen=True):
+        pb, t = self.problem, self.problem.tunnels[0]
         try:
-            return solve_exterior3(nlp, problem.obstacles, L - d, problem.base_frame, problem.base_point,
-                                   t.entrance, t.direction, z0, margin=problem.margin,
-                                   kmax=problem.max_curvature, planar=problem.planar, lam0=lam0, offset=offset,
-                                   tau0=tau0, screen=screen)
+            return solve_exterior3(self.nlp, pb.obstacles, pb.length - d, pb.base_frame, pb.base_point,
+                                   t.entrance, t.direction, z0, margin=pb.margin, kmax=pb.max_curvature,
+                                   planar=pb.planar, lam0=lam0, offset=offset, tau0=tau0, screen=screen)
         except PlanningError as exc:
             raise PlanningError(f"segment base: {exc}") from None
 
-    def solve_segment(role, leg, R, x, d, warm, first, turn=0.0, trend=None, step=0.0):
+    def _segment(self, role, leg, R, x, d, warm, first, turn=0.0, trend=None, step=0.0):
         # a between segment or the free tip from the frame (R, x) the backbone arrives with; warm
         # from the previous step's (its coefficients turned by the roll ``turn`` its start frame
         # made since, moved along the predictor's ``trend`` by ``step``), else from ``first`` (a
         # between: the connector it replaces, turned by the roll; the tip: straight)
+        pb = self.problem
         z0, lam0, offset, tau0, screen = first, None, None, None, True
         if warm is not None:
             z0 = _coeffs(warm) if abs(turn) <= 1e-15 else _turn(_coeffs(warm), turn)
@@ -191,22 +233,22 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
             lam0, screen = warm.multipliers, not warm.active  # no equality-only screen where contacts bound
         try:
             if role == "tip":
-                goal, wt = (problem.goal, problem.goal_weight / L**3) if problem.goal is not None else (x, 0.0)
-                return solve_exterior3(spatial_nlp(problem.family, free_end=True), problem.obstacles, d - end, R, x,
-                                       goal, R[:, 2], z0, margin=problem.margin, kmax=problem.max_curvature,
-                                       planar=problem.planar, lam0=lam0, goal_weight=wt, tau0=tau0, screen=screen)
-            t = problem.tunnels[leg.index + 1]
-            return solve_exterior3(nlp, problem.obstacles, leg.length, R, x, t.entrance, t.direction, z0,
-                                   margin=problem.margin, kmax=problem.max_curvature, planar=problem.planar,
+                L = pb.length
+                goal, wt = (pb.goal, pb.goal_weight / L**3) if pb.goal is not None else (x, 0.0)
+                return solve_exterior3(spatial_nlp(pb.family, free_end=True), pb.obstacles, d - self.end, R, x,
+                                       goal, R[:, 2], z0, margin=pb.margin, kmax=pb.max_curvature,
+                                       planar=pb.planar, lam0=lam0, goal_weight=wt, tau0=tau0, screen=screen)
+            t = pb.tunnels[leg.index + 1]
+            return solve_exterior3(self.nlp, pb.obstacles, leg.length, R, x, t.entrance, t.direction, z0,
+                                   margin=pb.margin, kmax=pb.max_curvature, planar=pb.planar,
                                    lam0=lam0, offset=offset, tau0=tau0, screen=screen)
         except PlanningError as exc:
             name = "tip (free end)" if role == "tip" else f"between {leg.index}"
             raise PlanningError(f"segment {name}: {exc}") from None
 
-    def advance(d, base, previous=None, step=0.0):
-        # the state of a depth: (base result, {between index: result}, tip result or None, {between
-        # index or "tip": its start frame}), each segment solved from the frame the backbone
-        # arrives with (the base's roll sets the first), ``step`` past the previous state's depth
+    def _advance(self, d, base, previous=None, step=0.0):
+        # the state of a depth from its base result: every later segment solved from the frame the
+        # backbone arrives with (the base's roll sets the first), ``step`` past ``previous``'s depth
         before = ({}, None, {}) if previous is None else previous[1:]
         solved, starts = {}, {}
 
@@ -214,103 +256,106 @@ def plan3(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None, certif
             key = "tip" if role == "tip" else leg.index
             warm = before[1] if role == "tip" else before[0].get(leg.index)
             turn = 0.0 if warm is None else _roll(R, before[2][key])  # R = R_before Rz(turn)
-            solved[key], starts[key] = solve_segment(role, leg, R, x, d, warm, first, turn, trends.get(key), step), R
+            solved[key] = self._segment(role, leg, R, x, d, warm, first, turn, self.trends.get(key), step)
+            starts[key] = R
             return _coeffs(solved[key])
 
-        built = _assemble(problem, legs, d, _coeffs(base), segment)
+        built = _assemble(self.problem, self.legs, d, _coeffs(base), segment)
         state = base, {k: v for k, v in solved.items() if k != "tip"}, solved.get("tip"), starts
-        keep(state, d, built)  # the curve the solves were assembled into: the frame's and the screen's
+        self._keep(state, d, built)  # the curve the solves were assembled into: the frame's and the screen's
         return state
 
-    shapes = {}
-
-    def key_of(state, d):
+    # -- the curves of states ------------------------------------------------------------------
+    @staticmethod
+    def _key(state, d):
         return (float(d), _coeffs(state[0]).tobytes(), tuple((k, _coeffs(v).tobytes()) for k, v in state[1].items()),
                 None if state[2] is None else _coeffs(state[2]).tobytes())
 
-    def keep(state, d, built):
-        if len(shapes) >= 4:
-            shapes.pop(next(iter(shapes)))
-        shapes[key_of(state, d)] = built
+    def _keep(self, state, d, built):
+        if len(self._shapes) >= 4:
+            self._shapes.pop(next(iter(self._shapes)))
+        self._shapes[self._key(state, d)] = built
 
-    def shape(state, d):
-        # the curve of the last few (state, depth): the branch screen and the frames share them
-        key = key_of(state, d)
-        if key not in shapes:
-            keep(state, d, _assemble(problem, legs, d, _coeffs(state[0]), _stored(state)))
-        return shapes[key]
+    def shape(self, state, d):
+        """(curve, the rolls at the entrances reached) of a state at depth d (:func:`_assemble`)."""
+        key = self._key(state, d)
+        if key not in self._shapes:
+            self._keep(state, d, _assemble(self.problem, self.legs, d, _coeffs(state[0]), _stored(state)))
+        return self._shapes[key]
 
-    def warm(d0, state0, d1):
-        # a warm step that lands on another branch (a jump of the shape) is refused like a failed
-        # one, so that the continuation halves it (129 samples: a screen; the certificate's 1025 decide)
+    # -- the step model ------------------------------------------------------------------------
+    def cold(self, k, d):
+        """Every first guess of the base (:func:`_first_guesses`), the lowest bending energy kept (the
+        first guess's of those within :data:`ENERGY_TIE` of it: mirror images of one optimum)."""
+        pb, l = self.problem, self.problem.length - d
+        found, last = [], None
+        for z0 in _first_guesses(pb, l):
+            try:
+                found.append(self._base(d, z0))
+            except PlanningError as exc:
+                last = exc
+        if not found:
+            raise last
+        return self._advance(d, _lowest(found, [_energy(pb.family, l, _coeffs(r)) for r in found]))
+
+    def warm(self, k, d0, state0, d1):
+        """Depth d1 warm from ``state0`` at d0 (the predictor's secant, the previous exchange points
+        and multipliers); a step that lands on another branch (a jump of the shape) is refused like
+        a failed one, so that the continuation halves it (129 samples: a screen; the certificate's
+        1025 decide)."""
         base0 = state0[0]
-        z0, offset, tau0 = _warm_start(base0, _coeffs(base0), trends.get("base"), d1 - d0)  # the predictor (below)
-        state = advance(d1, solve(d1, z0, base0.multipliers, offset, tau0, screen=not base0.active), state0, d1 - d0)
-        moved = rate(state0, d0, state, d1)
+        z0, offset, tau0 = _warm_start(base0, _coeffs(base0), self.trends.get("base"), d1 - d0)
+        base = self._base(d1, z0, base0.multipliers, offset, tau0, screen=not base0.active)
+        state = self._advance(d1, base, state0, d1 - d0)
+        moved = self.rate(state0, d0, state, d1)
         if not moved <= MOTION_TOL:
             raise PlanningError(f"exterior segment: the solution moved {moved:.4g} per unit depth from depth {d0:.6g} "
                                 f"(> {MOTION_TOL:g}): another branch")
         return state
 
-    def rate(state_a, da, state_b, db):
-        return _motion(shape(state_b, db)[0], shape(state_a, da)[0], db - da, samples=129)
+    def rate(self, state_a, da, state_b, db):
+        """The largest motion per unit depth between two states' backbones (129 samples)."""
+        return _motion(self.shape(state_b, db)[0], self.shape(state_a, da)[0], db - da, samples=129)
 
-    # the secant predictor: each segment's coefficients (in the frame it starts from), deferred
-    # correction and exchange points per unit depth over the last accepted step (_trends)
-    state, previous_rate, trends = None, None, {}
-    for k, d in enumerate(depths):
-        t0 = time.perf_counter()
-        l = L - d
-        try:
-            if state is None:
-                # a cold start: every first guess, the lowest bending energy kept (the first guess's
-                # of those within ENERGY_TIE of it: mirror images of one optimum)
-                found, last = [], None
-                for z0 in _first_guesses(problem, l):
-                    try:
-                        found.append(solve(d, z0))
-                    except PlanningError as exc:
-                        last = exc
-                if not found:
-                    raise last
-                state = advance(d, _lowest(found, [_energy(problem.family, l, _coeffs(r)) for r in found]))
-            else:
-                last, d0 = state, frames[-1].depth
-                state = continue_in_depth(warm, d0, d, last)
-                moved = rate(last, d0, state, d)
-                if stands_out(moved, previous_rate):
-                    screen_jump(warm, rate, d0, last, d, state, moved, MOTION_TOL)
-                previous_rate = moved
-                trends = _trends(state, last, d - d0) if predictor else {}
-        except PlanningError as exc:
-            # a solve names its segment; a motion refused or a jump is the whole backbone's
-            msg = str(exc)
-            if not msg.startswith("segment"):
-                names = [r if r != "between" else f"between {g.index}" for r, kd, _, _, g in layout(L, legs, d)
-                         if kd == "exterior"]  # the base first
-                msg = (f"segment {names[0]}: " if len(names) == 1 else
-                       f"segments {', '.join(names[:-1])} and {names[-1]}: ") + msg
-            raise PlanningError(f"step {k} (depth {d:.6g}), {msg}") from None
+    def accept(self, before, d0, state, d1):
+        """The predictor's trends from the accepted step (none over a repeated depth)."""
+        self.trends = _trends(state, before, d1 - d0) if self.predictor and d1 != d0 else {}
+
+    def frame(self, k, d, state, seconds):
+        """The :class:`SpatialFrame` of a state."""
         res, betweens, tip, _ = state
-        curve, rolls = shape(state, d)
+        curve, rolls = self.shape(state, d)
         parts = (res, *betweens.values(), *(() if tip is None else (tip,)))
         order = sorted(betweens)
-        frame = SpatialFrame(float(d), res.coeffs1, res.coeffs2, rolls[0] if rolls else _base_roll(problem, curve, d),
-                             curve, sum(r.iterations for r in parts), sum(r.active for r in parts),
-                             time.perf_counter() - t0, settled=all(r.settled for r in parts),
-                             tip_coeffs1=None if tip is None else tip.coeffs1,
-                             tip_coeffs2=None if tip is None else tip.coeffs2,
-                             between_coeffs1=tuple(betweens[i].coeffs1 for i in order),
-                             between_coeffs2=tuple(betweens[i].coeffs2 for i in order))
-        if certify:
-            cert = certify3(problem, frame, frames[-1] if frames else None, legs)
-            if not cert.ok:
-                raise PlanningError(f"step {k} (depth {d:.6g}): the frame fails its certificate: {'; '.join(cert.failures)}")
-            frame = replace(frame, certificate=cert)
-        frames.append(frame)
-        if progress is not None:
-            progress(k + 1, len(depths))
-    return tuple(frames)
+        return SpatialFrame(float(d), res.coeffs1, res.coeffs2,
+                            rolls[0] if rolls else _base_roll(self.problem, curve, d),
+                            curve, sum(r.iterations for r in parts), sum(r.active for r in parts), seconds,
+                            settled=all(r.settled for r in parts),
+                            tip_coeffs1=None if tip is None else tip.coeffs1,
+                            tip_coeffs2=None if tip is None else tip.coeffs2,
+                            between_coeffs1=tuple(betweens[i].coeffs1 for i in order),
+                            between_coeffs2=tuple(betweens[i].coeffs2 for i in order))
+
+    def certified(self, k, frame, previous):
+        """The frame with its :func:`certify3` certificate (unless ``certify`` is off)."""
+        if not self.certify:
+            return frame
+        cert = certify3(self.problem, frame, previous, self.legs)
+        if not cert.ok:
+            raise PlanningError(f"step {k} (depth {frame.depth:.6g}): the frame fails its certificate: "
+                                f"{'; '.join(cert.failures)}")
+        return replace(frame, certificate=cert)
+
+    def failed(self, k, d, exc, stage):
+        """A solve names its segment; a motion refused or a jump is the whole backbone's: the message
+        names every exterior segment at the depth (the base first)."""
+        msg = str(exc)
+        if not msg.startswith("segment"):
+            names = [r if r != "between" else f"between {g.index}"
+                     for r, kd, _, _, g in layout(self.problem.length, self.legs, d) if kd == "exterior"]
+            msg = (f"segment {names[0]}: " if len(names) == 1 else
+                   f"segments {', '.join(names[:-1])} and {names[-1]}: ") + msg
+        return PlanningError(f"step {k} (depth {d:.6g}), {msg}")
 
 
 def _base_roll(problem, curve, depth):
