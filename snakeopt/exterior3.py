@@ -388,7 +388,8 @@ class SpatialExteriorNLP:
         The step solves [H J'; J 0] [dz; dlam] = -[grad f + J' lam; g] for the end equations g with
         the Hessian of their Lagrangian IPOPT uses (the coarse chain's, module notes: 1e-7 of the
         exact one) and their exact Jacobian (CasADi's ``nlp_hess_l`` and ``nlp_jac_g`` of the
-        equality-only NLP IPOPT solves here); with ``planar`` the coefficients b stay 0. It is the
+        equality-only NLP IPOPT solves here); with ``planar`` the coefficients b stay 0 and the end
+        rows that do not depend on a (the plane's normal components) are left out. It is the
         deferred correction's re-solve for its small moves of the targets: from an optimum, a move of
         the end targets by e puts the new optimum within O(e^2 + 1e-7 e) of the step.
         None where an inequality is strongly active (multiplier above :data:`ACTIVE_TOL3` and above
@@ -407,9 +408,12 @@ class SpatialExteriorNLP:
         Hu = np.array(ca.densify(f.get_function("nlp_hess_l")(z, p, 1.0, lam[:m])))
         H = Hu + Hu.T - np.diag(np.diag(Hu))
         free = np.arange(n) if planar else np.arange(2 * n)
-        Jf = J[:, free]
-        K = np.block([[H[np.ix_(free, free)], Jf.T], [Jf, np.zeros((m, m))]])
-        rhs = -np.concatenate([(np.array(grad).ravel() + J.T @ lam[:m])[free], g.ravel()])
+        # with ``planar`` the out-of-plane rows (the end's x along the plane's normal, the tangent's
+        # component along it) do not depend on the free coefficients: they hold identically
+        rows = np.flatnonzero(np.any(J[:, free] != 0.0, axis=1)) if planar else np.arange(m)
+        Jf = J[np.ix_(rows, free)]
+        K = np.block([[H[np.ix_(free, free)], Jf.T], [Jf, np.zeros((rows.size, rows.size))]])
+        rhs = -np.concatenate([(np.array(grad).ravel() + J.T @ lam[:m])[free], g.ravel()[rows]])
         try:
             step = np.linalg.solve(K, rhs)
         except np.linalg.LinAlgError:
@@ -418,7 +422,7 @@ class SpatialExteriorNLP:
             return None
         z_new, lam_new = np.array(z, dtype=float), lam.copy()
         z_new[free] += step[: free.size]
-        lam_new[:m] += step[free.size:]
+        lam_new[rows] += step[free.size:]
         if self.violation(z_new, p) > 1e-12:
             return None
         return z_new, lam_new
@@ -426,8 +430,9 @@ class SpatialExteriorNLP:
     def solve(self, p, z0, lam0=None, screen=True, planar=False, fallback=True):
         """IPOPT from ``z0`` (shape (2 count,)): (z, status, success, iterations, multipliers).
 
-        With ``screen`` the NLP with only the end equations is tried first; its optimum, when it
-        meets every inequality, is a KKT point of the whole NLP with zero inequality multipliers.
+        With ``screen`` the NLP with only the end equations is tried first (from the end equations'
+        multipliers in ``lam0`` where given: a warm step's); its optimum, when it meets every
+        inequality, is a KKT point of the whole NLP with zero inequality multipliers.
         With ``planar`` kappa2 is held at zero (the coefficients b fixed): the segment bends in the
         plane of its start frame's n2 and t alone. Where IPOPT stops on one of :data:`FALLBACK_ON`
         it is run again from ``z0`` with :data:`FALLBACK_OPTIONS3` (unless ``fallback`` is False: a
@@ -439,7 +444,8 @@ class SpatialExteriorNLP:
             z0 = np.concatenate([np.asarray(z0, dtype=float)[:n], np.zeros(n)])
             bounds = {"lbx": np.r_[np.full(n, -np.inf), np.zeros(n)], "ubx": np.r_[np.full(n, np.inf), np.zeros(n)]}
         if screen:
-            out = self._eq_solver(x0=z0, p=p, lbg=0, ubg=0, **bounds)
+            warm = {} if lam0 is None else {"lam_g0": np.asarray(lam0, dtype=float)[: self.n_eq]}
+            out = self._eq_solver(x0=z0, p=p, lbg=0, ubg=0, **bounds, **warm)
             interrupt.check()
             st = self._eq_solver.stats()
             z = np.array(out["x"]).ravel()

@@ -211,12 +211,13 @@ class SpatialSteps:
         self._shapes = {}  # the curves of the last few (state, depth): the screen and the frames share them
 
     # -- the solves ----------------------------------------------------------------------------
-    def _base(self, d, z0, lam0=None, offset=None, tau0=None, screen=True):
+    def _base(self, d, z0, lam0=None, offset=None, tau0=None, screen=True, fallback=True):
         pb, t = self.problem, self.problem.tunnels[0]
         try:
             return solve_exterior3(self.nlp, pb.obstacles, pb.length - d, pb.base_frame, pb.base_point,
                                    t.entrance, t.direction, z0, margin=pb.margin, kmax=pb.max_curvature,
-                                   planar=pb.planar, lam0=lam0, offset=offset, tau0=tau0, screen=screen)
+                                   planar=pb.planar, lam0=lam0, offset=offset, tau0=tau0, screen=screen,
+                                   fallback=fallback)
         except PlanningError as exc:
             raise PlanningError(f"segment base: {exc}") from None
 
@@ -286,14 +287,21 @@ class SpatialSteps:
     # -- the step model ------------------------------------------------------------------------
     def cold(self, k, d):
         """Every first guess of the base (:func:`_first_guesses`), the lowest bending energy kept (the
-        first guess's of those within :data:`ENERGY_TIE` of it: mirror images of one optimum)."""
+        first guess's of those within :data:`ENERGY_TIE` of it: mirror images of one optimum).
+
+        The guesses are solved without IPOPT's second try first (a guess that leads into an
+        infeasible region takes 1-3 s to be told so, twice with the second try); only where none of
+        them is solved so are they tried again with it."""
         pb, l = self.problem, self.problem.length - d
         found, last = [], None
-        for z0 in _first_guesses(pb, l):
-            try:
-                found.append(self._base(d, z0))
-            except PlanningError as exc:
-                last = exc
+        for fallback in (False, True):
+            for z0 in _first_guesses(pb, l):
+                try:
+                    found.append(self._base(d, z0, fallback=fallback))
+                except PlanningError as exc:
+                    last = exc
+            if found:
+                break
         if not found:
             raise last
         return self._advance(d, _lowest(found, [_energy(pb.family, l, _coeffs(r)) for r in found]))

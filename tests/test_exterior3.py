@@ -222,6 +222,43 @@ def test_the_deferred_corrections_newton_step_is_the_ipopt_re_solve(nlp, spatial
     assert held.active >= 1 and nlp.newton(zb, pb, held.multipliers) is None
 
 
+def test_the_newton_step_holds_a_planar_segment_in_its_plane(nlp):
+    """With kappa2 held at zero (``planar``) the end's out-of-plane rows do not depend on the free
+    coefficients (their Jacobian columns are zero): the Newton step drops them, lands where IPOPT's
+    planar re-solve of the moved in-plane target does, and keeps b at zero."""
+    xt = np.array([0.12, 0.5, 0.0])  # in the plane x3 = 0 of planar_frame(0), the tangent too
+    tt = np.array([math.sin(0.6), math.cos(0.6), 0.0])
+    res = solve_exterior3(nlp, (), L, START_R, np.zeros(3), xt, tt, np.zeros(12), planar=True)
+    z, lam = np.r_[res.coeffs1, res.coeffs2], res.multipliers
+    assert np.all(z[6:] == 0.0) and res.residual <= 1e-12
+    p = nlp.pack(L, START_R, np.zeros(3), xt, tt)
+    p[nlp.layout["xT"]] += res.offset[:3]
+    p[nlp.layout["eshift"]] = res.offset[3:]
+    q = p.copy()
+    q[nlp.layout["xT"]] += np.array([3e-10, -2e-10, 0.0])
+    stepped = nlp.newton(z, q, lam, planar=True)
+    assert stepped is not None
+    ref, status, ok, _, _ = nlp.solve(q, z, lam, planar=True)
+    assert ok and np.allclose(stepped[0], ref, atol=1e-11, rtol=0) and np.max(np.abs(stepped[0] - z)) > 1e-10
+    assert np.all(stepped[0][6:] == 0.0)
+    x_end, _ = nlp.end(stepped[0], q)
+    assert np.allclose(x_end, q[nlp.layout["xT"]], atol=1e-14, rtol=0)
+
+
+def test_the_screen_starts_from_the_warm_multipliers(nlp, spatial):
+    """The equality-only screen starts IPOPT from the given multipliers: from an optimum and its
+    multipliers it stops at once (0 iterations), from the optimum without them it iterates."""
+    res = solve_exterior3(nlp, (), L, START_R, np.zeros(3), XT, TT, spatial)
+    z = np.r_[res.coeffs1, res.coeffs2]
+    p = nlp.pack(L, START_R, np.zeros(3), XT, TT)
+    p[nlp.layout["xT"]] += res.offset[:3]
+    p[nlp.layout["eshift"]] = res.offset[3:]
+    warm = nlp.solve(p, z, res.multipliers)
+    cold = nlp.solve(p, z)
+    assert warm[2] and cold[2] and warm[3] == 0 and cold[3] >= 1
+    assert np.allclose(warm[0], cold[0], atol=1e-10, rtol=0)
+
+
 def test_the_rounds_limit_binds(nlp, spatial):
     """A binding box needs 8 rounds: with 4 the clearance is not yet certified (one line saying by how
     much); with 7 it is certified but its face's plane, linearized again, still moves the contact

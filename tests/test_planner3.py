@@ -262,6 +262,37 @@ def test_a_failed_step_names_the_step_and_segment(nlp):
         plan3(pb, nlp)
 
 
+def test_a_cold_start_tries_the_second_try_only_where_no_guess_is_solved_without_it(nlp, monkeypatch):
+    """The cold first depth solves every first guess without IPOPT's second try; where none is solved
+    so, every guess again with it (here: the first pass made to fail), and the optimum is the same."""
+    import snakeopt.planner3 as P3
+
+    pb = _helical(steps=2)
+    model = P3.SpatialSteps(pb, nlp, P3.spatial_path(pb, nlp))
+    calls, solve = [], P3.solve_exterior3
+
+    def logged(*a, fallback=True, **kw):
+        calls.append(fallback)
+        return solve(*a, fallback=fallback, **kw)
+
+    monkeypatch.setattr(P3, "solve_exterior3", logged)
+    first = model.cold(0, 0.0)
+    n = len(P3._first_guesses(pb, 1.0))
+    assert calls == [False] * n  # every guess solved in the first pass: no second
+    calls.clear()
+
+    def first_pass_fails(*a, fallback=True, **kw):
+        calls.append(fallback)
+        if not fallback:
+            raise PlanningError("exterior segment: IPOPT Infeasible_Problem_Detected in round 1")
+        return solve(*a, fallback=fallback, **kw)
+
+    monkeypatch.setattr(P3, "solve_exterior3", first_pass_fails)
+    again = model.cold(0, 0.0)
+    assert calls == [False] * n + [True] * n
+    assert np.allclose(P3._coeffs(again[0]), P3._coeffs(first[0]), atol=1e-9, rtol=0)
+
+
 def test_an_entrance_on_the_base_axis_gets_guesses_out_of_the_plane_too():
     """Every plane through the base tangent holds such an entrance: the guesses bend in (n2, t) and,
     unless the problem is planar, the same in (n1, t) (kappa1 and kappa2 swapped), as the planar
