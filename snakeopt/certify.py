@@ -13,7 +13,14 @@ the clearance by branch and bound on exact chord distances minus the sagitta
 modes' second-derivative bound (:func:`snakeopt.curve.kappa_peaks`). Every segment must keep the
 problem's clearance margin; a frame the planner accepts is a frame this certificate accepts.
 
-Like the planner's exterior solves, the certificate is scale-free: the position residual and the
+In space (:func:`certify3`, below) the same checks are made on a
+:class:`~snakeopt.solution3.SpatialFrame` with exact 3D geometry: the end position and tangent of
+each two-ended exterior segment, the interiors on their legs, the clearance from the obstacles and
+from every tube's wall (:func:`snakeopt.curve3.lipschitz_minimum`, the second-order bound), the
+curvature bound, the tube's self-distance and the motion since the previous frame; both planners
+certify every frame through this module (the stepper's ``certified``, :mod:`snakeopt.stepper`).
+
+Like the planner's exterior solves, the planar certificate is scale-free: the position residual and the
 interior deviation are measured in units of the manipulator length L, the clearance is certified on
 the problem's geometry in units of L (``planner.unit_geometry``, tolerance ``CLEARANCE_TOL * L`` in
 problem units), so a problem scaled by any factor certifies exactly like the original.
@@ -29,10 +36,16 @@ import shapely
 
 from .avoidance import CLEARANCE_TOL, KAPPA_RTOL
 from .curve import Curve, kappa_peaks
+from .curve3 import SpatialCurve, kept_positions, lipschitz_minimum, self_distance
+from .obstacle3 import nearest_distance
+from .path import layout
 from .pose import wrap_angle
 from .solution import Certificate
+from .problem3 import SpatialProblem
+from .solution3 import CLEARANCE_TOL3, KAPPA_RTOL as KAPPA_RTOL3, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3, SpatialFrame
+from .tunnel3 import SpatialTunnel, distance_bounds, nearest_on_curve
 
-__all__ = ["certify_frame", "frame_motion", "TOLERANCES"]
+__all__ = ["certify_frame", "frame_motion", "TOLERANCES", "certify3", "tube_wall_distance", "MOTION_SAMPLES", "SELF_CELLS"]
 
 #: Limits a frame must meet, all scale-free: ``residual`` (positions in units of the manipulator
 #: length, angles in radians), ``interior_deviation`` (units of the length), ``clearance`` (units of
@@ -142,3 +155,179 @@ def certify_frame(planner, frame, prev=None, spacing=1e-3):
         v.append(f"|kappa| {max(kmax_seen, k_upper):.10g} exceeds max_curvature {kmax:g} ({roles['kappa']} segment)")
     cert["violations"] = tuple(v)
     return replace(frame, certificate=Certificate(cert))
+
+
+# -- in space -------------------------------------------------------------------------------
+def _even_positions(curve, samples):
+    """``curve.position`` at ``samples`` even arc lengths over its length, shape (samples, 3), read-only
+    (:func:`snakeopt.curve3.kept_positions`: a frame's are the next frame's previous ones)."""
+    return kept_positions(curve, np.linspace(0.0, curve.length, samples))
+
+
+#: Even samples of the certificate's motion check, shared with its clearance check's first samples.
+MOTION_SAMPLES = 1025
+
+
+def _motion(curve, previous, ddepth, samples=MOTION_SAMPLES):
+    """The largest distance between a material point's positions on two backbones (``samples``
+    even arc lengths over the whole length) per unit depth between them."""
+    return float(np.max(np.linalg.norm(_even_positions(curve, samples) - _even_positions(previous, samples), axis=1))
+                 / abs(ddepth))
+
+
+def tube_wall_distance(tunnel: SpatialTunnel, points, tol=1e-12, above=None):
+    """Distance of points (shape (m, 3)) from the tube's wall, a thin surface at width / 2 from the
+    centreline between its two end rims; shape (m,).
+
+    Where the nearest centreline point is inside the tunnel the distance is |d - width / 2|;
+    where it is an end, the distance to that end's rim circle. With ``above``, a point whose
+    distance is certainly at least ``above`` is not refined: its value is a lower bound of its
+    distance, itself at least ``above`` (|d - width / 2| over the bracket of d, which is no more
+    than the rim's distance either; :func:`snakeopt.tunnel3.distance_bounds`); the others are
+    exact to ``tol`` as without it.
+    """
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    h = tunnel.width / 2
+    if above is None:
+        d, u = nearest_on_curve(tunnel.centreline, P, tol, tunnel.max_curvature)
+        out, exact = np.abs(d - h), np.ones(P.shape[0], dtype=bool)
+    else:
+        d, u, lo = distance_bounds(tunnel.centreline, P, tol, tunnel.max_curvature, away=(h, above))
+        inside, outside = d <= h - above, lo >= h + above
+        out = np.where(inside, h - d, np.where(outside, lo - h, np.abs(d - h)))
+        exact = ~(inside | outside)
+    for end in (0.0, tunnel.length):
+        at = exact & (np.abs(u - end) <= 1e-12)
+        if np.any(at):
+            R, c = tunnel.pose(np.array([end]))
+            t = R[0][:, 2]
+            rel = P[at] - c[0]
+            axial = rel @ t
+            radial = np.linalg.norm(rel - np.outer(axial, t), axis=1)
+            out[at] = np.hypot(axial, radial - h)
+    return out
+
+
+#: The first grid of :func:`certify3`'s self-distance check: SELF_CELLS^2 / 2 cells, each closed once its
+#: bound passes the floor, so the certified value reported is a lower bound above the floor rather
+#: than the nearest distance itself (256 cells: 9.5 ms a frame, 64: 3.3 ms).
+SELF_CELLS = 64
+
+
+def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFrame | None = None,
+             legs=None) -> Certificate3:
+    """Check one frame with exact geometry (and its motion from ``previous``, when given).
+
+    ``legs`` is the tip's path the frame was planned on (:func:`snakeopt.planner3.spatial_path`; needed with several
+    tunnels, built for one). The segments are eq 10's at the frame's depth
+    (:func:`snakeopt.path.layout`):
+
+    - residual: each two-ended exterior segment's end position and tangent (the base's, and each
+      between segment's) against the entrance it ends at (<= RESIDUAL_TOL);
+    - interior_offset: the largest distance of an interior's samples (257 a segment) from the
+      point at the same arc length along its leg: a tunnel's centreline, or the connector the tip
+      is still on (<= OFFSET_TOL; at least their distance from the centreline); the free tip past
+      the last exit has no end constraint;
+    - clearance: the backbone's distance from the obstacles, certified between samples by
+      :func:`lipschitz_minimum` (>= margin - CLEARANCE_TOL3);
+    - wall_clearance: the distance of the exterior segments and the connectors from every tube's
+      wall, and of each tunnel's interior from the other tubes' walls (the same way), and each
+      interior's own (width / 2 less its offset) (>= margin - CLEARANCE_TOL3);
+    - max_kappa: the largest |kappa| sampled (<= max_curvature (1 + KAPPA_RTOL3));
+    - self_clearance: half the smallest distance between two backbone points pi / K or more apart
+      in arc length (K = max_curvature (1 + KAPPA_RTOL3), or the largest |kappa| sampled without a
+      bound), certified by :func:`snakeopt.curve3.self_distance`: the arm's body, a tube of radius
+      margin, is free of itself when this is >= margin - CLEARANCE_TOL3 and K margin < 1;
+    - motion: the largest distance between a material point's positions in ``previous`` and here
+      (MOTION_SAMPLES, 1025) per unit depth (<= MOTION_TOL, the planar certificate's): a branch switch
+      between frames (a jump of the base segment) is a failure, not a motion.
+
+    Raises
+    ------
+    ValueError
+        A problem with several tunnels without ``legs``.
+    """
+    if legs is None:
+        if len(problem.tunnels) > 1:
+            raise ValueError("certify3 needs the path (legs = spatial_path(problem)) for several tunnels")
+        from .planner3 import spatial_path  # the one tunnel's leg (the planner imports this module)
+
+        legs = spatial_path(problem)
+    tunnels, L, c = problem.tunnels, problem.length, frame.curve
+    segs = layout(L, legs, frame.depth)
+    floor = problem.margin + 1e-6
+    residual = interior_offset = 0.0
+    own_wall = math.inf
+
+    kb = c.kappa_bound()
+
+    def walls(a, b, skip=None):
+        if not b > a:
+            return math.inf
+        # a wall distance above the floor by the first samples' spacing closes their interval (the
+        # Lipschitz bound): such points are left at a lower bound of theirs (tube_wall_distance),
+        # which keeps the second-order bound a bound (it grows with the values; the wall, its rims
+        # included, is a closed set)
+        n0 = 256
+        above = floor + (b - a) / n0
+        return lipschitz_minimum(c, lambda X: np.min([tube_wall_distance(t, X, above=above)
+                                                      for i, t in enumerate(tunnels) if i != skip], axis=0),
+                                 a, b, floor, CLEARANCE_TOL3 / 10, n0=n0, kappa=kb)[0]
+
+    wall = math.inf
+    for role, kind, s0, s1, leg in segs:
+        if role in ("base", "between"):
+            t = tunnels[0 if role == "base" else leg.index + 1]
+            R, x = c.pose(np.array([s1]))
+            residual = max(residual, float(np.max(np.abs(x[0] - t.entrance))),
+                           float(np.linalg.norm(np.cross(R[0][:, 2], t.direction))))
+        if kind == "interior":
+            si = np.linspace(s0, s1, 257)
+            if role == "tunnel":
+                want = tunnels[leg.index].point(si - s0)
+            else:  # the connector the tip is on: its own curve from the exit it leaves
+                want = SpatialCurve(leg.pieces, leg.entry[1], leg.entry[0]).position(si - s0)
+            off = float(np.max(np.linalg.norm(c.position(si) - want, axis=1)))
+            interior_offset = max(interior_offset, off)
+            if role == "tunnel":
+                own_wall = min(own_wall, tunnels[leg.index].width / 2 - off)
+                if len(tunnels) > 1:
+                    wall = min(wall, walls(s0, s1, skip=leg.index))
+                continue
+        wall = min(wall, walls(s0, s1))
+    wall = min(wall, own_wall)
+    clearance = math.inf
+    if problem.obstacles:
+        clearance = lipschitz_minimum(c, lambda X: nearest_distance(problem.obstacles, X), 0.0, c.length, floor,
+                                      CLEARANCE_TOL3 / 10, n0=MOTION_SAMPLES - 1, kappa=c.kappa_bound(),
+                                      first=_even_positions(c, MOTION_SAMPLES))[0]
+    kap = float(np.max(np.linalg.norm(c.kappa(np.linspace(0.0, L, 4097)), axis=1)))
+    K = (problem.max_curvature if math.isfinite(problem.max_curvature) else kap) * (1 + KAPPA_RTOL3)
+    own = math.inf
+    if K > 0:
+        own, _, pair = self_distance(c, K, 2 * problem.margin + 2e-6, CLEARANCE_TOL3 / 5, n0=SELF_CELLS)
+        own /= 2
+    motion = 0.0
+    if previous is not None and previous.depth != frame.depth:
+        motion = _motion(c, previous.curve, frame.depth - previous.depth)
+    failures = []
+    if not residual <= RESIDUAL_TOL:
+        failures.append(f"end constraints off by {residual:.3e} (> {RESIDUAL_TOL:g})")
+    if not interior_offset <= OFFSET_TOL:
+        failures.append(f"interior {interior_offset:.3e} off the centreline")
+    if not clearance >= problem.margin - CLEARANCE_TOL3:
+        failures.append(f"clearance {clearance:.6g} below the margin {problem.margin:.6g}")
+    if not wall >= problem.margin - CLEARANCE_TOL3:
+        failures.append(f"clearance from the tube wall {wall:.6g} below the margin {problem.margin:.6g}")
+    if not kap <= problem.max_curvature * (1 + KAPPA_RTOL3):
+        failures.append(f"|kappa| {kap:.6g} above the bound {problem.max_curvature:.6g}")
+    if not K * problem.margin < 1:
+        failures.append(f"the curvature bound {K:.6g} times the margin {problem.margin:.6g} is not below 1: "
+                        f"the arm's body (a tube of radius margin) may fold on itself")
+    if not own >= problem.margin - CLEARANCE_TOL3:
+        failures.append(f"the backbone comes within {2 * own:.6g} of itself near s = {pair[0] / L:.4g} and "
+                        f"{pair[1] / L:.4g} (the arm's body, radius margin {problem.margin:.6g}, meets itself)")
+    if not motion <= MOTION_TOL:
+        failures.append(f"material points move {motion:.4g} per unit depth since the previous frame (> {MOTION_TOL:g}): "
+                        f"a jump; a finer schedule may help")
+    return Certificate3(residual, interior_offset, clearance, wall, kap, tuple(failures), motion, own)

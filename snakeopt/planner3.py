@@ -21,7 +21,7 @@ as in the plane (:func:`snakeopt.path.layout`, the planar planner's own function
 Each segment is solved after the ones before it (it starts from the frame they arrive with). The
 first step tries the planar planner's cold starts for the base and keeps the lowest bending energy;
 each later step starts IPOPT from the previous step's coefficients; every frame is certified
-(:func:`certify3`). The connector is built once, before the steps, as the two-ended optimum between
+(:func:`snakeopt.certify.certify3`, kept here under its old name too). The connector is built once, before the steps, as the two-ended optimum between
 the two tunnels with the length minimizing l * int |kappa|^2 (:func:`snakeopt.path.connector_length`,
 the planar planner's search), so the motion is continuous where the tip enters the next tunnel.
 
@@ -40,20 +40,19 @@ from dataclasses import replace
 
 import numpy as np
 
-from .curve3 import (HelixPiece, ModalPiece3, SpatialCurve, kept_positions, lipschitz_minimum, planar_frame,
-                     rotation_about_tangent, self_distance)
+from .certify import _motion, certify3, tube_wall_distance
+from .curve3 import HelixPiece, ModalPiece3, SpatialCurve, planar_frame, rotation_about_tangent
 from .errors import PlanningError, ProblemError
 from .exterior import initial_guess
 from .exterior3 import SpatialExteriorNLP, solve_exterior3
 from .modes import mode_family
 from .path import Leg, connector_length, layout, path_end
-from .obstacle3 import Cylinder, Prism, nearest_distance
+from .obstacle3 import Cylinder, Prism
 from .planner import cached_nlp
 from .problem3 import SpatialProblem, schedule_rules
+from .solution3 import CLEARANCE_TOL3, MIN_SPAN, MOTION_TOL, RESIDUAL_TOL, Certificate3, SpatialFrame, SpatialSolution
 from .stepper import march
-from .solution3 import (CLEARANCE_TOL3, KAPPA_RTOL, MIN_SPAN, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3,
-                        SpatialFrame, SpatialSolution)
-from .tunnel3 import SpatialTunnel, arc, distance_bounds, line, nearest_on_curve
+from .tunnel3 import SpatialTunnel, arc, line
 
 __all__ = ["SpatialProblem", "SpatialFrame", "Certificate3", "SpatialSolution", "SpatialSteps", "plan3", "solve_spatial", "certify3",
            "embed_problem", "spatial_nlp", "spatial_path", "frame_depths", "tube_wall_distance", "RESIDUAL_TOL", "CLEARANCE_TOL3"]
@@ -598,179 +597,6 @@ def spatial_nlp(family, free_end=False) -> SpatialExteriorNLP:
 def _coeffs(res):
     """A spatial exterior result's coefficients (a, b) as one vector, shape (2 count,)."""
     return np.concatenate([res.coeffs1, res.coeffs2])
-
-
-def _even_positions(curve, samples):
-    """``curve.position`` at ``samples`` even arc lengths over its length, shape (samples, 3), read-only
-    (:func:`snakeopt.curve3.kept_positions`: a frame's are the next frame's previous ones)."""
-    return kept_positions(curve, np.linspace(0.0, curve.length, samples))
-
-
-#: Even samples of the certificate's motion check, shared with its clearance check's first samples.
-MOTION_SAMPLES = 1025
-
-
-def _motion(curve, previous, ddepth, samples=MOTION_SAMPLES):
-    """The largest distance between a material point's positions on two backbones (``samples``
-    even arc lengths over the whole length) per unit depth between them."""
-    return float(np.max(np.linalg.norm(_even_positions(curve, samples) - _even_positions(previous, samples), axis=1))
-                 / abs(ddepth))
-
-
-def tube_wall_distance(tunnel: SpatialTunnel, points, tol=1e-12, above=None):
-    """Distance of points (shape (m, 3)) from the tube's wall, a thin surface at width / 2 from the
-    centreline between its two end rims; shape (m,).
-
-    Where the nearest centreline point is inside the tunnel the distance is |d - width / 2|;
-    where it is an end, the distance to that end's rim circle. With ``above``, a point whose
-    distance is certainly at least ``above`` is not refined: its value is a lower bound of its
-    distance, itself at least ``above`` (|d - width / 2| over the bracket of d, which is no more
-    than the rim's distance either; :func:`snakeopt.tunnel3.distance_bounds`); the others are
-    exact to ``tol`` as without it.
-    """
-    P = np.asarray(points, dtype=float).reshape(-1, 3)
-    h = tunnel.width / 2
-    if above is None:
-        d, u = nearest_on_curve(tunnel.centreline, P, tol, tunnel.max_curvature)
-        out, exact = np.abs(d - h), np.ones(P.shape[0], dtype=bool)
-    else:
-        d, u, lo = distance_bounds(tunnel.centreline, P, tol, tunnel.max_curvature, away=(h, above))
-        inside, outside = d <= h - above, lo >= h + above
-        out = np.where(inside, h - d, np.where(outside, lo - h, np.abs(d - h)))
-        exact = ~(inside | outside)
-    for end in (0.0, tunnel.length):
-        at = exact & (np.abs(u - end) <= 1e-12)
-        if np.any(at):
-            R, c = tunnel.pose(np.array([end]))
-            t = R[0][:, 2]
-            rel = P[at] - c[0]
-            axial = rel @ t
-            radial = np.linalg.norm(rel - np.outer(axial, t), axis=1)
-            out[at] = np.hypot(axial, radial - h)
-    return out
-
-
-#: The first grid of :func:`certify3`'s self-distance check: SELF_CELLS^2 / 2 cells, each closed once its
-#: bound passes the floor, so the certified value reported is a lower bound above the floor rather
-#: than the nearest distance itself (256 cells: 9.5 ms a frame, 64: 3.3 ms).
-SELF_CELLS = 64
-
-
-def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFrame | None = None,
-             legs=None) -> Certificate3:
-    """Check one frame with exact geometry (and its motion from ``previous``, when given).
-
-    ``legs`` is the tip's path the frame was planned on (:func:`spatial_path`; needed with several
-    tunnels, built for one). The segments are eq 10's at the frame's depth
-    (:func:`snakeopt.path.layout`):
-
-    - residual: each two-ended exterior segment's end position and tangent (the base's, and each
-      between segment's) against the entrance it ends at (<= RESIDUAL_TOL);
-    - interior_offset: the largest distance of an interior's samples (257 a segment) from the
-      point at the same arc length along its leg: a tunnel's centreline, or the connector the tip
-      is still on (<= OFFSET_TOL; at least their distance from the centreline); the free tip past
-      the last exit has no end constraint;
-    - clearance: the backbone's distance from the obstacles, certified between samples by
-      :func:`lipschitz_minimum` (>= margin - CLEARANCE_TOL3);
-    - wall_clearance: the distance of the exterior segments and the connectors from every tube's
-      wall, and of each tunnel's interior from the other tubes' walls (the same way), and each
-      interior's own (width / 2 less its offset) (>= margin - CLEARANCE_TOL3);
-    - max_kappa: the largest |kappa| sampled (<= max_curvature (1 + KAPPA_RTOL));
-    - self_clearance: half the smallest distance between two backbone points pi / K or more apart
-      in arc length (K = max_curvature (1 + KAPPA_RTOL), or the largest |kappa| sampled without a
-      bound), certified by :func:`snakeopt.curve3.self_distance`: the arm's body, a tube of radius
-      margin, is free of itself when this is >= margin - CLEARANCE_TOL3 and K margin < 1;
-    - motion: the largest distance between a material point's positions in ``previous`` and here
-      (MOTION_SAMPLES, 1025) per unit depth (<= MOTION_TOL, the planar certificate's): a branch switch
-      between frames (a jump of the base segment) is a failure, not a motion.
-
-    Raises
-    ------
-    ValueError
-        A problem with several tunnels without ``legs``.
-    """
-    if legs is None:
-        if len(problem.tunnels) > 1:
-            raise ValueError("certify3 needs the path (legs = spatial_path(problem)) for several tunnels")
-        legs = spatial_path(problem)
-    tunnels, L, c = problem.tunnels, problem.length, frame.curve
-    segs = layout(L, legs, frame.depth)
-    floor = problem.margin + 1e-6
-    residual = interior_offset = 0.0
-    own_wall = math.inf
-
-    kb = c.kappa_bound()
-
-    def walls(a, b, skip=None):
-        if not b > a:
-            return math.inf
-        # a wall distance above the floor by the first samples' spacing closes their interval (the
-        # Lipschitz bound): such points are left at a lower bound of theirs (tube_wall_distance),
-        # which keeps the second-order bound a bound (it grows with the values; the wall, its rims
-        # included, is a closed set)
-        n0 = 256
-        above = floor + (b - a) / n0
-        return lipschitz_minimum(c, lambda X: np.min([tube_wall_distance(t, X, above=above)
-                                                      for i, t in enumerate(tunnels) if i != skip], axis=0),
-                                 a, b, floor, CLEARANCE_TOL3 / 10, n0=n0, kappa=kb)[0]
-
-    wall = math.inf
-    for role, kind, s0, s1, leg in segs:
-        if role in ("base", "between"):
-            t = tunnels[0 if role == "base" else leg.index + 1]
-            R, x = c.pose(np.array([s1]))
-            residual = max(residual, float(np.max(np.abs(x[0] - t.entrance))),
-                           float(np.linalg.norm(np.cross(R[0][:, 2], t.direction))))
-        if kind == "interior":
-            si = np.linspace(s0, s1, 257)
-            if role == "tunnel":
-                want = tunnels[leg.index].point(si - s0)
-            else:  # the connector the tip is on: its own curve from the exit it leaves
-                want = SpatialCurve(leg.pieces, leg.entry[1], leg.entry[0]).position(si - s0)
-            off = float(np.max(np.linalg.norm(c.position(si) - want, axis=1)))
-            interior_offset = max(interior_offset, off)
-            if role == "tunnel":
-                own_wall = min(own_wall, tunnels[leg.index].width / 2 - off)
-                if len(tunnels) > 1:
-                    wall = min(wall, walls(s0, s1, skip=leg.index))
-                continue
-        wall = min(wall, walls(s0, s1))
-    wall = min(wall, own_wall)
-    clearance = math.inf
-    if problem.obstacles:
-        clearance = lipschitz_minimum(c, lambda X: nearest_distance(problem.obstacles, X), 0.0, c.length, floor,
-                                      CLEARANCE_TOL3 / 10, n0=MOTION_SAMPLES - 1, kappa=c.kappa_bound(),
-                                      first=_even_positions(c, MOTION_SAMPLES))[0]
-    kap = float(np.max(np.linalg.norm(c.kappa(np.linspace(0.0, L, 4097)), axis=1)))
-    K = (problem.max_curvature if math.isfinite(problem.max_curvature) else kap) * (1 + KAPPA_RTOL)
-    own = math.inf
-    if K > 0:
-        own, _, pair = self_distance(c, K, 2 * problem.margin + 2e-6, CLEARANCE_TOL3 / 5, n0=SELF_CELLS)
-        own /= 2
-    motion = 0.0
-    if previous is not None and previous.depth != frame.depth:
-        motion = _motion(c, previous.curve, frame.depth - previous.depth)
-    failures = []
-    if not residual <= RESIDUAL_TOL:
-        failures.append(f"end constraints off by {residual:.3e} (> {RESIDUAL_TOL:g})")
-    if not interior_offset <= OFFSET_TOL:
-        failures.append(f"interior {interior_offset:.3e} off the centreline")
-    if not clearance >= problem.margin - CLEARANCE_TOL3:
-        failures.append(f"clearance {clearance:.6g} below the margin {problem.margin:.6g}")
-    if not wall >= problem.margin - CLEARANCE_TOL3:
-        failures.append(f"clearance from the tube wall {wall:.6g} below the margin {problem.margin:.6g}")
-    if not kap <= problem.max_curvature * (1 + KAPPA_RTOL):
-        failures.append(f"|kappa| {kap:.6g} above the bound {problem.max_curvature:.6g}")
-    if not K * problem.margin < 1:
-        failures.append(f"the curvature bound {K:.6g} times the margin {problem.margin:.6g} is not below 1: "
-                        f"the arm's body (a tube of radius margin) may fold on itself")
-    if not own >= problem.margin - CLEARANCE_TOL3:
-        failures.append(f"the backbone comes within {2 * own:.6g} of itself near s = {pair[0] / L:.4g} and "
-                        f"{pair[1] / L:.4g} (the arm's body, radius margin {problem.margin:.6g}, meets itself)")
-    if not motion <= MOTION_TOL:
-        failures.append(f"material points move {motion:.4g} per unit depth since the previous frame (> {MOTION_TOL:g}): "
-                        f"a jump; a finer schedule may help")
-    return Certificate3(residual, interior_offset, clearance, wall, kap, tuple(failures), motion, own)
 
 
 def embed_problem(problem, depth=None, steps=None) -> SpatialProblem:

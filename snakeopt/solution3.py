@@ -94,7 +94,7 @@ class Certificate3:
         for a first frame).
     self_clearance : float
         Half the certified smallest distance between two backbone points pi / K or more apart in
-        arc length (K the curvature bound; :func:`snakeopt.planner3.certify3`): the arm's body, a
+        arc length (K the curvature bound; :func:`snakeopt.certify.certify3`): the arm's body, a
         tube of radius margin, is free of itself when it is at least the margin. inf when no two
         points are that far apart; nan for a certificate read from a file written before the check
         (its key absent).
