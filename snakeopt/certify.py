@@ -38,7 +38,7 @@ from .avoidance import CLEARANCE_TOL, KAPPA_RTOL
 from .curve import Curve, kappa_peaks
 from .curve3 import SpatialCurve, kept_positions, lipschitz_minimum, self_distance
 from .obstacle3 import nearest_distance
-from .path import layout
+from .path import layout, tunnel_leg
 from .pose import wrap_angle
 from .solution import Certificate
 from .problem3 import SpatialProblem
@@ -250,9 +250,7 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
     if legs is None:
         if len(problem.tunnels) > 1:
             raise ValueError("certify3 needs the path (legs = spatial_path(problem)) for several tunnels")
-        from .planner3 import spatial_path  # the one tunnel's leg (the planner imports this module)
-
-        legs = spatial_path(problem)
+        legs = (tunnel_leg(problem.tunnels[0], 0, 0.0),)  # the path of one tunnel
     tunnels, L, c = problem.tunnels, problem.length, frame.curve
     segs = layout(L, legs, frame.depth)
     floor = problem.margin + 1e-6

@@ -59,6 +59,14 @@ def build_path(problem, solve, family):
     return legs
 
 
+def tunnel_leg(tunnel, index, start):
+    """The leg of a spatial tunnel (:class:`snakeopt.tunnel3.SpatialTunnel`) number ``index`` at path
+    position ``start``: its pieces, ``entry`` and ``exit`` its frames (R shape (3, 3), x shape (3,))
+    at its ends."""
+    R0, x0 = tunnel.pose(np.array([0.0]))
+    return Leg("tunnel", index, start, tunnel.length, tuple(tunnel.pieces), (R0[0], x0[0]), tunnel.exit())
+
+
 def path_end(legs):
     """The path position where the last leg ends (the tip leaves the last tunnel)."""
     return legs[-1].start + legs[-1].length if legs else 0.0

@@ -46,7 +46,7 @@ from .errors import PlanningError, ProblemError
 from .exterior import initial_guess
 from .exterior3 import SpatialExteriorNLP, solve_exterior3
 from .modes import mode_family
-from .path import Leg, connector_length, layout, path_end
+from .path import Leg, connector_length, layout, path_end, tunnel_leg
 from .obstacle3 import Cylinder, Prism
 from .planner import cached_nlp
 from .problem3 import SpatialProblem, schedule_rules
@@ -452,8 +452,7 @@ def spatial_path(problem: SpatialProblem, nlp: SpatialExteriorNLP | None = None,
                 progress(f"connector {i - 1}: between tunnels {i - 1} and {i}")
             legs.append(_connector3(problem, i - 1, legs[-1].exit, t, pos, nlp or spatial_nlp(problem.family)))
             pos += legs[-1].length
-        R0, x0 = t.pose(np.array([0.0]))
-        legs.append(Leg("tunnel", i, pos, t.length, tuple(t.pieces), (R0[0], x0[0]), t.exit()))
+        legs.append(tunnel_leg(t, i, pos))
         pos += t.length
     return tuple(legs)
 
