@@ -1,0 +1,326 @@
+"""Fitting a spatial backbone to an n-link arm of universal joints (section 3, eqs 28-33, in space).
+
+**The arm.** Link k (k = 1..n) has length h = L / n and the frame F_k = [n1 n2 t]_k; F_0 is the base
+frame. Joint k turns the frame of the link before it about two of its axes, first about its n1 by
+alpha_k, then about the turned n2 by beta_k:
+
+    F_k = F_{k-1} Rx(alpha_k) Ry(beta_k),    t_k = F_k e3 = F_{k-1} (sin b, -sin a cos b, cos a cos b),
+
+a universal joint: no roll about the link. The joints are P_0 = base, P_k = P_{k-1} + h t_k (eqs 28-29
+in space) and the angles q have shape (n, 2), columns (alpha, beta), each in the frame of the link
+before. alpha is the in-plane angle of a planar arm: in the frame of :func:`snakeopt.curve3.planar_frame`
+(n1 = -e3, the plane's normal) a turn about n1 by alpha raises the heading by alpha (t' = cos a t -
+sin a n2 = (sin(theta + a), cos(theta + a), 0)), so a planar arm has alpha_k = the planar q_k of eq 30
+and beta_k = 0. Bending by kappa1 > 0 (R' = R [kappa1, kappa2, 0]^ gives t' = kappa2 n1 - kappa1 n2)
+is a turn about n1 too: a positive alpha follows a positive kappa1, as a positive q follows kappa.
+
+**Eq 32** is the same: G = 1/2 sum_k |x(k h) - P_k|^2.
+
+**The seed (eq 31)** puts every link along the backbone's tangent at its midpoint, t((2k - 1) h / 2):
+the angles that turn F_{k-1} onto a unit vector u are, with w = F_{k-1}^T u, beta = asin(w1) and
+alpha = atan2(-w2, w3) (:func:`angles_from_tangents`; |beta| < pi / 2 unless u is normal to t_{k-1}).
+
+**The linearized fit (eq 33 in space)** is one Gauss-Newton step of eq 32 in the 2n angles. A change
+eps of the angles turns frame k by the small rotation phi_k (world axes) with
+
+    phi_k = phi_{k-1} + a_k eps_alpha,k + b_k eps_beta,k,    a_k = F_{k-1} e1,  b_k = F_{k-1} Rx(alpha_k) e2,
+
+since dF_k/dalpha_k = [a_k]^ F_k and dF_k/dbeta_k = [b_k]^ F_k, and every later frame turns with
+F_k. So dt_k = phi_k x t_k and
+
+    dP_k = dP_{k-1} + h phi_k x t_k = sum_{j <= k} (a_j eps_alpha,j + b_j eps_beta,j) x (P_k - P_{j-1}),
+
+(P_k - P_{j-1} = h sum_{i=j..k} t_i): the columns of the Jacobian J of P(q) are the joint axes crossed
+with the lever arms, and the planar eq 33 is the case a_j = -e3, b_j unused (a_j x (P_k - P_{j-1}) =
+(c_{j,k}, -s_{j,k}) in the planar notation). The step minimizes sum_k |r_k - dP_k|^2 (r_k = x(k h) - P_k)
+under the two recurrences: the normal equations J^T J eps = J^T r without forming J (dense, 3n x 2n).
+Its Lagrangian's stationarity and the recurrences are one sparse symmetric system in (dP, phi, eps)
+and the multipliers (mu of the dP recurrence, nu of the phi one): with D the first difference
+(D y_k = y_k - y_{k-1}, y_0 = 0), T = blockdiag [t_k]^ and W = blockdiag [a_k b_k],
+
+    dP - r + D^T mu = 0,   -h T mu + D^T nu = 0,   -W^T nu = 0,   D dP + h T phi = 0,   D phi - W eps = 0
+
+(phi_k x t_k = -[t_k]^ phi_k; T^T = -T keeps the system symmetric), 14 n unknowns in bands, solved
+in O(n) by a sparse LU (tested against the dense Gauss-Newton step of a finite-difference Jacobian).
+
+**The iterated fit** repeats the step until the angles move less than 1e-13; **the nonlinear fit**
+minimizes eq 32 with IPOPT over the joint positions (3n variables) under the n link-length equalities
+|P_k - P_{k-1}|^2 / h^2 = 1: sparse, its cost about linear in n, from the seed's joints. Both end at a
+stationary point of the same G (the joints of any angles have link length h, and any joints of link
+length h have angles, :func:`angles_from_joints`), a second method for each other.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import interrupt
+from .errors import PlanningError
+
+__all__ = ["SpatialFit", "FIT_METHODS3", "joint_frames", "joints_from_angles", "angles_from_tangents",
+           "angles_from_joints", "seed_angles", "fit_error", "linearized_step", "fit_curve", "NonlinearFit3"]
+
+#: The spatial fitting methods, cheapest first.
+FIT_METHODS3 = ("seed", "linear", "iterated", "nonlinear")
+
+#: The iterated fit stops when no angle moves more than this (radians), or after ITERATED_MAX steps.
+ITERATED_TOL = 1e-13
+ITERATED_MAX = 100
+
+
+def _rx(a):
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
+
+
+def _ry(b):
+    c, s = np.cos(b), np.sin(b)
+    o, z = np.ones_like(b), np.zeros_like(b)
+    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
+
+
+def _angles(q):
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[1] != 2 or q.shape[0] < 1:
+        raise ValueError(f"joint angles: expected shape (n, 2) with n >= 1, found {q.shape}")
+    return q
+
+
+def joint_frames(q, frame=np.eye(3)):
+    """The link frames F_0 (the base's) .. F_n of joint angles ``q`` (shape (n, 2)), shape (n + 1, 3, 3)."""
+    q = _angles(q)
+    turns = _rx(q[:, 0]) @ _ry(q[:, 1])
+    F = np.empty((q.shape[0] + 1, 3, 3))
+    F[0] = np.asarray(frame, dtype=float).reshape(3, 3)
+    for k in range(q.shape[0]):
+        F[k + 1] = F[k] @ turns[k]
+    return F
+
+
+def joints_from_angles(q, base=np.zeros(3), frame=np.eye(3), length=1.0):
+    """Joint positions P_0 .. P_n (shape (n + 1, 3)) of joint angles ``q`` (shape (n, 2))."""
+    q = _angles(q)
+    h = length / q.shape[0]
+    t = joint_frames(q, frame)[1:, :, 2]
+    return np.vstack([np.asarray(base, dtype=float).reshape(1, 3),
+                      np.asarray(base, dtype=float) + h * np.cumsum(t, axis=0)])
+
+
+def angles_from_tangents(u, frame=np.eye(3)):
+    """The joint angles (shape (n, 2)) whose links point along the unit vectors ``u`` (shape (n, 3)),
+    each joint turning the frame of the link before it (the first: ``frame``) without roll."""
+    u = np.asarray(u, dtype=float).reshape(-1, 3)
+    u = (u / np.linalg.norm(u, axis=1, keepdims=True)).tolist()
+    # the chain in plain floats (a numpy call per 3x3 product costs more than the product)
+    (e1, e2, e3) = (list(col) for col in np.asarray(frame, dtype=float).reshape(3, 3).T)  # F's columns
+    q = np.empty((len(u), 2))
+    asin, atan2, cos, sin = math.asin, math.atan2, math.cos, math.sin
+    for k, (x, y, z) in enumerate(u):
+        w0 = e1[0] * x + e1[1] * y + e1[2] * z
+        w1 = e2[0] * x + e2[1] * y + e2[2] * z
+        w2 = e3[0] * x + e3[1] * y + e3[2] * z
+        b = asin(min(1.0, max(-1.0, w0)))
+        a = atan2(-w1, w2)
+        q[k, 0], q[k, 1] = a, b
+        ca_, sa, cb, sb = cos(a), sin(a), cos(b), sin(b)
+        # F Rx(a): n2' = c n2 + s n3, n3' = -s n2 + c n3; then Ry(b): n1'' = c n1 - s n3', n3'' = s n1 + c n3'
+        n2 = [ca_ * e2[i] + sa * e3[i] for i in range(3)]
+        n3 = [-sa * e2[i] + ca_ * e3[i] for i in range(3)]
+        e1, e2, e3 = [cb * e1[i] - sb * n3[i] for i in range(3)], n2, [sb * e1[i] + cb * n3[i] for i in range(3)]
+    return q
+
+
+def angles_from_joints(P, frame=np.eye(3)):
+    """The joint angles (shape (n, 2)) of joints P (shape (n + 1, 3), P_0 the base): the links' unit
+    directions (:func:`angles_from_tangents`)."""
+    return angles_from_tangents(np.diff(np.asarray(P, dtype=float), axis=0), frame)
+
+
+def fit_error(P, targets):
+    """G of eq 32 for joints P (shape (n + 1, 3)) and targets x(k h) (shape (n, 3))."""
+    r = np.asarray(targets, dtype=float) - np.asarray(P, dtype=float)[1:]
+    return 0.5 * float(np.sum(r * r))
+
+
+def _targets(curve, n):
+    return curve.position(np.arange(1, n + 1) * curve.length / n)
+
+
+def seed_angles(curve, n):
+    """The seed of eq 31 in space: every link along the backbone's tangent at its midpoint, joint
+    angles shape (n, 2) in the frames of ``curve`` (a :class:`snakeopt.curve3.SpatialCurve`)."""
+    R, _ = curve.pose((np.arange(n) + 0.5) * curve.length / n)
+    return angles_from_tangents(R[:, :, 2], curve.frame)
+
+
+def _hat_blocks(v):
+    """[v_k]^ of vectors v (shape (n, 3)) as n 3x3 blocks, shape (n, 3, 3)."""
+    z = np.zeros(v.shape[0])
+    return np.stack([np.stack([z, -v[:, 2], v[:, 1]], -1), np.stack([v[:, 2], z, -v[:, 0]], -1),
+                     np.stack([-v[:, 1], v[:, 0], z], -1)], -2)
+
+
+def linearized_step(q, targets, base=np.zeros(3), frame=np.eye(3), length=1.0):
+    """One linearized fit (eq 33 in space, module notes): the Gauss-Newton step eps (shape (n, 2)) of
+    eq 32 at the angles ``q`` (shape (n, 2)) toward ``targets`` (shape (n, 3)), solved in O(n)."""
+    q = _angles(q)
+    n = q.shape[0]
+    h = length / n
+    F = joint_frames(q, frame)
+    P = np.asarray(base, dtype=float) + np.vstack([np.zeros((1, 3)), h * np.cumsum(F[1:, :, 2], axis=0)])
+    r = np.asarray(targets, dtype=float).reshape(n, 3) - P[1:]
+    a = F[:-1, :, 0]  # F_{k-1} e1
+    b = np.einsum("kij,kj->ki", F[:-1] @ _rx(q[:, 0]), np.tile([0.0, 1.0, 0.0], (n, 1)))  # F_{k-1} Rx e2
+    I3n = sp.identity(3 * n, format="csc")
+    D = sp.kron(sp.identity(n) - sp.eye(n, k=-1), sp.identity(3), format="csc")
+    T = sp.block_diag(list(_hat_blocks(F[1:, :, 2])), format="csc")
+    W = sp.block_diag([np.stack([a[k], b[k]], axis=1) for k in range(n)], format="csc")
+    Z3, Z32, Z2 = sp.csc_matrix((3 * n, 3 * n)), sp.csc_matrix((3 * n, 2 * n)), sp.csc_matrix((2 * n, 2 * n))
+    K = sp.bmat([[I3n, Z3, Z32, D.T, Z3],
+                 [Z3, Z3, Z32, -h * T, D.T],
+                 [Z32.T, Z32.T, Z2, Z32.T, -W.T],
+                 [D, h * T, Z32, Z3, Z3],
+                 [Z3, D, -W, Z3, Z3]], format="csc")
+    rhs = np.zeros(14 * n)
+    rhs[: 3 * n] = r.reshape(-1)
+    z = spla.spsolve(K, rhs)
+    return z[6 * n: 8 * n].reshape(n, 2)
+
+
+@dataclass(frozen=True)
+class SpatialFit:
+    """One fit of an n-link universal-joint arm to one backbone.
+
+    Attributes
+    ----------
+    method : str
+        One of :data:`FIT_METHODS3`.
+    q : ndarray, shape (n, 2)
+        Joint angles (alpha, beta) in the frame of the link before (module notes).
+    joints : ndarray, shape (n + 1, 3)
+        P_0 (the base) .. P_n.
+    error : float
+        G of eq 32.
+    max_deviation : float
+        The largest |x(k h) - P_k|.
+    iterations : int
+        Gauss-Newton steps (iterated), IPOPT iterations (nonlinear), 1 or 0 (linear, seed).
+    seconds : float
+    """
+
+    method: str
+    q: np.ndarray
+    joints: np.ndarray
+    error: float
+    max_deviation: float
+    iterations: int
+    seconds: float
+
+    def __post_init__(self):
+        for name in ("q", "joints"):
+            a = np.array(getattr(self, name), dtype=float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+
+class NonlinearFit3:
+    """The nonlinear fit's IPOPT NLP for ``n`` links (module notes), built once and reused.
+
+    Variables: the joints P_1..P_n (3n); parameters: the targets (3n), the base point and the link
+    length; constraints: the n link lengths, scaled, |P_k - P_{k-1}|^2 / h^2 - 1 = 0.
+    """
+
+    def __init__(self, n):
+        self.n = int(n)
+        X, tgt, base, h = ca.MX.sym("X", 3 * n), ca.MX.sym("tgt", 3 * n), ca.MX.sym("base", 3), ca.MX.sym("h")
+        P = ca.reshape(X, 3, n)
+        d = P - ca.horzcat(base, P[:, : n - 1])
+        g = ((d[0, :] ** 2 + d[1, :] ** 2 + d[2, :] ** 2) / h**2 - 1).T
+        nlp = {"x": X, "p": ca.vertcat(tgt, base, h), "f": 0.5 * ca.sumsqr(X - tgt), "g": g}
+        opts = {"print_time": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.acceptable_iter": 0,
+                "ipopt.max_iter": 300, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
+                "expand": True}
+        self._solver = ca.nlpsol("fit3", "ipopt", nlp, opts)
+
+    def solve(self, targets, base, length, x0, lam0=None):
+        """(joints P_1..P_n shape (n, 3), multipliers, iterations) from the joints ``x0`` (shape (n, 3)).
+
+        Raises
+        ------
+        PlanningError
+            IPOPT does not converge to a point whose link lengths hold to 1e-10.
+        """
+        n = self.n
+        args = {"x0": np.asarray(x0, dtype=float).reshape(-1), "lbg": 0.0, "ubg": 0.0,
+                "p": np.concatenate([np.asarray(targets, dtype=float).reshape(-1), np.asarray(base, dtype=float),
+                                     [length / n]])}
+        if lam0 is not None:
+            args["lam_g0"] = lam0
+        out = self._solver(**args)
+        interrupt.check()
+        st = self._solver.stats()
+        viol = float(np.max(np.abs(np.array(out["g"]).ravel())))
+        # at thousands of links the last digits of G stop IPOPT with "search direction too small":
+        # convergence to machine precision where the iterate is feasible (as in the plane)
+        if not (st["success"] or (st["return_status"] == "Search_Direction_Becomes_Too_Small" and viol < 1e-10)):
+            raise PlanningError(f"nonlinear fit of {n} links: IPOPT {st['return_status']} after {st['iter_count']} "
+                                f"iterations (link-length residual {viol:.3e}); a seed nearer the backbone "
+                                f"(more links) may help")
+        return np.array(out["x"]).reshape(n, 3), np.array(out["lam_g"]).ravel(), int(st["iter_count"])
+
+
+def fit_curve(curve, n, method, nlp=None) -> SpatialFit:
+    """Fit ``curve`` (a :class:`snakeopt.curve3.SpatialCurve`, its base the arm's) with ``n`` links.
+
+    Parameters
+    ----------
+    curve : SpatialCurve
+    n : int
+        Links, at least 1.
+    method : {"seed", "linear", "iterated", "nonlinear"}
+    nlp : NonlinearFit3, optional
+        The nonlinear fit's NLP for ``n`` links (built here when not given; reuse it across frames).
+
+    Raises
+    ------
+    ValueError
+        An unknown method, n < 1, or an ``nlp`` for another n.
+    PlanningError
+        The nonlinear fit's IPOPT fails.
+    """
+    if method not in FIT_METHODS3:
+        raise ValueError(f"method: expected one of {', '.join(FIT_METHODS3)}, found {method!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n: expected an integer >= 1, found {n!r}")
+    L, base, F0 = curve.length, curve.origin, curve.frame
+    t0 = time.perf_counter()
+    tgt = _targets(curve, n)
+    q = seed_angles(curve, n)
+    iters = 0
+    if method == "linear":
+        q, iters = q + linearized_step(q, tgt, base, F0, L), 1
+    elif method == "iterated":
+        for iters in range(1, ITERATED_MAX + 1):
+            eps = linearized_step(q, tgt, base, F0, L)
+            q = q + eps
+            if np.max(np.abs(eps)) < ITERATED_TOL:
+                break
+    elif method == "nonlinear":
+        if nlp is None:
+            nlp = NonlinearFit3(n)
+        elif nlp.n != n:
+            raise ValueError(f"nlp: built for {nlp.n} links, asked for {n}")
+        X, _, iters = nlp.solve(tgt, base, L, joints_from_angles(q, base, F0, L)[1:])
+        q = angles_from_joints(np.vstack([base, X]), F0)
+    P = joints_from_angles(q, base, F0, L)
+    dev = float(np.max(np.linalg.norm(tgt - P[1:], axis=1)))
+    return SpatialFit(method, q, P, fit_error(P, tgt), dev, iters, time.perf_counter() - t0)
