@@ -62,10 +62,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import interrupt
+from .certify import tube_wall_distance
+from .curve3 import lipschitz_minimum
 from .errors import PlanningError
+from .obstacle3 import nearest_distance
 
 __all__ = ["SpatialFit", "FIT_METHODS3", "joint_frames", "joints_from_angles", "angles_from_tangents",
-           "angles_from_joints", "seed_angles", "fit_error", "linearized_step", "fit_curve", "NonlinearFit3"]
+           "angles_from_joints", "seed_angles", "fit_error", "linearized_step", "fit_curve", "NonlinearFit3",
+           "Polyline", "arm_clearance"]
 
 #: The spatial fitting methods, cheapest first.
 FIT_METHODS3 = ("seed", "linear", "iterated", "nonlinear")
@@ -324,3 +328,45 @@ def fit_curve(curve, n, method, nlp=None) -> SpatialFit:
     P = joints_from_angles(q, base, F0, L)
     dev = float(np.max(np.linalg.norm(tgt - P[1:], axis=1)))
     return SpatialFit(method, q, P, fit_error(P, tgt), dev, iters, time.perf_counter() - t0)
+
+
+class Polyline:
+    """The arm's links as one curve of arc length: joints P (shape (n + 1, 3)) with links of equal
+    length, ``position(s)`` for s in [0, length] (straight between joints)."""
+
+    def __init__(self, joints):
+        self.joints = np.asarray(joints, dtype=float).reshape(-1, 3)
+        d = np.diff(self.joints, axis=0)
+        self.h = float(np.mean(np.linalg.norm(d, axis=1)))
+        self.n = d.shape[0]
+        self.length = self.n * self.h
+        self._u = d / self.h
+
+    def position(self, s):
+        """Points at arc lengths s (shape (m,)), shape (m, 3)."""
+        s = np.asarray(s, dtype=float).reshape(-1)
+        k = np.clip(np.floor(s / self.h).astype(int), 0, self.n - 1)
+        return self.joints[k] + (s - k * self.h)[:, None] * self._u[k]
+
+
+def arm_clearance(joints, obstacles=(), tunnels=(), floor=math.inf, tol=1e-10, per_link=8):
+    """A certified lower bound of the links' distance from the obstacles and every tube's wall.
+
+    The links (joints shape (n + 1, 3), equal lengths) are one polyline of arc length
+    (:class:`Polyline`); the distance to the obstacles and the walls together (a closed set) is
+    bounded between samples by :func:`snakeopt.curve3.lipschitz_minimum` with curvature 0 (a link is
+    straight). Its first samples are ``per_link`` a link, the joints among them, and every interval
+    it halves stays within one link, so the second-order bound holds on each. Within ``tol`` of the
+    true minimum wherever that is below ``floor``; inf without obstacles and tunnels.
+    """
+    obstacles, tunnels = tuple(obstacles), tuple(tunnels)
+    if not obstacles and not tunnels:
+        return math.inf
+    arm = Polyline(joints)
+
+    def fn(X):
+        d = [nearest_distance(obstacles, X)] if obstacles else []
+        d += [tube_wall_distance(t, X) for t in tunnels]
+        return np.min(d, axis=0)
+
+    return lipschitz_minimum(arm, fn, 0.0, arm.length, floor, tol, n0=per_link * arm.n, kappa=0.0)[0]

@@ -125,3 +125,32 @@ def test_bad_arguments_and_a_failed_solve_are_refused():
     targets = np.full((4, 3), np.nan)
     with pytest.raises(PlanningError, match="nonlinear fit of 4 links: IPOPT"):
         nlp.solve(targets, np.zeros(3), 1.0, np.zeros((4, 3)))
+
+
+def _segment_distance(p, a, b):
+    """The distance from the point p to the segment [a, b] (closed form)."""
+    t = np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + t * (b - a))))
+
+
+def test_the_arms_clearance_is_the_exact_distance_of_its_links():
+    """Against the closed-form point-segment distance from a sphere's centre (less its radius), for
+    random arms near it, the nearest point inside a link or at a joint; and a straight tube: an arm
+    down its axis clears the wall by width / 2, one that leaves through it by 0."""
+    from snakeopt.fitting3 import arm_clearance
+    from snakeopt.obstacle3 import Sphere
+    from snakeopt.tunnel3 import SpatialTunnel, line
+
+    rng = np.random.default_rng(7)
+    ball = Sphere([0.3, 0.5, 0.1], 0.08)
+    for _ in range(20):
+        q = rng.uniform(-0.6, 0.6, (6, 2))
+        P = joints_from_angles(q, np.array([0.0, 0.0, 0.0]), planar_frame(0.5), 1.0)
+        want = min(_segment_distance(ball.center, P[k], P[k + 1]) for k in range(6)) - 0.08
+        assert math.isclose(arm_clearance(P, (ball,)), want, rel_tol=0, abs_tol=1e-9)
+    tube = SpatialTunnel([0.0, 0.0, 0.2], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], 0.1, (line(0.5),))
+    axis = np.array([[0.0, 0.0, 0.25 + 0.1 * k] for k in range(4)])
+    assert math.isclose(arm_clearance(axis, (), (tube,)), 0.05, rel_tol=0, abs_tol=1e-9)
+    out = axis + np.outer(np.arange(4), [0.04, 0.0, 0.0])  # its second link crosses the wall at x = 0.05
+    assert arm_clearance(out, (), (tube,)) <= 1e-9
+    assert arm_clearance(axis) == math.inf
