@@ -66,10 +66,11 @@ from .certify import tube_wall_distance
 from .curve3 import lipschitz_minimum
 from .errors import PlanningError
 from .obstacle3 import nearest_distance
+from .tunnel3 import nearest_on_curve
 
 __all__ = ["SpatialFit", "FIT_METHODS3", "joint_frames", "joints_from_angles", "angles_from_tangents",
            "angles_from_joints", "seed_angles", "fit_error", "linearized_step", "fit_curve", "NonlinearFit3",
-           "Polyline", "arm_clearance"]
+           "Polyline", "arm_clearance", "ConstrainedFit3", "constrained_fit"]
 
 #: The spatial fitting methods, cheapest first.
 FIT_METHODS3 = ("seed", "linear", "iterated", "nonlinear")
@@ -370,3 +371,194 @@ def arm_clearance(joints, obstacles=(), tunnels=(), floor=math.inf, tol=1e-10, p
         return np.min(d, axis=0)
 
     return lipschitz_minimum(arm, fn, 0.0, arm.length, floor, tol, n0=per_link * arm.n, kappa=0.0)[0]
+
+
+#: Points a link is sampled at for its rows (both ends among them), and the rows a link
+#: keeps (its nearest features): the constrained fit's.
+LINK_SAMPLES = 9
+LINK_PLANES = 2
+#: Most re-linearizations of the constrained fit.
+CONSTRAINED_ROUNDS = 20
+
+
+class ConstrainedFit3:
+    """The obstacle-constrained fit's NLP for ``n`` links: eq 32 over the joints under the link
+    lengths and, per link, :data:`LINK_PLANES` rows n . ((1 - t) P_{j-1} + t P_j) >= c: the link's point
+    at the fraction t (its nearest to a feature) on the far side of a plane ``c`` off the feature.
+    Unused slots are 0 >= -1."""
+
+    def __init__(self, n, planes=LINK_PLANES):
+        self.n, self.planes = int(n), int(planes)
+        k = self.planes
+        X, tgt, base, h = ca.MX.sym("X", 3 * n), ca.MX.sym("tgt", 3 * n), ca.MX.sym("base", 3), ca.MX.sym("h")
+        H = ca.MX.sym("H", 5, n * k)  # (normal, offset, t) of plane slot s of link j in column s n + j
+        P = ca.reshape(X, 3, n)
+        prev = ca.horzcat(base, P[:, : n - 1])
+        d = P - prev
+        g = [((d[0, :] ** 2 + d[1, :] ** 2 + d[2, :] ** 2) / h**2 - 1).T]
+        A, B = ca.horzcat(*[prev] * k), ca.horzcat(*[P] * k)
+        t = ca.repmat(H[4, :], 3, 1)
+        E = (1 - t) * A + t * B
+        g.append((H[0, :] * E[0, :] + H[1, :] * E[1, :] + H[2, :] * E[2, :] - H[3, :]).T)
+        self._lbg = np.r_[np.zeros(n), np.zeros(n * k)]
+        self._ubg = np.r_[np.zeros(n), np.full(n * k, np.inf)]
+        nlp = {"x": X, "p": ca.vertcat(tgt, base, h, ca.vec(H)), "f": 0.5 * ca.sumsqr(X - tgt), "g": ca.vertcat(*g)}
+        opts = {"print_time": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.acceptable_iter": 0,
+                "ipopt.max_iter": 500, "ipopt.mu_init": 1e-4, "expand": True}
+        self._solver = ca.nlpsol("fit3_constrained", "ipopt", nlp, opts)
+
+    def solve(self, targets, base, length, x0, planes):
+        """Joints P_1..P_n (shape (n, 3)) and IPOPT's iterations, from ``x0`` (shape (n, 3)), under the
+        rows ``planes`` (shape (n, planes, 5): normal, offset, t).
+
+        Raises
+        ------
+        PlanningError
+            IPOPT does not converge.
+        """
+        n = self.n
+        H = np.transpose(np.asarray(planes, dtype=float), (1, 0, 2)).reshape(n * self.planes, 5).T
+        out = self._solver(x0=np.asarray(x0, dtype=float).reshape(-1), lbg=self._lbg, ubg=self._ubg,
+                           p=np.concatenate([np.asarray(targets, dtype=float).reshape(-1),
+                                             np.asarray(base, dtype=float), [length / n], H.reshape(-1, order="F")]))
+        interrupt.check()
+        st = self._solver.stats()
+        if not st["success"]:
+            g = np.array(out["g"]).ravel()
+            viol = float(np.max(np.maximum(self._lbg - g, g - self._ubg)))
+            raise PlanningError(f"constrained fit of {n} links: IPOPT {st['return_status']} after "
+                                f"{st['iter_count']} iterations (constraint violation {viol:.3e}); fewer links "
+                                f"or a larger clearance of the backbone may help")
+        return np.array(out["x"]).reshape(n, 3), int(st["iter_count"])
+
+
+def _wall_distance(tunnel, X):
+    """(|d - width / 2|, d, u): the distance of points X (shape (m, 3)) from the tube's side, their
+    distance d from the centreline and its nearest arc length u."""
+    d, u = nearest_on_curve(tunnel.centreline, X, 1e-12, tunnel.max_curvature)
+    return np.abs(d - tunnel.width / 2), d, u
+
+
+def _distance(kind, o, X):
+    return o.signed_distance(X) if kind == "obstacle" else _wall_distance(o, X)[0]
+
+
+def _nearest_fractions(P, j, kind, o, lo, hi, iterations=60):
+    """The fractions t in [lo, hi] (shape (m,)) of links j (shape (m,)) of joints P where each is
+    nearest the feature: golden-section search on all of them at once (the distance along a link is
+    unimodal near its minimum), to 0.618^iterations of the bracket."""
+    A, B = P[j], P[j + 1]
+
+    def dist(t):
+        return _distance(kind, o, (1 - t)[:, None] * A + t[:, None] * B)
+
+    g = (math.sqrt(5) - 1) / 2
+    c, d = hi - g * (hi - lo), lo + g * (hi - lo)
+    fc, fd = dist(c), dist(d)
+    for _ in range(iterations):
+        left = fc < fd
+        hi, lo = np.where(left, d, hi), np.where(left, lo, c)
+        c_new, d_new = hi - g * (hi - lo), lo + g * (hi - lo)
+        # one of the two inner points is kept (golden ratio); evaluate the other
+        t_new = np.where(left, c_new, d_new)
+        f_new = dist(t_new)
+        fc, fd, c, d = (np.where(left, f_new, fd), np.where(left, fc, f_new), np.where(left, c_new, d),
+                        np.where(left, c, d_new))
+    return 0.5 * (lo + hi)
+
+
+def _link_planes(P, obstacles, tunnels, clear, planes=LINK_PLANES):
+    """Rows (shape (n, planes, 5): normal, offset, t) of the links of joints P: for each link its
+    ``planes`` nearest features (obstacles, tube walls), each at the link's point x nearest it (the
+    fraction t along the link: the best of LINK_SAMPLES samples, refined by golden-section search
+    between its neighbours) the plane ``clear`` off the feature's point y nearest x, its normal the
+    feature's outward normal there (x - y, turned where x is inside an obstacle). A wall's side is the
+    link's ends': a link with an end inside a tube is held inside it (normal toward the centreline;
+    a chord that cuts the inside of a bend has its middle beyond the wall), one with both ends
+    outside, outside."""
+    n = P.shape[0] - 1
+    w = np.linspace(0.0, 1.0, LINK_SAMPLES)
+    X = (P[:-1, None, :] * (1 - w)[None, :, None] + P[1:, None, :] * w[None, :, None]).reshape(-1, 3)
+    out = np.tile([0.0, 0.0, 0.0, -1.0, 0.0], (n, planes, 1))
+    features = [("obstacle", o) for o in obstacles] + [("wall", t) for t in tunnels]
+    if not features:
+        return out
+    dist = np.stack([_distance(kind, o, X) for kind, o in features]).reshape(len(features), n, LINK_SAMPLES)
+    near = np.argmin(dist, axis=2)  # (features, n): each feature's nearest sample of each link
+    order = np.argsort(np.min(dist, axis=2), axis=0)[:planes]  # (planes, n): each link's nearest features
+    step = 1.0 / (LINK_SAMPLES - 1)
+    for fi, (kind, o) in enumerate(features):
+        slots, links = np.nonzero(order == fi)
+        if links.size == 0:
+            continue
+        w0 = w[near[fi, links]]
+        t = _nearest_fractions(P, links, kind, o, np.maximum(0.0, w0 - step), np.minimum(1.0, w0 + step))
+        x = (1 - t)[:, None] * P[links] + t[:, None] * P[links + 1]
+        better = _distance(kind, o, x) <= dist[fi, links, near[fi, links]]
+        t = np.where(better, t, w0)  # a sample at an end (or a kink) may be nearer than the search
+        x = (1 - t)[:, None] * P[links] + t[:, None] * P[links + 1]
+        if kind == "obstacle":
+            y = o.nearest_points(x)
+            v = (x - y) * np.where(o.signed_distance(x) >= 0, 1.0, -1.0)[:, None]
+        else:
+            _, d, u = _wall_distance(o, x)
+            c = o.centreline.position(u)
+            e = (x - c) / np.maximum(d, 1e-300)[:, None]
+            y = c + 0.5 * o.width * e
+            ends = _wall_distance(o, np.vstack([P[links], P[links + 1]]))[1].reshape(2, -1)
+            inside = np.min(ends, axis=0) < o.width / 2
+            v = np.where(inside[:, None], -e, e)
+        nv = np.linalg.norm(v, axis=1)
+        ok = nv > 1e-14
+        normal = v[ok] / nv[ok, None]
+        out[links[ok], slots[ok]] = np.column_stack([normal, np.einsum("ij,ij->i", normal, y[ok]) + clear, t[ok]])
+    return out
+
+
+def constrained_fit(curve, n, obstacles=(), tunnels=(), radius=0.0, margin=1e-6, start=None,
+                    nlp=None) -> tuple[SpatialFit, bool]:
+    """The fit of eq 32 whose links keep ``radius + margin`` from the obstacles and tube walls.
+
+    From the nonlinear fit (``start``: its SpatialFit, made here when not given): where that is clear
+    it is the answer. Else the links' half-spaces (:func:`_link_planes`) are taken at the current
+    joints (each link's point nearest a feature held off it: at convergence the rows' gradients are
+    those of the links' exact clearances, so the fit is a KKT point of the exact problem), the NLP
+    (:class:`ConstrainedFit3`) solved, and the rows taken again at its joints,
+    until the joints move less than 1e-10, at most :data:`CONSTRAINED_ROUNDS` times; the fit collides
+    where its certified clearance (:func:`arm_clearance`) is then below ``radius`` less 1e-9.
+
+    Returns
+    -------
+    fit : SpatialFit
+        method "constrained".
+    collides : bool
+        No collision-free arm was found in the rounds (``fit`` is the last round's).
+    """
+    t0 = time.perf_counter()
+    L, base, F0 = curve.length, curve.origin, curve.frame
+    tgt = _targets(curve, n)
+    start = fit_curve(curve, n, "nonlinear") if start is None else start
+    P = np.asarray(start.joints, dtype=float)
+    obstacles, tunnels = tuple(obstacles), tuple(tunnels)
+    iters = 0
+
+    def result(P, collides):
+        q = angles_from_joints(P, F0)
+        Pq = joints_from_angles(q, base, F0, L)
+        dev = float(np.max(np.linalg.norm(tgt - Pq[1:], axis=1)))
+        return SpatialFit("constrained", q, Pq, fit_error(Pq, tgt), dev, iters, time.perf_counter() - t0), collides
+
+    if arm_clearance(P, obstacles, tunnels, floor=radius + margin) >= radius + margin:
+        return result(P, False)
+    nlp = ConstrainedFit3(n) if nlp is None else nlp
+    for _ in range(CONSTRAINED_ROUNDS):
+        planes = _link_planes(P, obstacles, tunnels, radius + margin)
+        X, it = nlp.solve(tgt, base, L, P[1:], planes)
+        iters += it
+        P_new = np.vstack([base, X])
+        moved = float(np.max(np.abs(P_new - P)))
+        P = P_new
+        if moved < 1e-10:  # settled: clear, or no clear arm near (its rows hold it where it is)
+            break
+    return result(P, arm_clearance(P, obstacles, tunnels, floor=radius + margin) < radius - 1e-9)

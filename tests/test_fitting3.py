@@ -154,3 +154,78 @@ def test_the_arms_clearance_is_the_exact_distance_of_its_links():
     out = axis + np.outer(np.arange(4), [0.04, 0.0, 0.0])  # its second link crosses the wall at x = 0.05
     assert arm_clearance(out, (), (tube,)) <= 1e-9
     assert arm_clearance(axis) == math.inf
+
+
+def _bent_past_a_sphere():
+    """An arc (curvature 3, length 1) and a sphere inside its bend 0.02 from it at the middle of a
+    link of 6: the nonlinear fit's chord there passes 0.0123 from it."""
+    from snakeopt.obstacle3 import Sphere
+
+    c = SpatialCurve((HelixPiece(1.0, 3.0, 0.0, 0.0),), np.zeros(3), np.eye(3))
+    s = 0.5 + 1 / 12
+    R, x = c.pose(np.array([s]))
+    inward = -R[0][:, 0]  # toward the centre of curvature: t' = -kappa1 n2 ... here kappa1 = -3 sin 0 = 0, kappa2 = 3
+    inward = R[0][:, 0] if np.dot(c.position(np.array([s + 0.01]))[0] - x[0] - 0.01 * R[0][:, 2], R[0][:, 0]) > 0 \
+        else -R[0][:, 0]
+    return c, Sphere(x[0] + 0.07 * inward, 0.05)
+
+
+def test_the_constrained_fit_holds_its_links_off_a_sphere_where_the_nonlinear_fit_does_not():
+    """Against a second method: scipy's SLSQP over the joints under the link lengths and each link's
+    closed-form distance from the sphere (radius 0.015 + margin 1e-6), from the nonlinear fit. The
+    clearance binds (1e-9), the error G rises above the nonlinear fit's, and both methods agree."""
+    from scipy.optimize import minimize
+
+    from snakeopt.fitting3 import arm_clearance, constrained_fit
+
+    c, ball = _bent_past_a_sphere()
+    n, clear = 6, 0.015 + 1e-6
+    nl = fit_curve(c, n, "nonlinear")
+    assert 0.012 < arm_clearance(nl.joints, (ball,)) < 0.013
+    fit, collides = constrained_fit(c, n, (ball,), radius=0.015, start=nl)
+    assert not collides and fit.method == "constrained"
+    assert math.isclose(arm_clearance(fit.joints, (ball,)), clear, rel_tol=0, abs_tol=1e-9)
+    assert fit.error > nl.error
+    tgt = c.position(np.arange(1, n + 1) / n)
+    h = 1.0 / n
+
+    def joints(x):
+        return np.vstack([np.zeros(3), x.reshape(n, 3)])
+
+    cons = [{"type": "eq", "fun": lambda x: np.linalg.norm(np.diff(joints(x), axis=0), axis=1) - h},
+            {"type": "ineq", "fun": lambda x: np.array([_segment_distance(ball.center, joints(x)[k], joints(x)[k + 1])
+                                                        for k in range(n)]) - ball.radius - clear}]
+    ref = minimize(lambda x: 0.5 * np.sum((x.reshape(n, 3) - tgt) ** 2), nl.joints[1:].reshape(-1),
+                   method="SLSQP", constraints=cons, options={"ftol": 1e-15, "maxiter": 500})
+    assert ref.success
+    assert math.isclose(fit.error, ref.fun, rel_tol=1e-6)
+    assert np.allclose(fit.joints[1:], ref.x.reshape(n, 3), atol=1e-5, rtol=0)
+    # an arm that is clear already is the nonlinear fit itself
+    same, collides = constrained_fit(c, n, (ball,), radius=0.01, start=nl)
+    assert not collides and np.allclose(same.joints, nl.joints, atol=1e-14, rtol=0)
+
+
+def test_the_constrained_fit_keeps_a_coarse_arm_inside_a_bent_tube():
+    """Five links along a tube of curvature 3 and width 0.03: the nonlinear fit's chords touch the
+    inner wall (sagitta 0.015); the constrained fit keeps every link 0.002 off both walls (its
+    certified clearance), its midpoints inside; in a tube narrower than the arm none is found."""
+    from snakeopt.fitting3 import arm_clearance, constrained_fit
+    from snakeopt.tunnel3 import SpatialTunnel, arc
+
+    tube = SpatialTunnel([0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], 0.03, (arc(1.0, 3.0, 0.4),))
+    c = tube.centreline
+    nl = fit_curve(c, 5, "nonlinear")
+    assert arm_clearance(nl.joints, (), (tube,)) < 0.002
+    fit, collides = constrained_fit(c, 5, (), (tube,), radius=0.002, start=nl)
+    assert not collides and arm_clearance(fit.joints, (), (tube,)) >= 0.002 - 1e-9
+    mid = 0.5 * (fit.joints[1:] + fit.joints[:-1])
+    d, _ = nearest_on_curve_of(tube, mid)
+    assert np.all(d < 0.015)
+    narrow, collides = constrained_fit(c, 5, (), (tube,), radius=0.016, start=nl)
+    assert collides and arm_clearance(narrow.joints, (), (tube,)) < 0.016
+
+
+def nearest_on_curve_of(tube, X):
+    from snakeopt.tunnel3 import nearest_on_curve
+
+    return nearest_on_curve(tube.centreline, X, 1e-12, tube.max_curvature)
