@@ -123,24 +123,25 @@ def angles_from_tangents(u, frame=np.eye(3)):
     """The joint angles (shape (n, 2)) whose links point along the unit vectors ``u`` (shape (n, 3)),
     each joint turning the frame of the link before it (the first: ``frame``) without roll."""
     u = np.asarray(u, dtype=float).reshape(-1, 3)
-    u = (u / np.linalg.norm(u, axis=1, keepdims=True)).tolist()
-    # the chain in plain floats (a numpy call per 3x3 product costs more than the product)
-    (e1, e2, e3) = (list(col) for col in np.asarray(frame, dtype=float).reshape(3, 3).T)  # F's columns
-    q = np.empty((len(u), 2))
-    asin, atan2, cos, sin = math.asin, math.atan2, math.cos, math.sin
-    for k, (x, y, z) in enumerate(u):
-        w0 = e1[0] * x + e1[1] * y + e1[2] * z
-        w1 = e2[0] * x + e2[1] * y + e2[2] * z
-        w2 = e3[0] * x + e3[1] * y + e3[2] * z
-        b = asin(min(1.0, max(-1.0, w0)))
-        a = atan2(-w1, w2)
-        q[k, 0], q[k, 1] = a, b
-        ca_, sa, cb, sb = cos(a), sin(a), cos(b), sin(b)
-        # F Rx(a): n2' = c n2 + s n3, n3' = -s n2 + c n3; then Ry(b): n1'' = c n1 - s n3', n3'' = s n1 + c n3'
-        n2 = [ca_ * e2[i] + sa * e3[i] for i in range(3)]
-        n3 = [-sa * e2[i] + ca_ * e3[i] for i in range(3)]
-        e1, e2, e3 = [cb * e1[i] - sb * n3[i] for i in range(3)], n2, [sb * e1[i] + cb * n3[i] for i in range(3)]
-    return q
+    u = u / np.linalg.norm(u, axis=1, keepdims=True)
+    F = np.asarray(frame, dtype=float).reshape(3, 3)
+    # the chain in plain floats (a numpy call per 3x3 product costs more than the product). The
+    # turned frame has n1' = cos(b) n1 - sin(b) n3'' (n3'' = F Rx(a) e3), which is n1 less its
+    # component along the new link t' = sin(b) n1 + cos(b) n3'', normalized; n2' = t' x n1'
+    n1, n2, t = F[:, 0].tolist(), F[:, 1].tolist(), F[:, 2].tolist()
+    out = []
+    asin, atan2, sqrt = math.asin, math.atan2, math.sqrt
+    for x, y, z in u.tolist():
+        w0 = n1[0] * x + n1[1] * y + n1[2] * z
+        w1 = n2[0] * x + n2[1] * y + n2[2] * z
+        w2 = t[0] * x + t[1] * y + t[2] * z
+        out.append((atan2(-w1, w2), asin(min(1.0, max(-1.0, w0)))))
+        p0, p1, p2 = n1[0] - w0 * x, n1[1] - w0 * y, n1[2] - w0 * z
+        r = 1.0 / sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+        n1 = [p0 * r, p1 * r, p2 * r]
+        n2 = [y * n1[2] - z * n1[1], z * n1[0] - x * n1[2], x * n1[1] - y * n1[0]]
+        t = [x, y, z]
+    return np.array(out, dtype=float).reshape(-1, 2)
 
 
 def angles_from_joints(P, frame=np.eye(3)):
@@ -245,6 +246,9 @@ class NonlinearFit3:
 
     def __init__(self, n):
         self.n = int(n)
+        #: the last fit's correction to its seed (shape (n, 2)) and multipliers: the next frame's warm
+        #: start (:func:`fit_curve`), or None
+        self.warm = None
         X, tgt, base, h = ca.MX.sym("X", 3 * n), ca.MX.sym("tgt", 3 * n), ca.MX.sym("base", 3), ca.MX.sym("h")
         P = ca.reshape(X, 3, n)
         d = P - ca.horzcat(base, P[:, : n - 1])
@@ -293,7 +297,10 @@ def fit_curve(curve, n, method, nlp=None) -> SpatialFit:
         Links, at least 1.
     method : {"seed", "linear", "iterated", "nonlinear"}
     nlp : NonlinearFit3, optional
-        The nonlinear fit's NLP for ``n`` links (built here when not given; reuse it across frames).
+        The nonlinear fit's NLP for ``n`` links (built here when not given). Reused across the frames
+        of a maneuver it starts each fit warm: from this frame's seed plus the last fit's correction
+        to its seed (the material slides along the backbone between frames, the corrections change
+        slowly), with the last fit's multipliers.
 
     Raises
     ------
@@ -324,8 +331,12 @@ def fit_curve(curve, n, method, nlp=None) -> SpatialFit:
             nlp = NonlinearFit3(n)
         elif nlp.n != n:
             raise ValueError(f"nlp: built for {nlp.n} links, asked for {n}")
-        X, _, iters = nlp.solve(tgt, base, L, joints_from_angles(q, base, F0, L)[1:])
+        seed, lam0 = q, None
+        if nlp.warm is not None:
+            q, lam0 = seed + nlp.warm[0], nlp.warm[1]
+        X, lam, iters = nlp.solve(tgt, base, L, joints_from_angles(q, base, F0, L)[1:], lam0)
         q = angles_from_joints(np.vstack([base, X]), F0)
+        nlp.warm = (q - seed, lam)
     P = joints_from_angles(q, base, F0, L)
     dev = float(np.max(np.linalg.norm(tgt - P[1:], axis=1)))
     return SpatialFit(method, q, P, fit_error(P, tgt), dev, iters, time.perf_counter() - t0)

@@ -229,3 +229,23 @@ def nearest_on_curve_of(tube, X):
     from snakeopt.tunnel3 import nearest_on_curve
 
     return nearest_on_curve(tube.centreline, X, 1e-12, tube.max_curvature)
+
+
+def test_a_reused_nonlinear_fit_starts_warm_and_ends_where_a_cold_one_does():
+    """The NLP keeps the last fit's correction to its seed and multipliers: the next frame's fit
+    starts from them and reaches the cold fit's optimum (joints 1e-9) in no more iterations."""
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(0, 2, 6), rng.normal(0, 2, 6)
+
+    def frame(d):
+        return SpatialCurve((ModalPiece3(FAM, a, b, 0.6 - d), HelixPiece(0.4 + d, 4.0, 3.0, 0.2)),
+                            np.array([0.1, 0.2, 0.3]), planar_frame(0.3))
+
+    nlp = NonlinearFit3(40)
+    assert nlp.warm is None
+    fit_curve(frame(0.0), 40, "nonlinear", nlp)
+    assert nlp.warm is not None and nlp.warm[0].shape == (40, 2)
+    warm = fit_curve(frame(0.01), 40, "nonlinear", nlp)
+    cold = fit_curve(frame(0.01), 40, "nonlinear")
+    assert np.allclose(warm.joints, cold.joints, atol=1e-9, rtol=0)
+    assert warm.iterations <= cold.iterations
