@@ -321,8 +321,39 @@ def _synthesis_rows(quick):
 
 
 def _extra_rows(quick):
-    """The predictor's saving (velocity.py's sensitivities) and fitting against the number of links."""
-    return _predictor_rows(quick) + _fitting_rows(quick)
+    """The predictor's saving (velocity.py's sensitivities) and fitting against the number of links,
+    in the plane and in space."""
+    return _predictor_rows(quick) + _fitting_rows(quick) + _spatial_fitting_rows(quick)
+
+
+def _spatial_fitting_rows(quick=False):
+    """The universal-joint arm's fits (:mod:`snakeopt.fitting3`) against n on 6 consecutive frames of
+    a helical tunnel's insertion: the nonlinear fit warm (its NLP reused from frame to frame, cold on
+    the first) and the linearized fit."""
+    from .fitting3 import NonlinearFit3, fit_curve
+    from .modes import mode_family
+    from .planner3 import SpatialProblem, plan3
+    from .tunnel3 import SpatialTunnel, helix, line
+
+    tunnel = SpatialTunnel([0.05, 0.1, 0.45], [0.2, 0.3, 1.0], [1.0, 0.0, 0.0], 0.05,
+                           (line(0.05), helix(0.35, 8.0, 6.0, 0.5), line(0.05)))
+    hp = SpatialProblem(1.0, 30.0, np.zeros(3), np.eye(3), tunnel, (), mode_family("fourier", 6), 0.01, 6,
+                        (0.2, 0.25))
+    frames = [f.curve for f in plan3(hp, certify=False)]
+    rows = []
+    for n in (10, 100, 1000) if quick else (10, 100, 1000, 10000):
+        nlp = NonlinearFit3(n)
+        cold = fit_curve(frames[0], n, "nonlinear", nlp).seconds
+        warm = [fit_curve(c, n, "nonlinear", nlp) for c in frames[1:]]
+        lin = [fit_curve(c, n, "linear").seconds for c in frames[1:]]
+        ms = 1e3 * float(np.median([w.seconds for w in warm]))
+        rows.append({"what": f"spatial nonlinear fit, n = {n}, warm, {np.mean([w.iterations for w in warm]):.1f} "
+                             f"iterations (cold {1e3 * cold:.1f} ms)", "median_ms": ms,
+                     "max_ms": 1e3 * max(w.seconds for w in warm),
+                     "target": "<= 500 ms warm" if n == 10000 else "", "ratio": None})
+        rows.append({"what": f"spatial linearized fit (eq 33 in space), n = {n}", "median_ms": 1e3 * float(np.median(lin)),
+                     "max_ms": 1e3 * max(lin), "target": "", "ratio": None})
+    return rows
 
 
 def _predictor_rows(quick=False):

@@ -174,6 +174,13 @@ def _hat_blocks(v):
                      np.stack([-v[:, 1], v[:, 0], z], -1)], -2)
 
 
+def _block_diagonal(blocks):
+    """The sparse block-diagonal matrix of ``blocks`` (shape (n, r, c)), shape (n r, n c)."""
+    n, r, c = blocks.shape
+    k, i, j = np.meshgrid(np.arange(n), np.arange(r), np.arange(c), indexing="ij")
+    return sp.csc_matrix((blocks.reshape(-1), ((k * r + i).reshape(-1), (k * c + j).reshape(-1))), shape=(n * r, n * c))
+
+
 def linearized_step(q, targets, base=np.zeros(3), frame=np.eye(3), length=1.0):
     """One linearized fit (eq 33 in space, module notes): the Gauss-Newton step eps (shape (n, 2)) of
     eq 32 at the angles ``q`` (shape (n, 2)) toward ``targets`` (shape (n, 3)), solved in O(n)."""
@@ -187,8 +194,8 @@ def linearized_step(q, targets, base=np.zeros(3), frame=np.eye(3), length=1.0):
     b = np.einsum("kij,kj->ki", F[:-1] @ _rx(q[:, 0]), np.tile([0.0, 1.0, 0.0], (n, 1)))  # F_{k-1} Rx e2
     I3n = sp.identity(3 * n, format="csc")
     D = sp.kron(sp.identity(n) - sp.eye(n, k=-1), sp.identity(3), format="csc")
-    T = sp.block_diag(list(_hat_blocks(F[1:, :, 2])), format="csc")
-    W = sp.block_diag([np.stack([a[k], b[k]], axis=1) for k in range(n)], format="csc")
+    T = _block_diagonal(_hat_blocks(F[1:, :, 2]))
+    W = _block_diagonal(np.stack([a, b], axis=2))
     Z3, Z32, Z2 = sp.csc_matrix((3 * n, 3 * n)), sp.csc_matrix((3 * n, 2 * n)), sp.csc_matrix((2 * n, 2 * n))
     K = sp.bmat([[I3n, Z3, Z32, D.T, Z3],
                  [Z3, Z3, Z32, -h * T, D.T],
