@@ -45,7 +45,7 @@ from .problem3 import SpatialProblem
 from .solution3 import CLEARANCE_TOL3, KAPPA_RTOL as KAPPA_RTOL3, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3, SpatialFrame
 from .tunnel3 import SpatialTunnel, distance_bounds, nearest_on_curve
 
-__all__ = ["certify_frame", "frame_motion", "TOLERANCES", "certify3", "tube_wall_distance", "MOTION_SAMPLES", "SELF_CELLS"]
+__all__ = ["certify_frame", "frame_motion", "TOLERANCES", "certify3", "tube_wall_distance", "motion_rate", "MOTION_SAMPLES", "SELF_CELLS"]
 
 #: Limits a frame must meet, all scale-free: ``residual`` (positions in units of the manipulator
 #: length, angles in radians), ``interior_deviation`` (units of the length), ``clearance`` (units of
@@ -168,7 +168,7 @@ def _even_positions(curve, samples):
 MOTION_SAMPLES = 1025
 
 
-def _motion(curve, previous, ddepth, samples=MOTION_SAMPLES):
+def motion_rate(curve, previous, ddepth, samples=MOTION_SAMPLES):
     """The largest distance between a material point's positions on two backbones (``samples``
     even arc lengths over the whole length) per unit depth between them."""
     return float(np.max(np.linalg.norm(_even_positions(curve, samples) - _even_positions(previous, samples), axis=1))
@@ -307,7 +307,7 @@ def certify3(problem: SpatialProblem, frame: SpatialFrame, previous: SpatialFram
         own /= 2
     motion = 0.0
     if previous is not None and previous.depth != frame.depth:
-        motion = _motion(c, previous.curve, frame.depth - previous.depth)
+        motion = motion_rate(c, previous.curve, frame.depth - previous.depth)
     failures = []
     if not residual <= RESIDUAL_TOL:
         failures.append(f"end constraints off by {residual:.3e} (> {RESIDUAL_TOL:g})")

@@ -409,8 +409,10 @@ class SpatialExteriorNLP:
         H = Hu + Hu.T - np.diag(np.diag(Hu))
         free = np.arange(n) if planar else np.arange(2 * n)
         # with ``planar`` the out-of-plane rows (the end's x along the plane's normal, the tangent's
-        # component along it) do not depend on the free coefficients: they hold identically
-        rows = np.flatnonzero(np.any(J[:, free] != 0.0, axis=1)) if planar else np.arange(m)
+        # component along it) do not depend on the free coefficients (their Jacobian is rounding,
+        # 1e-12 of the largest row's, in a plane other than x3 = 0): they hold identically
+        big = np.max(np.abs(J[:, free]), axis=1)
+        rows = np.flatnonzero(big > 1e-12 * max(float(np.max(big)), 1e-300)) if planar else np.arange(m)
         Jf = J[np.ix_(rows, free)]
         K = np.block([[H[np.ix_(free, free)], Jf.T], [Jf, np.zeros((rows.size, rows.size))]])
         rhs = -np.concatenate([(np.array(grad).ravel() + J.T @ lam[:m])[free], g.ravel()[rows]])

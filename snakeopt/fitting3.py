@@ -18,7 +18,7 @@ is a turn about n1 too: a positive alpha follows a positive kappa1, as a positiv
 
 **The seed (eq 31)** puts every link along the backbone's tangent at its midpoint, t((2k - 1) h / 2):
 the angles that turn F_{k-1} onto a unit vector u are, with w = F_{k-1}^T u, beta = asin(w1) and
-alpha = atan2(-w2, w3) (:func:`angles_from_tangents`; |beta| < pi / 2 unless u is normal to t_{k-1}).
+alpha = atan2(-w2, w3) (:func:`angles_from_tangents`; |beta| < pi / 2 unless u = +-n1 of the frame before).
 
 **The linearized fit (eq 33 in space)** is one Gauss-Newton step of eq 32 in the 2n angles. A change
 eps of the angles turns frame k by the small rotation phi_k (world axes) with
@@ -182,8 +182,25 @@ def _block_diagonal(blocks):
 
 
 def linearized_step(q, targets, base=np.zeros(3), frame=np.eye(3), length=1.0):
-    """One linearized fit (eq 33 in space, module notes): the Gauss-Newton step eps (shape (n, 2)) of
-    eq 32 at the angles ``q`` (shape (n, 2)) toward ``targets`` (shape (n, 3)), solved in O(n)."""
+    """One linearized fit (eq 33 in space, module notes): the Gauss-Newton step of eq 32, in O(n).
+
+    Parameters
+    ----------
+    q : array_like, shape (n, 2)
+        The joint angles it steps from.
+    targets : array_like, shape (n, 3)
+        x(k h), k = 1..n.
+    base : array_like, shape (3,)
+    frame : array_like, shape (3, 3)
+        The base frame F_0.
+    length : float
+        The arm's length (h = length / n).
+
+    Returns
+    -------
+    eps : ndarray, shape (n, 2)
+        The step in (alpha, beta).
+    """
     q = _angles(q)
     n = q.shape[0]
     h = length / n
@@ -215,7 +232,7 @@ class SpatialFit:
     Attributes
     ----------
     method : str
-        One of :data:`FIT_METHODS3`.
+        One of :data:`FIT_METHODS3`, or "constrained" (:func:`constrained_fit`).
     q : ndarray, shape (n, 2)
         Joint angles (alpha, beta) in the frame of the link before (module notes).
     joints : ndarray, shape (n + 1, 3)
@@ -350,13 +367,26 @@ def fit_curve(curve, n, method, nlp=None) -> SpatialFit:
 
 
 class Polyline:
-    """The arm's links as one curve of arc length: joints P (shape (n + 1, 3)) with links of equal
-    length, ``position(s)`` for s in [0, length] (straight between joints)."""
+    """The arm's links as one curve of arc length, straight between joints.
+
+    Parameters
+    ----------
+    joints : array_like, shape (n + 1, 3)
+        P_0 .. P_n, every link of one length (to 1e-9 of it).
+
+    Raises
+    ------
+    ValueError
+        Fewer than two joints, or links of different lengths.
+    """
 
     def __init__(self, joints):
         self.joints = np.asarray(joints, dtype=float).reshape(-1, 3)
         d = np.diff(self.joints, axis=0)
-        self.h = float(np.mean(np.linalg.norm(d, axis=1)))
+        lengths = np.linalg.norm(d, axis=1)
+        if lengths.size == 0 or not np.all(np.abs(lengths - lengths.mean()) <= 1e-9 * lengths.mean()):
+            raise ValueError("joints: expected two or more joints with links of one length (to 1e-9 of it)")
+        self.h = float(lengths.mean())
         self.n = d.shape[0]
         self.length = self.n * self.h
         self._u = d / self.h
@@ -368,8 +398,20 @@ class Polyline:
         return self.joints[k] + (s - k * self.h)[:, None] * self._u[k]
 
 
-def arm_clearance(joints, obstacles=(), tunnels=(), floor=math.inf, tol=1e-10, per_link=8):
+def arm_clearance(joints, obstacles=(), tunnels=(), floor=math.inf, tol=1e-10, per_link=8) -> float:
     """A certified lower bound of the links' distance from the obstacles and every tube's wall.
+
+    Parameters
+    ----------
+    joints : array_like, shape (n + 1, 3)
+        The arm's joints, links of one length (:class:`Polyline`).
+    obstacles : sequence of :mod:`snakeopt.obstacle3` obstacles
+    tunnels : sequence of SpatialTunnel
+        Their walls: the side and the end rims (:func:`snakeopt.certify.tube_wall_distance`).
+    floor, tol : float
+        Exact to ``tol`` below ``floor`` (above it only a bound above ``floor``).
+    per_link : int
+        First samples a link.
 
     The links (joints shape (n + 1, 3), equal lengths) are one polyline of arc length
     (:class:`Polyline`); the distance to the obstacles and the walls together (a closed set) is
@@ -451,21 +493,43 @@ class ConstrainedFit3:
         return np.array(out["x"]).reshape(n, 3), int(st["iter_count"])
 
 
-def _wall_distance(tunnel, X):
-    """(|d - width / 2|, d, u): the distance of points X (shape (m, 3)) from the tube's side, their
-    distance d from the centreline and its nearest arc length u."""
-    d, u = nearest_on_curve(tunnel.centreline, X, 1e-12, tunnel.max_curvature)
-    return np.abs(d - tunnel.width / 2), d, u
-
-
 def _distance(kind, o, X):
-    return o.signed_distance(X) if kind == "obstacle" else _wall_distance(o, X)[0]
+    """A feature's distance at points X (shape (m, 3)): an obstacle's signed distance, a tube wall's
+    exact distance (its side and its end rims, :func:`snakeopt.certify.tube_wall_distance`)."""
+    return o.signed_distance(X) if kind == "obstacle" else tube_wall_distance(o, X)
+
+
+def _wall_row(tunnel, x, inside):
+    """(y, v) for points x (shape (m, 3)) near a tube's wall: the wall's point y nearest each and the
+    direction v the link is held along (zero where none: x on the centreline, where the side is width
+    / 2 away whichever way). The side's nearest point is c + (width / 2) e (c the centreline's
+    nearest point, e the unit vector from it to x), v = -e for a link held inside, e outside; past
+    an end (the nearest centreline point an end) the nearest point is on that end's rim circle and
+    v = x - y."""
+    d, u = nearest_on_curve(tunnel.centreline, x, 1e-12, tunnel.max_curvature)
+    R, c = tunnel.pose(u)
+    h = tunnel.width / 2
+    rel = x - c
+    axial = np.einsum("ij,ij->i", rel, R[:, :, 2])
+    radial = rel - axial[:, None] * R[:, :, 2]
+    rn = np.linalg.norm(radial, axis=1)
+    on_axis = rn <= 1e-12 * tunnel.width
+    e = radial / np.where(on_axis, 1.0, rn)[:, None]
+    y = c + h * e
+    v = np.where(inside[:, None], -e, e)
+    end = (u <= 1e-12) | (u >= tunnel.length - 1e-12)
+    v = np.where(end[:, None], x - y, v)  # the rim: held off the circle, from its nearest point
+    v = np.where(on_axis[:, None], 0.0, v)
+    return y, v
 
 
 def _nearest_fractions(P, j, kind, o, lo, hi, iterations=60):
     """The fractions t in [lo, hi] (shape (m,)) of links j (shape (m,)) of joints P where each is
     nearest the feature: golden-section search on all of them at once (the distance along a link is
-    unimodal near its minimum), to 0.618^iterations of the bracket."""
+    unimodal near its minimum): the bracket shrinks 0.618 a step, but the values of a quadratic
+    minimum tie within rounding about sqrt(eps) from it, so t is good to about 1e-8 (measured 5.7e-9
+    against the closed-form fraction of a point-segment distance); the row's value is second order
+    in that error."""
     A, B = P[j], P[j + 1]
 
     def dist(t):
@@ -486,6 +550,14 @@ def _nearest_fractions(P, j, kind, o, lo, hi, iterations=60):
     return 0.5 * (lo + hi)
 
 
+def _inside(tunnel, A, B):
+    """Whether each link from A to B (shapes (m, 3)) has an end inside the tube: within width / 2 of
+    a centreline point that is not an end (its nearest centreline point inside the tunnel)."""
+    d, u = nearest_on_curve(tunnel.centreline, np.vstack([A, B]), 1e-12, tunnel.max_curvature)
+    within = (d < tunnel.width / 2) & (u > 1e-12) & (u < tunnel.length - 1e-12)
+    return np.any(within.reshape(2, -1), axis=0)
+
+
 def _link_planes(P, obstacles, tunnels, clear, planes=LINK_PLANES):
     """Rows (shape (n, planes, 5): normal, offset, t) of the links of joints P: for each link its
     ``planes`` nearest features (obstacles, tube walls), each at the link's point x nearest it (the
@@ -494,7 +566,8 @@ def _link_planes(P, obstacles, tunnels, clear, planes=LINK_PLANES):
     feature's outward normal there (x - y, turned where x is inside an obstacle). A wall's side is the
     link's ends': a link with an end inside a tube is held inside it (normal toward the centreline;
     a chord that cuts the inside of a bend has its middle beyond the wall), one with both ends
-    outside, outside."""
+    outside, outside; past a tube's end the row holds the link off the end's rim (:func:`_wall_row`).
+    A row with no direction (a link point on a centreline) is left unused."""
     n = P.shape[0] - 1
     w = np.linspace(0.0, 1.0, LINK_SAMPLES)
     X = (P[:-1, None, :] * (1 - w)[None, :, None] + P[1:, None, :] * w[None, :, None]).reshape(-1, 3)
@@ -520,13 +593,7 @@ def _link_planes(P, obstacles, tunnels, clear, planes=LINK_PLANES):
             y = o.nearest_points(x)
             v = (x - y) * np.where(o.signed_distance(x) >= 0, 1.0, -1.0)[:, None]
         else:
-            _, d, u = _wall_distance(o, x)
-            c = o.centreline.position(u)
-            e = (x - c) / np.maximum(d, 1e-300)[:, None]
-            y = c + 0.5 * o.width * e
-            ends = _wall_distance(o, np.vstack([P[links], P[links + 1]]))[1].reshape(2, -1)
-            inside = np.min(ends, axis=0) < o.width / 2
-            v = np.where(inside[:, None], -e, e)
+            y, v = _wall_row(o, x, _inside(o, P[links], P[links + 1]))
         nv = np.linalg.norm(v, axis=1)
         ok = nv > 1e-14
         normal = v[ok] / nv[ok, None]
@@ -539,19 +606,43 @@ def constrained_fit(curve, n, obstacles=(), tunnels=(), radius=0.0, margin=1e-6,
     """The fit of eq 32 whose links keep ``radius + margin`` from the obstacles and tube walls.
 
     From the nonlinear fit (``start``: its SpatialFit, made here when not given): where that is clear
-    it is the answer. Else the links' half-spaces (:func:`_link_planes`) are taken at the current
-    joints (each link's point nearest a feature held off it: at convergence the rows' gradients are
-    those of the links' exact clearances, so the fit is a KKT point of the exact problem), the NLP
-    (:class:`ConstrainedFit3`) solved, and the rows taken again at its joints,
-    until the joints move less than 1e-10, at most :data:`CONSTRAINED_ROUNDS` times; the fit collides
-    where its certified clearance (:func:`arm_clearance`) is then below ``radius`` less 1e-9.
+    it is the answer. Else the links' rows (:func:`_link_planes`) are taken at the current joints
+    (each link's point nearest a feature held off it: at convergence the rows' gradients are those of
+    the links' exact clearances, so the fit is a KKT point of the exact problem), the NLP
+    (:class:`ConstrainedFit3`) solved, and the rows taken again at its joints, until the joints move
+    less than 1e-10, at most :data:`CONSTRAINED_ROUNDS` times.
+
+    Parameters
+    ----------
+    curve : SpatialCurve
+        The backbone; its start is the arm's base.
+    n : int
+        Links.
+    obstacles : sequence of :mod:`snakeopt.obstacle3` obstacles
+    tunnels : sequence of SpatialTunnel
+        Their walls (the side and the end rims).
+    radius : float
+        The arm's radius: a link nearer a feature than this collides.
+    margin : float
+        What the rows keep beyond ``radius``.
+    start : SpatialFit, optional
+        The nonlinear fit of the same curve and n.
+    nlp : ConstrainedFit3, optional
+        The NLP for n links (built here where needed).
 
     Returns
     -------
     fit : SpatialFit
-        method "constrained".
+        method "constrained"; its joints are the ones its angles give (eqs 28-29 in space).
     collides : bool
-        No collision-free arm was found in the rounds (``fit`` is the last round's).
+        The certified clearance (:func:`arm_clearance`) of ``fit``'s joints is below ``radius`` less
+        1e-9: no collision-free arm was found (``fit`` is the last round's). True at once, without a
+        solve, where a link is held inside a tube no wider than 2 (radius + margin).
+
+    Raises
+    ------
+    PlanningError
+        IPOPT fails on a round's NLP.
     """
     t0 = time.perf_counter()
     L, base, F0 = curve.length, curve.origin, curve.frame
@@ -561,14 +652,17 @@ def constrained_fit(curve, n, obstacles=(), tunnels=(), radius=0.0, margin=1e-6,
     obstacles, tunnels = tuple(obstacles), tuple(tunnels)
     iters = 0
 
-    def result(P, collides):
+    def result(P):
         q = angles_from_joints(P, F0)
         Pq = joints_from_angles(q, base, F0, L)
         dev = float(np.max(np.linalg.norm(tgt - Pq[1:], axis=1)))
+        collides = arm_clearance(Pq, obstacles, tunnels, floor=radius + margin) < radius - 1e-9
         return SpatialFit("constrained", q, Pq, fit_error(Pq, tgt), dev, iters, time.perf_counter() - t0), collides
 
     if arm_clearance(P, obstacles, tunnels, floor=radius + margin) >= radius + margin:
-        return result(P, False)
+        return result(P)
+    if any(t.width / 2 <= radius + margin and np.any(_inside(t, P[:-1], P[1:])) for t in tunnels):
+        return result(P)  # no link held inside that tube fits in it
     nlp = ConstrainedFit3(n) if nlp is None else nlp
     for _ in range(CONSTRAINED_ROUNDS):
         planes = _link_planes(P, obstacles, tunnels, radius + margin)
@@ -579,4 +673,4 @@ def constrained_fit(curve, n, obstacles=(), tunnels=(), radius=0.0, margin=1e-6,
         P = P_new
         if moved < 1e-10:  # settled: clear, or no clear arm near (its rows hold it where it is)
             break
-    return result(P, arm_clearance(P, obstacles, tunnels, floor=radius + margin) < radius - 1e-9)
+    return result(P)

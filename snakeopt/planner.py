@@ -225,10 +225,10 @@ class Planner:
             jobs = [(float(d), "insert") for d in depths]
             state = {}
             ready = {}  # frames solved ahead of their turn (the approach's goal)
+            ahead = 0  # the approach's path frames, which come first
             if pb.start is not None:
-                jobs = self._prepare_approach(jobs, state, ready)
+                jobs, ahead = self._prepare_approach(jobs, state, ready)
             total = len(jobs) * (2 if pb.schedule.returns else 1) - (1 if pb.schedule.returns else 0)
-            ahead = sum(1 for d, _ in jobs if d < 0)  # the approach's path frames come first
             prev_frame = None
             for k in range(ahead):
                 frame = self._certified(k, self.approach_frame(k, jobs[k][0], state), prev_frame, state)
@@ -279,7 +279,8 @@ class Planner:
         """The approach's frames ahead of the schedule's (``jobs``: (depth, phase) in order): the
         start shape checked, the first frame at depth 0 solved (the approach's goal, kept in
         ``ready``), the path of shapes between them found; returns the jobs with the approach's in
-        front (:mod:`snakeopt.approach`)."""
+        front and the number m of the path's frames (the goal's index; their depths are -R .. -R / m
+        for a path of length R, all 0 where R is 0) (:mod:`snakeopt.approach`)."""
         pb = self.problem
         start, self.start_fit_error = check_start(self)  # ProblemError (exit 2) before any NLP
         d0 = jobs[0][0]
@@ -309,7 +310,7 @@ class Planner:
             ahead += [(d0 * j / k, "approach") for j in range(k)]
         ready[m] = goal_frame
         state["approach"] = {"start": start, "goal": goal, "depth": None}
-        return ahead + jobs
+        return ahead + jobs, m
 
     def approach_frame(self, k, depth, state) -> Frame:
         """One frame of the approach's path (depth < 0): the whole arm from the base to the tip pose
@@ -529,7 +530,6 @@ class PlanarSteps:
 
     def __init__(self, planner, phases, start):
         self.planner, self.phases, self.start = planner, phases, start
-        self._solves = ()
 
     def cold(self, k, d):
         warm = dict(self.start)
@@ -546,11 +546,10 @@ class PlanarSteps:
         pass  # the warm starts carry the predictor's rates (Planner._base)
 
     def frame(self, k, d, state, seconds):
-        self._solves = state[1].get("solves", ())  # for the message of a failing certificate
         return replace(state[0], index=k, phase=self.phases[k])
 
-    def certified(self, k, frame, previous):
-        return self.planner._certified(k, frame, previous, {"solves": self._solves})
+    def certified(self, k, frame, previous, state):
+        return self.planner._certified(k, frame, previous, state[1])  # its solves: the failure's message
 
     def failed(self, k, d, exc, stage):
         if stage == "solve":

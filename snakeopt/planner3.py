@@ -40,7 +40,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .certify import _motion, certify3, tube_wall_distance
+from .certify import motion_rate, certify3, tube_wall_distance
 from .curve3 import HelixPiece, ModalPiece3, SpatialCurve, planar_frame, rotation_about_tangent
 from .errors import PlanningError, ProblemError
 from .exterior import initial_guess
@@ -290,7 +290,9 @@ class SpatialSteps:
 
         The guesses are solved without IPOPT's second try first (a guess that leads into an
         infeasible region takes 1-3 s to be told so, twice with the second try); only where none of
-        them is solved so are they tried again with it."""
+        them is solved so are they all tried again with it. So where some guess is solved without
+        it, a guess that needs the second try is not among those compared: the kept optimum is the
+        lowest of the first pass's."""
         pb, l = self.problem, self.problem.length - d
         found, last = [], None
         for fallback in (False, True):
@@ -322,7 +324,7 @@ class SpatialSteps:
 
     def rate(self, state_a, da, state_b, db):
         """The largest motion per unit depth between two states' backbones (129 samples)."""
-        return _motion(self.shape(state_b, db)[0], self.shape(state_a, da)[0], db - da, samples=129)
+        return motion_rate(self.shape(state_b, db)[0], self.shape(state_a, da)[0], db - da, samples=129)
 
     def accept(self, before, d0, state, d1):
         """The predictor's trends from the accepted step (none over a repeated depth)."""
@@ -343,7 +345,7 @@ class SpatialSteps:
                             between_coeffs1=tuple(betweens[i].coeffs1 for i in order),
                             between_coeffs2=tuple(betweens[i].coeffs2 for i in order))
 
-    def certified(self, k, frame, previous):
+    def certified(self, k, frame, previous, state):
         """The frame with its :func:`certify3` certificate (unless ``certify`` is off)."""
         if not self.certify:
             return frame

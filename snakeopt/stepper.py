@@ -4,8 +4,8 @@ A maneuver is a sequence of frames, one per insertion depth of the schedule. Eac
 warm from the one before it, and between any two frames the same things are checked, whatever
 the dimension:
 
-1. the first depth is solved cold (every first guess, the best kept), or taken as given (the
-   planar approach phase solves it ahead, as its goal);
+1. the first depth is solved cold (the dimension's first guesses, the best kept), or taken as given
+   (the planar approach phase solves it ahead, as its goal);
 2. every later depth is solved warm from the state before it; where ``halve`` is set, a warm step
    that fails is retried as two half steps (:func:`snakeopt.continuation.continue_in_depth`);
 3. a step whose motion stands out from the step before's (:func:`snakeopt.continuation.stands_out`)
@@ -24,8 +24,9 @@ What differs between the dimensions is in the *step model*, the object :func:`ma
 - ``accept(state_before, d0, state, d1)``: called once a step is accepted (before its frame);
 - ``frame(k, d, state, seconds) -> frame``: the frame of an accepted state (``seconds`` the time
   of the step's solves and screens);
-- ``certified(k, frame, previous) -> frame``: the frame with its certificate (``previous`` the frame
-  before it, or the one :func:`march` is given); raises PlanningError where it fails;
+- ``certified(k, frame, previous, state) -> frame``: the frame with its certificate (``previous`` the
+  frame before it, or the one :func:`march` is given; ``state`` the frame's, for the message of a
+  failure); raises PlanningError where it fails;
 - ``failed(k, d, exc, stage) -> PlanningError``: the error to raise for a failure ``exc`` of the
   solves (``stage`` "solve") or of the jump screen (``stage`` "screen") at step k;
 - ``motion_tol``: the certificate's motion tolerance (per unit depth), the screen's;
@@ -63,7 +64,7 @@ class StepModel(Protocol):
 
     def frame(self, k: int, d: float, state: Any, seconds: float) -> Any: ...
 
-    def certified(self, k: int, frame: Any, previous: Any) -> Any: ...
+    def certified(self, k: int, frame: Any, previous: Any, state: Any) -> Any: ...
 
     def failed(self, k: int, d: float, exc: PlanningError, stage: str) -> PlanningError: ...
 
@@ -116,6 +117,6 @@ def march(model: StepModel, depths: Sequence[float], k0: int = 0, first: Any = N
                 model.accept(last, d0, state, d)
         except PlanningError as exc:
             raise model.failed(k, d, exc, stage) from None
-        frame = model.certified(k, model.frame(k, d, state, time.perf_counter() - t0), previous)
+        frame = model.certified(k, model.frame(k, d, state, time.perf_counter() - t0), previous, state)
         yield frame
         previous, d0 = frame, d

@@ -145,7 +145,7 @@ def test_approach_velocities_match_central_differences(straight):
     pl = Planner(pb, certify=False)
     depths = pl.depths()
     st = {}
-    jobs = pl._prepare_approach([(float(d), "insert") for d in depths], st, {})
+    jobs, _ = pl._prepare_approach([(float(d), "insert") for d in depths], st, {})
     app = [d for d, ph in jobs if d < 0]
     k = len(app) // 2
     for j, d in enumerate(app[: k + 1]):
@@ -347,7 +347,7 @@ def test_reaching_another_shape_is_refused(straight):
     pb, _, _, _ = straight
     pl = Planner(pb, certify=False)
     st = {}
-    jobs = pl._prepare_approach([(float(d), "insert") for d in pl.depths()], st, {})
+    jobs, _ = pl._prepare_approach([(float(d), "insert") for d in pl.depths()], st, {})
     app = [d for d, _ in jobs if d < 0]
     for j, d in enumerate(app):
         pl.approach_frame(j, d, st)

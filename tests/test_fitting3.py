@@ -164,7 +164,7 @@ def _bent_past_a_sphere():
     c = SpatialCurve((HelixPiece(1.0, 3.0, 0.0, 0.0),), np.zeros(3), np.eye(3))
     s = 0.5 + 1 / 12
     R, x = c.pose(np.array([s]))
-    inward = -R[0][:, 0]  # toward the centre of curvature: t' = -kappa1 n2 ... here kappa1 = -3 sin 0 = 0, kappa2 = 3
+    # toward the centre of curvature: the side of the tangent line the arc turns to
     inward = R[0][:, 0] if np.dot(c.position(np.array([s + 0.01]))[0] - x[0] - 0.01 * R[0][:, 2], R[0][:, 0]) > 0 \
         else -R[0][:, 0]
     return c, Sphere(x[0] + 0.07 * inward, 0.05)
@@ -221,8 +221,27 @@ def test_the_constrained_fit_keeps_a_coarse_arm_inside_a_bent_tube():
     mid = 0.5 * (fit.joints[1:] + fit.joints[:-1])
     d, _ = nearest_on_curve_of(tube, mid)
     assert np.all(d < 0.015)
+    assert math.isclose(arm_clearance(fit.joints, (), (tube,)), 0.002 + 1e-6, rel_tol=0, abs_tol=1e-9)  # binds
     narrow, collides = constrained_fit(c, 5, (), (tube,), radius=0.016, start=nl)
-    assert collides and arm_clearance(narrow.joints, (), (tube,)) < 0.016
+    assert collides and narrow.iterations == 0  # refused before any solve: no link fits in that tube
+
+
+def test_the_constrained_fit_holds_an_arm_that_enters_a_tube_off_its_rim():
+    """An arm entering a straight tube from below its entrance, bent by a sphere beside its way in:
+    the rows past the tube's end hold the links off the entrance's rim (not off a sphere around the
+    entrance point), and the fit is clear by radius + margin."""
+    from snakeopt.fitting3 import arm_clearance, constrained_fit
+    from snakeopt.obstacle3 import Sphere
+    from snakeopt.tunnel3 import SpatialTunnel, line
+
+    tube = SpatialTunnel([0.0, 0.0, 0.2], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], 0.1, (line(0.6),))
+    c = SpatialCurve((HelixPiece(0.8),), np.zeros(3), np.eye(3))  # along the axis from z = 0
+    ball = Sphere([0.04, 0.0, 0.1], 0.025)
+    nl = fit_curve(c, 8, "nonlinear")
+    assert arm_clearance(nl.joints, (ball,), (tube,)) < 0.02
+    for radius in (0.01, 0.02):
+        fit, collides = constrained_fit(c, 8, (ball,), (tube,), radius=radius, start=nl)
+        assert not collides and arm_clearance(fit.joints, (ball,), (tube,)) >= radius - 1e-9
 
 
 def nearest_on_curve_of(tube, X):

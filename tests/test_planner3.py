@@ -242,7 +242,7 @@ def test_a_cold_start_keeps_the_earliest_of_tied_optima():
 def test_the_motion_samples_each_backbone_once(monkeypatch):
     # the certificate's motion check keeps the even samples of the last backbones: a frame's are the
     # next frame's previous ones; the figures are those of a direct computation
-    from snakeopt.planner3 import _motion
+    from snakeopt.certify import motion_rate
 
     calls = []
     position = SpatialCurve.position
@@ -251,8 +251,8 @@ def test_the_motion_samples_each_backbone_once(monkeypatch):
     s = np.linspace(0.0, 1.0, 4097)
     direct = [np.max(np.linalg.norm(position(p, s) - position(q, s), axis=1)) / 0.1 for p, q in ((a, b), (b, c))]
     calls.clear()
-    assert _motion(b, a, 0.1) == direct[0] and _motion(b, a, -0.1) == direct[0]
-    assert _motion(c, b, 0.1) == direct[1]
+    assert motion_rate(b, a, 0.1) == direct[0] and motion_rate(b, a, -0.1) == direct[0]
+    assert motion_rate(c, b, 0.1) == direct[1]
     assert calls == [b, a, c]
 
 

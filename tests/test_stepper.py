@@ -47,7 +47,8 @@ class Toy:
         assert seconds >= 0.0
         return {"k": k, "d": d, "x": state["x"]}
 
-    def certified(self, k, frame, previous):
+    def certified(self, k, frame, previous, state):
+        assert state["x"] == frame["x"]  # the frame's own state
         self.certified_against.append(None if previous is None else previous["k"])
         return dict(frame, ok=True)
 
