@@ -208,7 +208,7 @@ def linearized_step(q, targets, base=np.zeros(3), frame=np.eye(3), length=1.0):
     P = np.asarray(base, dtype=float) + np.vstack([np.zeros((1, 3)), h * np.cumsum(F[1:, :, 2], axis=0)])
     r = np.asarray(targets, dtype=float).reshape(n, 3) - P[1:]
     a = F[:-1, :, 0]  # F_{k-1} e1
-    b = np.einsum("kij,kj->ki", F[:-1] @ _rx(q[:, 0]), np.tile([0.0, 1.0, 0.0], (n, 1)))  # F_{k-1} Rx e2
+    b = (F[:-1] @ _rx(q[:, 0]))[:, :, 1]  # F_{k-1} Rx(alpha_k) e2
     I3n = sp.identity(3 * n, format="csc")
     D = sp.kron(sp.identity(n) - sp.eye(n, k=-1), sp.identity(3), format="csc")
     T = _block_diagonal(_hat_blocks(F[1:, :, 2]))
@@ -636,8 +636,9 @@ def constrained_fit(curve, n, obstacles=(), tunnels=(), radius=0.0, margin=1e-6,
         method "constrained"; its joints are the ones its angles give (eqs 28-29 in space).
     collides : bool
         The certified clearance (:func:`arm_clearance`) of ``fit``'s joints is below ``radius`` less
-        1e-9: no collision-free arm was found (``fit`` is the last round's). True at once, without a
-        solve, where a link is held inside a tube no wider than 2 (radius + margin).
+        1e-9: no collision-free arm was found (``fit`` is the last round's). Without a solve where a
+        link is held inside a tube no wider than 2 (radius + margin): no arm keeps the margin there,
+        and ``fit`` is the nonlinear fit's.
 
     Raises
     ------
@@ -653,16 +654,17 @@ def constrained_fit(curve, n, obstacles=(), tunnels=(), radius=0.0, margin=1e-6,
     iters = 0
 
     def result(P):
+        # the fit of the joints' angles, and its certified clearance
         q = angles_from_joints(P, F0)
         Pq = joints_from_angles(q, base, F0, L)
         dev = float(np.max(np.linalg.norm(tgt - Pq[1:], axis=1)))
-        collides = arm_clearance(Pq, obstacles, tunnels, floor=radius + margin) < radius - 1e-9
-        return SpatialFit("constrained", q, Pq, fit_error(Pq, tgt), dev, iters, time.perf_counter() - t0), collides
+        fit = SpatialFit("constrained", q, Pq, fit_error(Pq, tgt), dev, iters, time.perf_counter() - t0)
+        return fit, arm_clearance(Pq, obstacles, tunnels, floor=radius + margin)
 
-    if arm_clearance(P, obstacles, tunnels, floor=radius + margin) >= radius + margin:
-        return result(P)
-    if any(t.width / 2 <= radius + margin and np.any(_inside(t, P[:-1], P[1:])) for t in tunnels):
-        return result(P)  # no link held inside that tube fits in it
+    fit, clear = result(P)
+    if clear >= radius + margin or any(t.width / 2 <= radius + margin and np.any(_inside(t, P[:-1], P[1:]))
+                                       for t in tunnels):
+        return fit, clear < radius - 1e-9  # clear already, or no link held inside that tube keeps the margin
     nlp = ConstrainedFit3(n) if nlp is None else nlp
     for _ in range(CONSTRAINED_ROUNDS):
         planes = _link_planes(P, obstacles, tunnels, radius + margin)
@@ -673,4 +675,5 @@ def constrained_fit(curve, n, obstacles=(), tunnels=(), radius=0.0, margin=1e-6,
         P = P_new
         if moved < 1e-10:  # settled: clear, or no clear arm near (its rows hold it where it is)
             break
-    return result(P)
+    fit, clear = result(P)
+    return fit, clear < radius - 1e-9
