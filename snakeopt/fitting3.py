@@ -70,7 +70,7 @@ from .tunnel3 import nearest_on_curve
 
 __all__ = ["SpatialFit", "FIT_METHODS3", "joint_frames", "joints_from_angles", "angles_from_tangents",
            "angles_from_joints", "seed_angles", "fit_error", "linearized_step", "fit_curve", "NonlinearFit3",
-           "Polyline", "arm_clearance", "ConstrainedFit3", "constrained_fit"]
+           "Polyline", "arm_clearance", "ConstrainedFit3", "constrained_fit", "fit_frames"]
 
 #: The spatial fitting methods, cheapest first.
 FIT_METHODS3 = ("seed", "linear", "iterated", "nonlinear")
@@ -677,3 +677,57 @@ def constrained_fit(curve, n, obstacles=(), tunnels=(), radius=0.0, margin=1e-6,
             break
     fit, clear = result(P)
     return fit, clear < radius - 1e-9
+
+
+def fit_frames(problem, frames, n, methods=FIT_METHODS3 + ("constrained",), radius=None):
+    """Every frame of a spatial plan fitted by each method, the NLPs built once and warm from frame
+    to frame: a tuple of {method: SpatialFit} (with "constrained" also {"collides": bool}), one per
+    frame.
+
+    Parameters
+    ----------
+    problem : SpatialProblem
+        Its obstacles and tunnels are what the constrained fit's links keep clear of.
+    frames : sequence of SpatialFrame
+        From :func:`snakeopt.planner3.plan3` (or a solution read back).
+    n : int
+        Links.
+    methods : sequence of str
+        Of :data:`FIT_METHODS3` and "constrained" (which needs "nonlinear": its start).
+    radius : float, optional
+        The arm's radius for the constrained fit (default: the problem's margin, the arm's body as
+        the certificate's self-distance check takes it).
+
+    Raises
+    ------
+    ValueError
+        An unknown method, or "constrained" without "nonlinear".
+    PlanningError
+        A nonlinear or constrained fit's IPOPT fails (the message names the frame).
+    """
+    methods = tuple(methods)
+    unknown = [m for m in methods if m not in FIT_METHODS3 + ("constrained",)]
+    if unknown:
+        raise ValueError(f"methods: expected of {', '.join(FIT_METHODS3)}, constrained; found {unknown[0]!r}")
+    if "constrained" in methods and "nonlinear" not in methods:
+        raise ValueError("methods: the constrained fit starts from the nonlinear fit: name both")
+    radius = problem.margin if radius is None else float(radius)
+    nonlinear = NonlinearFit3(n) if "nonlinear" in methods else None
+    constrained = None
+    out = []
+    for k, frame in enumerate(frames):
+        fits = {}
+        try:
+            for m in methods:
+                if m == "constrained":
+                    if constrained is None:
+                        constrained = ConstrainedFit3(n)
+                    fit, collides = constrained_fit(frame.curve, n, problem.obstacles, problem.tunnels, radius,
+                                                    start=fits["nonlinear"], nlp=constrained)
+                    fits[m], fits["collides"] = fit, collides
+                else:
+                    fits[m] = fit_curve(frame.curve, n, m, nonlinear if m == "nonlinear" else None)
+        except PlanningError as exc:
+            raise PlanningError(f"frame {k} (depth {frame.depth:.6g}): {exc}") from None
+        out.append(fits)
+    return tuple(out)

@@ -268,3 +268,43 @@ def test_a_reused_nonlinear_fit_starts_warm_and_ends_where_a_cold_one_does():
     cold = fit_curve(frame(0.01), 40, "nonlinear")
     assert np.allclose(warm.joints, cold.joints, atol=1e-9, rtol=0)
     assert warm.iterations <= cold.iterations
+
+
+def test_a_planar_library_problem_in_space_gives_the_planar_fits():
+    """s_bend embedded in space (x3 = 0), planned by the spatial planner: every frame's fits have
+    alpha = the planar fits' q of the planar planner's frame (1e-8: the two planners' backbones agree
+    to 1e-10) and beta = 0 (1e-12); the constrained fit keeps the arm's links the margin off the
+    obstacles and walls (certified) or says it collides."""
+    from snakeopt.fitting3 import arm_clearance, fit_frames
+    from snakeopt.planner import Planner
+    from snakeopt.planner3 import embed_problem, plan3, spatial_nlp
+    from snakeopt.problem import load_problem
+
+    pb = load_problem("s_bend").with_options(steps=3, depth=(0.1, 0.3))
+    sp = embed_problem(pb)
+    frames = plan3(sp, spatial_nlp(sp.family))
+    planar_frames = Planner(pb).plan().frames
+    n = 12
+    fits = fit_frames(sp, frames, n)
+    fitter = planar.Fitter(n)
+    for f3, f2, fr in zip(fits, planar_frames, frames):
+        for m in ("seed", "iterated", "nonlinear"):
+            if m == "seed":
+                want = planar.seed_angles(f2.curve, n)
+            else:
+                want = fitter.fit(f2.curve, m, pb.base_position, pb.base_heading).q
+            assert np.allclose(f3[m].q[:, 0], want, atol=1e-8, rtol=0), m
+            assert np.allclose(f3[m].q[:, 1], 0.0, atol=1e-12, rtol=0), m
+        clear = arm_clearance(f3["constrained"].joints, sp.obstacles, sp.tunnels)
+        assert f3["collides"] or clear >= sp.margin - 1e-9
+    # six links: in the last frame the nonlinear fit's links come 0.009 from the tube's wall, under
+    # the margin 0.01; the constrained fit holds them at the margin (its rows bind)
+    six = fit_frames(sp, frames, 6, methods=("nonlinear", "constrained"))[-1]
+    assert arm_clearance(six["nonlinear"].joints, sp.obstacles, sp.tunnels) < sp.margin
+    assert not six["collides"]
+    assert math.isclose(arm_clearance(six["constrained"].joints, sp.obstacles, sp.tunnels), sp.margin + 1e-6,
+                        rel_tol=0, abs_tol=1e-9)
+    with pytest.raises(ValueError, match="starts from the nonlinear fit"):
+        fit_frames(sp, frames, n, methods=("constrained",))
+    with pytest.raises(ValueError, match="found 'best'"):
+        fit_frames(sp, frames, n, methods=("best",))
