@@ -261,6 +261,19 @@ class SpatialFit:
             object.__setattr__(self, name, a)
 
 
+#: IPOPT options both fit NLPs share: the certificate's tolerances, no output.
+_FIT_IPOPT = {"print_time": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+              "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.acceptable_iter": 0, "expand": True}
+
+
+def _link_lengths(P, base, h):
+    """The n link-length equalities of joints P (CasADi, shape (3, n)) from ``base``, scaled:
+    |P_k - P_{k-1}|^2 / h^2 - 1, shape (n, 1); and the links' start joints P_0..P_{n-1}."""
+    prev = ca.horzcat(base, P[:, : P.shape[1] - 1])
+    d = P - prev
+    return ((d[0, :] ** 2 + d[1, :] ** 2 + d[2, :] ** 2) / h**2 - 1).T, prev
+
+
 class NonlinearFit3:
     """The nonlinear fit's IPOPT NLP for ``n`` links (module notes), built once and reused.
 
@@ -274,14 +287,9 @@ class NonlinearFit3:
         #: start (:func:`fit_curve`), or None
         self.warm = None
         X, tgt, base, h = ca.MX.sym("X", 3 * n), ca.MX.sym("tgt", 3 * n), ca.MX.sym("base", 3), ca.MX.sym("h")
-        P = ca.reshape(X, 3, n)
-        d = P - ca.horzcat(base, P[:, : n - 1])
-        g = ((d[0, :] ** 2 + d[1, :] ** 2 + d[2, :] ** 2) / h**2 - 1).T
+        g, _ = _link_lengths(ca.reshape(X, 3, n), base, h)
         nlp = {"x": X, "p": ca.vertcat(tgt, base, h), "f": 0.5 * ca.sumsqr(X - tgt), "g": g}
-        opts = {"print_time": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.acceptable_iter": 0,
-                "ipopt.max_iter": 300, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
-                "expand": True}
+        opts = {**_FIT_IPOPT, "ipopt.max_iter": 300, "ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6}
         self._solver = ca.nlpsol("fit3", "ipopt", nlp, opts)
 
     def solve(self, targets, base, length, x0, lam0=None):
@@ -453,9 +461,8 @@ class ConstrainedFit3:
         X, tgt, base, h = ca.MX.sym("X", 3 * n), ca.MX.sym("tgt", 3 * n), ca.MX.sym("base", 3), ca.MX.sym("h")
         H = ca.MX.sym("H", 5, n * k)  # (normal, offset, t) of plane slot s of link j in column s n + j
         P = ca.reshape(X, 3, n)
-        prev = ca.horzcat(base, P[:, : n - 1])
-        d = P - prev
-        g = [((d[0, :] ** 2 + d[1, :] ** 2 + d[2, :] ** 2) / h**2 - 1).T]
+        lengths, prev = _link_lengths(P, base, h)
+        g = [lengths]
         A, B = ca.horzcat(*[prev] * k), ca.horzcat(*[P] * k)
         t = ca.repmat(H[4, :], 3, 1)
         E = (1 - t) * A + t * B
@@ -463,10 +470,8 @@ class ConstrainedFit3:
         self._lbg = np.r_[np.zeros(n), np.zeros(n * k)]
         self._ubg = np.r_[np.zeros(n), np.full(n * k, np.inf)]
         nlp = {"x": X, "p": ca.vertcat(tgt, base, h, ca.vec(H)), "f": 0.5 * ca.sumsqr(X - tgt), "g": ca.vertcat(*g)}
-        opts = {"print_time": False, "show_eval_warnings": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.acceptable_iter": 0,
-                "ipopt.max_iter": 500, "ipopt.mu_init": 1e-4, "expand": True}
-        self._solver = ca.nlpsol("fit3_constrained", "ipopt", nlp, opts)
+        self._solver = ca.nlpsol("fit3_constrained", "ipopt", nlp, {**_FIT_IPOPT, "ipopt.max_iter": 500,
+                                                                    "ipopt.mu_init": 1e-4})
 
     def solve(self, targets, base, length, x0, planes):
         """Joints P_1..P_n (shape (n, 3)) and IPOPT's iterations, from ``x0`` (shape (n, 3)), under the
@@ -718,7 +723,7 @@ def fit_frames(problem, frames, n, methods=FIT_METHODS3 + ("constrained",), radi
     for k, frame in enumerate(frames):
         fits = {}
         try:
-            for m in methods:
+            for m in sorted(methods, key=lambda m: m == "constrained"):  # after its start, the nonlinear
                 if m == "constrained":
                     if constrained is None:
                         constrained = ConstrainedFit3(n)

@@ -304,6 +304,9 @@ def test_a_planar_library_problem_in_space_gives_the_planar_fits():
     assert not six["collides"]
     assert math.isclose(arm_clearance(six["constrained"].joints, sp.obstacles, sp.tunnels), sp.margin + 1e-6,
                         rel_tol=0, abs_tol=1e-9)
+    # named in either order (this one cold: the same optimum to the rows' settling, 1e-10 of a move)
+    either = fit_frames(sp, frames[-1:], 6, methods=("constrained", "nonlinear"))[0]
+    assert np.allclose(either["constrained"].joints, six["constrained"].joints, atol=1e-7, rtol=0)
     with pytest.raises(ValueError, match="starts from the nonlinear fit"):
         fit_frames(sp, frames, n, methods=("constrained",))
     with pytest.raises(ValueError, match="found 'best'"):
