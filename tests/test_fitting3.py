@@ -311,3 +311,23 @@ def test_a_planar_library_problem_in_space_gives_the_planar_fits():
         fit_frames(sp, frames, n, methods=("constrained",))
     with pytest.raises(ValueError, match="found 'best'"):
         fit_frames(sp, frames, n, methods=("best",))
+
+
+def test_the_fits_limits_bind(monkeypatch):
+    """The iterated fit stops at ITERATED_MAX steps, the constrained fit after CONSTRAINED_ROUNDS
+    rounds (its collides flag still by its certificate), and an arm of unequal links is refused."""
+    import snakeopt.fitting3 as F3
+
+    c, ball = _bent_past_a_sphere()
+    monkeypatch.setattr(F3, "ITERATED_MAX", 2)
+    assert fit_curve(c, 6, "iterated").iterations == 2
+    nl = fit_curve(c, 6, "nonlinear")
+    full, _ = F3.constrained_fit(c, 6, (ball,), radius=0.015, start=nl)
+    monkeypatch.setattr(F3, "CONSTRAINED_ROUNDS", 1)
+    one, collides = F3.constrained_fit(c, 6, (ball,), radius=0.015, start=nl)
+    assert one.iterations < full.iterations
+    assert collides == (F3.arm_clearance(one.joints, (ball,)) < 0.015 - 1e-9)
+    P = nl.joints.copy()
+    P[-1] += [0.0, 0.0, 1e-6]
+    with pytest.raises(ValueError, match="links of one length"):
+        F3.arm_clearance(P, (ball,))
