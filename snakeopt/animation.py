@@ -85,11 +85,12 @@ def render_frames(problem, solution, fit="nonlinear", dpi=80):
         plt.close(fig)
 
 
-def render_spatial_frames(problem, solution, dpi=80):
+def render_spatial_frames(problem, solution, fit="nonlinear", dpi=80):
     """As :func:`render_frames` for a spatial plan (a :class:`snakeopt.solution3.SpatialSolution` of
     a :class:`snakeopt.problem3.SpatialProblem`): the tube and obstacles drawn once in the fixed view
     :data:`snakeopt.plotting3.VIEW` on cube limits holding every frame, the backbone and its tip
-    drawn per frame."""
+    drawn per frame, and the discrete arm of ``fit`` (its joints and links) where the frames have
+    that fit."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -110,6 +111,10 @@ def render_spatial_frames(problem, solution, dpi=80):
         ax.set_title(f"{problem.name}: tunneling maneuver", parse_math=False)  # names are plain text
         (curve,) = ax.plot([], [], [], color="tab:red", lw=2.5, label="backbone", animated=True)
         (tip,) = ax.plot([], [], [], "o", color="tab:red", ms=4, animated=True)
+        has_fit = bool(frames[0].fits) and fit in frames[0].fits
+        (arm,) = ax.plot([], [], [], "-o", color="tab:blue", lw=1.0, ms=2.5, label=f"{fit} fit", animated=True)
+        if has_fit:
+            ax.legend(handles=[curve, arm], loc="lower left", fontsize=8)
         caption = ax.text2D(0.98, 0.98, "", transform=ax.transAxes, ha="right", va="top", fontsize=9,
                             animated=True, bbox={"fc": "white", "ec": "0.7", "alpha": 0.8})
         fig.tight_layout()
@@ -120,7 +125,10 @@ def render_spatial_frames(problem, solution, dpi=80):
             canvas.restore_region(background)
             curve.set_data_3d(x[:, 0], x[:, 1], x[:, 2])
             tip.set_data_3d(x[-1:, 0], x[-1:, 1], x[-1:, 2])
-            for a in (curve, tip):
+            if has_fit:
+                j = np.asarray(f.fits[fit].joints)
+                arm.set_data_3d(j[:, 0], j[:, 1], j[:, 2])
+            for a in (curve, tip, arm) if has_fit else (curve, tip):
                 ax.draw_artist(a)
             caption.set_text(f"depth {f.depth:.3f}   frame {k + 1}/{len(frames)}")
             ax.draw_artist(caption)
@@ -136,7 +144,7 @@ def animate(problem, solution, path, fit="nonlinear", fps=GIF_FPS, max_frames=GI
 
     Both files are written under temporary names and renamed when complete. Returns the paths written.
     A spatial plan (:class:`snakeopt.solution3.SpatialSolution`) is drawn by
-    :func:`render_spatial_frames` (it has no fit).
+    :func:`render_spatial_frames`.
     """
     from PIL import Image
 
@@ -148,7 +156,7 @@ def animate(problem, solution, path, fit="nonlinear", fps=GIF_FPS, max_frames=GI
     writer = None
     gif = []
     try:
-        images = (render_spatial_frames(problem, solution, dpi=dpi) if isinstance(solution, SpatialSolution)
+        images = (render_spatial_frames(problem, solution, fit=fit, dpi=dpi) if isinstance(solution, SpatialSolution)
                   else render_frames(problem, solution, fit=fit, dpi=dpi))
         for k, im in images:
             if k in picks:

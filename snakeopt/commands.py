@@ -496,11 +496,15 @@ def _summary_text(d):
 
 
 def fit_command(args):
-    """``snakeopt fit``: fit every frame with every method and print the comparison table."""
+    """``snakeopt fit``: fit every frame with every method and print the comparison table (a spatial
+    file: :func:`snakeopt.commands3.fit_spatial_command`)."""
+    from .commands3 import fit_spatial_command, is_spatial_solve
     from .fitting import fit_solution
-    from .report import compare_table
     from .planner import Planner
+    from .report import compare_table
 
+    if is_spatial_solve(args):
+        return fit_spatial_command(args)
     pb = load_problem(args.file)
     if args.links is not None:
         if args.links < 1:

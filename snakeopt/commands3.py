@@ -3,8 +3,12 @@
 The files (into the output folder, as a unit, like the planar command's): ``solution.json``
 (format ``snakeopt.solution3/1``, :mod:`snakeopt.solution3`), ``obstacles.png`` (the tube and the
 obstacles), ``maneuver.png`` (backbones coloured by depth), ``maneuver.gif`` and ``maneuver.mp4``
-(the 3D animation in the fixed view, :func:`snakeopt.animation.render_spatial_frames`). The discrete
-arm (``--links``, ``--fit``, joints.csv, the viewer) is issue 16's and is refused in one line.
+(the 3D animation in the fixed view, :func:`snakeopt.animation.render_spatial_frames`). With
+``--links N`` the discrete arm of N universal joints is fitted to every frame by every method
+(:func:`snakeopt.fitting3.fit_solution3`; ``fits`` in solution.json) and the folder also holds
+``discrete.png`` (the ``--fit`` arm in 3D), ``fitting.png`` (G per frame and method) and
+``joints.csv`` (two angles and two rates per joint, :func:`snakeopt.export.joints_csv`); the
+animation draws that arm too. The viewer is planar only.
 """
 
 from __future__ import annotations
@@ -21,12 +25,12 @@ from .outdir import OutputFolder, default_folder
 from .problem import check_limit
 from .solution import _num
 
-__all__ = ["solve_spatial_command", "write_spatial_outputs", "spatial_summary", "spatial_summary_text",
-           "is_spatial_solve"]
+__all__ = ["solve_spatial_command", "fit_spatial_command", "write_spatial_outputs", "spatial_summary",
+           "spatial_summary_text", "is_spatial_solve"]
 
-#: The options of ``snakeopt solve`` a spatial problem does not take yet (the discrete arm and the
-#: planar planner's solvers and return leg), with the value that means "not given".
-_REFUSED = {"links": None, "out_and_back": False, "solver": None, "fit": "nonlinear"}
+#: The options of ``snakeopt solve`` a spatial problem does not take (the planar planner's solvers and
+#: return leg), with the value that means "not given".
+_REFUSED = {"out_and_back": False, "solver": None}
 
 
 def solve_spatial_command(args):
@@ -45,9 +49,18 @@ def solve_spatial_command(args):
         value = getattr(args, key, unset)
         if value != unset:
             flag = "--" + key.replace("_", "-")
-            raise ProblemError(f"{flag}: expected no {flag} for a spatial problem (the discrete arm, the other solvers "
-                               f"and the way back out are planar only so far), found {flag}"
+            raise ProblemError(f"{flag}: expected no {flag} for a spatial problem (the other solvers and the way back "
+                               f"out are planar only so far), found {flag}"
                                + ("" if value is True else f" {value}"), path=args.file)
+    links = getattr(args, "links", None)
+    fit = getattr(args, "fit", "nonlinear")
+    if links is not None:
+        if links < 1:
+            raise ProblemError(f"--links: expected an integer >= 1, found {links}", path=args.file)
+        check_limit("links", links, "--links")
+    elif fit != "nonlinear":
+        raise ProblemError(f"--fit: expected --links N with --fit for a spatial problem (the file has no "
+                           f"manipulator.links), found --fit {fit} alone", path=args.file)
     pb = load_spatial_problem(args.file)
     if args.steps is not None:
         one = pb.depth[0] == pb.depth[1]
@@ -71,10 +84,19 @@ def solve_spatial_command(args):
                 raise ProblemError(str(exc), path=args.file) from None
         finally:
             close()
+        table = None
+        if links is not None:
+            from .fitting3 import fit_solution3
+
+            step, close = _progress(quiet, len(sol.frames), f"fitting {links} links")
+            try:
+                sol, table = fit_solution3(pb, sol, links, progress=step)
+            finally:
+                close()
         if not quiet and sys.stderr.isatty():
             print(f"writing pictures{'' if args.no_gif else ' and the animation'} ...", file=sys.stderr)
-        files = write_spatial_outputs(pb, sol, folder, gif=not args.no_gif)
-    summary = spatial_summary(pb, sol, files, folder.shown, time.perf_counter() - t0)
+        files = write_spatial_outputs(pb, sol, folder, gif=not args.no_gif, fit=fit)
+    summary = spatial_summary(pb, sol, files, folder.shown, time.perf_counter() - t0, fit)
     if args.json:
         print(json.dumps(summary, indent=1))
     elif not args.quiet:
@@ -82,19 +104,80 @@ def solve_spatial_command(args):
     return 0
 
 
-def write_spatial_outputs(pb, sol, out, gif=True, force=False):
+def fit_spatial_command(args):
+    """``snakeopt fit FILE --links N`` where FILE is spatial: plan, fit every frame by every method
+    (:func:`snakeopt.fitting3.fit_solution3`) and print the comparison table (``--json``: the table
+    as JSON); ``--plot DIR`` draws discrete.png (the nonlinear fit in 3D) and fitting.png."""
+    from . import interrupt
+    from .commands import _mpl, _progress
+    from .errors import PlanningError
+    from .fitting3 import fit_solution3
+    from .planner3 import solve_spatial
+    from .plotting import plot_fit_errors, save_figure
+    from .plotting3 import VIEW, plot_spatial_arm
+    from .problem3 import load_spatial_problem
+    from .report import compare_table
+
+    if args.links is None:
+        raise ProblemError("--links: expected --links N for a spatial problem (the file has no manipulator.links), "
+                           "found none", path=args.file)
+    if args.links < 1:
+        raise ProblemError(f"--links: expected an integer >= 1, found {args.links}", path=args.file)
+    links = check_limit("links", args.links, "--links")
+    pb = load_spatial_problem(args.file)
+    if args.plot:
+        OutputFolder(args.plot, force=getattr(args, "force", False)).preflight()
+    quiet = args.json
+    step, close = _progress(quiet, pb.steps, f"planning {pb.name}")
+    try:
+        sol = solve_spatial(pb, progress=step)
+    finally:
+        close()
+    if not sol.success:
+        raise PlanningError(sol.message)
+    step, close = _progress(quiet, len(sol.frames), f"fitting {links} links")
+    try:
+        sol, table = fit_solution3(pb, sol, links, progress=step)
+    finally:
+        close()
+    if args.json:
+        print(json.dumps(table, indent=1))
+    elif args.compare or not args.plot:
+        print(compare_table(table, pb))
+    if args.plot:
+        folder = OutputFolder(args.plot, force=getattr(args, "force", False))
+        with folder:
+            plt = _mpl()
+            fig = plt.figure(figsize=(7, 6.5))
+            ax = fig.add_subplot(projection="3d")
+            ax.view_init(*VIEW)
+            plot_spatial_arm(pb, sol, fit="nonlinear", ax=ax)
+            save_figure(fig, os.path.join(folder.stage, "discrete.png"))
+            fig, ax = plt.subplots(figsize=(7, 4))
+            plot_fit_errors({m: [f.fits[m].G for f in sol.frames] for m in sol.frames[0].fits} | {
+                "seed": table["per_frame"]["seed_G"]}, ax=ax)
+            save_figure(fig, os.path.join(folder.stage, "fitting.png"))
+            interrupt.check()
+            folder.commit(["discrete.png", "fitting.png"])
+        if not args.json:
+            print(f"wrote {args.plot}/discrete.png and {args.plot}/fitting.png")
+    return 0
+
+
+def write_spatial_outputs(pb, sol, out, gif=True, force=False, fit="nonlinear"):
     """Write the spatial outputs into ``out`` (a path or an entered
-    :class:`~snakeopt.outdir.OutputFolder`) as a unit. Returns the paths."""
+    :class:`~snakeopt.outdir.OutputFolder`) as a unit. Returns the paths. Where the frames have fits,
+    ``fit`` is the one drawn and written to joints.csv."""
     folder = out if isinstance(out, OutputFolder) else OutputFolder(out, force=force)
     if folder.stage is None:
         with folder:
-            return write_spatial_outputs(pb, sol, folder, gif)
+            return write_spatial_outputs(pb, sol, folder, gif, fit=fit)
     from .commands import commit_staged
 
-    return commit_staged(folder, lambda stage: _write_files(pb, sol, stage, gif))
+    return commit_staged(folder, lambda stage: _write_files(pb, sol, stage, gif, fit))
 
 
-def _write_files(pb, sol, stage, gif):
+def _write_files(pb, sol, stage, gif, fit="nonlinear"):
     from .commands import _mpl
     from .plotting import save_figure
     from .plotting3 import VIEW, equal_limits, plot_spatial_field, plot_spatial_maneuver, scene_points
@@ -114,20 +197,37 @@ def _write_files(pb, sol, stage, gif):
     plot_spatial_maneuver(pb, sol.frames, ax=ax)
     save_figure(fig, os.path.join(stage, "maneuver.png"))
     files = ["obstacles.png", "maneuver.png"]
+    if sol.frames and sol.frames[0].fits:
+        from .export import write_joints_csv
+        from .plotting import plot_fit_errors
+        from .plotting3 import plot_spatial_arm
+
+        fig = plt.figure(figsize=(7, 6.5))
+        ax = fig.add_subplot(projection="3d")
+        ax.view_init(*VIEW)
+        plot_spatial_arm(pb, sol, fit=fit, ax=ax)
+        save_figure(fig, os.path.join(stage, "discrete.png"))
+        fig, ax = plt.subplots(figsize=(7, 4))
+        plot_fit_errors({name: [f.fits[name].G for f in sol.frames] for name in sol.frames[0].fits}, ax=ax)
+        ax.set_title(f"{pb.name}: fitting error per frame, {len(sol.frames[0].fits[fit].q)} links", parse_math=False)
+        save_figure(fig, os.path.join(stage, "fitting.png"))
+        write_joints_csv(os.path.join(stage, "joints.csv"), sol, fit)
+        files += ["discrete.png", "fitting.png", "joints.csv"]
     if gif:
         from .animation import animate
 
-        made = animate(pb, sol, os.path.join(stage, "maneuver.gif"))
+        made = animate(pb, sol, os.path.join(stage, "maneuver.gif"), fit=fit)
         files += [os.path.basename(m) for m in made]
     sol.to_json(os.path.join(stage, "solution.json"))
     files.append("solution.json")
     return files
 
 
-def spatial_summary(pb, sol, files, out, seconds) -> dict:
-    """The JSON summary of a spatial solve (``snakeopt solve --json``)."""
+def spatial_summary(pb, sol, files, out, seconds, fit="nonlinear") -> dict:
+    """The JSON summary of a spatial solve (``snakeopt solve --json``); with fits, ``fits`` (per method
+    its largest G and error, smallest clearance, collisions, largest joint angle) and ``fit``."""
     certs = [f.certificate for f in sol.frames]
-    return {"problem": pb.name, "dimension": 3, "success": sol.success, "steps": len(sol.frames),
+    d = {"problem": pb.name, "dimension": 3, "success": sol.success, "steps": len(sol.frames),
             "max_residual": sol.max_residual,
             "min_clearance": _num(sol.min_clearance),  # null: no obstacles
             "min_wall_clearance": min(c.wall_clearance for c in certs),
@@ -142,6 +242,17 @@ def spatial_summary(pb, sol, files, out, seconds) -> dict:
             float(np.linalg.norm(sol.frames[-1].curve.end_pose()[1] - pb.goal)),
             "seconds_per_step": sum(f.seconds for f in sol.frames) / max(len(sol.frames), 1),
             "seconds_total": seconds, "out": out, "files": files}
+    frames = sol.frames
+    if frames and frames[0].fits:
+        d["links"] = len(frames[0].fits[fit].q)
+        d["fits"] = {name: {"max_G": max(f.fits[name].G for f in frames),
+                            "max_error": max(f.fits[name].max_error for f in frames),
+                            "min_clearance": _num(min(f.fits[name].clearance for f in frames)),
+                            "collisions": sum(bool(f.fits[name].collides) for f in frames),
+                            "max_joint": max(f.fits[name].max_joint for f in frames)}
+                     for name in frames[0].fits}
+        d["fit"] = fit
+    return d
 
 
 def spatial_summary_text(d) -> str:
@@ -159,7 +270,19 @@ def spatial_summary_text(d) -> str:
           [f"  the tip's distance from the goal (last)  {d['goal_distance']:.4f}"]),
         f"  time per step                            {1e3 * d['seconds_per_step']:.1f} ms  "
         f"(total {d['seconds_total']:.1f} s)",
+        *_fit_lines(d),
         f"  files in {d['out']}/: " + ", ".join(os.path.basename(f) for f in d["files"])])
+
+
+def _fit_lines(d):
+    if "fits" not in d:
+        return []
+    lines = [f"  the arm of {d['links']} universal joints (collisions: a link within the margin of a wall or an "
+             f"obstacle)", f"  {'fit':<12} {'max G':>10} {'max error':>10} {'min clear':>10} {'collisions':>10}"]
+    for name, r in d["fits"].items():
+        clear = "inf" if r["min_clearance"] is None else f"{r['min_clearance']:.4f}"
+        lines.append(f"  {name:<12} {r['max_G']:>10.3e} {r['max_error']:>10.3e} {clear:>10} {r['collisions']:>10d}")
+    return lines
 
 
 def is_spatial_solve(args) -> bool:

@@ -14,26 +14,41 @@ __all__ = ["joints_csv", "write_joints_csv", "problem_toml", "write_problem"]
 
 
 def joints_csv(solution, fit="nonlinear") -> str:
-    """The ``joints.csv`` text: header ``depth,q1..qn,qdot1..qdotn,progress,phase``, one row per frame.
+    """The ``joints.csv`` text: one row per frame.
 
-    ``q`` are the relative joint angles theta_1..theta_n of eqs 28-30 (radians); ``qdot`` their rates
-    per unit of the maneuver's ``progress`` (radians per length unit): the insertion depth, which
-    grows on through the way back out while the depth falls (:func:`snakeopt.approach.progress`);
-    ``phase`` is ``approach``, ``insert`` or ``return``.
+    Planar (q shape (n,)): header ``depth,q1..qn,qdot1..qdotn,progress,phase``; ``q`` are the
+    relative joint angles theta_1..theta_n of eqs 28-30 (radians).
+
+    Spatial (q shape (n, 2), :mod:`snakeopt.fitting3`): header
+    ``depth,alpha1,beta1,..,alphan,betan,alphadot1,betadot1,..,alphadotn,betadotn,progress,phase``:
+    two angles per universal joint (about the link before's n1, then about the turned n2) and their
+    two rates.
+
+    The rates are per unit of the maneuver's ``progress`` (radians per length unit): the insertion
+    depth, which grows on through the way back out while the depth falls
+    (:func:`snakeopt.approach.progress`); ``phase`` is ``approach``, ``insert`` or ``return`` (a
+    spatial plan is all ``insert``).
     """
     from .approach import progress
 
     frames = solution.frames
     if not frames or fit not in frames[0].fits:
         raise ValueError(f"the solution has no {fit!r} fit; run snakeopt.fit first")
-    n = frames[0].fits[fit].q.size
+    q0 = np.asarray(frames[0].fits[fit].q)
+    n = q0.shape[0]
+    if q0.ndim == 2:
+        names = [f"{a}{i}" for i in range(1, n + 1) for a in ("alpha", "beta")]
+        rates = [f"{a}dot{i}" for i in range(1, n + 1) for a in ("alpha", "beta")]
+    else:
+        names, rates = [f"q{i}" for i in range(1, n + 1)], [f"qdot{i}" for i in range(1, n + 1)]
     out = io.StringIO()
-    out.write(",".join(["depth"] + [f"q{i}" for i in range(1, n + 1)] + [f"qdot{i}" for i in range(1, n + 1)]
-                       + ["progress", "phase"]) + "\n")
+    out.write(",".join(["depth"] + names + rates + ["progress", "phase"]) + "\n")
     for f, t in zip(frames, progress(frames)):
         r = f.fits[fit]
-        qdot = r.qdot if r.qdot is not None else np.full(n, np.nan)
-        out.write(",".join(f"{v:.17g}" for v in np.concatenate([[f.depth], r.q, qdot, [t]])) + f",{f.phase}\n")
+        q = np.ravel(r.q)  # row by row: alpha1, beta1, alpha2, ...
+        qdot = np.ravel(r.qdot) if r.qdot is not None else np.full(q.size, np.nan)
+        phase = getattr(f, "phase", "insert")
+        out.write(",".join(f"{v:.17g}" for v in np.concatenate([[f.depth], q, qdot, [t]])) + f",{phase}\n")
     return out.getvalue()
 
 

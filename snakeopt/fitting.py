@@ -457,7 +457,7 @@ def fit_solution(problem, solution, links=None, methods=METHODS, progress=None):
         out.append(replace(f, fits={m: replace(r, qdot=-r.qdot) for m, r in src.fits.items()}))
         if progress is not None:
             progress(len(out), len(solution.frames))
-    table = _table(per, n, depths, fitter.joint_limit)
+    table = fit_table(per, n, depths, fitter.joint_limit)
     return solution.with_frames(out), table
 
 
@@ -484,7 +484,20 @@ def fit(problem, solution, links=None, methods=METHODS):
     return fit_solution(problem, solution, links, methods)[0]
 
 
-def _table(per, n, depths, joint_limit=None):
+def fit_table(per, n, depths, joint_limit=None) -> dict:
+    """The comparison table of the fits of every frame (``snakeopt fit --compare``, in the plane and in
+    space): per method its largest and median G, largest error, correction to the seed, smallest
+    clearance, collisions, joint angles, time and iterations.
+
+    Parameters
+    ----------
+    per : dict of str to list of FitResult
+        Each method's fits, one per frame, "seed" among them.
+    n : int
+        Links.
+    depths : array_like, shape (frames,)
+    joint_limit : float, optional
+    """
     seed_G = np.array([r.G for r in per["seed"]])
     best_G = np.array([r.G for r in per["nonlinear"]]) if "nonlinear" in per else None
     rows = {}

@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -70,7 +70,7 @@ from .tunnel3 import nearest_on_curve
 
 __all__ = ["SpatialFit", "FIT_METHODS3", "joint_frames", "joints_from_angles", "angles_from_tangents",
            "angles_from_joints", "seed_angles", "fit_error", "linearized_step", "fit_curve", "NonlinearFit3",
-           "Polyline", "arm_clearance", "ConstrainedFit3", "constrained_fit", "fit_frames"]
+           "Polyline", "arm_clearance", "ConstrainedFit3", "constrained_fit", "fit_frames", "fit_solution3"]
 
 #: The spatial fitting methods, cheapest first.
 FIT_METHODS3 = ("seed", "linear", "iterated", "nonlinear")
@@ -528,13 +528,15 @@ def _wall_row(tunnel, x, inside):
     return y, v
 
 
-def _nearest_fractions(P, j, kind, o, lo, hi, iterations=60):
+def _nearest_fractions(P, j, kind, o, lo, hi, iterations=40):
     """The fractions t in [lo, hi] (shape (m,)) of links j (shape (m,)) of joints P where each is
     nearest the feature: golden-section search on all of them at once (the distance along a link is
-    unimodal near its minimum): the bracket shrinks 0.618 a step, but the values of a quadratic
-    minimum tie within rounding about sqrt(eps) from it, so t is good to about 1e-8 (measured 5.7e-9
-    against the closed-form fraction of a point-segment distance); the row's value is second order
-    in that error."""
+    unimodal near its minimum): the bracket shrinks 0.618 a step (40 steps: from the 0.25 of two
+    sample intervals to 1e-9), but the values of a quadratic minimum tie within rounding about
+    sqrt(eps) from it, so t is good to about sqrt(eps) times the distance over the link's length
+    (measured 1.2e-7 against the closed-form fraction of a sphere's nearest point on random links a
+    third as long as their distance from it, the same with 60 steps as with 40); the row's value is
+    second order in that error."""
     A, B = P[j], P[j + 1]
 
     def dist(t):
@@ -684,7 +686,7 @@ def constrained_fit(curve, n, obstacles=(), tunnels=(), radius=0.0, margin=1e-6,
     return fit, clear < radius - 1e-9
 
 
-def fit_frames(problem, frames, n, methods=FIT_METHODS3 + ("constrained",), radius=None):
+def fit_frames(problem, frames, n, methods=FIT_METHODS3 + ("constrained",), radius=None, progress=None):
     """Every frame of a spatial plan fitted by each method, the NLPs built once and warm from frame
     to frame: a tuple of {method: SpatialFit} (with "constrained" also {"collides": bool}), one per
     frame.
@@ -702,6 +704,8 @@ def fit_frames(problem, frames, n, methods=FIT_METHODS3 + ("constrained",), radi
     radius : float, optional
         The arm's radius for the constrained fit (default: the problem's margin, the arm's body as
         the certificate's self-distance check takes it).
+    progress : callable, optional
+        ``progress(k, frames)`` after frame k (1-based) is fitted.
 
     Raises
     ------
@@ -735,4 +739,84 @@ def fit_frames(problem, frames, n, methods=FIT_METHODS3 + ("constrained",), radi
         except PlanningError as exc:
             raise PlanningError(f"frame {k} (depth {frame.depth:.6g}): {exc}") from None
         out.append(fits)
+        if progress is not None:
+            progress(k + 1, len(frames))
     return tuple(out)
+
+
+def fit_solution3(problem, solution, links, methods=("linear", "iterated", "nonlinear", "constrained"), radius=None,
+                  progress=None):
+    """Fit every frame of a spatial plan (the planar :func:`snakeopt.fitting.fit_solution` in space).
+
+    Each fit is a :class:`snakeopt.solution.FitResult`, the planar record, with q shape (n, 2)
+    (alpha, beta per joint, in the frame of the link before: the module notes), joints shape
+    (n + 1, 3), G (eq 32), max_error (the largest |x(k h) - P_k|), clearance (the links' certified
+    distance from the obstacles and the tube walls, :func:`arm_clearance`), max_eps (the largest
+    correction to the seed's angles, eq 31), collides (the clearance below ``radius``, or the
+    constrained fit found no clear arm) and qdot shape (n, 2): the angles' rates per unit depth,
+    central differences along the frames (one-sided at the ends), as in the plane.
+
+    Parameters
+    ----------
+    problem : SpatialProblem
+    solution : SpatialSolution
+    links : int
+        n, in [1, LIMITS["links"]].
+    methods : sequence of str
+        Of :data:`snakeopt.solution.FIT_METHODS` (the planar names).
+    radius : float, optional
+        The arm's radius (default: the problem's margin).
+    progress : callable, optional
+        ``progress(k, frames)`` after every frame.
+
+    Returns
+    -------
+    solution : SpatialSolution
+        Every frame with ``fits[method]``.
+    table : dict
+        The comparison (:func:`snakeopt.fitting.fit_table`, the seed's row among them).
+
+    Raises
+    ------
+    ProblemError
+        ``links`` out of range, an unknown method, or a solution without frames.
+    PlanningError
+        A fit's IPOPT fails (the message names the frame).
+    """
+    from .errors import ProblemError
+    from .fitting import fit_table
+    from .problem import LIMITS
+    from .solution import FIT_METHODS, FitResult
+
+    if isinstance(links, bool) or not isinstance(links, (int, np.integer)) or not 1 <= links <= LIMITS["links"]:
+        raise ProblemError(f"links: expected an integer in [1, {LIMITS['links']}], found {links!r}")
+    methods = tuple(methods)
+    for m in methods:
+        if m not in FIT_METHODS:
+            raise ProblemError(f"methods: expected of {', '.join(FIT_METHODS)}, found {m!r}")
+    if not solution.frames:
+        raise ProblemError("fit: the solution has no frames to fit")
+    n = int(links)
+    radius = problem.margin if radius is None else float(radius)
+    solved = ("seed",) + tuple(dict.fromkeys(methods + (("nonlinear",) if "constrained" in methods else ())))
+    per_frame = fit_frames(problem, solution.frames, n, solved, radius, progress)
+    depths = np.array([f.depth for f in solution.frames])
+    per = {m: [] for m in ("seed",) + methods}
+    for fits in per_frame:
+        seed = fits["seed"].q
+        for m in per:
+            f = fits[m]
+            clear = arm_clearance(f.joints, problem.obstacles, problem.tunnels)
+            per[m].append(FitResult(q=np.array(f.q), joints=np.array(f.joints), G=f.error, max_error=f.max_deviation,
+                                    clearance=clear, seconds=f.seconds, iterations=f.iterations,
+                                    max_eps=float(np.max(np.abs(f.q - seed))),
+                                    collides=bool(clear < radius - 1e-9 or (m == "constrained" and fits["collides"]))))
+    out = []
+    for k, frame in enumerate(solution.frames):
+        fits = {}
+        for m in methods:
+            qs = np.array([r.q for r in per[m]])
+            qdot = np.gradient(qs, depths, axis=0)[k] if len(depths) > 1 else np.zeros((n, 2))
+            fits[m] = replace(per[m][k], qdot=qdot)
+        out.append(replace(frame, fits=fits))
+    return solution.with_frames(out), fit_table(per, n, depths)

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["tube_surface", "obstacle_mesh", "plot_spatial_field", "plot_spatial_maneuver", "equal_limits", "scene_points", "VIEW"]
+__all__ = ["tube_surface", "obstacle_mesh", "plot_spatial_field", "plot_spatial_maneuver", "plot_spatial_arm", "equal_limits",
+           "scene_points", "VIEW"]
 
 #: The fixed view of the spatial pictures (elevation, azimuth in degrees).
 VIEW = (22.0, -58.0)
@@ -123,6 +124,39 @@ def plot_spatial_maneuver(problem, frames, ax=None, every=None, samples=201):
     equal_limits(ax, [*pts, scene_points(problem)])
     ax.set_title(f"{problem.name}: {len(frames)} frames, depth {frames[0].depth:g} to {frames[-1].depth:g}",
                  parse_math=False)  # names are plain text
+    return artists
+
+
+def plot_spatial_arm(problem, solution, fit="nonlinear", ax=None, every=None, samples=201):
+    """The field, the backbone and the discrete arm of ``fit`` (joints and links) in frames (every
+    ``every``-th, the last always), colored by depth as in :func:`plot_spatial_maneuver`.
+
+    Returns the list of artists (per frame drawn, its backbone then its arm).
+    """
+    import matplotlib
+
+    frames = solution.frames
+    if not frames or fit not in frames[0].fits:
+        raise ValueError(f"the solution has no {fit!r} fit to draw")
+    ax = _axes3d(ax)
+    artists = plot_spatial_field(problem, ax)
+    every = every or max(1, len(frames) // 5)
+    picks = list(range(0, len(frames), every))
+    if picks[-1] != len(frames) - 1:
+        picks.append(len(frames) - 1)
+    cmap = matplotlib.colormaps["viridis"]
+    s = np.linspace(0.0, problem.length, samples)
+    pts = [problem.base_point]
+    for k, i in enumerate(picks):
+        color = cmap(k / max(len(picks) - 1, 1))
+        x = frames[i].curve.position(s)
+        j = np.asarray(frames[i].fits[fit].joints)
+        pts += [x, j]
+        artists += ax.plot(x[:, 0], x[:, 1], x[:, 2], color=color, lw=0.8, alpha=0.6)
+        artists += ax.plot(j[:, 0], j[:, 1], j[:, 2], "-o", color=color, lw=1.6, ms=2.5)
+    equal_limits(ax, [*pts, scene_points(problem)])
+    n = len(frames[0].fits[fit].q)
+    ax.set_title(f"{problem.name}: the {fit} fit, {n} links (thin: the backbone)", parse_math=False)
     return artists
 
 

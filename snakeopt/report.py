@@ -161,9 +161,9 @@ def compare_table(table, problem=None):
     lines.append("G/G_nl = largest ratio over the frames of the method's G to the nonlinear optimum's;")
     lines.append("max |eps| = largest correction to the seed (eq 31) in radians; min clear < 0: a link crosses;")
     lines.append("worse = frames where the method's G exceeds the seed's (a linearized step that hurts);")
+    radius = getattr(problem, "radius", getattr(problem, "margin", 0.0)) if problem is not None else 0.0
     lines.append("collide = frames where a link touches an obstacle or a tunnel wall"
-                 + (f" (comes within the arm's radius {problem.radius:g})." if problem is not None and problem.radius
-                    else "."))
+                 + (f" (comes within the arm's radius {radius:g})." if radius else "."))
     if table.get("joint_limit") is not None:
         lines.append(f"joint limit {table['joint_limit']:.4g} rad: " + ", ".join(
             f"{m} max |q| {r['max_joint']:.4f} ({r['over_joint_limit']} frames over)" for m, r in table["methods"].items()))

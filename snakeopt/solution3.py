@@ -25,15 +25,15 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .curve3 import HelixPiece, ModalPiece3, SpatialCurve
 from .modes import FAMILIES, mode_family
 from .problem import LIMITS
-from .solution import (MAX_FRAMES, MAX_MAGNITUDE, _at, _Bool, _fail, _Int, _List, _num, _Num, _Obj, _read_source,
-                       _show, _Str, write_atomic)
+from .solution import (FIT_METHODS, MAX_FRAMES, MAX_MAGNITUDE, FitResult, _at, _Bool, _fail, _fit_dict, _Int, _List,
+                       _Map, _num, _Num, _Obj, _read_source, _show, _Str, write_atomic)
 
 __all__ = ["SpatialFrame", "Certificate3", "SpatialSolution", "FORMAT3", "SAMPLES3", "SAMPLE_TOL", "RESIDUAL_TOL",
            "CLEARANCE_TOL3", "OFFSET_TOL", "KAPPA_RTOL", "MOTION_TOL"]
@@ -138,6 +138,10 @@ class SpatialFrame:
     between_coeffs1, between_coeffs2 : tuple of ndarray, each shape (count,)
         The modal coefficients of each ``between`` segment (a connector the tip has passed, two
         tunnels apart), in path order; empty with one tunnel.
+    fits : dict of str to FitResult
+        The discrete arm's fits (:func:`snakeopt.fitting3.fit_solution3`): the planar record with q
+        shape (n, 2) (alpha, beta per joint), joints shape (n + 1, 3), qdot shape (n, 2); empty
+        until fitted.
     """
 
     depth: float
@@ -154,6 +158,7 @@ class SpatialFrame:
     tip_coeffs2: np.ndarray | None = None
     between_coeffs1: tuple = ()
     between_coeffs2: tuple = ()
+    fits: dict = field(default_factory=dict)
 
     @property
     def has_tip(self) -> bool:
@@ -199,6 +204,10 @@ class SpatialSolution:
     def max_residual(self) -> float:
         return max((f.certificate.residual for f in self.frames if f.certificate), default=math.nan)
 
+    def with_frames(self, frames) -> "SpatialSolution":
+        """The same solution with ``frames`` (velocities or fits added)."""
+        return replace(self, frames=tuple(frames))
+
     def samples(self, k, count=SAMPLES3):
         """Frame k sampled evenly: (s / L shape (m,), R shape (m, 3, 3), x shape (m, 3))."""
         s = np.linspace(0.0, 1.0, count)
@@ -234,6 +243,7 @@ class SpatialSolution:
                     **{key: _num(getattr(c, key)) for key in _CERT_NUMBERS}, "failures": list(c.failures),
                     **({} if math.isnan(c.self_clearance) else {"self_clearance": _num(c.self_clearance)})},
                 "curve": _curve_dict(f.curve),
+                **({"fits": {name: _fit_dict(r) for name, r in f.fits.items()}} if f.fits else {}),
             })
         out = {"format": FORMAT3, "dimension": 3, "problem": self.problem, "success": bool(self.success),
                "message": self.message, "seconds": float(self.seconds), "length": float(self.length),
@@ -289,6 +299,10 @@ class SpatialSolution:
                                        None if end is None else np.array(end.coeffs2),
                                        tuple(np.array(p.coeffs1) for p in between),
                                        tuple(np.array(p.coeffs2) for p in between)))
+        _check_fits(d["frames"])
+        for k, fr in enumerate(d["frames"]):
+            if "fits" in fr:
+                frames[k] = replace(frames[k], fits={name: _fit_from_dict(f) for name, f in fr["fits"].items()})
         sol = cls(d["problem"], tuple(frames), L, float(d["margin"]), float(d["max_curvature"]), bool(d["success"]),
                   d["message"], float(d["seconds"]), legs)
         if sol.success:
@@ -668,6 +682,50 @@ _CERT3 = _Obj({}, {"residual": _NULLNUM, "interior_offset": _NULLNUM, "clearance
                    "max_kappa": _NULLNUM, "motion": _NULLNUM, "self_clearance": _NULLNUM,
                    "failures": _Most(_Str(), 16)}, rules=_cert_rules)
 
+def _fit3_rules(f, path):
+    # n links: joints P_0 .. P_n, a pair of angles (alpha, beta) per joint in q, qdot like q
+    n = len(f["q"])
+    if "joints" in f and len(f["joints"]) != n + 1:
+        _fail(_at(path, "joints"), f"{n + 1} joints (P_0 .. P_n for the {n} angle pairs of q)", _show(f["joints"]))
+    if "qdot" in f and len(f["qdot"]) != n:
+        _fail(_at(path, "qdot"), f"{n} rate pairs (as many as the angle pairs of q)", _show(f["qdot"]))
+
+
+_PAIR = _List(_BIG, size=2)
+_FIT3 = _Obj({"q": _Most(_PAIR, LIMITS["links"], least=1), "joints": _Most(_VEC3, LIMITS["links"] + 1),
+              "G": _NONNEG, "max_error": _NONNEG, "clearance": _SIGNED, "seconds": _NONNEG, "iterations": _Int(),
+              "max_eps": _NONNEG, "collides": _Bool()},
+             {"qdot": _Most(_PAIR, LIMITS["links"])}, rules=_fit3_rules)
+
+
+def _check_fits(frames):
+    """Every frame has the fits of the first (named as :data:`snakeopt.solution.FIT_METHODS`), each
+    of the same n links."""
+    names = sorted(frames[0].get("fits", {})) if frames else []
+    links = None
+    for k, fr in enumerate(frames):
+        got = fr.get("fits", {})
+        for name in got:
+            if name not in FIT_METHODS:
+                _fail(f"frames[{k}].fits", "fits named " + ", ".join(FIT_METHODS), _show(name))
+        if sorted(got) != names:
+            _fail(f"frames[{k}].fits", f"the fits of frames[0] ({', '.join(names) or 'none'})",
+                  ", ".join(sorted(got)) or "none")
+        for name, f in got.items():
+            if links is None:
+                links, first = len(f["q"]), f"frames[{k}].fits.{name}"
+            elif len(f["q"]) != links:
+                _fail(f"frames[{k}].fits.{name}.q", f"{links} angle pairs (as in {first}.q)", _show(f["q"]))
+
+
+def _fit_from_dict(f) -> FitResult:
+    return FitResult(q=np.array(f["q"], dtype=float).reshape(-1, 2), joints=np.array(f["joints"], dtype=float).reshape(-1, 3),
+                     G=float(f["G"]), max_error=float(f["max_error"]), clearance=_inf(f["clearance"]),
+                     seconds=float(f["seconds"]), iterations=int(f["iterations"]), max_eps=float(f["max_eps"]),
+                     collides=bool(f["collides"]),
+                     qdot=None if "qdot" not in f else np.array(f["qdot"], dtype=float).reshape(-1, 2))
+
+
 _SAMPLES = _Most(_BIG, MAX_SAMPLES3)
 _FRAME3 = _Obj({"index": _Int(), "depth": _Num(0, MAX_MAGNITUDE),
                 "bounds": _Most(_Num(0, 1), MAX_SEGMENTS3 + 1, least=2),
@@ -680,7 +738,7 @@ _FRAME3 = _Obj({"index": _Int(), "depth": _Num(0, MAX_MAGNITUDE),
                 "n1": _Most(_VEC3, MAX_SAMPLES3), "n2": _Most(_VEC3, MAX_SAMPLES3), "t": _Most(_VEC3, MAX_SAMPLES3),
                 "residual": _NULLNUM, "clearance": _SIGNED,
                 "seconds": _NONNEG, "iterations": _Int(), "active": _Int(), "settled": _Bool(), "certificate": _CERT3, "curve": _CURVE3},
-               {"phase": _Str(("insert",))})
+               {"phase": _Str(("insert",)), "fits": _Map(_FIT3)})
 
 
 def _solution3_rules(d, path):

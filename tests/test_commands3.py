@@ -73,10 +73,11 @@ def test_a_spatial_file_is_recognized_by_its_base_position(tmp_path):
 
 
 @pytest.mark.parametrize("extra,message", [
-    (["--links", "8"], r"--links: expected no --links for a spatial problem .* found --links 8$"),
+    (["--links", "0"], r"--links: expected an integer >= 1, found 0$"),
+    (["--links", "10001"], r"--links: expected at most 10000"),
     (["--out-and-back"], r"--out-and-back: expected no --out-and-back for a spatial problem .* found --out-and-back$"),
     (["--solver", "sqpmethod"], r"--solver: expected no --solver .* found --solver sqpmethod$"),
-    (["--fit", "linear"], r"--fit: expected no --fit .* found --fit linear$"),
+    (["--fit", "linear"], r"--fit: expected --links N with --fit for a spatial problem .* found --fit linear alone$"),
     (["--steps", "1"], r"--steps: expected an integer >= 2 for schedule.depth \[0.0, 0.4\], found 1$"),
 ])
 def test_options_of_the_planar_arm_are_refused_in_one_line(tmp_path, capsys, extra, message):
@@ -146,3 +147,82 @@ def test_ctrl_c_during_a_spatial_solve_ends_with_130_and_leaves_the_old_folder(t
     assert p.returncode == 130 and err.strip().splitlines() == ["snakeopt: interrupted"], err
     assert (out / "solution.json").read_text() == "old" and sorted(os.listdir(out)) == ["solution.json"]
     assert sorted(os.listdir(tmp_path)) == ["o"]
+
+
+@pytest.fixture(scope="module")
+def fitted_cli(tmp_path_factory):
+    out = tmp_path_factory.mktemp("spatial-arm") / "out"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = cli.main(["solve", HELICAL, "--steps", "3", "--links", "4", "--fit", "constrained", "--out", str(out),
+                       "--json"])
+    return rc, json.loads(buf.getvalue()), out
+
+
+def test_links_fit_the_arm_and_write_its_joints(fitted_cli):
+    """``--links 4``: solution.json holds every frame's four fits (two angles a joint), joints.csv the
+    ``--fit`` one's angles and rates (read back: the file's numbers to the last digit), the summary
+    the fits' own figures; discrete.png and fitting.png are written."""
+    import csv
+
+    rc, summary, out = fitted_cli
+    assert rc == 0
+    assert {f for f in os.listdir(out) if not f.startswith(".")} == FILES | {"discrete.png", "fitting.png",
+                                                                                "joints.csv"}
+    sol = SpatialSolution.from_json(out / "solution.json")
+    rows = list(csv.reader((out / "joints.csv").open()))
+    head = rows[0]
+    assert head[:5] == ["depth", "alpha1", "beta1", "alpha2", "beta2"]
+    assert head[9:11] == ["alphadot1", "betadot1"] and head[-2:] == ["progress", "phase"] and len(head) == 1 + 16 + 2
+    assert len(rows) == 1 + len(sol.frames)
+    for row, f in zip(rows[1:], sol.frames):
+        r = f.fits["constrained"]
+        values = np.array([float(v) for v in row[:-1]])
+        assert values[0] == f.depth and np.array_equal(values[1:9], r.q.ravel())
+        assert np.array_equal(values[9:17], r.qdot.ravel()) and row[-1] == "insert"
+    assert summary["links"] == 4 and summary["fit"] == "constrained"
+    for m, d in summary["fits"].items():
+        assert d["max_G"] == max(f.fits[m].G for f in sol.frames)
+        assert d["collisions"] == sum(f.fits[m].collides for f in sol.frames)
+    # the joint rates are central differences of the angles along the frames (one-sided at the ends)
+    q = np.array([f.fits["nonlinear"].q for f in sol.frames])
+    d = np.array([f.depth for f in sol.frames])
+    assert np.allclose(sol.frames[1].fits["nonlinear"].qdot, (q[2] - q[0]) / (d[2] - d[0]), atol=1e-12, rtol=0)
+    assert np.allclose(sol.frames[0].fits["nonlinear"].qdot, (q[1] - q[0]) / (d[1] - d[0]), atol=1e-12, rtol=0)
+
+
+def test_the_animation_draws_the_arm(solved, fitted_cli):
+    """The fitted run's GIF frames differ from the unfitted run's by the arm: pixels of its colour
+    (matplotlib's tab:blue (31, 119, 180), antialiased: blue over red by more than 80; the tube's
+    steel blue is 25) appear in the last frame (144 measured), none without the fit."""
+    def blue(out):
+        gif = Image.open(out / "maneuver.gif")
+        gif.seek(gif.n_frames - 1)
+        im = np.asarray(gif.convert("RGB"), dtype=int)
+        return int(np.sum(im[:, :, 2] - im[:, :, 0] > 80))
+
+    plain, arm = blue(solved[2]), blue(fitted_cli[2])
+    assert plain == 0 and arm > 50, (plain, arm)
+
+
+def test_fit_compares_the_spatial_methods(tmp_path, capsys):
+    """``snakeopt fit FILE --links N --compare`` on a spatial file prints the comparison table of the
+    five fits; ``--json`` gives the table, its nonlinear G no more than the seed's; no --links: exit 2."""
+    text = (ROOT / HELICAL).read_text().replace("steps = 60", "steps = 3")
+    assert "steps = 3" in text
+    f = tmp_path / "h.toml"
+    f.write_text(text)
+    assert cli.main(["fit", str(f), "--links", "4", "--compare"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].endswith("4 links, 3 frames")
+    assert [ln.split()[0] for ln in lines[2:7]] == ["seed", "linear", "iterated", "nonlinear", "constrained"]
+    assert cli.main(["fit", str(f), "--links", "4", "--json"]) == 0
+    table = json.loads(capsys.readouterr().out)
+    assert table["links"] == 4 and table["methods"]["nonlinear"]["max_G"] <= table["methods"]["seed"]["max_G"]
+    assert cli.main(["fit", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.endswith("--links: expected --links N for a spatial problem (the file has no "
+                                            "manipulator.links), found none"), err

@@ -331,3 +331,69 @@ def test_the_fits_limits_bind(monkeypatch):
     P[-1] += [0.0, 0.0, 1e-6]
     with pytest.raises(ValueError, match="links of one length"):
         F3.arm_clearance(P, (ball,))
+
+
+def test_the_links_nearest_points_are_the_closed_form_fractions():
+    """Golden-section fractions against the closed-form nearest point of a segment to a sphere's
+    centre (a sphere's nearest point on a segment is its centre's): within 5e-7 (rounding ties the
+    distances within sqrt(eps) of the minimum; measured 1.2e-7)."""
+    from snakeopt.fitting3 import _nearest_fractions
+    from snakeopt.obstacle3 import Sphere
+
+    rng = np.random.default_rng(1)
+    c = np.array([0.3, 0.2, 0.1])
+    u = rng.normal(size=(40, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    mid = c + 0.3 * np.cross(u, rng.normal(size=(40, 3))) / 2  # a link's middle about 0.3 from c
+    A, B = mid - 0.05 * u - 0.04 * rng.uniform(-1, 1, (40, 1)) * u, mid + 0.05 * u
+    P = np.stack([A, B], axis=1).reshape(-1, 3)  # links 0, 2, 4, ...: A_i to B_i
+    t_true = np.clip(np.einsum("ij,ij->i", c - A, B - A) / np.einsum("ij,ij->i", B - A, B - A), 0, 1)
+    lo = np.clip(t_true - 0.2 + rng.uniform(0, 0.15, t_true.size), 0, 1)
+    hi = np.clip(lo + 0.25, 0, 1)
+    t = _nearest_fractions(P, 2 * np.arange(t_true.size), "obstacle", Sphere(c, 0.05), lo, hi)
+    inner = (t_true > lo) & (t_true < hi)
+    assert inner.sum() >= 10
+    assert np.allclose(t[inner], t_true[inner], atol=5e-7, rtol=0)
+    # where the nearest point is outside the bracket, the search ends at the bracket's nearer end
+    outer = ~inner & (t_true < lo)
+    assert np.allclose(t[outer], lo[outer], atol=1e-8, rtol=0)
+
+
+def test_a_planar_plan_in_space_gives_the_planar_fit_solution():
+    """fit_solution3 on s_bend embedded in space against the planar fit_solution of the planar plan:
+    alpha = q and alpha's rate = qdot (1e-8 and 1e-6: the planners' backbones agree to 1e-10, the
+    rates divide by steps of 0.1), beta and its rate 0 (1e-12), the same G (1e-12) and max_eps
+    (1e-8); the table has the planar table's keys. At 6 links the nonlinear fit of the last frame
+    comes within the margin of the tube's wall: it collides, the constrained fit does not; every
+    ``collides`` is its certified clearance below the margin."""
+    from snakeopt.fitting import fit_solution
+    from snakeopt.fitting3 import arm_clearance, fit_solution3
+    from snakeopt.planner import Planner
+    from snakeopt.planner3 import embed_problem, solve_spatial
+    from snakeopt.problem import load_problem
+
+    pb = load_problem("s_bend").with_options(steps=3, depth=(0.1, 0.3))
+    sp = embed_problem(pb)
+    sol3 = solve_spatial(sp)
+    methods = ("linear", "iterated", "nonlinear")
+    fitted3, table3 = fit_solution3(sp, sol3, 12, methods)
+    fitted2, table2 = fit_solution(pb, Planner(pb).plan(), links=12, methods=methods)
+    for f3, f2 in zip(fitted3.frames, fitted2.frames):
+        for m in methods:
+            a, b = f3.fits[m], f2.fits[m]
+            assert np.allclose(a.q[:, 0], b.q, atol=1e-8, rtol=0), m
+            assert np.allclose(a.q[:, 1], 0.0, atol=1e-12, rtol=0), m
+            assert np.allclose(a.qdot[:, 0], b.qdot, atol=1e-6, rtol=0), m
+            assert np.allclose(a.qdot[:, 1], 0.0, atol=1e-12, rtol=0), m
+            assert math.isclose(a.G, b.G, rel_tol=0, abs_tol=1e-12) and math.isclose(a.max_eps, b.max_eps, abs_tol=1e-8)
+            assert a.clearance == arm_clearance(a.joints, sp.obstacles, sp.tunnels)
+    assert table3.keys() == table2.keys() and table3["methods"]["nonlinear"].keys() == table2["methods"]["nonlinear"].keys()
+    six, table = fit_solution3(sp, sol3, 6, ("nonlinear", "constrained"))
+    last = six.frames[-1].fits
+    assert last["nonlinear"].clearance < sp.margin and last["nonlinear"].collides
+    assert not last["constrained"].collides and last["constrained"].clearance >= sp.margin
+    # the flag is the certified clearance's (the second frame's six links find no clear arm)
+    for f in six.frames:
+        for m in ("nonlinear", "constrained"):
+            assert f.fits[m].collides == (f.fits[m].clearance < sp.margin - 1e-9)
+    assert table["methods"]["constrained"]["collisions"] < table["methods"]["nonlinear"]["collisions"]

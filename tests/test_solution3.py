@@ -475,3 +475,81 @@ def test_a_bad_path_or_segment_is_refused_in_one_line(multi, fn, message):
     with pytest.raises(ValueError, match=message) as info:
         SpatialSolution.from_json(json.dumps(_edit(multi[3], fn)))
     assert "\n" not in str(info.value)
+
+
+# -- the discrete arm's fits (issue 16) ---------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def fitted(solved):
+    from snakeopt.fitting3 import fit_solution3
+
+    pb, sol, _ = solved
+    out, table = fit_solution3(pb, sol, 5)
+    return pb, out, out.to_dict(), table
+
+
+def test_fits_are_written_and_read_back_exactly(fitted, tmp_path):
+    _, sol, d, _ = fitted
+    path = tmp_path / "solution.json"
+    sol.to_json(path)
+    back = SpatialSolution.from_json(path)
+    assert back.to_dict() == d
+    for f, g in zip(sol.frames, back.frames):
+        assert sorted(g.fits) == ["constrained", "iterated", "linear", "nonlinear"]
+        for m, r in f.fits.items():
+            s = g.fits[m]
+            assert s.q.shape == (5, 2) and s.joints.shape == (6, 3) and s.qdot.shape == (5, 2)
+            assert np.array_equal(s.q, r.q) and np.array_equal(s.joints, r.joints) and np.array_equal(s.qdot, r.qdot)
+            assert (s.G, s.max_error, s.clearance, s.collides, s.max_eps) == (r.G, r.max_error, r.clearance,
+                                                                              r.collides, r.max_eps)
+
+
+def _fit(k, name, key, value):
+    return _set(["frames", k, "fits", name, key], value)
+
+
+def _drop_fit(k, name):
+    def fn(e):
+        del e["frames"][k]["fits"][name]
+    return fn
+
+
+def _rename_fit(k, old, new):
+    def fn(e):
+        e["frames"][k]["fits"][new] = e["frames"][k]["fits"].pop(old)
+    return fn
+
+
+BAD_FITS = [
+    ("three angles a joint", _fit(1, "nonlinear", "q", lambda v: [[*p, 0.0] for p in v]),
+     r"^frames\[1\]\.fits\.nonlinear\.q\[0\]: expected a list of 2"),
+    ("a joint too few", _fit(0, "linear", "joints", lambda v: v[:-1]),
+     r"^frames\[0\]\.fits\.linear\.joints: expected 6 joints \(P_0 \.\. P_n for the 5 angle pairs of q\)"),
+    ("a rate too many", _fit(2, "iterated", "qdot", lambda v: v + [[0.0, 0.0]]),
+     r"^frames\[2\]\.fits\.iterated\.qdot: expected 5 rate pairs"),
+    ("a NaN angle", _fit(2, "constrained", "q", lambda v: [[math.nan, v[0][1]], *v[1:]]),
+     r"^frames\[2\]\.fits\.constrained\.q\[0\]\[0\]: expected a finite number"),
+    ("a negative G", _fit(1, "nonlinear", "G", -1.0), r"^frames\[1\]\.fits\.nonlinear\.G: expected a finite number"),
+    ("collides a string", _fit(1, "nonlinear", "collides", "no"), r"^frames\[1\]\.fits\.nonlinear\.collides: expected"),
+    ("an unknown method", _rename_fit(1, "linear", "best"), r"^frames\[1\]\.fits: expected fits named linear, "),
+    ("a frame missing a fit", _drop_fit(2, "iterated"),
+     r"^frames\[2\]\.fits: expected the fits of frames\[0\] \(constrained, iterated, linear, nonlinear\), found "
+     r"constrained, linear, nonlinear$"),
+    ("another arm in one fit", lambda e: (_fit(2, "nonlinear", "q", lambda v: v[:-1])(e),
+                                          _fit(2, "nonlinear", "joints", lambda v: v[:-1])(e),
+                                          _fit(2, "nonlinear", "qdot", lambda v: v[:-1])(e)),
+     r"^frames\[2\]\.fits\.nonlinear\.q: expected 5 angle pairs \(as in frames\[0\]\.fits\.\w+\.q\)"),
+    ("more links than a problem may have", _fit(0, "nonlinear", "q", [[0.0, 0.0]] * 10001),
+     r"^frames\[0\]\.fits\.nonlinear\.q: expected a list of at most 10000"),
+    ("a missing key", lambda e: e["frames"][0]["fits"]["linear"].pop("max_eps"),
+     r"^frames\[0\]\.fits\.linear: missing key 'max_eps'"),
+]
+
+
+@pytest.mark.parametrize("name,fn,message", BAD_FITS, ids=[b[0] for b in BAD_FITS])
+def test_a_bad_fit_is_refused_in_one_line(fitted, name, fn, message):
+    text = json.dumps(_edit(fitted[2], fn))
+    with pytest.raises(ValueError, match=message) as info:
+        SpatialSolution.from_json(text)
+    assert "\n" not in str(info.value)
