@@ -528,25 +528,30 @@ def _wall_row(tunnel, x, inside):
     return y, v
 
 
-def _nearest_fractions(P, j, kind, o, lo, hi, iterations=40):
+def _nearest_fractions(P, j, kind, o, lo, hi, iterations=14):
     """The fractions t in [lo, hi] (shape (m,)) of links j (shape (m,)) of joints P where each is
-    nearest the feature: golden-section search on all of them at once (the distance along a link is
-    unimodal near its minimum): the bracket shrinks 0.618 a step (40 steps: from the 0.25 of two
-    sample intervals to 1e-9), but the values of a quadratic minimum tie within rounding about
-    sqrt(eps) from it, so t is good to about sqrt(eps) times the distance over the link's length
-    (measured 1.2e-7 against the closed-form fraction of a sphere's nearest point on random links a
-    third as long as their distance from it, the same with 60 steps as with 40); the row's value is
-    second order in that error."""
+    nearest the feature, on all of them at once: golden-section search (the distance along a link is
+    unimodal near its minimum; the bracket shrinks 0.618 a step, 14 steps: from the 0.25 of two
+    sample intervals to 3e-4), then the vertex of the parabola through the best of the bracket's four
+    points and its two neighbours (a smooth minimum is a parabola to third order on so short a
+    bracket), kept where it is nearer than the four. The golden search alone ends where the values
+    of a quadratic minimum tie within rounding (about sqrt(eps) from it: 1.1e-7 after 40 steps); the
+    parabola's points are 1e-4 apart, where they do not, and its vertex is good to 7.8e-11 (measured
+    against the closed-form fraction of a sphere's nearest point on random links a third as long as
+    their distance from it). 19 distance evaluations (42 for the golden search's 40 steps)."""
     A, B = P[j], P[j + 1]
 
     def dist(t):
         return _distance(kind, o, (1 - t)[:, None] * A + t[:, None] * B)
 
     g = (math.sqrt(5) - 1) / 2
+    flo, fhi = dist(lo), dist(hi)
     c, d = hi - g * (hi - lo), lo + g * (hi - lo)
     fc, fd = dist(c), dist(d)
     for _ in range(iterations):
         left = fc < fd
+        # the bracket's ends move onto an inner point, whose value is known
+        fhi, flo = np.where(left, fd, fhi), np.where(left, flo, fc)
         hi, lo = np.where(left, d, hi), np.where(left, lo, c)
         c_new, d_new = hi - g * (hi - lo), lo + g * (hi - lo)
         # one of the two inner points is kept (golden ratio); evaluate the other
@@ -554,7 +559,19 @@ def _nearest_fractions(P, j, kind, o, lo, hi, iterations=40):
         f_new = dist(t_new)
         fc, fd, c, d = (np.where(left, f_new, fd), np.where(left, fc, f_new), np.where(left, c_new, d),
                         np.where(left, c, d_new))
-    return 0.5 * (lo + hi)
+    T = np.stack([lo, c, d, hi], axis=1)  # in order along the link
+    F = np.stack([flo, fc, fd, fhi], axis=1)
+    rows = np.arange(T.shape[0])
+    k = np.clip(np.argmin(F, axis=1), 1, 2)  # the best inner point, with its neighbours
+    t0, t1, t2 = T[rows, k - 1], T[rows, k], T[rows, k + 1]
+    f0, f1, f2 = F[rows, k - 1], F[rows, k], F[rows, k + 1]
+    num = (t1 - t0) ** 2 * (f1 - f2) - (t1 - t2) ** 2 * (f1 - f0)
+    den = (t1 - t0) * (f1 - f2) - (t1 - t2) * (f1 - f0)
+    ok = np.abs(den) > 0
+    v = np.clip(np.where(ok, t1 - 0.5 * num / np.where(ok, den, 1.0), t1), lo, hi)
+    fv = dist(v)
+    best = np.argmin(F, axis=1)
+    return np.where(fv < F[rows, best], v, T[rows, best])
 
 
 def _inside(tunnel, A, B):

@@ -334,9 +334,9 @@ def test_the_fits_limits_bind(monkeypatch):
 
 
 def test_the_links_nearest_points_are_the_closed_form_fractions():
-    """Golden-section fractions against the closed-form nearest point of a segment to a sphere's
-    centre (a sphere's nearest point on a segment is its centre's): within 5e-7 (rounding ties the
-    distances within sqrt(eps) of the minimum; measured 1.2e-7)."""
+    """The searched fractions against the closed-form nearest point of a segment to a sphere's
+    centre (a sphere's nearest point on a segment is its centre's): within 1e-9 (measured 7.8e-11;
+    the golden search alone gives 1.1e-7, 3 golden steps and the parabola 1.4e-5)."""
     from snakeopt.fitting3 import _nearest_fractions
     from snakeopt.obstacle3 import Sphere
 
@@ -353,10 +353,13 @@ def test_the_links_nearest_points_are_the_closed_form_fractions():
     t = _nearest_fractions(P, 2 * np.arange(t_true.size), "obstacle", Sphere(c, 0.05), lo, hi)
     inner = (t_true > lo) & (t_true < hi)
     assert inner.sum() >= 10
-    assert np.allclose(t[inner], t_true[inner], atol=5e-7, rtol=0)
-    # where the nearest point is outside the bracket, the search ends at the bracket's nearer end
-    outer = ~inner & (t_true < lo)
-    assert np.allclose(t[outer], lo[outer], atol=1e-8, rtol=0)
+    assert np.allclose(t[inner], t_true[inner], atol=1e-9, rtol=0)
+    # brackets past the nearest point: the search ends at the bracket's nearer end
+    lo2 = np.minimum(t_true + 0.05, 0.75)
+    t2 = _nearest_fractions(P, 2 * np.arange(t_true.size), "obstacle", Sphere(c, 0.05), lo2, lo2 + 0.25)
+    outer = t_true < lo2
+    assert outer.sum() >= 10
+    assert np.allclose(t2[outer], lo2[outer], atol=1e-8, rtol=0)
 
 
 def test_a_planar_plan_in_space_gives_the_planar_fit_solution():
