@@ -142,6 +142,9 @@ class SpatialFrame:
         The discrete arm's fits (:func:`snakeopt.fitting3.fit_solution3`): the planar record with q
         shape (n, 2) (alpha, beta per joint), joints shape (n + 1, 3), qdot shape (n, 2); empty
         until fitted.
+    velocity : ndarray, shape (SAMPLES3, 3), or None
+        dx/dd of the material points at the written samples (s = linspace(0, 1, SAMPLES3) x L), per
+        unit depth (:func:`snakeopt.velocity3.add_velocities3`); None until computed.
     """
 
     depth: float
@@ -159,6 +162,7 @@ class SpatialFrame:
     between_coeffs1: tuple = ()
     between_coeffs2: tuple = ()
     fits: dict = field(default_factory=dict)
+    velocity: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def has_tip(self) -> bool:
@@ -244,6 +248,7 @@ class SpatialSolution:
                     **({} if math.isnan(c.self_clearance) else {"self_clearance": _num(c.self_clearance)})},
                 "curve": _curve_dict(f.curve),
                 **({"fits": {name: _fit_dict(r) for name, r in f.fits.items()}} if f.fits else {}),
+                **({} if f.velocity is None else {f"vx{i + 1}": np.asarray(f.velocity)[:, i].tolist() for i in range(3)}),
             })
         out = {"format": FORMAT3, "dimension": 3, "problem": self.problem, "success": bool(self.success),
                "message": self.message, "seconds": float(self.seconds), "length": float(self.length),
@@ -303,6 +308,8 @@ class SpatialSolution:
         for k, fr in enumerate(d["frames"]):
             if "fits" in fr:
                 frames[k] = replace(frames[k], fits={name: _fit_from_dict(f) for name, f in fr["fits"].items()})
+            if _check_velocity(fr, f"frames[{k}]"):
+                frames[k] = replace(frames[k], velocity=np.column_stack([fr["vx1"], fr["vx2"], fr["vx3"]]).astype(float))
         sol = cls(d["problem"], tuple(frames), L, float(d["margin"]), float(d["max_curvature"]), bool(d["success"]),
                   d["message"], float(d["seconds"]), legs)
         if sol.success:
@@ -718,6 +725,25 @@ def _check_fits(frames):
                 _fail(f"frames[{k}].fits.{name}.q", f"{links} angle pairs (as in {first}.q)", _show(f["q"]))
 
 
+def _check_velocity(fr, path) -> bool:
+    """Whether the frame has velocities: all of vx1, vx2, vx3 or none, one per sample, and the samples
+    the written ones (SAMPLES3 even values of s, where :meth:`SpatialSolution.to_dict` writes them)."""
+    have = [key for key in ("vx1", "vx2", "vx3") if key in fr]
+    if not have:
+        return False
+    for key in ("vx1", "vx2", "vx3"):
+        if key not in fr:
+            raise ValueError(f"{path}: missing key {key!r} (the velocity has three components: {', '.join(have)} given)")
+    m = len(fr["s"])
+    if m != SAMPLES3 or not np.allclose(fr["s"], np.linspace(0.0, 1.0, SAMPLES3), atol=1e-12, rtol=0):
+        _fail(_at(path, "s"), f"the {SAMPLES3} even samples of s in [0, 1] (a frame with velocities)",
+              f"{m} other values" if m != SAMPLES3 else "other values")
+    for key in ("vx1", "vx2", "vx3"):
+        if len(fr[key]) != m:
+            _fail(_at(path, key), f"a list of {m} (one per sample, as s)", _show(fr[key]))
+    return True
+
+
 def _fit_from_dict(f) -> FitResult:
     return FitResult(q=np.array(f["q"], dtype=float).reshape(-1, 2), joints=np.array(f["joints"], dtype=float).reshape(-1, 3),
                      G=float(f["G"]), max_error=float(f["max_error"]), clearance=_inf(f["clearance"]),
@@ -738,7 +764,7 @@ _FRAME3 = _Obj({"index": _Int(), "depth": _Num(0, MAX_MAGNITUDE),
                 "n1": _Most(_VEC3, MAX_SAMPLES3), "n2": _Most(_VEC3, MAX_SAMPLES3), "t": _Most(_VEC3, MAX_SAMPLES3),
                 "residual": _NULLNUM, "clearance": _SIGNED,
                 "seconds": _NONNEG, "iterations": _Int(), "active": _Int(), "settled": _Bool(), "certificate": _CERT3, "curve": _CURVE3},
-               {"phase": _Str(("insert",)), "fits": _Map(_FIT3)})
+               {"phase": _Str(("insert",)), "fits": _Map(_FIT3), "vx1": _SAMPLES, "vx2": _SAMPLES, "vx3": _SAMPLES})
 
 
 def _solution3_rules(d, path):
