@@ -482,19 +482,29 @@ def bench_command(args):
                   "the two tables DIFFER: the Dask rows are not the loop's")
         return 0 if same else 1
     if args.baselines:
-        problems = tuple(args.problems.split(",")) if args.problems else ("paper_fig5", "multi_tunnel")
+        names = tuple(args.problems.split(",")) if args.problems else None
+        # a name with a spatial library file (problems/spatial/NAME.toml) is planned in space
+        spatial = _spatial_names(SPATIAL_BASELINES if names is None else names)
+        problems = ("paper_fig5", "multi_tunnel") if names is None else tuple(p for p in names if p not in spatial)
         ns = _link_counts(args.links) if args.links else (5, 10, 20, 50)
+        ns3 = _link_counts(args.links) if args.links else (10, 20)
         if args.seeds < 1:
             raise ProblemError(f"--seeds: expected an integer >= 1, found {args.seeds}")
         if not (args.cap > 0 and math.isfinite(args.cap)):
             raise ProblemError(f"--cap: expected a finite time > 0 s, found {args.cap:g}")
         say = None if args.json else (lambda m: print(m, file=sys.stderr))
-        rows = run_baselines(problems, ns, cap=args.cap, seeds=args.seeds, progress=say)
+        rows = run_baselines(problems, ns, cap=args.cap, seeds=args.seeds, progress=say) if problems else []
+        from .baselines3 import run_baselines3
+
+        rows3 = run_baselines3(spatial, ns3, cap=args.cap, seeds=args.seeds, progress=say) if spatial else []
         mach = machine()
         if args.json:
-            print(json.dumps({"machine": mach, "rows": rows}, indent=1))
+            print(json.dumps({"machine": mach, "rows": rows, "spatial_rows": rows3}, indent=1))
         else:
-            print(format_baselines(rows, mach))
+            if rows:
+                print(format_baselines(rows, mach))
+            if rows3:
+                print(("\n" if rows else "") + format_baselines3(rows3, None if rows else mach))
         return 0
     rows, mach = run_bench(quick=args.quick)
     if args.json:
@@ -561,6 +571,27 @@ def run_baselines(problems=("paper_fig5", "multi_tunnel"), ns=(5, 10, 20, 50), c
                              "note": f"median of {seeds} seeds; cap {cap:g} s" + ("" if wins == seeds else
                                                                                    " (timeouts count as the cap: ratio is a lower bound)")})
     return rows
+
+
+#: The spatial problems of ``bench --baselines`` (problems/spatial/NAME.toml of the checkout).
+SPATIAL_BASELINES = ("pipe_elbows", "wing_box")
+
+
+def _spatial_names(names):
+    """The names of ``names`` that are spatial library problems (problems/spatial/NAME.toml of the checkout)."""
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parent.parent / "problems" / "spatial"
+    return tuple(p for p in names if (folder / f"{p}.toml").is_file())
+
+
+def format_baselines3(rows, mach=None):
+    """The spatial rows (:func:`snakeopt.baselines3.run_baselines3`) as :func:`format_baselines`'s
+    table under a title (and the machine line when ``mach`` is given)."""
+    table = format_baselines(rows, mach or "").split("\n", 1)[1]
+    title = ("spatial arms (universal joints, 2n angles; OMPL with |alpha|, |beta| <= pi/2; capsules of the "
+             "problem's margin against obstacles, tube walls and non-adjacent links):")
+    return "\n".join(([f"machine: {mach}"] if mach else []) + [title, table])
 
 
 def format_baselines(rows, mach):

@@ -45,7 +45,8 @@ from .problem3 import SpatialProblem
 from .solution3 import CLEARANCE_TOL3, KAPPA_RTOL as KAPPA_RTOL3, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3, SpatialFrame
 from .tunnel3 import SpatialTunnel, distance_bounds, nearest_on_curve
 
-__all__ = ["certify_frame", "frame_motion", "TOLERANCES", "certify3", "tube_wall_distance", "motion_rate", "MOTION_SAMPLES", "SELF_CELLS"]
+__all__ = ["certify_frame", "frame_motion", "TOLERANCES", "certify3", "tube_wall_distance", "TubeWall", "wall_distance",
+           "motion_rate", "MOTION_SAMPLES", "SELF_CELLS"]
 
 #: Limits a frame must meet, all scale-free: ``residual`` (positions in units of the manipulator
 #: length, angles in radians), ``interior_deviation`` (units of the length), ``clearance`` (units of
@@ -206,6 +207,102 @@ def tube_wall_distance(tunnel: SpatialTunnel, points, tol=1e-12, above=None):
             radial = np.linalg.norm(rel - np.outer(axial, t), axis=1)
             out[at] = np.hypot(axial, radial - h)
     return out
+
+
+class TubeWall:
+    """The wall of one tube, its pieces' geometry computed once: :meth:`distance` of points from it.
+
+    The distance is :func:`snakeopt.certify.tube_wall_distance`'s: |d - width / 2| where the nearest
+    centreline point (distance d) is inside the tunnel, the end rim's distance where it is an end;
+    in closed form for lines and arcs (a tunnel with a helix is passed to tube_wall_distance).
+    """
+
+    def __init__(self, tunnel):
+        self.tunnel = tunnel
+        self.exact = not any(p.torsion != 0.0 and p.curvature != 0.0 for p in tunnel.pieces)
+        br = tunnel.breaks
+        R, x = tunnel.pose(br)
+        self.length, self.half = tunnel.length, tunnel.width / 2
+        self.ends = ((R[0][:, 2], x[0]), (R[-1][:, 2], x[-1]))
+        pieces = []
+        for j, p in enumerate(tunnel.pieces):
+            t0, x0 = R[j][:, 2], x[j]
+            if p.curvature == 0.0:
+                pieces.append((p.length, 0.0, t0, x0, None, None, None, None))
+                continue
+            # R' = R [kappa1, kappa2, 0]^ with (kappa1, kappa2) = k (-sin phi, cos phi) turns t toward
+            # m = cos(phi) n1 + sin(phi) n2: the arc is c - rho m cos(psi) + rho t0 sin(psi), psi in [0, k l]
+            m = R[j] @ np.array([math.cos(p.direction), math.sin(p.direction), 0.0])
+            rho = 1.0 / p.curvature
+            c = x0 + rho * m
+            x1 = c - rho * m * math.cos(p.curvature * p.length) + rho * t0 * math.sin(p.curvature * p.length)
+            pieces.append((p.length, p.curvature, t0, x0, m, c, np.cross(t0, m), x1))
+        # the lines' and the arcs' data stacked, for one numpy pass over each kind; the columns put
+        # back in the pieces' order (argmin then breaks ties as the tunnel's order does)
+        lines = [j for j, p in enumerate(pieces) if p[1] == 0.0]
+        arcs = [j for j, p in enumerate(pieces) if p[1] != 0.0]
+        self._columns = np.argsort(np.array(lines + arcs, dtype=int))
+        self._lines = tuple(np.array([pieces[j][i] for j in lines], dtype=float) for i in range(4)) if lines else None
+        self._arcs = tuple(np.array([pieces[j][i] for j in arcs], dtype=float) for i in range(8)) if arcs else None
+        self._starts = br[:-1]
+
+    def distance(self, points):
+        """Distance of points (shape (m, 3)) from the wall, shape (m,)."""
+        X = np.asarray(points, dtype=float).reshape(-1, 3)
+        if not self.exact:
+            return tube_wall_distance(self.tunnel, X)
+        # differences first, then norms (the expanded |X|^2 - 2 X.x0 + |x0|^2 loses all digits of a
+        # distance near 0: 1e-8 off on the centreline)
+        d, u = [], []
+        if self._lines is not None:
+            ell, _, t0, x0 = self._lines
+            rel = X[:, None, :] - x0[None]  # (m, pieces, 3)
+            along = np.einsum("mpi,pi->mp", rel, t0)
+            s = np.clip(along, 0.0, ell[None])
+            d.append(np.linalg.norm(rel - s[:, :, None] * t0[None], axis=2))
+            u.append(s)
+        if self._arcs is not None:
+            ell, k, t0, x0, m, c, bn, x1 = self._arcs
+            rel = X[:, None, :] - c[None]
+            a = -np.einsum("mpi,pi->mp", rel, m)
+            b = np.einsum("mpi,pi->mp", rel, t0)
+            z = np.einsum("mpi,pi->mp", rel, bn)
+            psi = np.mod(np.arctan2(b, a), 2 * math.pi)
+            on = psi <= (k * ell)[None]
+            d0 = np.linalg.norm(X[:, None, :] - x0[None], axis=2)
+            d1 = np.linalg.norm(X[:, None, :] - x1[None], axis=2)
+            # off the arc's angles the nearest point is an end (the distance grows with the angle between)
+            d.append(np.where(on, np.hypot(z, np.hypot(a, b) - 1.0 / k[None]), np.minimum(d0, d1)))
+            u.append(np.where(on, psi / k[None], np.where(d0 <= d1, 0.0, ell[None])))
+        D = np.concatenate(d, axis=1)[:, self._columns]
+        j = np.argmin(D, axis=1)
+        rows = np.arange(X.shape[0])
+        best = D[rows, j]
+        uu = np.concatenate(u, axis=1)[:, self._columns][rows, j] + self._starts[j]
+        out = np.abs(best - self.half)
+        L = self.length
+        for (t, c), at in zip(self.ends, (uu <= 1e-12 * L, uu >= L * (1 - 1e-12))):
+            if np.any(at):
+                rel = X[at] - c
+                axial = rel @ t
+                radial = np.linalg.norm(rel - np.outer(axial, t), axis=1)
+                out[at] = np.hypot(axial, radial - self.half)
+        return out
+
+
+_WALLS = {}  # id(tunnel) -> (tunnel, TubeWall): a tunnel's wall built once (the tunnel kept alive)
+
+
+def wall_distance(tunnel, points):
+    """Distance of points (shape (m, 3)) from a tube's wall (:class:`TubeWall`, built once per
+    tunnel), shape (m,): :func:`tube_wall_distance`'s, in closed form for lines and arcs."""
+    key = id(tunnel)
+    if key not in _WALLS or _WALLS[key][0] is not tunnel:
+        if len(_WALLS) > 256:
+            _WALLS.clear()
+        _WALLS[key] = (tunnel, TubeWall(tunnel))
+    return _WALLS[key][1].distance(points)
+
 
 
 #: The first grid of :func:`certify3`'s self-distance check: SELF_CELLS^2 / 2 cells, each closed once its

@@ -214,8 +214,9 @@ def build_parser():
     s.add_argument("--quick", action="store_true", help="fewer repetitions")
     s.add_argument("--baselines", action="store_true",
                    help="snakeopt against OMPL (optional extra 'bench') and a pseudo-inverse planner")
-    s.add_argument("--problems", help="with --baselines: comma-separated problem names (default paper_fig5,multi_tunnel)")
-    s.add_argument("--links", help="with --baselines: comma-separated link counts (default 5,10,20,50)")
+    s.add_argument("--problems", help="with --baselines: comma-separated problem names, planar library names or spatial ones "
+                        "(problems/spatial/NAME.toml; default paper_fig5,multi_tunnel and pipe_elbows,wing_box)")
+    s.add_argument("--links", help="with --baselines: comma-separated link counts (default 5,10,20,50; spatial 10,20)")
     s.add_argument("--cap", type=float, default=10.0, help="with --baselines: OMPL time cap per run, s (default 10)")
     s.add_argument("--seeds", type=int, default=3, help="with --baselines: OMPL seeds (default 3)")
     s.add_argument("--sweep", action="store_true",

@@ -3,7 +3,9 @@
 The files (into the output folder, as a unit, like the planar command's): ``solution.json``
 (format ``snakeopt.solution3/1``, :mod:`snakeopt.solution3`), ``obstacles.png`` (the tube and the
 obstacles), ``maneuver.png`` (backbones coloured by depth), ``maneuver.gif`` and ``maneuver.mp4``
-(the 3D animation in the fixed view, :func:`snakeopt.animation.render_spatial_frames`). With
+(the 3D animation in the fixed view, :func:`snakeopt.animation.render_spatial_frames`). Every frame
+gets its velocity (:func:`snakeopt.velocity3.add_velocities3`; a frame it does not cover keeps none,
+and the summary names it). With
 ``--links N`` the discrete arm of N universal joints is fitted to every frame by every method
 (:func:`snakeopt.fitting3.fit_solution3`; ``fits`` in solution.json) and the folder also holds
 ``discrete.png`` (the ``--fit`` arm in 3D), ``fitting.png`` (G per frame and method) and
@@ -84,6 +86,14 @@ def solve_spatial_command(args):
                 raise ProblemError(str(exc), path=args.file) from None
         finally:
             close()
+        from .velocity3 import add_velocities3
+
+        skipped = []
+        step, close = _progress(quiet, len(sol.frames), "velocities")
+        try:
+            sol = add_velocities3(pb, sol, progress=step, strict=False, skipped=skipped)
+        finally:
+            close()
         table = None
         if links is not None:
             from .fitting3 import fit_solution3
@@ -96,7 +106,7 @@ def solve_spatial_command(args):
         if not quiet and sys.stderr.isatty():
             print(f"writing pictures{'' if args.no_gif else ' and the animation'} ...", file=sys.stderr)
         files = write_spatial_outputs(pb, sol, folder, gif=not args.no_gif, fit=fit)
-    summary = spatial_summary(pb, sol, files, folder.shown, time.perf_counter() - t0, fit)
+    summary = spatial_summary(pb, sol, files, folder.shown, time.perf_counter() - t0, fit, skipped)
     if args.json:
         print(json.dumps(summary, indent=1))
     elif not args.quiet:
@@ -223,9 +233,11 @@ def _write_files(pb, sol, stage, gif, fit="nonlinear"):
     return files
 
 
-def spatial_summary(pb, sol, files, out, seconds, fit="nonlinear") -> dict:
+def spatial_summary(pb, sol, files, out, seconds, fit="nonlinear", skipped=()) -> dict:
     """The JSON summary of a spatial solve (``snakeopt solve --json``); with fits, ``fits`` (per method
-    its largest G and error, smallest clearance, collisions, largest joint angle) and ``fit``."""
+    its largest G and error, smallest clearance, collisions, largest joint angle) and ``fit``;
+    ``frames_without_velocity``: the frames whose velocity is not covered (``skipped``: (k, reason),
+    :func:`snakeopt.velocity3.add_velocities3`), each with its reason."""
     certs = [f.certificate for f in sol.frames]
     d = {"problem": pb.name, "dimension": 3, "success": sol.success, "steps": len(sol.frames),
             "max_residual": sol.max_residual,
@@ -241,7 +253,8 @@ def spatial_summary(pb, sol, files, out, seconds, fit="nonlinear") -> dict:
             "goal_distance": None if pb.goal is None else
             float(np.linalg.norm(sol.frames[-1].curve.end_pose()[1] - pb.goal)),
             "seconds_per_step": sum(f.seconds for f in sol.frames) / max(len(sol.frames), 1),
-            "seconds_total": seconds, "out": out, "files": files}
+            "seconds_total": seconds, "out": out, "files": files,
+            "frames_without_velocity": [{"frame": k, "reason": why} for k, why in skipped]}
     frames = sol.frames
     if frames and frames[0].fits:
         d["links"] = len(frames[0].fits[fit].q)
@@ -270,6 +283,11 @@ def spatial_summary_text(d) -> str:
           [f"  the tip's distance from the goal (last)  {d['goal_distance']:.4f}"]),
         f"  time per step                            {1e3 * d['seconds_per_step']:.1f} ms  "
         f"(total {d['seconds_total']:.1f} s)",
+        *([] if not d.get("frames_without_velocity") else
+          [f"  velocities in {d['steps'] - len(d['frames_without_velocity'])} of {d['steps']} frames; not covered: "
+           f"frame {d['frames_without_velocity'][0]['frame']} ({d['frames_without_velocity'][0]['reason']})"
+           + (f" and {len(d['frames_without_velocity']) - 1} more (--json lists them)"
+              if len(d["frames_without_velocity"]) > 1 else "")]),
         *_fit_lines(d),
         f"  files in {d['out']}/: " + ", ".join(os.path.basename(f) for f in d["files"])])
 

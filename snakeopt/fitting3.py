@@ -62,7 +62,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import interrupt
-from .certify import tube_wall_distance
+from .certify import wall_distance
 from .curve3 import lipschitz_minimum
 from .errors import PlanningError
 from .obstacle3 import nearest_distance
@@ -415,7 +415,8 @@ def arm_clearance(joints, obstacles=(), tunnels=(), floor=math.inf, tol=1e-10, p
         The arm's joints, links of one length (:class:`Polyline`).
     obstacles : sequence of :mod:`snakeopt.obstacle3` obstacles
     tunnels : sequence of SpatialTunnel
-        Their walls: the side and the end rims (:func:`snakeopt.certify.tube_wall_distance`).
+        Their walls: the side and the end rims (:func:`snakeopt.certify.tube_wall_distance`'s distance, in
+        closed form for lines and arcs: :func:`snakeopt.certify.wall_distance`).
     floor, tol : float
         Exact to ``tol`` below ``floor`` (above it only a bound above ``floor``).
     per_link : int
@@ -435,7 +436,7 @@ def arm_clearance(joints, obstacles=(), tunnels=(), floor=math.inf, tol=1e-10, p
 
     def fn(X):
         d = [nearest_distance(obstacles, X)] if obstacles else []
-        d += [tube_wall_distance(t, X) for t in tunnels]
+        d += [wall_distance(t, X) for t in tunnels]
         return np.min(d, axis=0)
 
     return lipschitz_minimum(arm, fn, 0.0, arm.length, floor, tol, n0=per_link * arm.n, kappa=0.0)[0]
@@ -500,8 +501,9 @@ class ConstrainedFit3:
 
 def _distance(kind, o, X):
     """A feature's distance at points X (shape (m, 3)): an obstacle's signed distance, a tube wall's
-    exact distance (its side and its end rims, :func:`snakeopt.certify.tube_wall_distance`)."""
-    return o.signed_distance(X) if kind == "obstacle" else tube_wall_distance(o, X)
+    exact distance (its side and its end rims, :func:`snakeopt.certify.wall_distance`: closed forms for
+    lines and arcs, :func:`snakeopt.certify.tube_wall_distance`'s branch and bound for helices)."""
+    return o.signed_distance(X) if kind == "obstacle" else wall_distance(o, X)
 
 
 def _wall_row(tunnel, x, inside):

@@ -46,6 +46,16 @@ def test_solve_writes_the_spatial_files(solved):
     pb = load_spatial_problem(HELICAL)
     tip = sol.frames[-1].curve.position(np.array([pb.length]))[0]
     assert np.allclose(tip, pb.tunnel.point(np.array([0.4]))[0], atol=1e-9, rtol=0)
+    # every frame has its velocity (snakeopt.velocity3): the base fixed, the interior sliding along
+    # the tunnel at one unit per unit depth (the file's own tangents)
+    assert summary["frames_without_velocity"] == []
+    d = json.loads((out / "solution.json").read_text())
+    for k, f in enumerate(sol.frames):
+        v = f.velocity
+        assert v.shape == (201, 3) and np.all(v[0] == 0)
+        s = np.array(d["frames"][k]["s"])
+        inside = s > 1 - f.depth + 1e-9
+        assert np.allclose(v[inside], np.array(d["frames"][k]["t"])[inside], atol=1e-12, rtol=0)
 
 
 def test_the_animation_holds_every_frame_and_moves(solved):
