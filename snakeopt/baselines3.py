@@ -459,9 +459,9 @@ def run_baselines3(problems=("pipe_elbows", "wing_box"), ns=(10, 20), cap=10.0, 
 
     For each problem (a SpatialProblem, a library name of ``problems/spatial`` or a file): its plan
     (:func:`snakeopt.planner3.solve_spatial`, planned and certified once), then for each n: the
-    nonlinear fit of every frame and the constrained fit from it, with its ``collides`` flag (the
-    tunneling row: success when no frame's constrained fit collides; its time the plan's and both
-    fits'), the pseudo-inverse from the first frame's fit over the plan's depths, and each OMPL
+    nonlinear fit of every frame and the constrained fit from it (the tunneling row: success when
+    :class:`ArmChecker3`, the baselines' test, finds no frame's constrained fit colliding, checked at
+    the frames; its time the plan's and both fits'), the pseudo-inverse from the first frame's fit over the plan's depths, and each OMPL
     planner from the first frame's fit to the last's (``seeds`` runs of at most ``cap`` s; an exact
     path re-checked every 0.002 rad, :func:`recheck_path`, the row's ``collisions`` the paths with a
     colliding state). Where the nonlinear fit of the first or last frame collides and its constrained
@@ -493,7 +493,9 @@ def run_baselines3(problems=("pipe_elbows", "wing_box"), ns=(10, 20), cap=10.0, 
             checker = ArmChecker3(pb, n)
             seen = sum(checker.collides(f.q) for f in fits)
             seen_held = sum(checker.collides(f.q) for f, _ in held)
-            coll = int(sum(c for _, c in held))
+            # the row's verdict is the checker's, as the baselines' (it also holds non-adjacent links
+            # 2 r apart, which the constrained fit's certificate does not check); at the frames only
+            coll = int(seen_held)
             ok = sol.success and coll == 0
             t_snake = t_solve + t_fit + t_check
             rows.append({"problem": name, "links": n, "method": "snakeopt (plan + constrained fit)",
@@ -502,7 +504,7 @@ def run_baselines3(problems=("pipe_elbows", "wing_box"), ns=(10, 20), cap=10.0, 
                          "note": f"solve {t_solve:.1f} s, nonlinear fits {t_fit:.1f} s, constrained {t_check:.1f} s; "
                                  f"the checker: {seen} nonlinear, {seen_held} constrained fits of {len(fits)} collide"})
             if progress:
-                progress(f"{name} n={n}: planned and fitted, {coll} constrained fits collide")
+                progress(f"{name} n={n}: planned and fitted, {coll} constrained fits collide (the checker)")
             # the baselines' start and goal: the nonlinear fits of the first and last frames, or where
             # one collides the constrained fit of that frame (when the checker finds that one clear)
             ends, swapped = [], []

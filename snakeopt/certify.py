@@ -43,7 +43,7 @@ from .pose import wrap_angle
 from .solution import Certificate
 from .problem3 import SpatialProblem
 from .solution3 import CLEARANCE_TOL3, KAPPA_RTOL as KAPPA_RTOL3, MOTION_TOL, OFFSET_TOL, RESIDUAL_TOL, Certificate3, SpatialFrame
-from .tunnel3 import SpatialTunnel, distance_bounds, nearest_on_curve
+from .tunnel3 import NEAREST_PAIRS, SpatialTunnel, distance_bounds, nearest_on_curve
 
 __all__ = ["certify_frame", "frame_motion", "TOLERANCES", "certify3", "tube_wall_distance", "TubeWall", "wall_distance",
            "motion_rate", "MOTION_SAMPLES", "SELF_CELLS"]
@@ -247,10 +247,17 @@ class TubeWall:
         self._starts = br[:-1]
 
     def distance(self, points):
-        """Distance of points (shape (m, 3)) from the wall, shape (m,)."""
+        """Distance of points (shape (m, 3)) from the wall, shape (m,); in blocks of at most
+        NEAREST_PAIRS (point, piece) pairs."""
         X = np.asarray(points, dtype=float).reshape(-1, 3)
         if not self.exact:
             return tube_wall_distance(self.tunnel, X)
+        block = max(1, NEAREST_PAIRS // len(self.tunnel.pieces))
+        if X.shape[0] > block:
+            return np.concatenate([self._distance(X[i:i + block]) for i in range(0, X.shape[0], block)])
+        return self._distance(X)
+
+    def _distance(self, X):
         # differences first, then norms (the expanded |X|^2 - 2 X.x0 + |x0|^2 loses all digits of a
         # distance near 0: 1e-8 off on the centreline)
         d, u = [], []

@@ -71,6 +71,8 @@ def solve_spatial_command(args):
             raise ProblemError(f"--steps: expected {'1 (the file has one depth)' if one else 'an integer >= 2'} for "
                                f"schedule.depth {shown}, found {args.steps}", path=args.file)
         pb = replace(pb, steps=check_limit("steps", args.steps, "--steps"))
+    if links is not None:
+        _check_link_frames(links, pb, args.file)
     folder = OutputFolder(args.out if args.out is not None else default_folder(pb.name),
                           force=getattr(args, "force", False))
     quiet = args.quiet or args.json
@@ -94,13 +96,12 @@ def solve_spatial_command(args):
             sol = add_velocities3(pb, sol, progress=step, strict=False, skipped=skipped)
         finally:
             close()
-        table = None
         if links is not None:
             from .fitting3 import fit_solution3
 
             step, close = _progress(quiet, len(sol.frames), f"fitting {links} links")
             try:
-                sol, table = fit_solution3(pb, sol, links, progress=step)
+                sol = fit_solution3(pb, sol, links, progress=step)[0]
             finally:
                 close()
         if not quiet and sys.stderr.isatty():
@@ -114,13 +115,21 @@ def solve_spatial_command(args):
     return 0
 
 
+def _check_link_frames(links, pb, path):
+    """--links x the plan's frames within :data:`snakeopt.fitting3.MAX_LINK_FRAMES3` (before planning)."""
+    from .fitting3 import MAX_LINK_FRAMES3
+
+    if links * pb.steps > MAX_LINK_FRAMES3:
+        raise ProblemError(f"--links: expected at most {MAX_LINK_FRAMES3 // pb.steps} links for {pb.steps} steps "
+                           f"(links x steps <= {MAX_LINK_FRAMES3}: the size of solution.json), found {links}", path=path)
+
+
 def fit_spatial_command(args):
     """``snakeopt fit FILE --links N`` where FILE is spatial: plan, fit every frame by every method
     (:func:`snakeopt.fitting3.fit_solution3`) and print the comparison table (``--json``: the table
     as JSON); ``--plot DIR`` draws discrete.png (the nonlinear fit in 3D) and fitting.png."""
     from . import interrupt
     from .commands import _mpl, _progress
-    from .errors import PlanningError
     from .fitting3 import fit_solution3
     from .planner3 import solve_spatial
     from .plotting import plot_fit_errors, save_figure
@@ -135,16 +144,17 @@ def fit_spatial_command(args):
         raise ProblemError(f"--links: expected an integer >= 1, found {args.links}", path=args.file)
     links = check_limit("links", args.links, "--links")
     pb = load_spatial_problem(args.file)
+    _check_link_frames(links, pb, args.file)
     if args.plot:
         OutputFolder(args.plot, force=getattr(args, "force", False)).preflight()
     quiet = args.json
     step, close = _progress(quiet, pb.steps, f"planning {pb.name}")
     try:
         sol = solve_spatial(pb, progress=step)
+    except ProblemError as exc:  # a rule only the path can check (a goal before its end)
+        raise ProblemError(str(exc), path=args.file) from None
     finally:
         close()
-    if not sol.success:
-        raise PlanningError(sol.message)
     step, close = _progress(quiet, len(sol.frames), f"fitting {links} links")
     try:
         sol, table = fit_solution3(pb, sol, links, progress=step)

@@ -75,6 +75,11 @@ __all__ = ["SpatialFit", "FIT_METHODS3", "joint_frames", "joints_from_angles", "
 #: The spatial fitting methods, cheapest first.
 FIT_METHODS3 = ("seed", "linear", "iterated", "nonlinear")
 
+#: The most links x frames of a spatial plan's fits (:func:`fit_solution3`): solution.json holds about
+#: 1 KB a link a frame for the four fits, and its reader takes at most
+#: :data:`snakeopt.solution.MAX_BYTES` (64 MiB).
+MAX_LINK_FRAMES3 = 50_000
+
 #: The iterated fit stops when no angle moves more than this (radians), or after ITERATED_MAX steps.
 ITERATED_TOL = 1e-13
 ITERATED_MAX = 100
@@ -798,7 +803,8 @@ def fit_solution3(problem, solution, links, methods=("linear", "iterated", "nonl
     Raises
     ------
     ProblemError
-        ``links`` out of range, an unknown method, or a solution without frames.
+        ``links`` out of range (links x frames at most :data:`MAX_LINK_FRAMES3`), an unknown method, or
+        a solution without frames.
     PlanningError
         A fit's IPOPT fails (the message names the frame).
     """
@@ -815,6 +821,10 @@ def fit_solution3(problem, solution, links, methods=("linear", "iterated", "nonl
             raise ProblemError(f"methods: expected of {', '.join(FIT_METHODS)}, found {m!r}")
     if not solution.frames:
         raise ProblemError("fit: the solution has no frames to fit")
+    if links * len(solution.frames) > MAX_LINK_FRAMES3:
+        raise ProblemError(f"links: expected at most {MAX_LINK_FRAMES3 // len(solution.frames)} links for "
+                           f"{len(solution.frames)} frames (links x frames <= {MAX_LINK_FRAMES3}: the size of "
+                           f"solution.json), found {links}")
     n = int(links)
     radius = problem.margin if radius is None else float(radius)
     solved = ("seed",) + tuple(dict.fromkeys(methods + (("nonlinear",) if "constrained" in methods else ())))

@@ -565,13 +565,21 @@ def frame_velocity3(problem, solution, k, s=None, nlp=None, legs=None, steps=Non
     |v(end) - t(end)| of each two-ended segment, the rolls' rates). ``zero`` replaces the KKT
     sensitivity by zero (a test's check). ``previous`` a neighbouring frame's state (``info``'s
     ``"state"``) to start the re-solve of the base from (:func:`frame_states3`). Raises PlanningError where a segment's closure exceeds
-    :data:`CLOSURE_TOL` (a sensitivity that does not keep the end equations).
+    :data:`CLOSURE_TOL` (a sensitivity that does not keep the end equations), or the velocities are not
+    finite (a singular sensitivity).
     """
     steps = velocity_steps(problem, nlp, legs) if steps is None else steps
     frame = solution.frames[k]
     s = (np.linspace(0.0, 1.0, SAMPLES3) if s is None else np.asarray(s, dtype=float).ravel()) * problem.length
     state = frame_states3(problem, frame, steps, previous)
-    v, diag = _walk(problem, frame, state, steps, s, zero=zero)
+    try:
+        v, diag = _walk(problem, frame, state, steps, s, zero=zero)
+    except np.linalg.LinAlgError as exc:  # lstsq's SVD did not converge: a KKT matrix of non-finite numbers
+        raise PlanningError(f"velocity3: frame {k} (depth {frame.depth:.6g}): the KKT sensitivity failed ({exc})") \
+            from None
+    if not np.all(np.isfinite(v)):
+        raise PlanningError(f"velocity3: frame {k} (depth {frame.depth:.6g}): non-finite velocities (the KKT "
+                            f"sensitivity of a segment is singular)")
     if not zero and diag["closure"] and max(diag["closure"]) > CLOSURE_TOL:
         raise PlanningError(f"velocity3: frame {k} (depth {frame.depth:.6g}): the rates miss the end equations by "
                             f"{max(diag['closure']):.3e} (v(end) - t(end))")

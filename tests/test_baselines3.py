@@ -43,11 +43,20 @@ def _toy_start(n):
 
 
 def _reference(checker, q):
-    """Independent verdict: arm_clearance (certify's wall distance, the second-order bound) below the
-    radius, or two non-adjacent links nearer than 2 r by sampling (101 points a link: the sampled
-    distance is above the true one by at most a spacing, h / 100)."""
+    """Independent verdict: arm_clearance on certify's branch-and-bound wall distance (not the closed
+    form the checker uses; the second-order bound) below the radius, or two non-adjacent links nearer
+    than 2 r by sampling (101 points a link: the sampled distance is above the true one by at most a
+    spacing, h / 100)."""
+    import snakeopt.fitting3 as fitting3
+    from snakeopt.certify import tube_wall_distance
+
     P = checker.joints(q)
-    c = arm_clearance(P, checker.problem.obstacles, checker.problem.tunnels)
+    closed_form = fitting3.wall_distance
+    fitting3.wall_distance = tube_wall_distance
+    try:
+        c = arm_clearance(P, checker.problem.obstacles, checker.problem.tunnels)
+    finally:
+        fitting3.wall_distance = closed_form
     w = np.linspace(0.0, 1.0, 101)
     pts = P[:-1, None, :] + w[None, :, None] * np.diff(P, axis=0)[:, None, :]
     self_d = min(float(np.min(np.linalg.norm(pts[i][:, None] - pts[j][None], axis=2)))
@@ -55,7 +64,7 @@ def _reference(checker, q):
     return c, self_d
 
 
-@pytest.mark.parametrize("name,n", [("pipe_elbows", 10), ("wing_box", 20)])
+@pytest.mark.parametrize("name,n", [("pipe_elbows", 10), pytest.param("wing_box", 20, marks=pytest.mark.gate)])
 def test_checker_agrees_with_arm_clearance_on_random_arms(library, name, n):
     pb = library[name]
     ch = ArmChecker3(pb, n)

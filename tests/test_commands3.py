@@ -47,15 +47,17 @@ def test_solve_writes_the_spatial_files(solved):
     tip = sol.frames[-1].curve.position(np.array([pb.length]))[0]
     assert np.allclose(tip, pb.tunnel.point(np.array([0.4]))[0], atol=1e-9, rtol=0)
     # every frame has its velocity (snakeopt.velocity3): the base fixed, the interior sliding along
-    # the tunnel at one unit per unit depth (the file's own tangents)
+    # the tunnel at one unit per unit depth (the tunnel's tangent at the material point's place in it)
     assert summary["frames_without_velocity"] == []
     d = json.loads((out / "solution.json").read_text())
     for k, f in enumerate(sol.frames):
         v = f.velocity
         assert v.shape == (201, 3) and np.all(v[0] == 0)
-        s = np.array(d["frames"][k]["s"])
-        inside = s > 1 - f.depth + 1e-9
-        assert np.allclose(v[inside], np.array(d["frames"][k]["t"])[inside], atol=1e-12, rtol=0)
+        s = np.array(d["frames"][k]["s"]) * pb.length
+        inside = s > pb.length - f.depth + 1e-9
+        tangent = pb.tunnel.pose(s[inside] - (pb.length - f.depth))[0][:, :, 2]
+        assert inside.sum() > 10 or f.depth == 0
+        assert np.allclose(v[inside], tangent, atol=1e-9, rtol=0)
 
 
 def test_the_animation_holds_every_frame_and_moves(solved):
@@ -85,6 +87,8 @@ def test_a_spatial_file_is_recognized_by_its_base_position(tmp_path):
 @pytest.mark.parametrize("extra,message", [
     (["--links", "0"], r"--links: expected an integer >= 1, found 0$"),
     (["--links", "10001"], r"--links: expected at most 10000"),
+    (["--links", "834"], r"--links: expected at most 833 links for 60 steps \(links x steps <= 50000: the size of "
+                         r"solution.json\), found 834$"),
     (["--out-and-back"], r"--out-and-back: expected no --out-and-back for a spatial problem .* found --out-and-back$"),
     (["--solver", "sqpmethod"], r"--solver: expected no --solver .* found --solver sqpmethod$"),
     (["--fit", "linear"], r"--fit: expected --links N with --fit for a spatial problem .* found --fit linear alone$"),
@@ -218,9 +222,10 @@ def test_the_animation_draws_the_arm(solved, fitted_cli):
     assert plain == 0 and arm > 50, (plain, arm)
 
 
+@pytest.mark.gate
 def test_fit_compares_the_spatial_methods(tmp_path, capsys):
     """``snakeopt fit FILE --links N --compare`` on a spatial file prints the comparison table of the
-    five fits; ``--json`` gives the table, its nonlinear G no more than the seed's; no --links: exit 2."""
+    five fits, the nonlinear G no more than the seed's; too many links or no --links: exit 2."""
     text = (ROOT / HELICAL).read_text().replace("steps = 60", "steps = 3")
     assert "steps = 3" in text
     f = tmp_path / "h.toml"
@@ -229,9 +234,12 @@ def test_fit_compares_the_spatial_methods(tmp_path, capsys):
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].endswith("4 links, 3 frames")
     assert [ln.split()[0] for ln in lines[2:7]] == ["seed", "linear", "iterated", "nonlinear", "constrained"]
-    assert cli.main(["fit", str(f), "--links", "4", "--json"]) == 0
-    table = json.loads(capsys.readouterr().out)
-    assert table["links"] == 4 and table["methods"]["nonlinear"]["max_G"] <= table["methods"]["seed"]["max_G"]
+    G = {ln.split()[0]: float(ln.split()[1]) for ln in lines[2:7]}
+    assert G["nonlinear"] <= G["seed"] and G["nonlinear"] <= G["linear"] * (1 + 1e-9)
+    assert cli.main(["fit", HELICAL, "--links", "834"]) == 2  # 60 frames: at most 833 links, before planning
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.endswith("--links: expected at most 833 links for 60 steps (links x steps <= "
+                                            "50000: the size of solution.json), found 834"), err
     assert cli.main(["fit", str(f)]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and err.endswith("--links: expected --links N for a spatial problem (the file has no "

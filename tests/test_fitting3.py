@@ -362,15 +362,19 @@ def test_the_links_nearest_points_are_the_closed_form_fractions():
     assert np.allclose(t2[outer], lo2[outer], atol=1e-8, rtol=0)
 
 
+@pytest.mark.gate
 def test_a_planar_plan_in_space_gives_the_planar_fit_solution():
     """fit_solution3 on s_bend embedded in space against the planar fit_solution of the planar plan:
     alpha = q and alpha's rate = qdot (1e-8 and 1e-6: the planners' backbones agree to 1e-10, the
     rates divide by steps of 0.1), beta and its rate 0 (1e-12), the same G (1e-12) and max_eps
-    (1e-8); the table has the planar table's keys. At 6 links the nonlinear fit of the last frame
+    (1e-8); each clearance within a sampling's bound of 400 samples a link; the table has the planar
+    table's keys. At 6 links the nonlinear fit of the last frame
     comes within the margin of the tube's wall: it collides, the constrained fit does not; every
     ``collides`` is its certified clearance below the margin."""
+    from snakeopt.certify import tube_wall_distance
     from snakeopt.fitting import fit_solution
-    from snakeopt.fitting3 import arm_clearance, fit_solution3
+    from snakeopt.fitting3 import fit_solution3
+    from snakeopt.obstacle3 import nearest_distance
     from snakeopt.planner import Planner
     from snakeopt.planner3 import embed_problem, solve_spatial
     from snakeopt.problem import load_problem
@@ -389,7 +393,15 @@ def test_a_planar_plan_in_space_gives_the_planar_fit_solution():
             assert np.allclose(a.qdot[:, 0], b.qdot, atol=1e-6, rtol=0), m
             assert np.allclose(a.qdot[:, 1], 0.0, atol=1e-12, rtol=0), m
             assert math.isclose(a.G, b.G, rel_tol=0, abs_tol=1e-12) and math.isclose(a.max_eps, b.max_eps, abs_tol=1e-8)
-            assert a.clearance == arm_clearance(a.joints, sp.obstacles, sp.tunnels)
+            # the certified clearance against 400 samples a link (obstacles' signed distances, the walls'
+            # branch and bound): no sample nearer, none farther than half a spacing (1-Lipschitz)
+            w = np.linspace(0.0, 1.0, 400)
+            X = (a.joints[:-1, None] + w[None, :, None] * np.diff(a.joints, axis=0)[:, None]).reshape(-1, 3)
+            sampled = min(float(np.min(tube_wall_distance(t, X))) for t in sp.tunnels)
+            if sp.obstacles:
+                sampled = min(sampled, float(np.min(nearest_distance(sp.obstacles, X))))
+            half = float(np.max(np.linalg.norm(np.diff(a.joints, axis=0), axis=1))) / 399 / 2
+            assert sampled - half - 1e-12 <= a.clearance <= sampled + 1e-12
     assert table3.keys() == table2.keys() and table3["methods"]["nonlinear"].keys() == table2["methods"]["nonlinear"].keys()
     six, table = fit_solution3(sp, sol3, 6, ("nonlinear", "constrained"))
     last = six.frames[-1].fits
@@ -400,3 +412,17 @@ def test_a_planar_plan_in_space_gives_the_planar_fit_solution():
         for m in ("nonlinear", "constrained"):
             assert f.fits[m].collides == (f.fits[m].clearance < sp.margin - 1e-9)
     assert table["methods"]["constrained"]["collisions"] < table["methods"]["nonlinear"]["collisions"]
+
+
+def test_the_fits_of_a_plan_are_capped_by_the_size_of_solution_json():
+    """links x frames <= MAX_LINK_FRAMES3 (50 000): 10 000 links (the links' own limit) on 6 frames
+    are refused before any fit, in one line; on 5 frames they would pass the cap."""
+    from types import SimpleNamespace
+
+    from snakeopt.errors import ProblemError
+    from snakeopt.fitting3 import MAX_LINK_FRAMES3, fit_solution3
+
+    assert MAX_LINK_FRAMES3 == 50_000
+    with pytest.raises(ProblemError, match=r"^links: expected at most 8333 links for 6 frames \(links x frames <= "
+                                           r"50000: the size of solution.json\), found 10000$"):
+        fit_solution3(SimpleNamespace(margin=0.01), SimpleNamespace(frames=[None] * 6), 10000)

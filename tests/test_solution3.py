@@ -553,3 +553,37 @@ def test_a_bad_fit_is_refused_in_one_line(fitted, name, fn, message):
     with pytest.raises(ValueError, match=message) as info:
         SpatialSolution.from_json(text)
     assert "\n" not in str(info.value)
+
+
+def _moving(e):
+    """Velocities in every frame (zeros: the reader checks their form, velocity3's tests their values)."""
+    for fr in e["frames"]:
+        for key in ("vx1", "vx2", "vx3"):
+            fr[key] = [0.0] * len(fr["s"])
+
+
+def test_velocities_are_read_back(solved):
+    back = SpatialSolution.from_json(json.dumps(_edit(solved[2], _moving)))
+    assert all(f.velocity.shape == (201, 3) and not f.velocity.any() for f in back.frames)
+
+
+BAD_VX = [
+    ("a component missing", lambda e: (_moving(e), e["frames"][1].pop("vx3")),
+     r"^frames\[1\]: missing key 'vx3' \(the velocity has three components: vx1, vx2 given\)"),
+    ("a short component", lambda e: (_moving(e), _set(["frames", 2, "vx2"], lambda v: v[:-1])(e)),
+     r"^frames\[2\]\.vx2: expected a list of 201 \(one per sample, as s\)"),
+    ("a NaN", lambda e: (_moving(e), _set(["frames", 0, "vx1", 7], math.nan)(e)),
+     r"^frames\[0\]\.vx1\[7\]: expected a finite number"),
+    ("a string", lambda e: (_moving(e), _set(["frames", 0, "vx1", 7], "0")(e)),
+     r"^frames\[0\]\.vx1\[7\]: expected a finite number"),
+    ("too many", lambda e: (_moving(e), _set(["frames", 0, "vx1"], [0.0] * (MAX_SAMPLES3 + 1))(e)),
+     rf"^frames\[0\]\.vx1: expected a list of at most {MAX_SAMPLES3}"),
+]
+
+
+@pytest.mark.parametrize("name,fn,message", BAD_VX, ids=[b[0] for b in BAD_VX])
+def test_a_bad_velocity_is_refused_in_one_line(solved, name, fn, message):
+    text = json.dumps(_edit(solved[2], fn))
+    with pytest.raises(ValueError, match=message) as info:
+        SpatialSolution.from_json(text)
+    assert "\n" not in str(info.value)

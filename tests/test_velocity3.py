@@ -128,6 +128,12 @@ def test_a_frame_not_covered_raises_or_is_left_without_velocity(helical, monkeyp
         with pytest.raises(PlanningError, match=r"depth 0\.2013, re-solved warm from the frame's coefficients, lands "
                                                 r"\d\.\d{3}e-\d+ away \(another optimum\)"):
             add_velocities3(pb, sol)
+    with monkeypatch.context() as m:  # a singular sensitivity: non-finite rates are refused, not written
+        real_kkt = v3.kkt_sensitivity3
+        m.setattr(v3, "kkt_sensitivity3", lambda *a, **k: (np.full_like(real_kkt(*a, **k)[0], np.nan),
+                                                           real_kkt(*a, **k)[1]))
+        with pytest.raises(PlanningError, match=r"frame 0 \(depth 0\.2013\): non-finite velocities"):
+            add_velocities3(pb, sol)
     monkeypatch.setattr(v3, "frame_states3", moved)
     with pytest.raises(PlanningError, match="depth 0.2213"):
         add_velocities3(pb, sol)
@@ -137,6 +143,7 @@ def test_a_frame_not_covered_raises_or_is_left_without_velocity(helical, monkeyp
     assert [k for k, _ in skipped] == [1] and "another optimum" in skipped[0][1]
 
 
+@pytest.mark.gate
 def test_velocity_with_an_active_obstacle_row_matches_central_differences():
     # pipe_elbows in 20 steps: the sphere beside the base binds from frame 16 (depth 0.3789) on
     pb = dataclasses.replace(load_spatial_problem(SPATIAL / "pipe_elbows.toml"), steps=20)
