@@ -28,7 +28,7 @@ from .clearance import Field
 from .curve import Curve
 from .fitting import joints_from_angles
 
-__all__ = ["ArmChecker", "ompl_available", "ompl_plan", "pseudo_inverse_plan", "BaselineResult", "path_curve"]
+__all__ = ["ArmChecker", "ompl_available", "ompl_plan", "ompl_solve", "pseudo_inverse_plan", "BaselineResult", "path_curve"]
 
 
 @dataclass(frozen=True)
@@ -90,31 +90,59 @@ def ompl_plan(checker, start, goal, planner="RRTConnect", cap=10.0, seed=0, reso
 
     Returns a :class:`BaselineResult`; ``seconds`` is OMPL's planning time (the cap on a timeout).
     """
+    _, status, dt, exact = ompl_solve(checker.collides, start, goal, math.pi, planner, cap, seed, resolution)
+    return BaselineResult(f"OMPL {planner}", exact, dt if exact else max(dt, cap), note=str(status))
+
+
+def ompl_solve(collides, start, goal, bound, planner="RRTConnect", cap=10.0, seed=0, resolution=0.005):
+    """One OMPL query in a box of joint angles, in the plane (n angles) and in space (2 n).
+
+    Parameters
+    ----------
+    collides : callable
+        ``collides(q)`` of a state, q shape (m,).
+    start, goal : array_like, shape (m,)
+    bound : float
+        Every angle in [-bound, bound].
+    planner : str
+        An OMPL geometric planner's name (``RRTConnect``, ``KPIECE1``, ...).
+    cap : float
+        Seconds.
+    seed : int
+        OMPL's random seed (+ 1).
+    resolution : float
+        Motions checked at this fraction of the space's extent.
+
+    Returns
+    -------
+    (SimpleSetup, status, seconds, exact)
+    """
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
 
+    start, goal = np.asarray(start, dtype=float).ravel(), np.asarray(goal, dtype=float).ravel()
     ou.setLogLevel(ou.LOG_NONE)
     ou.RNG.setSeed(int(seed) + 1)
-    n = checker.n
-    space = ob.RealVectorStateSpace(n)
-    bounds = ob.RealVectorBounds(n)
-    bounds.setLow(-math.pi)
-    bounds.setHigh(math.pi)
+    m = start.size
+    space = ob.RealVectorStateSpace(m)
+    bounds = ob.RealVectorBounds(m)
+    bounds.setLow(-bound)
+    bounds.setHigh(bound)
     space.setBounds(bounds)
     si = ob.SpaceInformation(space)
-    buf = np.empty(n)
+    buf = np.empty(m)
 
     def valid(state):
-        for i in range(n):
+        for i in range(m):
             buf[i] = state[i]
-        return not checker.collides(buf)
+        return not collides(buf)
 
     si.setStateValidityChecker(valid)
     si.setStateValidityCheckingResolution(resolution)
     si.setup()
     s, g = si.allocState(), si.allocState()
-    for i in range(n):
+    for i in range(m):
         s[i], g[i] = float(start[i]), float(goal[i])
     ss = og.SimpleSetup(si)
     ss.setStartAndGoalStates(s, g)
@@ -122,8 +150,7 @@ def ompl_plan(checker, start, goal, planner="RRTConnect", cap=10.0, seed=0, reso
     t0 = time.perf_counter()
     status = ss.solve(float(cap))
     dt = time.perf_counter() - t0
-    exact = str(status) == "Exact solution"
-    return BaselineResult(f"OMPL {planner}", exact, dt if exact else max(dt, cap), note=str(status))
+    return ss, status, dt, str(status) == "Exact solution"
 
 
 def path_curve(planner):

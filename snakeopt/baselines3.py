@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .baselines import BaselineResult, ompl_available
+from .baselines import BaselineResult, ompl_available, ompl_solve
 from .certify import TubeWall
 from .fitting3 import arm_clearance, joint_frames, joints_from_angles
 from .obstacle3 import Box, Sphere
@@ -270,43 +270,12 @@ def ompl_plan3(checker, start, goal, planner="RRTConnect", cap=10.0, seed=0, res
     ValueError
         ``start`` or ``goal`` outside the bounds.
     """
-    from ompl import base as ob
-    from ompl import geometric as og
-    from ompl import util as ou
-
     s0, g0 = checker.angles(start).reshape(-1), checker.angles(goal).reshape(-1)
     if np.any(np.abs(s0) > bound) or np.any(np.abs(g0) > bound):
         raise ValueError(f"start or goal: a joint angle beyond the bound {bound:.6g} "
                          f"(largest {max(np.abs(s0).max(), np.abs(g0).max()):.6g})")
-    ou.setLogLevel(ou.LOG_NONE)
-    ou.RNG.setSeed(int(seed) + 1)
+    ss, status, dt, exact = ompl_solve(checker.collides, s0, g0, bound, planner, cap, seed, resolution)
     m = s0.size
-    space = ob.RealVectorStateSpace(m)
-    bounds = ob.RealVectorBounds(m)
-    bounds.setLow(-bound)
-    bounds.setHigh(bound)
-    space.setBounds(bounds)
-    si = ob.SpaceInformation(space)
-    buf = np.empty(m)
-
-    def valid(state):
-        for i in range(m):
-            buf[i] = state[i]
-        return not checker.collides(buf)
-
-    si.setStateValidityChecker(valid)
-    si.setStateValidityCheckingResolution(resolution)
-    si.setup()
-    s, g = si.allocState(), si.allocState()
-    for i in range(m):
-        s[i], g[i] = float(s0[i]), float(g0[i])
-    ss = og.SimpleSetup(si)
-    ss.setStartAndGoalStates(s, g)
-    ss.setPlanner(getattr(og, planner)(si))
-    t0 = time.perf_counter()
-    status = ss.solve(float(cap))
-    dt = time.perf_counter() - t0
-    exact = str(status) == "Exact solution"
     path = ()
     if exact:
         sp = ss.getSolutionPath()

@@ -521,23 +521,34 @@ def fit_command(args):
     elif args.compare or not args.plot:
         print(compare_table(table, pb))
     if args.plot:
-        from .plotting import plot_arm, plot_fit_errors, save_figure
+        from .plotting import plot_arm
 
-        folder = OutputFolder(args.plot, force=getattr(args, "force", False))
-        with folder:
-            plt = _mpl()
+        def arm(plt):
             fig, ax = plt.subplots(figsize=(6.5, 6.5))
             plot_arm(pb, sol, fit="nonlinear", ax=ax)
-            save_figure(fig, os.path.join(folder.stage, "discrete.png"))
-            fig, ax = plt.subplots(figsize=(7, 4))
-            plot_fit_errors({m: [f.fits[m].G for f in sol.frames] for m in sol.frames[0].fits} | {
-                "seed": table["per_frame"]["seed_G"]}, ax=ax)
-            save_figure(fig, os.path.join(folder.stage, "fitting.png"))
-            interrupt.check()
-            folder.commit(["discrete.png", "fitting.png"])
-        if not args.json:
-            print(f"wrote {args.plot}/discrete.png and {args.plot}/fitting.png")
+            return fig
+
+        write_fit_pictures(args, sol, table, arm)
     return 0
+
+
+def write_fit_pictures(args, sol, table, arm):
+    """``snakeopt fit --plot DIR`` (in the plane and in space): discrete.png (``arm(plt)``'s figure)
+    and fitting.png (G per frame of every fit and the seed) into DIR, as a unit."""
+    from .plotting import plot_fit_errors, save_figure
+
+    folder = OutputFolder(args.plot, force=getattr(args, "force", False))
+    with folder:
+        plt = _mpl()
+        save_figure(arm(plt), os.path.join(folder.stage, "discrete.png"))
+        fig, ax = plt.subplots(figsize=(7, 4))
+        plot_fit_errors({m: [f.fits[m].G for f in sol.frames] for m in sol.frames[0].fits} | {
+            "seed": table["per_frame"]["seed_G"]}, ax=ax)
+        save_figure(fig, os.path.join(folder.stage, "fitting.png"))
+        interrupt.check()
+        folder.commit(["discrete.png", "fitting.png"])
+    if not args.json:
+        print(f"wrote {args.plot}/discrete.png and {args.plot}/fitting.png")
 
 
 def sweep_command(args):

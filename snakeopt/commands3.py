@@ -128,11 +128,9 @@ def fit_spatial_command(args):
     """``snakeopt fit FILE --links N`` where FILE is spatial: plan, fit every frame by every method
     (:func:`snakeopt.fitting3.fit_solution3`) and print the comparison table (``--json``: the table
     as JSON); ``--plot DIR`` draws discrete.png (the nonlinear fit in 3D) and fitting.png."""
-    from . import interrupt
-    from .commands import _mpl, _progress
+    from .commands import _progress, write_fit_pictures
     from .fitting3 import fit_solution3
     from .planner3 import solve_spatial
-    from .plotting import plot_fit_errors, save_figure
     from .plotting3 import VIEW, plot_spatial_arm
     from .problem3 import load_spatial_problem
     from .report import compare_table
@@ -165,22 +163,14 @@ def fit_spatial_command(args):
     elif args.compare or not args.plot:
         print(compare_table(table, pb))
     if args.plot:
-        folder = OutputFolder(args.plot, force=getattr(args, "force", False))
-        with folder:
-            plt = _mpl()
+        def arm(plt):
             fig = plt.figure(figsize=(7, 6.5))
             ax = fig.add_subplot(projection="3d")
             ax.view_init(*VIEW)
             plot_spatial_arm(pb, sol, fit="nonlinear", ax=ax)
-            save_figure(fig, os.path.join(folder.stage, "discrete.png"))
-            fig, ax = plt.subplots(figsize=(7, 4))
-            plot_fit_errors({m: [f.fits[m].G for f in sol.frames] for m in sol.frames[0].fits} | {
-                "seed": table["per_frame"]["seed_G"]}, ax=ax)
-            save_figure(fig, os.path.join(folder.stage, "fitting.png"))
-            interrupt.check()
-            folder.commit(["discrete.png", "fitting.png"])
-        if not args.json:
-            print(f"wrote {args.plot}/discrete.png and {args.plot}/fitting.png")
+            return fig
+
+        write_fit_pictures(args, sol, table, arm)
     return 0
 
 

@@ -101,6 +101,14 @@ def plot_spatial_field(problem, ax=None, clip=None):
     return artists
 
 
+def _picks(count, every):
+    """Every ``every``-th frame of ``count``, the last always."""
+    picks = list(range(0, count, every))
+    if picks[-1] != count - 1:
+        picks.append(count - 1)
+    return picks
+
+
 def plot_spatial_maneuver(problem, frames, ax=None, every=None, samples=201):
     """The field and the backbone of frames (every ``every``-th, the last always), colored by depth.
 
@@ -110,10 +118,7 @@ def plot_spatial_maneuver(problem, frames, ax=None, every=None, samples=201):
 
     ax = _axes3d(ax)
     artists = plot_spatial_field(problem, ax)
-    every = every or max(1, len(frames) // 8)
-    picks = list(range(0, len(frames), every))
-    if picks[-1] != len(frames) - 1:
-        picks.append(len(frames) - 1)
+    picks = _picks(len(frames), every or max(1, len(frames) // 8))
     cmap = matplotlib.colormaps["viridis"]
     s = np.linspace(0.0, problem.length, samples)
     pts = [problem.base_point]
@@ -140,10 +145,7 @@ def plot_spatial_arm(problem, solution, fit="nonlinear", ax=None, every=None, sa
         raise ValueError(f"the solution has no {fit!r} fit to draw")
     ax = _axes3d(ax)
     artists = plot_spatial_field(problem, ax)
-    every = every or max(1, len(frames) // 5)
-    picks = list(range(0, len(frames), every))
-    if picks[-1] != len(frames) - 1:
-        picks.append(len(frames) - 1)
+    picks = _picks(len(frames), every or max(1, len(frames) // 5))
     cmap = matplotlib.colormaps["viridis"]
     s = np.linspace(0.0, problem.length, samples)
     pts = [problem.base_point]

@@ -613,3 +613,19 @@ def test_the_command_line_knows_the_fitting_methods():
     from snakeopt.solution import FIT_METHODS
 
     assert FITS == FIT_METHODS
+
+
+def test_fit_plot_draws_the_arm_and_the_errors(tmp_path, capsys):
+    """``snakeopt fit FILE --plot DIR`` (s_bend in 3 steps): discrete.png and fitting.png written as a
+    unit, named on stdout after the comparison table."""
+    from snakeopt import cli
+
+    text = (ROOT / "problems" / "s_bend.toml").read_text().replace("steps = 80", "steps = 3")
+    assert "steps = 3" in text
+    (tmp_path / "s.toml").write_text(text)
+    pics = tmp_path / "pics"
+    assert cli.main(["fit", str(tmp_path / "s.toml"), "--links", "4", "--compare", "--plot", str(pics)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].endswith("4 links, 3 frames") and out[-1] == f"wrote {pics}/discrete.png and {pics}/fitting.png"
+    assert {p for p in os.listdir(pics) if not p.startswith(".")} == {"discrete.png", "fitting.png"}
+    assert all(Image.open(pics / p).size[0] > 300 for p in ("discrete.png", "fitting.png"))

@@ -225,13 +225,18 @@ def test_the_animation_draws_the_arm(solved, fitted_cli):
 @pytest.mark.gate
 def test_fit_compares_the_spatial_methods(tmp_path, capsys):
     """``snakeopt fit FILE --links N --compare`` on a spatial file prints the comparison table of the
-    five fits, the nonlinear G no more than the seed's; too many links or no --links: exit 2."""
+    five fits, the nonlinear G no more than the seed's, and ``--plot DIR`` draws discrete.png and
+    fitting.png; too many links or no --links: exit 2."""
     text = (ROOT / HELICAL).read_text().replace("steps = 60", "steps = 3")
     assert "steps = 3" in text
     f = tmp_path / "h.toml"
     f.write_text(text)
-    assert cli.main(["fit", str(f), "--links", "4", "--compare"]) == 0
+    pics = tmp_path / "pics"
+    assert cli.main(["fit", str(f), "--links", "4", "--compare", "--plot", str(pics)]) == 0
     lines = capsys.readouterr().out.splitlines()
+    assert lines[-1] == f"wrote {pics}/discrete.png and {pics}/fitting.png"
+    for name in ("discrete.png", "fitting.png"):
+        assert Image.open(pics / name).size[0] > 300
     assert lines[0].endswith("4 links, 3 frames")
     assert [ln.split()[0] for ln in lines[2:7]] == ["seed", "linear", "iterated", "nonlinear", "constrained"]
     G = {ln.split()[0]: float(ln.split()[1]) for ln in lines[2:7]}
