@@ -240,21 +240,21 @@ def spatial_summary(pb, sol, files, out, seconds, fit="nonlinear", skipped=()) -
     :func:`snakeopt.velocity3.add_velocities3`), each with its reason."""
     certs = [f.certificate for f in sol.frames]
     d = {"problem": pb.name, "dimension": 3, "success": sol.success, "steps": len(sol.frames),
-            "max_residual": sol.max_residual,
-            "min_clearance": _num(sol.min_clearance),  # null: no obstacles
-            "min_wall_clearance": min(c.wall_clearance for c in certs),
-            "max_interior_deviation": max(c.interior_offset for c in certs),
-            "max_kappa": max(c.max_kappa for c in certs), "max_curvature": pb.max_curvature, "margin": pb.margin,
-            "steps_with_active_constraints": sum(1 for f in sol.frames if f.active),
-            # frames whose certified clearance is at the margin (1e-6): rows that hold, or an interior
-            # on a connector the planner built against the obstacle
-            "steps_at_margin": sum(1 for c in certs if c.clearance <= pb.margin + 1e-6),
-            # how near the free tip came to the goal in the last frame (null: no goal)
-            "goal_distance": None if pb.goal is None else
-            float(np.linalg.norm(sol.frames[-1].curve.end_pose()[1] - pb.goal)),
-            "seconds_per_step": sum(f.seconds for f in sol.frames) / max(len(sol.frames), 1),
-            "seconds_total": seconds, "out": out, "files": files,
-            "frames_without_velocity": [{"frame": k, "reason": why} for k, why in skipped]}
+         "max_residual": sol.max_residual,
+         "min_clearance": _num(sol.min_clearance),  # null: no obstacles
+         "min_wall_clearance": min(c.wall_clearance for c in certs),
+         "max_interior_deviation": max(c.interior_offset for c in certs),
+         "max_kappa": max(c.max_kappa for c in certs), "max_curvature": pb.max_curvature, "margin": pb.margin,
+         "steps_with_active_constraints": sum(1 for f in sol.frames if f.active),
+         # frames whose certified clearance is at the margin (1e-6): rows that hold, or an interior
+         # on a connector the planner built against the obstacle
+         "steps_at_margin": sum(1 for c in certs if c.clearance <= pb.margin + 1e-6),
+         # how near the free tip came to the goal in the last frame (null: no goal)
+         "goal_distance": None if pb.goal is None else
+         float(np.linalg.norm(sol.frames[-1].curve.end_pose()[1] - pb.goal)),
+         "seconds_per_step": sum(f.seconds for f in sol.frames) / max(len(sol.frames), 1),
+         "seconds_total": seconds, "out": out, "files": files,
+         "frames_without_velocity": [{"frame": k, "reason": why} for k, why in skipped]}
     frames = sol.frames
     if frames and frames[0].fits:
         d["links"] = len(frames[0].fits[fit].q)

@@ -444,14 +444,9 @@ def fit_solution(problem, solution, links=None, methods=METHODS, progress=None):
         if progress is not None:
             progress(len(frames), len(solution.frames))
     depths = np.array([f.depth for f in way_in])
-    out = []
-    for k, f in enumerate(way_in):
-        fits = {}
-        for m in methods:
-            qs = np.array([per[m][j].q for j in range(len(frames))])
-            qdot = np.gradient(qs, depths, axis=0)[k] if len(depths) > 1 else np.zeros(n)
-            fits[m] = replace(per[m][k], qdot=qdot)
-        out.append(replace(f, fits=fits))
+    rates = {m: np.gradient(np.array([r.q for r in per[m]]), depths, axis=0) if len(depths) > 1
+             else np.zeros((1, n)) for m in methods}
+    out = [replace(f, fits={m: replace(per[m][k], qdot=rates[m][k]) for m in methods}) for k, f in enumerate(way_in)]
     for j, f in enumerate(solution.frames[len(way_in):]):
         src = out[len(way_in) - 2 - j]
         out.append(replace(f, fits={m: replace(r, qdot=-r.qdot) for m, r in src.fits.items()}))

@@ -840,12 +840,8 @@ def fit_solution3(problem, solution, links, methods=("linear", "iterated", "nonl
                                     clearance=clear, seconds=f.seconds, iterations=f.iterations,
                                     max_eps=float(np.max(np.abs(f.q - seed))),
                                     collides=bool(clear < radius - 1e-9 or (m == "constrained" and fits["collides"]))))
-    out = []
-    for k, frame in enumerate(solution.frames):
-        fits = {}
-        for m in methods:
-            qs = np.array([r.q for r in per[m]])
-            qdot = np.gradient(qs, depths, axis=0)[k] if len(depths) > 1 else np.zeros((n, 2))
-            fits[m] = replace(per[m][k], qdot=qdot)
-        out.append(replace(frame, fits=fits))
+    rates = {m: np.gradient(np.array([r.q for r in per[m]]), depths, axis=0) if len(depths) > 1
+             else np.zeros((1, n, 2)) for m in methods}
+    out = [replace(frame, fits={m: replace(per[m][k], qdot=rates[m][k]) for m in methods})
+           for k, frame in enumerate(solution.frames)]
     return solution.with_frames(out), fit_table(per, n, depths)
