@@ -27,7 +27,7 @@ from .outdir import write_atomic
 FIT_METHODS = ("linear", "iterated", "nonlinear", "constrained")
 
 __all__ = ["Segment", "Frame", "Solution", "FitResult", "SegmentRate", "Certificate", "write_atomic", "FORMAT", "SCHEMA",
-           "MAX_BYTES", "check_solution_dict", "require_curves"]
+           "MAX_BYTES", "check_solution_dict", "check_fit_names", "require_curves"]
 
 FORMAT = "snakeopt.solution/1"
 
@@ -857,6 +857,26 @@ def _fit_rules(f, path):
         _fail(_at(path, "qdot"), f"{len(f['q'])} joint velocities (as many as the angles of q)", _show(f["qdot"]))
 
 
+def check_fit_names(frames, unit="joint angles"):
+    """Every frame (parsed frames of a solution.json, planar or spatial) has the fits of the first,
+    named as :data:`FIT_METHODS`, each with as many ``unit`` in q (the same n links)."""
+    links = None  # the number of links: the length of the first fit's q, the same in every fit
+    names = list(frames[0].get("fits", {})) if frames else []
+    for i, fr in enumerate(frames):
+        got = list(fr.get("fits", {}))
+        for name in got:
+            if name not in FIT_METHODS:
+                _fail(f"frames[{i}].fits", "fits named " + ", ".join(FIT_METHODS), _show(name))
+        if sorted(got) != sorted(names):
+            _fail(f"frames[{i}].fits", f"the fits of frames[0] ({', '.join(names) or 'none'})", ", ".join(got) or "none")
+        for name, f in fr.get("fits", {}).items():
+            where = _at(_at(f"frames[{i}]", "fits"), name)
+            if links is None:
+                links, first = len(f["q"]), where
+            elif len(f["q"]) != links:
+                _fail(_at(where, "q"), f"{links} {unit} (as in {first}.q)", _show(f["q"]))
+
+
 def _piece_rules(p, path):
     from .modes import FAMILIES
     from .problem import LIMITS
@@ -1050,21 +1070,7 @@ def _solution_rules(d, path):
             if p["type"] == "modal" and p["span"] < 1e-9 * L:
                 _fail(f"frames[{i}].curve.pieces[{j}].span", f"a span >= {1e-9 * L:g} (1e-9 of the length)",
                       _show(p["span"]))
-    links = None  # the number of links: the length of the first fit's q, the same in every fit
-    names = list(frames[0].get("fits", {})) if frames else []
-    for i, fr in enumerate(frames):
-        got = list(fr.get("fits", {}))
-        for name in got:
-            if name not in FIT_METHODS:
-                _fail(f"frames[{i}].fits", "fits named " + ", ".join(FIT_METHODS), _show(name))
-        if sorted(got) != sorted(names):
-            _fail(f"frames[{i}].fits", f"the fits of frames[0] ({', '.join(names) or 'none'})", ", ".join(got) or "none")
-        for name, f in fr.get("fits", {}).items():
-            where = _at(_at(f"frames[{i}]", "fits"), name)
-            if links is None:
-                links, first = len(f["q"]), where
-            elif len(f["q"]) != links:
-                _fail(_at(where, "q"), f"{links} joint angles (as in {first}.q)", _show(f["q"]))
+    check_fit_names(frames)
     if d["success"]:
         if not frames:
             _fail("frames", "at least one frame (success is true)", "[]")

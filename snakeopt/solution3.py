@@ -32,8 +32,8 @@ import numpy as np
 from .curve3 import HelixPiece, ModalPiece3, SpatialCurve
 from .modes import FAMILIES, mode_family
 from .problem import LIMITS
-from .solution import (FIT_METHODS, MAX_FRAMES, MAX_MAGNITUDE, FitResult, _at, _Bool, _fail, _fit_dict, _Int, _List,
-                       _Map, _num, _Num, _Obj, _read_source, _show, _Str, write_atomic)
+from .solution import (MAX_FRAMES, MAX_MAGNITUDE, FitResult, _at, _Bool, _fail, _fit_dict, _Int, _List, _Map, _num,
+                       _Num, _Obj, _read_source, _show, _Str, check_fit_names, write_atomic)
 
 __all__ = ["SpatialFrame", "Certificate3", "SpatialSolution", "FORMAT3", "SAMPLES3", "SAMPLE_TOL", "RESIDUAL_TOL",
            "CLEARANCE_TOL3", "OFFSET_TOL", "KAPPA_RTOL", "MOTION_TOL"]
@@ -304,7 +304,7 @@ class SpatialSolution:
                                        None if end is None else np.array(end.coeffs2),
                                        tuple(np.array(p.coeffs1) for p in between),
                                        tuple(np.array(p.coeffs2) for p in between)))
-        _check_fits(d["frames"])
+        check_fit_names(d["frames"], "angle pairs")
         for k, fr in enumerate(d["frames"]):
             if "fits" in fr:
                 frames[k] = replace(frames[k], fits={name: _fit_from_dict(f) for name, f in fr["fits"].items()})
@@ -703,26 +703,6 @@ _FIT3 = _Obj({"q": _Most(_PAIR, LIMITS["links"], least=1), "joints": _Most(_VEC3
               "G": _NONNEG, "max_error": _NONNEG, "clearance": _SIGNED, "seconds": _NONNEG, "iterations": _Int(),
               "max_eps": _NONNEG, "collides": _Bool()},
              {"qdot": _Most(_PAIR, LIMITS["links"])}, rules=_fit3_rules)
-
-
-def _check_fits(frames):
-    """Every frame has the fits of the first (named as :data:`snakeopt.solution.FIT_METHODS`), each
-    of the same n links."""
-    names = sorted(frames[0].get("fits", {})) if frames else []
-    links = None
-    for k, fr in enumerate(frames):
-        got = fr.get("fits", {})
-        for name in got:
-            if name not in FIT_METHODS:
-                _fail(f"frames[{k}].fits", "fits named " + ", ".join(FIT_METHODS), _show(name))
-        if sorted(got) != names:
-            _fail(f"frames[{k}].fits", f"the fits of frames[0] ({', '.join(names) or 'none'})",
-                  ", ".join(sorted(got)) or "none")
-        for name, f in got.items():
-            if links is None:
-                links, first = len(f["q"]), f"frames[{k}].fits.{name}"
-            elif len(f["q"]) != links:
-                _fail(f"frames[{k}].fits.{name}.q", f"{links} angle pairs (as in {first}.q)", _show(f["q"]))
 
 
 def _check_velocity(fr, path) -> bool:

@@ -534,8 +534,8 @@ BAD_FITS = [
     ("collides a string", _fit(1, "nonlinear", "collides", "no"), r"^frames\[1\]\.fits\.nonlinear\.collides: expected"),
     ("an unknown method", _rename_fit(1, "linear", "best"), r"^frames\[1\]\.fits: expected fits named linear, "),
     ("a frame missing a fit", _drop_fit(2, "iterated"),
-     r"^frames\[2\]\.fits: expected the fits of frames\[0\] \(constrained, iterated, linear, nonlinear\), found "
-     r"constrained, linear, nonlinear$"),
+     r"^frames\[2\]\.fits: expected the fits of frames\[0\] \(linear, iterated, nonlinear, constrained\), found "
+     r"linear, nonlinear, constrained$"),
     ("another arm in one fit", lambda e: (_fit(2, "nonlinear", "q", lambda v: v[:-1])(e),
                                           _fit(2, "nonlinear", "joints", lambda v: v[:-1])(e),
                                           _fit(2, "nonlinear", "qdot", lambda v: v[:-1])(e)),
