@@ -170,6 +170,7 @@ def test_approach_velocities_match_central_differences(straight):
     assert err <= 1e-6, err
 
 
+@pytest.mark.gate
 def test_a_field_from_given_joints():
     pb = load_problem("field_two_joints").with_options(steps=20)  # the schedule shortened: the approach is the point
     pl = Planner(pb)
@@ -324,6 +325,7 @@ def test_the_start_checker_is_a_lower_bound_of_the_exact_clearance():
     assert n >= 20
 
 
+@pytest.mark.gate
 def test_a_blocked_straight_morph_takes_the_rrt_and_a_blocked_one_fails():
     pb = load_problem("field_two_joints")
     pl = Planner(pb)

@@ -332,6 +332,7 @@ def test_margin_and_bound_hold_on_a_ten_times_denser_resampling(solved, name):
                 assert np.max(k) <= pb.max_curvature * (1 + KAPPA_RTOL)
 
 
+@pytest.mark.gate
 def test_blocked_step_names_the_constraint_and_what_would_help():
     pb = load_problem(ROOT / "problems" / "bind_kappa.toml").with_options(depth=(0.0, 0.3), steps=12)
     sol = Planner(pb).plan()
@@ -533,6 +534,7 @@ def test_a_held_point_ends_on_its_contact_and_only_within_its_window(monkeypatch
     assert np.allclose(c2, c, rtol=0, atol=1e-9) or np.allclose(c2, (l - c)[::-1], rtol=0, atol=1e-9)
 
 
+@pytest.mark.gate
 def test_active_steps_take_one_solve(monkeypatch):
     """bind_pinch at its 100 steps: with the exchange points held on their contacts (the local
     reduction) an active step takes one solve (measured: 99 of 100 steps); with the points fixed

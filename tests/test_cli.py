@@ -426,6 +426,7 @@ def test_a_sweep_refuses_a_folder_it_did_not_write(tmp_path):
     assert sorted(os.listdir(out)) == ["notes.txt"]
 
 
+@pytest.mark.gate
 def test_ctrl_c_stops_a_sweep_with_its_rows_kept_and_a_second_run_resumes(tmp_path):
     import signal
     import time

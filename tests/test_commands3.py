@@ -18,6 +18,10 @@ from conftest import ROOT
 HELICAL = "problems/spatial/helical_tunnel.toml"
 FILES = {"obstacles.png", "maneuver.png", "maneuver.gif", "maneuver.mp4", "solution.json"}
 
+#: the module fixtures whose tests run in one pytest-xdist worker (conftest: each made once);
+#: ``fitted_cli`` asks for ``solved`` so that its tests join that group
+XDIST_GROUPS = ("solved",)
+
 
 @pytest.fixture(scope="module")
 def solved(tmp_path_factory):
@@ -164,7 +168,7 @@ def test_ctrl_c_during_a_spatial_solve_ends_with_130_and_leaves_the_old_folder(t
 
 
 @pytest.fixture(scope="module")
-def fitted_cli(tmp_path_factory):
+def fitted_cli(tmp_path_factory, solved):
     out = tmp_path_factory.mktemp("spatial-arm") / "out"
     import contextlib
     import io

@@ -241,6 +241,7 @@ def test_the_second_order_bound_finds_a_dip_between_its_samples():
     assert -0.002 - 1e-10 <= bound <= -0.002 + 1e-15 and best < 0.0
 
 
+@pytest.mark.gate
 def test_the_second_order_bound_holds_on_every_interval_and_needs_its_distance_term():
     # intervals of arcs near spheres, boxes, capsules and a nonconvex prism: the bound against the
     # minimum of 20001 samples; the

@@ -312,6 +312,7 @@ def test_the_curvature_bound_binds(nlp, spatial):
     assert _energy(z) > _energy(spatial)
 
 
+@pytest.mark.gate
 def test_a_stalled_ipopt_is_run_again_with_the_adaptive_barrier(monkeypatch, spatial):
     """IPOPT stopped short (here by a cap of 3 iterations on the warm options; in the maze it is the
     monotone barrier's line search taking 4e-6 steps) is run again from the same start with the
