@@ -109,7 +109,8 @@ def test_add_velocities3_gives_every_frame(helical, tmp_path):
 
 
 def test_a_frame_not_covered_raises_or_is_left_without_velocity(helical, monkeypatch):
-    """strict: the first frame whose re-solve lands elsewhere raises, naming it (RESOLVE_TOL binds);
+    """strict: the first frame whose re-solve lands elsewhere raises, naming it (RESOLVE_TOL binds), as
+    do rates that miss the end equations (CLOSURE_TOL binds);
     not strict: that frame has no velocity, the others theirs, and the reason is listed."""
     import snakeopt.velocity3 as v3
     from snakeopt.errors import PlanningError
@@ -127,6 +128,11 @@ def test_a_frame_not_covered_raises_or_is_left_without_velocity(helical, monkeyp
         m.setattr(v3, "RESOLVE_TOL", 0.0)
         with pytest.raises(PlanningError, match=r"depth 0\.2013, re-solved warm from the frame's coefficients, lands "
                                                 r"\d\.\d{3}e-\d+ away \(another optimum\)"):
+            add_velocities3(pb, sol)
+    with monkeypatch.context() as m:  # CLOSURE_TOL binds: the rates keep the end equations to ~1e-10, not to 0
+        m.setattr(v3, "CLOSURE_TOL", 0.0)
+        with pytest.raises(PlanningError, match=r"frame 0 \(depth 0\.2013\): the rates miss the end equations by "
+                                                r"\d\.\d{3}e-\d+ \(v\(end\) - t\(end\)\)"):
             add_velocities3(pb, sol)
     with monkeypatch.context() as m:  # a singular sensitivity: non-finite rates are refused, not written
         real_kkt = v3.kkt_sensitivity3
